@@ -1,0 +1,94 @@
+cmake_minimum_required(VERSION 3.25)
+project(dvanet_cl VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+option(DVANET_BUILD_TESTS "Build the doctest suite" ON)
+option(DVANET_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(DVANET_TSAN "Build with ThreadSanitizer" OFF)
+if(DVANET_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(DVANET_TSAN)
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
+endif()
+
+find_package(OpenCL REQUIRED)
+find_package(CLBlast REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(Eigen3 REQUIRED NO_MODULE)
+
+# --- OpenCL kernels, embedded as raw strings (rebuilt when any cl/*.cl changes) ---
+file(GLOB DVANET_CL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/cl/*.cl)
+set(DVANET_GEN_DIR ${CMAKE_BINARY_DIR}/generated)
+string(REPLACE ";" "|" _cl_list "${DVANET_CL_SOURCES}")
+add_custom_command(
+  OUTPUT ${DVANET_GEN_DIR}/embedded_sources.cpp
+  COMMAND ${CMAKE_COMMAND} -DOUT=${DVANET_GEN_DIR}/embedded_sources.cpp "-DSOURCES=${_cl_list}"
+          -P ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
+  DEPENDS ${DVANET_CL_SOURCES} ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
+  COMMENT "Embedding OpenCL kernels")
+
+# --- the library ---
+file(GLOB_RECURSE DVANET_LIB_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/*.cpp)
+add_library(dvanet STATIC ${DVANET_LIB_SOURCES} ${DVANET_GEN_DIR}/embedded_sources.cpp)
+target_include_directories(dvanet
+  PUBLIC ${CMAKE_SOURCE_DIR}/include
+  PRIVATE ${CMAKE_SOURCE_DIR}/src)
+target_compile_definitions(dvanet PUBLIC CL_TARGET_OPENCL_VERSION=120 CL_USE_DEPRECATED_OPENCL_1_2_APIS
+  PRIVATE DVANET_VERSION="${PROJECT_VERSION}" DVANET_INSTALL_DATADIR="${CMAKE_INSTALL_PREFIX}/share/dvanet-cl")
+target_compile_options(dvanet PRIVATE -Wall -Wextra)
+target_link_libraries(dvanet PUBLIC OpenCL::OpenCL clblast ${OpenCV_LIBS} Eigen3::Eigen)
+target_include_directories(dvanet SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+# --- apps: every apps/<name>.cpp is one executable ---
+file(GLOB DVANET_APPS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/*.cpp)
+foreach(app_src IN LISTS DVANET_APPS)
+  get_filename_component(app ${app_src} NAME_WE)
+  add_executable(${app} ${app_src})
+  target_link_libraries(${app} PRIVATE dvanet)
+  target_include_directories(${app} PRIVATE ${CMAKE_SOURCE_DIR}/src)
+  target_compile_definitions(${app} PRIVATE DVANET_VERSION="${PROJECT_VERSION}")
+  install(TARGETS ${app} RUNTIME DESTINATION bin)
+endforeach()
+install(DIRECTORY ${CMAKE_SOURCE_DIR}/models/ DESTINATION share/dvanet-cl/models OPTIONAL)
+
+# --- bench ---
+file(GLOB DVANET_BENCH CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*.cpp)
+foreach(b_src IN LISTS DVANET_BENCH)
+  get_filename_component(b ${b_src} NAME_WE)
+  add_executable(${b} ${b_src})
+  target_link_libraries(${b} PRIVATE dvanet)
+  target_include_directories(${b} PRIVATE ${CMAKE_SOURCE_DIR}/src)
+endforeach()
+
+# --- tests: every tests/test_<name>.cpp is one doctest executable and one CTest test ---
+if(DVANET_BUILD_TESTS)
+  find_package(doctest REQUIRED)
+  enable_testing()
+  add_library(dvanet_test_main STATIC ${CMAKE_SOURCE_DIR}/tests/doctest_main.cpp)
+  target_link_libraries(dvanet_test_main PUBLIC doctest::doctest dvanet)
+  target_include_directories(dvanet_test_main PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/tests)
+  target_compile_definitions(dvanet_test_main PUBLIC
+    DVANET_TEST_DATA_DIR="${CMAKE_SOURCE_DIR}/tests/data"
+    DVANET_BINARY_DIR="${CMAKE_BINARY_DIR}")
+  file(GLOB DVANET_TESTS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/test_*.cpp)
+  foreach(t_src IN LISTS DVANET_TESTS)
+    get_filename_component(t ${t_src} NAME_WE)
+    add_executable(${t} ${t_src})
+    target_link_libraries(${t} PRIVATE dvanet_test_main)
+    add_test(NAME ${t} COMMAND ${t})
+    set_tests_properties(${t} PROPERTIES TIMEOUT 900 LABELS unit)
+  endforeach()
+  # Test-only helpers that live under tests/ (e.g. CLI tests run the built apps).
+  if(EXISTS ${CMAKE_SOURCE_DIR}/tests/CMakeLists.txt)
+    add_subdirectory(tests)
+  endif()
+endif()

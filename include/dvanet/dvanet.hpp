@@ -1,0 +1,95 @@
+// dvanet-cl public API: DVANet stereo matching through OpenCL.
+//
+//   auto devices = dvanet::list_devices();
+//   dvanet::Model model({/*device*/ 0, "models/dvanet_synth.safetensors", /*maxdisp*/ 192});
+//   dvanet::Outputs out = model.run(left, right);   // 8-bit RGB images of the same size
+//   // out.disparity: H x W floats (pixels, left view); out.depth_norm: H x W
+//
+// Thread safety: a Model is not thread-safe; use one Model per thread (several Models may share a
+// device). list_devices() may be called from any thread. Results are deterministic: the same
+// input gives bit-identical outputs across runs and across Model instances on the same device.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "dvanet/errors.hpp"
+
+namespace dvanet {
+
+const char* version() noexcept;
+
+struct DeviceInfo {
+  int index = 0;            // flat index over all platforms
+  std::string platform;     // CL_PLATFORM_NAME
+  std::string name;         // CL_DEVICE_NAME
+  std::string vendor;       // CL_DEVICE_VENDOR
+  std::string type;         // "CPU", "GPU", "ACCELERATOR", "OTHER"
+  std::string version;      // CL_DEVICE_VERSION
+  std::string driver;       // CL_DRIVER_VERSION
+  uint64_t global_mem = 0;  // bytes
+  uint64_t max_alloc = 0;   // bytes
+  unsigned compute_units = 0;
+};
+
+// Every OpenCL device of every platform. Throws DeviceError when no platform is installed (with a
+// hint to install pocl-opencl-icd or a GPU driver).
+std::vector<DeviceInfo> list_devices();
+
+// An 8-bit RGB image (not BGR), rows top to bottom, 3 bytes a pixel, no row padding.
+struct ImageRGB8 {
+  int width = 0;
+  int height = 0;
+  std::vector<uint8_t> data;  // width * height * 3
+};
+
+struct ModelOptions {
+  int device = 0;
+  std::string weights;      // .ckpt of the original code or .safetensors
+  int maxdisp = 192;        // multiple of 64
+  bool profiling = false;   // per-layer kernel times in Outputs::layer_ms
+};
+
+struct RunOptions {
+  bool channel_attention = false;  // fill Outputs::channel_attention
+  bool probability = false;        // fill Outputs::probability (maxdisp x H x W; large)
+};
+
+struct Outputs {
+  int width = 0, height = 0;         // the input's size
+  std::vector<float> disparity;      // height x width, pixels
+  std::vector<float> depth_norm;     // height x width, the depth branch's normalized depth map
+  std::vector<float> channel_attention;  // 32 x (Hp/4) x (Wp/4) of the padded input, on request
+  int att_height = 0, att_width = 0;
+  std::vector<float> probability;    // maxdisp x height x width, on request
+  std::map<std::string, double> stage_ms;  // feature extraction, volume, aggregation, regression
+  std::map<std::string, double> layer_ms;  // per layer, only with ModelOptions::profiling
+  double total_ms = 0;
+};
+
+class Model {
+ public:
+  explicit Model(const ModelOptions& options);
+  ~Model();
+  Model(Model&&) noexcept;
+  Model& operator=(Model&&) noexcept;
+
+  // Runs the network on one pair of the same size (at least 32 x 32). The input is padded to a
+  // multiple of 32 at the top and right with -1 (normalized domain) and the outputs are cropped back.
+  Outputs run(const ImageRGB8& left, const ImageRGB8& right, const RunOptions& options = {});
+
+  // Device bytes the buffers for an input of this size would take (checked before any kernel runs).
+  uint64_t memory_needed(int width, int height) const;
+  int maxdisp() const;
+  const DeviceInfo& device() const;
+  uint64_t peak_device_bytes() const;
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace dvanet

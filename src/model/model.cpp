@@ -1,0 +1,143 @@
+// dvanet::Model: weights loading, input padding and normalization, the forward pass, output crop.
+#include <chrono>
+#include <cmath>
+
+#include "dvanet/dvanet.hpp"
+#include "dvanet/weights.hpp"
+#include "model/network.hpp"
+#include "runtime/context.hpp"
+
+namespace dvanet {
+
+struct Model::Impl {
+  int maxdisp;
+  rt::Context ctx;
+  net::NetWeights weights;
+  net::Workspace ws;
+  Impl(const ModelOptions& o, const WeightMap& w)
+      : maxdisp(o.maxdisp), ctx(o.device, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
+        ws(ctx) {}
+};
+
+namespace {
+
+int pad32(int n) { return (n + 31) / 32 * 32; }
+
+void check_maxdisp(int maxdisp) {
+  if (maxdisp <= 0 || maxdisp % 64 != 0 || maxdisp > 1024)
+    throw InputError("invalid maxdisp " + std::to_string(maxdisp) + ": it must be a positive multiple of 64 (at most 1024)");
+}
+
+void check_image(const ImageRGB8& im, const char* which) {
+  if (im.width < 32 || im.height < 32)
+    throw InputError(std::string(which) + " image is " + std::to_string(im.width) + "x" + std::to_string(im.height) +
+                     ": images must be at least 32x32");
+  if (im.width > 16384 || im.height > 16384)
+    throw InputError(std::string(which) + " image is " + std::to_string(im.width) + "x" + std::to_string(im.height) +
+                     ": at most 16384 pixels a side");
+  if (im.data.size() != size_t(im.width) * size_t(im.height) * 3)
+    throw InputError(std::string(which) + " image: " + std::to_string(im.data.size()) + " bytes for " +
+                     std::to_string(im.width) + "x" + std::to_string(im.height) + " RGB");
+}
+
+// RGB HWC uint8 -> normalized {3,Hp,Wp}: (x/255 - 0.5)/0.5, padded with -1 on the top rows and right
+// columns (spec section 1).
+std::vector<float> normalize_padded(const ImageRGB8& im, int Hp, int Wp) {
+  std::vector<float> out(size_t(3) * Hp * Wp, -1.0f);
+  const int top = Hp - im.height;
+  for (int y = 0; y < im.height; ++y)
+    for (int x = 0; x < im.width; ++x)
+      for (int c = 0; c < 3; ++c) {
+        const float v = float(im.data[(size_t(y) * im.width + x) * 3 + c]) / 255.0f;
+        out[(size_t(c) * Hp + (y + top)) * Wp + x] = (v - 0.5f) / 0.5f;
+      }
+  return out;
+}
+
+// Crops planes of {n,Hp,Wp} to {n,H,W}: rows [Hp-H, Hp), columns [0, W).
+std::vector<float> crop(const std::vector<float>& v, int n, int Hp, int Wp, int H, int W) {
+  std::vector<float> out(size_t(n) * H * W);
+  const int top = Hp - H;
+  for (int i = 0; i < n; ++i)
+    for (int y = 0; y < H; ++y)
+      std::copy_n(&v[(size_t(i) * Hp + y + top) * Wp], W, &out[(size_t(i) * H + y) * W]);
+  return out;
+}
+
+std::string mib(uint64_t b) { return std::to_string((b + (1 << 20) - 1) >> 20) + " MiB"; }
+
+}  // namespace
+
+Model::Model(const ModelOptions& o) {
+  check_maxdisp(o.maxdisp);
+  if (o.weights.empty()) throw InputError("no weights file given (--weights FILE)");
+  const WeightMap w = load_weights(o.weights);
+  impl_ = std::make_unique<Impl>(o, w);
+}
+Model::~Model() = default;
+Model::Model(Model&&) noexcept = default;
+Model& Model::operator=(Model&&) noexcept = default;
+
+int Model::maxdisp() const { return impl_->maxdisp; }
+const DeviceInfo& Model::device() const { return impl_->ctx.info(); }
+uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
+
+uint64_t Model::memory_needed(int width, int height) const {
+  return net::plan_bytes(net::plan(pad32(height), pad32(width), impl_->maxdisp, false, false));
+}
+
+Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptions& ro) {
+  const auto t_start = std::chrono::steady_clock::now();
+  check_image(left, "left");
+  check_image(right, "right");
+  if (left.width != right.width || left.height != right.height)
+    throw InputError("left image is " + std::to_string(left.width) + "x" + std::to_string(left.height) +
+                     " but right image is " + std::to_string(right.width) + "x" + std::to_string(right.height) +
+                     ": the views must have the same size");
+  const int H = left.height, W = left.width, Hp = pad32(H), Wp = pad32(W);
+  rt::Context& ctx = impl_->ctx;
+
+  // Device memory is checked before anything is allocated or any kernel runs.
+  const auto p = net::plan(Hp, Wp, impl_->maxdisp, ro.probability, false);
+  const uint64_t need = net::plan_bytes(p);
+  const uint64_t weights_bytes = ctx.live_bytes();
+  if (need + weights_bytes > ctx.limits().global_mem)
+    throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
+                           std::to_string(impl_->maxdisp) + " needs " + mib(need + weights_bytes) +
+                           " of device memory but " + ctx.info().name + " has " + mib(ctx.limits().global_mem) +
+                           "; use a smaller --maxdisp or a smaller image");
+  for (const auto& s : p) {
+    uint64_t b = 4;
+    for (int d : s.second) b *= uint64_t(d);
+    if (b > ctx.limits().max_alloc)
+      throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
+                             std::to_string(impl_->maxdisp) + " needs a " + mib(b) + " buffer ('" + s.first +
+                             "') but the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE is " + mib(ctx.limits().max_alloc) +
+                             "; use a smaller --maxdisp or a smaller image");
+  }
+  impl_->ws.prepare(Hp, Wp, impl_->maxdisp, ro.probability, false);
+
+  Outputs out;
+  out.width = W;
+  out.height = H;
+  const auto l = normalize_padded(left, Hp, Wp);
+  const auto r = normalize_padded(right, Hp, Wp);
+  ctx.upload(impl_->ws.at("left").buf, l.data(), l.size() * 4, "left image");
+  ctx.upload(impl_->ws.at("right").buf, r.data(), r.size() * 4, "right image");
+  ctx.clear_profile();
+  net::ForwardOutputs fo = net::forward(ctx, impl_->weights, impl_->ws, impl_->maxdisp, ro.probability, &out.stage_ms);
+  out.disparity = crop(ctx.to_host(*fo.disparity, "disparity"), 1, Hp, Wp, H, W);
+  out.depth_norm = crop(ctx.to_host(*fo.depth_norm, "depth_norm"), 1, Hp, Wp, H, W);
+  if (ro.channel_attention) {
+    out.channel_attention = ctx.to_host(*fo.channel_attention, "channel_attention");
+    out.att_height = Hp / 4;
+    out.att_width = Wp / 4;
+  }
+  if (ro.probability) out.probability = crop(ctx.to_host(*fo.probability, "probability"), impl_->maxdisp, Hp, Wp, H, W);
+  ctx.finish("outputs");
+  if (ctx.profiling()) out.layer_ms = ctx.kernel_ms();
+  out.total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_start).count();
+  return out;
+}
+
+}  // namespace dvanet

@@ -1,0 +1,393 @@
+// DVANet forward pass (spec section 4). Shapes are written {C,H,W} / {C,D,H,W} for batch 1;
+// H, W are the padded input size, h = H/4, w = W/4, D = maxdisp/4.
+#include "model/network.hpp"
+
+#include <chrono>
+
+namespace dvanet::net {
+namespace {
+
+using ops::Act;
+using rt::Tensor;
+
+// ------------------------------------------------------------------ weights
+// One walk over the architecture serves both to list the expected keys (dry, ctx == nullptr) and
+// to load them.
+class Loader {
+ public:
+  Loader(rt::Context* ctx, const WeightMap* w) : ctx_(ctx), w_(w) {}
+  ShapeList expected;
+
+  const std::vector<float>& take(const std::string& name, std::vector<int64_t> shape) {
+    expected.emplace_back(name, shape);
+    static const std::vector<float> none;
+    if (!ctx_) return none;
+    return w_->at(name).f32;
+  }
+  void take_i64(const std::string& name) { expected.emplace_back(name, std::vector<int64_t>{}); }
+
+  struct BN {
+    std::vector<float> gamma, beta, mean, var;
+  };
+  BN bn(const std::string& p, int c) {
+    BN b;
+    b.gamma = take(p + ".weight", {c});
+    b.beta = take(p + ".bias", {c});
+    b.mean = take(p + ".running_mean", {c});
+    b.var = take(p + ".running_var", {c});
+    take_i64(p + ".num_batches_tracked");
+    return b;
+  }
+
+  // ConvBNAct / convbn2d: <p>.0.weight, <p>.1.* .
+  ops::ConvWeights conv_bn2d(const std::string& p, int cin, int cout, int k, int stride, int groups) {
+    auto wt = take(p + ".0.weight", {cout, cin / groups, k, k});
+    auto b = bn(p + ".1", cout);
+    if (!ctx_) return {};
+    std::vector<float> bias;
+    ops::fold_batchnorm(wt, bias, 0, {cout, cin / groups, k, k}, b.gamma, b.beta, b.mean, b.var);
+    return ops::conv2d_weights(*ctx_, wt, bias, cout, cin, k, stride, groups, p);
+  }
+  // convbn3d: <p>.0.weight, <p>.1.* .
+  ops::ConvWeights conv_bn3d(const std::string& p, int cin, int cout, int k, int stride) {
+    auto wt = take(p + ".0.weight", {cout, cin, k, k, k});
+    auto b = bn(p + ".1", cout);
+    if (!ctx_) return {};
+    std::vector<float> bias;
+    ops::fold_batchnorm(wt, bias, 0, {cout, cin, k, k, k}, b.gamma, b.beta, b.mean, b.var);
+    return ops::conv3d_weights(*ctx_, wt, bias, cout, cin, k, stride, p);
+  }
+  // Plain Conv3d without bias: <p>.weight.
+  ops::ConvWeights conv3d(const std::string& p, int cin, int cout) {
+    auto wt = take(p + ".weight", {cout, cin, 3, 3, 3});
+    if (!ctx_) return {};
+    return ops::conv3d_weights(*ctx_, wt, std::vector<float>(cout, 0.0f), cout, cin, 3, 1, p);
+  }
+  // ConvTranspose3d + BN: <p>.0.weight [cin, cout, 3,3,3], <p>.1.* .
+  ops::ConvWeights deconv_bn3d(const std::string& p, int cin, int cout) {
+    auto wt = take(p + ".0.weight", {cin, cout, 3, 3, 3});
+    auto b = bn(p + ".1", cout);
+    if (!ctx_) return {};
+    std::vector<float> bias;
+    ops::fold_batchnorm(wt, bias, 1, {cin, cout, 3, 3, 3}, b.gamma, b.beta, b.mean, b.var);
+    return ops::deconv3d_weights(*ctx_, wt, bias, cin, cout, p);
+  }
+
+  MBConvW mbconv(const std::string& p, int cin, int cout, int e, int k, int stride) {
+    MBConvW m;
+    const int ch = cin * e;
+    m.expand = ch != cin;
+    m.residual = stride == 1 && cin == cout;
+    int i = 0;
+    const std::string b = p + ".block.";
+    if (m.expand) m.exp = conv_bn2d(b + std::to_string(i++), cin, ch, 1, 1, 1);
+    m.dw = conv_bn2d(b + std::to_string(i++), ch, ch, k, stride, ch);
+    const int sq = std::max(1, cin / 4);
+    const std::string se = b + std::to_string(i++);
+    auto w1 = take(se + ".fc1.weight", {sq, ch, 1, 1});
+    auto b1 = take(se + ".fc1.bias", {sq});
+    auto w2 = take(se + ".fc2.weight", {ch, sq, 1, 1});
+    auto b2 = take(se + ".fc2.bias", {ch});
+    if (ctx_) m.se = ops::se_weights(*ctx_, w1, b1, w2, b2, ch, sq, se);
+    m.proj = conv_bn2d(b + std::to_string(i++), ch, cout, 1, 1, 1);
+    return m;
+  }
+  std::vector<MBConvW> stage(const std::string& p, int n, int cin, int cout, int e, int k, int stride) {
+    std::vector<MBConvW> v;
+    for (int i = 0; i < n; ++i) v.push_back(mbconv(p + "." + std::to_string(i), i ? cout : cin, cout, e, k, i ? 1 : stride));
+    return v;
+  }
+
+  HourglassW hourglass(const std::string& p, int c) {
+    HourglassW h;
+    h.conv1 = conv_bn3d(p + ".conv1.0", c, 2 * c, 3, 2);
+    h.conv2 = conv_bn3d(p + ".conv2.0", 2 * c, 2 * c, 3, 1);
+    h.conv3 = conv_bn3d(p + ".conv3.0", 2 * c, 4 * c, 3, 2);
+    h.conv4 = conv_bn3d(p + ".conv4.0", 4 * c, 4 * c, 3, 1);
+    const std::string a = p + ".attention_block";
+    const int C = 4 * c;
+    auto qw = take(a + ".qkv_3d.weight", {3 * C, C});
+    auto qb = take(a + ".qkv_3d.bias", {3 * C});
+    auto fw = take(a + ".final1x1.weight", {C, C, 1, 1, 1});
+    auto fb = take(a + ".final1x1.bias", {C});
+    if (ctx_) h.att = ops::attention_weights(*ctx_, qw, qb, fw, fb, C, a);
+    h.conv5 = deconv_bn3d(p + ".conv5", 4 * c, 2 * c);
+    h.conv6 = deconv_bn3d(p + ".conv6", 2 * c, c);
+    h.redir1 = conv_bn3d(p + ".redir1", c, c, 1, 1);
+    h.redir2 = conv_bn3d(p + ".redir2", 2 * c, 2 * c, 1, 1);
+    return h;
+  }
+
+  NetWeights network() {
+    NetWeights n;
+    const std::string fe = "feature_extraction.";
+    n.first[0] = conv_bn2d(fe + "first_conv.0", 3, 32, 9, 1, 1);
+    n.first[1] = conv_bn2d(fe + "first_conv.1", 32, 32, 7, 1, 1);
+    n.first[2] = conv_bn2d(fe + "first_conv.2", 32, 32, 5, 1, 1);
+    n.l1 = stage(fe + "l1", 2, 32, 32, 1, 5, 2);
+    n.l2 = stage(fe + "l2", 1, 32, 64, 6, 3, 2);
+    n.l3 = stage(fe + "l3", 2, 64, 128, 6, 3, 1);
+    n.l4 = stage(fe + "l4", 2, 128, 128, 6, 3, 1);
+    n.depth_l1 = stage(fe + "depth_l1", 2, 64, 64, 6, 3, 1);
+    n.depth_l2 = stage(fe + "depth_l2", 1, 64, 32, 6, 3, 1);
+    n.depth_l3 = stage(fe + "depth_l3", 2, 32, 32, 6, 3, 1);
+    // feature_extraction.final_conv exists in checkpoints but is unused (spec section 4).
+    take(fe + "final_conv.0.conv.weight", {1, 32, 1, 1});
+    bn(fe + "final_conv.0.bn", 1);
+
+    n.agg0 = conv_bn3d("volume_agg.0", 32, 32, 3, 1);
+    n.agg2 = conv_bn3d("volume_agg.2", 32, 32, 3, 1);
+    n.agg4 = hourglass("volume_agg.4", 32);
+    n.agg5 = conv_bn3d("volume_agg.5", 32, 32, 3, 1);
+    n.agg7 = conv_bn3d("volume_agg.7", 32, 32, 3, 1);
+    n.agg9 = conv3d("volume_agg.9", 32, 32);
+
+    n.dres_att0 = conv_bn3d("dres_att_dis.0", 32, 32, 3, 1);
+    n.dres_att2 = hourglass("dres_att_dis.2", 32);
+    n.dres_att3 = conv_bn3d("dres_att_dis.3", 32, 32, 3, 1);
+    n.cls_att0 = conv_bn3d("classif_att_dis.0", 32, 32, 3, 1);
+    n.cls_att2 = conv3d("classif_att_dis.2", 32, 1);
+
+    for (int i = 0; i < 3; ++i) n.dres0[i] = conv_bn3d("dres0." + std::to_string(2 * i), 32, 32, 3, 1);
+    n.dres1 = hourglass("dres1", 32);
+    for (int i = 0; i < 3; ++i) n.cls0[i] = conv_bn3d("classif0." + std::to_string(2 * i), 32, 32, 3, 1);
+    n.cls0[3] = conv3d("classif0.6", 32, 1);
+    return n;
+  }
+
+ private:
+  rt::Context* ctx_;
+  const WeightMap* w_;
+};
+
+// ------------------------------------------------------------------ forward helpers
+
+struct Fwd {
+  rt::Context& ctx;
+  Workspace& ws;
+  const TraceFn& trace;
+
+  Tensor& at(const std::string& s) { return ws.at(s); }
+  void tr(const std::string& name, const Tensor& t) {
+    if (trace) trace(name, t);
+  }
+  void conv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr,
+            const Tensor* scale = nullptr) {
+    ctx.set_tag(w.name);
+    ops::conv2d(ctx, in, out, w, act, res, scale);
+  }
+  void conv3(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr) {
+    ctx.set_tag(w.name);
+    ops::conv3d(ctx, in, out, w, act, res);
+  }
+
+  // MBConv: [expand 1x1 SiLU] -> depthwise kxk SiLU -> SE -> project 1x1 (SE scale fused) [+ in].
+  void mbconv(const MBConvW& m, const Tensor& in, Tensor& out, const std::string& e_slot, const std::string& dw_slot,
+              const std::string& se_slot) {
+    const Tensor* x = &in;
+    if (m.expand) {
+      conv(in, at(e_slot), m.exp, Act::SiLU);  // {C*e, H, W}
+      x = &at(e_slot);
+    }
+    Tensor& dw = at(dw_slot);  // {C*e, H/s, W/s}
+    conv(*x, dw, m.dw, Act::SiLU);
+    ctx.set_tag(m.se.name);
+    ops::squeeze_excite(ctx, dw, at(se_slot), m.se);  // {C*e}
+    conv(dw, out, m.proj, Act::None, m.residual ? &in : nullptr, &at(se_slot));
+  }
+
+  // Feature extractor up to l4; returns fe_l2 in slot "fe_l2" for the depth branch.
+  void features(const Tensor& img, Tensor& feat, const NetWeights& w, bool left) {
+    conv(img, at("full_a"), w.first[0], Act::SiLU);          // {32,H,W}
+    conv(at("full_a"), at("full_b"), w.first[1], Act::SiLU); // {32,H,W}
+    conv(at("full_b"), at("full_a"), w.first[2], Act::SiLU); // {32,H,W}
+    if (left) tr("fe_first_conv", at("full_a"));
+    mbconv(w.l1[0], at("full_a"), at("half_a"), "", "half_dw", "se32");  // {32,H/2,W/2}
+    mbconv(w.l1[1], at("half_a"), at("half_b"), "", "half_dw", "se32");  // {32,H/2,W/2}
+    mbconv(w.l2[0], at("half_b"), at("fe_l2"), "half_e192", "q_dw192", "se192");  // {64,h,w}
+    if (left) tr("fe_l2", at("fe_l2"));
+    mbconv(w.l3[0], at("fe_l2"), at("q_a"), "q_e384", "q_dw384", "se384");  // {128,h,w}
+    mbconv(w.l3[1], at("q_a"), at("q_b"), "q_e768", "q_dw768", "se768");    // {128,h,w}
+    mbconv(w.l4[0], at("q_b"), at("q_a"), "q_e768", "q_dw768", "se768");    // {128,h,w}
+    mbconv(w.l4[1], at("q_a"), feat, "q_e768", "q_dw768", "se768");         // {128,h,w}
+  }
+
+  // Depth branch on the left view's l2 output: F_att {32,h,w}.
+  void depth_branch(const NetWeights& w, Tensor& fatt) {
+    mbconv(w.depth_l1[0], at("fe_l2"), at("d_a"), "q_e384", "q_dw384", "se384");  // {64,h,w}
+    mbconv(w.depth_l1[1], at("d_a"), at("d_b"), "q_e384", "q_dw384", "se384");    // {64,h,w}
+    mbconv(w.depth_l2[0], at("d_b"), at("d_c"), "q_e384", "q_dw384", "se384");    // {32,h,w}
+    mbconv(w.depth_l3[0], at("d_c"), at("d_d"), "q_e192", "q_dw192", "se192");    // {32,h,w}
+    mbconv(w.depth_l3[1], at("d_d"), fatt, "q_e192", "q_dw192", "se192");         // {32,h,w}
+  }
+
+  // Hourglass (spec section 2): x {32,D,h,w} -> out {32,D,h,w}; r1 is scratch of x's shape.
+  void hourglass(const HourglassW& g, const Tensor& x, Tensor& out, Tensor& r1, const std::string& trace_att = "") {
+    conv3(x, at("hg_c1"), g.conv1, Act::ReLU);             // {64,D/2,h/2,w/2}
+    conv3(at("hg_c1"), at("hg_c2"), g.conv2, Act::ReLU);   // {64,D/2,h/2,w/2}
+    conv3(at("hg_c2"), at("hg_c3"), g.conv3, Act::ReLU);   // {128,D/4,h/4,w/4}
+    conv3(at("hg_c3"), at("hg_c4"), g.conv4, Act::ReLU);   // {128,D/4,h/4,w/4}
+    ctx.set_tag(g.att.name);
+    ops::attention_block(ctx, at("hg_c4"), at("hg_a"), g.att);  // {128,D/4,h/4,w/4}, replaces conv4
+    if (!trace_att.empty()) tr(trace_att, at("hg_a"));
+    conv3(at("hg_c2"), at("hg_c1"), g.redir2, Act::None);  // redir2(c2) {64,D/2,h/2,w/2}
+    ctx.set_tag(g.conv5.name);
+    ops::deconv3d(ctx, at("hg_a"), at("hg_c5"), g.conv5, Act::ReLU, &at("hg_c1"));  // ReLU(conv5(a)+redir2(c2))
+    conv3(x, r1, g.redir1, Act::None);                     // redir1(x) {32,D,h,w}
+    ctx.set_tag(g.conv6.name);
+    ops::deconv3d(ctx, at("hg_c5"), out, g.conv6, Act::ReLU, &r1);  // ReLU(conv6(c5)+redir1(x))
+  }
+};
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+ShapeList expected_weights() {
+  Loader l(nullptr, nullptr);
+  l.network();
+  return l.expected;
+}
+
+NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::string& file) {
+  check_weight_names(weights, expected_weights(), file);
+  Loader l(&ctx, &weights);
+  return l.network();
+}
+
+Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
+  const int h = H / 4, w = W / 4, D = maxdisp / 4;
+  Plan p = {
+      {"left", {3, H, W}}, {"right", {3, H, W}},
+      {"full_a", {32, H, W}}, {"full_b", {32, H, W}},
+      {"half_a", {32, H / 2, W / 2}}, {"half_b", {32, H / 2, W / 2}}, {"half_dw", {32, H / 2, W / 2}},
+      {"half_e192", {192, H / 2, W / 2}},
+      {"se32", {32}}, {"se192", {192}}, {"se384", {384}}, {"se768", {768}},
+      {"q_dw192", {192, h, w}}, {"q_e192", {192, h, w}}, {"q_e384", {384, h, w}}, {"q_dw384", {384, h, w}},
+      {"q_e768", {768, h, w}}, {"q_dw768", {768, h, w}},
+      {"fe_l2", {64, h, w}}, {"q_a", {128, h, w}}, {"q_b", {128, h, w}},
+      {"feat_l", {128, h, w}}, {"feat_r", {128, h, w}},
+      {"d_a", {64, h, w}}, {"d_b", {64, h, w}}, {"d_c", {32, h, w}}, {"d_d", {32, h, w}},
+      {"fatt", {32, h, w}}, {"chatt", {32, h, w}},
+      {"vA", {32, D, h, w}}, {"vB", {32, D, h, w}}, {"vC", {32, D, h, w}}, {"cagg", {32, D, h, w}},
+      {"hg_c1", {64, D / 2, h / 2, w / 2}}, {"hg_c2", {64, D / 2, h / 2, w / 2}}, {"hg_c5", {64, D / 2, h / 2, w / 2}},
+      {"hg_c3", {128, D / 4, h / 4, w / 4}}, {"hg_c4", {128, D / 4, h / 4, w / 4}}, {"hg_a", {128, D / 4, h / 4, w / 4}},
+      {"att", {1, D, h, w}}, {"logits", {1, D, h, w}},
+      {"disp", {H, W}}, {"depth", {H, W}},
+  };
+  if (want_probability) p.push_back({"prob", {maxdisp, H, W}});
+  if (trace) p.push_back({"trace_volume_diff", {32, D, h, w}});
+  return p;
+}
+
+uint64_t plan_bytes(const Plan& p) {
+  uint64_t b = 0;
+  for (const auto& s : p) {
+    uint64_t n = 4;
+    for (int d : s.second) n *= uint64_t(d);
+    b += n;
+  }
+  return b;
+}
+
+void Workspace::prepare(int height, int width, int maxdisp, bool want_probability, bool trace) {
+  const std::string key = std::to_string(height) + "x" + std::to_string(width) + "/" + std::to_string(maxdisp) +
+                          (want_probability ? "p" : "") + (trace ? "t" : "");
+  if (key == key_) return;
+  slots_.clear();
+  key_.clear();
+  for (const auto& s : plan(height, width, maxdisp, want_probability, trace))
+    slots_.emplace(s.first, ctx_.tensor(s.second, "workspace '" + s.first + "'"));
+  key_ = key;
+}
+
+rt::Tensor& Workspace::at(const std::string& slot) {
+  auto it = slots_.find(slot);
+  if (it == slots_.end()) throw DeviceError("internal: workspace slot '" + slot + "' is not planned");
+  return it->second;
+}
+
+ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
+                       StageTimes* times, const TraceFn& trace) {
+  Fwd f{ctx, ws, trace};
+  auto t0 = std::chrono::steady_clock::now();
+  auto stage_done = [&](const char* name) {
+    if (!times) return;
+    ctx.finish(name);
+    (*times)[name] += ms_since(t0);
+    t0 = std::chrono::steady_clock::now();
+  };
+
+  // 1. Features of both views ({128,h,w}) and the depth branch of the left view.
+  f.features(ws.at("left"), ws.at("feat_l"), w, true);
+  f.tr("features_left", ws.at("feat_l"));
+  f.depth_branch(w, ws.at("fatt"));  // F_att {32,h,w}
+  f.tr("fe_depth_l3", ws.at("fatt"));
+  f.features(ws.at("right"), ws.at("feat_r"), w, false);
+  f.tr("features_right", ws.at("feat_r"));
+  ctx.set_tag("channel_attention");
+  ops::activation(ctx, ws.at("fatt"), ws.at("chatt"), Act::Sigmoid, "channel_attention");  // A {32,h,w}
+  f.tr("channel_attention", ws.at("chatt"));
+  ctx.set_tag("depth_regression");
+  ops::depth_regression(ctx, ws.at("fatt"), ws.at("depth"));  // Z {H,W}
+  stage_done("feature extraction");
+
+  // 2. Group-wise difference volume times the channel attention: V {32,D,h,w}.
+  ctx.set_tag("volume");
+  if (trace) {
+    ops::diff_volume(ctx, ws.at("feat_l"), ws.at("feat_r"), nullptr, ws.at("trace_volume_diff"));
+    f.tr("volume_diff", ws.at("trace_volume_diff"));
+  }
+  ops::diff_volume(ctx, ws.at("feat_l"), ws.at("feat_r"), &ws.at("chatt"), ws.at("vA"));
+  f.tr("volume_attended", ws.at("vA"));
+  stage_done("volume");
+
+  // 3. volume_agg: C_agg {32,D,h,w}.
+  f.conv3(ws.at("vA"), ws.at("vB"), w.agg0, Act::ReLU);
+  f.conv3(ws.at("vB"), ws.at("vA"), w.agg2, Act::ReLU);
+  f.hourglass(w.agg4, ws.at("vA"), ws.at("vC"), ws.at("vB"), "volume_agg_4_attention_block");
+  f.conv3(ws.at("vC"), ws.at("vA"), w.agg5, Act::ReLU);
+  f.conv3(ws.at("vA"), ws.at("vB"), w.agg7, Act::ReLU);
+  f.conv3(ws.at("vB"), ws.at("cagg"), w.agg9, Act::None);
+  f.tr("volume_agg", ws.at("cagg"));
+
+  // 4. Disparity attention logits att {1,D,h,w}.
+  f.conv3(ws.at("cagg"), ws.at("vA"), w.dres_att0, Act::LeakyReLU);
+  f.hourglass(w.dres_att2, ws.at("vA"), ws.at("vC"), ws.at("vB"));
+  f.conv3(ws.at("vC"), ws.at("vA"), w.dres_att3, Act::LeakyReLU);
+  f.conv3(ws.at("vA"), ws.at("vB"), w.cls_att0, Act::ReLU);
+  f.conv3(ws.at("vB"), ws.at("att"), w.cls_att2, Act::None);
+  f.tr("classif_att_dis", ws.at("att"));
+
+  // 5. C_tda = C_agg * softmax_d(att) {32,D,h,w}.
+  ctx.set_tag("softmax_d_multiply");
+  ops::softmax_d_multiply(ctx, ws.at("cagg"), ws.at("att"), ws.at("vA"), "C_tda");
+
+  // 6. logits = classif0(dres1(dres0(C_tda))) {1,D,h,w}.
+  f.conv3(ws.at("vA"), ws.at("vB"), w.dres0[0], Act::ReLU);
+  f.conv3(ws.at("vB"), ws.at("vC"), w.dres0[1], Act::ReLU);
+  f.conv3(ws.at("vC"), ws.at("vA"), w.dres0[2], Act::ReLU);
+  f.hourglass(w.dres1, ws.at("vA"), ws.at("vC"), ws.at("vB"));
+  f.tr("dres1", ws.at("vC"));
+  f.conv3(ws.at("vC"), ws.at("vA"), w.cls0[0], Act::ReLU);
+  f.conv3(ws.at("vA"), ws.at("vB"), w.cls0[1], Act::ReLU);
+  f.conv3(ws.at("vB"), ws.at("vC"), w.cls0[2], Act::ReLU);
+  f.conv3(ws.at("vC"), ws.at("logits"), w.cls0[3], Act::None);
+  f.tr("classif0", ws.at("logits"));
+  stage_done("aggregation");
+
+  // 7. Trilinear upsampling to {maxdisp,H,W}, softmax over disparity, soft-argmin: disp {H,W}.
+  ForwardOutputs out;
+  out.probability = want_probability ? &ws.at("prob") : nullptr;
+  ctx.set_tag("regression");
+  ops::disparity_regression(ctx, ws.at("logits"), maxdisp, ws.at("disp"), out.probability, "regression");
+  stage_done("regression");
+  out.disparity = &ws.at("disp");
+  out.depth_norm = &ws.at("depth");
+  out.channel_attention = &ws.at("chatt");
+  return out;
+}
+
+}  // namespace dvanet::net

@@ -1,0 +1,101 @@
+// Host launchers of the network's operators. One op = one cl/<op>.cl + one src/ops/<op>.cpp.
+// Tensors are float32, batch 1, C order: 2D {C,H,W}, 3D {C,D,H,W}. Callers allocate outputs with the
+// right shape (so buffers can be planned and reused); launchers check shapes and throw InputError
+// naming the layer and the shapes on a mismatch. Launchers only enqueue; they never call finish.
+#pragma once
+#include <string>
+#include <vector>
+
+#include "runtime/context.hpp"
+
+namespace dvanet::ops {
+
+enum class Act { None, ReLU, LeakyReLU, SiLU, Sigmoid };  // LeakyReLU slope 0.01
+
+// Output size of a convolution with padding (k-1)/2.
+inline int conv_out(int n, int k, int stride) { return (n + 2 * ((k - 1) / 2) - k) / stride + 1; }
+
+// Convolution weights on the device with BatchNorm already folded in. Uploaded from PyTorch layouts:
+// conv2d [cout, cin/groups, k, k]; conv3d [cout, cin, k, k, k]; deconv3d [cin, cout, 3, 3, 3].
+// The device layout is private to each op.
+struct ConvWeights {
+  rt::Buffer weight;
+  rt::Buffer bias;  // cout floats (zeros when the layer has none)
+  int cin = 0, cout = 0, k = 1, stride = 1, groups = 1;
+  std::string name;  // layer name, for errors and profiling
+};
+
+// Folds eval-mode BatchNorm (eps 1e-5) into conv weights (PyTorch layout, output channel = dim
+// `out_axis`, 0 for conv, 1 for deconv) and a bias. Computed in double, rounded once to float.
+void fold_batchnorm(std::vector<float>& w, std::vector<float>& bias, int out_axis, const std::vector<int64_t>& wshape,
+                    const std::vector<float>& gamma, const std::vector<float>& beta, const std::vector<float>& mean,
+                    const std::vector<float>& var);
+
+// ---- 2D ----
+ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
+                           int cin, int k, int stride, int groups, const std::string& name);
+// out = act(conv(in * in_scale) + bias [+ residual]). in_scale: {cin} per-input-channel factors (SE),
+// residual: same shape as out. Dense, depthwise (groups == cin == cout) and 1x1.
+void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+            const rt::Tensor* residual = nullptr, const rt::Tensor* in_scale = nullptr);
+
+struct SEWeights {
+  rt::Buffer w1, b1, w2, b2;  // fc1 [sq, c], fc2 [c, sq]
+  int c = 0, sq = 0;
+  std::string name;
+};
+SEWeights se_weights(rt::Context& ctx, const std::vector<float>& w1, const std::vector<float>& b1,
+                     const std::vector<float>& w2, const std::vector<float>& b2, int c, int sq, const std::string& name);
+// scale{C} = sigmoid(fc2(SiLU(fc1(mean_hw(in)))))
+void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, const SEWeights& w);
+
+// out = act(in), elementwise (same shape).
+void activation(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, Act act, const std::string& name);
+// Bilinear, align_corners=True: {C,h,w} -> {C,H,W}.
+void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name);
+// Normalized depth: Z(y,x) = sum_c softmax_c(up(F))(c,y,x) * c/(C-1), up = bilinear align_corners
+// {C,h,w} -> {H,W}; out shape {H,W}.
+void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out);
+
+// Group-wise difference volume: V(g,d,y,x) = mean_{c in g}(FL(c,y,x) - FR(c,y,x-d)) for x >= d, 0
+// otherwise; then V *= att(g,y,x) when att is given ({G,h,w}). FL, FR {C,h,w}; out {G,D,h,w}.
+void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, const rt::Tensor* att,
+                 rt::Tensor& out);
+
+// ---- 3D ----
+ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
+                           int cin, int k, int stride, const std::string& name);
+// out = act(conv3d(in) + bias [+ residual]); k 1 (pad 0) or 3 (pad 1), stride 1 or 2.
+void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+            const rt::Tensor* residual = nullptr);
+ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
+                             int cout, const std::string& name);
+// ConvTranspose3d k3 s2 p1 output_padding 1: {cin,D,H,W} -> {cout,2D,2H,2W};
+// out = act(deconv(in) + bias [+ residual]).
+void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+              const rt::Tensor* residual = nullptr);
+
+struct AttentionWeights {
+  rt::Buffer qkv_w, qkv_b;      // [3C, C], [3C]
+  rt::Buffer final_w, final_b;  // [C, C], [C]
+  int c = 128, heads = 16;
+  std::string name;
+};
+AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& qkv_w, const std::vector<float>& qkv_b,
+                                   const std::vector<float>& final_w, const std::vector<float>& final_b, int c,
+                                   const std::string& name);
+// Windowed (4x4x4) multi-head attention of spec section 3 with its exact mask behaviour, then final1x1.
+// in, out {C,D,H,W}; D divisible by 4.
+void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const AttentionWeights& w);
+
+// out(c,d,y,x) = in(c,d,y,x) * softmax_d(att)(d,y,x); in {C,D,h,w}, att {1,D,h,w}.
+void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor& att, rt::Tensor& out,
+                        const std::string& name);
+// Trilinear, align_corners=True: {C,d,h,w} -> {C,D,H,W}.
+void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name);
+// Disparity regression: logits {1,D,h,w} -> trilinear (align_corners) to {maxdisp,H,W} -> softmax over
+// disparity -> disp{H,W} = sum_d d * P(d). prob {maxdisp,H,W} is written when given.
+void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp,
+                          rt::Tensor* prob = nullptr, const std::string& name = "regression");
+
+}  // namespace dvanet::ops

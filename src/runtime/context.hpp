@@ -1,0 +1,176 @@
+// The OpenCL runtime layer: one Context owns the device, queue, programs, kernels and buffers.
+// Every OpenCL call goes through check(), which throws ClError naming the call, its status and the
+// layer, and which a test can make fail on purpose (fault injection, see set_fault_injection).
+#pragma once
+#define CL_TARGET_OPENCL_VERSION 120
+#include <CL/cl.h>
+
+#include <cstddef>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "dvanet/dvanet.hpp"
+#include "dvanet/errors.hpp"
+
+namespace dvanet::rt {
+
+// Throws ClError(call, status, where) when status != CL_SUCCESS; also the fault-injection point.
+void check(cl_int status, const char* call, const std::string& where);
+
+// Fault injection: the n-th (1-based) call of check() from now on reports `status` instead of its
+// real result. n = 0 disables it. The environment variable DVANET_FAULT_INJECT="N:CL_STATUS_NAME"
+// (or "N:-5") sets the same at process start.
+void set_fault_injection(long n, cl_int status);
+long checked_calls();  // number of check() calls so far in this process
+
+class Context;
+
+// An owning device buffer (move-only). Its destructor releases the memory and never throws.
+class Buffer {
+ public:
+  Buffer() = default;
+  Buffer(const Buffer&) = delete;
+  Buffer& operator=(const Buffer&) = delete;
+  Buffer(Buffer&& o) noexcept;
+  Buffer& operator=(Buffer&& o) noexcept;
+  ~Buffer();
+  cl_mem get() const { return mem_; }
+  size_t bytes() const { return bytes_; }
+  explicit operator bool() const { return mem_ != nullptr; }
+
+ private:
+  friend class Context;
+  void reset() noexcept;
+  cl_mem mem_ = nullptr;
+  size_t bytes_ = 0;
+  Context* owner_ = nullptr;
+};
+
+// A float32 device tensor, C order, batch 1: shape {C,H,W} or {C,D,H,W} (or any rank).
+struct Tensor {
+  Buffer buf;
+  std::vector<int> shape;
+  size_t numel() const;
+  int dim(int i) const { return shape.at(i < 0 ? shape.size() + i : i); }
+  cl_mem mem() const { return buf.get(); }
+  std::string shape_str() const;  // "32x16x32x64"
+};
+std::string shape_str(const std::vector<int>& shape);
+
+struct DeviceLimits {
+  uint64_t max_alloc = 0;       // CL_DEVICE_MAX_MEM_ALLOC_SIZE
+  uint64_t global_mem = 0;      // CL_DEVICE_GLOBAL_MEM_SIZE
+  uint64_t local_mem = 0;       // CL_DEVICE_LOCAL_MEM_SIZE
+  size_t max_work_group = 0;    // CL_DEVICE_MAX_WORK_GROUP_SIZE
+  std::vector<size_t> max_work_item_sizes;
+  cl_uint compute_units = 0;
+  bool is_cpu = false;
+};
+
+struct ContextOptions {
+  bool profiling = false;  // enable CL_QUEUE_PROFILING_ENABLE and per-launch timing
+};
+
+class Context {
+ public:
+  // Picks the device by its flat index over all platforms (as list_devices() numbers them).
+  explicit Context(int device_index, ContextOptions opts = {});
+  ~Context();
+  Context(const Context&) = delete;
+  Context& operator=(const Context&) = delete;
+
+  cl_context context() const { return ctx_; }
+  cl_command_queue queue() const { return queue_; }
+  cl_command_queue* queue_ptr() { return &queue_; }
+  cl_device_id device() const { return device_; }
+  const DeviceInfo& info() const { return info_; }
+  const DeviceLimits& limits() const { return limits_; }
+
+  // Device memory. alloc() checks the size against CL_DEVICE_MAX_MEM_ALLOC_SIZE and the live total
+  // against CL_DEVICE_GLOBAL_MEM_SIZE, and throws DeviceLimitError naming `what` and the numbers.
+  Buffer alloc(size_t bytes, const std::string& what);
+  Tensor tensor(const std::vector<int>& shape, const std::string& what);
+  void upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what);
+  void download(const Buffer& src, void* dst, size_t bytes, const std::string& what);
+  Tensor from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what);
+  std::vector<float> to_host(const Tensor& t, const std::string& what = "download");
+  void fill_zero(const Buffer& b, const std::string& what);
+  uint64_t live_bytes() const { return live_bytes_; }
+  uint64_t peak_bytes() const { return peak_bytes_; }
+  void reset_peak() { peak_bytes_ = live_bytes_; }
+
+  // A kernel from the embedded program `program` (cl/<program>.cl) built with `options`
+  // ("-DK=3 -DSTRIDE=2"). Programs are built once per (program, options) and cached on disk.
+  cl_kernel kernel(const std::string& program, const std::string& name, const std::string& options = "");
+
+  // Enqueues `k` over `global` (1-3 dims). With a non-empty `local`, global sizes are rounded up to
+  // multiples of it (kernels guard their ranges). `where` names the layer and shapes for errors.
+  void launch(cl_kernel k, const std::vector<size_t>& global, const std::vector<size_t>& local,
+              const std::string& where);
+  void finish(const std::string& where);
+
+  // Profiling: when enabled, launch() records the kernel time (ns) under the current tag.
+  bool profiling() const { return opts_.profiling; }
+  void set_tag(const std::string& tag) { tag_ = tag; }
+  const std::map<std::string, double>& kernel_ms() const { return kernel_ms_; }
+  void clear_profile() { kernel_ms_.clear(); }
+  void record_event(cl_event ev);  // adds the event's run time to the current tag, releases it
+
+  // Program cache directory in use ("" when disabled).
+  const std::string& cache_dir() const { return cache_dir_; }
+  // Number of programs compiled from source (not loaded from the cache) by this context.
+  int programs_compiled() const { return programs_compiled_; }
+
+ private:
+  friend class Buffer;
+  void released(size_t bytes) noexcept { live_bytes_ -= bytes; }
+  cl_program build_program(const std::string& program, const std::string& options);
+
+  ContextOptions opts_;
+  cl_platform_id platform_ = nullptr;
+  cl_device_id device_ = nullptr;
+  cl_context ctx_ = nullptr;
+  cl_command_queue queue_ = nullptr;
+  DeviceInfo info_;
+  DeviceLimits limits_;
+  std::string cache_dir_;
+  std::string cache_key_base_;
+  std::map<std::string, cl_program> programs_;  // key: program + '\n' + options
+  std::map<std::string, cl_kernel> kernels_;    // key: program + '\n' + options + '\n' + name
+  uint64_t live_bytes_ = 0;
+  uint64_t peak_bytes_ = 0;
+  int programs_compiled_ = 0;
+  std::string tag_;
+  std::map<std::string, double> kernel_ms_;
+};
+
+// Sets kernel arguments in order; Buffer and Tensor pass their cl_mem.
+namespace detail {
+inline void set_arg(cl_kernel k, cl_uint i, const Buffer& b, const char* name) {
+  cl_mem m = b.get();
+  check(clSetKernelArg(k, i, sizeof(cl_mem), &m), "clSetKernelArg", name);
+}
+inline void set_arg(cl_kernel k, cl_uint i, const Tensor& t, const char* name) { set_arg(k, i, t.buf, name); }
+inline void set_arg(cl_kernel k, cl_uint i, cl_mem m, const char* name) {
+  check(clSetKernelArg(k, i, sizeof(cl_mem), &m), "clSetKernelArg", name);
+}
+template <class T>
+inline void set_arg(cl_kernel k, cl_uint i, const T& v, const char* name) {
+  static_assert(std::is_arithmetic<T>::value, "kernel argument must be a buffer, tensor or scalar");
+  check(clSetKernelArg(k, i, sizeof(T), &v), "clSetKernelArg", name);
+}
+}  // namespace detail
+
+template <class... Args>
+void set_args(cl_kernel k, const char* where, const Args&... args) {
+  cl_uint i = 0;
+  (detail::set_arg(k, i++, args, where), ...);
+}
+
+// Rounds n up to a multiple of m.
+inline size_t round_up(size_t n, size_t m) { return m == 0 ? n : (n + m - 1) / m * m; }
+
+}  // namespace dvanet::rt

@@ -1,0 +1,126 @@
+// Shared helpers of the doctest suite: test data paths, a shared OpenCL context, .npy loading and
+// tolerance checks that print the first mismatch with its index.
+#pragma once
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <memory>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "io/npy.hpp"
+#include "runtime/context.hpp"
+
+namespace dvt {
+
+// Path of a file under tests/data; fails the test with a hint when it is missing.
+inline std::string data_path(const std::string& rel) {
+  const std::string p = std::string(DVANET_TEST_DATA_DIR) + "/" + rel;
+  std::ifstream f(p);
+  if (!f) {
+    FAIL("test data missing: " << p
+                                << " (regenerate with `/usr/bin/python3 tools/reference/export_fixtures.py`"
+                                   " or check out tests/data)");
+  }
+  return p;
+}
+inline bool data_exists(const std::string& rel) {
+  std::ifstream f(std::string(DVANET_TEST_DATA_DIR) + "/" + rel);
+  return bool(f);
+}
+
+// One OpenCL context per test process on device $DVANET_TEST_DEVICE (default 0).
+inline dvanet::rt::Context& ctx() {
+  static std::unique_ptr<dvanet::rt::Context> c;
+  if (!c) {
+    const char* d = std::getenv("DVANET_TEST_DEVICE");
+    c = std::make_unique<dvanet::rt::Context>(d ? std::atoi(d) : 0);
+  }
+  return *c;
+}
+
+inline std::vector<float> randn(size_t n, unsigned seed, float scale = 1.0f) {
+  std::mt19937 g(seed);
+  std::normal_distribution<float> dist(0.0f, scale);
+  std::vector<float> v(n);
+  for (auto& x : v) x = dist(g);
+  return v;
+}
+
+struct CloseResult {
+  bool ok = true;
+  size_t bad = 0;
+  double max_abs = 0, mean_abs = 0;
+  std::string first;
+};
+
+// Checks |a - b| <= atol + rtol * |b| elementwise. NaN in either side is a mismatch (never "close"),
+// unless both are NaN and nan_equal is set. Allows up to `max_bad_fraction` mismatching elements.
+template <class A, class B>
+CloseResult allclose(const std::vector<A>& a, const std::vector<B>& b, double atol, double rtol,
+                     double max_bad_fraction = 0.0, bool nan_equal = false) {
+  CloseResult r;
+  if (a.size() != b.size()) {
+    r.ok = false;
+    r.first = "size mismatch: " + std::to_string(a.size()) + " vs " + std::to_string(b.size());
+    return r;
+  }
+  double sum = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double x = double(a[i]), y = double(b[i]);
+    const bool xn = std::isnan(x), yn = std::isnan(y);
+    double d = std::fabs(x - y);
+    bool good;
+    if (xn || yn) {
+      good = nan_equal && xn && yn;
+      d = good ? 0 : INFINITY;
+    } else {
+      good = d <= atol + rtol * std::fabs(y);
+    }
+    if (!good) {
+      if (r.bad == 0) {
+        std::ostringstream s;
+        s << "first mismatch at index " << i << ": got " << x << ", expected " << y << " (|diff| " << d
+          << " > " << atol << " + " << rtol << "*|expected|)";
+        r.first = s.str();
+      }
+      ++r.bad;
+    }
+    if (!std::isinf(d)) sum += d;
+    if (d > r.max_abs) r.max_abs = d;
+  }
+  r.mean_abs = a.empty() ? 0 : sum / double(a.size());
+  r.ok = double(r.bad) <= max_bad_fraction * double(a.size());
+  return r;
+}
+
+#define DVT_CHECK_CLOSE(a, b, atol, rtol)                                                        \
+  do {                                                                                           \
+    auto _r = ::dvt::allclose((a), (b), (atol), (rtol));                                         \
+    INFO("max |diff| " << _r.max_abs << ", mean " << _r.mean_abs << ", " << _r.bad << " bad; " \
+                       << _r.first);                                                             \
+    CHECK(_r.ok);                                                                                \
+  } while (0)
+
+// Index helpers for naive CPU references.
+inline size_t idx3(int c, int y, int x, int H, int W) { return (size_t(c) * H + y) * W + x; }
+inline size_t idx4(int c, int d, int y, int x, int D, int H, int W) { return ((size_t(c) * D + d) * H + y) * W + x; }
+
+// Reads a key=value file (params.txt of an op fixture).
+inline std::string param(const std::string& path, const std::string& key) {
+  std::ifstream f(path);
+  std::string line;
+  while (std::getline(f, line)) {
+    auto p = line.find('=');
+    if (p != std::string::npos && line.substr(0, p) == key) return line.substr(p + 1);
+  }
+  FAIL("key '" << key << "' missing in " << path);
+  return "";
+}
+
+}  // namespace dvt
