@@ -34,7 +34,8 @@ add_custom_command(
   COMMAND ${CMAKE_COMMAND} -DOUT=${DVANET_GEN_DIR}/embedded_sources.cpp "-DSOURCES=${_cl_list}"
           -P ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
   DEPENDS ${DVANET_CL_SOURCES} ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
-  COMMENT "Embedding OpenCL kernels")
+  COMMENT "Embedding OpenCL kernels"
+  VERBATIM)
 
 # --- the library ---
 file(GLOB_RECURSE DVANET_LIB_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/*.cpp)
@@ -43,7 +44,8 @@ target_include_directories(dvanet
   PUBLIC ${CMAKE_SOURCE_DIR}/include
   PRIVATE ${CMAKE_SOURCE_DIR}/src)
 target_compile_definitions(dvanet PUBLIC CL_TARGET_OPENCL_VERSION=120 CL_USE_DEPRECATED_OPENCL_1_2_APIS
-  PRIVATE DVANET_VERSION="${PROJECT_VERSION}" DVANET_INSTALL_DATADIR="${CMAKE_INSTALL_PREFIX}/share/dvanet-cl")
+  PRIVATE DVANET_VERSION="${PROJECT_VERSION}" DVANET_INSTALL_DATADIR="${CMAKE_INSTALL_PREFIX}/share/dvanet-cl"
+          DVANET_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 target_compile_options(dvanet PRIVATE -Wall -Wextra)
 target_link_libraries(dvanet PUBLIC OpenCL::OpenCL clblast ${OpenCV_LIBS} Eigen3::Eigen)
 target_include_directories(dvanet SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})

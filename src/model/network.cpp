@@ -201,11 +201,13 @@ struct Fwd {
     conv(img, at("full_a"), w.first[0], Act::SiLU);          // {32,H,W}
     conv(at("full_a"), at("full_b"), w.first[1], Act::SiLU); // {32,H,W}
     conv(at("full_b"), at("full_a"), w.first[2], Act::SiLU); // {32,H,W}
-    if (left) tr("fe_first_conv", at("full_a"));
+    // The official fixture's fe_first_conv / fe_l2 files hold the RIGHT view (measured; its README
+    // says left), so those names trace the right view and *_left the left one.
+    tr(left ? "fe_first_conv_left" : "fe_first_conv", at("full_a"));
     mbconv(w.l1[0], at("full_a"), at("half_a"), "", "half_dw", "se32");  // {32,H/2,W/2}
     mbconv(w.l1[1], at("half_a"), at("half_b"), "", "half_dw", "se32");  // {32,H/2,W/2}
     mbconv(w.l2[0], at("half_b"), at("fe_l2"), "half_e192", "q_dw192", "se192");  // {64,h,w}
-    if (left) tr("fe_l2", at("fe_l2"));
+    tr(left ? "fe_l2_left" : "fe_l2", at("fe_l2"));
     mbconv(w.l3[0], at("fe_l2"), at("q_a"), "q_e384", "q_dw384", "se384");  // {128,h,w}
     mbconv(w.l3[1], at("q_a"), at("q_b"), "q_e768", "q_dw768", "se768");    // {128,h,w}
     mbconv(w.l4[0], at("q_b"), at("q_a"), "q_e768", "q_dw768", "se768");    // {128,h,w}

@@ -34,8 +34,11 @@ void fold_batchnorm(std::vector<float>& w, std::vector<float>& bias, int out_axi
 // ---- 2D ----
 ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
                            int cin, int k, int stride, int groups, const std::string& name);
-// out = act(conv(in * in_scale) + bias [+ residual]). in_scale: {cin} per-input-channel factors (SE),
-// residual: same shape as out. Dense, depthwise (groups == cin == cout) and 1x1.
+// out = act(conv(in * in_scale) + bias + residual): the residual is added BEFORE the activation (the 3D
+// hourglass needs act(conv + bias + residual); MBConv's project conv uses Act::None, where both orders
+// agree). in_scale: {cin} per-input-channel factors (SE), residual: same shape as out; both optional.
+// Dense, depthwise (groups == cin == cout) and 1x1; odd k, stride 1 or 2. Path: DVANET_CONV2D=direct
+// (default) or clblast (im2col + CLBlast SGEMM; depthwise stays direct).
 void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr, const rt::Tensor* in_scale = nullptr);
 

@@ -1,0 +1,140 @@
+// End-to-end benchmark of dvanet-cl: per-pair time (median of N runs after warm-up) at given sizes,
+// the split per stage and per layer (with profiling), peak device memory, and time to the first pair.
+//
+//   dvanet_bench --weights W [--device N] [--runs 5] [--size HxW:maxdisp ...] [--image pair.png]
+//                [--profile] [--json out.json]
+// The input is the bundled example pair resized to each size.
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "dvanet/dvanet.hpp"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n == 0 ? 0 : (n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]));
+}
+
+dvanet::ImageRGB8 to_image(const cv::Mat& bgr) {
+  cv::Mat rgb;
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  dvanet::ImageRGB8 im;
+  im.width = rgb.cols;
+  im.height = rgb.rows;
+  im.data.assign(rgb.data, rgb.data + rgb.total() * 3);
+  return im;
+}
+
+// Multiply-accumulates of the network at H x W (padded) and maxdisp, from the layer shapes (spec 6).
+double model_gmac(int H, int W, int maxdisp) {
+  const double cells = double(maxdisp / 4) * (H / 4) * (W / 4);
+  return (270e3 * double(H) * W + 519e3 * cells) * 1e-9;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string weights, image = "examples/motorcycle_pair.png", json;
+  int device = 0, runs = 5;
+  bool profile = false;
+  std::vector<std::string> sizes;
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "dvanet_bench: %s needs a value\n", a.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--weights") weights = next();
+    else if (a == "--device") device = std::atoi(next().c_str());
+    else if (a == "--runs") runs = std::max(1, std::atoi(next().c_str()));
+    else if (a == "--size") sizes.push_back(next());
+    else if (a == "--image") image = next();
+    else if (a == "--json") json = next();
+    else if (a == "--profile") profile = true;
+    else {
+      std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F]\n");
+      return 2;
+    }
+  }
+  if (sizes.empty()) sizes = {"256x512:192"};
+  try {
+    cv::Mat pair = cv::imread(image, cv::IMREAD_COLOR);
+    if (pair.empty() || pair.cols % 2) throw dvanet::InputError("cannot read side-by-side pair " + image);
+    const cv::Mat lsrc = pair(cv::Rect(0, 0, pair.cols / 2, pair.rows)), rsrc = pair(cv::Rect(pair.cols / 2, 0, pair.cols / 2, pair.rows));
+
+    std::ostringstream js;
+    js << "{\"device\": \"" << dvanet::list_devices().at(device).name << "\", \"sizes\": [";
+    std::map<int, std::unique_ptr<dvanet::Model>> models;
+    for (size_t si = 0; si < sizes.size(); ++si) {
+      int H = 0, W = 0, maxdisp = 0;
+      if (std::sscanf(sizes[si].c_str(), "%dx%d:%d", &H, &W, &maxdisp) != 3)
+        throw dvanet::InputError("bad --size " + sizes[si] + " (want HxW:maxdisp)");
+      const auto t_load0 = Clock::now();
+      if (!models[maxdisp]) models[maxdisp] = std::make_unique<dvanet::Model>(dvanet::ModelOptions{device, weights, maxdisp, profile});
+      const double load_ms = ms(t_load0, Clock::now());
+      auto& m = *models[maxdisp];
+      cv::Mat l, r;
+      cv::resize(lsrc, l, cv::Size(W, H), 0, 0, cv::INTER_AREA);
+      cv::resize(rsrc, r, cv::Size(W, H), 0, 0, cv::INTER_AREA);
+      const auto L = to_image(l), R = to_image(r);
+      const auto t0 = Clock::now();
+      auto first = m.run(L, R);  // warm-up (includes kernel builds on a cold cache)
+      const double first_ms = ms(t0, Clock::now());
+      std::vector<double> times;
+      std::map<std::string, std::vector<double>> stage, layer;
+      for (int k = 0; k < runs; ++k) {
+        auto out = m.run(L, R);
+        times.push_back(out.total_ms);
+        for (auto& kv : out.stage_ms) stage[kv.first].push_back(kv.second);
+        for (auto& kv : out.layer_ms) layer[kv.first].push_back(kv.second);
+      }
+      const double med = median(times), gmac = model_gmac((H + 31) / 32 * 32, (W + 31) / 32 * 32, maxdisp);
+      std::printf("%dx%d maxdisp %d: median %.1f ms over %d runs (first run %.1f ms, model load %.1f ms), %.1f GMAC, %.2f GFLOP/s, peak device memory %.1f MiB\n",
+                  H, W, maxdisp, med, runs, first_ms, load_ms, gmac, 2 * gmac / (med * 1e-3), double(m.peak_device_bytes()) / (1 << 20));
+      for (auto& kv : stage) std::printf("  stage %-20s %9.1f ms\n", kv.first.c_str(), median(kv.second));
+      if (profile) {
+        std::vector<std::pair<double, std::string>> top;
+        for (auto& kv : layer) top.push_back({median(kv.second), kv.first});
+        std::sort(top.rbegin(), top.rend());
+        for (auto& t : top) std::printf("  layer %-45s %9.2f ms\n", t.second.c_str(), t.first);
+      }
+      js << (si ? ", " : "") << "{\"height\": " << H << ", \"width\": " << W << ", \"maxdisp\": " << maxdisp
+         << ", \"median_ms\": " << med << ", \"first_ms\": " << first_ms << ", \"load_ms\": " << load_ms
+         << ", \"gmac\": " << gmac << ", \"peak_bytes\": " << m.peak_device_bytes() << ", \"stages\": {";
+      bool c = false;
+      for (auto& kv : stage) { js << (c ? ", " : "") << "\"" << kv.first << "\": " << median(kv.second); c = true; }
+      js << "}, \"layers\": {";
+      c = false;
+      for (auto& kv : layer) { js << (c ? ", " : "") << "\"" << kv.first << "\": " << median(kv.second); c = true; }
+      js << "}}";
+    }
+    js << "]}\n";
+    if (!json.empty()) std::ofstream(json) << js.str();
+  } catch (const dvanet::InputError& e) {
+    std::fprintf(stderr, "dvanet_bench: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "dvanet_bench: %s\n", e.what());
+    return 3;
+  }
+  return 0;
+}

@@ -1,0 +1,168 @@
+// Direct 3D convolution, register-tiled: each work-item computes COB consecutive output channels
+// (one OpenCL vector) x XB consecutive output x positions of one output row (oz, oy).
+//   out = act(conv3d(in) + bias [+ residual]) (residual when has_res), padding (K-1)/2, stride STRIDE.
+// Weights are laid out at upload as [cout/COB][cin][K][K][K][COB] (output channels padded to a
+// multiple of COB with zeros), so the inner loop reads one contiguous vector per tap.
+// The output plane may be larger than the input's (Ho > H, Wo > W with K == 1): input positions
+// outside the input read as zeros (used by the attention block to pad tokens).
+//
+// Options: -DK=1|3 -DSTRIDE=1|2 -DCOB=1|4|8|16 -DXB=<tile width>. The activation and the residual
+// are runtime arguments (one uniform branch per output value): each program build costs PoCL about
+// 1-2 s of CPU, so variants are kept to what changes the inner loop.
+// Global range: {ceil(Wo/XB), cout/COB, Do*Ho}; every work-item outside the output returns.
+
+#ifndef K
+#define K 3
+#endif
+#ifndef STRIDE
+#define STRIDE 1
+#endif
+#ifndef COB
+#define COB 8
+#endif
+#ifndef XB
+#define XB 8
+#endif
+
+#define PAD ((K - 1) / 2)
+#define SPAN ((XB - 1) * STRIDE + K)
+#define KKK (K * K * K)
+
+#if COB == 1
+#define VEC float
+#define VLOAD(i, p) ((p)[i])
+#define VSTORE(v, i, p) ((p)[i] = (v))
+#elif COB == 4
+#define VEC float4
+#define VLOAD vload4
+#define VSTORE vstore4
+#elif COB == 8
+#define VEC float8
+#define VLOAD vload8
+#define VSTORE vstore8
+#elif COB == 16
+#define VEC float16
+#define VLOAD vload16
+#define VSTORE vstore16
+#else
+#error "COB must be 1, 4, 8 or 16"
+#endif
+
+// act: 0 None, 1 ReLU, 2 LeakyReLU (0.01), 3 SiLU, 4 Sigmoid (a runtime argument: one branch per
+// output value costs nothing next to the convolution, and it keeps the number of programs small).
+inline float apply_act(float v, int act) {
+  switch (act) {
+    case 1:
+      return fmax(v, 0.0f);
+    case 2:
+      return v > 0.0f ? v : 0.01f * v;
+    case 3:
+      return v / (1.0f + exp(-v));
+    case 4:
+      return 1.0f / (1.0f + exp(-v));
+    default:
+      return v;
+  }
+}
+
+// Accumulates one input row segment (already in v[]) against the K taps along x of one (kz, ky).
+#define ACCUM_ROW(v, wr)                                       \
+  _Pragma("unroll") for (int kx = 0; kx < K; ++kx) {           \
+    const VEC wv = VLOAD(kx, (wr));                            \
+    _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) {        \
+      acc[xx] = fma((VEC)(v[xx * STRIDE + kx]), wv, acc[xx]);  \
+    }                                                          \
+  }
+
+__kernel void conv3d(__global const float* restrict in, __global const float* restrict w,
+                     __global const float* restrict bias, __global const float* res,
+                     __global float* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho,
+                     int Wo, int act, int has_res) {
+  const int xt = get_global_id(0);
+  const int cb = get_global_id(1);
+  const int oyz = get_global_id(2);
+  const int x0 = xt * XB;
+  if (x0 >= Wo || cb * COB >= Cout || oyz >= Do * Ho) return;
+  const int oz = oyz / Ho;
+  const int oy = oyz - oz * Ho;
+
+  VEC acc[XB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) acc[xx] = (VEC)(0.0f);
+
+  const int ix0 = x0 * STRIDE - PAD;
+  const int iy0 = oy * STRIDE - PAD;
+  const int iz0 = oz * STRIDE - PAD;
+  const int plane = H * W;
+  const bool x_inside = ix0 >= 0 && ix0 + SPAN <= W;
+  __global const float* wb = w + cb * (Cin * KKK * COB);
+
+  if (x_inside) {
+    for (int ci = 0; ci < Cin; ++ci) {
+      __global const float* inc = in + ci * (D * plane) + ix0;
+      __global const float* wc = wb + ci * (KKK * COB);
+#pragma unroll 1
+      for (int kz = 0; kz < K; ++kz) {
+        const int iz = iz0 + kz;
+        if (iz < 0 || iz >= D) continue;
+#pragma unroll 1
+        for (int ky = 0; ky < K; ++ky) {
+          const int iy = iy0 + ky;
+          if (iy < 0 || iy >= H) continue;
+          __global const float* row = inc + iz * plane + iy * W;
+          float v[SPAN];
+#pragma unroll
+          for (int i = 0; i < SPAN; ++i) v[i] = row[i];
+          __global const float* wr = wc + (kz * K + ky) * (K * COB);
+          ACCUM_ROW(v, wr)
+        }
+      }
+    }
+  } else {
+    for (int ci = 0; ci < Cin; ++ci) {
+      __global const float* inc = in + ci * (D * plane);
+      __global const float* wc = wb + ci * (KKK * COB);
+#pragma unroll 1
+      for (int kz = 0; kz < K; ++kz) {
+        const int iz = iz0 + kz;
+        if (iz < 0 || iz >= D) continue;
+#pragma unroll 1
+        for (int ky = 0; ky < K; ++ky) {
+          const int iy = iy0 + ky;
+          if (iy < 0 || iy >= H) continue;
+          __global const float* row = inc + iz * plane + iy * W;
+          float v[SPAN];
+#pragma unroll
+          for (int i = 0; i < SPAN; ++i) {
+            const int ix = ix0 + i;
+            const float t = row[clamp(ix, 0, W - 1)];
+            v[i] = (ix >= 0 && ix < W) ? t : 0.0f;
+          }
+          __global const float* wr = wc + (kz * K + ky) * (K * COB);
+          ACCUM_ROW(v, wr)
+        }
+      }
+    }
+  }
+
+  const int oplane = Ho * Wo;
+  const int obase = oz * oplane + oy * Wo + x0;
+  const int nx = min(XB, Wo - x0);
+  float a[XB * COB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
+  for (int c = 0; c < COB; ++c) {
+    const int co = cb * COB + c;
+    if (co >= Cout) break;
+    const float b = bias[co];
+    const int o = co * (Do * oplane) + obase;
+#pragma unroll
+    for (int xx = 0; xx < XB; ++xx) {
+      if (xx < nx) {
+        float r = a[xx * COB + c] + b;
+        if (has_res) r += res[o + xx];
+        out[o + xx] = apply_act(r, act);
+      }
+    }
+  }
+}

@@ -1,0 +1,138 @@
+// ConvTranspose3d, kernel 3, stride 2, padding 1, output_padding 1: {Cin,D,H,W} -> {Cout,2D,2H,2W},
+// computed as a gather (deterministic, no atomics). Along each axis, output o receives input
+// i = (o + 1 - t) / 2 through tap t when (o + 1 - t) is even and 0 <= i < n: an even o only
+// through t = 1 (i = o/2), an odd o through t = 0 (i = (o+1)/2) and t = 2 (i = (o-1)/2).
+//   out = act(deconv(in) + bias [+ residual])
+// Each work-item computes COB output channels x XB (even) consecutive output x positions starting
+// at an even x, which read the XB/2 + 1 input positions m0 .. m0 + XB/2 (m0 = x0/2).
+// Weights are laid out at upload as [cout/COB][cin][3][3][3][COB] from PyTorch's [cin][cout][3][3][3].
+//
+// Options: -DCOB=4|8|16 -DXB=<even tile width>
+// Global range: {ceil(Wo/XB), cout/COB, Do*Ho}.
+
+#ifndef COB
+#define COB 8
+#endif
+#ifndef XB
+#define XB 4
+#endif
+#if XB % 2 != 0
+#error "XB must be even"
+#endif
+#define XH (XB / 2)
+
+#if COB == 4
+#define VEC float4
+#define VLOAD vload4
+#define VSTORE vstore4
+#elif COB == 8
+#define VEC float8
+#define VLOAD vload8
+#define VSTORE vstore8
+#elif COB == 16
+#define VEC float16
+#define VLOAD vload16
+#define VSTORE vstore16
+#else
+#error "COB must be 4, 8 or 16"
+#endif
+
+// act: 0 None, 1 ReLU, 2 LeakyReLU (0.01), 3 SiLU, 4 Sigmoid (a runtime argument: one branch per
+// output value costs nothing next to the convolution, and it keeps the number of programs small).
+inline float apply_act(float v, int act) {
+  switch (act) {
+    case 1:
+      return fmax(v, 0.0f);
+    case 2:
+      return v > 0.0f ? v : 0.01f * v;
+    case 3:
+      return v / (1.0f + exp(-v));
+    case 4:
+      return 1.0f / (1.0f + exp(-v));
+    default:
+      return v;
+  }
+}
+
+__kernel void deconv3d(__global const float* restrict in, __global const float* restrict w,
+                       __global const float* restrict bias, __global const float* res, __global float* out,
+                       int Cin, int D, int H, int W, int Cout, int act, int has_res) {
+  const int Do = 2 * D, Ho = 2 * H, Wo = 2 * W;
+  const int xt = get_global_id(0);
+  const int cb = get_global_id(1);
+  const int oyz = get_global_id(2);
+  const int x0 = xt * XB;
+  if (x0 >= Wo || cb * COB >= Cout || oyz >= Do * Ho) return;
+  const int oz = oyz / Ho;
+  const int oy = oyz - oz * Ho;
+  const int m0 = x0 / 2;
+
+  VEC acc[XB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) acc[xx] = (VEC)(0.0f);
+
+  // Taps along z and y: an even output has one (t = 1), an odd one two (t = 0 and t = 2).
+  const int nz = (oz & 1) ? 2 : 1;
+  const int ny = (oy & 1) ? 2 : 1;
+  const bool x_inside = m0 + XH < W;  // all XH + 1 input positions exist
+  const int plane = H * W;
+  __global const float* wb = w + cb * (Cin * 27 * COB);
+
+  for (int ci = 0; ci < Cin; ++ci) {
+    __global const float* inc = in + ci * (D * plane) + m0;
+    __global const float* wc = wb + ci * (27 * COB);
+    for (int a = 0; a < nz; ++a) {
+      const int tz = (oz & 1) ? 2 * a : 1;
+      const int iz = (oz + 1 - tz) >> 1;
+      if (iz >= D) continue;
+      for (int b = 0; b < ny; ++b) {
+        const int ty = (oy & 1) ? 2 * b : 1;
+        const int iy = (oy + 1 - ty) >> 1;
+        if (iy >= H) continue;
+        __global const float* row = inc + iz * plane + iy * W;
+        float v[XH + 1];
+        if (x_inside) {
+#pragma unroll
+          for (int i = 0; i <= XH; ++i) v[i] = row[i];
+        } else {
+#pragma unroll
+          for (int i = 0; i <= XH; ++i) {
+            const float t = row[min(i, W - 1 - m0)];
+            v[i] = (m0 + i < W) ? t : 0.0f;
+          }
+        }
+        __global const float* wr = wc + (tz * 3 + ty) * (3 * COB);
+        const VEC w0 = VLOAD(0, wr);
+        const VEC w1 = VLOAD(1, wr);
+        const VEC w2 = VLOAD(2, wr);
+#pragma unroll
+        for (int j = 0; j < XH; ++j) {
+          acc[2 * j] = fma((VEC)(v[j]), w1, acc[2 * j]);
+          acc[2 * j + 1] = fma((VEC)(v[j + 1]), w0, acc[2 * j + 1]);
+          acc[2 * j + 1] = fma((VEC)(v[j]), w2, acc[2 * j + 1]);
+        }
+      }
+    }
+  }
+
+  const int oplane = Ho * Wo;
+  const int obase = oz * oplane + oy * Wo + x0;
+  const int nx = min(XB, Wo - x0);
+  float r[XB * COB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, r);
+  for (int c = 0; c < COB; ++c) {
+    const int co = cb * COB + c;
+    if (co >= Cout) break;
+    const float bv = bias[co];
+    const int o = co * (Do * oplane) + obase;
+#pragma unroll
+    for (int xx = 0; xx < XB; ++xx) {
+      if (xx < nx) {
+        float s = r[xx * COB + c] + bv;
+        if (has_res) s += res[o + xx];
+        out[o + xx] = apply_act(s, act);
+      }
+    }
+  }
+}

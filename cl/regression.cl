@@ -1,0 +1,82 @@
+// Trilinear upsampling (align_corners=True) and the fused disparity regression.
+// Source coordinates follow PyTorch: src = scale * dst with scale = (in - 1) / (out - 1) in float
+// (0 when out == 1), i0 = floor(src), i1 = min(i0 + 1, in - 1), weights l1 = src - i0, l0 = 1 - l1.
+
+// {C,d,h,w} -> {C,D,H,W}. Global range {W, H, C*D}.
+__kernel void upsample_trilinear(__global const float* restrict in, __global float* restrict out, int C, int d,
+                                 int h, int w, int D, int H, int W, float sz, float sy, float sx) {
+  const int x = get_global_id(0);
+  const int y = get_global_id(1);
+  const int cz = get_global_id(2);
+  if (x >= W || y >= H || cz >= C * D) return;
+  const int c = cz / D;
+  const int z = cz - c * D;
+  const float fz = sz * (float)z, fy = sy * (float)y, fx = sx * (float)x;
+  const int z0 = (int)fz, y0 = (int)fy, x0 = (int)fx;
+  const int z1 = z0 + (z0 < d - 1 ? 1 : 0), y1 = y0 + (y0 < h - 1 ? 1 : 0), x1 = x0 + (x0 < w - 1 ? 1 : 0);
+  const float lz1 = fz - (float)z0, ly1 = fy - (float)y0, lx1 = fx - (float)x0;
+  const float lz0 = 1.0f - lz1, ly0 = 1.0f - ly1, lx0 = 1.0f - lx1;
+  __global const float* p0 = in + (c * d + z0) * h * w;
+  __global const float* p1 = in + (c * d + z1) * h * w;
+  const float a = ly0 * (lx0 * p0[y0 * w + x0] + lx1 * p0[y0 * w + x1]) +
+                  ly1 * (lx0 * p0[y1 * w + x0] + lx1 * p0[y1 * w + x1]);
+  const float b = ly0 * (lx0 * p1[y0 * w + x0] + lx1 * p1[y0 * w + x1]) +
+                  ly1 * (lx0 * p1[y1 * w + x0] + lx1 * p1[y1 * w + x1]);
+  out[(cz * H + y) * W + x] = lz0 * a + lz1 * b;
+}
+
+// Fused regression: logits {1,DL,h,w} -> trilinear (align_corners) to {maxdisp,H,W} on the fly ->
+// softmax over disparity (max-subtracted) -> disp(y,x) = sum_d d * P(d); prob {maxdisp,H,W} when
+// write_prob. Global range {W, H}. Options: -DDL=<low-res planes>.
+#ifndef DL
+#define DL 48
+#endif
+
+__kernel void disparity_regression(__global const float* restrict logits, __global float* restrict disp,
+                                   __global float* restrict prob, int h, int w, int maxdisp, int H, int W,
+                                   float sz, float sy, float sx, int write_prob) {
+  const int x = get_global_id(0);
+  const int y = get_global_id(1);
+  if (x >= W || y >= H) return;
+  const float fy = sy * (float)y, fx = sx * (float)x;
+  const int y0 = (int)fy, x0 = (int)fx;
+  const int y1 = y0 + (y0 < h - 1 ? 1 : 0), x1 = x0 + (x0 < w - 1 ? 1 : 0);
+  const float ly1 = fy - (float)y0, lx1 = fx - (float)x0;
+  const float ly0 = 1.0f - ly1, lx0 = 1.0f - lx1;
+  // Bilinear value of every low-resolution plane at this pixel.
+  float b[DL];
+  for (int k = 0; k < DL; ++k) {
+    __global const float* p = logits + k * h * w;
+    b[k] = ly0 * (lx0 * p[y0 * w + x0] + lx1 * p[y0 * w + x1]) + ly1 * (lx0 * p[y1 * w + x0] + lx1 * p[y1 * w + x1]);
+  }
+#define VAL(dd, out_v)                                   \
+  {                                                      \
+    const float fz = sz * (float)(dd);                   \
+    const int z0 = (int)fz;                              \
+    const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);           \
+    const float lz1 = fz - (float)z0;                    \
+    out_v = (1.0f - lz1) * b[z0] + lz1 * b[z1];          \
+  }
+  float m = -INFINITY;
+  for (int d = 0; d < maxdisp; ++d) {
+    float v;
+    VAL(d, v)
+    m = fmax(m, v);
+  }
+  float sum = 0.0f, wsum = 0.0f;
+  for (int d = 0; d < maxdisp; ++d) {
+    float v;
+    VAL(d, v)
+    const float e = exp(v - m);
+    sum += e;
+    wsum = fma((float)d, e, wsum);
+  }
+  disp[y * W + x] = wsum / sum;
+  if (!write_prob) return;
+  const int plane = H * W;
+  for (int d = 0; d < maxdisp; ++d) {
+    float v;
+    VAL(d, v)
+    prob[d * plane + y * W + x] = exp(v - m) / sum;
+  }
+}

@@ -1,0 +1,58 @@
+// Squeeze-excitation: scale{C} = sigmoid(fc2(SiLU(fc1(mean_hw(in))))).
+// Deterministic: fixed-order sums, no atomics.
+
+#ifndef LS
+#define LS 64  // work-group size of se_mean (power of two)
+#endif
+#ifndef CONTIG
+#define CONTIG 1  // 1: each work-item sums a contiguous chunk (CPUs); 0: strided (GPUs, coalesced)
+#endif
+#ifndef SQ
+#define SQ 8  // squeezed channels (fc1 outputs)
+#endif
+
+// One work-group of LS work-items per channel: global = {LS, C}, local = {LS, 1}.
+// means[c] = sum over H*W of in(c, .) / (H*W).
+__kernel void se_mean(__global const float* restrict in, __global float* restrict means, int C, int HW) {
+  __local float red[LS];
+  const int lid = get_local_id(0), c = get_global_id(1);
+  float s = 0.0f;
+  if (c < C) {
+    __global const float* p = in + (size_t)c * HW;
+#if CONTIG
+    const int chunk = (HW + LS - 1) / LS;
+    const int i0 = lid * chunk, i1 = min(HW, i0 + chunk);
+    for (int i = i0; i < i1; ++i) s += p[i];
+#else
+    for (int i = lid; i < HW; i += LS) s += p[i];
+#endif
+  }
+  red[lid] = s;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int w = LS / 2; w > 0; w >>= 1) {
+    if (lid < w) red[lid] += red[lid + w];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid == 0 && c < C) means[c] = red[0] / (float)HW;
+}
+
+// One work-group (global = local = {L}): reads the means from `scale`, overwrites it with the factors.
+// fc1: w1 [SQ][C], b1 [SQ]; fc2: w2 [C][SQ], b2 [C].
+__kernel void se_fc(__global float* scale, __global const float* restrict w1, __global const float* restrict b1,
+                    __global const float* restrict w2, __global const float* restrict b2, int C) {
+  __local float hid[SQ];
+  const int lid = get_local_id(0), L = get_local_size(0);
+  for (int j = lid; j < SQ; j += L) {
+    float s = b1[j];
+    __global const float* wr = w1 + (size_t)j * C;
+    for (int c = 0; c < C; ++c) s = fma(wr[c], scale[c], s);
+    hid[j] = s / (1.0f + exp(-s));  // SiLU
+  }
+  barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
+  for (int c = lid; c < C; c += L) {
+    float s = b2[c];
+    __global const float* wr = w2 + (size_t)c * SQ;
+    for (int j = 0; j < SQ; ++j) s = fma(wr[j], hid[j], s);
+    scale[c] = 1.0f / (1.0f + exp(-s));  // sigmoid
+  }
+}

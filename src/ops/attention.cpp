@@ -1,0 +1,98 @@
+// attention_block: the hourglass's windowed attention (spec section 3) in three launches:
+//   1. qkv = Linear(C -> 3C) over the token grid zero-padded to multiples of 4 in H and W, run as a
+//      1x1x1 conv3d whose output plane is larger than its input (padded tokens get the bias);
+//   2. cl/attention.cl: per (window, head) softmax(q k^T * scale + mask) v, cropped to {C,D,H,W};
+//   3. final1x1 (1x1x1 conv3d with bias).
+// The two intermediates are allocated per call.
+#include <cmath>
+#include <sstream>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+namespace detail {
+struct Conv3dTile {
+  int cob = 8;
+  int xb = 4;
+};
+// Defined in conv3d.cpp.
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb);
+std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed);
+void check_int_range(const rt::Tensor& t, const std::string& where);
+void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
+                int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
+                const std::string& where);
+}  // namespace detail
+
+namespace {
+rt::Buffer upload(rt::Context& ctx, const std::vector<float>& v, const std::string& what) {
+  rt::Buffer b = ctx.alloc(v.size() * sizeof(float), what);
+  ctx.upload(b, v.data(), v.size() * sizeof(float), what);
+  return b;
+}
+}  // namespace
+
+AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& qkv_w, const std::vector<float>& qkv_b,
+                                   const std::vector<float>& final_w, const std::vector<float>& final_b, int c,
+                                   const std::string& name) {
+  const int heads = 16;
+  if (c < heads || c % heads != 0)
+    throw InputError(name + ": attention channels " + std::to_string(c) + " must be a multiple of " +
+                     std::to_string(heads));
+  const size_t cc = size_t(c);
+  auto expect = [&](const std::vector<float>& v, size_t n, const char* what) {
+    if (v.size() != n)
+      throw InputError(name + "." + what + " has " + std::to_string(v.size()) + " values, expected " +
+                       std::to_string(n));
+  };
+  expect(qkv_w, 3 * cc * cc, "qkv_3d.weight");
+  expect(qkv_b, 3 * cc, "qkv_3d.bias");
+  expect(final_w, cc * cc, "final1x1.weight");
+  expect(final_b, cc, "final1x1.bias");
+  AttentionWeights w;
+  w.c = c;
+  w.heads = heads;
+  w.name = name;
+  const auto tq = detail::conv3d_tile(ctx, 3 * c, false);
+  const auto tf = detail::conv3d_tile(ctx, c, false);
+  w.qkv_w = upload(ctx, detail::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), name + ".qkv_3d.weight");
+  w.qkv_b = upload(ctx, qkv_b, name + ".qkv_3d.bias");
+  w.final_w = upload(ctx, detail::conv3d_pack(final_w, c, c, 1, tf.cob, false), name + ".final1x1.weight");
+  w.final_b = upload(ctx, final_b, name + ".final1x1.bias");
+  return w;
+}
+
+void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const AttentionWeights& w) {
+  const std::string where = w.name + " (attention " + in.shape_str() + ")";
+  if (in.shape.size() != 4 || in.dim(0) != w.c)
+    throw InputError(where + ": input must be {" + std::to_string(w.c) + ",D,H,W}");
+  const int C = w.c, D = in.dim(1), H = in.dim(2), W = in.dim(3);
+  if (D < 4 || D % 4 != 0) throw InputError(where + ": D = " + std::to_string(D) + " must be a positive multiple of 4");
+  if (H < 1 || W < 1) throw InputError(where + ": empty input");
+  if (out.shape != in.shape) throw InputError(where + ": output " + out.shape_str() + " must be " + in.shape_str());
+  if (in.mem() == out.mem()) throw InputError(where + ": attention cannot run in place");
+  if (w.heads < 1 || C % w.heads != 0) throw InputError(where + ": bad head count");
+  const int hd = C / w.heads;
+  const int Hp = (H + 3) / 4 * 4, Wp = (W + 3) / 4 * 4;
+  const int pad_b = Hp - H, pad_r = Wp - W;
+  // The original code masks only when both pads are non-zero (spec section 3).
+  const int mask_on = (pad_b > 0 && pad_r > 0) ? 1 : 0;
+
+  rt::Tensor qkv = ctx.tensor({3 * C, D, Hp, Wp}, w.name + ".qkv");
+  detail::check_int_range(qkv, where);
+  detail::conv3d_run(ctx, in.mem(), C, D, H, W, qkv.mem(), 3 * C, D, Hp, Wp, w.qkv_w, w.qkv_b, 1, 1, Act::None,
+                     nullptr, where + " qkv_3d");
+
+  rt::Tensor att = ctx.tensor({C, D, H, W}, w.name + ".heads");
+  const std::string opt = "-DHD=" + std::to_string(hd);
+  cl_kernel k = ctx.kernel("attention", "attn_window", opt);
+  const float scale = float(1.0 / std::sqrt(double(hd)));
+  rt::set_args(k, where.c_str(), qkv, att, C, D, H, W, Hp, Wp, mask_on, scale);
+  const size_t nwin = size_t(D / 4) * (Hp / 4) * (Wp / 4);
+  ctx.launch(k, {nwin * 64, size_t(w.heads)}, {64, 1}, where + " windows");
+
+  detail::conv3d_run(ctx, att.mem(), C, D, H, W, out.mem(), C, D, H, W, w.final_w, w.final_b, 1, 1, Act::None,
+                     nullptr, where + " final1x1");
+}
+
+}  // namespace dvanet::ops

@@ -1,0 +1,261 @@
+// 2D convolution: direct OpenCL kernels (cl/conv2d.cl) and an im2col + CLBlast SGEMM path.
+//
+// Path selection: environment variable DVANET_CONV2D=direct|clblast, read at every call (default
+// direct: on PoCL it measured faster than im2col + CLBlast for the network's layers, see
+// default_path()). Depthwise convolutions always use the direct kernel.
+// Register tiles: DVANET_CONV2D_VEC="VW,XV" overrides the pixels-per-vector and vectors-per-work-item
+// of the direct kernels (VW 1, 4 or 8), e.g. to run the GPU variant (VW=1) on a CPU in tests. The
+// output-channel tile (COUT_T) is fixed per kernel type because it defines the weight layout.
+#include <clblast.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+namespace {
+
+constexpr int kDenseCoutTile = 8;      // conv2d_dense: output channels per work-item
+constexpr int kPointwiseCoutTile = 6;  // conv2d_pointwise
+constexpr size_t kIm2colMaxBytes = size_t(64) << 20;
+
+int ceil_div(int a, int b) { return (a + b - 1) / b; }
+
+bool is_depthwise(int cin, int cout, int groups) { return groups != 1 && groups == cin && groups == cout; }
+bool is_pointwise(int k, int stride, int groups) { return k == 1 && stride == 1 && groups == 1; }
+int cout_tile(int k, int stride, int groups) {
+  return is_pointwise(k, stride, groups) ? kPointwiseCoutTile : kDenseCoutTile;
+}
+
+struct VecTile {
+  int vw, xv;
+};
+
+// Pixels per vector (VW) and vectors per work-item (XV). CPUs (PoCL): explicit 8-wide vectors;
+// GPUs: scalar lanes, several pixels per work-item.
+VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
+  VecTile t;
+  if (ctx.limits().is_cpu)
+    t = depthwise ? VecTile{8, 1} : pointwise ? VecTile{8, 2} : VecTile{8, 1};
+  else
+    t = VecTile{1, 4};
+  if (const char* e = std::getenv("DVANET_CONV2D_VEC")) {
+    int vw = 0, xv = 0;
+    if (std::sscanf(e, "%d,%d", &vw, &xv) != 2 || (vw != 1 && vw != 4 && vw != 8) || xv < 1 || xv > 8)
+      throw InputError(std::string("DVANET_CONV2D_VEC='") + e + "': expected \"VW,XV\" with VW 1, 4 or 8 and XV 1..8");
+    t = {vw, xv};
+  }
+  return t;
+}
+
+// Work-group size: on CPUs a fixed small shape (PoCL compiles one work-group function per local
+// size, so a size chosen per global shape would recompile for every layer shape; the register-tiled
+// kernels run equally fast for any of them), clipped to the device limits; on GPUs the driver chooses.
+std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
+  const auto& lim = ctx.limits();
+  if (!lim.is_cpu) return {};
+  for (size_t i = 0; i < want.size(); ++i)
+    if (i < lim.max_work_item_sizes.size()) want[i] = std::max<size_t>(1, std::min(want[i], lim.max_work_item_sizes[i]));
+  for (;;) {
+    size_t n = 1;
+    for (size_t v : want) n *= v;
+    if (n <= std::max<size_t>(1, lim.max_work_group)) break;
+    *std::max_element(want.begin(), want.end()) /= 2;
+  }
+  return want;
+}
+
+enum class Path { Direct, CLBlast };
+
+// Measured on PoCL 3.1 (2 Zen cores), see the ops2d report: direct 32->32 k7 at 128x256 ~30 GFLOP/s,
+// im2col + CLBlast ~ a few GFLOP/s, so direct is the default everywhere.
+Path default_path() { return Path::Direct; }
+
+Path conv_path() {
+  const char* e = std::getenv("DVANET_CONV2D");
+  if (!e || !*e) return default_path();
+  if (std::strcmp(e, "direct") == 0) return Path::Direct;
+  if (std::strcmp(e, "clblast") == 0) return Path::CLBlast;
+  throw InputError(std::string("DVANET_CONV2D='") + e + "': expected direct or clblast");
+}
+
+int act_code(Act a) {
+  switch (a) {
+    case Act::None: return 0;
+    case Act::ReLU: return 1;
+    case Act::LeakyReLU: return 2;
+    case Act::SiLU: return 3;
+    case Act::Sigmoid: return 4;
+  }
+  return 0;
+}
+
+// Offset (in floats) of the [cout][cin/groups*k*k] GEMM copy of the weights inside the weight buffer.
+size_t gemm_offset(const ConvWeights& w) {
+  if (is_depthwise(w.cin, w.cout, w.groups)) return 0;
+  const int ct = cout_tile(w.k, w.stride, w.groups);
+  return size_t(ceil_div(w.cout, ct)) * ct * w.cin * w.k * w.k;
+}
+
+std::string layer_where(const ConvWeights& w, const rt::Tensor& in, const rt::Tensor& out) {
+  return "conv2d '" + w.name + "' (" + std::to_string(w.cin) + "->" + std::to_string(w.cout) + " k" +
+         std::to_string(w.k) + " s" + std::to_string(w.stride) + " g" + std::to_string(w.groups) + ", in " +
+         in.shape_str() + ", out " + out.shape_str() + ")";
+}
+
+void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+                    const rt::Tensor* residual, const rt::Tensor* in_scale, const std::string& where) {
+  const int H = in.dim(1), W = in.dim(2), Ho = out.dim(1), Wo = out.dim(2);
+  const int P = Ho * Wo;
+  const int rows = w.cin * w.k * w.k;  // GEMM K
+  const size_t a_off = gemm_offset(w);
+
+  // One build holds both helper kernels of this layer configuration.
+  const std::string opts = "-DPART=2 -DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +
+                           " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) + " -DACT=" + std::to_string(act_code(act)) +
+                           " -DHAS_RESIDUAL=" + std::to_string(residual ? 1 : 0);
+  auto gemm = [&](cl_mem b, size_t b_off, size_t ldb, size_t n, size_t c_off) {
+    cl_event ev = nullptr;
+    const auto st = clblast::Gemm<float>(clblast::Layout::kRowMajor, clblast::Transpose::kNo, clblast::Transpose::kNo,
+                                         size_t(w.cout), n, size_t(rows), 1.0f, w.weight.get(), a_off, size_t(rows),
+                                         b, b_off, ldb, 0.0f, out.mem(), c_off, size_t(P), ctx.queue_ptr(),
+                                         ctx.profiling() ? &ev : nullptr);
+    if (st != clblast::StatusCode::kSuccess)
+      throw ClError("clblast::Gemm", int(st),
+                    where + " [M=" + std::to_string(w.cout) + " N=" + std::to_string(n) + " K=" + std::to_string(rows) +
+                        "]");
+    if (ev) ctx.record_event(ev);
+  };
+
+  if (w.k == 1 && w.stride == 1 && !in_scale) {
+    gemm(in.mem(), 0, size_t(P), size_t(P), 0);  // the input already is the [cin][P] matrix
+  } else {
+    // im2col in chunks of output pixels (whole output rows when one fits) so that the column
+    // buffer never exceeds 64 MB (nor the device's max allocation).
+    const size_t max_bytes = std::min<size_t>(kIm2colMaxBytes, ctx.limits().max_alloc);
+    const size_t col_bytes_per_px = size_t(rows) * sizeof(float);
+    size_t chunk = std::max<size_t>(1, max_bytes / col_bytes_per_px);
+    if (chunk >= size_t(P))
+      chunk = size_t(P);
+    else if (chunk >= size_t(Wo))
+      chunk = chunk / size_t(Wo) * size_t(Wo);
+    rt::Buffer col = ctx.alloc(chunk * col_bytes_per_px, "im2col of " + where);
+    cl_kernel k = ctx.kernel("conv2d", "im2col", opts);
+    for (size_t q0 = 0; q0 < size_t(P); q0 += chunk) {
+      const int n = int(std::min(chunk, size_t(P) - q0));
+      rt::set_args(k, where.c_str(), in, in_scale ? in_scale->buf : w.bias, col, w.cin, H, W, Wo, int(q0), n);
+      ctx.launch(k, {size_t(n), size_t(rows)}, local_size(ctx, {16, 4}), where + " im2col");
+      gemm(col.get(), 0, size_t(n), size_t(n), q0);
+    }
+  }
+  cl_kernel k = ctx.kernel("conv2d", "bias_act", opts);
+  rt::set_args(k, where.c_str(), out, w.bias, residual ? residual->buf : w.bias, P, w.cout);
+  ctx.launch(k, {size_t(P), size_t(w.cout)}, local_size(ctx, {16, 4}), where + " bias_act");
+}
+
+}  // namespace
+
+ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
+                           int cin, int k, int stride, int groups, const std::string& name) {
+  const std::string where = "conv2d weights '" + name + "'";
+  if (cout <= 0 || cin <= 0 || k <= 0 || k % 2 == 0 || (stride != 1 && stride != 2) || groups <= 0)
+    throw InputError(where + ": unsupported geometry cout " + std::to_string(cout) + ", cin " + std::to_string(cin) +
+                     ", k " + std::to_string(k) + " (odd), stride " + std::to_string(stride) + " (1 or 2), groups " +
+                     std::to_string(groups));
+  if (groups != 1 && !is_depthwise(cin, cout, groups))
+    throw InputError(where + ": groups " + std::to_string(groups) + " with cin " + std::to_string(cin) + ", cout " +
+                     std::to_string(cout) + " (only dense or depthwise convolutions are supported)");
+  const int cig = cin / groups;
+  const size_t kk = size_t(k) * k;
+  if (w.size() != size_t(cout) * cig * kk)
+    throw InputError(where + ": " + std::to_string(w.size()) + " weights, expected " + std::to_string(cout) + "x" +
+                     std::to_string(cig) + "x" + std::to_string(k) + "x" + std::to_string(k));
+  if (!bias.empty() && bias.size() != size_t(cout))
+    throw InputError(where + ": " + std::to_string(bias.size()) + " biases, expected " + std::to_string(cout));
+
+  ConvWeights cw;
+  cw.cin = cin;
+  cw.cout = cout;
+  cw.k = k;
+  cw.stride = stride;
+  cw.groups = groups;
+  cw.name = name;
+  std::vector<float> dev, b;
+  if (is_depthwise(cin, cout, groups)) {
+    dev = w;  // [C][k][k]
+    b.assign(size_t(cout), 0.0f);
+  } else {
+    const int ct = cout_tile(k, stride, groups);
+    const int nblk = ceil_div(cout, ct);
+    // [nblk][cin][k][k][ct] followed by the PyTorch [cout][cin*k*k] copy for the CLBlast path.
+    dev.assign(size_t(nblk) * ct * cin * kk + w.size(), 0.0f);
+    for (int co = 0; co < cout; ++co)
+      for (int ci = 0; ci < cin; ++ci)
+        for (size_t t = 0; t < kk; ++t)
+          dev[((size_t(co / ct) * cin + ci) * kk + t) * ct + co % ct] = w[(size_t(co) * cin + ci) * kk + t];
+    std::copy(w.begin(), w.end(), dev.begin() + size_t(nblk) * ct * cin * kk);
+    b.assign(size_t(nblk) * ct, 0.0f);
+  }
+  if (!bias.empty()) std::copy(bias.begin(), bias.end(), b.begin());
+  cw.weight = ctx.alloc(dev.size() * sizeof(float), where);
+  ctx.upload(cw.weight, dev.data(), dev.size() * sizeof(float), where);
+  cw.bias = ctx.alloc(b.size() * sizeof(float), where + " bias");
+  ctx.upload(cw.bias, b.data(), b.size() * sizeof(float), where + " bias");
+  return cw;
+}
+
+void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+            const rt::Tensor* residual, const rt::Tensor* in_scale) {
+  const std::string where = layer_where(w, in, out);
+  if (in.shape.size() != 3 || in.dim(0) != w.cin)
+    throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",H,W}");
+  const int H = in.dim(1), W = in.dim(2);
+  const int Ho = conv_out(H, w.k, w.stride), Wo = conv_out(W, w.k, w.stride);
+  if (Ho <= 0 || Wo <= 0) throw InputError(where + ": input too small");
+  if (out.shape != std::vector<int>{w.cout, Ho, Wo})
+    throw InputError(where + ": output must be " + rt::shape_str({w.cout, Ho, Wo}));
+  if (residual && residual->shape != out.shape)
+    throw InputError(where + ": residual " + residual->shape_str() + " must have the output's shape");
+  if (in_scale && in_scale->numel() != size_t(w.cin))
+    throw InputError(where + ": in_scale " + in_scale->shape_str() + " must hold " + std::to_string(w.cin) + " values");
+  if (!w.weight || !w.bias) throw InputError(where + ": weights not uploaded");
+
+  const bool dw = is_depthwise(w.cin, w.cout, w.groups);
+  const bool pw = is_pointwise(w.k, w.stride, w.groups);
+  if (!dw && conv_path() == Path::CLBlast) {
+    conv2d_clblast(ctx, in, out, w, act, residual, in_scale, where);
+    return;
+  }
+  const VecTile vt = vec_tile(ctx, pw, dw);
+  const int tile = vt.vw * vt.xv;
+  std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +
+                     " -DVW=" + std::to_string(vt.vw) + " -DXV=" + std::to_string(vt.xv) +
+                     " -DACT=" + std::to_string(act_code(act)) + " -DHAS_RESIDUAL=" + std::to_string(residual ? 1 : 0) +
+                     " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) + " -DCOUT_T=" +
+                     std::to_string(pw ? kPointwiseCoutTile : kDenseCoutTile) +
+                     (pw ? " -DPART=1" : " -DPART=0");  // dense and depthwise share a build
+  // Unused buffer arguments get a valid buffer the kernel never reads.
+  const rt::Buffer& res_buf = residual ? residual->buf : w.bias;
+  const rt::Buffer& scale_buf = in_scale ? in_scale->buf : w.bias;
+  if (dw) {
+    cl_kernel k = ctx.kernel("conv2d", "conv2d_depthwise", opts);
+    rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, Ho, Wo);
+    ctx.launch(k, {size_t(ceil_div(Wo, tile)), size_t(Ho), size_t(w.cout)}, local_size(ctx, {4, 4, 1}), where);
+  } else if (pw) {
+    cl_kernel k = ctx.kernel("conv2d", "conv2d_pointwise", opts);
+    const int P = H * W;
+    rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
+    ctx.launch(k, {size_t(ceil_div(P, tile)), size_t(ceil_div(w.cout, kPointwiseCoutTile))}, local_size(ctx, {4, 4}),
+               where);
+  } else {
+    cl_kernel k = ctx.kernel("conv2d", "conv2d_dense", opts);
+    rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, w.cout, Ho, Wo);
+    ctx.launch(k, {size_t(ceil_div(Wo, tile)), size_t(Ho), size_t(ceil_div(w.cout, kDenseCoutTile))},
+               local_size(ctx, {4, 4, 1}), where);
+  }
+}
+
+}  // namespace dvanet::ops

@@ -1,0 +1,188 @@
+// conv3d: direct, register-tiled 3D convolution (cl/conv3d.cl).
+//
+// Each work-item computes `cob` consecutive output channels (one OpenCL vector) times `xb`
+// consecutive output x positions of one output row. The weights are packed at upload as
+// [cout/cob][cin][k][k][k][cob] so the kernel reads one contiguous vector per tap. The tile depends
+// on the device (measured on PoCL / AVX2: cob 16 x xb 4 runs at about 85% of the FMA peak) and can
+// be overridden for tuning with DVANET_CONV3D_TILE=<cob>x<xb> (cob 1, 4, 8 or 16); the override is
+// read once per process, so weights and launches always agree.
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <utility>
+#include <sstream>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+namespace detail {
+
+struct Conv3dTile {
+  int cob = 8;  // output channels per work-item (vector width)
+  int xb = 4;   // output x positions per work-item
+};
+
+namespace {
+bool tile_override(int& cob, int& xb) {
+  static const std::pair<int, int> ov = [] {
+    const char* e = std::getenv("DVANET_CONV3D_TILE");
+    int c = 0, x = 0;
+    if (e && std::sscanf(e, "%dx%d", &c, &x) == 2 && (c == 1 || c == 4 || c == 8 || c == 16) && x >= 1 && x <= 32)
+      return std::make_pair(c, x);
+    return std::make_pair(0, 0);
+  }();
+  if (ov.first == 0) return false;
+  cob = ov.first;
+  xb = ov.second;
+  return true;
+}
+}  // namespace
+
+// The tile used for a layer with `cout` output channels on this device. `even_xb` for deconv3d.
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb) {
+  Conv3dTile t;
+  int cob = 0, xb = 0;
+  if (tile_override(cob, xb)) {
+    t.cob = cob;
+    t.xb = xb;
+  } else if (ctx.limits().is_cpu) {
+    // AVX2 has 16 vector registers: 16 channels x 4 x = 8 ymm accumulators measured best. Below
+    // 16 channels (never in the network but its 1-channel classifiers) a narrower tile; the 8-wide
+    // one is left out on CPUs to keep the number of programs (builds) down.
+    if (cout >= 16) {
+      t = {16, 4};
+    } else if (cout >= 4) {
+      t = {4, 8};
+    } else {
+      t = {1, 8};
+    }
+  } else {
+    if (cout >= 8) {
+      t = {8, 4};
+    } else if (cout >= 4) {
+      t = {4, 4};
+    } else {
+      t = {1, 8};
+    }
+  }
+  if (even_xb) {
+    if (t.cob == 1) t.cob = 4;  // deconv3d has no scalar variant
+    if (t.xb % 2) ++t.xb;
+  }
+  return t;
+}
+
+// Packs PyTorch weights into [cout/cob][cin][kkk][cob]. conv3d: w[cout][cin][kkk];
+// deconv3d (transposed): w[cin][cout][kkk]. Missing channels of the last block are zeros.
+std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed) {
+  const int ncb = (cout + cob - 1) / cob;
+  std::vector<float> p(size_t(ncb) * cob * cin * kkk, 0.0f);
+  for (int co = 0; co < cout; ++co)
+    for (int ci = 0; ci < cin; ++ci)
+      for (int t = 0; t < kkk; ++t) {
+        const size_t src = transposed ? (size_t(ci) * cout + co) * kkk + t : (size_t(co) * cin + ci) * kkk + t;
+        p[((size_t(co / cob) * cin + ci) * kkk + t) * cob + co % cob] = w[src];
+      }
+  return p;
+}
+
+std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const std::string& name) {
+  if (bias.empty()) return std::vector<float>(size_t(cout), 0.0f);
+  if (bias.size() != size_t(cout))
+    throw InputError(name + ": bias has " + std::to_string(bias.size()) + " values, expected " + std::to_string(cout));
+  return bias;
+}
+
+void check_int_range(const rt::Tensor& t, const std::string& where) {
+  if (t.numel() >= (size_t(1) << 31))
+    throw DeviceLimitError(where + ": tensor " + t.shape_str() + " has 2^31 or more elements (kernels index with int)");
+}
+
+std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows) {
+  const size_t maxwg = ctx.limits().max_work_group ? ctx.limits().max_work_group : 64;
+  if (ctx.limits().is_cpu) {
+    // PoCL runs a work-group as a loop over its work-items; 8 along x keeps the weights hot. Always
+    // the same size: PoCL generates code per (kernel, local size) at the first launch.
+    (void)nxt;
+    return {8, 1, 1};
+  }
+  size_t l0 = 1;
+  while (l0 < nxt && l0 < 32) l0 *= 2;
+  size_t l2 = std::max<size_t>(1, 64 / l0);
+  while (l2 > 1 && (l2 / 2) >= rows) l2 /= 2;
+  while (l0 * l2 > maxwg && l2 > 1) l2 /= 2;
+  while (l0 * l2 > maxwg && l0 > 1) l0 /= 2;
+  return {l0, 1, l2};
+}
+
+// Launches cl/conv3d.cl. The output plane may be larger than the input's (k == 1 only): positions
+// outside the input read as zeros.
+void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
+                int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
+                const std::string& where) {
+  const Conv3dTile t = conv3d_tile(ctx, cout, false);
+  const int ncb = (cout + t.cob - 1) / t.cob;
+  const size_t expect = size_t(ncb) * t.cob * cin * k * k * k * sizeof(float);
+  if (wbuf.bytes() != expect)
+    throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
+                     std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
+  std::ostringstream opt;
+  opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb;
+  cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
+  rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
+               static_cast<int>(act), residual ? 1 : 0);
+  const size_t nxt = size_t((Wo + t.xb - 1) / t.xb);
+  const size_t rows = size_t(Do) * size_t(Ho);
+  ctx.launch(kern, {nxt, size_t(ncb), rows}, conv3d_local(ctx, nxt, rows), where);
+}
+
+}  // namespace detail
+
+ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
+                           int cin, int k, int stride, const std::string& name) {
+  if (cout < 1 || cin < 1) throw InputError(name + ": conv3d channels must be positive");
+  if (k != 1 && k != 3) throw InputError(name + ": conv3d kernel size " + std::to_string(k) + " unsupported (1 or 3)");
+  if (stride != 1 && stride != 2) throw InputError(name + ": conv3d stride " + std::to_string(stride) + " unsupported");
+  const size_t kkk = size_t(k) * k * k;
+  if (w.size() != size_t(cout) * cin * kkk)
+    throw InputError(name + ": conv3d weight has " + std::to_string(w.size()) + " values, expected " +
+                     std::to_string(cout) + "x" + std::to_string(cin) + "x" + std::to_string(k) + "x" +
+                     std::to_string(k) + "x" + std::to_string(k));
+  const auto t = detail::conv3d_tile(ctx, cout, false);
+  const auto packed = detail::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
+  const auto b = detail::bias_or_zeros(bias, cout, name);
+  ConvWeights cw;
+  cw.weight = ctx.alloc(packed.size() * sizeof(float), name + ".weight");
+  ctx.upload(cw.weight, packed.data(), packed.size() * sizeof(float), name + ".weight");
+  cw.bias = ctx.alloc(b.size() * sizeof(float), name + ".bias");
+  ctx.upload(cw.bias, b.data(), b.size() * sizeof(float), name + ".bias");
+  cw.cin = cin;
+  cw.cout = cout;
+  cw.k = k;
+  cw.stride = stride;
+  cw.groups = 1;
+  cw.name = name;
+  return cw;
+}
+
+void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+            const rt::Tensor* residual) {
+  const std::string where = w.name + " (conv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
+  if (in.shape.size() != 4 || in.dim(0) != w.cin)
+    throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
+  const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
+  const std::vector<int> oshape = {w.cout, conv_out(D, w.k, w.stride), conv_out(H, w.k, w.stride),
+                                   conv_out(W, w.k, w.stride)};
+  if (D < 1 || H < 1 || W < 1 || oshape[1] < 1 || oshape[2] < 1 || oshape[3] < 1)
+    throw InputError(where + ": empty input or output");
+  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
+  if (residual && residual->shape != oshape)
+    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
+  if (in.mem() == out.mem()) throw InputError(where + ": conv3d cannot run in place");
+  detail::check_int_range(in, where);
+  detail::check_int_range(out, where);
+  detail::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
+                     w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where);
+}
+
+}  // namespace dvanet::ops

@@ -1,0 +1,74 @@
+// deconv3d: ConvTranspose3d k3 s2 p1 output_padding 1 as a deterministic gather (cl/deconv3d.cl),
+// tiled like conv3d (see conv3d.cpp) with an even number of x positions per work-item.
+#include <sstream>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+namespace detail {
+struct Conv3dTile {
+  int cob = 8;
+  int xb = 4;
+};
+// Defined in conv3d.cpp.
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb);
+std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed);
+std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const std::string& name);
+void check_int_range(const rt::Tensor& t, const std::string& where);
+std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
+}  // namespace detail
+
+ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
+                             int cout, const std::string& name) {
+  if (cout < 1 || cin < 1) throw InputError(name + ": deconv3d channels must be positive");
+  if (w.size() != size_t(cin) * cout * 27)
+    throw InputError(name + ": deconv3d weight has " + std::to_string(w.size()) + " values, expected " +
+                     std::to_string(cin) + "x" + std::to_string(cout) + "x3x3x3");
+  const auto t = detail::conv3d_tile(ctx, cout, true);
+  const auto packed = detail::conv3d_pack(w, cout, cin, 27, t.cob, true);
+  const auto b = detail::bias_or_zeros(bias, cout, name);
+  ConvWeights cw;
+  cw.weight = ctx.alloc(packed.size() * sizeof(float), name + ".weight");
+  ctx.upload(cw.weight, packed.data(), packed.size() * sizeof(float), name + ".weight");
+  cw.bias = ctx.alloc(b.size() * sizeof(float), name + ".bias");
+  ctx.upload(cw.bias, b.data(), b.size() * sizeof(float), name + ".bias");
+  cw.cin = cin;
+  cw.cout = cout;
+  cw.k = 3;
+  cw.stride = 2;
+  cw.groups = 1;
+  cw.name = name;
+  return cw;
+}
+
+void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+              const rt::Tensor* residual) {
+  const std::string where = w.name + " (deconv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
+  if (in.shape.size() != 4 || in.dim(0) != w.cin)
+    throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
+  const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
+  if (D < 1 || H < 1 || W < 1) throw InputError(where + ": empty input");
+  const std::vector<int> oshape = {w.cout, 2 * D, 2 * H, 2 * W};
+  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
+  if (residual && residual->shape != oshape)
+    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
+  if (in.mem() == out.mem()) throw InputError(where + ": deconv3d cannot run in place");
+  detail::check_int_range(out, where);
+
+  const auto t = detail::conv3d_tile(ctx, w.cout, true);
+  const int ncb = (w.cout + t.cob - 1) / t.cob;
+  const size_t expect = size_t(ncb) * t.cob * w.cin * 27 * sizeof(float);
+  if (w.weight.bytes() != expect)
+    throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
+                     std::to_string(expect) + " (not uploaded by deconv3d_weights?)");
+  std::ostringstream opt;
+  opt << "-DCOB=" << t.cob << " -DXB=" << t.xb;
+  cl_kernel k = ctx.kernel("deconv3d", "deconv3d", opt.str());
+  rt::set_args(k, where.c_str(), in, w.weight, w.bias, residual ? residual->mem() : out.mem(), out, w.cin, D, H, W,
+               w.cout, static_cast<int>(act), residual ? 1 : 0);
+  const size_t nxt = size_t((2 * W + t.xb - 1) / t.xb);
+  const size_t rows = size_t(4) * D * H;
+  ctx.launch(k, {nxt, size_t(ncb), rows}, detail::conv3d_local(ctx, nxt, rows), where);
+}
+
+}  // namespace dvanet::ops

@@ -1,0 +1,62 @@
+// upsample_trilinear and the fused disparity regression (cl/regression.cl).
+#include <algorithm>
+#include <sstream>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+namespace detail {
+void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.cpp
+}
+
+namespace {
+// PyTorch's align_corners=True scale, computed in float.
+float ac_scale(int in, int out) { return out > 1 ? float(in - 1) / float(out - 1) : 0.0f; }
+
+std::vector<size_t> local2d(const rt::Context& ctx, int W) {
+  (void)W;
+  if (ctx.limits().is_cpu) return {16, 1, 1};  // constant: PoCL generates code per local size
+  return {32, 4, 1};
+}
+}  // namespace
+
+void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name) {
+  const std::string where = name + " (upsample_trilinear " + in.shape_str() + " -> " + out.shape_str() + ")";
+  if (in.shape.size() != 4 || out.shape.size() != 4 || in.dim(0) != out.dim(0))
+    throw InputError(where + ": input and output must be {C,D,H,W} with the same C");
+  const int C = in.dim(0), d = in.dim(1), h = in.dim(2), w = in.dim(3);
+  const int D = out.dim(1), H = out.dim(2), W = out.dim(3);
+  if (C < 1 || d < 1 || h < 1 || w < 1 || D < 1 || H < 1 || W < 1) throw InputError(where + ": empty tensor");
+  if (in.mem() == out.mem()) throw InputError(where + ": cannot run in place");
+  detail::check_int_range(out, where);
+  cl_kernel k = ctx.kernel("regression", "upsample_trilinear");
+  rt::set_args(k, where.c_str(), in, out, C, d, h, w, D, H, W, ac_scale(d, D), ac_scale(h, H), ac_scale(w, W));
+  const auto l = local2d(ctx, W);
+  ctx.launch(k, {size_t(W), size_t(H), size_t(C) * size_t(D)}, l, where);
+}
+
+void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp, rt::Tensor* prob,
+                          const std::string& name) {
+  const std::string where = name + " (disparity_regression " + logits.shape_str() + " -> " + disp.shape_str() +
+                            ", maxdisp " + std::to_string(maxdisp) + ")";
+  if (logits.shape.size() != 4 || logits.dim(0) != 1) throw InputError(where + ": logits must be {1,D,h,w}");
+  const int DL = logits.dim(1), h = logits.dim(2), w = logits.dim(3);
+  if (DL < 1 || h < 1 || w < 1) throw InputError(where + ": empty logits");
+  if (DL > 1024) throw InputError(where + ": more than 1024 disparity planes are not supported");
+  if (maxdisp < 1) throw InputError(where + ": maxdisp must be positive");
+  if (disp.shape.size() != 2) throw InputError(where + ": disparity output must be {H,W}");
+  const int H = disp.dim(0), W = disp.dim(1);
+  if (H < 1 || W < 1) throw InputError(where + ": empty output");
+  if (prob && prob->shape != std::vector<int>{maxdisp, H, W})
+    throw InputError(where + ": probability output " + prob->shape_str() + " must be " +
+                     rt::shape_str({maxdisp, H, W}));
+  if (prob) detail::check_int_range(*prob, where);
+  std::ostringstream opt;
+  opt << "-DDL=" << DL;
+  cl_kernel k = ctx.kernel("regression", "disparity_regression", opt.str());
+  rt::set_args(k, where.c_str(), logits, disp, prob ? prob->mem() : disp.mem(), h, w, maxdisp, H, W,
+               ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0);
+  ctx.launch(k, {size_t(W), size_t(H)}, {local2d(ctx, W)[0], local2d(ctx, W)[1]}, where);
+}
+
+}  // namespace dvanet::ops

@@ -1,0 +1,28 @@
+// softmax_d_multiply (cl/softmax_d.cl): C_tda = C_agg * softmax_d(att).
+#include <algorithm>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+namespace detail {
+void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.cpp
+}
+
+void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor& att, rt::Tensor& out,
+                        const std::string& name) {
+  const std::string where = name + " (softmax_d_multiply " + in.shape_str() + " * " + att.shape_str() + ")";
+  if (in.shape.size() != 4) throw InputError(where + ": input must be {C,D,H,W}");
+  const int C = in.dim(0), D = in.dim(1), H = in.dim(2), W = in.dim(3);
+  if (C < 1 || D < 1 || H < 1 || W < 1) throw InputError(where + ": empty input");
+  if (att.shape != std::vector<int>{1, D, H, W}) throw InputError(where + ": att must be " + rt::shape_str({1, D, H, W}));
+  if (out.shape != in.shape) throw InputError(where + ": output " + out.shape_str() + " must be " + in.shape_str());
+  if (att.mem() == out.mem()) throw InputError(where + ": output cannot alias att");
+  detail::check_int_range(in, where);
+  cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply");
+  rt::set_args(k, where.c_str(), in, att, out, C, D, H, W);
+  const std::vector<size_t> local =
+      ctx.limits().is_cpu ? std::vector<size_t>{16, 1, 1} : std::vector<size_t>{32, 4, 1};
+  ctx.launch(k, {size_t(W), size_t(H), size_t(C)}, local, where);
+}
+
+}  // namespace dvanet::ops

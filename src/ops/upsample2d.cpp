@@ -1,0 +1,58 @@
+// Bilinear upsampling (align_corners=True) and the fused depth regression (cl/upsample2d.cl).
+#include <algorithm>
+#include <string>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+namespace {
+// Work-group size: fixed on CPUs (PoCL compiles one work-group function per local size; a fixed
+// one avoids recompiling for every tensor shape), clipped to the device limits; driver's choice on GPUs.
+std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
+  const auto& lim = ctx.limits();
+  if (!lim.is_cpu) return {};
+  for (size_t i = 0; i < want.size(); ++i)
+    if (i < lim.max_work_item_sizes.size()) want[i] = std::max<size_t>(1, std::min(want[i], lim.max_work_item_sizes[i]));
+  for (;;) {
+    size_t n = 1;
+    for (size_t v : want) n *= v;
+    if (n <= std::max<size_t>(1, lim.max_work_group)) break;
+    *std::max_element(want.begin(), want.end()) /= 2;
+  }
+  return want;
+}
+float ac_scale(int n_in, int n_out) { return n_out > 1 ? float(n_in - 1) / float(n_out - 1) : 0.0f; }
+}  // namespace
+
+void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name) {
+  const std::string where = "upsample_bilinear '" + name + "' (in " + in.shape_str() + ", out " + out.shape_str() + ")";
+  if (in.shape.size() != 3 || out.shape.size() != 3 || in.dim(0) != out.dim(0))
+    throw InputError(where + ": expected {C,h,w} -> {C,H,W}");
+  const int C = in.dim(0), h = in.dim(1), w = in.dim(2), H = out.dim(1), W = out.dim(2);
+  if (h <= 0 || w <= 0 || H <= 0 || W <= 0) throw InputError(where + ": empty tensor");
+  cl_kernel k = ctx.kernel("upsample2d", "upsample_bilinear");
+  rt::set_args(k, where.c_str(), in, out, C, h, w, H, W, ac_scale(h, H), ac_scale(w, W));
+  ctx.launch(k, {size_t(W), size_t(H), size_t(C)}, local_size(ctx, {16, 4, 1}), where);
+}
+
+void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out) {
+  const std::string where = "depth_regression (F_att " + fatt.shape_str() + ", out " + out.shape_str() + ")";
+  if (fatt.shape.size() != 3) throw InputError(where + ": F_att must be {C,h,w}");
+  int H = 0, W = 0;
+  if (out.shape.size() == 2) {
+    H = out.dim(0);
+    W = out.dim(1);
+  } else if (out.shape.size() == 3 && out.dim(0) == 1) {
+    H = out.dim(1);
+    W = out.dim(2);
+  } else {
+    throw InputError(where + ": output must be {H,W}");
+  }
+  const int C = fatt.dim(0), h = fatt.dim(1), w = fatt.dim(2);
+  if (C <= 0 || h <= 0 || w <= 0 || H <= 0 || W <= 0) throw InputError(where + ": empty tensor");
+  cl_kernel k = ctx.kernel("upsample2d", "depth_regression");
+  rt::set_args(k, where.c_str(), fatt, out, C, h, w, H, W, ac_scale(h, H), ac_scale(w, W));
+  ctx.launch(k, {size_t(W), size_t(H)}, local_size(ctx, {16, 4}), where);
+}
+
+}  // namespace dvanet::ops

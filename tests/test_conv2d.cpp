@@ -1,0 +1,344 @@
+// conv2d (direct kernels and im2col + CLBlast) and fold_batchnorm against naive CPU references.
+//
+// Tolerance: outputs are O(1) (weights scaled by 1/sqrt(fan-in)); float32 accumulation of n products
+// has a random-walk error of about sqrt(n) * 6e-8 per unit of magnitude, so |a-b| <= atol + rtol*|b|
+// with atol = 1e-5 * max(1, sqrt(n/64)) and rtol = 1e-4 (n = cin/groups*k*k) leaves a >10x margin
+// while a wrong tap, channel, bias, activation or offset gives errors of order 0.1 to 1.
+#include <sys/resource.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <string>
+
+#include "ops/ops.hpp"
+#include "test_util.hpp"
+
+using dvanet::ops::Act;
+namespace ops = dvanet::ops;
+
+namespace {
+
+double act_ref(double v, Act a) {
+  switch (a) {
+    case Act::None: return v;
+    case Act::ReLU: return v > 0 ? v : 0;
+    case Act::LeakyReLU: return v >= 0 ? v : 0.01 * v;
+    case Act::SiLU: return v / (1 + std::exp(-v));
+    case Act::Sigmoid: return 1 / (1 + std::exp(-v));
+  }
+  return v;
+}
+const char* act_name(Act a) {
+  switch (a) {
+    case Act::None: return "none";
+    case Act::ReLU: return "relu";
+    case Act::LeakyReLU: return "leaky";
+    case Act::SiLU: return "silu";
+    case Act::Sigmoid: return "sigmoid";
+  }
+  return "?";
+}
+
+// Naive reference: out = act(conv(in * scale) + bias + residual), PyTorch weight layout
+// [cout][cin/groups][k][k], padding (k-1)/2, accumulated in double.
+std::vector<double> conv_ref(const std::vector<float>& in, int cin, int H, int W, const std::vector<float>& w,
+                             const std::vector<float>& bias, int cout, int k, int s, int groups, Act act,
+                             const std::vector<float>* res, const std::vector<float>* scale) {
+  const int p = (k - 1) / 2;
+  const int Ho = ops::conv_out(H, k, s), Wo = ops::conv_out(W, k, s);
+  const int cig = cin / groups, cog = cout / groups;
+  std::vector<double> out(size_t(cout) * Ho * Wo);
+  for (int co = 0; co < cout; ++co) {
+    const int g = co / cog;
+    for (int y = 0; y < Ho; ++y)
+      for (int x = 0; x < Wo; ++x) {
+        double acc = bias.empty() ? 0.0 : bias[co];
+        for (int cl = 0; cl < cig; ++cl) {
+          const int ci = g * cig + cl;
+          for (int ky = 0; ky < k; ++ky)
+            for (int kx = 0; kx < k; ++kx) {
+              const int iy = y * s + ky - p, ix = x * s + kx - p;
+              if (iy < 0 || iy >= H || ix < 0 || ix >= W) continue;
+              double v = in[dvt::idx3(ci, iy, ix, H, W)];
+              if (scale) v *= (*scale)[ci];
+              acc += v * w[((size_t(co) * cig + cl) * k + ky) * k + kx];
+            }
+        }
+        const size_t o = dvt::idx3(co, y, x, Ho, Wo);
+        if (res) acc += (*res)[o];
+        out[o] = act_ref(acc, act);
+      }
+  }
+  return out;
+}
+
+struct EnvGuard {  // sets an environment variable for one scope
+  std::string name;
+  EnvGuard(const char* n, const char* v) : name(n) {
+    if (v)
+      setenv(n, v, 1);
+    else
+      unsetenv(n);
+  }
+  ~EnvGuard() { unsetenv(name.c_str()); }
+};
+
+struct Case {
+  int cin, cout, H, W, k, s, groups;
+  Act act;
+  bool residual, scale;
+};
+
+// Runs one case on the device with the current path settings and checks it against conv_ref.
+void run_case(const Case& c, unsigned seed) {
+  auto& ctx = dvt::ctx();
+  const int cig = c.cin / c.groups;
+  const int n_acc = cig * c.k * c.k;
+  const float wscale = 1.0f / std::sqrt(float(n_acc));
+  const int Ho = ops::conv_out(c.H, c.k, c.s), Wo = ops::conv_out(c.W, c.k, c.s);
+  auto in = dvt::randn(size_t(c.cin) * c.H * c.W, seed);
+  auto w = dvt::randn(size_t(c.cout) * n_acc, seed + 1, wscale);
+  auto b = dvt::randn(size_t(c.cout), seed + 2, 0.5f);
+  auto res = dvt::randn(size_t(c.cout) * Ho * Wo, seed + 3);
+  auto sc = dvt::randn(size_t(c.cin), seed + 4, 0.5f);
+  for (auto& v : sc) v += 1.0f;
+
+  auto cw = ops::conv2d_weights(ctx, w, b, c.cout, c.cin, c.k, c.s, c.groups, "test");
+  auto tin = ctx.from_host(in, {c.cin, c.H, c.W}, "in");
+  auto tout = ctx.tensor({c.cout, Ho, Wo}, "out");
+  auto tres = ctx.from_host(res, {c.cout, Ho, Wo}, "res");
+  auto tsc = ctx.from_host(sc, {c.cin}, "scale");
+  ops::conv2d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr, c.scale ? &tsc : nullptr);
+  auto got = ctx.to_host(tout);
+  auto ref = conv_ref(in, c.cin, c.H, c.W, w, b, c.cout, c.k, c.s, c.groups, c.act, c.residual ? &res : nullptr,
+                      c.scale ? &sc : nullptr);
+  const double atol = 1e-5 * std::max(1.0, std::sqrt(n_acc / 64.0)), rtol = 1e-4;
+  INFO("case cin " << c.cin << " cout " << c.cout << " " << c.H << "x" << c.W << " k" << c.k << " s" << c.s << " g"
+                   << c.groups << " act " << act_name(c.act) << " residual " << c.residual << " scale " << c.scale
+                   << " path " << (getenv("DVANET_CONV2D") ? getenv("DVANET_CONV2D") : "default") << " vec "
+                   << (getenv("DVANET_CONV2D_VEC") ? getenv("DVANET_CONV2D_VEC") : "default"));
+  DVT_CHECK_CLOSE(got, ref, atol, rtol);
+}
+
+// The cases are grouped so that few kernel variants (-D option sets) are needed, since every variant
+// costs a device compile on the first run: dense and depthwise cases of the same K, stride, activation,
+// residual and scale share one program build.
+// Dense: odd shapes, every kernel size of the network; stride 2 once (the network's dense convs are
+// stride 1; its stride-2 convs are depthwise, covered below).
+std::vector<Case> dense_cases() {
+  return {
+      {5, 7, 13, 27, 3, 1, 1, Act::ReLU, true, true},
+      {7, 5, 1, 1, 3, 1, 1, Act::ReLU, true, true},  // 1x1 image
+      {5, 7, 13, 27, 3, 2, 1, Act::LeakyReLU, false, false},
+      {5, 7, 14, 28, 3, 2, 1, Act::LeakyReLU, false, false},
+      {5, 7, 13, 27, 5, 1, 1, Act::SiLU, true, false},
+      {5, 7, 13, 27, 7, 1, 1, Act::SiLU, true, false},
+      {32, 32, 11, 37, 7, 1, 1, Act::SiLU, true, false},  // first_conv.1 geometry, full cout tiles
+      {5, 7, 13, 27, 9, 1, 1, Act::SiLU, false, false},
+      {3, 32, 13, 27, 9, 1, 1, Act::SiLU, false, false},    // first_conv.0 geometry
+      {5, 7, 13, 27, 1, 2, 1, Act::LeakyReLU, false, false},  // 1x1 stride 2 (dense kernel)
+  };
+}
+// Pointwise (1x1 stride 1, the GEMM-like kernel): also the activations the dense cases leave out.
+std::vector<Case> pointwise_cases() {
+  return {
+      {5, 7, 13, 27, 1, 1, 1, Act::None, true, true},
+      {48, 20, 9, 17, 1, 1, 1, Act::None, true, true},  // project-like, cout not a tile multiple
+      {7, 13, 5, 3, 1, 1, 1, Act::None, true, true},    // fewer pixels than one tile
+      {5, 7, 13, 27, 1, 1, 1, Act::SiLU, false, false},
+      {16, 96, 9, 17, 1, 1, 1, Act::SiLU, false, false},  // expand-like
+      {5, 7, 13, 27, 1, 1, 1, Act::Sigmoid, true, false},
+  };
+}
+// Depthwise k3/k5/k7, strides 1 and 2 (the network: k5 s2, k5 s1, k3 s2, k3 s1).
+std::vector<Case> depthwise_cases() {
+  return {
+      {7, 7, 13, 27, 3, 1, 7, Act::ReLU, true, true},
+      {5, 5, 13, 45, 3, 1, 5, Act::ReLU, true, true},
+      {7, 7, 13, 27, 3, 2, 7, Act::LeakyReLU, false, false},
+      {7, 7, 14, 28, 3, 2, 7, Act::LeakyReLU, false, false},
+      {7, 7, 13, 27, 5, 1, 7, Act::SiLU, true, false},
+      {7, 7, 13, 27, 5, 2, 7, Act::Sigmoid, false, true},
+      {7, 7, 14, 28, 5, 2, 7, Act::Sigmoid, false, true},
+      {3, 3, 2, 3, 5, 2, 3, Act::Sigmoid, false, true},  // kernel larger than the image
+      {7, 7, 13, 27, 7, 1, 7, Act::SiLU, true, false},
+  };
+}
+
+}  // namespace
+
+TEST_CASE("conv2d dense, direct (default tiles)") {
+  EnvGuard p("DVANET_CONV2D", "direct");
+  unsigned seed = 10;
+  for (const auto& c : dense_cases()) run_case(c, seed += 10);
+}
+
+TEST_CASE("conv2d pointwise, direct") {
+  EnvGuard p("DVANET_CONV2D", "direct");
+  unsigned seed = 500;
+  for (const auto& c : pointwise_cases()) run_case(c, seed += 10);
+}
+
+TEST_CASE("conv2d depthwise, direct") {
+  unsigned seed = 900;
+  for (const auto& c : depthwise_cases()) run_case(c, seed += 10);
+}
+
+TEST_CASE("conv2d direct, other register tiles (VW=1 GPU variant, VW=4)") {
+  EnvGuard p("DVANET_CONV2D", "direct");
+  unsigned seed = 1300;
+  {
+    EnvGuard v("DVANET_CONV2D_VEC", "1,4");  // the GPU variant
+    const Case cs[] = {{5, 7, 13, 27, 5, 1, 1, Act::SiLU, true, false},
+                       {7, 7, 13, 27, 5, 1, 7, Act::SiLU, true, false},
+                       {5, 7, 13, 27, 1, 1, 1, Act::None, true, true}};
+    for (const auto& c : cs) run_case(c, seed += 10);
+  }
+  {
+    EnvGuard v("DVANET_CONV2D_VEC", "4,2");
+    const Case cs[] = {{5, 7, 13, 27, 3, 2, 1, Act::LeakyReLU, false, false},
+                       {7, 7, 13, 27, 3, 2, 7, Act::LeakyReLU, false, false}};
+    for (const auto& c : cs) run_case(c, seed += 10);
+  }
+}
+
+TEST_CASE("conv2d im2col + CLBlast path") {
+  EnvGuard p("DVANET_CONV2D", "clblast");
+  unsigned seed = 2000;
+  const Case cs[] = {
+      {5, 7, 13, 27, 3, 1, 1, Act::ReLU, true, true},
+      {32, 32, 11, 37, 7, 1, 1, Act::SiLU, true, false},
+      {5, 7, 13, 27, 3, 2, 1, Act::LeakyReLU, false, false},
+      {48, 20, 9, 17, 1, 1, 1, Act::None, true, true},      // 1x1 with scale: im2col (scaled copy)
+      {16, 96, 9, 17, 1, 1, 1, Act::SiLU, false, false},    // 1x1 without scale: GEMM on the input
+      {7, 7, 13, 27, 3, 1, 7, Act::ReLU, true, true},       // depthwise: falls back to the direct kernel
+  };
+  for (const auto& c : cs) run_case(c, seed += 10);
+}
+
+TEST_CASE("conv2d CLBlast path chunks im2col into buffers of at most 64 MB") {
+  // 16->32 k9: 16*81 = 1296 rows x 4 B = 5184 B per output pixel -> 12945 pixels fit in 64 MiB, rounded
+  // down to 80 whole rows of 160; the 96x160 output needs 2 chunks (80 rows, then 16).
+  EnvGuard p("DVANET_CONV2D", "clblast");
+  auto& ctx = dvt::ctx();
+  ctx.reset_peak();
+  const uint64_t before = ctx.live_bytes();
+  run_case({16, 32, 96, 160, 9, 1, 1, Act::SiLU, false, false}, 4242);
+  CHECK(ctx.peak_bytes() - before <= (uint64_t(64) << 20) + (uint64_t(8) << 20));
+}
+
+TEST_CASE("conv2d rejects bad shapes and options") {
+  auto& ctx = dvt::ctx();
+  auto w = dvt::randn(7 * 5 * 9, 1);
+  auto cw = ops::conv2d_weights(ctx, w, {}, 7, 5, 3, 1, 1, "bad");
+  auto in = ctx.tensor({5, 8, 8}, "in");
+  auto wrong_in = ctx.tensor({4, 8, 8}, "in");
+  auto out = ctx.tensor({7, 8, 8}, "out");
+  auto wrong_out = ctx.tensor({7, 4, 4}, "out");
+  CHECK_THROWS_AS(ops::conv2d(ctx, wrong_in, out, cw, Act::None), dvanet::InputError);
+  CHECK_THROWS_AS(ops::conv2d(ctx, in, wrong_out, cw, Act::None), dvanet::InputError);
+  auto wrong_res = ctx.tensor({7, 8, 7}, "res");
+  CHECK_THROWS_AS(ops::conv2d(ctx, in, out, cw, Act::None, &wrong_res), dvanet::InputError);
+  CHECK_THROWS_AS(ops::conv2d_weights(ctx, w, {}, 7, 5, 5, 1, 1, "bad size"), dvanet::InputError);
+  CHECK_THROWS_AS(ops::conv2d_weights(ctx, w, {}, 7, 5, 3, 3, 1, "bad stride"), dvanet::InputError);
+  {
+    EnvGuard p("DVANET_CONV2D", "fast");
+    CHECK_THROWS_AS(ops::conv2d(ctx, in, out, cw, Act::None), dvanet::InputError);
+  }
+  try {
+    ops::conv2d(ctx, in, wrong_out, cw, Act::None);
+  } catch (const dvanet::InputError& e) {
+    const std::string m = e.what();
+    CHECK(m.find("bad") != std::string::npos);        // the layer name
+    CHECK(m.find("7x4x4") != std::string::npos);      // the offending shape
+    CHECK(m.find("7x8x8") != std::string::npos);      // the expected shape
+  }
+}
+
+TEST_CASE("fold_batchnorm matches conv followed by eval BatchNorm") {
+  // conv [cout=3][cin=2][1][1] with bias, BN (gamma, beta, mean, var): folded weights and bias must
+  // give the same result as y = (conv(x) + b - mean) / sqrt(var + 1e-5) * gamma + beta, in double.
+  std::vector<float> w = {0.5f, -1.0f, 2.0f, 0.25f, -0.75f, 1.5f};
+  std::vector<float> b = {0.1f, -0.2f, 0.3f};
+  const std::vector<float> gamma = {1.5f, 0.5f, -2.0f}, beta = {0.25f, -0.5f, 1.0f}, mean = {0.2f, -0.1f, 0.4f},
+                           var = {0.81f, 4.0f, 0.01f};
+  auto wf = w, bf = b;
+  ops::fold_batchnorm(wf, bf, 0, {3, 2, 1, 1}, gamma, beta, mean, var);
+  const double x[2] = {0.7, -1.3};
+  for (int co = 0; co < 3; ++co) {
+    const double conv = w[co * 2] * x[0] + w[co * 2 + 1] * x[1] + b[co];
+    const double ref = (conv - mean[co]) / std::sqrt(double(var[co]) + 1e-5) * gamma[co] + beta[co];
+    const double got = double(wf[co * 2]) * x[0] + double(wf[co * 2 + 1]) * x[1] + bf[co];
+    CHECK(std::fabs(got - ref) <= 1e-5 * (1 + std::fabs(ref)));
+  }
+  // No bias (empty vector) and output axis 1 (deconv layout [cin=2][cout=3][1][1][1]).
+  std::vector<float> wd = w, bd;
+  ops::fold_batchnorm(wd, bd, 1, {2, 3, 1, 1, 1}, gamma, beta, mean, var);
+  REQUIRE(bd.size() == 3);
+  for (int ci = 0; ci < 2; ++ci)
+    for (int co = 0; co < 3; ++co) {
+      const double s = gamma[co] / std::sqrt(double(var[co]) + 1e-5);
+      CHECK(std::fabs(wd[ci * 3 + co] - w[ci * 3 + co] * s) <= 1e-6 * std::fabs(w[ci * 3 + co] * s) + 1e-7);
+    }
+  for (int co = 0; co < 3; ++co) {
+    const double s = gamma[co] / std::sqrt(double(var[co]) + 1e-5);
+    CHECK(std::fabs(bd[co] - (beta[co] - mean[co] * s)) <= 1e-6);
+  }
+  std::vector<float> bad = w, bb;
+  CHECK_THROWS_AS(ops::fold_batchnorm(bad, bb, 0, {3, 2, 1, 1}, {1, 1}, beta, mean, var), dvanet::InputError);
+}
+
+// Throughput of the two paths on the network's costliest layers; run with DVANET_OPS2D_BENCH=1.
+TEST_CASE("conv2d throughput direct vs clblast (DVANET_OPS2D_BENCH=1)") {
+  if (!getenv("DVANET_OPS2D_BENCH")) return;
+  auto& ctx = dvt::ctx();
+  struct L {
+    const char* name;
+    int cin, cout, H, W, k, s, g;
+  };
+  const L layers[] = {{"32->32 k7 128x256", 32, 32, 128, 256, 7, 1, 1},
+                      {"32->32 k5 128x256", 32, 32, 128, 256, 5, 1, 1},
+                      {"3->32 k9 128x256", 3, 32, 128, 256, 9, 1, 1},
+                      {"128->768 1x1 32x64", 128, 768, 32, 64, 1, 1, 1},
+                      {"768->128 1x1 32x64", 768, 128, 32, 64, 1, 1, 1},
+                      {"768 dw k3 32x64", 768, 768, 32, 64, 3, 1, 768}};
+  for (const auto& l : layers) {
+    const int cig = l.cin / l.g;
+    auto in = dvt::randn(size_t(l.cin) * l.H * l.W, 1);
+    auto w = dvt::randn(size_t(l.cout) * cig * l.k * l.k, 2, 0.05f);
+    auto cw = ops::conv2d_weights(ctx, w, {}, l.cout, l.cin, l.k, l.s, l.g, l.name);
+    const int Ho = ops::conv_out(l.H, l.k, l.s), Wo = ops::conv_out(l.W, l.k, l.s);
+    auto tin = ctx.from_host(in, {l.cin, l.H, l.W}, "in");
+    auto tout = ctx.tensor({l.cout, Ho, Wo}, "out");
+    const double flop = 2.0 * l.cout * cig * l.k * l.k * Ho * Wo;
+    std::vector<float> results[2];
+    int pi = 0;
+    for (const char* path : {"direct", "clblast"}) {
+      EnvGuard p("DVANET_CONV2D", path);
+      ops::conv2d(ctx, tin, tout, cw, Act::SiLU);  // warm-up: builds kernels
+      ctx.finish("bench");
+      // Wall time (best of 3) and process CPU time (all threads, mean): the latter is what the kernel
+      // costs when the machine is shared with other jobs.
+      auto cpu_s = [] {
+        rusage r;
+        getrusage(RUSAGE_SELF, &r);
+        return r.ru_utime.tv_sec + r.ru_stime.tv_sec + 1e-6 * (r.ru_utime.tv_usec + r.ru_stime.tv_usec);
+      };
+      double best = 1e9;
+      const double c0 = cpu_s();
+      const int reps = 3;
+      for (int r = 0; r < reps; ++r) {
+        const auto t0 = std::chrono::steady_clock::now();
+        ops::conv2d(ctx, tin, tout, cw, Act::SiLU);
+        ctx.finish("bench");
+        best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+      }
+      const double cpu = (cpu_s() - c0) / reps;
+      MESSAGE(std::string(l.name) << " " << path << ": " << best * 1e3 << " ms, " << flop / best * 1e-9
+                                  << " GFLOP/s wall; " << cpu * 1e3 << " ms CPU, " << flop / cpu * 1e-9
+                                  << " GFLOP per CPU-second");
+      results[pi++] = ctx.to_host(tout);
+    }
+    DVT_CHECK_CLOSE(results[0], results[1], 1e-4, 1e-3);
+  }
+}

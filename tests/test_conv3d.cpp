@@ -1,0 +1,280 @@
+// conv3d vs a naive CPU reference (double accumulation) on odd shapes: k 1 and 3, stride 1 and 2,
+// every activation, with and without residual, output channel counts that exercise every tile
+// width (partial channel blocks) and widths that exercise the x border path.
+// Tolerance: |gpu - ref| <= 2e-5 + 1e-4 * |ref| (float32 accumulation over <= 27*64 terms).
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "ops/ops.hpp"
+#include "test_util.hpp"
+
+using dvanet::ops::Act;
+namespace ops = dvanet::ops;
+
+namespace {
+
+double act_ref(double v, Act a) {
+  switch (a) {
+    case Act::ReLU:
+      return v > 0 ? v : 0;
+    case Act::LeakyReLU:
+      return v > 0 ? v : 0.01 * v;
+    case Act::SiLU:
+      return v / (1 + std::exp(-v));
+    case Act::Sigmoid:
+      return 1 / (1 + std::exp(-v));
+    default:
+      return v;
+  }
+}
+
+// PyTorch Conv3d (weight [cout][cin][k][k][k], padding (k-1)/2) + bias [+ residual], then act.
+std::vector<double> conv3d_ref(const std::vector<float>& in, int cin, int D, int H, int W, const std::vector<float>& w,
+                               const std::vector<float>& b, int cout, int k, int s, Act act,
+                               const std::vector<float>* res, int& Do, int& Ho, int& Wo) {
+  const int p = (k - 1) / 2;
+  Do = (D + 2 * p - k) / s + 1;
+  Ho = (H + 2 * p - k) / s + 1;
+  Wo = (W + 2 * p - k) / s + 1;
+  std::vector<double> out(size_t(cout) * Do * Ho * Wo);
+  for (int co = 0; co < cout; ++co)
+    for (int z = 0; z < Do; ++z)
+      for (int y = 0; y < Ho; ++y)
+        for (int x = 0; x < Wo; ++x) {
+          double acc = b.empty() ? 0.0 : b[co];
+          for (int ci = 0; ci < cin; ++ci)
+            for (int kz = 0; kz < k; ++kz)
+              for (int ky = 0; ky < k; ++ky)
+                for (int kx = 0; kx < k; ++kx) {
+                  const int iz = z * s - p + kz, iy = y * s - p + ky, ix = x * s - p + kx;
+                  if (iz < 0 || iz >= D || iy < 0 || iy >= H || ix < 0 || ix >= W) continue;
+                  acc += double(w[((size_t(co) * cin + ci) * k + kz) * k * k + ky * k + kx]) *
+                         in[dvt::idx4(ci, iz, iy, ix, D, H, W)];
+                }
+          const size_t o = dvt::idx4(co, z, y, x, Do, Ho, Wo);
+          if (res) acc += (*res)[o];
+          out[o] = act_ref(acc, act);
+        }
+  return out;
+}
+
+struct Case {
+  int cin, cout, D, H, W, k, s;
+  Act act;
+  bool residual;
+};
+
+void run_case(const Case& c, unsigned seed) {
+  auto& ctx = dvt::ctx();
+  const auto in = dvt::randn(size_t(c.cin) * c.D * c.H * c.W, seed);
+  const auto w = dvt::randn(size_t(c.cout) * c.cin * c.k * c.k * c.k, seed + 1, 0.2f);
+  const auto b = dvt::randn(size_t(c.cout), seed + 2, 0.5f);
+  int Do, Ho, Wo;
+  const std::vector<int> oshape = {c.cout, ops::conv_out(c.D, c.k, c.s), ops::conv_out(c.H, c.k, c.s),
+                                   ops::conv_out(c.W, c.k, c.s)};
+  std::vector<float> res;
+  if (c.residual) res = dvt::randn(size_t(oshape[0]) * oshape[1] * oshape[2] * oshape[3], seed + 3);
+  const auto ref = conv3d_ref(in, c.cin, c.D, c.H, c.W, w, b, c.cout, c.k, c.s, c.act, c.residual ? &res : nullptr,
+                              Do, Ho, Wo);
+  REQUIRE(std::vector<int>{c.cout, Do, Ho, Wo} == oshape);
+
+  auto cw = ops::conv3d_weights(ctx, w, b, c.cout, c.cin, c.k, c.s, "test.conv3d");
+  auto tin = ctx.from_host(in, {c.cin, c.D, c.H, c.W}, "in");
+  auto tout = ctx.tensor(oshape, "out");
+  dvanet::rt::Tensor tres;
+  if (c.residual) tres = ctx.from_host(res, oshape, "res");
+  ops::conv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
+  const auto got = ctx.to_host(tout);
+  INFO("cin " << c.cin << " cout " << c.cout << " in " << c.D << "x" << c.H << "x" << c.W << " k " << c.k << " s "
+              << c.s << " act " << int(c.act) << " residual " << c.residual);
+  DVT_CHECK_CLOSE(got, ref, 2e-5, 1e-4);
+}
+
+}  // namespace
+
+// The cases are chosen to need few distinct programs (PoCL builds each (k, stride, tile) variant
+// once, about 2 s of CPU): cout 7 uses the 4-channel tile on every device.
+TEST_CASE("conv3d k3 and k1, stride 1 and 2, every activation, odd shapes") {
+  const Act acts[] = {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid};
+  unsigned seed = 10;
+  for (Act a : acts) {
+    for (int s : {1, 2}) {
+      run_case({5, 7, 5, 7, 13, 3, s, a, false}, seed += 10);
+      run_case({5, 7, 5, 7, 13, 1, s, a, false}, seed += 10);
+    }
+  }
+}
+
+TEST_CASE("conv3d with residual (added before the activation)") {
+  run_case({5, 7, 5, 7, 13, 3, 1, Act::ReLU, true}, 101);
+  run_case({5, 7, 6, 9, 11, 3, 2, Act::LeakyReLU, true}, 102);
+  run_case({7, 5, 3, 5, 9, 1, 1, Act::ReLU, true}, 103);
+  run_case({4, 6, 3, 6, 11, 3, 1, Act::None, true}, 104);
+}
+
+TEST_CASE("conv3d x border path: widths 1 to 4 and wide rows") {
+  for (int W : {1, 2, 3, 4, 17, 40}) {
+    run_case({3, 5, 3, 3, W, 3, 1, Act::None, false}, 500 + W);
+    run_case({3, 5, 3, 3, W, 3, 2, Act::None, false}, 600 + W);
+  }
+}
+
+TEST_CASE("conv3d at network channel counts (wide tiles, partial channel blocks)") {
+  run_case({32, 32, 4, 6, 10, 3, 1, Act::ReLU, false}, 700);
+  run_case({32, 64, 4, 6, 10, 3, 2, Act::ReLU, true}, 701);
+  run_case({64, 64, 2, 3, 5, 3, 1, Act::LeakyReLU, false}, 702);
+  run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 703);  // 20 = one full and one partial 16-block
+  run_case({6, 17, 3, 5, 13, 3, 2, Act::None, false}, 704);
+  run_case({32, 1, 4, 6, 10, 3, 1, Act::None, false}, 705);  // classifier: 32 -> 1
+  run_case({8, 3, 3, 5, 13, 3, 1, Act::ReLU, true}, 706);
+  run_case({9, 9, 3, 5, 13, 3, 1, Act::None, false}, 707);
+}
+
+TEST_CASE("conv3d is deterministic and rejects bad shapes") {
+  auto& ctx = dvt::ctx();
+  const int cin = 6, cout = 9, D = 4, H = 5, W = 7;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 900);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 901, 0.2f);
+  auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "det");
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  auto a = ctx.tensor({cout, D, H, W}, "a");
+  auto b = ctx.tensor({cout, D, H, W}, "b");
+  ops::conv3d(ctx, tin, a, cw, Act::SiLU);
+  ops::conv3d(ctx, tin, b, cw, Act::SiLU);
+  const auto ha = ctx.to_host(a), hb = ctx.to_host(b);
+  CHECK(ha == hb);
+  // The zero bias of a layer without bias: compare with an explicit zero bias through the reference.
+  int Do, Ho, Wo;
+  const auto ref = conv3d_ref(in, cin, D, H, W, w, {}, cout, 3, 1, Act::SiLU, nullptr, Do, Ho, Wo);
+  DVT_CHECK_CLOSE(ha, ref, 2e-5, 1e-4);
+
+  auto wrong = ctx.tensor({cout, D, H, W + 1}, "wrong");
+  CHECK_THROWS_AS(ops::conv3d(ctx, tin, wrong, cw, Act::None), dvanet::InputError);
+  auto bad_in = ctx.tensor({cin + 1, D, H, W}, "bad_in");
+  CHECK_THROWS_AS(ops::conv3d(ctx, bad_in, a, cw, Act::None), dvanet::InputError);
+  auto bad_res = ctx.tensor({cout, D, H, W - 1}, "bad_res");
+  CHECK_THROWS_AS(ops::conv3d(ctx, tin, a, cw, Act::None, &bad_res), dvanet::InputError);
+  CHECK_THROWS_AS(ops::conv3d_weights(ctx, w, {}, cout, cin, 5, 1, "k5"), dvanet::InputError);
+  CHECK_THROWS_AS(ops::conv3d_weights(ctx, std::vector<float>(10), {}, cout, cin, 3, 1, "short"), dvanet::InputError);
+}
+
+// Throughput of the network's conv3d layers; the first, 32 -> 32 k3 s1 at 16x32x64 (1.81 GFLOP),
+// is the dominant one. Skipped by default: `test_conv3d --no-skip -tc="*throughput*"`.
+// Spot-checks every output against the reference so it can fail.
+TEST_CASE("conv3d throughput 32->32 k3 at 16x32x64" * doctest::skip()) {
+  auto& ctx = dvt::ctx();
+  struct L {
+    int cin, cout, D, H, W, k, s;
+  };
+  for (const L l : {L{32, 32, 16, 32, 64, 3, 1}, L{32, 64, 16, 32, 64, 3, 2}, L{64, 64, 8, 16, 32, 3, 1},
+                    L{64, 128, 8, 16, 32, 3, 2}, L{128, 128, 4, 8, 16, 3, 1}, L{32, 32, 16, 32, 64, 1, 1},
+                    L{32, 1, 16, 32, 64, 3, 1}}) {
+    const auto in = dvt::randn(size_t(l.cin) * l.D * l.H * l.W, 1000);
+    const auto w = dvt::randn(size_t(l.cout) * l.cin * l.k * l.k * l.k, 1001, 0.1f);
+    const auto b = dvt::randn(size_t(l.cout), 1002);
+    const int Do = ops::conv_out(l.D, l.k, l.s), Ho = ops::conv_out(l.H, l.k, l.s), Wo = ops::conv_out(l.W, l.k, l.s);
+    auto cw = ops::conv3d_weights(ctx, w, b, l.cout, l.cin, l.k, l.s, "bench");
+    auto tin = ctx.from_host(in, {l.cin, l.D, l.H, l.W}, "in");
+    auto tout = ctx.tensor({l.cout, Do, Ho, Wo}, "out");
+    ops::conv3d(ctx, tin, tout, cw, Act::ReLU);
+    ctx.finish("warmup");
+    double best = 1e30;
+    for (int r = 0; r < 5; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      ops::conv3d(ctx, tin, tout, cw, Act::ReLU);
+      ctx.finish("bench");
+      best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    const double flop = 2.0 * l.cout * l.cin * l.k * l.k * l.k * double(Do) * Ho * Wo;
+    MESSAGE("conv3d " << l.cin << "->" << l.cout << " k" << l.k << " s" << l.s << " at " << l.D << "x" << l.H << "x"
+                      << l.W << ": " << best * 1e3 << " ms, " << flop / best / 1e9 << " GFLOP/s on " << ctx.info().name);
+    const auto got = ctx.to_host(tout);
+    std::mt19937 g(7);
+    std::vector<float> gs;
+    std::vector<double> rs;
+    const int p = (l.k - 1) / 2;
+    for (int i = 0; i < 300; ++i) {
+      const int co = g() % l.cout, z = g() % Do, y = g() % Ho, x = g() % Wo;
+      double acc = b[co];
+      for (int ci = 0; ci < l.cin; ++ci)
+        for (int kz = 0; kz < l.k; ++kz)
+          for (int ky = 0; ky < l.k; ++ky)
+            for (int kx = 0; kx < l.k; ++kx) {
+              const int iz = z * l.s - p + kz, iy = y * l.s - p + ky, ix = x * l.s - p + kx;
+              if (iz < 0 || iz >= l.D || iy < 0 || iy >= l.H || ix < 0 || ix >= l.W) continue;
+              acc += double(w[((size_t(co) * l.cin + ci) * l.k + kz) * l.k * l.k + ky * l.k + kx]) *
+                     in[dvt::idx4(ci, iz, iy, ix, l.D, l.H, l.W)];
+            }
+      gs.push_back(got[dvt::idx4(co, z, y, x, Do, Ho, Wo)]);
+      rs.push_back(acc > 0 ? acc : 0);
+    }
+    DVT_CHECK_CLOSE(gs, rs, 2e-5, 1e-4);
+  }
+}
+
+// ---- PyTorch fixtures (tests/data/ops/conv3d_*, see tests/data/README.md): Conv3d (no bias) ->
+// [BN eval] -> act; float64 expected outputs. BN is folded here in double (w*g/sqrt(v+eps),
+// beta - mean*g/sqrt(v+eps)), rounded once to float.
+namespace {
+std::string fx(const std::string& c, const std::string& f) { return dvt::data_path("ops/" + c + "/" + f); }
+
+Act parse_act(const std::string& a) {
+  if (a == "relu") return Act::ReLU;
+  if (a == "leaky") return Act::LeakyReLU;
+  if (a == "silu") return Act::SiLU;
+  if (a == "sigmoid") return Act::Sigmoid;
+  REQUIRE(a == "none");
+  return Act::None;
+}
+
+std::vector<int> drop_batch(const std::vector<int64_t>& s) {
+  REQUIRE(s.size() >= 2);
+  REQUIRE(s[0] == 1);
+  return std::vector<int>(s.begin() + 1, s.end());
+}
+}  // namespace
+
+TEST_CASE("conv3d matches the PyTorch fixtures") {
+  auto& ctx = dvt::ctx();
+  for (const char* name : {"conv3d_k3_s1_relu", "conv3d_k3_s2_relu", "conv3d_k1_s1_bn", "conv3d_k3_s1_leaky",
+                           "conv3d_k3_s1_nobn_cout1"}) {
+    INFO("fixture " << name);
+    const std::string params = fx(name, "params.txt");
+    const int cin = std::stoi(dvt::param(params, "cin")), cout = std::stoi(dvt::param(params, "cout"));
+    const int k = std::stoi(dvt::param(params, "kernel")), s = std::stoi(dvt::param(params, "stride"));
+    const Act act = parse_act(dvt::param(params, "act"));
+    std::vector<int64_t> xs, ws;
+    const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
+    const auto w = dvanet::io::read_npy_f32(fx(name, "weight.npy"), &ws);
+    REQUIRE(ws == std::vector<int64_t>{cout, cin, k, k, k});
+    std::vector<float> wf(w.size()), bf(size_t(cout), 0.0f);
+    if (dvt::param(params, "bn") == "1") {
+      const double eps = std::stod(dvt::param(params, "bn_eps"));
+      const auto g = dvanet::io::read_npy_f32(fx(name, "bn_gamma.npy"));
+      const auto be = dvanet::io::read_npy_f32(fx(name, "bn_beta.npy"));
+      const auto mu = dvanet::io::read_npy_f32(fx(name, "bn_mean.npy"));
+      const auto var = dvanet::io::read_npy_f32(fx(name, "bn_var.npy"));
+      const size_t per = w.size() / cout;
+      for (int co = 0; co < cout; ++co) {
+        const double f = double(g[co]) / std::sqrt(double(var[co]) + eps);
+        for (size_t i = 0; i < per; ++i) wf[co * per + i] = float(double(w[co * per + i]) * f);
+        bf[co] = float(double(be[co]) - double(mu[co]) * f);
+      }
+    } else {
+      wf = w;
+    }
+    const auto expected = dvanet::io::read_npy(fx(name, "out.npy"));
+    const auto oshape = drop_batch(expected.shape);
+    auto cw = ops::conv3d_weights(ctx, wf, bf, cout, cin, k, s, name);
+    auto tin = ctx.from_host(x, drop_batch(xs), "x");
+    auto tout = ctx.tensor(oshape, "out");
+    ops::conv3d(ctx, tin, tout, cw, act);
+    DVT_CHECK_CLOSE(ctx.to_host(tout), expected.data, 2e-5, 1e-4);
+  }
+}

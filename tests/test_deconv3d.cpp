@@ -1,0 +1,193 @@
+// deconv3d (ConvTranspose3d k3 s2 p1 output_padding 1) vs a naive CPU reference written as a
+// SCATTER (each input voxel adds its 27 taps at o = 2*i - 1 + t, the definition of a transposed
+// convolution), independent of the gather the kernel uses. Weights [cin][cout][3][3][3].
+// Tolerance: |gpu - ref| <= 2e-5 + 1e-4 * |ref|.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <vector>
+
+#include "ops/ops.hpp"
+#include "test_util.hpp"
+
+using dvanet::ops::Act;
+namespace ops = dvanet::ops;
+
+namespace {
+
+double act_ref(double v, Act a) {
+  switch (a) {
+    case Act::ReLU:
+      return v > 0 ? v : 0;
+    case Act::LeakyReLU:
+      return v > 0 ? v : 0.01 * v;
+    case Act::SiLU:
+      return v / (1 + std::exp(-v));
+    case Act::Sigmoid:
+      return 1 / (1 + std::exp(-v));
+    default:
+      return v;
+  }
+}
+
+std::vector<double> deconv3d_ref(const std::vector<float>& in, int cin, int D, int H, int W,
+                                 const std::vector<float>& w, const std::vector<float>& b, int cout, Act act,
+                                 const std::vector<float>* res) {
+  const int Do = 2 * D, Ho = 2 * H, Wo = 2 * W;
+  std::vector<double> out(size_t(cout) * Do * Ho * Wo, 0.0);
+  for (int ci = 0; ci < cin; ++ci)
+    for (int z = 0; z < D; ++z)
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          const double v = in[dvt::idx4(ci, z, y, x, D, H, W)];
+          for (int co = 0; co < cout; ++co)
+            for (int tz = 0; tz < 3; ++tz)
+              for (int ty = 0; ty < 3; ++ty)
+                for (int tx = 0; tx < 3; ++tx) {
+                  const int oz = 2 * z - 1 + tz, oy = 2 * y - 1 + ty, ox = 2 * x - 1 + tx;
+                  if (oz < 0 || oz >= Do || oy < 0 || oy >= Ho || ox < 0 || ox >= Wo) continue;
+                  out[dvt::idx4(co, oz, oy, ox, Do, Ho, Wo)] +=
+                      v * w[((size_t(ci) * cout + co) * 3 + tz) * 9 + ty * 3 + tx];
+                }
+        }
+  for (int co = 0; co < cout; ++co)
+    for (size_t i = 0; i < size_t(Do) * Ho * Wo; ++i) {
+      const size_t o = size_t(co) * Do * Ho * Wo + i;
+      double s = out[o] + (b.empty() ? 0.0 : b[co]);
+      if (res) s += (*res)[o];
+      out[o] = act_ref(s, act);
+    }
+  return out;
+}
+
+void run_case(int cin, int cout, int D, int H, int W, Act act, bool residual, unsigned seed) {
+  auto& ctx = dvt::ctx();
+  const auto in = dvt::randn(size_t(cin) * D * H * W, seed);
+  const auto w = dvt::randn(size_t(cin) * cout * 27, seed + 1, 0.2f);
+  const auto b = dvt::randn(size_t(cout), seed + 2, 0.5f);
+  const std::vector<int> oshape = {cout, 2 * D, 2 * H, 2 * W};
+  std::vector<float> res;
+  if (residual) res = dvt::randn(size_t(cout) * 8 * D * H * W, seed + 3);
+  const auto ref = deconv3d_ref(in, cin, D, H, W, w, b, cout, act, residual ? &res : nullptr);
+  auto cw = ops::deconv3d_weights(ctx, w, b, cin, cout, "test.deconv3d");
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  auto tout = ctx.tensor(oshape, "out");
+  dvanet::rt::Tensor tres;
+  if (residual) tres = ctx.from_host(res, oshape, "res");
+  ops::deconv3d(ctx, tin, tout, cw, act, residual ? &tres : nullptr);
+  const auto got = ctx.to_host(tout);
+  INFO("cin " << cin << " cout " << cout << " in " << D << "x" << H << "x" << W << " act " << int(act)
+              << " residual " << residual);
+  DVT_CHECK_CLOSE(got, ref, 2e-5, 1e-4);
+}
+
+}  // namespace
+
+TEST_CASE("deconv3d odd shapes, every activation") {
+  const Act acts[] = {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid};
+  unsigned seed = 1;
+  for (Act a : acts) run_case(5, 7, 3, 5, 7, a, false, seed += 10);
+  run_case(3, 5, 1, 1, 1, Act::None, false, 77);   // a single input voxel
+  run_case(3, 6, 2, 3, 1, Act::None, false, 78);   // width 1
+  run_case(4, 7, 2, 2, 9, Act::ReLU, false, 79);
+}
+
+TEST_CASE("deconv3d with residual (the hourglass's ReLU(conv5(a) + redir2(c2)))") {
+  run_case(5, 7, 3, 5, 7, Act::ReLU, true, 200);
+  run_case(16, 20, 2, 3, 5, Act::ReLU, true, 201);  // a full and a partial 16-channel block
+  run_case(32, 16, 2, 3, 4, Act::LeakyReLU, true, 202);
+}
+
+TEST_CASE("deconv3d is deterministic and rejects bad shapes") {
+  auto& ctx = dvt::ctx();
+  const int cin = 6, cout = 5, D = 2, H = 3, W = 5;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 300);
+  const auto w = dvt::randn(size_t(cin) * cout * 27, 301, 0.2f);
+  auto cw = ops::deconv3d_weights(ctx, w, {}, cin, cout, "det");
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  auto a = ctx.tensor({cout, 2 * D, 2 * H, 2 * W}, "a");
+  auto b = ctx.tensor({cout, 2 * D, 2 * H, 2 * W}, "b");
+  ops::deconv3d(ctx, tin, a, cw, Act::None);
+  ops::deconv3d(ctx, tin, b, cw, Act::None);
+  const auto ha = ctx.to_host(a), hb = ctx.to_host(b);
+  CHECK(ha == hb);
+  DVT_CHECK_CLOSE(ha, deconv3d_ref(in, cin, D, H, W, w, {}, cout, Act::None, nullptr), 2e-5, 1e-4);
+  auto wrong = ctx.tensor({cout, 2 * D, 2 * H, 2 * W - 1}, "wrong");
+  CHECK_THROWS_AS(ops::deconv3d(ctx, tin, wrong, cw, Act::None), dvanet::InputError);
+  auto bad_in = ctx.tensor({cin + 1, D, H, W}, "bad_in");
+  CHECK_THROWS_AS(ops::deconv3d(ctx, bad_in, a, cw, Act::None), dvanet::InputError);
+  CHECK_THROWS_AS(ops::deconv3d_weights(ctx, std::vector<float>(7), {}, cin, cout, "short"), dvanet::InputError);
+}
+
+// ---- PyTorch fixtures (tests/data/ops/deconv3d_*): ConvTranspose3d (no bias) -> BN eval, float64
+// expected outputs; BN folded here in double along the weight's output axis (1).
+TEST_CASE("deconv3d matches the PyTorch fixtures") {
+  auto& ctx = dvt::ctx();
+  for (const std::string name : {"deconv3d_k3_s2_bn", "deconv3d_k3_s2_bn_b"}) {
+    INFO("fixture " << name);
+    auto fx = [&](const std::string& f) { return dvt::data_path("ops/" + name + "/" + f); };
+    const std::string params = fx("params.txt");
+    const int cin = std::stoi(dvt::param(params, "cin")), cout = std::stoi(dvt::param(params, "cout"));
+    REQUIRE(dvt::param(params, "bn") == "1");
+    std::vector<int64_t> xs, ws;
+    const auto x = dvanet::io::read_npy_f32(fx("x.npy"), &xs);
+    const auto w = dvanet::io::read_npy_f32(fx("weight.npy"), &ws);
+    REQUIRE(ws == std::vector<int64_t>{cin, cout, 3, 3, 3});
+    REQUIRE(xs.size() == 5);
+    const double eps = std::stod(dvt::param(params, "bn_eps"));
+    const auto g = dvanet::io::read_npy_f32(fx("bn_gamma.npy"));
+    const auto be = dvanet::io::read_npy_f32(fx("bn_beta.npy"));
+    const auto mu = dvanet::io::read_npy_f32(fx("bn_mean.npy"));
+    const auto var = dvanet::io::read_npy_f32(fx("bn_var.npy"));
+    std::vector<float> wf(w.size()), bf(static_cast<size_t>(cout));
+    for (int co = 0; co < cout; ++co) {
+      const double f = double(g[co]) / std::sqrt(double(var[co]) + eps);
+      for (int ci = 0; ci < cin; ++ci)
+        for (int t = 0; t < 27; ++t) {
+          const size_t i = (size_t(ci) * cout + co) * 27 + t;
+          wf[i] = float(double(w[i]) * f);
+        }
+      bf[co] = float(double(be[co]) - double(mu[co]) * f);
+    }
+    const auto expected = dvanet::io::read_npy(fx("out.npy"));
+    REQUIRE(expected.shape == std::vector<int64_t>{1, cout, 2 * xs[2], 2 * xs[3], 2 * xs[4]});
+    auto cw = ops::deconv3d_weights(ctx, wf, bf, cin, cout, name);
+    auto tin = ctx.from_host(x, {int(xs[1]), int(xs[2]), int(xs[3]), int(xs[4])}, "x");
+    auto tout = ctx.tensor({cout, int(2 * xs[2]), int(2 * xs[3]), int(2 * xs[4])}, "out");
+    ops::deconv3d(ctx, tin, tout, cw, Act::None);
+    DVT_CHECK_CLOSE(ctx.to_host(tout), expected.data, 2e-5, 1e-4);
+  }
+}
+
+// Throughput of the hourglass deconvolutions; skipped by default:
+// `test_deconv3d --no-skip -tc="*throughput*"`. Checks the output so it can fail.
+TEST_CASE("deconv3d throughput" * doctest::skip()) {
+  auto& ctx = dvt::ctx();
+  struct L {
+    int cin, cout, D, H, W;
+  };
+  for (const L l : {L{128, 64, 4, 8, 16}, L{64, 32, 8, 16, 32}}) {
+    const auto in = dvt::randn(size_t(l.cin) * l.D * l.H * l.W, 1);
+    const auto w = dvt::randn(size_t(l.cin) * l.cout * 27, 2, 0.1f);
+    auto cw = ops::deconv3d_weights(ctx, w, {}, l.cin, l.cout, "bench");
+    auto tin = ctx.from_host(in, {l.cin, l.D, l.H, l.W}, "in");
+    auto tout = ctx.tensor({l.cout, 2 * l.D, 2 * l.H, 2 * l.W}, "out");
+    ops::deconv3d(ctx, tin, tout, cw, Act::None);
+    ctx.finish("warmup");
+    double best = 1e30;
+    for (int r = 0; r < 5; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      ops::deconv3d(ctx, tin, tout, cw, Act::None);
+      ctx.finish("bench");
+      best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    // useful work: every input voxel times 27 taps times cout (minus the cropped border)
+    const double flop = 2.0 * l.cin * l.cout * 27 * double(l.D) * l.H * l.W;
+    MESSAGE("deconv3d " << l.cin << "->" << l.cout << " at " << l.D << "x" << l.H << "x" << l.W << ": " << best * 1e3
+                        << " ms, ~" << flop / best / 1e9 << " GFLOP/s");
+    DVT_CHECK_CLOSE(ctx.to_host(tout), deconv3d_ref(in, l.cin, l.D, l.H, l.W, w, {}, l.cout, Act::None, nullptr), 2e-5,
+                    1e-4);
+  }
+}
