@@ -102,8 +102,8 @@ TEST_CASE("official fixture: every intermediate and the outputs of the original 
 
   // Intermediates against the original float32 run: |a-b| <= 1e-3 + 1e-3*|b| on at least 99.9 % of
   // the elements (two float32 runs with different summation orders; deeper layers drift more).
-  for (const char* name : {"features_left", "features_right", "fe_l2", "fe_depth_l3", "channel_attention",
-                           "volume_diff", "volume_agg_4_attention_block", "classif_att_dis", "classif0"}) {
+  for (const std::string name : {"features_left", "features_right", "fe_l2", "fe_depth_l3", "channel_attention",
+                                 "volume_diff", "volume_agg_4_attention_block", "classif_att_dis", "classif0"}) {
     const std::string file = dir + name + ".npy";
     if (!dvt::data_exists(file)) continue;  // only the intermediates committed to tests/data
     CAPTURE(name);
