@@ -101,6 +101,7 @@ int main(int argc, char** argv) {
       const double first_ms = ms(t0, Clock::now());
       std::vector<double> times;
       std::map<std::string, std::vector<double>> stage, layer;
+      const auto macs = first.layer_macs;
       for (int k = 0; k < runs; ++k) {
         auto out = m.run(L, R);
         times.push_back(out.total_ms);
@@ -115,7 +116,12 @@ int main(int argc, char** argv) {
         std::vector<std::pair<double, std::string>> top;
         for (auto& kv : layer) top.push_back({median(kv.second), kv.first});
         std::sort(top.rbegin(), top.rend());
-        for (auto& t : top) std::printf("  layer %-45s %9.2f ms\n", t.second.c_str(), t.first);
+        for (auto& t : top) {
+          auto it = macs.find(t.second);
+          const double m = it == macs.end() ? 0 : it->second;
+          std::printf("  layer %-45s %9.2f ms %8.1f MMAC %7.2f GFLOP/s\n", t.second.c_str(), t.first, m * 1e-6,
+                      t.first > 0 ? 2 * m / (t.first * 1e6) : 0.0);
+        }
       }
       js << (si ? ", " : "") << "{\"height\": " << H << ", \"width\": " << W << ", \"maxdisp\": " << maxdisp
          << ", \"median_ms\": " << med << ", \"first_ms\": " << first_ms << ", \"load_ms\": " << load_ms
@@ -125,6 +131,9 @@ int main(int argc, char** argv) {
       js << "}, \"layers\": {";
       c = false;
       for (auto& kv : layer) { js << (c ? ", " : "") << "\"" << kv.first << "\": " << median(kv.second); c = true; }
+      js << "}, \"layer_macs\": {";
+      c = false;
+      for (auto& kv : macs) { js << (c ? ", " : "") << "\"" << kv.first << "\": " << kv.second; c = true; }
       js << "}}";
     }
     js << "]}\n";

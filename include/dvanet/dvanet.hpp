@@ -66,6 +66,7 @@ struct Outputs {
   std::vector<float> probability;    // maxdisp x height x width, on request
   std::map<std::string, double> stage_ms;  // feature extraction, volume, aggregation, regression
   std::map<std::string, double> layer_ms;  // per layer, only with ModelOptions::profiling
+  std::map<std::string, double> layer_macs;  // multiply-accumulates per layer (convs and attention)
   double total_ms = 0;
 };
 

@@ -125,7 +125,8 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
   ctx.upload(impl_->ws.at("left").buf, l.data(), l.size() * 4, "left image");
   ctx.upload(impl_->ws.at("right").buf, r.data(), r.size() * 4, "right image");
   ctx.clear_profile();
-  net::ForwardOutputs fo = net::forward(ctx, impl_->weights, impl_->ws, impl_->maxdisp, ro.probability, &out.stage_ms);
+  net::ForwardOutputs fo = net::forward(ctx, impl_->weights, impl_->ws, impl_->maxdisp, ro.probability, &out.stage_ms,
+                                          nullptr, &out.layer_macs);
   out.disparity = crop(ctx.to_host(*fo.disparity, "disparity"), 1, Hp, Wp, H, W);
   out.depth_norm = crop(ctx.to_host(*fo.depth_norm, "depth_norm"), 1, Hp, Wp, H, W);
   if (ro.channel_attention) {

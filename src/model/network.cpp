@@ -166,6 +166,11 @@ struct Fwd {
   rt::Context& ctx;
   Workspace& ws;
   const TraceFn& trace;
+  std::map<std::string, double>* macs;  // multiply-accumulates per layer, when wanted
+
+  void count(const std::string& layer, double m) {
+    if (macs) (*macs)[layer] += m;
+  }
 
   Tensor& at(const std::string& s) { return ws.at(s); }
   void tr(const std::string& name, const Tensor& t) {
@@ -174,10 +179,12 @@ struct Fwd {
   void conv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr,
             const Tensor* scale = nullptr) {
     ctx.set_tag(w.name);
+    count(w.name, double(out.numel()) * (w.cin / w.groups) * w.k * w.k);
     ops::conv2d(ctx, in, out, w, act, res, scale);
   }
   void conv3(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr) {
     ctx.set_tag(w.name);
+    count(w.name, double(out.numel()) * w.cin * w.k * w.k * w.k);
     ops::conv3d(ctx, in, out, w, act, res);
   }
 
@@ -230,13 +237,19 @@ struct Fwd {
     conv3(at("hg_c2"), at("hg_c3"), g.conv3, Act::ReLU);   // {128,D/4,h/4,w/4}
     conv3(at("hg_c3"), at("hg_c4"), g.conv4, Act::ReLU);   // {128,D/4,h/4,w/4}
     ctx.set_tag(g.att.name);
+    {
+      const double tokens = double(at("hg_c4").numel()) / 128;  // before padding; qkv, attention, final
+      count(g.att.name, tokens * (3 * 128 * 128 + 2 * 64 * 128 + 128 * 128));
+    }
     ops::attention_block(ctx, at("hg_c4"), at("hg_a"), g.att);  // {128,D/4,h/4,w/4}, replaces conv4
     if (!trace_att.empty()) tr(trace_att, at("hg_a"));
     conv3(at("hg_c2"), at("hg_c1"), g.redir2, Act::None);  // redir2(c2) {64,D/2,h/2,w/2}
     ctx.set_tag(g.conv5.name);
+    count(g.conv5.name, double(at("hg_a").numel()) * g.conv5.cout * 27);
     ops::deconv3d(ctx, at("hg_a"), at("hg_c5"), g.conv5, Act::ReLU, &at("hg_c1"));  // ReLU(conv5(a)+redir2(c2))
     conv3(x, r1, g.redir1, Act::None);                     // redir1(x) {32,D,h,w}
     ctx.set_tag(g.conv6.name);
+    count(g.conv6.name, double(at("hg_c5").numel()) * g.conv6.cout * 27);
     ops::deconv3d(ctx, at("hg_c5"), out, g.conv6, Act::ReLU, &r1);  // ReLU(conv6(c5)+redir1(x))
   }
 };
@@ -312,8 +325,8 @@ rt::Tensor& Workspace::at(const std::string& slot) {
 }
 
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
-                       StageTimes* times, const TraceFn& trace) {
-  Fwd f{ctx, ws, trace};
+                       StageTimes* times, const TraceFn& trace, std::map<std::string, double>* layer_macs) {
+  Fwd f{ctx, ws, trace, layer_macs};
   auto t0 = std::chrono::steady_clock::now();
   auto stage_done = [&](const char* name) {
     if (!times) return;

@@ -75,7 +75,8 @@ using StageTimes = std::map<std::string, double>;
 // left, right: normalized {3,H,W}, H and W multiples of 16 (32 in practice: the library pads).
 // The workspace must be prepared for this size; its slots "left" and "right" hold the inputs.
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
-                       StageTimes* times, const TraceFn& trace = nullptr);
+                       StageTimes* times, const TraceFn& trace = nullptr,
+                       std::map<std::string, double>* layer_macs = nullptr);
 
 
 }  // namespace dvanet::net

@@ -1,0 +1,97 @@
+// CLBlast SGEMM throughput on an OpenCL device (square N x N, row-major), median of repeated runs
+// after warm-up. With --tuned FILE.json (written by clblast_tuner_xgemm) the best parameters of that
+// file are installed through clblast::OverrideParameters first.
+//
+//   clblast_sgemm [--device N] [--n 2048] [--runs 5] [--tuned clblast_xgemm_1_32.json]
+#include <clblast.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "runtime/context.hpp"
+
+namespace {
+
+// The tuner's JSON lists results as {"kernel": ..., "time": T, "parameters": {"KEY": V, ...}}; the
+// best (smallest time) entry's parameters are returned.
+std::unordered_map<std::string, size_t> best_parameters(const std::string& path) {
+  std::ifstream f(path);
+  if (!f) throw dvanet::InputError("cannot read tuner output " + path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string s = ss.str();
+  std::unordered_map<std::string, size_t> best;
+  double best_time = 1e300;
+  const std::regex entry(R"re("time":\s*([0-9.eE+-]+),\s*"parameters":\s*\{([^}]*)\})re");
+  const std::regex kv(R"re("([A-Z_0-9]+)":\s*([0-9]+))re");
+  for (auto it = std::sregex_iterator(s.begin(), s.end(), entry); it != std::sregex_iterator(); ++it) {
+    const double t = std::stod((*it)[1]);
+    if (t <= 0 || t >= best_time) continue;
+    std::unordered_map<std::string, size_t> p;
+    const std::string body = (*it)[2];
+    for (auto k = std::sregex_iterator(body.begin(), body.end(), kv); k != std::sregex_iterator(); ++k)
+      p[(*k)[1]] = std::stoul((*k)[2]);
+    if (!p.empty()) {
+      best = p;
+      best_time = t;
+    }
+  }
+  if (best.empty()) throw dvanet::InputError("no parameters found in tuner output " + path);
+  best.erase("PRECISION");
+  return best;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int device = 0, runs = 5;
+  size_t n = 2048;
+  std::string tuned;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    std::string a = argv[i];
+    if (a == "--device") device = std::atoi(argv[i + 1]);
+    else if (a == "--n") n = std::strtoul(argv[i + 1], nullptr, 10);
+    else if (a == "--runs") runs = std::atoi(argv[i + 1]);
+    else if (a == "--tuned") tuned = argv[i + 1];
+  }
+  try {
+    dvanet::rt::Context ctx(device);
+    if (!tuned.empty()) {
+      auto p = best_parameters(tuned);
+      auto st = clblast::OverrideParameters(ctx.device(), "Xgemm", clblast::Precision::kSingle, p);
+      if (st != clblast::StatusCode::kSuccess) throw dvanet::ClError("clblast::OverrideParameters", int(st), tuned);
+    }
+    auto a = ctx.from_host(std::vector<float>(n * n, 0.5f), {int(n), int(n)}, "A");
+    auto b = ctx.from_host(std::vector<float>(n * n, 0.25f), {int(n), int(n)}, "B");
+    auto c = ctx.tensor({int(n), int(n)}, "C");
+    auto gemm = [&] {
+      auto st = clblast::Gemm<float>(clblast::Layout::kRowMajor, clblast::Transpose::kNo, clblast::Transpose::kNo, n, n,
+                                     n, 1.0f, a.mem(), 0, n, b.mem(), 0, n, 0.0f, c.mem(), 0, n, ctx.queue_ptr());
+      if (st != clblast::StatusCode::kSuccess) throw dvanet::ClError("clblast::Gemm", int(st), "SGEMM " + std::to_string(n));
+      ctx.finish("SGEMM");
+    };
+    gemm();  // warm-up, includes the kernel build
+    std::vector<double> t;
+    for (int r = 0; r < runs; ++r) {
+      auto t0 = std::chrono::steady_clock::now();
+      gemm();
+      t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    std::sort(t.begin(), t.end());
+    const double med = t[t.size() / 2];
+    std::printf("CLBlast SGEMM %zu^3 on %s (%s): median %.1f ms, %.2f GFLOP/s\n", n, ctx.info().name.c_str(),
+                tuned.empty() ? "untuned" : "tuned", med * 1e3, 2.0 * double(n) * n * n / med * 1e-9);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "clblast_sgemm: %s\n", e.what());
+    return 3;
+  }
+  return 0;
+}
