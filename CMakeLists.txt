@@ -11,6 +11,7 @@ endif()
 option(DVANET_BUILD_TESTS "Build the doctest suite" ON)
 option(DVANET_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(DVANET_TSAN "Build with ThreadSanitizer" OFF)
+option(DVANET_FUZZ "Build the libFuzzer targets of fuzz/ (needs clang)" OFF)
 if(DVANET_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
@@ -22,7 +23,7 @@ endif()
 
 find_package(OpenCL REQUIRED)
 find_package(CLBlast REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 find_package(Eigen3 REQUIRED NO_MODULE)
 
 # --- OpenCL kernels, embedded as raw strings (rebuilt when any cl/*.cl changes) ---
@@ -93,4 +94,9 @@ if(DVANET_BUILD_TESTS)
   if(EXISTS ${CMAKE_SOURCE_DIR}/tests/CMakeLists.txt)
     add_subdirectory(tests)
   endif()
+endif()
+
+# --- libFuzzer targets (fuzz/README.md) ---
+if(DVANET_FUZZ)
+  add_subdirectory(fuzz)
 endif()
