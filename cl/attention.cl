@@ -10,20 +10,25 @@
 // the logit of each (query, key) pair whose flags differ. The host passes mask_on = 1 only when
 // both pad_b > 0 and pad_r > 0 (the original code's behaviour).
 //
-// Options: -DHD=<head_dim> (8)
+// Keys are processed 8 at a time as float8 lanes (keys 8i..8i+7 are two rows of 4 tokens), so the
+// logits, the exponentials and the weighted sums vectorize on CPUs.
+// USE_LOCAL=1 (GPUs): the work-group stages k and v (transposed) and the padded flags in local
+// memory behind one barrier. USE_LOCAL=0 (CPUs): no barrier; each work-item reads the window's k
+// and v rows straight from qkv (they stay in cache across the work-group), because PoCL turns
+// values live across a barrier into per-work-item memory arrays, which is several times slower.
+// Options: -DHD=<head_dim> (8) -DUSE_LOCAL=0|1
 
 #ifndef HD
 #define HD 8
+#endif
+#ifndef USE_LOCAL
+#define USE_LOCAL 1
 #endif
 #define WT 64  // tokens per 4x4x4 window
 
 __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
     __global const float* restrict qkv, __global float* restrict out, int C, int D, int H, int W, int Hp, int Wp,
     int mask_on, float scale) {
-  __local float ks[WT * HD];
-  __local float vs[WT * HD];
-  __local int pf[WT];
-
   const int t = get_local_id(0);
   const int win = get_group_id(0);
   const int head = get_group_id(1);
@@ -38,49 +43,80 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
 
   const int plane = D * Hp * Wp;
   const int off = (z * Hp + y) * Wp + x;
+  const float mine = (y >= H || x >= W) ? 1.0f : 0.0f;
   float q[HD];
+
+#if USE_LOCAL
+  __local float kt[HD * WT];  // kt[j*WT + s]: element j of key s
+  __local float vt[HD * WT];
+  __local float pf[WT];       // padded flag of token s (0 or 1)
   if (valid) {
     for (int j = 0; j < HD; ++j) {
       const int ch = head * HD + j;
       q[j] = qkv[ch * plane + off];
-      ks[t * HD + j] = qkv[(C + ch) * plane + off];
-      vs[t * HD + j] = qkv[(2 * C + ch) * plane + off];
+      kt[j * WT + t] = qkv[(C + ch) * plane + off];
+      vt[j * WT + t] = qkv[(2 * C + ch) * plane + off];
     }
   }
-  const int mine = (y >= H || x >= W) ? 1 : 0;
   pf[t] = mine;
   barrier(CLK_LOCAL_MEM_FENCE);
   if (!valid) return;
+#define KEYS8(j, s8) vload8((s8), kt + (j) * WT)
+#define VALS8(j, s8) vload8((s8), vt + (j) * WT)
+#define FLAGS8(s8) vload8((s8), pf)
+#else
+  if (!valid) return;
+  for (int j = 0; j < HD; ++j) q[j] = qkv[(head * HD + j) * plane + off];
+  // keys 8*s8 .. 8*s8+7: plane z = wz*4 + s8/2, rows wy*4 + (2*s8)%4 and the next, columns wx*4 .. +3
+  __global const float* kbase = qkv + (C + head * HD) * plane + wx * 4;
+  __global const float* vbase = qkv + (2 * C + head * HD) * plane + wx * 4;
+#define ROW8(s8) (((wz * 4 + ((s8) >> 1)) * Hp + wy * 4 + ((2 * (s8)) & 3)) * Wp)
+#define KEYS8(j, s8) \
+  (float8)(vload4(0, kbase + (j) * plane + ROW8(s8)), vload4(0, kbase + (j) * plane + ROW8(s8) + Wp))
+#define VALS8(j, s8) \
+  (float8)(vload4(0, vbase + (j) * plane + ROW8(s8)), vload4(0, vbase + (j) * plane + ROW8(s8) + Wp))
+  const float4 xpad = fabs(convert_float4((int4)(wx * 4) + (int4)(0, 1, 2, 3) >= (int4)(W)));
+#define FLAGS8(s8)                                                                                   \
+  (float8)(fmax(xpad, (float4)((wy * 4 + ((2 * (s8)) & 3)) >= H ? 1.0f : 0.0f)),                  \
+           fmax(xpad, (float4)((wy * 4 + ((2 * (s8)) & 3) + 1) >= H ? 1.0f : 0.0f)))
+#endif
 
-  // Pass 1: the row maximum; pass 2: exp, sum and the weighted sum of v.
-  float m = -INFINITY;
-  for (int s = 0; s < WT; ++s) {
-    float d = 0.0f;
+  // -1000 where the flags differ (|flag_s - flag_t| is exactly 0 or 1).
+  const float mask_scale = mask_on ? -1000.0f : 0.0f;
+  float8 l[WT / 8];
+  float8 m8 = (float8)(-INFINITY);
+  for (int s8 = 0; s8 < WT / 8; ++s8) {
+    float8 dot = (float8)(0.0f);
 #pragma unroll
-    for (int j = 0; j < HD; ++j) d = fma(q[j], ks[s * HD + j], d);
-    float l = d * scale;
-    if (mask_on && pf[s] != mine) l += -1000.0f;
-    m = fmax(m, l);
+    for (int j = 0; j < HD; ++j) dot = fma((float8)(q[j]), KEYS8(j, s8), dot);
+    const float8 li = dot * scale + mask_scale * fabs(FLAGS8(s8) - mine);
+    l[s8] = li;
+    m8 = fmax(m8, li);
   }
-  float sum = 0.0f;
-  float acc[HD];
+  const float4 m4 = fmax(m8.lo, m8.hi);
+  const float2 m2 = fmax(m4.lo, m4.hi);
+  const float m = fmax(m2.lo, m2.hi);
+  float8 sum8 = (float8)(0.0f);
+  float8 acc[HD];
 #pragma unroll
-  for (int j = 0; j < HD; ++j) acc[j] = 0.0f;
-  for (int s = 0; s < WT; ++s) {
-    float d = 0.0f;
+  for (int j = 0; j < HD; ++j) acc[j] = (float8)(0.0f);
+  for (int s8 = 0; s8 < WT / 8; ++s8) {
+    const float8 e = exp(l[s8] - m);
+    sum8 += e;
 #pragma unroll
-    for (int j = 0; j < HD; ++j) d = fma(q[j], ks[s * HD + j], d);
-    float l = d * scale;
-    if (mask_on && pf[s] != mine) l += -1000.0f;
-    const float e = exp(l - m);
-    sum += e;
-#pragma unroll
-    for (int j = 0; j < HD; ++j) acc[j] = fma(e, vs[s * HD + j], acc[j]);
+    for (int j = 0; j < HD; ++j) acc[j] = fma(e, VALS8(j, s8), acc[j]);
   }
   if (y < H && x < W) {
-    const float inv = 1.0f / sum;
+    const float4 s4 = sum8.lo + sum8.hi;
+    const float2 s2 = s4.lo + s4.hi;
+    const float inv = 1.0f / (s2.lo + s2.hi);
     const int oplane = D * H * W;
     const int o = (z * H + y) * W + x;
-    for (int j = 0; j < HD; ++j) out[(head * HD + j) * oplane + o] = acc[j] * inv;
+#pragma unroll
+    for (int j = 0; j < HD; ++j) {
+      const float4 a4 = acc[j].lo + acc[j].hi;
+      const float2 a2 = a4.lo + a4.hi;
+      out[(head * HD + j) * oplane + o] = (a2.lo + a2.hi) * inv;
+    }
   }
 }

@@ -27,56 +27,87 @@ __kernel void upsample_trilinear(__global const float* restrict in, __global flo
 
 // Fused regression: logits {1,DL,h,w} -> trilinear (align_corners) to {maxdisp,H,W} on the fly ->
 // softmax over disparity (max-subtracted) -> disp(y,x) = sum_d d * P(d); prob {maxdisp,H,W} when
-// write_prob. Global range {W, H}. Options: -DDL=<low-res planes>.
+// write_prob. Each work-item computes XV consecutive pixels of a row as the lanes of one vector
+// (the disparity interpolation is the same for all of them, so the exponentials vectorize).
+// Global range {ceil(W/XV), H}. Options: -DDL=<low-res planes> -DXV=1|4|8.
 #ifndef DL
 #define DL 48
+#endif
+#ifndef XV
+#define XV 8
+#endif
+#if XV == 1
+#define RVEC float
+#define RLOAD(i, p) ((p)[i])
+#define RSTORE(v, i, p) ((p)[i] = (v))
+#elif XV == 4
+#define RVEC float4
+#define RLOAD vload4
+#define RSTORE vstore4
+#elif XV == 8
+#define RVEC float8
+#define RLOAD vload8
+#define RSTORE vstore8
+#else
+#error "XV must be 1, 4 or 8"
 #endif
 
 __kernel void disparity_regression(__global const float* restrict logits, __global float* restrict disp,
                                    __global float* restrict prob, int h, int w, int maxdisp, int H, int W,
                                    float sz, float sy, float sx, int write_prob) {
-  const int x = get_global_id(0);
+  const int xb = get_global_id(0) * XV;
   const int y = get_global_id(1);
-  if (x >= W || y >= H) return;
-  const float fy = sy * (float)y, fx = sx * (float)x;
-  const int y0 = (int)fy, x0 = (int)fx;
-  const int y1 = y0 + (y0 < h - 1 ? 1 : 0), x1 = x0 + (x0 < w - 1 ? 1 : 0);
-  const float ly1 = fy - (float)y0, lx1 = fx - (float)x0;
-  const float ly0 = 1.0f - ly1, lx0 = 1.0f - lx1;
-  // Bilinear value of every low-resolution plane at this pixel.
-  float b[DL];
-  for (int k = 0; k < DL; ++k) {
-    __global const float* p = logits + k * h * w;
-    b[k] = ly0 * (lx0 * p[y0 * w + x0] + lx1 * p[y0 * w + x1]) + ly1 * (lx0 * p[y1 * w + x0] + lx1 * p[y1 * w + x1]);
+  if (xb >= W || y >= H) return;
+  const float fy = sy * (float)y;
+  const int y0 = (int)fy;
+  const int y1 = y0 + (y0 < h - 1 ? 1 : 0);
+  const float ly1 = fy - (float)y0, ly0 = 1.0f - ly1;
+  // Bilinear value of every low-resolution plane at the XV pixels: b[k*XV + lane].
+  float b[DL * XV];
+  for (int i = 0; i < XV; ++i) {
+    const int x = min(xb + i, W - 1);  // lanes past the row end repeat the last pixel (not written)
+    const float fx = sx * (float)x;
+    const int x0 = (int)fx;
+    const int x1 = x0 + (x0 < w - 1 ? 1 : 0);
+    const float lx1 = fx - (float)x0, lx0 = 1.0f - lx1;
+    for (int k = 0; k < DL; ++k) {
+      __global const float* p = logits + k * h * w;
+      b[k * XV + i] =
+          ly0 * (lx0 * p[y0 * w + x0] + lx1 * p[y0 * w + x1]) + ly1 * (lx0 * p[y1 * w + x0] + lx1 * p[y1 * w + x1]);
+    }
   }
-#define VAL(dd, out_v)                                   \
-  {                                                      \
-    const float fz = sz * (float)(dd);                   \
-    const int z0 = (int)fz;                              \
-    const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);           \
-    const float lz1 = fz - (float)z0;                    \
-    out_v = (1.0f - lz1) * b[z0] + lz1 * b[z1];          \
+#define VAL(dd, out_v)                                                  \
+  {                                                                     \
+    const float fz = sz * (float)(dd);                                  \
+    const int z0 = (int)fz;                                             \
+    const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);                          \
+    const float lz1 = fz - (float)z0;                                   \
+    out_v = (1.0f - lz1) * RLOAD(z0, b) + lz1 * RLOAD(z1, b);           \
   }
-  float m = -INFINITY;
+  RVEC m = (RVEC)(-INFINITY);
   for (int d = 0; d < maxdisp; ++d) {
-    float v;
+    RVEC v;
     VAL(d, v)
     m = fmax(m, v);
   }
-  float sum = 0.0f, wsum = 0.0f;
+  RVEC sum = (RVEC)(0.0f), wsum = (RVEC)(0.0f);
   for (int d = 0; d < maxdisp; ++d) {
-    float v;
+    RVEC v;
     VAL(d, v)
-    const float e = exp(v - m);
+    const RVEC e = exp(v - m);
     sum += e;
-    wsum = fma((float)d, e, wsum);
+    wsum = fma((RVEC)((float)d), e, wsum);
   }
-  disp[y * W + x] = wsum / sum;
+  const int n = min(XV, W - xb);
+  float r[XV];
+  RSTORE(wsum / sum, 0, r);
+  for (int i = 0; i < n; ++i) disp[y * W + xb + i] = r[i];
   if (!write_prob) return;
   const int plane = H * W;
   for (int d = 0; d < maxdisp; ++d) {
-    float v;
+    RVEC v;
     VAL(d, v)
-    prob[d * plane + y * W + x] = exp(v - m) / sum;
+    RSTORE(exp(v - m) / sum, 0, r);
+    for (int i = 0; i < n; ++i) prob[d * plane + y * W + xb + i] = r[i];
   }
 }

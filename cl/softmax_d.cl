@@ -1,21 +1,57 @@
 // out(c,d,y,x) = in(c,d,y,x) * softmax over d of att(0,d,y,x) (max-subtracted).
-// in, out {C,D,H,W}; att {1,D,H,W}. Global range {W, H, C}; each work-item recomputes the softmax
-// statistics of its pixel (D reads of att) and scales the D values of one channel.
-__kernel void softmax_d_multiply(__global const float* restrict in, __global const float* restrict att,
-                                 __global float* restrict out, int C, int D, int H, int W) {
-  const int x = get_global_id(0);
+// in, out {C,D,H,W} (out may alias in); att {1,D,H,W}. Each work-item handles XV consecutive pixels
+// of one row of one channel as vector lanes and recomputes the softmax statistics of its pixels
+// (vectorized exponentials; no temporary buffer). Global range {ceil(W/XV), H, C}.
+// Options: -DXV=1|4|8.
+#ifndef XV
+#define XV 8
+#endif
+#if XV == 1
+#define SVEC float
+#define SLOAD(i, p) ((p)[i])
+#define SSTORE(v, i, p) ((p)[i] = (v))
+#elif XV == 4
+#define SVEC float4
+#define SLOAD vload4
+#define SSTORE vstore4
+#elif XV == 8
+#define SVEC float8
+#define SLOAD vload8
+#define SSTORE vstore8
+#else
+#error "XV must be 1, 4 or 8"
+#endif
+
+__kernel void softmax_d_multiply(__global const float* in, __global const float* restrict att, __global float* out,
+                                 int C, int D, int H, int W) {
+  const int x0 = get_global_id(0) * XV;
   const int y = get_global_id(1);
   const int c = get_global_id(2);
-  if (x >= W || y >= H || c >= C) return;
+  if (x0 >= W || y >= H || c >= C) return;
   const int plane = H * W;
-  const int p = y * W + x;
-  float m = -INFINITY;
-  for (int d = 0; d < D; ++d) m = fmax(m, att[d * plane + p]);
-  float sum = 0.0f;
-  for (int d = 0; d < D; ++d) sum += exp(att[d * plane + p] - m);
-  const int base = c * D * plane + p;
-  for (int d = 0; d < D; ++d) {
-    const float prob = exp(att[d * plane + p] - m) / sum;
-    out[base + d * plane] = in[base + d * plane] * prob;
+  const int p = y * W + x0;
+  __global const float* a = att + p;
+  __global const float* src = in + c * D * plane + p;
+  __global float* dst = out + c * D * plane + p;
+  if (x0 + XV <= W) {
+    SVEC m = (SVEC)(-INFINITY);
+    for (int d = 0; d < D; ++d) m = fmax(m, SLOAD(0, a + d * plane));
+    SVEC sum = (SVEC)(0.0f);
+    for (int d = 0; d < D; ++d) sum += exp(SLOAD(0, a + d * plane) - m);
+    for (int d = 0; d < D; ++d) {
+      const SVEC prob = exp(SLOAD(0, a + d * plane) - m) / sum;
+      SSTORE(SLOAD(0, src + d * plane) * prob, 0, dst + d * plane);
+    }
+  } else {
+    for (int i = 0; i < W - x0; ++i) {  // the row's last, partial group of pixels
+      float m = -INFINITY;
+      for (int d = 0; d < D; ++d) m = fmax(m, a[d * plane + i]);
+      float sum = 0.0f;
+      for (int d = 0; d < D; ++d) sum += exp(a[d * plane + i] - m);
+      for (int d = 0; d < D; ++d) {
+        const float prob = exp(a[d * plane + i] - m) / sum;
+        dst[d * plane + i] = src[d * plane + i] * prob;
+      }
+    }
   }
 }

@@ -10,7 +10,8 @@
 #include "ops/ops.hpp"
 
 namespace dvanet::ops {
-namespace detail {
+namespace detail3d {
+// Shared with conv3d.cpp (same definition there).
 struct Conv3dTile {
   int cob = 8;
   int xb = 4;
@@ -22,7 +23,7 @@ void check_int_range(const rt::Tensor& t, const std::string& where);
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
                 const std::string& where);
-}  // namespace detail
+}  // namespace detail3d
 
 namespace {
 rt::Buffer upload(rt::Context& ctx, const std::vector<float>& v, const std::string& what) {
@@ -53,11 +54,11 @@ AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& q
   w.c = c;
   w.heads = heads;
   w.name = name;
-  const auto tq = detail::conv3d_tile(ctx, 3 * c, false);
-  const auto tf = detail::conv3d_tile(ctx, c, false);
-  w.qkv_w = upload(ctx, detail::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), name + ".qkv_3d.weight");
+  const auto tq = detail3d::conv3d_tile(ctx, 3 * c, false);
+  const auto tf = detail3d::conv3d_tile(ctx, c, false);
+  w.qkv_w = upload(ctx, detail3d::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), name + ".qkv_3d.weight");
   w.qkv_b = upload(ctx, qkv_b, name + ".qkv_3d.bias");
-  w.final_w = upload(ctx, detail::conv3d_pack(final_w, c, c, 1, tf.cob, false), name + ".final1x1.weight");
+  w.final_w = upload(ctx, detail3d::conv3d_pack(final_w, c, c, 1, tf.cob, false), name + ".final1x1.weight");
   w.final_b = upload(ctx, final_b, name + ".final1x1.bias");
   return w;
 }
@@ -79,19 +80,20 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   const int mask_on = (pad_b > 0 && pad_r > 0) ? 1 : 0;
 
   rt::Tensor qkv = ctx.tensor({3 * C, D, Hp, Wp}, w.name + ".qkv");
-  detail::check_int_range(qkv, where);
-  detail::conv3d_run(ctx, in.mem(), C, D, H, W, qkv.mem(), 3 * C, D, Hp, Wp, w.qkv_w, w.qkv_b, 1, 1, Act::None,
+  detail3d::check_int_range(qkv, where);
+  detail3d::conv3d_run(ctx, in.mem(), C, D, H, W, qkv.mem(), 3 * C, D, Hp, Wp, w.qkv_w, w.qkv_b, 1, 1, Act::None,
                      nullptr, where + " qkv_3d");
 
   rt::Tensor att = ctx.tensor({C, D, H, W}, w.name + ".heads");
-  const std::string opt = "-DHD=" + std::to_string(hd);
+  // CPUs (PoCL): no local memory / barrier (see cl/attention.cl).
+  const std::string opt = "-DHD=" + std::to_string(hd) + " -DUSE_LOCAL=" + (ctx.limits().is_cpu ? "0" : "1");
   cl_kernel k = ctx.kernel("attention", "attn_window", opt);
   const float scale = float(1.0 / std::sqrt(double(hd)));
   rt::set_args(k, where.c_str(), qkv, att, C, D, H, W, Hp, Wp, mask_on, scale);
   const size_t nwin = size_t(D / 4) * (Hp / 4) * (Wp / 4);
   ctx.launch(k, {nwin * 64, size_t(w.heads)}, {64, 1}, where + " windows");
 
-  detail::conv3d_run(ctx, att.mem(), C, D, H, W, out.mem(), C, D, H, W, w.final_w, w.final_b, 1, 1, Act::None,
+  detail3d::conv3d_run(ctx, att.mem(), C, D, H, W, out.mem(), C, D, H, W, w.final_w, w.final_b, 1, 1, Act::None,
                      nullptr, where + " final1x1");
 }
 

@@ -9,13 +9,14 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
-#include <utility>
 #include <sstream>
+#include <string>
+#include <utility>
 
 #include "ops/ops.hpp"
 
 namespace dvanet::ops {
-namespace detail {
+namespace detail3d {
 
 struct Conv3dTile {
   int cob = 8;  // output channels per work-item (vector width)
@@ -23,15 +24,22 @@ struct Conv3dTile {
 };
 
 namespace {
+// DVANET_CONV3D_TILE, parsed once: {0, 0} when unset; an invalid value is reported on every use.
 bool tile_override(int& cob, int& xb) {
   static const std::pair<int, int> ov = [] {
     const char* e = std::getenv("DVANET_CONV3D_TILE");
+    if (!e || !*e) return std::make_pair(0, 0);
     int c = 0, x = 0;
-    if (e && std::sscanf(e, "%dx%d", &c, &x) == 2 && (c == 1 || c == 4 || c == 8 || c == 16) && x >= 1 && x <= 32)
+    char tail = 0;
+    if (std::sscanf(e, "%dx%d%c", &c, &x, &tail) == 2 && (c == 1 || c == 4 || c == 8 || c == 16) && x >= 1 &&
+        x <= 32)
       return std::make_pair(c, x);
-    return std::make_pair(0, 0);
+    return std::make_pair(-1, 0);
   }();
   if (ov.first == 0) return false;
+  if (ov.first < 0)
+    throw InputError(std::string("DVANET_CONV3D_TILE='") + std::getenv("DVANET_CONV3D_TILE") +
+                     "' is invalid: expected <cob>x<xb> with cob 1, 4, 8 or 16 and xb 1..32 (e.g. 16x4)");
   cob = ov.first;
   xb = ov.second;
   return true;
@@ -136,7 +144,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   ctx.launch(kern, {nxt, size_t(ncb), rows}, conv3d_local(ctx, nxt, rows), where);
 }
 
-}  // namespace detail
+}  // namespace detail3d
 
 ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
                            int cin, int k, int stride, const std::string& name) {
@@ -148,9 +156,9 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
     throw InputError(name + ": conv3d weight has " + std::to_string(w.size()) + " values, expected " +
                      std::to_string(cout) + "x" + std::to_string(cin) + "x" + std::to_string(k) + "x" +
                      std::to_string(k) + "x" + std::to_string(k));
-  const auto t = detail::conv3d_tile(ctx, cout, false);
-  const auto packed = detail::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
-  const auto b = detail::bias_or_zeros(bias, cout, name);
+  const auto t = detail3d::conv3d_tile(ctx, cout, false);
+  const auto packed = detail3d::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
+  const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
   cw.weight = ctx.alloc(packed.size() * sizeof(float), name + ".weight");
   ctx.upload(cw.weight, packed.data(), packed.size() * sizeof(float), name + ".weight");
@@ -179,9 +187,9 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   if (residual && residual->shape != oshape)
     throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
   if (in.mem() == out.mem()) throw InputError(where + ": conv3d cannot run in place");
-  detail::check_int_range(in, where);
-  detail::check_int_range(out, where);
-  detail::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
+  detail3d::check_int_range(in, where);
+  detail3d::check_int_range(out, where);
+  detail3d::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
                      w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where);
 }
 

@@ -5,7 +5,8 @@
 #include "ops/ops.hpp"
 
 namespace dvanet::ops {
-namespace detail {
+namespace detail3d {
+// Shared with conv3d.cpp (same definition there).
 struct Conv3dTile {
   int cob = 8;
   int xb = 4;
@@ -16,7 +17,7 @@ std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, i
 std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const std::string& name);
 void check_int_range(const rt::Tensor& t, const std::string& where);
 std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
-}  // namespace detail
+}  // namespace detail3d
 
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
                              int cout, const std::string& name) {
@@ -24,9 +25,9 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
   if (w.size() != size_t(cin) * cout * 27)
     throw InputError(name + ": deconv3d weight has " + std::to_string(w.size()) + " values, expected " +
                      std::to_string(cin) + "x" + std::to_string(cout) + "x3x3x3");
-  const auto t = detail::conv3d_tile(ctx, cout, true);
-  const auto packed = detail::conv3d_pack(w, cout, cin, 27, t.cob, true);
-  const auto b = detail::bias_or_zeros(bias, cout, name);
+  const auto t = detail3d::conv3d_tile(ctx, cout, true);
+  const auto packed = detail3d::conv3d_pack(w, cout, cin, 27, t.cob, true);
+  const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
   cw.weight = ctx.alloc(packed.size() * sizeof(float), name + ".weight");
   ctx.upload(cw.weight, packed.data(), packed.size() * sizeof(float), name + ".weight");
@@ -53,9 +54,9 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   if (residual && residual->shape != oshape)
     throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
   if (in.mem() == out.mem()) throw InputError(where + ": deconv3d cannot run in place");
-  detail::check_int_range(out, where);
+  detail3d::check_int_range(out, where);
 
-  const auto t = detail::conv3d_tile(ctx, w.cout, true);
+  const auto t = detail3d::conv3d_tile(ctx, w.cout, true);
   const int ncb = (w.cout + t.cob - 1) / t.cob;
   const size_t expect = size_t(ncb) * t.cob * w.cin * 27 * sizeof(float);
   if (w.weight.bytes() != expect)
@@ -68,7 +69,7 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
                w.cout, static_cast<int>(act), residual ? 1 : 0);
   const size_t nxt = size_t((2 * W + t.xb - 1) / t.xb);
   const size_t rows = size_t(4) * D * H;
-  ctx.launch(k, {nxt, size_t(ncb), rows}, detail::conv3d_local(ctx, nxt, rows), where);
+  ctx.launch(k, {nxt, size_t(ncb), rows}, detail3d::conv3d_local(ctx, nxt, rows), where);
 }
 
 }  // namespace dvanet::ops

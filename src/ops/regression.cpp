@@ -5,7 +5,7 @@
 #include "ops/ops.hpp"
 
 namespace dvanet::ops {
-namespace detail {
+namespace detail3d {
 void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.cpp
 }
 
@@ -13,8 +13,7 @@ namespace {
 // PyTorch's align_corners=True scale, computed in float.
 float ac_scale(int in, int out) { return out > 1 ? float(in - 1) / float(out - 1) : 0.0f; }
 
-std::vector<size_t> local2d(const rt::Context& ctx, int W) {
-  (void)W;
+std::vector<size_t> local3d(const rt::Context& ctx) {
   if (ctx.limits().is_cpu) return {16, 1, 1};  // constant: PoCL generates code per local size
   return {32, 4, 1};
 }
@@ -28,11 +27,10 @@ void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out,
   const int D = out.dim(1), H = out.dim(2), W = out.dim(3);
   if (C < 1 || d < 1 || h < 1 || w < 1 || D < 1 || H < 1 || W < 1) throw InputError(where + ": empty tensor");
   if (in.mem() == out.mem()) throw InputError(where + ": cannot run in place");
-  detail::check_int_range(out, where);
+  detail3d::check_int_range(out, where);
   cl_kernel k = ctx.kernel("regression", "upsample_trilinear");
   rt::set_args(k, where.c_str(), in, out, C, d, h, w, D, H, W, ac_scale(d, D), ac_scale(h, H), ac_scale(w, W));
-  const auto l = local2d(ctx, W);
-  ctx.launch(k, {size_t(W), size_t(H), size_t(C) * size_t(D)}, l, where);
+  ctx.launch(k, {size_t(W), size_t(H), size_t(C) * size_t(D)}, local3d(ctx), where);
 }
 
 void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp, rt::Tensor* prob,
@@ -50,13 +48,17 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
   if (prob && prob->shape != std::vector<int>{maxdisp, H, W})
     throw InputError(where + ": probability output " + prob->shape_str() + " must be " +
                      rt::shape_str({maxdisp, H, W}));
-  if (prob) detail::check_int_range(*prob, where);
+  if (prob) detail3d::check_int_range(*prob, where);
   std::ostringstream opt;
-  opt << "-DDL=" << DL;
+  // CPU: 8 pixels per work-item as vector lanes (vectorized exp); GPU: one pixel per work-item.
+  const int xv = ctx.limits().is_cpu ? 8 : 1;
+  opt << "-DDL=" << DL << " -DXV=" << xv;
   cl_kernel k = ctx.kernel("regression", "disparity_regression", opt.str());
   rt::set_args(k, where.c_str(), logits, disp, prob ? prob->mem() : disp.mem(), h, w, maxdisp, H, W,
                ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0);
-  ctx.launch(k, {size_t(W), size_t(H)}, {local2d(ctx, W)[0], local2d(ctx, W)[1]}, where);
+  const size_t nx = size_t((W + xv - 1) / xv);
+  const std::vector<size_t> local = ctx.limits().is_cpu ? std::vector<size_t>{4, 1} : std::vector<size_t>{32, 4};
+  ctx.launch(k, {nx, size_t(H)}, local, where);
 }
 
 }  // namespace dvanet::ops

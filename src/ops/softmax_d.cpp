@@ -4,7 +4,7 @@
 #include "ops/ops.hpp"
 
 namespace dvanet::ops {
-namespace detail {
+namespace detail3d {
 void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.cpp
 }
 
@@ -16,13 +16,15 @@ void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor
   if (C < 1 || D < 1 || H < 1 || W < 1) throw InputError(where + ": empty input");
   if (att.shape != std::vector<int>{1, D, H, W}) throw InputError(where + ": att must be " + rt::shape_str({1, D, H, W}));
   if (out.shape != in.shape) throw InputError(where + ": output " + out.shape_str() + " must be " + in.shape_str());
-  if (att.mem() == out.mem()) throw InputError(where + ": output cannot alias att");
-  detail::check_int_range(in, where);
-  cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply");
+  if (att.mem() == out.mem()) throw InputError(where + ": output cannot alias att");  // (it may alias in)
+  detail3d::check_int_range(in, where);
+  // CPU: 8 pixels per work-item as vector lanes; GPU: one pixel per work-item.
+  const int xv = ctx.limits().is_cpu ? 8 : 1;
+  cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply", "-DXV=" + std::to_string(xv));
   rt::set_args(k, where.c_str(), in, att, out, C, D, H, W);
   const std::vector<size_t> local =
-      ctx.limits().is_cpu ? std::vector<size_t>{16, 1, 1} : std::vector<size_t>{32, 4, 1};
-  ctx.launch(k, {size_t(W), size_t(H), size_t(C)}, local, where);
+      ctx.limits().is_cpu ? std::vector<size_t>{4, 1, 1} : std::vector<size_t>{32, 4, 1};
+  ctx.launch(k, {size_t((W + xv - 1) / xv), size_t(H), size_t(C)}, local, where);
 }
 
 }  // namespace dvanet::ops

@@ -1,0 +1,299 @@
+// upsample_trilinear, disparity_regression (fused trilinear + softmax over disparity + soft-argmin)
+// and softmax_d_multiply vs naive CPU references in double.
+// Tolerances: trilinear |gpu - ref| <= 1e-5 + 1e-5*|ref| (float source coordinates);
+// probabilities 1e-6 + 1e-4*|ref|; disparities 2e-4 + 1e-5*|ref| px; softmax_d 1e-6 + 1e-5*|ref|.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <vector>
+
+#include "ops/ops.hpp"
+#include "test_util.hpp"
+
+namespace ops = dvanet::ops;
+
+namespace {
+
+// align_corners=True source coordinate and the two taps with their weights.
+struct Tap {
+  int i0, i1;
+  double l0, l1;
+};
+Tap tap(int dst, int in, int out) {
+  const double src = out > 1 ? double(dst) * (in - 1) / (out - 1) : 0.0;
+  Tap t;
+  t.i0 = std::min(int(std::floor(src)), in - 1);
+  t.i1 = std::min(t.i0 + 1, in - 1);
+  t.l1 = src - t.i0;
+  t.l0 = 1 - t.l1;
+  return t;
+}
+
+std::vector<double> trilinear_ref(const std::vector<float>& in, int C, int d, int h, int w, int D, int H, int W) {
+  std::vector<double> out(size_t(C) * D * H * W);
+  for (int c = 0; c < C; ++c)
+    for (int z = 0; z < D; ++z) {
+      const Tap tz = tap(z, d, D);
+      for (int y = 0; y < H; ++y) {
+        const Tap ty = tap(y, h, H);
+        for (int x = 0; x < W; ++x) {
+          const Tap tx = tap(x, w, W);
+          double s = 0;
+          const int zs[2] = {tz.i0, tz.i1}, ys[2] = {ty.i0, ty.i1}, xs[2] = {tx.i0, tx.i1};
+          const double lz[2] = {tz.l0, tz.l1}, ly[2] = {ty.l0, ty.l1}, lx[2] = {tx.l0, tx.l1};
+          for (int a = 0; a < 2; ++a)
+            for (int b = 0; b < 2; ++b)
+              for (int e = 0; e < 2; ++e) s += lz[a] * ly[b] * lx[e] * in[dvt::idx4(c, zs[a], ys[b], xs[e], d, h, w)];
+          out[dvt::idx4(c, z, y, x, D, H, W)] = s;
+        }
+      }
+    }
+  return out;
+}
+
+// disp {H,W}, prob {maxdisp,H,W}
+void regression_ref(const std::vector<float>& logits, int d, int h, int w, int maxdisp, int H, int W,
+                    std::vector<double>& disp, std::vector<double>& prob) {
+  const auto up = trilinear_ref(logits, 1, d, h, w, maxdisp, H, W);
+  disp.assign(size_t(H) * W, 0.0);
+  prob.assign(size_t(maxdisp) * H * W, 0.0);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      double mx = -1e300;
+      for (int k = 0; k < maxdisp; ++k) mx = std::max(mx, up[dvt::idx3(k, y, x, H, W)]);
+      double sum = 0;
+      for (int k = 0; k < maxdisp; ++k) sum += std::exp(up[dvt::idx3(k, y, x, H, W)] - mx);
+      double ds = 0;
+      for (int k = 0; k < maxdisp; ++k) {
+        const double p = std::exp(up[dvt::idx3(k, y, x, H, W)] - mx) / sum;
+        prob[dvt::idx3(k, y, x, H, W)] = p;
+        ds += k * p;
+      }
+      disp[size_t(y) * W + x] = ds;
+    }
+}
+
+void check_regression(int d, int h, int w, int maxdisp, int H, int W, float scale, unsigned seed) {
+  auto& ctx = dvt::ctx();
+  const auto logits = dvt::randn(size_t(d) * h * w, seed, scale);
+  std::vector<double> rdisp, rprob;
+  regression_ref(logits, d, h, w, maxdisp, H, W, rdisp, rprob);
+  auto tl = ctx.from_host(logits, {1, d, h, w}, "logits");
+  auto td = ctx.tensor({H, W}, "disp");
+  auto tp = ctx.tensor({maxdisp, H, W}, "prob");
+  INFO("logits " << d << "x" << h << "x" << w << " -> " << maxdisp << "x" << H << "x" << W << " scale " << scale);
+  ops::disparity_regression(ctx, tl, maxdisp, td, &tp);
+  DVT_CHECK_CLOSE(ctx.to_host(td), rdisp, 2e-4, 1e-5);
+  DVT_CHECK_CLOSE(ctx.to_host(tp), rprob, 1e-6, 1e-4);
+  // Without prob, the same disparities.
+  auto td2 = ctx.tensor({H, W}, "disp2");
+  ops::disparity_regression(ctx, tl, maxdisp, td2, nullptr);
+  CHECK(ctx.to_host(td2) == ctx.to_host(td));
+}
+
+}  // namespace
+
+TEST_CASE("upsample_trilinear align_corners on odd sizes") {
+  auto& ctx = dvt::ctx();
+  struct S {
+    int C, d, h, w, D, H, W;
+  };
+  for (const S s : {S{3, 5, 7, 13, 20, 28, 52}, S{2, 5, 7, 13, 20, 25, 37}, S{1, 1, 1, 3, 4, 3, 9}, S{2, 3, 4, 5, 3, 4, 5}}) {
+    const auto in = dvt::randn(size_t(s.C) * s.d * s.h * s.w, 11 + s.W);
+    const auto ref = trilinear_ref(in, s.C, s.d, s.h, s.w, s.D, s.H, s.W);
+    auto ti = ctx.from_host(in, {s.C, s.d, s.h, s.w}, "in");
+    auto to = ctx.tensor({s.C, s.D, s.H, s.W}, "out");
+    ops::upsample_trilinear(ctx, ti, to, "test.up");
+    INFO(s.C << "x" << s.d << "x" << s.h << "x" << s.w << " -> " << s.D << "x" << s.H << "x" << s.W);
+    DVT_CHECK_CLOSE(ctx.to_host(to), ref, 1e-5, 1e-5);
+  }
+}
+
+TEST_CASE("disparity_regression: fused trilinear + softmax + soft-argmin") {
+  check_regression(5, 7, 13, 20, 28, 52, 1.0f, 1);   // the network's geometry (x4 in every axis)
+  check_regression(5, 7, 13, 20, 25, 49, 3.0f, 2);   // not a multiple of 4, peaked distributions
+  check_regression(5, 3, 4, 5, 3, 4, 2.0f, 3);       // identity upsampling: plain soft-argmin
+  check_regression(5, 2, 3, 64, 8, 12, 30.0f, 4);    // very peaked: max subtraction matters
+}
+
+TEST_CASE("disparity_regression and upsample_trilinear reject bad shapes") {
+  auto& ctx = dvt::ctx();
+  auto tl = ctx.tensor({1, 5, 7, 13}, "logits");
+  auto bad = ctx.tensor({2, 5, 7, 13}, "bad");
+  auto td = ctx.tensor({28, 52}, "disp");
+  auto tp = ctx.tensor({20, 28, 51}, "prob");
+  CHECK_THROWS_AS(ops::disparity_regression(ctx, bad, 20, td), dvanet::InputError);
+  CHECK_THROWS_AS(ops::disparity_regression(ctx, tl, 20, td, &tp), dvanet::InputError);
+  auto t3 = ctx.tensor({28, 52, 1}, "disp3");
+  CHECK_THROWS_AS(ops::disparity_regression(ctx, tl, 20, t3), dvanet::InputError);
+  auto up = ctx.tensor({2, 20, 28, 52}, "up");
+  CHECK_THROWS_AS(ops::upsample_trilinear(ctx, tl, up, "bad.up"), dvanet::InputError);
+}
+
+TEST_CASE("softmax_d_multiply") {
+  auto& ctx = dvt::ctx();
+  const int C = 3, D = 7, H = 5, W = 9;
+  const auto in = dvt::randn(size_t(C) * D * H * W, 40);
+  const auto att = dvt::randn(size_t(D) * H * W, 41, 4.0f);
+  std::vector<double> ref(in.size());
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      double mx = -1e300, sum = 0;
+      for (int d = 0; d < D; ++d) mx = std::max(mx, double(att[dvt::idx3(d, y, x, H, W)]));
+      for (int d = 0; d < D; ++d) sum += std::exp(att[dvt::idx3(d, y, x, H, W)] - mx);
+      for (int c = 0; c < C; ++c)
+        for (int d = 0; d < D; ++d)
+          ref[dvt::idx4(c, d, y, x, D, H, W)] =
+              in[dvt::idx4(c, d, y, x, D, H, W)] * std::exp(att[dvt::idx3(d, y, x, H, W)] - mx) / sum;
+    }
+  auto ti = ctx.from_host(in, {C, D, H, W}, "in");
+  auto ta = ctx.from_host(att, {1, D, H, W}, "att");
+  auto to = ctx.tensor({C, D, H, W}, "out");
+  ops::softmax_d_multiply(ctx, ti, ta, to, "test.softmax_d");
+  DVT_CHECK_CLOSE(ctx.to_host(to), ref, 1e-6, 1e-5);
+  // in place (out aliases in) gives the same values
+  ops::softmax_d_multiply(ctx, ti, ta, ti, "test.softmax_d.inplace");
+  CHECK(ctx.to_host(ti) == ctx.to_host(to));
+  auto bad = ctx.tensor({1, D, H, W + 1}, "bad");
+  CHECK_THROWS_AS(ops::softmax_d_multiply(ctx, ti, bad, to, "bad"), dvanet::InputError);
+}
+
+// ---- PyTorch fixtures (tests/data/ops/, float64 expected outputs).
+namespace {
+std::string fx(const std::string& c, const std::string& f) { return dvt::data_path("ops/" + c + "/" + f); }
+}  // namespace
+
+TEST_CASE("upsample_trilinear matches the PyTorch fixture") {
+  auto& ctx = dvt::ctx();
+  const std::string name = "upsample_trilinear_5x7x13_to_20x25x37";
+  std::vector<int64_t> xs;
+  const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
+  REQUIRE(xs.size() == 5);
+  const int D = std::stoi(dvt::param(fx(name, "params.txt"), "out_depth"));
+  const int H = std::stoi(dvt::param(fx(name, "params.txt"), "out_height"));
+  const int W = std::stoi(dvt::param(fx(name, "params.txt"), "out_width"));
+  const auto expected = dvanet::io::read_npy(fx(name, "out.npy"));
+  REQUIRE(expected.shape == std::vector<int64_t>{1, xs[1], D, H, W});
+  auto ti = ctx.from_host(x, {int(xs[1]), int(xs[2]), int(xs[3]), int(xs[4])}, "x");
+  auto to = ctx.tensor({int(xs[1]), D, H, W}, "out");
+  ops::upsample_trilinear(ctx, ti, to, name);
+  DVT_CHECK_CLOSE(ctx.to_host(to), expected.data, 1e-5, 1e-5);
+}
+
+TEST_CASE("disparity_regression matches the PyTorch fixtures") {
+  auto& ctx = dvt::ctx();
+  {
+    const std::string name = "disparity_regression_5x7x13_md20";
+    std::vector<int64_t> xs;
+    const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
+    REQUIRE(xs.size() == 5);
+    const int maxdisp = std::stoi(dvt::param(fx(name, "params.txt"), "maxdisp"));
+    const int H = std::stoi(dvt::param(fx(name, "params.txt"), "height"));
+    const int W = std::stoi(dvt::param(fx(name, "params.txt"), "width"));
+    const auto expected = dvanet::io::read_npy(fx(name, "out.npy"));
+    REQUIRE(expected.shape == std::vector<int64_t>{1, H, W});
+    auto tl = ctx.from_host(x, {1, int(xs[2]), int(xs[3]), int(xs[4])}, "x");
+    auto td = ctx.tensor({H, W}, "disp");
+    ops::disparity_regression(ctx, tl, maxdisp, td);
+    DVT_CHECK_CLOSE(ctx.to_host(td), expected.data, 2e-4, 1e-5);
+  }
+  {
+    // soft-argmin of a {D,h,w} volume = the regression with identity upsampling (maxdisp = D).
+    const std::string name = "soft_argmin_d20";
+    std::vector<int64_t> xs;
+    const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
+    REQUIRE(xs.size() == 4);
+    const auto expected = dvanet::io::read_npy(fx(name, "out.npy"));
+    auto tl = ctx.from_host(x, {1, int(xs[1]), int(xs[2]), int(xs[3])}, "x");
+    auto td = ctx.tensor({int(xs[2]), int(xs[3])}, "disp");
+    ops::disparity_regression(ctx, tl, int(xs[1]), td);
+    DVT_CHECK_CLOSE(ctx.to_host(td), expected.data, 2e-4, 1e-5);
+  }
+}
+
+TEST_CASE("softmax_d_multiply matches the softmax_disparity fixture") {
+  // softmax over D of each channel c of x (1,C,D,H,W) = softmax_d_multiply(ones, x[c]).
+  auto& ctx = dvt::ctx();
+  const std::string name = "softmax_disparity";
+  std::vector<int64_t> xs;
+  const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
+  REQUIRE(xs.size() == 5);
+  const int C = int(xs[1]), D = int(xs[2]), H = int(xs[3]), W = int(xs[4]);
+  const auto expected = dvanet::io::read_npy(fx(name, "out.npy"));
+  const size_t per = size_t(D) * H * W;
+  std::vector<float> got;
+  auto ones = ctx.from_host(std::vector<float>(per, 1.0f), {1, D, H, W}, "ones");
+  for (int c = 0; c < C; ++c) {
+    auto ta = ctx.from_host(std::vector<float>(x.begin() + c * per, x.begin() + (c + 1) * per), {1, D, H, W}, "att");
+    auto to = ctx.tensor({1, D, H, W}, "out");
+    ops::softmax_d_multiply(ctx, ones, ta, to, name);
+    const auto h = ctx.to_host(to);
+    got.insert(got.end(), h.begin(), h.end());
+  }
+  DVT_CHECK_CLOSE(got, expected.data, 1e-6, 1e-5);
+}
+
+// Throughput of the fused regression at KITTI size (48x96x312 -> 192x384x1248) and of
+// softmax_d_multiply on the 32x48x96x312 volume; skipped by default:
+// `test_regression --no-skip -tc="*throughput*"`. Checks a few pixels against the reference.
+TEST_CASE("regression throughput" * doctest::skip()) {
+  auto& ctx = dvt::ctx();
+  const int d = 48, h = 96, w = 312, maxdisp = 192, H = 384, W = 1248;
+  const auto logits = dvt::randn(size_t(d) * h * w, 5, 2.0f);
+  auto tl = ctx.from_host(logits, {1, d, h, w}, "logits");
+  auto td = ctx.tensor({H, W}, "disp");
+  ops::disparity_regression(ctx, tl, maxdisp, td);
+  ctx.finish("warmup");
+  auto t0 = std::chrono::steady_clock::now();
+  ops::disparity_regression(ctx, tl, maxdisp, td);
+  ctx.finish("bench");
+  const double ms = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() * 1e3;
+  MESSAGE("disparity_regression " << d << "x" << h << "x" << w << " -> " << maxdisp << "x" << H << "x" << W << ": "
+                                  << ms << " ms on " << ctx.info().name);
+  // Reference for a crop: the low-res region that the crop's pixels read from.
+  const auto disp = ctx.to_host(td);
+  std::vector<float> got;
+  std::vector<double> want;
+  for (int y : {0, 1, 191, 383})
+    for (int x : {0, 7, 640, 1247}) {
+      // full-resolution trilinear at (y, x) for every d, then soft-argmin
+      const Tap ty = tap(y, h, H), tx = tap(x, w, W);
+      std::vector<double> v(maxdisp);
+      double mx = -1e300;
+      for (int k = 0; k < maxdisp; ++k) {
+        const Tap tz = tap(k, d, maxdisp);
+        double s = 0;
+        const int zs[2] = {tz.i0, tz.i1}, ys[2] = {ty.i0, ty.i1}, xs[2] = {tx.i0, tx.i1};
+        const double lz[2] = {tz.l0, tz.l1}, ly[2] = {ty.l0, ty.l1}, lx[2] = {tx.l0, tx.l1};
+        for (int a = 0; a < 2; ++a)
+          for (int b = 0; b < 2; ++b)
+            for (int e = 0; e < 2; ++e) s += lz[a] * ly[b] * lx[e] * logits[dvt::idx3(zs[a], ys[b], xs[e], h, w)];
+        v[k] = s;
+        mx = std::max(mx, s);
+      }
+      double sum = 0, ds = 0;
+      for (int k = 0; k < maxdisp; ++k) {
+        const double e = std::exp(v[k] - mx);
+        sum += e;
+        ds += k * e;
+      }
+      got.push_back(disp[size_t(y) * W + x]);
+      want.push_back(ds / sum);
+    }
+  DVT_CHECK_CLOSE(got, want, 2e-4, 1e-5);
+
+  const int C = 32;
+  auto vol = ctx.tensor({C, d, h, w}, "vol");
+  auto out = ctx.tensor({C, d, h, w}, "out");
+  ctx.fill_zero(vol.buf, "vol");
+  ops::softmax_d_multiply(ctx, vol, tl, out, "bench");
+  ctx.finish("warmup");
+  t0 = std::chrono::steady_clock::now();
+  ops::softmax_d_multiply(ctx, vol, tl, out, "bench");
+  ctx.finish("bench");
+  MESSAGE("softmax_d_multiply " << C << "x" << d << "x" << h << "x" << w << ": "
+                                << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() * 1e3
+                                << " ms");
+}
