@@ -81,7 +81,7 @@ class Model {
   // multiple of 32 at the top and right with -1 (normalized domain) and the outputs are cropped back.
   Outputs run(const ImageRGB8& left, const ImageRGB8& right, const RunOptions& options = {});
 
-  // Device bytes the buffers for an input of this size would take (checked before any kernel runs).
+  // Device bytes (weights and buffers) a pair of this size needs (checked before any kernel runs).
   uint64_t memory_needed(int width, int height) const;
   int maxdisp() const;
   const DeviceInfo& device() const;

@@ -14,9 +14,10 @@ struct Model::Impl {
   rt::Context ctx;
   net::NetWeights weights;
   net::Workspace ws;
+  uint64_t weights_bytes;  // device memory of the weights (allocated at load)
   Impl(const ModelOptions& o, const WeightMap& w)
       : maxdisp(o.maxdisp), ctx(o.device, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
-        ws(ctx) {}
+        ws(ctx), weights_bytes(ctx.live_bytes()) {}
 };
 
 namespace {
@@ -83,7 +84,8 @@ const DeviceInfo& Model::device() const { return impl_->ctx.info(); }
 uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
 
 uint64_t Model::memory_needed(int width, int height) const {
-  return net::plan_bytes(net::plan(pad32(height), pad32(width), impl_->maxdisp, false, false));
+  return impl_->weights_bytes + net::plan_bytes(net::plan(pad32(height), pad32(width), impl_->maxdisp, false, false),
+                                                impl_->ctx.limits().base_align);
 }
 
 Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptions& ro) {
@@ -99,19 +101,18 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
 
   // Device memory is checked before anything is allocated or any kernel runs.
   const auto p = net::plan(Hp, Wp, impl_->maxdisp, ro.probability, false);
-  const uint64_t need = net::plan_bytes(p);
-  const uint64_t weights_bytes = ctx.live_bytes();
+  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align);
+  const uint64_t weights_bytes = impl_->weights_bytes;
   if (need + weights_bytes > ctx.limits().global_mem)
     throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
                            std::to_string(impl_->maxdisp) + " needs " + mib(need + weights_bytes) +
                            " of device memory but " + ctx.info().name + " has " + mib(ctx.limits().global_mem) +
                            "; use a smaller --maxdisp or a smaller image");
   for (const auto& s : p) {
-    uint64_t b = 4;
-    for (int d : s.second) b *= uint64_t(d);
+    const uint64_t b = s.bytes();
     if (b > ctx.limits().max_alloc)
       throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
-                             std::to_string(impl_->maxdisp) + " needs a " + mib(b) + " buffer ('" + s.first +
+                             std::to_string(impl_->maxdisp) + " needs a " + mib(b) + " buffer ('" + s.name +
                              "') but the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE is " + mib(ctx.limits().max_alloc) +
                              "; use a smaller --maxdisp or a smaller image");
   }

@@ -230,8 +230,8 @@ struct Fwd {
     mbconv(w.depth_l3[1], at("d_d"), fatt, "q_e192", "q_dw192", "se192");         // {32,h,w}
   }
 
-  // Hourglass (spec section 2): x {32,D,h,w} -> out {32,D,h,w}; r1 is scratch of x's shape.
-  void hourglass(const HourglassW& g, const Tensor& x, Tensor& out, Tensor& r1, const std::string& trace_att = "") {
+  // Hourglass (spec section 2): x {32,D,h,w} -> out {32,D,h,w} (out must not alias x).
+  void hourglass(const HourglassW& g, const Tensor& x, Tensor& out, const std::string& trace_att = "") {
     conv3(x, at("hg_c1"), g.conv1, Act::ReLU);             // {64,D/2,h/2,w/2}
     conv3(at("hg_c1"), at("hg_c2"), g.conv2, Act::ReLU);   // {64,D/2,h/2,w/2}
     conv3(at("hg_c2"), at("hg_c3"), g.conv3, Act::ReLU);   // {128,D/4,h/4,w/4}
@@ -247,10 +247,10 @@ struct Fwd {
     ctx.set_tag(g.conv5.name);
     count(g.conv5.name, double(at("hg_a").numel()) * g.conv5.cout * 27);
     ops::deconv3d(ctx, at("hg_a"), at("hg_c5"), g.conv5, Act::ReLU, &at("hg_c1"));  // ReLU(conv5(a)+redir2(c2))
-    conv3(x, r1, g.redir1, Act::None);                     // redir1(x) {32,D,h,w}
+    conv3(x, out, g.redir1, Act::None);                    // redir1(x) {32,D,h,w}, into out
     ctx.set_tag(g.conv6.name);
     count(g.conv6.name, double(at("hg_c5").numel()) * g.conv6.cout * 27);
-    ops::deconv3d(ctx, at("hg_c5"), out, g.conv6, Act::ReLU, &r1);  // ReLU(conv6(c5)+redir1(x))
+    ops::deconv3d(ctx, at("hg_c5"), out, g.conv6, Act::ReLU, &out);  // ReLU(conv6(c5)+redir1(x)), in place
   }
 };
 
@@ -274,36 +274,64 @@ NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::s
 
 Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
   const int h = H / 4, w = W / 4, D = maxdisp / 4;
+  const Phase P = Phase::Persistent, F = Phase::Features, V = Phase::Volumes;
   Plan p = {
-      {"left", {3, H, W}}, {"right", {3, H, W}},
-      {"full_a", {32, H, W}}, {"full_b", {32, H, W}},
-      {"half_a", {32, H / 2, W / 2}}, {"half_b", {32, H / 2, W / 2}}, {"half_dw", {32, H / 2, W / 2}},
-      {"half_e192", {192, H / 2, W / 2}},
-      {"se32", {32}}, {"se192", {192}}, {"se384", {384}}, {"se768", {768}},
-      {"q_dw192", {192, h, w}}, {"q_e192", {192, h, w}}, {"q_e384", {384, h, w}}, {"q_dw384", {384, h, w}},
-      {"q_e768", {768, h, w}}, {"q_dw768", {768, h, w}},
-      {"fe_l2", {64, h, w}}, {"q_a", {128, h, w}}, {"q_b", {128, h, w}},
-      {"feat_l", {128, h, w}}, {"feat_r", {128, h, w}},
-      {"d_a", {64, h, w}}, {"d_b", {64, h, w}}, {"d_c", {32, h, w}}, {"d_d", {32, h, w}},
-      {"fatt", {32, h, w}}, {"chatt", {32, h, w}},
-      {"vA", {32, D, h, w}}, {"vB", {32, D, h, w}}, {"vC", {32, D, h, w}}, {"cagg", {32, D, h, w}},
-      {"hg_c1", {64, D / 2, h / 2, w / 2}}, {"hg_c2", {64, D / 2, h / 2, w / 2}}, {"hg_c5", {64, D / 2, h / 2, w / 2}},
-      {"hg_c3", {128, D / 4, h / 4, w / 4}}, {"hg_c4", {128, D / 4, h / 4, w / 4}}, {"hg_a", {128, D / 4, h / 4, w / 4}},
-      {"att", {1, D, h, w}}, {"logits", {1, D, h, w}},
-      {"disp", {H, W}}, {"depth", {H, W}},
+      {"left", {3, H, W}, P}, {"right", {3, H, W}, P},
+      {"full_a", {32, H, W}, F}, {"full_b", {32, H, W}, F},
+      {"half_a", {32, H / 2, W / 2}, F}, {"half_b", {32, H / 2, W / 2}, F}, {"half_dw", {32, H / 2, W / 2}, F},
+      {"half_e192", {192, H / 2, W / 2}, F},
+      {"se32", {32}, F}, {"se192", {192}, F}, {"se384", {384}, F}, {"se768", {768}, F},
+      {"q_dw192", {192, h, w}, F}, {"q_e192", {192, h, w}, F}, {"q_e384", {384, h, w}, F}, {"q_dw384", {384, h, w}, F},
+      {"q_e768", {768, h, w}, F}, {"q_dw768", {768, h, w}, F},
+      {"fe_l2", {64, h, w}, F}, {"q_a", {128, h, w}, F}, {"q_b", {128, h, w}, F},
+      {"d_a", {64, h, w}, F}, {"d_b", {64, h, w}, F}, {"d_c", {32, h, w}, F}, {"d_d", {32, h, w}, F},
+      {"feat_l", {128, h, w}, P}, {"feat_r", {128, h, w}, P}, {"fatt", {32, h, w}, P}, {"chatt", {32, h, w}, P},
+      {"vA", {32, D, h, w}, V}, {"vB", {32, D, h, w}, V}, {"cagg", {32, D, h, w}, V},
+      {"hg_c1", {64, D / 2, h / 2, w / 2}, V}, {"hg_c2", {64, D / 2, h / 2, w / 2}, V}, {"hg_c5", {64, D / 2, h / 2, w / 2}, V},
+      {"hg_c3", {128, D / 4, h / 4, w / 4}, V}, {"hg_c4", {128, D / 4, h / 4, w / 4}, V}, {"hg_a", {128, D / 4, h / 4, w / 4}, V},
+      {"att", {1, D, h, w}, V}, {"logits", {1, D, h, w}, V},
+      {"disp", {H, W}, P}, {"depth", {H, W}, P},
   };
-  if (want_probability) p.push_back({"prob", {maxdisp, H, W}});
-  if (trace) p.push_back({"trace_volume_diff", {32, D, h, w}});
+  if (want_probability) p.push_back({"prob", {maxdisp, H, W}, P});
+  if (trace) p.push_back({"trace_volume_diff", {32, D, h, w}, P});
   return p;
 }
 
-uint64_t plan_bytes(const Plan& p) {
-  uint64_t b = 0;
-  for (const auto& s : p) {
-    uint64_t n = 4;
-    for (int d : s.second) n *= uint64_t(d);
-    b += n;
+uint64_t Slot::bytes() const {
+  uint64_t n = 4;
+  for (int d : shape) n *= uint64_t(d);
+  return n;
+}
+
+std::vector<Placement> pack(const Plan& p, uint64_t align) {
+  if (align == 0) align = 1;
+  std::vector<Placement> out(p.size());
+  // Free space left in each volume buffer (first-fit, largest feature slots first).
+  std::vector<std::pair<int, uint64_t>> hosts;  // (slot index, bytes used)
+  for (size_t i = 0; i < p.size(); ++i)
+    if (p[i].phase == Phase::Volumes) hosts.push_back({int(i), 0});
+  std::vector<size_t> feats;
+  for (size_t i = 0; i < p.size(); ++i)
+    if (p[i].phase == Phase::Features) feats.push_back(i);
+  std::stable_sort(feats.begin(), feats.end(), [&](size_t a, size_t b) { return p[a].bytes() > p[b].bytes(); });
+  for (size_t i : feats) {
+    for (auto& h : hosts) {
+      const uint64_t off = (h.second + align - 1) / align * align;
+      if (off + p[i].bytes() <= p[h.first].bytes()) {
+        out[i] = {h.first, off};
+        h.second = off + p[i].bytes();
+        break;
+      }
+    }
   }
+  return out;
+}
+
+uint64_t plan_bytes(const Plan& p, uint64_t align) {
+  const auto place = pack(p, align);
+  uint64_t b = 0;
+  for (size_t i = 0; i < p.size(); ++i)
+    if (place[i].parent < 0) b += p[i].bytes();
   return b;
 }
 
@@ -313,8 +341,18 @@ void Workspace::prepare(int height, int width, int maxdisp, bool want_probabilit
   if (key == key_) return;
   slots_.clear();
   key_.clear();
-  for (const auto& s : plan(height, width, maxdisp, want_probability, trace))
-    slots_.emplace(s.first, ctx_.tensor(s.second, "workspace '" + s.first + "'"));
+  const Plan p = plan(height, width, maxdisp, want_probability, trace);
+  const auto place = pack(p, ctx_.limits().base_align);
+  for (size_t i = 0; i < p.size(); ++i)
+    if (place[i].parent < 0) slots_.emplace(p[i].name, ctx_.tensor(p[i].shape, "workspace '" + p[i].name + "'"));
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (place[i].parent < 0) continue;
+    rt::Tensor t;
+    t.shape = p[i].shape;
+    t.buf = ctx_.sub_buffer(slots_.at(p[place[i].parent].name).buf, place[i].offset, p[i].bytes(),
+                            "workspace '" + p[i].name + "'");
+    slots_.emplace(p[i].name, std::move(t));
+  }
   key_ = key;
 }
 
@@ -359,37 +397,37 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   f.tr("volume_attended", ws.at("vA"));
   stage_done("volume");
 
-  // 3. volume_agg: C_agg {32,D,h,w}.
+  // 3. volume_agg: C_agg {32,D,h,w}. Three volume buffers serve the whole 3D part: vA, vB, cagg.
   f.conv3(ws.at("vA"), ws.at("vB"), w.agg0, Act::ReLU);
   f.conv3(ws.at("vB"), ws.at("vA"), w.agg2, Act::ReLU);
-  f.hourglass(w.agg4, ws.at("vA"), ws.at("vC"), ws.at("vB"), "volume_agg_4_attention_block");
-  f.conv3(ws.at("vC"), ws.at("vA"), w.agg5, Act::ReLU);
+  f.hourglass(w.agg4, ws.at("vA"), ws.at("vB"), "volume_agg_4_attention_block");
+  f.conv3(ws.at("vB"), ws.at("vA"), w.agg5, Act::ReLU);
   f.conv3(ws.at("vA"), ws.at("vB"), w.agg7, Act::ReLU);
   f.conv3(ws.at("vB"), ws.at("cagg"), w.agg9, Act::None);
   f.tr("volume_agg", ws.at("cagg"));
 
   // 4. Disparity attention logits att {1,D,h,w}.
   f.conv3(ws.at("cagg"), ws.at("vA"), w.dres_att0, Act::LeakyReLU);
-  f.hourglass(w.dres_att2, ws.at("vA"), ws.at("vC"), ws.at("vB"));
-  f.conv3(ws.at("vC"), ws.at("vA"), w.dres_att3, Act::LeakyReLU);
+  f.hourglass(w.dres_att2, ws.at("vA"), ws.at("vB"));
+  f.conv3(ws.at("vB"), ws.at("vA"), w.dres_att3, Act::LeakyReLU);
   f.conv3(ws.at("vA"), ws.at("vB"), w.cls_att0, Act::ReLU);
   f.conv3(ws.at("vB"), ws.at("att"), w.cls_att2, Act::None);
   f.tr("classif_att_dis", ws.at("att"));
 
-  // 5. C_tda = C_agg * softmax_d(att) {32,D,h,w}.
+  // 5. C_tda = C_agg * softmax_d(att) {32,D,h,w}, in place.
   ctx.set_tag("softmax_d_multiply");
-  ops::softmax_d_multiply(ctx, ws.at("cagg"), ws.at("att"), ws.at("vA"), "C_tda");
+  ops::softmax_d_multiply(ctx, ws.at("cagg"), ws.at("att"), ws.at("cagg"), "C_tda");
 
   // 6. logits = classif0(dres1(dres0(C_tda))) {1,D,h,w}.
-  f.conv3(ws.at("vA"), ws.at("vB"), w.dres0[0], Act::ReLU);
-  f.conv3(ws.at("vB"), ws.at("vC"), w.dres0[1], Act::ReLU);
-  f.conv3(ws.at("vC"), ws.at("vA"), w.dres0[2], Act::ReLU);
-  f.hourglass(w.dres1, ws.at("vA"), ws.at("vC"), ws.at("vB"));
-  f.tr("dres1", ws.at("vC"));
-  f.conv3(ws.at("vC"), ws.at("vA"), w.cls0[0], Act::ReLU);
+  f.conv3(ws.at("cagg"), ws.at("vA"), w.dres0[0], Act::ReLU);
+  f.conv3(ws.at("vA"), ws.at("vB"), w.dres0[1], Act::ReLU);
+  f.conv3(ws.at("vB"), ws.at("vA"), w.dres0[2], Act::ReLU);
+  f.hourglass(w.dres1, ws.at("vA"), ws.at("vB"));
+  f.tr("dres1", ws.at("vB"));
+  f.conv3(ws.at("vB"), ws.at("vA"), w.cls0[0], Act::ReLU);
   f.conv3(ws.at("vA"), ws.at("vB"), w.cls0[1], Act::ReLU);
-  f.conv3(ws.at("vB"), ws.at("vC"), w.cls0[2], Act::ReLU);
-  f.conv3(ws.at("vC"), ws.at("logits"), w.cls0[3], Act::None);
+  f.conv3(ws.at("vB"), ws.at("vA"), w.cls0[2], Act::ReLU);
+  f.conv3(ws.at("vA"), ws.at("logits"), w.cls0[3], Act::None);
   f.tr("classif0", ws.at("logits"));
   stage_done("aggregation");
 

@@ -41,11 +41,28 @@ NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::s
 // Called with (name, tensor) for each intermediate of the fixture README when tracing is on.
 using TraceFn = std::function<void(const std::string&, const rt::Tensor&)>;
 
-// The buffer plan of one input size: every slot the forward pass uses, with its shape. Slots are
-// shared by tensors whose lifetimes do not overlap (see forward()).
-using Plan = std::vector<std::pair<std::string, std::vector<int>>>;
+// The buffer plan of one input size: every slot the forward pass uses, with its shape and the phase
+// in which it lives. Slots are shared by tensors whose lifetimes do not overlap (see forward()); the
+// feature-extraction scratch (phase 1) is placed inside the memory of the 3D volumes (phase 2), which
+// are dead until the features are done.
+enum class Phase { Persistent, Features, Volumes };
+struct Slot {
+  std::string name;
+  std::vector<int> shape;
+  Phase phase;
+  uint64_t bytes() const;
+};
+using Plan = std::vector<Slot>;
 Plan plan(int height, int width, int maxdisp, bool want_probability, bool trace);
-uint64_t plan_bytes(const Plan& p);
+
+// Where each slot goes: its own buffer (parent == -1) or a region of the buffer of slot `parent`.
+struct Placement {
+  int parent = -1;
+  uint64_t offset = 0;
+};
+std::vector<Placement> pack(const Plan& p, uint64_t align);
+// Device bytes of the packed plan: every buffer allocated, with the features' scratch inside the volumes.
+uint64_t plan_bytes(const Plan& p, uint64_t align = 256);
 
 // Device buffers of one input size, allocated once from the plan and reused across calls.
 class Workspace {

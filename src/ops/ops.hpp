@@ -74,7 +74,7 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
                              int cout, const std::string& name);
 // ConvTranspose3d k3 s2 p1 output_padding 1: {cin,D,H,W} -> {cout,2D,2H,2W};
-// out = act(deconv(in) + bias [+ residual]).
+// out = act(deconv(in) + bias [+ residual]); residual may be `out` itself (in-place accumulate).
 void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
               const rt::Tensor* residual = nullptr);
 

@@ -4,6 +4,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cerrno>
 #include <cstdio>
@@ -294,6 +295,7 @@ Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
   limits_.max_work_group = device_val<size_t>(device_, CL_DEVICE_MAX_WORK_GROUP_SIZE);
   limits_.compute_units = info_.compute_units;
   limits_.is_cpu = info_.type == "CPU";
+  limits_.base_align = std::max<uint64_t>(1, device_val<cl_uint>(device_, CL_DEVICE_MEM_BASE_ADDR_ALIGN) / 8);
   {
     cl_uint dims = device_val<cl_uint>(device_, CL_DEVICE_MAX_WORK_ITEM_DIMENSIONS);
     limits_.max_work_item_sizes.assign(dims, 0);
@@ -352,6 +354,26 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   b.owner_ = this;
   live_bytes_ += bytes;
   if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
+  return b;
+}
+
+Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, const std::string& what) {
+  if (offset % limits_.base_align != 0 || offset + bytes > parent.bytes() || bytes == 0)
+    throw DeviceError("internal: sub-buffer " + what + " [" + std::to_string(offset) + ", +" + std::to_string(bytes) +
+                      ") does not fit its " + std::to_string(parent.bytes()) + "-byte parent");
+  cl_buffer_region region{offset, bytes};
+  cl_int st = CL_SUCCESS;
+  cl_mem m = clCreateSubBuffer(parent.get(), CL_MEM_READ_WRITE, CL_BUFFER_CREATE_TYPE_REGION, &region, &st);
+  try {
+    check(st, "clCreateSubBuffer", what);
+  } catch (...) {
+    if (m) clReleaseMemObject(m);
+    throw;
+  }
+  Buffer b;
+  b.mem_ = m;
+  b.bytes_ = bytes;
+  b.owner_ = nullptr;  // not counted: the parent holds the memory
   return b;
 }
 

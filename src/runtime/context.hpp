@@ -67,6 +67,7 @@ struct DeviceLimits {
   size_t max_work_group = 0;    // CL_DEVICE_MAX_WORK_GROUP_SIZE
   std::vector<size_t> max_work_item_sizes;
   cl_uint compute_units = 0;
+  uint64_t base_align = 128;    // CL_DEVICE_MEM_BASE_ADDR_ALIGN, in bytes (sub-buffer origins)
   bool is_cpu = false;
 };
 
@@ -93,6 +94,9 @@ class Context {
   // against CL_DEVICE_GLOBAL_MEM_SIZE, and throws DeviceLimitError naming `what` and the numbers.
   Buffer alloc(size_t bytes, const std::string& what);
   Tensor tensor(const std::vector<int>& shape, const std::string& what);
+  // A region [offset, offset+bytes) of `parent` (offset a multiple of limits().base_align). It does not
+  // count as new device memory; the parent must outlive it.
+  Buffer sub_buffer(const Buffer& parent, size_t offset, size_t bytes, const std::string& what);
   void upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what);
   void download(const Buffer& src, void* dst, size_t bytes, const std::string& what);
   Tensor from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what);
