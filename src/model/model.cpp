@@ -84,8 +84,10 @@ const DeviceInfo& Model::device() const { return impl_->ctx.info(); }
 uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
 
 uint64_t Model::memory_needed(int width, int height) const {
-  return impl_->weights_bytes + net::plan_bytes(net::plan(pad32(height), pad32(width), impl_->maxdisp, false, false),
-                                                impl_->ctx.limits().base_align);
+  const int Hp = pad32(height), Wp = pad32(width);
+  return impl_->weights_bytes +
+         net::plan_bytes(net::plan(Hp, Wp, impl_->maxdisp, false, false), impl_->ctx.limits().base_align) +
+         net::scratch_bytes(Hp, Wp, impl_->maxdisp);
 }
 
 Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptions& ro) {
@@ -101,7 +103,7 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
 
   // Device memory is checked before anything is allocated or any kernel runs.
   const auto p = net::plan(Hp, Wp, impl_->maxdisp, ro.probability, false);
-  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align);
+  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align) + net::scratch_bytes(Hp, Wp, impl_->maxdisp);
   const uint64_t weights_bytes = impl_->weights_bytes;
   if (need + weights_bytes > ctx.limits().global_mem)
     throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +

@@ -327,6 +327,12 @@ std::vector<Placement> pack(const Plan& p, uint64_t align) {
   return out;
 }
 
+uint64_t scratch_bytes(int H, int W, int maxdisp) {
+  // Attention input {128, D/4, h/4, w/4} with h/4, w/4 padded to multiples of 4 (cl/attention.cl).
+  const uint64_t d = maxdisp / 16, hh = H / 16, ww = W / 16, hp = (hh + 3) / 4 * 4, wp = (ww + 3) / 4 * 4;
+  return 4 * (3 * 128 * d * hp * wp + 128 * d * hh * ww);
+}
+
 uint64_t plan_bytes(const Plan& p, uint64_t align) {
   const auto place = pack(p, align);
   uint64_t b = 0;

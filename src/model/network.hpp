@@ -61,6 +61,8 @@ struct Placement {
   uint64_t offset = 0;
 };
 std::vector<Placement> pack(const Plan& p, uint64_t align);
+// Device bytes of the ops' own scratch (the attention blocks' qkv and head outputs) at this size.
+uint64_t scratch_bytes(int height, int width, int maxdisp);
 // Device bytes of the packed plan: every buffer allocated, with the features' scratch inside the volumes.
 uint64_t plan_bytes(const Plan& p, uint64_t align = 256);
 

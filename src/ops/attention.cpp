@@ -79,12 +79,18 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   // The original code masks only when both pads are non-zero (spec section 3).
   const int mask_on = (pad_b > 0 && pad_r > 0) ? 1 : 0;
 
-  rt::Tensor qkv = ctx.tensor({3 * C, D, Hp, Wp}, w.name + ".qkv");
-  detail3d::check_int_range(qkv, where);
-  detail3d::conv3d_run(ctx, in.mem(), C, D, H, W, qkv.mem(), 3 * C, D, Hp, Wp, w.qkv_w, w.qkv_b, 1, 1, Act::None,
+  // Temporaries come from the context's scratch (shared by the three attention blocks, which run one
+  // after another on the in-order queue), so a steady-state run allocates nothing.
+  {
+    rt::Tensor shape_only;
+    shape_only.shape = {3 * C, D, Hp, Wp};
+    detail3d::check_int_range(shape_only, where);
+  }
+  const rt::Buffer& qkv = ctx.scratch("attention.qkv", size_t(3) * C * D * Hp * Wp * sizeof(float));
+  detail3d::conv3d_run(ctx, in.mem(), C, D, H, W, qkv.get(), 3 * C, D, Hp, Wp, w.qkv_w, w.qkv_b, 1, 1, Act::None,
                      nullptr, where + " qkv_3d");
 
-  rt::Tensor att = ctx.tensor({C, D, H, W}, w.name + ".heads");
+  const rt::Buffer& att = ctx.scratch("attention.heads", size_t(C) * D * H * W * sizeof(float));
   // CPUs (PoCL): no local memory / barrier (see cl/attention.cl).
   const std::string opt = "-DHD=" + std::to_string(hd) + " -DUSE_LOCAL=" + (ctx.limits().is_cpu ? "0" : "1");
   cl_kernel k = ctx.kernel("attention", "attn_window", opt);
@@ -93,7 +99,7 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   const size_t nwin = size_t(D / 4) * (Hp / 4) * (Wp / 4);
   ctx.launch(k, {nwin * 64, size_t(w.heads)}, {64, 1}, where + " windows");
 
-  detail3d::conv3d_run(ctx, att.mem(), C, D, H, W, out.mem(), C, D, H, W, w.final_w, w.final_b, 1, 1, Act::None,
+  detail3d::conv3d_run(ctx, att.get(), C, D, H, W, out.mem(), C, D, H, W, w.final_w, w.final_b, 1, 1, Act::None,
                      nullptr, where + " final1x1");
 }
 

@@ -320,6 +320,7 @@ Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
 }
 
 Context::~Context() {
+  scratch_.clear();
   for (auto& kv : kernels_) clReleaseKernel(kv.second);
   for (auto& kv : programs_) clReleaseProgram(kv.second);
   if (queue_) {
@@ -354,6 +355,15 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   b.owner_ = this;
   live_bytes_ += bytes;
   if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
+  return b;
+}
+
+const Buffer& Context::scratch(const std::string& key, size_t bytes) {
+  Buffer& b = scratch_[key];
+  if (b.bytes() < bytes) {
+    b = Buffer();  // release first, so the old and new sizes never count together
+    b = alloc(bytes, "scratch '" + key + "'");
+  }
   return b;
 }
 

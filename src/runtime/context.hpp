@@ -97,6 +97,9 @@ class Context {
   // A region [offset, offset+bytes) of `parent` (offset a multiple of limits().base_align). It does not
   // count as new device memory; the parent must outlive it.
   Buffer sub_buffer(const Buffer& parent, size_t offset, size_t bytes, const std::string& what);
+  // A scratch buffer shared by every op that asks for `key`, at least `bytes` long; it grows (and is
+  // reallocated) only when a larger size is asked for, so steady-state runs allocate nothing.
+  const Buffer& scratch(const std::string& key, size_t bytes);
   void upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what);
   void download(const Buffer& src, void* dst, size_t bytes, const std::string& what);
   Tensor from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what);
@@ -144,6 +147,7 @@ class Context {
   std::string cache_key_base_;
   std::map<std::string, cl_program> programs_;  // key: program + '\n' + options
   std::map<std::string, cl_kernel> kernels_;    // key: program + '\n' + options + '\n' + name
+  std::map<std::string, Buffer> scratch_;
   uint64_t live_bytes_ = 0;
   uint64_t peak_bytes_ = 0;
   int programs_compiled_ = 0;
