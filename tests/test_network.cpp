@@ -133,6 +133,7 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
   REQUIRE_MESSAGE(fs::is_directory(root), "missing " << root << " (run tools/reference/export_fixtures.py)");
   const std::string ckpt = dvt::data_path("e2e/official/weights.ckpt");
   std::map<int, std::unique_ptr<dvanet::Model>> models;  // one per maxdisp
+  std::map<int, uint64_t> needed;
   int cases = 0;
   std::vector<fs::path> dirs;
   for (auto& e : fs::directory_iterator(root))
@@ -166,6 +167,14 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
     CHECK(ed.mean <= kDispMean);
     CHECK(ed.max <= kDispMax);
     CHECK(ez.max <= kDepthMax);
+    // A second run at the same size allocates nothing more and gives bit-identical outputs.
+    // The peak covers every size this model ran so far, hence the running maximum of the estimates.
+    const uint64_t peak = models[maxdisp]->peak_device_bytes();
+    needed[maxdisp] = std::max(needed[maxdisp], models[maxdisp]->memory_needed(left.width, left.height));
+    CHECK(peak <= needed[maxdisp]);
+    auto again = models[maxdisp]->run(left, right);
+    CHECK(models[maxdisp]->peak_device_bytes() == peak);
+    CHECK(again.disparity == out.disparity);
     ++cases;
   }
   CHECK(cases >= 3);
