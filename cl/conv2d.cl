@@ -8,7 +8,7 @@
 //   -DACT=<0..4>       activation: 0 none, 1 ReLU, 2 LeakyReLU(0.01), 3 SiLU, 4 sigmoid
 //   -DHAS_RESIDUAL=1   out = act(conv + bias + residual)
 //   -DHAS_SCALE=1      the input is multiplied per input channel by scale[ci] (SE, fused)
-//   -DPART=<0|1|2>     kernels compiled: 0 dense + depthwise, 1 pointwise, 2 im2col + bias_act
+//   -DPART=<0|1|2|3>   kernels compiled: 0 dense, 1 pointwise, 2 im2col + bias_act, 3 depthwise
 //
 // Every kernel computes out = act(conv(in * scale) + bias + residual).
 // Work-items whose register tile lies entirely inside the image take a fast path without bounds
@@ -193,7 +193,7 @@ inline void epilogue(vec_t* acc, float b, __global const float* res, __global fl
 }
 
 // Which kernels this build contains (a build compiles only what it needs, to keep first-run compile
-// times short): -DPART=0 dense + depthwise (default), 1 pointwise, 2 im2col + bias_act (CLBlast path).
+// times short): -DPART=0 dense (default), 1 pointwise, 2 im2col + bias_act (CLBlast path), 3 depthwise.
 #ifndef PART
 #define PART 0
 #endif
@@ -288,9 +288,17 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
 #endif  // PART == 0
 
 #if PART == 1
+#ifndef PACKED
+#define PACKED 0
+#endif
 // ---------------------------------------------------------------------------------------------
 // 1x1 convolution, stride 1: a GEMM out[Cout][P] = W[Cout][Cin] x in[Cin][P] over the flattened
 // pixels P = H*W. global = {ceil(P/TILE), ceil(Cout/COUT_T)}.
+// -DPACKED=1 (CPUs): `in` is the input repacked by pack_pixels into [ceil(P/TILE)][Cin][TILE] (zero
+// padded, in_scale already applied), so that each work-item streams one contiguous block: with the
+// plain layout, the Cin rows of a work-item's pixel strip lie P floats apart and, for P a multiple of
+// 1024 (e.g. 32x64), all fall into the same few cache sets (measured 2.7x slower on PoCL).
+// -DPACKED=0 (GPUs): `in` is the tensor itself, adjacent work-items read adjacent pixels.
 __kernel void conv2d_pointwise(__global const float* restrict in, __global const float* restrict wt,
                                __global const float* restrict bias, __global const float* restrict res,
                                __global const float* restrict scale, __global float* restrict out, int Cin,
@@ -307,6 +315,20 @@ __kernel void conv2d_pointwise(__global const float* restrict in, __global const
 
   __global const float* wblk = wt + (size_t)cb * Cin * COUT_T;
   const int n = min(TILE, P - p0);
+#if PACKED
+  __global const float* blk = in + (size_t)gp * Cin * TILE;
+  for (int ci = 0; ci < Cin; ++ci) {
+    vec_t v[XV];
+#pragma unroll
+    for (int j = 0; j < XV; ++j) v[j] = VLOAD(blk + ci * TILE + j * VW);
+#pragma unroll
+    for (int o = 0; o < COUT_T; ++o) {
+      const float w = wblk[ci * COUT_T + o];
+#pragma unroll
+      for (int j = 0; j < XV; ++j) acc[o][j] = fma((vec_t)(w), v[j], acc[o][j]);
+    }
+  }
+#else
   if (n == TILE) {
     for (int ci = 0; ci < Cin; ++ci) {
       __global const float* src = in + (size_t)ci * P + p0;
@@ -344,6 +366,7 @@ __kernel void conv2d_pointwise(__global const float* restrict in, __global const
       }
     }
   }
+#endif
 
 #pragma unroll
   for (int o = 0; o < COUT_T; ++o) {
@@ -355,9 +378,25 @@ __kernel void conv2d_pointwise(__global const float* restrict in, __global const
   }
 }
 
+// Repacks in[Cin][P] into packed[ceil(P/TILE)][Cin][TILE] (zero beyond P), times scale[ci] with
+// HAS_SCALE. global = {ceil(P/TILE)*TILE, Cin}.
+__kernel void pack_pixels(__global const float* restrict in, __global const float* restrict scale,
+                          __global float* restrict packed, int Cin, int P) {
+  const int q = get_global_id(0), ci = get_global_id(1);
+  const int ntiles = (P + TILE - 1) / TILE;
+  if (q >= ntiles * TILE || ci >= Cin) return;
+  float v = 0.0f;
+  if (q < P) {
+    v = in[(size_t)ci * P + q];
+#if HAS_SCALE
+    v *= scale[ci];
+#endif
+  }
+  packed[((size_t)(q / TILE) * Cin + ci) * TILE + q % TILE] = v;
+}
 #endif  // PART == 1
 
-#if PART == 0
+#if PART == 3
 // ---------------------------------------------------------------------------------------------
 // Depthwise KxK convolution (groups == C). global = {ceil(Wo/TILE), Ho, C}.
 __kernel void conv2d_depthwise(__global const float* restrict in, __global const float* restrict wt,
@@ -415,7 +454,7 @@ __kernel void conv2d_depthwise(__global const float* restrict in, __global const
   epilogue(acc, bias[c], res + off, out + off, min(TILE, Wo - x0));
 }
 
-#endif  // PART == 0
+#endif  // PART == 3
 
 #if PART == 2
 // ---------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <string>
 
+#include "io/npy.hpp"
 #include "ops/ops.hpp"
 #include "test_util.hpp"
 
@@ -121,25 +122,24 @@ void run_case(const Case& c, unsigned seed) {
 }
 
 // The cases are grouped so that few kernel variants (-D option sets) are needed, since every variant
-// costs a device compile on the first run: dense and depthwise cases of the same K, stride, activation,
-// residual and scale share one program build.
-// Dense: odd shapes, every kernel size of the network; stride 2 once (the network's dense convs are
-// stride 1; its stride-2 convs are depthwise, covered below).
+// costs a device compile on the first run: they reuse the (K, stride, act) combinations of the
+// PyTorch fixtures below; residual and in_scale get their own few variants.
+// Dense: odd shapes, every kernel size of the network, strides 1 and 2.
 std::vector<Case> dense_cases() {
   return {
-      {5, 7, 13, 27, 3, 1, 1, Act::ReLU, true, true},
-      {7, 5, 1, 1, 3, 1, 1, Act::ReLU, true, true},  // 1x1 image
-      {5, 7, 13, 27, 3, 2, 1, Act::LeakyReLU, false, false},
-      {5, 7, 14, 28, 3, 2, 1, Act::LeakyReLU, false, false},
-      {5, 7, 13, 27, 5, 1, 1, Act::SiLU, true, false},
-      {5, 7, 13, 27, 7, 1, 1, Act::SiLU, true, false},
-      {32, 32, 11, 37, 7, 1, 1, Act::SiLU, true, false},  // first_conv.1 geometry, full cout tiles
-      {5, 7, 13, 27, 9, 1, 1, Act::SiLU, false, false},
-      {3, 32, 13, 27, 9, 1, 1, Act::SiLU, false, false},    // first_conv.0 geometry
-      {5, 7, 13, 27, 1, 2, 1, Act::LeakyReLU, false, false},  // 1x1 stride 2 (dense kernel)
+      {5, 7, 13, 27, 3, 1, 1, Act::SiLU, true, true},
+      {7, 5, 1, 1, 3, 1, 1, Act::SiLU, true, true},  // 1x1 image
+      {5, 7, 13, 27, 3, 2, 1, Act::ReLU, false, false},
+      {5, 7, 14, 28, 3, 2, 1, Act::ReLU, false, false},
+      {5, 7, 13, 27, 5, 1, 1, Act::LeakyReLU, false, false},
+      {5, 7, 13, 27, 7, 1, 1, Act::SiLU, false, false},
+      {32, 32, 11, 37, 7, 1, 1, Act::SiLU, false, false},  // first_conv.1 geometry, full cout tiles
+      {5, 7, 13, 27, 9, 1, 1, Act::LeakyReLU, false, false},
+      {3, 32, 13, 27, 9, 1, 1, Act::SiLU, false, false},  // first_conv.0 geometry
+      {5, 7, 13, 27, 1, 2, 1, Act::SiLU, false, false},   // 1x1 stride 2 (dense kernel)
   };
 }
-// Pointwise (1x1 stride 1, the GEMM-like kernel): also the activations the dense cases leave out.
+// Pointwise (1x1 stride 1, the GEMM-like kernel): residual + in_scale as in MBConv's project conv.
 std::vector<Case> pointwise_cases() {
   return {
       {5, 7, 13, 27, 1, 1, 1, Act::None, true, true},
@@ -150,18 +150,18 @@ std::vector<Case> pointwise_cases() {
       {5, 7, 13, 27, 1, 1, 1, Act::Sigmoid, true, false},
   };
 }
-// Depthwise k3/k5/k7, strides 1 and 2 (the network: k5 s2, k5 s1, k3 s2, k3 s1).
+// Depthwise k3/k5/k7, strides 1 and 2 (the network: k5 s2, k5 s1, k3 s2, k3 s1, all SiLU; the other
+// activations share the epilogue code checked by the dense and pointwise cases).
 std::vector<Case> depthwise_cases() {
   return {
-      {7, 7, 13, 27, 3, 1, 7, Act::ReLU, true, true},
-      {5, 5, 13, 45, 3, 1, 5, Act::ReLU, true, true},
-      {7, 7, 13, 27, 3, 2, 7, Act::LeakyReLU, false, false},
-      {7, 7, 14, 28, 3, 2, 7, Act::LeakyReLU, false, false},
-      {7, 7, 13, 27, 5, 1, 7, Act::SiLU, true, false},
-      {7, 7, 13, 27, 5, 2, 7, Act::Sigmoid, false, true},
-      {7, 7, 14, 28, 5, 2, 7, Act::Sigmoid, false, true},
-      {3, 3, 2, 3, 5, 2, 3, Act::Sigmoid, false, true},  // kernel larger than the image
-      {7, 7, 13, 27, 7, 1, 7, Act::SiLU, true, false},
+      {7, 7, 13, 27, 3, 1, 7, Act::SiLU, true, true},
+      {5, 5, 13, 45, 3, 1, 5, Act::SiLU, true, true},
+      {7, 7, 13, 27, 3, 1, 7, Act::SiLU, false, false},
+      {7, 7, 13, 27, 3, 2, 7, Act::SiLU, false, false},
+      {7, 7, 14, 28, 5, 2, 7, Act::SiLU, false, false},
+      {3, 3, 2, 3, 5, 2, 3, Act::SiLU, false, false},  // kernel larger than the image
+      {7, 7, 13, 27, 5, 1, 7, Act::SiLU, false, false},
+      {7, 7, 13, 27, 7, 1, 7, Act::SiLU, false, false},
   };
 }
 
@@ -184,20 +184,20 @@ TEST_CASE("conv2d depthwise, direct") {
   for (const auto& c : depthwise_cases()) run_case(c, seed += 10);
 }
 
-TEST_CASE("conv2d direct, other register tiles (VW=1 GPU variant, VW=4)") {
+TEST_CASE("conv2d direct, other register tiles (VW=1: the GPU variant; VW=4)") {
   EnvGuard p("DVANET_CONV2D", "direct");
   unsigned seed = 1300;
   {
     EnvGuard v("DVANET_CONV2D_VEC", "1,4");  // the GPU variant
-    const Case cs[] = {{5, 7, 13, 27, 5, 1, 1, Act::SiLU, true, false},
-                       {7, 7, 13, 27, 5, 1, 7, Act::SiLU, true, false},
+    const Case cs[] = {{5, 7, 13, 27, 3, 1, 1, Act::SiLU, true, true},
+                       {7, 7, 13, 27, 3, 1, 7, Act::SiLU, true, true},
                        {5, 7, 13, 27, 1, 1, 1, Act::None, true, true}};
     for (const auto& c : cs) run_case(c, seed += 10);
   }
   {
     EnvGuard v("DVANET_CONV2D_VEC", "4,2");
-    const Case cs[] = {{5, 7, 13, 27, 3, 2, 1, Act::LeakyReLU, false, false},
-                       {7, 7, 13, 27, 3, 2, 7, Act::LeakyReLU, false, false}};
+    const Case cs[] = {{5, 7, 13, 27, 3, 2, 1, Act::ReLU, false, false},
+                       {5, 7, 14, 28, 3, 2, 1, Act::ReLU, false, false}};
     for (const auto& c : cs) run_case(c, seed += 10);
   }
 }
@@ -206,12 +206,12 @@ TEST_CASE("conv2d im2col + CLBlast path") {
   EnvGuard p("DVANET_CONV2D", "clblast");
   unsigned seed = 2000;
   const Case cs[] = {
-      {5, 7, 13, 27, 3, 1, 1, Act::ReLU, true, true},
-      {32, 32, 11, 37, 7, 1, 1, Act::SiLU, true, false},
-      {5, 7, 13, 27, 3, 2, 1, Act::LeakyReLU, false, false},
-      {48, 20, 9, 17, 1, 1, 1, Act::None, true, true},      // 1x1 with scale: im2col (scaled copy)
-      {16, 96, 9, 17, 1, 1, 1, Act::SiLU, false, false},    // 1x1 without scale: GEMM on the input
-      {7, 7, 13, 27, 3, 1, 7, Act::ReLU, true, true},       // depthwise: falls back to the direct kernel
+      {5, 7, 13, 27, 3, 1, 1, Act::SiLU, true, true},
+      {32, 32, 11, 37, 7, 1, 1, Act::SiLU, false, false},
+      {5, 7, 13, 27, 3, 2, 1, Act::ReLU, false, false},
+      {48, 20, 9, 17, 1, 1, 1, Act::None, true, true},    // 1x1 with scale: im2col (scaled copy)
+      {16, 96, 9, 17, 1, 1, 1, Act::SiLU, false, false},  // 1x1 without scale: GEMM on the input
+      {7, 7, 13, 27, 3, 1, 7, Act::SiLU, true, true},     // depthwise: falls back to the direct kernel
   };
   for (const auto& c : cs) run_case(c, seed += 10);
 }
@@ -288,6 +288,63 @@ TEST_CASE("fold_batchnorm matches conv followed by eval BatchNorm") {
   CHECK_THROWS_AS(ops::fold_batchnorm(bad, bb, 0, {3, 2, 1, 1}, {1, 1}, beta, mean, var), dvanet::InputError);
 }
 
+// ---- PyTorch fixtures: tests/data/ops/conv2d_*/ (Conv2d without bias -> BatchNorm2d eval -> act),
+// expected outputs in float64 from the float32 inputs. Run on the default (direct) path; the CLBlast
+// path is checked against the same naive reference above. Tolerance as above, scaled by the output
+// magnitude (BN can scale outputs beyond O(1)).
+namespace {
+std::string fx(const std::string& cs, const std::string& f) { return dvt::data_path("ops/" + cs + "/" + f); }
+int fx_int(const std::string& cs, const std::string& key) { return std::stoi(dvt::param(fx(cs, "params.txt"), key)); }
+std::vector<float> fx_f32(const std::string& cs, const std::string& name) {
+  return dvanet::io::read_npy_f32(fx(cs, name + ".npy"));
+}
+Act parse_act(const std::string& a) {
+  if (a == "silu") return Act::SiLU;
+  if (a == "relu") return Act::ReLU;
+  if (a == "leaky") return Act::LeakyReLU;
+  if (a == "sigmoid") return Act::Sigmoid;
+  REQUIRE_MESSAGE(a == "none", "unknown act " << a);
+  return Act::None;
+}
+}  // namespace
+
+TEST_CASE("conv2d + folded BatchNorm against the PyTorch fixtures") {
+  auto& ctx = dvt::ctx();
+  const char* cases[] = {"conv2d_dense_k3_s1_silu", "conv2d_dense_k3_s2_relu", "conv2d_dense_k5_s1_leaky",
+                         "conv2d_dense_k5_s2_none", "conv2d_dense_k7_s1_silu", "conv2d_dense_k7_s2_relu",
+                         "conv2d_dense_k9_s1_leaky", "conv2d_dense_k9_s2_none", "conv2d_dw_k3_s1_silu",
+                         "conv2d_dw_k3_s2_silu",    "conv2d_dw_k5_s1_silu",    "conv2d_dw_k5_s2_silu",
+                         "conv2d_dw_k7_s1_silu",    "conv2d_dw_k7_s2_silu",    "conv2d_dw_k9_s1_silu",
+                         "conv2d_dw_k9_s2_silu",    "conv2d_1x1_s1_none",      "conv2d_1x1_s2_silu",
+                         "conv2d_dense_k9_s1_cin3_silu"};
+  for (const std::string cs : cases) {
+    INFO("fixture " << cs);
+    REQUIRE(dvt::param(fx(cs, "params.txt"), "op") == "conv2d_bn_act");
+    const int cin = fx_int(cs, "cin"), cout = fx_int(cs, "cout"), k = fx_int(cs, "kernel"),
+              s = fx_int(cs, "stride"), groups = fx_int(cs, "groups");
+    REQUIRE(fx_int(cs, "padding") == (k - 1) / 2);
+    const Act act = parse_act(dvt::param(fx(cs, "params.txt"), "act"));
+    std::vector<int64_t> xs, ws;
+    auto x = dvanet::io::read_npy_f32(fx(cs, "x.npy"), &xs);
+    auto w = dvanet::io::read_npy_f32(fx(cs, "weight.npy"), &ws);
+    REQUIRE(xs.size() == 4);
+    std::vector<float> bias;
+    ops::fold_batchnorm(w, bias, 0, ws, fx_f32(cs, "bn_gamma"), fx_f32(cs, "bn_beta"), fx_f32(cs, "bn_mean"),
+                        fx_f32(cs, "bn_var"));
+    const auto expect = dvanet::io::read_npy(fx(cs, "out.npy"));
+    REQUIRE(expect.shape.size() == 4);
+    const int H = int(xs[2]), W = int(xs[3]), Ho = int(expect.shape[2]), Wo = int(expect.shape[3]);
+    auto cw = ops::conv2d_weights(ctx, w, bias, cout, cin, k, s, groups, cs);
+    auto tin = ctx.from_host(x, {cin, H, W}, "x");
+    auto tout = ctx.tensor({cout, Ho, Wo}, "out");
+    ops::conv2d(ctx, tin, tout, cw, act);
+    double scale = 1;
+    for (double v : expect.data) scale = std::max(scale, std::fabs(v));
+    const int n_acc = cin / groups * k * k;
+    DVT_CHECK_CLOSE(ctx.to_host(tout), expect.data, 1e-5 * scale * std::max(1.0, std::sqrt(n_acc / 64.0)), 1e-4);
+  }
+}
+
 // Throughput of the two paths on the network's costliest layers; run with DVANET_OPS2D_BENCH=1.
 TEST_CASE("conv2d throughput direct vs clblast (DVANET_OPS2D_BENCH=1)") {
   if (!getenv("DVANET_OPS2D_BENCH")) return;
@@ -334,7 +391,7 @@ TEST_CASE("conv2d throughput direct vs clblast (DVANET_OPS2D_BENCH=1)") {
         best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       }
       const double cpu = (cpu_s() - c0) / reps;
-      MESSAGE(std::string(l.name) << " " << path << ": " << best * 1e3 << " ms, " << flop / best * 1e-9
+      MESSAGE(std::string(l.name) << " " << std::string(path) << ": " << best * 1e3 << " ms, " << flop / best * 1e-9
                                   << " GFLOP/s wall; " << cpu * 1e3 << " ms CPU, " << flop / cpu * 1e-9
                                   << " GFLOP per CPU-second");
       results[pi++] = ctx.to_host(tout);

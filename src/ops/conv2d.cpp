@@ -1,8 +1,10 @@
 // 2D convolution: direct OpenCL kernels (cl/conv2d.cl) and an im2col + CLBlast SGEMM path.
 //
 // Path selection: environment variable DVANET_CONV2D=direct|clblast, read at every call (default
-// direct: on PoCL it measured faster than im2col + CLBlast for the network's layers, see
+// direct: on PoCL it measured ~10x faster than im2col + CLBlast for the network's layers, see
 // default_path()). Depthwise convolutions always use the direct kernel.
+// Temporaries: the CLBlast path allocates an im2col buffer of at most 64 MB per call; the pointwise
+// kernel on CPUs allocates a repacked copy of its input (input size, rounded up to the tile).
 // Register tiles: DVANET_CONV2D_VEC="VW,XV" overrides the pixels-per-vector and vectors-per-work-item
 // of the direct kernels (VW 1, 4 or 8), e.g. to run the GPU variant (VW=1) on a CPU in tests. The
 // output-channel tile (COUT_T) is fixed per kernel type because it defines the weight layout.
@@ -70,8 +72,10 @@ std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want)
 
 enum class Path { Direct, CLBlast };
 
-// Measured on PoCL 3.1 (2 Zen cores), see the ops2d report: direct 32->32 k7 at 128x256 ~30 GFLOP/s,
-// im2col + CLBlast ~ a few GFLOP/s, so direct is the default everywhere.
+// Measured on PoCL 3.1 (AMD EPYC Zen 1, 2 cores, shared), GFLOP per CPU-second, direct vs im2col +
+// CLBlast 1.5.3 (untuned for PoCL): 32->32 k7 at 128x256 31 vs 2.7; 128->768 1x1 at 32x64 32 vs 3.6;
+// 768->128 1x1 at 32x64 28 vs 3.9 (run test_conv2d with DVANET_OPS2D_BENCH=1). Direct is the default
+// everywhere; on GPUs CLBlast has not been measured against the VW=1 direct kernels.
 Path default_path() { return Path::Direct; }
 
 Path conv_path() {
@@ -222,6 +226,10 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   if (in_scale && in_scale->numel() != size_t(w.cin))
     throw InputError(where + ": in_scale " + in_scale->shape_str() + " must hold " + std::to_string(w.cin) + " values");
   if (!w.weight || !w.bias) throw InputError(where + ": weights not uploaded");
+  if (out.mem() == in.mem() || (residual && residual->mem() == out.mem()))
+    throw InputError(where + ": the output must not alias the input or the residual");
+  if (in.numel() > size_t(0x7fffffff) || out.numel() > size_t(0x7fffffff))
+    throw InputError(where + ": tensor too large for 32-bit indexing");
 
   const bool dw = is_depthwise(w.cin, w.cout, w.groups);
   const bool pw = is_pointwise(w.k, w.stride, w.groups);
@@ -234,9 +242,10 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +
                      " -DVW=" + std::to_string(vt.vw) + " -DXV=" + std::to_string(vt.xv) +
                      " -DACT=" + std::to_string(act_code(act)) + " -DHAS_RESIDUAL=" + std::to_string(residual ? 1 : 0) +
-                     " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) + " -DCOUT_T=" +
-                     std::to_string(pw ? kPointwiseCoutTile : kDenseCoutTile) +
-                     (pw ? " -DPART=1" : " -DPART=0");  // dense and depthwise share a build
+                     " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) +
+                     (dw   ? std::string(" -DPART=3")
+                      : pw ? " -DPART=1 -DCOUT_T=" + std::to_string(kPointwiseCoutTile)
+                           : " -DPART=0 -DCOUT_T=" + std::to_string(kDenseCoutTile));
   // Unused buffer arguments get a valid buffer the kernel never reads.
   const rt::Buffer& res_buf = residual ? residual->buf : w.bias;
   const rt::Buffer& scale_buf = in_scale ? in_scale->buf : w.bias;
@@ -245,9 +254,24 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
     rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, Ho, Wo);
     ctx.launch(k, {size_t(ceil_div(Wo, tile)), size_t(Ho), size_t(w.cout)}, local_size(ctx, {4, 4, 1}), where);
   } else if (pw) {
-    cl_kernel k = ctx.kernel("conv2d", "conv2d_pointwise", opts);
+    // Vector (CPU) tiles read a repacked copy of the input (see cl/conv2d.cl); scalar (GPU) tiles
+    // read the tensor directly.
+    const bool packed = vt.vw > 1;
+    opts += packed ? " -DPACKED=1" : " -DPACKED=0";
     const int P = H * W;
-    rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
+    rt::Buffer pk;
+    if (packed) {
+      const size_t ntiles = size_t(ceil_div(P, tile));
+      pk = ctx.alloc(ntiles * tile * w.cin * sizeof(float), "packed input of " + where);
+      cl_kernel kp = ctx.kernel("conv2d", "pack_pixels", opts);
+      rt::set_args(kp, where.c_str(), in, scale_buf, pk, w.cin, P);
+      ctx.launch(kp, {ntiles * tile, size_t(w.cin)}, local_size(ctx, {16, 4}), where + " pack");
+    }
+    cl_kernel k = ctx.kernel("conv2d", "conv2d_pointwise", opts);
+    if (packed)
+      rt::set_args(k, where.c_str(), pk, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
+    else
+      rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
     ctx.launch(k, {size_t(ceil_div(P, tile)), size_t(ceil_div(w.cout, kPointwiseCoutTile))}, local_size(ctx, {4, 4}),
                where);
   } else {

@@ -1,0 +1,96 @@
+// diff_volume against a naive CPU reference.
+//
+// Tolerance: each value is a mean of CPG float32 differences of N(0,1) inputs (times att): the
+// float32 rounding error is a few ulp of O(1) values, so atol 1e-6, rtol 1e-6; a wrong shift
+// direction, group or the x<d rule gives errors of order 1.
+#include <string>
+
+#include "io/npy.hpp"
+#include "ops/ops.hpp"
+#include "test_util.hpp"
+
+namespace ops = dvanet::ops;
+
+namespace {
+
+void run(int C, int G, int D, int h, int w, bool with_att, unsigned seed) {
+  auto& ctx = dvt::ctx();
+  const int cpg = C / G;
+  auto fl = dvt::randn(size_t(C) * h * w, seed), fr = dvt::randn(size_t(C) * h * w, seed + 1);
+  auto att = dvt::randn(size_t(G) * h * w, seed + 2);
+  auto tl = ctx.from_host(fl, {C, h, w}, "fl"), tr = ctx.from_host(fr, {C, h, w}, "fr");
+  auto ta = ctx.from_host(att, {G, h, w}, "att");
+  auto tout = ctx.tensor({G, D, h, w}, "vol");
+  ops::diff_volume(ctx, tl, tr, with_att ? &ta : nullptr, tout);
+  std::vector<double> ref(size_t(G) * D * h * w, 0.0);
+  for (int g = 0; g < G; ++g)
+    for (int d = 0; d < D; ++d)
+      for (int y = 0; y < h; ++y)
+        for (int x = d; x < w; ++x) {
+          double s = 0;
+          for (int c = g * cpg; c < (g + 1) * cpg; ++c)
+            s += double(fl[dvt::idx3(c, y, x, h, w)]) - fr[dvt::idx3(c, y, x - d, h, w)];
+          s /= cpg;
+          if (with_att) s *= att[dvt::idx3(g, y, x, h, w)];
+          ref[dvt::idx4(g, d, y, x, D, h, w)] = s;
+        }
+  INFO("C " << C << " G " << G << " D " << D << " " << h << "x" << w << " att " << with_att);
+  DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 1e-6, 1e-6);
+}
+
+}  // namespace
+
+TEST_CASE("diff_volume on odd shapes") {
+  run(12, 3, 5, 7, 11, false, 1);
+  run(12, 3, 5, 7, 11, true, 2);
+  run(7, 7, 3, 5, 9, true, 3);    // one channel per group
+  run(10, 2, 13, 3, 9, false, 4);  // D > w: planes d >= w are all zero
+}
+
+TEST_CASE("diff_volume at the network's grouping (C=128, G=32)") {
+  run(128, 32, 16, 8, 16, true, 5);
+  run(128, 32, 12, 9, 13, false, 6);
+}
+
+TEST_CASE("diff_volume hand-derived values") {
+  // C=2, G=1 (mean of both channels), D=2, one row of 3: FL = [[1,2,3],[5,6,7]], FR = [[0,1,4],[2,2,2]].
+  // d=0: ((1-0)+(5-2))/2=2, ((2-1)+(6-2))/2=2.5, ((3-4)+(7-2))/2=2;  d=1: x=0 -> 0,
+  // x=1: ((2-0)+(6-2))/2=3, x=2: ((3-1)+(7-2))/2=3.5.
+  auto& ctx = dvt::ctx();
+  auto tl = ctx.from_host({1, 2, 3, 5, 6, 7}, {2, 1, 3}, "fl");
+  auto tr = ctx.from_host({0, 1, 4, 2, 2, 2}, {2, 1, 3}, "fr");
+  auto tout = ctx.tensor({1, 2, 1, 3}, "vol");
+  ops::diff_volume(ctx, tl, tr, nullptr, tout);
+  DVT_CHECK_CLOSE(ctx.to_host(tout), std::vector<double>({2, 2.5, 2, 0, 3, 3.5}), 1e-7, 0.0);
+}
+
+TEST_CASE("diff_volume rejects bad shapes") {
+  auto& ctx = dvt::ctx();
+  auto fl = ctx.tensor({12, 4, 5}, "fl"), fr = ctx.tensor({12, 4, 5}, "fr"), fr_bad = ctx.tensor({12, 4, 6}, "fr");
+  auto out = ctx.tensor({3, 2, 4, 5}, "vol"), out_bad = ctx.tensor({5, 2, 4, 5}, "vol");
+  auto att_bad = ctx.tensor({3, 4, 4}, "att");
+  CHECK_THROWS_AS(ops::diff_volume(ctx, fl, fr_bad, nullptr, out), dvanet::InputError);
+  CHECK_THROWS_AS(ops::diff_volume(ctx, fl, fr, nullptr, out_bad), dvanet::InputError);  // 12 % 5 != 0
+  CHECK_THROWS_AS(ops::diff_volume(ctx, fl, fr, &att_bad, out), dvanet::InputError);
+}
+
+// PyTorch fixtures: tests/data/ops/diff_volume_*/ (left, right (1,C,H,W); out (1,G,D,H,W) float64).
+TEST_CASE("diff_volume against the PyTorch fixtures") {
+  auto& ctx = dvt::ctx();
+  for (const std::string cs : {"diff_volume_c20_g5_d7", "diff_volume_c128_g32_d6", "diff_volume_c8_g2_d9_wide"}) {
+    INFO("fixture " << cs);
+    const std::string dir = "ops/" + cs + "/";
+    const std::string params = dvt::data_path(dir + "params.txt");
+    REQUIRE(dvt::param(params, "op") == "diff_volume");
+    const int C = std::stoi(dvt::param(params, "channels")), G = std::stoi(dvt::param(params, "groups")),
+              D = std::stoi(dvt::param(params, "disparities")), h = std::stoi(dvt::param(params, "height")),
+              w = std::stoi(dvt::param(params, "width"));
+    auto tl = ctx.from_host(dvanet::io::read_npy_f32(dvt::data_path(dir + "left.npy")), {C, h, w}, "left");
+    auto tr = ctx.from_host(dvanet::io::read_npy_f32(dvt::data_path(dir + "right.npy")), {C, h, w}, "right");
+    auto tout = ctx.tensor({G, D, h, w}, "vol");
+    ops::diff_volume(ctx, tl, tr, nullptr, tout);
+    const auto expect = dvanet::io::read_npy(dvt::data_path(dir + "out.npy"));
+    REQUIRE(expect.numel() == int64_t(tout.numel()));
+    DVT_CHECK_CLOSE(ctx.to_host(tout), expect.data, 1e-6, 1e-6);
+  }
+}
