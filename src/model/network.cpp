@@ -330,7 +330,11 @@ std::vector<Placement> pack(const Plan& p, uint64_t align) {
 uint64_t scratch_bytes(int H, int W, int maxdisp) {
   // Attention input {128, D/4, h/4, w/4} with h/4, w/4 padded to multiples of 4 (cl/attention.cl).
   const uint64_t d = maxdisp / 16, hh = H / 16, ww = W / 16, hp = (hh + 3) / 4 * 4, wp = (ww + 3) / 4 * 4;
-  return 4 * (3 * 128 * d * hp * wp + 128 * d * hh * ww);
+  // The 1x1 convs' packed input on CPUs (src/ops/conv2d.cpp): at most the largest 1x1 input,
+  // {768, H/4, W/4} (pixels rounded up to a tile of at most 64), or {32, H/2, W/2} at half resolution.
+  const uint64_t px4 = (uint64_t(H / 4) * (W / 4) + 63) / 64 * 64, px2 = (uint64_t(H / 2) * (W / 2) + 63) / 64 * 64;
+  const uint64_t packed = std::max(768 * px4, 32 * px2);
+  return 4 * (3 * 128 * d * hp * wp + 128 * d * hh * ww + packed);
 }
 
 uint64_t plan_bytes(const Plan& p, uint64_t align) {

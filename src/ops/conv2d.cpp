@@ -146,7 +146,7 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
       chunk = size_t(P);
     else if (chunk >= size_t(Wo))
       chunk = chunk / size_t(Wo) * size_t(Wo);
-    rt::Buffer col = ctx.alloc(chunk * col_bytes_per_px, "im2col of " + where);
+    const rt::Buffer& col = ctx.scratch("conv2d.im2col", chunk * col_bytes_per_px);  // allocated once
     cl_kernel k = ctx.kernel("conv2d", "im2col", opts);
     for (size_t q0 = 0; q0 < size_t(P); q0 += chunk) {
       const int n = int(std::min(chunk, size_t(P) - q0));
@@ -259,17 +259,18 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
     const bool packed = vt.vw > 1;
     opts += packed ? " -DPACKED=1" : " -DPACKED=0";
     const int P = H * W;
-    rt::Buffer pk;
+    const rt::Buffer* pk = nullptr;
     if (packed) {
       const size_t ntiles = size_t(ceil_div(P, tile));
-      pk = ctx.alloc(ntiles * tile * w.cin * sizeof(float), "packed input of " + where);
+      // The context's scratch: allocated on the first call, reused by every 1x1 layer after it.
+      pk = &ctx.scratch("conv2d.packed_input", ntiles * tile * w.cin * sizeof(float));
       cl_kernel kp = ctx.kernel("conv2d", "pack_pixels", opts);
-      rt::set_args(kp, where.c_str(), in, scale_buf, pk, w.cin, P);
+      rt::set_args(kp, where.c_str(), in, scale_buf, *pk, w.cin, P);
       ctx.launch(kp, {ntiles * tile, size_t(w.cin)}, local_size(ctx, {16, 4}), where + " pack");
     }
     cl_kernel k = ctx.kernel("conv2d", "conv2d_pointwise", opts);
     if (packed)
-      rt::set_args(k, where.c_str(), pk, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
+      rt::set_args(k, where.c_str(), *pk, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
     else
       rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
     ctx.launch(k, {size_t(ceil_div(P, tile)), size_t(ceil_div(w.cout, kPointwiseCoutTile))}, local_size(ctx, {4, 4}),
