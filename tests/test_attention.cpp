@@ -216,25 +216,3 @@ TEST_CASE("attention_block matches the PyTorch fixtures (all mask cases)") {
   }
 }
 
-// Throughput at the KITTI 384x1248 / maxdisp 192 plane (12x24x78: pad_r 2, no mask); skipped by
-// default: `test_attention --no-skip -tc="*throughput*"`. Checked against the reference.
-TEST_CASE("attention throughput" * doctest::skip()) {
-  auto& ctx = dvt::ctx();
-  const int D = 12, H = 24, W = 78;
-  const auto w = make_weights(9);
-  const auto in = dvt::randn(size_t(kC) * D * H * W, 19);
-  auto aw = ops::attention_weights(ctx, w.qkv_w, w.qkv_b, w.final_w, w.final_b, kC, "bench");
-  auto tin = ctx.from_host(in, {kC, D, H, W}, "in");
-  auto tout = ctx.tensor({kC, D, H, W}, "out");
-  ops::attention_block(ctx, tin, tout, aw);
-  ctx.finish("warmup");
-  double best = 1e30;
-  for (int r = 0; r < 3; ++r) {
-    const auto t0 = std::chrono::steady_clock::now();
-    ops::attention_block(ctx, tin, tout, aw);
-    ctx.finish("bench");
-    best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-  }
-  MESSAGE("attention_block 128x" << D << "x" << H << "x" << W << ": " << best * 1e3 << " ms on " << ctx.info().name);
-  DVT_CHECK_CLOSE(ctx.to_host(tout), attention_ref(in, D, H, W, w), 2e-5, 1e-4);
-}

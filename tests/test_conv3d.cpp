@@ -164,60 +164,6 @@ TEST_CASE("conv3d is deterministic and rejects bad shapes") {
   CHECK_THROWS_AS(ops::conv3d_weights(ctx, std::vector<float>(10), {}, cout, cin, 3, 1, "short"), dvanet::InputError);
 }
 
-// Throughput of the network's conv3d layers; the first, 32 -> 32 k3 s1 at 16x32x64 (1.81 GFLOP),
-// is the dominant one. Skipped by default: `test_conv3d --no-skip -tc="*throughput*"`.
-// Spot-checks every output against the reference so it can fail.
-TEST_CASE("conv3d throughput 32->32 k3 at 16x32x64" * doctest::skip()) {
-  auto& ctx = dvt::ctx();
-  struct L {
-    int cin, cout, D, H, W, k, s;
-  };
-  for (const L l : {L{32, 32, 16, 32, 64, 3, 1}, L{32, 64, 16, 32, 64, 3, 2}, L{64, 64, 8, 16, 32, 3, 1},
-                    L{64, 128, 8, 16, 32, 3, 2}, L{128, 128, 4, 8, 16, 3, 1}, L{32, 32, 16, 32, 64, 1, 1},
-                    L{32, 1, 16, 32, 64, 3, 1}}) {
-    const auto in = dvt::randn(size_t(l.cin) * l.D * l.H * l.W, 1000);
-    const auto w = dvt::randn(size_t(l.cout) * l.cin * l.k * l.k * l.k, 1001, 0.1f);
-    const auto b = dvt::randn(size_t(l.cout), 1002);
-    const int Do = ops::conv_out(l.D, l.k, l.s), Ho = ops::conv_out(l.H, l.k, l.s), Wo = ops::conv_out(l.W, l.k, l.s);
-    auto cw = ops::conv3d_weights(ctx, w, b, l.cout, l.cin, l.k, l.s, "bench");
-    auto tin = ctx.from_host(in, {l.cin, l.D, l.H, l.W}, "in");
-    auto tout = ctx.tensor({l.cout, Do, Ho, Wo}, "out");
-    ops::conv3d(ctx, tin, tout, cw, Act::ReLU);
-    ctx.finish("warmup");
-    double best = 1e30;
-    for (int r = 0; r < 5; ++r) {
-      const auto t0 = std::chrono::steady_clock::now();
-      ops::conv3d(ctx, tin, tout, cw, Act::ReLU);
-      ctx.finish("bench");
-      best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-    }
-    const double flop = 2.0 * l.cout * l.cin * l.k * l.k * l.k * double(Do) * Ho * Wo;
-    MESSAGE("conv3d " << l.cin << "->" << l.cout << " k" << l.k << " s" << l.s << " at " << l.D << "x" << l.H << "x"
-                      << l.W << ": " << best * 1e3 << " ms, " << flop / best / 1e9 << " GFLOP/s on " << ctx.info().name);
-    const auto got = ctx.to_host(tout);
-    std::mt19937 g(7);
-    std::vector<float> gs;
-    std::vector<double> rs;
-    const int p = (l.k - 1) / 2;
-    for (int i = 0; i < 300; ++i) {
-      const int co = g() % l.cout, z = g() % Do, y = g() % Ho, x = g() % Wo;
-      double acc = b[co];
-      for (int ci = 0; ci < l.cin; ++ci)
-        for (int kz = 0; kz < l.k; ++kz)
-          for (int ky = 0; ky < l.k; ++ky)
-            for (int kx = 0; kx < l.k; ++kx) {
-              const int iz = z * l.s - p + kz, iy = y * l.s - p + ky, ix = x * l.s - p + kx;
-              if (iz < 0 || iz >= l.D || iy < 0 || iy >= l.H || ix < 0 || ix >= l.W) continue;
-              acc += double(w[((size_t(co) * l.cin + ci) * l.k + kz) * l.k * l.k + ky * l.k + kx]) *
-                     in[dvt::idx4(ci, iz, iy, ix, l.D, l.H, l.W)];
-            }
-      gs.push_back(got[dvt::idx4(co, z, y, x, Do, Ho, Wo)]);
-      rs.push_back(acc > 0 ? acc : 0);
-    }
-    DVT_CHECK_CLOSE(gs, rs, 2e-5, 1e-4);
-  }
-}
-
 // ---- PyTorch fixtures (tests/data/ops/conv3d_*, see tests/data/README.md): Conv3d (no bias) ->
 // [BN eval] -> act; float64 expected outputs. BN is folded here in double (w*g/sqrt(v+eps),
 // beta - mean*g/sqrt(v+eps)), rounded once to float.

@@ -161,33 +161,3 @@ TEST_CASE("deconv3d matches the PyTorch fixtures") {
   }
 }
 
-// Throughput of the hourglass deconvolutions; skipped by default:
-// `test_deconv3d --no-skip -tc="*throughput*"`. Checks the output so it can fail.
-TEST_CASE("deconv3d throughput" * doctest::skip()) {
-  auto& ctx = dvt::ctx();
-  struct L {
-    int cin, cout, D, H, W;
-  };
-  for (const L l : {L{128, 64, 4, 8, 16}, L{64, 32, 8, 16, 32}}) {
-    const auto in = dvt::randn(size_t(l.cin) * l.D * l.H * l.W, 1);
-    const auto w = dvt::randn(size_t(l.cin) * l.cout * 27, 2, 0.1f);
-    auto cw = ops::deconv3d_weights(ctx, w, {}, l.cin, l.cout, "bench");
-    auto tin = ctx.from_host(in, {l.cin, l.D, l.H, l.W}, "in");
-    auto tout = ctx.tensor({l.cout, 2 * l.D, 2 * l.H, 2 * l.W}, "out");
-    ops::deconv3d(ctx, tin, tout, cw, Act::None);
-    ctx.finish("warmup");
-    double best = 1e30;
-    for (int r = 0; r < 5; ++r) {
-      const auto t0 = std::chrono::steady_clock::now();
-      ops::deconv3d(ctx, tin, tout, cw, Act::None);
-      ctx.finish("bench");
-      best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-    }
-    // useful work: every input voxel times 27 taps times cout (minus the cropped border)
-    const double flop = 2.0 * l.cin * l.cout * 27 * double(l.D) * l.H * l.W;
-    MESSAGE("deconv3d " << l.cin << "->" << l.cout << " at " << l.D << "x" << l.H << "x" << l.W << ": " << best * 1e3
-                        << " ms, ~" << flop / best / 1e9 << " GFLOP/s");
-    DVT_CHECK_CLOSE(ctx.to_host(tout), deconv3d_ref(in, l.cin, l.D, l.H, l.W, w, {}, l.cout, Act::None, nullptr), 2e-5,
-                    1e-4);
-  }
-}

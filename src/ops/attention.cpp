@@ -7,32 +7,9 @@
 #include <cmath>
 #include <sstream>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
-namespace detail3d {
-// Shared with conv3d.cpp (same definition there).
-struct Conv3dTile {
-  int cob = 8;
-  int xb = 4;
-};
-// Defined in conv3d.cpp.
-Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb);
-std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed);
-void check_int_range(const rt::Tensor& t, const std::string& where);
-void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
-                int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
-                const std::string& where);
-}  // namespace detail3d
-
-namespace {
-rt::Buffer upload(rt::Context& ctx, const std::vector<float>& v, const std::string& what) {
-  rt::Buffer b = ctx.alloc(v.size() * sizeof(float), what);
-  ctx.upload(b, v.data(), v.size() * sizeof(float), what);
-  return b;
-}
-}  // namespace
-
 AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& qkv_w, const std::vector<float>& qkv_b,
                                    const std::vector<float>& final_w, const std::vector<float>& final_b, int c,
                                    const std::string& name) {
@@ -56,10 +33,10 @@ AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& q
   w.name = name;
   const auto tq = detail3d::conv3d_tile(ctx, 3 * c, false);
   const auto tf = detail3d::conv3d_tile(ctx, c, false);
-  w.qkv_w = upload(ctx, detail3d::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), name + ".qkv_3d.weight");
-  w.qkv_b = upload(ctx, qkv_b, name + ".qkv_3d.bias");
-  w.final_w = upload(ctx, detail3d::conv3d_pack(final_w, c, c, 1, tf.cob, false), name + ".final1x1.weight");
-  w.final_b = upload(ctx, final_b, name + ".final1x1.bias");
+  w.qkv_w = upload_floats(ctx, detail3d::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), name + ".qkv_3d.weight");
+  w.qkv_b = upload_floats(ctx, qkv_b, name + ".qkv_3d.bias");
+  w.final_w = upload_floats(ctx, detail3d::conv3d_pack(final_w, c, c, 1, tf.cob, false), name + ".final1x1.weight");
+  w.final_b = upload_floats(ctx, final_b, name + ".final1x1.bias");
   return w;
 }
 

@@ -15,7 +15,7 @@
 #include <cstring>
 #include <string>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
 namespace {
@@ -53,22 +53,6 @@ VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
   return t;
 }
 
-// Work-group size: on CPUs a fixed small shape (PoCL compiles one work-group function per local
-// size, so a size chosen per global shape would recompile for every layer shape; the register-tiled
-// kernels run equally fast for any of them), clipped to the device limits; on GPUs the driver chooses.
-std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
-  const auto& lim = ctx.limits();
-  if (!lim.is_cpu) return {};
-  for (size_t i = 0; i < want.size(); ++i)
-    if (i < lim.max_work_item_sizes.size()) want[i] = std::max<size_t>(1, std::min(want[i], lim.max_work_item_sizes[i]));
-  for (;;) {
-    size_t n = 1;
-    for (size_t v : want) n *= v;
-    if (n <= std::max<size_t>(1, lim.max_work_group)) break;
-    *std::max_element(want.begin(), want.end()) /= 2;
-  }
-  return want;
-}
 
 enum class Path { Direct, CLBlast };
 
@@ -204,10 +188,8 @@ ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const 
     b.assign(size_t(nblk) * ct, 0.0f);
   }
   if (!bias.empty()) std::copy(bias.begin(), bias.end(), b.begin());
-  cw.weight = ctx.alloc(dev.size() * sizeof(float), where);
-  ctx.upload(cw.weight, dev.data(), dev.size() * sizeof(float), where);
-  cw.bias = ctx.alloc(b.size() * sizeof(float), where + " bias");
-  ctx.upload(cw.bias, b.data(), b.size() * sizeof(float), where + " bias");
+  cw.weight = upload_floats(ctx, dev, where);
+  cw.bias = upload_floats(ctx, b, where + " bias");
   return cw;
 }
 

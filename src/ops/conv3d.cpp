@@ -13,15 +13,10 @@
 #include <string>
 #include <utility>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
 namespace detail3d {
-
-struct Conv3dTile {
-  int cob = 8;  // output channels per work-item (vector width)
-  int xb = 4;   // output x positions per work-item
-};
 
 namespace {
 // DVANET_CONV3D_TILE, parsed once: {0, 0} when unset; an invalid value is reported on every use.
@@ -160,10 +155,8 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
   const auto packed = detail3d::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
-  cw.weight = ctx.alloc(packed.size() * sizeof(float), name + ".weight");
-  ctx.upload(cw.weight, packed.data(), packed.size() * sizeof(float), name + ".weight");
-  cw.bias = ctx.alloc(b.size() * sizeof(float), name + ".bias");
-  ctx.upload(cw.bias, b.data(), b.size() * sizeof(float), name + ".bias");
+  cw.weight = upload_floats(ctx, packed, name + ".weight");
+  cw.bias = upload_floats(ctx, b, name + ".bias");
   cw.cin = cin;
   cw.cout = cout;
   cw.k = k;

@@ -2,23 +2,9 @@
 // tiled like conv3d (see conv3d.cpp) with an even number of x positions per work-item.
 #include <sstream>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
-namespace detail3d {
-// Shared with conv3d.cpp (same definition there).
-struct Conv3dTile {
-  int cob = 8;
-  int xb = 4;
-};
-// Defined in conv3d.cpp.
-Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb);
-std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed);
-std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const std::string& name);
-void check_int_range(const rt::Tensor& t, const std::string& where);
-std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
-}  // namespace detail3d
-
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
                              int cout, const std::string& name) {
   if (cout < 1 || cin < 1) throw InputError(name + ": deconv3d channels must be positive");
@@ -29,10 +15,8 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
   const auto packed = detail3d::conv3d_pack(w, cout, cin, 27, t.cob, true);
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
-  cw.weight = ctx.alloc(packed.size() * sizeof(float), name + ".weight");
-  ctx.upload(cw.weight, packed.data(), packed.size() * sizeof(float), name + ".weight");
-  cw.bias = ctx.alloc(b.size() * sizeof(float), name + ".bias");
-  ctx.upload(cw.bias, b.data(), b.size() * sizeof(float), name + ".bias");
+  cw.weight = upload_floats(ctx, packed, name + ".weight");
+  cw.bias = upload_floats(ctx, b, name + ".bias");
   cw.cin = cin;
   cw.cout = cout;
   cw.k = 3;

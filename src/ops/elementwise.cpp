@@ -2,25 +2,10 @@
 #include <algorithm>
 #include <string>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
 namespace {
-// Work-group size: fixed on CPUs (PoCL compiles one work-group function per local size; a fixed
-// one avoids recompiling for every tensor shape), clipped to the device limits; driver's choice on GPUs.
-std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
-  const auto& lim = ctx.limits();
-  if (!lim.is_cpu) return {};
-  for (size_t i = 0; i < want.size(); ++i)
-    if (i < lim.max_work_item_sizes.size()) want[i] = std::max<size_t>(1, std::min(want[i], lim.max_work_item_sizes[i]));
-  for (;;) {
-    size_t n = 1;
-    for (size_t v : want) n *= v;
-    if (n <= std::max<size_t>(1, lim.max_work_group)) break;
-    *std::max_element(want.begin(), want.end()) /= 2;
-  }
-  return want;
-}
 }  // namespace
 
 void activation(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, Act act, const std::string& name) {

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <string>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
 
@@ -22,11 +22,7 @@ SEWeights se_weights(rt::Context& ctx, const std::vector<float>& w1, const std::
   s.c = c;
   s.sq = sq;
   s.name = name;
-  auto up = [&](const std::vector<float>& v, const std::string& what) {
-    rt::Buffer b = ctx.alloc(v.size() * sizeof(float), where + " " + what);
-    ctx.upload(b, v.data(), v.size() * sizeof(float), where + " " + what);
-    return b;
-  };
+  auto up = [&](const std::vector<float>& v, const std::string& what) { return upload_floats(ctx, v, where + " " + what); };
   s.w1 = up(w1, "fc1.weight");
   s.b1 = up(b1, "fc1.bias");
   s.w2 = up(w2, "fc2.weight");

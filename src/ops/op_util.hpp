@@ -1,0 +1,51 @@
+// Helpers shared by the op launchers of src/ops/ (private to the library).
+#pragma once
+#include <algorithm>
+#include <string>
+#include <vector>
+
+#include "ops/ops.hpp"
+
+namespace dvanet::ops {
+
+// Work-group size: on CPUs a fixed small shape (PoCL compiles one work-group function per local
+// size, so a size chosen per global shape would recompile for every layer shape), clipped to the
+// device limits; on GPUs the driver chooses (empty).
+inline std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
+  const auto& lim = ctx.limits();
+  if (!lim.is_cpu) return {};
+  for (size_t i = 0; i < want.size(); ++i)
+    if (i < lim.max_work_item_sizes.size()) want[i] = std::max<size_t>(1, std::min(want[i], lim.max_work_item_sizes[i]));
+  for (;;) {
+    size_t n = 1;
+    for (size_t v : want) n *= v;
+    if (n <= std::max<size_t>(1, lim.max_work_group)) break;
+    *std::max_element(want.begin(), want.end()) /= 2;
+  }
+  return want;
+}
+
+// A device buffer holding `v`.
+inline rt::Buffer upload_floats(rt::Context& ctx, const std::vector<float>& v, const std::string& what) {
+  rt::Buffer b = ctx.alloc(v.size() * sizeof(float), what);
+  ctx.upload(b, v.data(), v.size() * sizeof(float), what);
+  return b;
+}
+
+// The 3D convolution machinery of conv3d.cpp, also used by deconv3d.cpp and attention.cpp.
+namespace detail3d {
+struct Conv3dTile {
+  int cob = 8;  // output channels per work-item (vector width)
+  int xb = 4;   // output x positions per work-item
+};
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb);
+std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed);
+std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const std::string& name);
+void check_int_range(const rt::Tensor& t, const std::string& where);
+std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
+void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
+                int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
+                const std::string& where);
+}  // namespace detail3d
+
+}  // namespace dvanet::ops
