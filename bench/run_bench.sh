@@ -28,10 +28,11 @@ pair = cv2.imread("examples/motorcycle_pair.png")
 h, w = pair.shape[:2]
 small = cv2.hconcat([pair[:64, :64], pair[:64, w // 2:w // 2 + 64]])
 cv2.imwrite(os.path.join(out, "small.png"), small)
-cache = tempfile.mkdtemp()
+# cold: our program cache and PoCL's own kernel cache both empty; warm: both filled by the cold run.
+cache, pocl_cache = tempfile.mkdtemp(), tempfile.mkdtemp()
 res = {}
 for name in ("cold", "warm", "warm2"):
-    env = dict(os.environ, DVANET_CL_CACHE_DIR=cache, POCL_KERNEL_CACHE="0")
+    env = dict(os.environ, DVANET_CL_CACHE_DIR=cache, POCL_CACHE_DIR=pocl_cache)
     t0 = time.perf_counter()
     subprocess.run([os.path.join(build, "dvanet_cl"), "-q", "--maxdisp", "64", "-w", weights, "-o", out,
                     os.path.join(out, "small.png")], check=True, env=env)
@@ -91,7 +92,7 @@ lines.append("")
 for l in open(os.path.join(out, "clblast.txt")):
     lines.append(f"- {l.strip()}")
 lines.append("")
-lines.append(f"Start-up (launch to the end of a 64x64 pair, maxdisp 64): cold (empty program cache) {start['cold']:.2f} s, warm {start['warm']:.2f} s, again {start['warm2']:.2f} s.")
+lines.append(f"Start-up (launch to the end of a 64x64 pair, maxdisp 64, including the pair itself): cold (empty dvanet-cl program cache and PoCL kernel cache) {start['cold']:.2f} s, warm {start['warm']:.2f} s, again {start['warm2']:.2f} s.")
 lines.append("")
 for d in dv["sizes"]:
     lines.append(f"Stages at {d['height']}x{d['width']}/{d['maxdisp']}: " + ", ".join(f"{k} {v:.0f} ms" for k, v in d["stages"].items()))
