@@ -224,3 +224,101 @@ TEST_CASE("conv3d matches the PyTorch fixtures") {
     DVT_CHECK_CLOSE(ctx.to_host(tout), expected.data, 2e-5, 1e-4);
   }
 }
+
+// ---- The im2col3d + CLBlast SGEMM path (DVANET_CONV3D=clblast) against the same references. ----
+namespace {
+// Sets DVANET_CONV3D for the scope of a test case; unsets it at the end (also on a failed REQUIRE).
+struct Conv3dPathGuard {
+  explicit Conv3dPathGuard(const char* v) { setenv("DVANET_CONV3D", v, 1); }
+  ~Conv3dPathGuard() { unsetenv("DVANET_CONV3D"); }
+  Conv3dPathGuard(const Conv3dPathGuard&) = delete;
+  Conv3dPathGuard& operator=(const Conv3dPathGuard&) = delete;
+};
+
+// One PyTorch fixture of tests/data/ops/ through ops::conv3d (same folding as the fixture case above).
+void run_fixture(const std::string& name) {
+  auto& ctx = dvt::ctx();
+  INFO("fixture " << name);
+  const std::string params = fx(name, "params.txt");
+  const int cin = std::stoi(dvt::param(params, "cin")), cout = std::stoi(dvt::param(params, "cout"));
+  const int k = std::stoi(dvt::param(params, "kernel")), s = std::stoi(dvt::param(params, "stride"));
+  const Act act = parse_act(dvt::param(params, "act"));
+  std::vector<int64_t> xs, ws;
+  const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
+  const auto w = dvanet::io::read_npy_f32(fx(name, "weight.npy"), &ws);
+  REQUIRE(ws == std::vector<int64_t>{cout, cin, k, k, k});
+  std::vector<float> wf(w.size()), bf(size_t(cout), 0.0f);
+  if (dvt::param(params, "bn") == "1") {
+    const double eps = std::stod(dvt::param(params, "bn_eps"));
+    const auto g = dvanet::io::read_npy_f32(fx(name, "bn_gamma.npy"));
+    const auto be = dvanet::io::read_npy_f32(fx(name, "bn_beta.npy"));
+    const auto mu = dvanet::io::read_npy_f32(fx(name, "bn_mean.npy"));
+    const auto var = dvanet::io::read_npy_f32(fx(name, "bn_var.npy"));
+    const size_t per = w.size() / cout;
+    for (int co = 0; co < cout; ++co) {
+      const double f = double(g[co]) / std::sqrt(double(var[co]) + eps);
+      for (size_t i = 0; i < per; ++i) wf[co * per + i] = float(double(w[co * per + i]) * f);
+      bf[co] = float(double(be[co]) - double(mu[co]) * f);
+    }
+  } else {
+    wf = w;
+  }
+  const auto expected = dvanet::io::read_npy(fx(name, "out.npy"));
+  const auto oshape = drop_batch(expected.shape);
+  auto cw = ops::conv3d_weights(ctx, wf, bf, cout, cin, k, s, name);
+  auto tin = ctx.from_host(x, drop_batch(xs), "x");
+  auto tout = ctx.tensor(oshape, "out");
+  ops::conv3d(ctx, tin, tout, cw, act);
+  DVT_CHECK_CLOSE(ctx.to_host(tout), expected.data, 2e-5, 1e-4);
+}
+}  // namespace
+
+TEST_CASE("conv3d CLBlast path (DVANET_CONV3D=clblast): odd shapes, k 1 and 3, stride 1 and 2, residual, acts") {
+  Conv3dPathGuard path("clblast");
+  const Act acts[] = {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid};
+  unsigned seed = 1010;
+  for (Act a : acts) {
+    for (int s : {1, 2}) {
+      run_case({5, 7, 5, 7, 13, 3, s, a, false}, seed += 10);
+      run_case({5, 7, 5, 7, 13, 1, s, a, false}, seed += 10);  // k1 s1: the input is the GEMM's B directly
+    }
+  }
+  run_case({5, 7, 5, 7, 13, 3, 1, Act::ReLU, true}, 1101);
+  run_case({5, 7, 6, 9, 11, 3, 2, Act::LeakyReLU, true}, 1102);
+  run_case({7, 5, 3, 5, 9, 1, 1, Act::ReLU, true}, 1103);
+  run_case({7, 5, 3, 5, 9, 1, 2, Act::SiLU, true}, 1104);
+  run_case({4, 6, 3, 6, 11, 3, 1, Act::None, true}, 1105);
+  for (int W : {1, 2, 3, 17}) run_case({3, 5, 3, 3, W, 3, 2, Act::None, false}, 1200 + W);
+  run_case({32, 32, 4, 6, 10, 3, 1, Act::ReLU, false}, 1300);
+  run_case({32, 64, 4, 6, 10, 3, 2, Act::ReLU, true}, 1301);
+  run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 1302);
+  run_case({32, 1, 4, 6, 10, 3, 1, Act::None, false}, 1303);  // classifier: 32 -> 1
+}
+
+TEST_CASE("conv3d CLBlast path: PyTorch fixture, in-place residual and a bad DVANET_CONV3D") {
+  {
+    Conv3dPathGuard path("clblast");
+    run_fixture("conv3d_k3_s2_relu");
+  }
+  auto& ctx = dvt::ctx();
+  const int cin = 4, cout = 4, D = 3, H = 4, W = 5;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 1400);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 1401, 0.2f);
+  const auto res = dvt::randn(size_t(cout) * D * H * W, 1402);
+  auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "inplace");
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  {
+    // residual == out: the GEMM would overwrite the residual, so this call keeps the direct kernel.
+    Conv3dPathGuard path("clblast");
+    auto tout = ctx.from_host(res, {cout, D, H, W}, "out");
+    ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
+    int Do, Ho, Wo;
+    const auto ref = conv3d_ref(in, cin, D, H, W, w, {}, cout, 3, 1, Act::ReLU, &res, Do, Ho, Wo);
+    DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-4);
+  }
+  {
+    Conv3dPathGuard path("gemm");
+    auto tout = ctx.tensor({cout, D, H, W}, "out");
+    CHECK_THROWS_AS(ops::conv3d(ctx, tin, tout, cw, Act::None), dvanet::InputError);
+  }
+}

@@ -6,9 +6,17 @@
 // on the device (measured on PoCL / AVX2: cob 16 x xb 4 runs at about 85% of the FMA peak) and can
 // be overridden for tuning with DVANET_CONV3D_TILE=<cob>x<xb> (cob 1, 4, 8 or 16); the override is
 // read once per process, so weights and launches always agree.
+//
+// Second path: im2col3d + CLBlast SGEMM, selected per call by DVANET_CONV3D=direct|clblast (default
+// direct). The weight buffer holds the packed layout followed by the plain PyTorch
+// [cout][cin*k^3] copy the GEMM reads (offset = packed size, see gemm_offset()). The column buffer
+// is the context's scratch "conv3d.im2col", at most 64 MB (chunks of whole output rows).
+#include <clblast.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <sstream>
 #include <string>
 #include <utility>
@@ -126,7 +134,9 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   const Conv3dTile t = conv3d_tile(ctx, cout, false);
   const int ncb = (cout + t.cob - 1) / t.cob;
   const size_t expect = size_t(ncb) * t.cob * cin * k * k * k * sizeof(float);
-  if (wbuf.bytes() != expect)
+  // conv3d_weights appends the plain [cout][cin*k^3] copy for the CLBlast path; attention's are packed only.
+  const size_t plain = size_t(cout) * cin * k * k * k * sizeof(float);
+  if (wbuf.bytes() != expect && wbuf.bytes() != expect + plain)
     throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
                      std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
   std::ostringstream opt;
@@ -141,6 +151,81 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
 
 }  // namespace detail3d
 
+namespace {
+
+constexpr size_t kIm2col3dMaxBytes = size_t(64) << 20;
+
+enum class Path3d { Direct, CLBlast };
+
+// DVANET_CONV3D, read at every call.
+Path3d conv3d_path() {
+  const char* e = std::getenv("DVANET_CONV3D");
+  if (!e || !*e) return Path3d::Direct;
+  if (std::strcmp(e, "direct") == 0) return Path3d::Direct;
+  if (std::strcmp(e, "clblast") == 0) return Path3d::CLBlast;
+  throw InputError(std::string("DVANET_CONV3D='") + e + "': expected direct or clblast");
+}
+
+// Offset (in floats) of the plain [cout][cin*k^3] weights inside the weight buffer: the packed size.
+size_t gemm_offset(const rt::Context& ctx, const ConvWeights& w) {
+  const auto t = detail3d::conv3d_tile(ctx, w.cout, false);
+  const size_t ncb = size_t((w.cout + t.cob - 1) / t.cob);
+  return ncb * t.cob * w.cin * w.k * w.k * w.k;
+}
+
+void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+                    const rt::Tensor* residual, const std::string& where) {
+  const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
+  const int Do = out.dim(1), Ho = out.dim(2), Wo = out.dim(3);
+  const size_t P = size_t(Do) * Ho * Wo;
+  const size_t rows = size_t(w.cin) * w.k * w.k * w.k;  // GEMM K
+  const size_t a_off = gemm_offset(ctx, w);
+  if (w.weight.bytes() != (a_off + size_t(w.cout) * rows) * sizeof(float))
+    throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
+                     std::to_string((a_off + size_t(w.cout) * rows) * sizeof(float)) +
+                     " (not uploaded by conv3d_weights?)");
+  const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride);
+
+  auto gemm = [&](cl_mem b, size_t n, size_t c_off) {
+    cl_event ev = nullptr;
+    const auto st = clblast::Gemm<float>(clblast::Layout::kRowMajor, clblast::Transpose::kNo, clblast::Transpose::kNo,
+                                         size_t(w.cout), n, rows, 1.0f, w.weight.get(), a_off, rows, b, 0, n, 0.0f,
+                                         out.mem(), c_off, P, ctx.queue_ptr(), ctx.profiling() ? &ev : nullptr);
+    if (st != clblast::StatusCode::kSuccess)
+      throw ClError("clblast::Gemm", int(st),
+                    where + " [M=" + std::to_string(w.cout) + " N=" + std::to_string(n) + " K=" + std::to_string(rows) +
+                        " c_offset=" + std::to_string(c_off) + "]");
+    if (ev) ctx.record_event(ev);
+  };
+
+  if (w.k == 1 && w.stride == 1) {
+    gemm(in.mem(), P, 0);  // the input already is the [cin][P] matrix
+  } else {
+    // Chunks of whole output rows (x runs) so that the column buffer stays within 64 MB.
+    const size_t max_bytes = std::min<size_t>(kIm2col3dMaxBytes, ctx.limits().max_alloc);
+    const size_t col_bytes_per_px = rows * sizeof(float);
+    size_t chunk = std::max<size_t>(1, max_bytes / col_bytes_per_px);
+    if (chunk >= P)
+      chunk = P;
+    else if (chunk >= size_t(Wo))
+      chunk = chunk / size_t(Wo) * size_t(Wo);
+    const rt::Buffer& col = ctx.scratch("conv3d.im2col", chunk * col_bytes_per_px);
+    cl_kernel k = ctx.kernel("conv3d", "im2col3d", opts);
+    for (size_t q0 = 0; q0 < P; q0 += chunk) {
+      const int n = int(std::min(chunk, P - q0));
+      rt::set_args(k, where.c_str(), in, col, w.cin, D, H, W, Ho, Wo, int(q0), n);
+      ctx.launch(k, {size_t(n), rows}, local_size(ctx, {16, 4}), where + " im2col3d");
+      gemm(col.get(), size_t(n), q0);
+    }
+  }
+  cl_kernel k = ctx.kernel("conv3d", "conv3d_bias_act", opts);
+  rt::set_args(k, where.c_str(), out, w.bias, residual ? residual->buf : w.bias, int(P), w.cout,
+               static_cast<int>(act), residual ? 1 : 0);
+  ctx.launch(k, {P, size_t(w.cout)}, local_size(ctx, {16, 4}), where + " bias_act");
+}
+
+}  // namespace
+
 ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
                            int cin, int k, int stride, const std::string& name) {
   if (cout < 1 || cin < 1) throw InputError(name + ": conv3d channels must be positive");
@@ -152,10 +237,12 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
                      std::to_string(cout) + "x" + std::to_string(cin) + "x" + std::to_string(k) + "x" +
                      std::to_string(k) + "x" + std::to_string(k));
   const auto t = detail3d::conv3d_tile(ctx, cout, false);
-  const auto packed = detail3d::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
+  // The packed layout of the direct kernel, then the plain PyTorch copy for the CLBlast path.
+  auto dev = detail3d::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
+  dev.insert(dev.end(), w.begin(), w.end());
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
-  cw.weight = upload_floats(ctx, packed, name + ".weight");
+  cw.weight = upload_floats(ctx, dev, name + ".weight");
   cw.bias = upload_floats(ctx, b, name + ".bias");
   cw.cin = cin;
   cw.cout = cout;
@@ -182,6 +269,12 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   if (in.mem() == out.mem()) throw InputError(where + ": conv3d cannot run in place");
   detail3d::check_int_range(in, where);
   detail3d::check_int_range(out, where);
+  // The GEMM overwrites `out` before the epilogue reads the residual, so an in-place residual
+  // (residual == out) stays on the direct kernel, which reads each residual value before writing it.
+  if (conv3d_path() == Path3d::CLBlast && !(residual && residual->mem() == out.mem())) {
+    conv3d_clblast(ctx, in, out, w, act, residual, where);
+    return;
+  }
   detail3d::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
                      w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where);
 }

@@ -69,6 +69,7 @@ void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, c
 ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
                            int cin, int k, int stride, const std::string& name);
 // out = act(conv3d(in) + bias [+ residual]); k 1 (pad 0) or 3 (pad 1), stride 1 or 2.
+// Path: DVANET_CONV3D=direct (default, register-tiled kernel) or clblast (im2col3d + CLBlast SGEMM).
 void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr);
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
