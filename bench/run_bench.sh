@@ -13,8 +13,9 @@ THREADS=${THREADS:-$(nproc)}
 WEIGHTS=${WEIGHTS:-tests/data/e2e/official/weights.ckpt}
 SIZES=${SIZES:-"256x512:192 384x1248:192 512x960:64"}
 TORCH_PY=${TORCH_PY:-$( [ -x /work/torchenv/bin/python ] && echo /work/torchenv/bin/python || echo /usr/bin/python3 )}
-OUT=$(mktemp -d)
-trap 'rm -rf "$OUT"' EXIT
+# Raw outputs stay in $OUT (a failing peer does not lose the others' figures).
+OUT=${OUT:-$BUILD/bench-out}
+mkdir -p "$OUT"
 
 cmake --build "$BUILD" --target dvanet_bench clblast_sgemm dvanet_cl -j2 >/dev/null
 size_args=()
