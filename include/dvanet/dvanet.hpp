@@ -6,8 +6,10 @@
 //   // out.disparity: H x W floats (pixels, left view); out.depth_norm: H x W
 //
 // Thread safety: a Model is not thread-safe; use one Model per thread (several Models may share a
-// device). list_devices() may be called from any thread. Results are deterministic: the same
-// input gives bit-identical outputs across runs and across Model instances on the same device.
+// device, and may be constructed and run concurrently; they share the on-disk program cache
+// safely). list_devices() may be called from any thread. Results are deterministic: the same
+// input gives bit-identical outputs across runs and across Model instances on the same device
+// (tests/test_threads.cpp, also run under ThreadSanitizer).
 #pragma once
 #include <cstdint>
 #include <map>

@@ -123,7 +123,12 @@ Calib parse_calib(const std::string& text, const std::string& name) {
   }
   if (!have_cam0) throw InputError(name + ": no cam0=[f 0 cx; 0 f cy; 0 0 1] line (Middlebury calib.txt expected)");
   if (!have_baseline) throw InputError(name + ": no baseline= line (Middlebury calib.txt expected)");
-  if (!have_doffs && have_cam1) cal.doffs = cx1 - cal.cx;
+  if (!have_doffs && have_cam1) {
+    cal.doffs = cx1 - cal.cx;
+    if (!std::isfinite(cal.doffs))  // e.g. cx values of +-1e308: their difference overflows
+      throw InputError(name + ": doffs = cam1 cx - cam0 cx is not finite (" + std::to_string(cx1) + " - " +
+                       std::to_string(cal.cx) + ")");
+  }
   return cal;
 }
 

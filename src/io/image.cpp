@@ -1,6 +1,8 @@
 #include "io/image.hpp"
 
+#include <algorithm>
 #include <array>
+#include <cctype>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -150,6 +152,104 @@ void parse_jpeg(const std::vector<uint8_t>& f, const std::string& name, ImageHea
   if (!eoi) throw InputError(name + ": truncated JPEG file: the scan data has no end-of-image marker (EOI)");
 }
 
+uint32_t le32(const uint8_t* p) { return uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) | (uint32_t(p[3]) << 24); }
+uint16_t le16(const uint8_t* p) { return uint16_t(p[0] | (p[1] << 8)); }
+
+void check_dims(int64_t w, int64_t hh, const char* format, const std::string& name) {
+  if (w <= 0 || hh <= 0 || w > 0x7fffffff || hh > 0x7fffffff)
+    throw InputError(name + ": corrupt " + format + " header: declared size " + std::to_string(w) + "x" + std::to_string(hh));
+}
+
+// BMP: the 14-byte file header, then a DIB header: BITMAPCOREHEADER (12 bytes: u16 width, height,
+// planes, bit count) or BITMAPINFOHEADER and its successors (>= 40 bytes: i32 width, i32 height,
+// negative for top-down rows, u16 planes, u16 bit count). Only files of at least 30 bytes get here.
+void parse_bmp(const std::vector<uint8_t>& f, const std::string& name, ImageHeader* h) {
+  const uint32_t dib = le32(&f[14]);
+  int64_t w = 0, hh = 0;
+  int bpp = 0;
+  if (dib == 12) {
+    w = le16(&f[18]), hh = le16(&f[20]), bpp = le16(&f[24]);
+  } else if (dib >= 40 && dib <= 4096) {
+    w = int32_t(le32(&f[18])), hh = int32_t(le32(&f[22])), bpp = le16(&f[28]);
+    if (hh < 0) hh = -hh;
+  } else {
+    throw InputError(name + ": corrupt BMP header: DIB header of " + std::to_string(dib) + " bytes");
+  }
+  check_dims(w, hh, "BMP", name);
+  h->format = "BMP";
+  h->width = int(w);
+  h->height = int(hh);
+  h->channels = bpp == 32 ? 4 : 3;  // palette and 16/24-bit decode to BGR, 32-bit to BGRA
+  h->bit_depth = 8;
+}
+
+// PNM: "P1".."P6", then width, height and (except the bitmaps P1 / P4) maxval, as decimal tokens
+// separated by whitespace and '#' comments. PAM: "P7", then "WIDTH n", "HEIGHT n", "DEPTH n",
+// "MAXVAL n" (and TUPLTYPE) lines up to "ENDHDR".
+void parse_pnm(const std::vector<uint8_t>& f, const std::string& name, ImageHeader* h) {
+  const int kind = f[1] - '0';
+  size_t pos = 2;
+  const size_t end = std::min<size_t>(f.size(), 4096);  // headers are short; more is not a header
+  auto token = [&]() -> std::string {
+    while (pos < end) {
+      if (f[pos] == '#') {
+        while (pos < end && f[pos] != '\n' && f[pos] != '\r') ++pos;
+      } else if (std::isspace(f[pos])) {
+        ++pos;
+      } else {
+        break;
+      }
+    }
+    std::string t;
+    while (pos < end && !std::isspace(f[pos]) && f[pos] != '#' && t.size() < 32) t += char(f[pos++]);
+    return t;
+  };
+  auto number = [&](const std::string& t, const char* what) -> int64_t {
+    if (t.empty() || t.size() > 10 || t.find_first_not_of("0123456789") != std::string::npos)
+      throw InputError(name + ": corrupt PNM header: " + what + " '" + t.substr(0, 16) + "' is not a number");
+    return std::stoll(t);
+  };
+  int64_t w = 0, hh = 0, maxval = 255, depth = (kind == 3 || kind == 6) ? 3 : 1;
+  if (kind == 7) {
+    for (int lines = 0;; ++lines) {
+      const std::string key = token();
+      if (key == "ENDHDR") break;
+      if (key.empty() || lines > 64) throw InputError(name + ": corrupt PAM header: no ENDHDR line");
+      if (key == "TUPLTYPE") {
+        token();
+        continue;
+      }
+      const int64_t v = number(token(), key.c_str());
+      if (key == "WIDTH") w = v;
+      else if (key == "HEIGHT") hh = v;
+      else if (key == "DEPTH") depth = v;
+      else if (key == "MAXVAL") maxval = v;
+      else throw InputError(name + ": corrupt PAM header: unknown field '" + key.substr(0, 16) + "'");
+    }
+    if (depth < 1 || depth > 4) throw InputError(name + ": corrupt PAM header: depth " + std::to_string(depth));
+  } else {
+    w = number(token(), "width");
+    hh = number(token(), "height");
+    if (kind != 1 && kind != 4) maxval = number(token(), "maxval");
+  }
+  check_dims(w, hh, "PNM", name);
+  if (maxval < 1 || maxval > 65535) throw InputError(name + ": corrupt PNM header: maxval " + std::to_string(maxval));
+  h->format = "PNM";
+  h->width = int(w);
+  h->height = int(hh);
+  h->channels = int(depth);
+  h->bit_depth = maxval > 255 ? 16 : 8;
+}
+
+// Formats decoded without a header pre-check (their decoders bound their own allocations).
+bool is_tiff(const std::vector<uint8_t>& f) {
+  return f.size() >= 4 && ((f[0] == 'I' && f[1] == 'I' && f[2] == 42 && f[3] == 0) ||
+                           (f[0] == 'M' && f[1] == 'M' && f[2] == 0 && f[3] == 42));
+}
+bool is_webp(const std::vector<uint8_t>& f) {
+  return f.size() >= 12 && std::memcmp(f.data(), "RIFF", 4) == 0 && std::memcmp(&f[8], "WEBP", 4) == 0;
+}
+
 std::vector<uint8_t> read_whole_file(const std::string& path) {
   std::error_code ec;
   const auto st = fs::status(path, ec);
@@ -193,6 +293,14 @@ bool peek_image_header(const std::vector<uint8_t>& f, const std::string& name, I
     parse_jpeg(f, name, h);
     return true;
   }
+  if (f.size() >= 30 && f[0] == 'B' && f[1] == 'M') {
+    parse_bmp(f, name, h);
+    return true;
+  }
+  if (f.size() >= 3 && f[0] == 'P' && f[1] >= '1' && f[1] <= '7' && std::isspace(f[2])) {
+    parse_pnm(f, name, h);
+    return true;
+  }
   return false;
 }
 
@@ -212,7 +320,17 @@ void check_image_limits(const ImageHeader& h, const std::string& name, const Ima
 ImageRGB8 decode_image_rgb8(const std::vector<uint8_t>& file, const std::string& name, const ImageLimits& lim) {
   if (file.empty()) throw InputError(name + ": empty file (0 bytes)");
   ImageHeader h;
-  if (peek_image_header(file, name, &h)) check_image_limits(h, name, lim);
+  if (peek_image_header(file, name, &h)) {
+    check_image_limits(h, name, lim);
+  } else if (!is_tiff(file) && !is_webp(file) && !(file.size() >= 2 && file[0] == 'B' && file[1] == 'M')) {
+    // Only the formats above reach OpenCV: its other decoders (DICOM through GDCM, GDAL, OpenEXR,
+    // JPEG 2000, ...) are a large attack surface for a stereo pair (a 134-byte DICOM-like file
+    // made GDCM abort the process; fuzz/regressions/image/).
+    static const char* hex = "0123456789abcdef";
+    std::string first;
+    for (size_t i = 0; i < std::min<size_t>(8, file.size()); ++i) first += std::string(i ? " " : "") + hex[file[i] >> 4] + hex[file[i] & 15];
+    throw InputError(name + ": cannot decode: not a PNG, JPEG, BMP, PNM, TIFF or WebP file (first bytes " + first + ")");
+  }
 
   cv::Mat m;
   try {

@@ -9,7 +9,8 @@
 //   - EXIF orientation is ignored (the pixels are used as stored, like cv::IMREAD_UNCHANGED).
 //
 // Before anything is decoded, the declared dimensions are read from the file header (PNG IHDR,
-// JPEG SOF; other formats rely on OpenCV's own limits) and an image whose decoded size would exceed
+// JPEG SOF, BMP DIB header, PNM/PAM header; TIFF and WebP rely on OpenCV's own limits; any other
+// format is refused without being handed to OpenCV) and an image whose decoded size would exceed
 // ImageLimits is refused with the memory it would need. Truncated or corrupt PNG (chunk structure
 // ends before IEND, or a chunk CRC mismatch) and truncated JPEG (no EOI marker after the scan) files are refused before decoding too, since
 // libjpeg would otherwise fill the missing rows with gray.
@@ -39,8 +40,9 @@ struct ImageHeader {
   }
 };
 
-// Parses the header of an in-memory PNG or JPEG file. Returns false for other formats; throws
-// InputError naming `name` for a PNG/JPEG whose header is malformed or whose data is truncated.
+// Parses the header of an in-memory PNG, JPEG, BMP or PNM/PAM file. Returns false for other formats;
+// throws InputError naming `name` for one whose header is malformed (or, PNG/JPEG, whose data is
+// truncated).
 bool peek_image_header(const std::vector<uint8_t>& file, const std::string& name, ImageHeader* header);
 
 // CRC-32 as PNG uses it (ISO 3309; chain by passing the previous result as `crc`).

@@ -200,7 +200,9 @@ bool read_cache(const std::string& path, const std::string& key, std::vector<uns
 void write_cache(const std::string& dir, const std::string& path, const std::string& key,
                  const std::vector<unsigned char>& bin) noexcept {
   if (!mkdirs(dir)) return;
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+  // Unique per process and per call: two Contexts of one process (threads) may write the same entry.
+  static std::atomic<unsigned long> seq{0};
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(seq.fetch_add(1));
   {
     std::ofstream f(tmp, std::ios::binary);
     if (!f) return;
@@ -266,7 +268,15 @@ Buffer& Buffer::operator=(Buffer&& o) noexcept {
 Buffer::~Buffer() { reset(); }
 void Buffer::reset() noexcept {
   if (mem_) {
-    clReleaseMemObject(mem_);
+    if (owner_ && owner_->defer_release_) {
+      try {
+        owner_->deferred_.push_back(mem_);
+      } catch (...) {
+        clReleaseMemObject(mem_);
+      }
+    } else {
+      clReleaseMemObject(mem_);
+    }
     if (owner_) owner_->released(bytes_);
   }
   mem_ = nullptr;
@@ -275,6 +285,45 @@ void Buffer::reset() noexcept {
 }
 
 // ---------------------------------------------------------------- Context
+
+namespace {
+// "123", "4K", "200M", "2G" -> bytes; false when malformed or zero.
+bool parse_bytes(const std::string& s, uint64_t* out) {
+  if (s.empty() || s.size() > 24) return false;
+  size_t i = 0;
+  uint64_t v = 0;
+  while (i < s.size() && s[i] >= '0' && s[i] <= '9') {
+    const uint64_t d = uint64_t(s[i] - '0');
+    if (v > (UINT64_MAX - d) / 10) return false;
+    v = v * 10 + d;
+    ++i;
+  }
+  if (i == 0) return false;
+  int shift = 0;
+  if (i < s.size()) {
+    const char u = s[i++];
+    shift = (u == 'K' || u == 'k') ? 10 : (u == 'M' || u == 'm') ? 20 : (u == 'G' || u == 'g') ? 30 : -1;
+    if (shift < 0 || i != s.size()) return false;
+  }
+  if (shift && v > (UINT64_MAX >> shift)) return false;
+  *out = v << shift;
+  return *out > 0;
+}
+
+// DVANET_DEVICE_MEM_LIMIT=GLOBAL[:MAX_ALLOC] (test-only; see context.hpp).
+void apply_mem_limit(DeviceInfo& info) {
+  const char* e = std::getenv("DVANET_DEVICE_MEM_LIMIT");
+  if (!e || !*e) return;
+  const std::string s(e);
+  const auto colon = s.find(':');
+  uint64_t g = 0, a = 0;
+  if (!parse_bytes(s.substr(0, colon), &g) || (colon != std::string::npos && !parse_bytes(s.substr(colon + 1), &a)))
+    throw InputError("DVANET_DEVICE_MEM_LIMIT='" + s + "': expected GLOBAL[:MAX_ALLOC] in bytes (suffix K, M or G)");
+  if (colon == std::string::npos) a = g;
+  info.global_mem = std::min<uint64_t>(info.global_mem, g);
+  info.max_alloc = std::min<uint64_t>(info.max_alloc, std::min(a, info.global_mem));
+}
+}  // namespace
 
 Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
   const auto devs = all_devices();
@@ -289,6 +338,8 @@ Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
   platform_ = devs[device_index].platform;
   device_ = devs[device_index].device;
   info_ = describe(device_index, devs[device_index]);
+  apply_mem_limit(info_);
+  if (const char* e = std::getenv("DVANET_CL_DEFER_RELEASE")) defer_release_ = *e && std::string(e) != "0";
   limits_.max_alloc = info_.max_alloc;
   limits_.global_mem = info_.global_mem;
   limits_.local_mem = device_val<cl_ulong>(device_, CL_DEVICE_LOCAL_MEM_SIZE);
@@ -321,6 +372,7 @@ Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
 
 Context::~Context() {
   scratch_.clear();
+  for (cl_mem m : deferred_) clReleaseMemObject(m);
   for (auto& kv : kernels_) clReleaseKernel(kv.second);
   for (auto& kv : programs_) clReleaseProgram(kv.second);
   if (queue_) {
@@ -401,6 +453,7 @@ void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std
   if (bytes == 0) return;
   check(clEnqueueWriteBuffer(queue_, dst.get(), CL_TRUE, 0, bytes, src, 0, nullptr, nullptr), "clEnqueueWriteBuffer",
         what);
+  launches_since_sync_ = 0;  // a blocking transfer on the in-order queue: every earlier kernel completed
 }
 
 void Context::download(const Buffer& src, void* dst, size_t bytes, const std::string& what) {
@@ -410,6 +463,7 @@ void Context::download(const Buffer& src, void* dst, size_t bytes, const std::st
   if (bytes == 0) return;
   check(clEnqueueReadBuffer(queue_, src.get(), CL_TRUE, 0, bytes, dst, 0, nullptr, nullptr), "clEnqueueReadBuffer",
         what);
+  launches_since_sync_ = 0;
 }
 
 Tensor Context::from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what) {
@@ -526,6 +580,8 @@ void Context::launch(cl_kernel k, const std::vector<size_t>& global, const std::
     throw DeviceLimitError("work-group of " + std::to_string(wg) + " items exceeds CL_DEVICE_MAX_WORK_GROUP_SIZE " +
                            std::to_string(limits_.max_work_group) + " on " + info_.name + " in " + where);
   cl_event ev = nullptr;
+  if (launches_since_sync_++ == 0) first_since_sync_ = where;
+  last_since_sync_ = where;
   check(clEnqueueNDRangeKernel(queue_, k, cl_uint(global.size()), nullptr, g, local.empty() ? nullptr : l, 0, nullptr,
                                opts_.profiling ? &ev : nullptr),
         "clEnqueueNDRangeKernel", where);
@@ -543,7 +599,18 @@ void Context::record_event(cl_event ev) {
   clReleaseEvent(ev);
 }
 
-void Context::finish(const std::string& where) { check(clFinish(queue_), "clFinish", where); }
+void Context::finish(const std::string& where) {
+  const cl_int st = clFinish(queue_);
+  const long n = launches_since_sync_;
+  launches_since_sync_ = 0;
+  if (n == 0) {
+    check(st, "clFinish", where);
+    return;
+  }
+  std::string w = where + " (after " + std::to_string(n) + " kernel" + (n == 1 ? "" : "s") + " since the last sync: ";
+  w += n == 1 ? "'" + last_since_sync_ + "')" : "from '" + first_since_sync_ + "' to '" + last_since_sync_ + "')";
+  check(st, "clFinish", w);
+}
 
 }  // namespace dvanet::rt
 

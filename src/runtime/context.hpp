@@ -75,6 +75,15 @@ struct ContextOptions {
   bool profiling = false;  // enable CL_QUEUE_PROFILING_ENABLE and per-launch timing
 };
 
+// Test-only environment variables read by the Context constructor:
+//   DVANET_DEVICE_MEM_LIMIT=GLOBAL[:MAX_ALLOC]  caps the device's reported CL_DEVICE_GLOBAL_MEM_SIZE
+//     (and CL_DEVICE_MAX_MEM_ALLOC_SIZE, to MAX_ALLOC when given, else to GLOBAL) in bytes, so the
+//     memory checks can be tested on any device ("200000000", "4G:1M"; suffixes K, M, G = 2^10..).
+//     Only lowers the real limits; an unparsable value throws InputError naming the variable.
+//   DVANET_CL_DEFER_RELEASE=1  keeps released buffers until the Context is destroyed: oclgrind 21.10's
+//     --uninitialized check loses track of a buffer slot that is freed and reused for a larger
+//     buffer and then reports every read of it (tests/test_kernels_small.cpp runs with this on).
+
 class Context {
  public:
   // Picks the device by its flat index over all platforms (as list_devices() numbers them).
@@ -117,6 +126,8 @@ class Context {
   // multiples of it (kernels guard their ranges). `where` names the layer and shapes for errors.
   void launch(cl_kernel k, const std::vector<size_t>& global, const std::vector<size_t>& local,
               const std::string& where);
+  // clFinish; an error names `where` and the kernels enqueued since the previous finish (an
+  // asynchronous failure can come from any of them).
   void finish(const std::string& where);
 
   // Profiling: when enabled, launch() records the kernel time (ns) under the current tag.
@@ -134,6 +145,11 @@ class Context {
  private:
   friend class Buffer;
   void released(size_t bytes) noexcept { live_bytes_ -= bytes; }
+  bool defer_release_ = false;
+  std::vector<cl_mem> deferred_;     // DVANET_CL_DEFER_RELEASE: released at destruction
+  std::string first_since_sync_;     // the first and last launch since the last finish()
+  std::string last_since_sync_;
+  long launches_since_sync_ = 0;
   cl_program build_program(const std::string& program, const std::string& options);
 
   ContextOptions opts_;
