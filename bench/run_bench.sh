@@ -51,7 +51,7 @@ echo "== PyTorch reference ($TORCH_PY, $THREADS threads)"
 "$TORCH_PY" tools/bench/bench_torch.py --weights "$WEIGHTS" --runs "$RUNS" --threads "$THREADS" "${size_args[@]}" | tee "$OUT/torch.jsonl"
 
 echo "== OpenBLAS SGEMM ceiling"
-/usr/bin/python3 tools/bench/sgemm_ceiling.py --n 4096 | tee "$OUT/sgemm.json"
+"$TORCH_PY" tools/bench/sgemm_ceiling.py --n 4096 | tee "$OUT/sgemm.json"
 
 echo "== CLBlast SGEMM untuned / tuned"
 "$BUILD/clblast_sgemm" --device "$DEVICE" --n 2048 | tee "$OUT/clblast.txt"
