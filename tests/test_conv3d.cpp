@@ -186,56 +186,8 @@ std::vector<int> drop_batch(const std::vector<int64_t>& s) {
 }
 }  // namespace
 
-TEST_CASE("conv3d matches the PyTorch fixtures") {
-  auto& ctx = dvt::ctx();
-  for (const char* name : {"conv3d_k3_s1_relu", "conv3d_k3_s2_relu", "conv3d_k1_s1_bn", "conv3d_k3_s1_leaky",
-                           "conv3d_k3_s1_nobn_cout1"}) {
-    INFO("fixture " << name);
-    const std::string params = fx(name, "params.txt");
-    const int cin = std::stoi(dvt::param(params, "cin")), cout = std::stoi(dvt::param(params, "cout"));
-    const int k = std::stoi(dvt::param(params, "kernel")), s = std::stoi(dvt::param(params, "stride"));
-    const Act act = parse_act(dvt::param(params, "act"));
-    std::vector<int64_t> xs, ws;
-    const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
-    const auto w = dvanet::io::read_npy_f32(fx(name, "weight.npy"), &ws);
-    REQUIRE(ws == std::vector<int64_t>{cout, cin, k, k, k});
-    std::vector<float> wf(w.size()), bf(size_t(cout), 0.0f);
-    if (dvt::param(params, "bn") == "1") {
-      const double eps = std::stod(dvt::param(params, "bn_eps"));
-      const auto g = dvanet::io::read_npy_f32(fx(name, "bn_gamma.npy"));
-      const auto be = dvanet::io::read_npy_f32(fx(name, "bn_beta.npy"));
-      const auto mu = dvanet::io::read_npy_f32(fx(name, "bn_mean.npy"));
-      const auto var = dvanet::io::read_npy_f32(fx(name, "bn_var.npy"));
-      const size_t per = w.size() / cout;
-      for (int co = 0; co < cout; ++co) {
-        const double f = double(g[co]) / std::sqrt(double(var[co]) + eps);
-        for (size_t i = 0; i < per; ++i) wf[co * per + i] = float(double(w[co * per + i]) * f);
-        bf[co] = float(double(be[co]) - double(mu[co]) * f);
-      }
-    } else {
-      wf = w;
-    }
-    const auto expected = dvanet::io::read_npy(fx(name, "out.npy"));
-    const auto oshape = drop_batch(expected.shape);
-    auto cw = ops::conv3d_weights(ctx, wf, bf, cout, cin, k, s, name);
-    auto tin = ctx.from_host(x, drop_batch(xs), "x");
-    auto tout = ctx.tensor(oshape, "out");
-    ops::conv3d(ctx, tin, tout, cw, act);
-    DVT_CHECK_CLOSE(ctx.to_host(tout), expected.data, 2e-5, 1e-4);
-  }
-}
-
-// ---- The im2col3d + CLBlast SGEMM path (DVANET_CONV3D=clblast) against the same references. ----
 namespace {
-// Sets DVANET_CONV3D for the scope of a test case; unsets it at the end (also on a failed REQUIRE).
-struct Conv3dPathGuard {
-  explicit Conv3dPathGuard(const char* v) { setenv("DVANET_CONV3D", v, 1); }
-  ~Conv3dPathGuard() { unsetenv("DVANET_CONV3D"); }
-  Conv3dPathGuard(const Conv3dPathGuard&) = delete;
-  Conv3dPathGuard& operator=(const Conv3dPathGuard&) = delete;
-};
-
-// One PyTorch fixture of tests/data/ops/ through ops::conv3d (same folding as the fixture case above).
+// One PyTorch fixture of tests/data/ops/ through ops::conv3d (BN folded here, in double).
 void run_fixture(const std::string& name) {
   auto& ctx = dvt::ctx();
   INFO("fixture " << name);
@@ -271,6 +223,24 @@ void run_fixture(const std::string& name) {
   ops::conv3d(ctx, tin, tout, cw, act);
   DVT_CHECK_CLOSE(ctx.to_host(tout), expected.data, 2e-5, 1e-4);
 }
+}  // namespace
+
+TEST_CASE("conv3d matches the PyTorch fixtures") {
+  for (const char* name : {"conv3d_k3_s1_relu", "conv3d_k3_s2_relu", "conv3d_k1_s1_bn", "conv3d_k3_s1_leaky",
+                           "conv3d_k3_s1_nobn_cout1"})
+    run_fixture(name);
+}
+
+// ---- The im2col3d + CLBlast SGEMM path (DVANET_CONV3D=clblast) against the same references. ----
+namespace {
+// Sets DVANET_CONV3D for the scope of a test case; unsets it at the end (also on a failed REQUIRE).
+struct Conv3dPathGuard {
+  explicit Conv3dPathGuard(const char* v) { setenv("DVANET_CONV3D", v, 1); }
+  ~Conv3dPathGuard() { unsetenv("DVANET_CONV3D"); }
+  Conv3dPathGuard(const Conv3dPathGuard&) = delete;
+  Conv3dPathGuard& operator=(const Conv3dPathGuard&) = delete;
+};
+
 }  // namespace
 
 TEST_CASE("conv3d CLBlast path (DVANET_CONV3D=clblast): odd shapes, k 1 and 3, stride 1 and 2, residual, acts") {
