@@ -292,3 +292,66 @@ TEST_CASE("conv3d CLBlast path: PyTorch fixture, in-place residual and a bad DVA
     CHECK_THROWS_AS(ops::conv3d(ctx, tin, tout, cw, Act::None), dvanet::InputError);
   }
 }
+
+// ---- Winograd F(2x2x2,3x3x3) (cl/conv3d_winograd.cl): the default for k3 s1 layers with >= 16 output
+// channels; DVANET_CONV3D=winograd forces it for every k3 s1 layer (k1 and stride 2 stay direct).
+// Same tolerance as the direct kernel: the transforms add a few roundings per term, far below 1e-4.
+TEST_CASE("conv3d Winograd path (DVANET_CONV3D=winograd): odd shapes, every activation, residual, borders") {
+  Conv3dPathGuard path("winograd");
+  const Act acts[] = {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid};
+  unsigned seed = 2000;
+  for (Act a : acts) run_case({5, 7, 5, 7, 13, 3, 1, a, false}, seed += 10);  // 7 channels: 4-wide blocks
+  run_case({5, 7, 5, 7, 13, 3, 1, Act::ReLU, true}, 2101);
+  run_case({4, 6, 3, 6, 11, 3, 1, Act::None, true}, 2102);
+  // Tiles cut by every border: odd and even D, H, W down to 1, rows of fewer tiles than a work-group.
+  for (int W : {1, 2, 3, 4, 5, 9, 17, 40}) run_case({3, 5, 3, 3, W, 3, 1, Act::None, false}, 2200 + W);
+  run_case({3, 5, 1, 1, 9, 3, 1, Act::None, false}, 2301);
+  run_case({3, 5, 2, 1, 1, 3, 1, Act::ReLU, true}, 2302);
+  run_case({3, 5, 1, 4, 2, 3, 1, Act::None, false}, 2303);
+  // Network channel counts: full resolution 32, hourglass 64 and 128, partial 16-blocks, 32 -> 1.
+  run_case({32, 32, 5, 6, 11, 3, 1, Act::ReLU, false}, 2400);
+  run_case({64, 64, 2, 3, 5, 3, 1, Act::LeakyReLU, true}, 2401);
+  run_case({128, 128, 3, 2, 9, 3, 1, Act::ReLU, false}, 2402);
+  run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 2403);
+  run_case({32, 1, 4, 6, 10, 3, 1, Act::None, false}, 2404);
+  // Layers without a Winograd form run the direct kernel under this setting.
+  run_case({5, 7, 5, 7, 13, 3, 2, Act::ReLU, false}, 2500);
+  run_case({5, 7, 5, 7, 13, 1, 1, Act::ReLU, true}, 2501);
+}
+
+TEST_CASE("conv3d Winograd path: in-place residual, PyTorch fixtures, determinism") {
+  auto& ctx = dvt::ctx();
+  {
+    Conv3dPathGuard path("winograd");
+    for (const char* name : {"conv3d_k3_s1_relu", "conv3d_k3_s1_leaky", "conv3d_k3_s1_nobn_cout1"}) run_fixture(name);
+  }
+  const int cin = 16, cout = 16, D = 3, H = 5, W = 7;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 2600);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 2601, 0.2f);
+  const auto res = dvt::randn(size_t(cout) * D * H * W, 2602);
+  auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "inplace");
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  int Do, Ho, Wo;
+  const auto ref = conv3d_ref(in, cin, D, H, W, w, {}, cout, 3, 1, Act::ReLU, &res, Do, Ho, Wo);
+  auto tout = ctx.from_host(res, {cout, D, H, W}, "out");
+  ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);  // default path: Winograd (16 channels)
+  const auto first = ctx.to_host(tout);
+  DVT_CHECK_CLOSE(first, ref, 2e-5, 1e-4);
+  ctx.upload(tout.buf, res.data(), res.size() * sizeof(float), "out");
+  ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
+  CHECK(ctx.to_host(tout) == first);
+  // The default really is the Winograd kernel: its roundings differ from the direct kernel's.
+  Conv3dPathGuard path("direct");
+  ctx.upload(tout.buf, res.data(), res.size() * sizeof(float), "out");
+  ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
+  const auto direct = ctx.to_host(tout);
+  DVT_CHECK_CLOSE(direct, ref, 2e-5, 1e-4);
+  CHECK(direct != first);
+}
+
+TEST_CASE("conv3d direct path at the Winograd layers' shapes (DVANET_CONV3D=direct)") {
+  Conv3dPathGuard path("direct");
+  run_case({32, 32, 5, 6, 11, 3, 1, Act::ReLU, false}, 2700);
+  run_case({64, 64, 2, 3, 5, 3, 1, Act::LeakyReLU, true}, 2701);
+  run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 2702);
+}

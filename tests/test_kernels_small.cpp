@@ -502,6 +502,12 @@ TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles"
     run_conv3d(c, seed += 10);
 }
 
+TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), forced 4-wide blocks, borders") {
+  run_conv3d(Conv3dCase{3, 16, 3, 3, 11, 3, 1, Act::ReLU, true}, 360);  // W 11: a partial 8-wide row store
+  ScopedEnv e("DVANET_CONV3D", "winograd");
+  run_conv3d(Conv3dCase{2, 5, 2, 3, 3, 3, 1, Act::SiLU, false}, 370);
+}
+
 TEST_CASE("small: the CLBlast paths (im2col + SGEMM + bias/activation) of conv2d and conv3d") {
   {
     ScopedEnv e("DVANET_CONV2D", "clblast");

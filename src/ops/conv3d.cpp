@@ -155,15 +155,16 @@ namespace {
 
 constexpr size_t kIm2col3dMaxBytes = size_t(64) << 20;
 
-enum class Path3d { Direct, CLBlast };
+enum class Path3d { Auto, Direct, Winograd, CLBlast };
 
 // DVANET_CONV3D, read at every call.
 Path3d conv3d_path() {
   const char* e = std::getenv("DVANET_CONV3D");
-  if (!e || !*e) return Path3d::Direct;
+  if (!e || !*e || std::strcmp(e, "auto") == 0) return Path3d::Auto;
   if (std::strcmp(e, "direct") == 0) return Path3d::Direct;
+  if (std::strcmp(e, "winograd") == 0) return Path3d::Winograd;
   if (std::strcmp(e, "clblast") == 0) return Path3d::CLBlast;
-  throw InputError(std::string("DVANET_CONV3D='") + e + "': expected direct or clblast");
+  throw InputError(std::string("DVANET_CONV3D='") + e + "': expected auto, direct, winograd or clblast");
 }
 
 // Offset (in floats) of the plain [cout][cin*k^3] weights inside the weight buffer: the packed size.
@@ -242,6 +243,10 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
   dev.insert(dev.end(), w.begin(), w.end());
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
+  if (k == 3 && stride == 1) {
+    cw.wino_cob = detail3d::wino_cob(ctx, cout);
+    cw.wino = upload_floats(ctx, detail3d::wino_transform(w, cout, cin, cw.wino_cob), name + ".weight (Winograd)");
+  }
   cw.weight = upload_floats(ctx, dev, name + ".weight");
   cw.bias = upload_floats(ctx, b, name + ".bias");
   cw.cin = cin;
@@ -271,10 +276,17 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   detail3d::check_int_range(out, where);
   // The GEMM overwrites `out` before the epilogue reads the residual, so an in-place residual
   // (residual == out) stays on the direct kernel, which reads each residual value before writing it.
-  if (conv3d_path() == Path3d::CLBlast && !(residual && residual->mem() == out.mem())) {
+  const Path3d path = conv3d_path();
+  if (path == Path3d::CLBlast && !(residual && residual->mem() == out.mem())) {
     conv3d_clblast(ctx, in, out, w, act, residual, where);
     return;
   }
+  // Auto: Winograd for the layers that have its weights (k3 s1) with at least 16 output channels
+  // (below that the padded channel block wastes most of the products; the network's 32 -> 1
+  // classifiers stay direct).
+  if ((path == Path3d::Winograd || (path == Path3d::Auto && w.cout >= 16)) &&
+      detail3d::conv3d_wino_run(ctx, in, out, w, act, residual, where))
+    return;
   detail3d::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
                      w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where);
 }

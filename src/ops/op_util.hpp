@@ -46,6 +46,13 @@ std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
                 const std::string& where);
+// Winograd F(2x2x2,3x3x3) for 3x3x3 stride 1 (conv3d_winograd.cpp): the channel block of the packed
+// weights on this device, the weight transform, and the launch (false: not runnable on this device,
+// use the direct kernel).
+int wino_cob(const rt::Context& ctx, int cout);
+std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin, int cob);
+bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+                     const rt::Tensor* residual, const std::string& where);
 }  // namespace detail3d
 
 }  // namespace dvanet::ops

@@ -23,6 +23,10 @@ struct ConvWeights {
   rt::Buffer bias;  // cout floats (zeros when the layer has none)
   int cin = 0, cout = 0, k = 1, stride = 1, groups = 1;
   std::string name;  // layer name, for errors and profiling
+  // conv3d k3 s1 only: Winograd-domain weights U = G g G^T, [64][cout/wino_cob][cin][wino_cob]
+  // (src/ops/conv3d_winograd.cpp); empty when the layer has no Winograd path.
+  rt::Buffer wino;
+  int wino_cob = 0;
 };
 
 // Folds eval-mode BatchNorm (eps 1e-5) into conv weights (PyTorch layout, output channel = dim
@@ -69,7 +73,10 @@ void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, c
 ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
                            int cin, int k, int stride, const std::string& name);
 // out = act(conv3d(in) + bias [+ residual]); k 1 (pad 0) or 3 (pad 1), stride 1 or 2.
-// Path: DVANET_CONV3D=direct (default, register-tiled kernel) or clblast (im2col3d + CLBlast SGEMM).
+// Path, DVANET_CONV3D=auto (default): Winograd F(2x2x2,3x3x3) for k3 stride 1 where the layer has
+// Winograd weights and the device's local memory holds a tile block, else the register-tiled direct
+// kernel; =direct, =winograd (k3 s1 layers; others direct) or =clblast (im2col3d + CLBlast SGEMM)
+// force a path.
 void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr);
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,

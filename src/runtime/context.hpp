@@ -171,8 +171,16 @@ class Context {
   std::map<std::string, double> kernel_ms_;
 };
 
+// A __local kernel argument of `bytes` bytes (clSetKernelArg with a NULL value).
+struct LocalMem {
+  size_t bytes = 0;
+};
+
 // Sets kernel arguments in order; Buffer and Tensor pass their cl_mem.
 namespace detail {
+inline void set_arg(cl_kernel k, cl_uint i, const LocalMem& l, const char* name) {
+  check(clSetKernelArg(k, i, l.bytes, nullptr), "clSetKernelArg", name);
+}
 inline void set_arg(cl_kernel k, cl_uint i, const Buffer& b, const char* name) {
   cl_mem m = b.get();
   check(clSetKernelArg(k, i, sizeof(cl_mem), &m), "clSetKernelArg", name);

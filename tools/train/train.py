@@ -86,6 +86,9 @@ def parse_args(argv=None):
     ap.add_argument("--heldout-crop", default="64x128")
     ap.add_argument("--no-fastcpu", action="store_true")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/ckpt_last.pt")
+    ap.add_argument("--init-from", default="",
+                    help="start a new run (fresh optimizer and OneCycle schedule) from the model "
+                         "weights of this checkpoint (a later training stage); ignored on --resume")
     return ap.parse_args(argv)
 
 
@@ -175,8 +178,20 @@ def main(argv=None):
     state = {"step": 0, "total_steps": args.steps or None, "calib_steps": 0,
              "train_time_s": 0.0, "history": [], "config": vars(args),
              "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+    if args.init_from and not (args.resume and os.path.exists(ckpt_path)):
+        ck = torch.load(args.init_from, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["model"])
+        ps = ck["state"]
+        state["init_from"] = {"path": os.path.abspath(args.init_from), "step": ps["step"],
+                              "total_steps": ps.get("total_steps"),
+                              "train_time_s": ps["train_time_s"], "config": ps["config"],
+                              "started": ps.get("started"), "finished": ps.get("finished"),
+                              "history": ps.get("history", []),
+                              "init_from": ps.get("init_from")}
+        log(f"initialised from {args.init_from} (its step {ps['step']}, "
+            f"{ps['train_time_s'] / 3600:.2f} h): new optimizer and schedule")
     if args.resume and os.path.exists(ckpt_path):
-        ck = torch.load(ckpt_path, map_location="cpu")
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         state = ck["state"]

@@ -1,0 +1,93 @@
+// Microbenchmark of the conv3d paths on one layer shape: median kernel time of N runs after a
+// warm-up, per path (direct, winograd, clblast), with GFLOP/s over the direct multiply-adds.
+//
+//   op_conv3d [--device N] [--runs 7] [--shape CIN:COUT:D:H:W] [--paths direct,winograd,clblast]
+// Default shape: the network's full-resolution 3D layer at 256x512 / maxdisp 192 (32:32:48:64:128).
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "ops/ops.hpp"
+
+namespace {
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0 : (v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]));
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  int device = 0, runs = 7, cin = 32, cout = 32, D = 48, H = 64, W = 128;
+  std::string paths = "direct,winograd,clblast";
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (i + 1 >= argc) {
+      std::fprintf(stderr, "op_conv3d: %s needs a value\n", a.c_str());
+      return 2;
+    }
+    const std::string v = argv[++i];
+    if (a == "--device") {
+      device = std::atoi(v.c_str());
+    } else if (a == "--runs") {
+      runs = std::max(1, std::atoi(v.c_str()));
+    } else if (a == "--paths") {
+      paths = v;
+    } else if (a == "--shape") {
+      if (std::sscanf(v.c_str(), "%d:%d:%d:%d:%d", &cin, &cout, &D, &H, &W) != 5 || cin < 1 || cout < 1 || D < 1 ||
+          H < 1 || W < 1) {
+        std::fprintf(stderr, "op_conv3d: --shape '%s': expected CIN:COUT:D:H:W\n", v.c_str());
+        return 2;
+      }
+    } else {
+      std::fprintf(stderr, "op_conv3d: unknown option %s\n", a.c_str());
+      return 2;
+    }
+  }
+  try {
+    dvanet::rt::Context ctx(device);
+    std::mt19937 g(1);
+    std::normal_distribution<float> n(0.0f, 1.0f);
+    std::vector<float> x(size_t(cin) * D * H * W), w(size_t(cout) * cin * 27), b(static_cast<size_t>(cout));
+    for (auto& v : x) v = n(g);
+    for (auto& v : w) v = 0.1f * n(g);
+    for (auto& v : b) v = n(g);
+    auto cw = dvanet::ops::conv3d_weights(ctx, w, b, cout, cin, 3, 1, "bench");
+    auto tin = ctx.from_host(x, {cin, D, H, W}, "in");
+    auto tout = ctx.tensor({cout, D, H, W}, "out");
+    const double gflop = 2.0 * 27 * cin * cout * double(D) * H * W * 1e-9;
+    std::printf("device: %s\nshape: cin %d cout %d D %d H %d W %d (%.2f GFLOP direct)\n", ctx.info().name.c_str(), cin,
+                cout, D, H, W, gflop);
+    std::stringstream ss(paths);
+    std::string p;
+    std::vector<float> ref;
+    while (std::getline(ss, p, ',')) {
+      setenv("DVANET_CONV3D", p.c_str(), 1);
+      std::vector<double> t;
+      for (int r = 0; r <= runs; ++r) {
+        ctx.finish("bench");
+        const auto t0 = std::chrono::steady_clock::now();
+        dvanet::ops::conv3d(ctx, tin, tout, cw, dvanet::ops::Act::ReLU);
+        ctx.finish("bench");
+        const auto t1 = std::chrono::steady_clock::now();
+        if (r > 0) t.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+      }
+      const auto out = ctx.to_host(tout);
+      double maxd = 0;
+      if (ref.empty()) ref = out;
+      for (size_t i = 0; i < out.size(); ++i) maxd = std::max(maxd, double(std::fabs(out[i] - ref[i])));
+      const double m = median(t);
+      std::printf("%-9s median %9.2f ms  %7.2f GFLOP/s (direct-equivalent)  max |diff| vs first path %.2e\n",
+                  p.c_str(), m, gflop / (m * 1e-3), maxd);
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "op_conv3d: %s\n", e.what());
+    return 3;
+  }
+  return 0;
+}
