@@ -88,7 +88,9 @@ if(DVANET_BUILD_TESTS)
     add_executable(${t} ${t_src})
     target_link_libraries(${t} PRIVATE dvanet_test_main)
     add_test(NAME ${t} COMMAND ${t})
-    set_tests_properties(${t} PROPERTIES TIMEOUT 900 LABELS unit)
+    # Hermetic: a tuning file left by dvanet_tune on this machine must not change the tested tiles
+    # (test_tuning sets the variable itself where it loads files).
+    set_tests_properties(${t} PROPERTIES TIMEOUT 900 LABELS unit ENVIRONMENT "DVANET_TUNING=off")
   endforeach()
   # Test-only helpers that live under tests/ (e.g. CLI tests run the built apps).
   if(EXISTS ${CMAKE_SOURCE_DIR}/tests/CMakeLists.txt)

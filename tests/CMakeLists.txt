@@ -8,6 +8,12 @@ if(TARGET test_cli AND TARGET dvanet_cl)
   add_dependencies(test_cli dvanet_cl)
 endif()
 
+# test_tuning runs the built dvanet_tune (the autotuner) on --quick shapes.
+if(TARGET test_tuning AND TARGET dvanet_tune)
+  target_compile_definitions(test_tuning PRIVATE DVANET_TUNE_EXE="$<TARGET_FILE:dvanet_tune>")
+  add_dependencies(test_tuning dvanet_tune)
+endif()
+
 # test_kernels_small (every kernel on tiny shapes vs CPU references) also runs under oclgrind, a strict
 # interpreter of the OpenCL standard; its reports (out-of-bounds accesses, data races, divergent
 # barriers, API misuse, uninitialized values) go to stderr and fail the test through

@@ -44,6 +44,10 @@ VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
     t = depthwise ? VecTile{8, 1} : pointwise ? VecTile{8, 2} : VecTile{8, 1};
   else
     t = VecTile{1, 4};
+  // Autotuned for this device (apps/dvanet_tune); depthwise keeps its default.
+  const auto& tu = ctx.tuning();
+  if (pointwise && tu.conv2d_pw_vw) t = {tu.conv2d_pw_vw, tu.conv2d_pw_xv};
+  if (!pointwise && !depthwise && tu.conv2d_dense_vw) t = {tu.conv2d_dense_vw, tu.conv2d_dense_xv};
   if (const char* e = std::getenv("DVANET_CONV2D_VEC")) {
     int vw = 0, xv = 0;
     if (std::sscanf(e, "%d,%d", &vw, &xv) != 2 || (vw != 1 && vw != 4 && vw != 8) || xv < 1 || xv > 8)

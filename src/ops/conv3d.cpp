@@ -56,6 +56,9 @@ Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb) {
   if (tile_override(cob, xb)) {
     t.cob = cob;
     t.xb = xb;
+  } else if (ctx.tuning().conv3d_cob && cout >= 16) {
+    t.cob = ctx.tuning().conv3d_cob;  // autotuned for this device (apps/dvanet_tune)
+    t.xb = ctx.tuning().conv3d_xb;
   } else if (ctx.limits().is_cpu) {
     // AVX2 has 16 vector registers: 16 channels x 4 x = 8 ymm accumulators measured best. Below
     // 16 channels (never in the network but its 1-channel classifiers) a narrower tile; the 8-wide

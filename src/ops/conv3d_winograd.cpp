@@ -70,7 +70,7 @@ struct WinoConfig {
 WinoConfig wino_config(const rt::Context& ctx, int cin, int cout, int cob) {
   const auto& lim = ctx.limits();
   WinoConfig c;
-  c.lws = lim.is_cpu ? 128 : 64;
+  c.lws = ctx.tuning().winograd_lws ? ctx.tuning().winograd_lws : lim.is_cpu ? 128 : 64;
   if (lim.max_work_group && size_t(c.lws) > lim.max_work_group) c.lws = int(lim.max_work_group);
   if (!lim.max_work_item_sizes.empty() && size_t(c.lws) > lim.max_work_item_sizes[0])
     c.lws = int(lim.max_work_item_sizes[0]);

@@ -1,6 +1,7 @@
 #include "runtime/context.hpp"
 
 #include <CL/cl_ext.h>
+#include <clblast.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -368,6 +369,43 @@ Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
   cache_key_base_ = "platform=" + info_.platform + " " + platform_str(platform_, CL_PLATFORM_VERSION) +
                     "\ndevice=" + info_.name + "\nvendor=" + info_.vendor + "\ndriver=" + info_.driver +
                     "\nversion=" + info_.version;
+  load_tuning();
+}
+
+std::string Context::tuning_path() const {
+  return cache_dir_.empty() ? "" : cache_dir_ + "/tune-" + hex(fnv1a(cache_key_base_)) + ".txt";
+}
+
+void Context::load_tuning() {
+  std::string path = tuning_path();
+  if (const char* e = std::getenv("DVANET_TUNING"); e && *e) {
+    if (std::string(e) == "off") return;
+    path = e;
+  }
+  if (path.empty()) return;
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return;  // not tuned yet: defaults
+  std::string text;
+  char buf[4096];
+  while (f.read(buf, sizeof buf) || f.gcount() > 0) {
+    text.append(buf, size_t(f.gcount()));
+    if (text.size() > (1u << 16)) break;
+  }
+  try {
+    set_tuning(parse_tuning(text, path));
+  } catch (const Error& e) {
+    std::fprintf(stderr, "dvanet-cl: warning: ignoring the tuning file (defaults used): %s\n", e.what());
+    tuning_ = Tuning{};
+  }
+}
+
+void Context::set_tuning(const Tuning& t) {
+  if (!t.clblast_xgemm.empty()) {
+    const auto st = clblast::OverrideParameters(device_, "Xgemm", clblast::Precision::kSingle, t.clblast_xgemm);
+    if (st != clblast::StatusCode::kSuccess)
+      throw ClError("clblast::OverrideParameters", int(st), "Xgemm parameters of " + t.source);
+  }
+  tuning_ = t;
 }
 
 Context::~Context() {

@@ -14,6 +14,7 @@
 
 #include "dvanet/dvanet.hpp"
 #include "dvanet/errors.hpp"
+#include "runtime/tuning.hpp"
 
 namespace dvanet::rt {
 
@@ -139,6 +140,13 @@ class Context {
 
   // Program cache directory in use ("" when disabled).
   const std::string& cache_dir() const { return cache_dir_; }
+  // Autotuned kernel parameters of this device (runtime/tuning.hpp), loaded at construction from
+  // tuning_path() (or $DVANET_TUNING = a file, or "off"). set_tuning() replaces them (the tuner and
+  // tests); weights uploaded earlier keep the layout of the tuning they were packed with, so set it
+  // before loading a model. CLBlast parameters are installed with clblast::OverrideParameters.
+  const Tuning& tuning() const { return tuning_; }
+  void set_tuning(const Tuning& t);
+  std::string tuning_path() const;  // "" without a cache directory
   // Number of programs compiled from source (not loaded from the cache) by this context.
   int programs_compiled() const { return programs_compiled_; }
 
@@ -151,6 +159,7 @@ class Context {
   std::string last_since_sync_;
   long launches_since_sync_ = 0;
   cl_program build_program(const std::string& program, const std::string& options);
+  void load_tuning();
 
   ContextOptions opts_;
   cl_platform_id platform_ = nullptr;
@@ -161,6 +170,7 @@ class Context {
   DeviceLimits limits_;
   std::string cache_dir_;
   std::string cache_key_base_;
+  Tuning tuning_;
   std::map<std::string, cl_program> programs_;  // key: program + '\n' + options
   std::map<std::string, cl_kernel> kernels_;    // key: program + '\n' + options + '\n' + name
   std::map<std::string, Buffer> scratch_;

@@ -1,0 +1,301 @@
+// dvanet_tune: the autotuner. Times the candidate kernel parameters of every tunable op on layer
+// shapes of the network, keeps the fastest, and writes them to the device's tuning file next to the
+// program cache (runtime/tuning.hpp), which every later Context on that device loads.
+//
+//   dvanet_tune [--device N] [--runs 3] [--quick] [--clblast] [--fraction 0.05] [--out FILE] [--dry-run]
+//
+// Knobs and their layer shapes (full resolution at 128x256 / maxdisp 192 unless --quick):
+//   conv3d_tile      direct conv3d (hourglass stride-2 32->64) + deconv3d (64->32), COB x XB
+//   winograd_lws     Winograd conv3d 32->32, work-group size
+//   conv2d_dense     first_conv 7x7 32->32, pixels per vector x vectors per work-item
+//   conv2d_pointwise MBConv 1x1 128->768, same
+//   clblast_xgemm    (--clblast) clblast::TuneXgemm at 512^3 over `fraction` of its search space
+// Each candidate: a warm-up run (which also builds its program), then the median of --runs runs.
+// --quick: small shapes and two candidates per knob (the default and one other), for tests.
+// --clblast is slow on PoCL (every candidate is a program build; minutes even at --fraction 0.05).
+// Exit status: 0 written, 2 usage, 3 device/runtime error (nothing written).
+#include <clblast.h>
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <functional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "ops/op_util.hpp"
+#include "runtime/context.hpp"
+#include "runtime/tuning.hpp"
+
+namespace {
+
+using dvanet::rt::Context;
+using dvanet::rt::Tensor;
+using dvanet::rt::Tuning;
+namespace ops = dvanet::ops;
+
+std::vector<float> randn(size_t n, unsigned seed, float scale) {
+  std::mt19937 g(seed);
+  std::normal_distribution<float> d(0.0f, scale);
+  std::vector<float> v(n);
+  for (auto& x : v) x = d(g);
+  return v;
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+}
+
+// Median wall time (ms) of `fn` (enqueue + finish) over `runs` runs after one warm-up.
+double time_ms(Context& ctx, int runs, const std::function<void()>& fn) {
+  fn();
+  ctx.finish("tune warm-up");
+  std::vector<double> t;
+  for (int r = 0; r < runs; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    fn();
+    ctx.finish("tune");
+    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  return median(t);
+}
+
+struct Shapes {
+  int D, H, W;       // full-resolution 3D volume {32, D, H, W}
+  int h2d, w2d;      // 2D full resolution (first_conv)
+  int hq, wq;        // quarter resolution (MBConv 1x1)
+};
+
+void usage() {
+  std::puts(
+      "usage: dvanet_tune [--device N] [--runs 3] [--quick] [--clblast] [--fraction 0.05] [--out FILE] [--dry-run]\n"
+      "Times candidate kernel parameters on this device and writes the fastest to its tuning file\n"
+      "(default: <program cache dir>/tune-<device hash>.txt, loaded by every later run).");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int device = 0, runs = 3;
+  bool quick = false, tune_clblast = false, dry = false;
+  double fraction = 0.05;
+  std::string out;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "dvanet_tune: %s needs a value\n", a.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--device") {
+      device = std::atoi(value().c_str());
+    } else if (a == "--runs") {
+      runs = std::atoi(value().c_str());
+      if (runs < 1 || runs > 100) {
+        std::fprintf(stderr, "dvanet_tune: --runs must be 1..100\n");
+        return 2;
+      }
+    } else if (a == "--fraction") {
+      fraction = std::atof(value().c_str());
+      if (!(fraction > 0 && fraction <= 1)) {
+        std::fprintf(stderr, "dvanet_tune: --fraction must be in (0, 1]\n");
+        return 2;
+      }
+    } else if (a == "--out") {
+      out = value();
+    } else if (a == "--quick") {
+      quick = true;
+    } else if (a == "--clblast") {
+      tune_clblast = true;
+    } else if (a == "--dry-run") {
+      dry = true;
+    } else if (a == "-h" || a == "--help") {
+      usage();
+      return 0;
+    } else {
+      std::fprintf(stderr, "dvanet_tune: unknown option '%s' (see --help)\n", a.c_str());
+      return 2;
+    }
+  }
+  setenv("DVANET_TUNING", "off", 1);  // tune from the defaults, not from an earlier file
+  unsetenv("DVANET_CONV3D_TILE");
+  unsetenv("DVANET_CONV2D_VEC");
+  unsetenv("DVANET_CONV3D");
+  unsetenv("DVANET_CONV2D");
+  try {
+    Context ctx(device);
+    const auto& lim = ctx.limits();
+    if (out.empty()) out = ctx.tuning_path();
+    if (out.empty() && !dry) {
+      std::fprintf(stderr, "dvanet_tune: no cache directory (DVANET_CL_CACHE_DIR=off?): give --out FILE\n");
+      return 2;
+    }
+    const Shapes s = quick ? Shapes{6, 8, 16, 24, 40, 8, 16} : Shapes{48, 32, 64, 128, 256, 32, 64};
+    std::printf("device %d: %s (%s)\n", device, ctx.info().name.c_str(), ctx.info().platform.c_str());
+    Tuning best;  // all zero: the defaults
+
+    // --- conv3d_tile: hourglass conv1 (32 -> 64, stride 2) + conv6 (deconv 64 -> 32) ---
+    {
+      const auto x = randn(size_t(32) * s.D * s.H * s.W, 1, 1.0f);
+      const auto wc = randn(size_t(64) * 32 * 27, 2, 0.05f), wd = randn(size_t(64) * 32 * 27, 3, 0.05f);
+      const std::vector<float> b64(64, 0.1f), b32(32, 0.1f);
+      Tensor tin = ctx.from_host(x, {32, s.D, s.H, s.W}, "tune.in");
+      Tensor tmid = ctx.tensor({64, (s.D + 1) / 2, (s.H + 1) / 2, (s.W + 1) / 2}, "tune.mid");
+      Tensor tup = ctx.tensor({32, 2 * ((s.D + 1) / 2), 2 * ((s.H + 1) / 2), 2 * ((s.W + 1) / 2)}, "tune.up");
+      std::printf("conv3d_tile (conv3d 32->64 s2 + deconv3d 64->32 at {32,%d,%d,%d}):\n", s.D, s.H, s.W);
+      double best_ms = 1e300, def_ms = 0;
+      std::vector<std::pair<int, int>> cands = {{0, 0}};
+      if (quick)
+        cands.push_back({8, 4});
+      else
+        for (int cob : {4, 8, 16})
+          for (int xb : {2, 4, 6, 8}) cands.push_back({cob, xb});
+      for (auto [cob, xb] : cands) {
+        Tuning t;
+        t.conv3d_cob = cob;
+        t.conv3d_xb = xb;
+        ctx.set_tuning(t);
+        const auto cw = ops::conv3d_weights(ctx, wc, b64, 64, 32, 3, 2, "tune.conv3d");
+        const auto dw = ops::deconv3d_weights(ctx, wd, b32, 64, 32, "tune.deconv3d");
+        const double ms = time_ms(ctx, runs, [&] {
+          ops::conv3d(ctx, tin, tmid, cw, ops::Act::ReLU);
+          ops::deconv3d(ctx, tmid, tup, dw, ops::Act::ReLU);
+        });
+        const auto eff = ops::detail3d::conv3d_tile(ctx, 64, false);
+        std::printf("  %-8s %2dx%-2d %9.2f ms\n", cob ? "" : "default", eff.cob, eff.xb, ms);
+        if (!cob) def_ms = ms;
+        if (ms < best_ms) {
+          best_ms = ms;
+          best.conv3d_cob = eff.cob;
+          best.conv3d_xb = eff.xb % 2 ? eff.xb + 1 : eff.xb;
+        }
+      }
+      std::printf("  -> %dx%d (%.2fx the default)\n", best.conv3d_cob, best.conv3d_xb, def_ms / best_ms);
+    }
+
+    // --- winograd_lws ---
+    {
+      const auto x = randn(size_t(32) * s.D * s.H * s.W, 4, 1.0f);
+      const auto w = randn(size_t(32) * 32 * 27, 5, 0.05f);
+      const std::vector<float> b(32, 0.1f);
+      Tensor tin = ctx.from_host(x, {32, s.D, s.H, s.W}, "tune.in");
+      Tensor tout = ctx.tensor({32, s.D, s.H, s.W}, "tune.out");
+      std::printf("winograd_lws (conv3d 32->32 at {32,%d,%d,%d}):\n", s.D, s.H, s.W);
+      double best_ms = 1e300, def_ms = 0;
+      Tuning keep = best;
+      const std::vector<int> lws_cands = quick ? std::vector<int>{0, 64} : std::vector<int>{0, 32, 64, 128, 256};
+      for (int lws : lws_cands) {
+        if (lws && lim.max_work_group && size_t(lws) > lim.max_work_group) continue;
+        Tuning t;
+        t.winograd_lws = lws;
+        ctx.set_tuning(t);
+        const auto cw = ops::conv3d_weights(ctx, w, b, 32, 32, 3, 1, "tune.winograd");
+        const double ms = time_ms(ctx, runs, [&] { ops::conv3d(ctx, tin, tout, cw, ops::Act::ReLU); });
+        std::printf("  %-8s %4d %9.2f ms\n", lws ? "" : "default", lws ? lws : (lim.is_cpu ? 128 : 64), ms);
+        if (!lws) def_ms = ms;
+        if (ms < best_ms) {
+          best_ms = ms;
+          keep.winograd_lws = lws ? lws : (lim.is_cpu ? 128 : 64);
+        }
+      }
+      best.winograd_lws = keep.winograd_lws;
+      std::printf("  -> %d (%.2fx the default)\n", best.winograd_lws, def_ms / best_ms);
+    }
+
+    // --- conv2d_dense / conv2d_pointwise ---
+    for (int pw = 0; pw < 2; ++pw) {
+      const int cin = pw ? 128 : 32, cout = pw ? 768 : 32, k = pw ? 1 : 7;
+      const int H = pw ? s.hq : s.h2d, W = pw ? s.wq : s.w2d;
+      const auto x = randn(size_t(cin) * H * W, 6, 1.0f);
+      const auto w = randn(size_t(cout) * cin * k * k, 7, 0.05f);
+      const std::vector<float> b(size_t(cout), 0.1f);
+      Tensor tin = ctx.from_host(x, {cin, H, W}, "tune.in2d");
+      Tensor tout = ctx.tensor({cout, H, W}, "tune.out2d");
+      std::printf("%s (conv2d %d->%d k%d at %dx%d):\n", pw ? "conv2d_pointwise" : "conv2d_dense", cin, cout, k, H, W);
+      double best_ms = 1e300, def_ms = 0;
+      int bvw = 0, bxv = 0;
+      std::vector<std::pair<int, int>> cands = {{0, 0}};
+      if (quick)
+        cands.push_back({4, 2});
+      else
+        for (int vw : {1, 4, 8})
+          for (int xv : {1, 2, 4}) cands.push_back({vw, xv});
+      for (auto [vw, xv] : cands) {
+        Tuning t;
+        (pw ? t.conv2d_pw_vw : t.conv2d_dense_vw) = vw;
+        (pw ? t.conv2d_pw_xv : t.conv2d_dense_xv) = xv;
+        ctx.set_tuning(t);
+        const auto cw = ops::conv2d_weights(ctx, w, b, cout, cin, k, 1, 1, "tune.conv2d");
+        const double ms = time_ms(ctx, runs, [&] { ops::conv2d(ctx, tin, tout, cw, ops::Act::SiLU); });
+        std::printf("  %-8s %d,%d %9.2f ms\n", vw ? "" : "default", vw, xv, ms);
+        if (!vw) def_ms = ms;
+        if (ms < best_ms) {
+          best_ms = ms;
+          bvw = vw;
+          bxv = xv;
+        }
+      }
+      // The default's values are not visible here: keep "default" (0) when it won.
+      (pw ? best.conv2d_pw_vw : best.conv2d_dense_vw) = bvw;
+      (pw ? best.conv2d_pw_xv : best.conv2d_dense_xv) = bxv;
+      std::printf("  -> %s (%.2fx the default)\n", bvw ? (std::to_string(bvw) + "," + std::to_string(bxv)).c_str() : "default",
+                  def_ms / best_ms);
+    }
+
+    // --- CLBlast Xgemm ---
+    if (tune_clblast) {
+      const size_t n = quick ? 128 : 512;
+      std::printf("clblast_xgemm (clblast::TuneXgemm %zu^3, fraction %.3f) ...\n", n, fraction);
+      std::fflush(stdout);
+      std::unordered_map<std::string, size_t> p;
+      const auto st = clblast::TuneXgemm<float>(ctx.queue_ptr(), n, n, n, fraction, p);
+      if (st != clblast::StatusCode::kSuccess) throw dvanet::ClError("clblast::TuneXgemm", int(st), "dvanet_tune");
+      p.erase("PRECISION");
+      best.clblast_xgemm = p;
+      std::printf("  -> %zu parameters\n", p.size());
+    }
+
+    const std::string text =
+        dvanet::rt::format_tuning(best, "written by dvanet_tune for " + ctx.info().name + " (" + ctx.info().platform +
+                                            ", driver " + ctx.info().driver + ")" + (quick ? ", --quick shapes" : ""));
+    // Validate what we write with the same parser every Context uses.
+    (void)dvanet::rt::parse_tuning(text, out.empty() ? "(dry run)" : out);
+    if (dry) {
+      std::fputs(text.c_str(), stdout);
+      return 0;
+    }
+    const std::string tmp = out + ".tmp";
+    {
+      std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
+      f << text;
+      f.close();
+      if (!f) {
+        std::remove(tmp.c_str());
+        std::fprintf(stderr, "dvanet_tune: cannot write %s\n", tmp.c_str());
+        return 3;
+      }
+    }
+    if (std::rename(tmp.c_str(), out.c_str()) != 0) {
+      std::remove(tmp.c_str());
+      std::fprintf(stderr, "dvanet_tune: cannot rename %s to %s: %s\n", tmp.c_str(), out.c_str(), std::strerror(errno));
+      return 3;
+    }
+    std::printf("wrote %s\n%s", out.c_str(), text.c_str());
+  } catch (const dvanet::InputError& e) {
+    std::fprintf(stderr, "dvanet_tune: %s\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "dvanet_tune: %s\n", e.what());
+    return 3;
+  }
+  return 0;
+}

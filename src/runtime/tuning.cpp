@@ -1,0 +1,136 @@
+#include "runtime/tuning.hpp"
+
+#include <cctype>
+#include <map>
+#include <sstream>
+#include <vector>
+
+#include "dvanet/errors.hpp"
+
+namespace dvanet::rt {
+namespace {
+
+[[noreturn]] void bad(const std::string& path, int line, const std::string& what) {
+  throw InputError("tuning file " + path + " line " + std::to_string(line) + ": " + what);
+}
+
+// The token as it can be printed: bytes outside printable ASCII as \xNN, at most 32 of them.
+std::string printable(const std::string& s) {
+  static const char* hexd = "0123456789abcdef";
+  std::string o;
+  for (size_t i = 0; i < s.size() && i < 32; ++i) {
+    const unsigned char c = static_cast<unsigned char>(s[i]);
+    if (c >= 0x20 && c < 0x7f) {
+      o += char(c);
+    } else {
+      o += "\\x";
+      o += hexd[c >> 4];
+      o += hexd[c & 15];
+    }
+  }
+  if (s.size() > 32) o += "...";
+  return o;
+}
+
+// A decimal integer in [lo, hi]; anything else (signs, hex, overflow, trailing bytes) is refused.
+int parse_int(const std::string& s, int lo, int hi, const std::string& path, int line, const std::string& key) {
+  if (s.empty() || s.size() > 9)
+    bad(path, line, key + ": '" + printable(s) + "' is not an integer in " + std::to_string(lo) + ".." + std::to_string(hi));
+  long v = 0;
+  for (char c : s) {
+    if (c < '0' || c > '9') bad(path, line, key + ": '" + printable(s) + "' is not an integer");
+    v = v * 10 + (c - '0');
+  }
+  if (v < lo || v > hi) bad(path, line, key + ": " + s + " is outside " + std::to_string(lo) + ".." + std::to_string(hi));
+  return int(v);
+}
+
+bool one_of(int v, std::initializer_list<int> set) {
+  for (int s : set)
+    if (v == s) return true;
+  return false;
+}
+
+}  // namespace
+
+Tuning parse_tuning(const std::string& text, const std::string& path) {
+  if (text.size() > (1u << 16)) throw InputError("tuning file " + path + " is larger than 64 KB");
+  Tuning t;
+  t.source = path;
+  std::istringstream in(text);
+  std::string raw;
+  int line = 0;
+  bool header = false;
+  while (std::getline(in, raw)) {
+    ++line;
+    for (char c : raw)
+      if (static_cast<unsigned char>(c) < 0x20 && c != '\t' && c != '\r') bad(path, line, "control byte in the file");
+    const auto hash = raw.find('#');
+    std::istringstream ls(hash == std::string::npos ? raw : raw.substr(0, hash));
+    std::vector<std::string> tok;
+    for (std::string w; ls >> w;) tok.push_back(w);
+    if (tok.empty()) continue;
+    if (!header) {
+      if (tok.size() != 3 || tok[0] != "dvanet-cl" || tok[1] != "tuning" || tok[2] != "1")
+        bad(path, line, "expected the header 'dvanet-cl tuning 1'");
+      header = true;
+      continue;
+    }
+    const std::string& key = tok[0];
+    auto need = [&](size_t n) {
+      if (tok.size() != n + 1) bad(path, line, key + " takes " + std::to_string(n) + " value(s)");
+    };
+    if (key == "conv3d_tile") {
+      need(2);
+      t.conv3d_cob = parse_int(tok[1], 1, 16, path, line, key);
+      t.conv3d_xb = parse_int(tok[2], 1, 32, path, line, key);
+      if (!one_of(t.conv3d_cob, {4, 8, 16})) bad(path, line, "conv3d_tile COB must be 4, 8 or 16");
+      if (t.conv3d_xb % 2) bad(path, line, "conv3d_tile XB must be even (deconv3d shares the tile)");
+    } else if (key == "conv2d_dense" || key == "conv2d_pointwise") {
+      need(2);
+      const int vw = parse_int(tok[1], 1, 8, path, line, key), xv = parse_int(tok[2], 1, 8, path, line, key);
+      if (!one_of(vw, {1, 4, 8})) bad(path, line, key + " VW must be 1, 4 or 8");
+      (key == "conv2d_dense" ? t.conv2d_dense_vw : t.conv2d_pw_vw) = vw;
+      (key == "conv2d_dense" ? t.conv2d_dense_xv : t.conv2d_pw_xv) = xv;
+    } else if (key == "winograd_lws") {
+      need(1);
+      t.winograd_lws = parse_int(tok[1], 1, 1024, path, line, key);
+      if (t.winograd_lws & (t.winograd_lws - 1)) bad(path, line, "winograd_lws must be a power of two");
+    } else if (key == "clblast_xgemm") {
+      if (tok.size() < 2) bad(path, line, "clblast_xgemm needs KEY=VALUE pairs");
+      for (size_t i = 1; i < tok.size(); ++i) {
+        const auto eq = tok[i].find('=');
+        if (eq == std::string::npos || eq == 0 || eq > 16) bad(path, line, "'" + printable(tok[i]) + "' is not KEY=VALUE");
+        const std::string k = tok[i].substr(0, eq);
+        for (char c : k)
+          if (!(std::isupper(static_cast<unsigned char>(c)) || std::isdigit(static_cast<unsigned char>(c)) || c == '_'))
+            bad(path, line, "CLBlast parameter name '" + printable(k) + "' is not [A-Z0-9_]");
+        t.clblast_xgemm[k] = size_t(parse_int(tok[i].substr(eq + 1), 0, 4096, path, line, k));
+      }
+    } else {
+      bad(path, line, "unknown setting '" + printable(key) + "'");
+    }
+  }
+  if (!header) throw InputError("tuning file " + path + " is empty (no 'dvanet-cl tuning 1' header)");
+  return t;
+}
+
+std::string format_tuning(const Tuning& t, const std::string& comment) {
+  std::ostringstream o;
+  o << "dvanet-cl tuning 1\n";
+  std::istringstream c(comment);
+  for (std::string l; std::getline(c, l);) o << "# " << l << "\n";
+  if (t.conv3d_cob) o << "conv3d_tile " << t.conv3d_cob << " " << t.conv3d_xb << "\n";
+  if (t.conv2d_dense_vw) o << "conv2d_dense " << t.conv2d_dense_vw << " " << t.conv2d_dense_xv << "\n";
+  if (t.conv2d_pw_vw) o << "conv2d_pointwise " << t.conv2d_pw_vw << " " << t.conv2d_pw_xv << "\n";
+  if (t.winograd_lws) o << "winograd_lws " << t.winograd_lws << "\n";
+  if (!t.clblast_xgemm.empty()) {
+    const std::map<std::string, size_t> sorted(t.clblast_xgemm.begin(), t.clblast_xgemm.end());
+    o << "clblast_xgemm";
+    for (const auto& kv : sorted) o << " " << kv.first << "=" << kv.second;
+    o << "\n";
+  }
+  return o.str();
+}
+
+}  // namespace dvanet::rt
