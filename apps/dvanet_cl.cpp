@@ -20,6 +20,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <future>
 #include <iostream>
 #include <map>
 #include <memory>
@@ -531,11 +532,21 @@ int dir_mode(const Options& o, const std::string& weights) {
 
   std::vector<double> pair_ms, net_ms;
   size_t index = size_t(failed);
-  for (const auto& p : pairs) {
+  // Host I/O overlapped with the device: the next pair is read and decoded on a second thread while
+  // the current one runs (its errors surface, per pair, from get()).
+  auto start_load = [&pairs](size_t k) {
+    return std::async(std::launch::async, [&pairs, k] { return load_pair(pairs[k]); });
+  };
+  std::future<Loaded> cur;
+  if (!pairs.empty()) cur = start_load(0);
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    const auto& p = pairs[k];
     ++index;
     const auto t0 = std::chrono::steady_clock::now();
+    std::future<Loaded> next;
+    if (k + 1 < pairs.size()) next = start_load(k + 1);
     try {
-      const Loaded im = load_pair(p);
+      const Loaded im = cur.get();
       const double ms = process_pair(*model, o, p, im, nullptr);
       const double total = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       pair_ms.push_back(total);
@@ -550,6 +561,7 @@ int dir_mode(const Options& o, const std::string& weights) {
     } catch (const std::exception& e) {
       fail(p.label() + ": " + one_line(e.what()), 3);
     }
+    cur = std::move(next);
   }
   progress.finish();
   if (!a.quiet) {

@@ -17,9 +17,13 @@ TORCH_PY=${TORCH_PY:-$( [ -x /work/torchenv/bin/python ] && echo /work/torchenv/
 OUT=${OUT:-$BUILD/bench-out}
 mkdir -p "$OUT"
 
-cmake --build "$BUILD" --target dvanet_bench clblast_sgemm dvanet_cl -j2 >/dev/null
+cmake --build "$BUILD" --target dvanet_bench clblast_sgemm dvanet_cl dvanet_tune -j2 >/dev/null
 size_args=()
 for s in $SIZES; do size_args+=(--size "$s"); done
+FIRST=${SIZES%% *}
+
+echo "== autotuner (dvanet_tune: writes this device's tuning file, used by every run below)"
+"$BUILD/dvanet_tune" --device "$DEVICE" --runs 3 | tee "$OUT/tune.txt"
 
 echo "== cold and warm start (time from launch to the end of the first 64x64 pair, maxdisp 64)"
 /usr/bin/python3 - "$BUILD" "$WEIGHTS" "$OUT" <<'PY' > "$OUT/start.json"
@@ -44,6 +48,9 @@ cat "$OUT/start.json"
 
 echo "== dvanet_bench"
 "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs "$RUNS" "${size_args[@]}" --json "$OUT/dvanet.json" | tee "$OUT/dvanet.txt"
+echo "== dvanet_bench at the first size: built-in defaults (no tuning file) and the direct conv3d kernel (no Winograd)"
+DVANET_TUNING=off "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 3 --size "$FIRST" --json "$OUT/dvanet_default.json" | tee "$OUT/dvanet_default.txt"
+DVANET_CONV3D=direct "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 3 --size "$FIRST" --json "$OUT/dvanet_direct.json" | tee "$OUT/dvanet_direct.txt"
 echo "== dvanet_bench --profile (per layer, first size)"
 "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 1 --size "${SIZES%% *}" --profile --json "$OUT/profile.json" > "$OUT/profile.txt"
 
@@ -56,7 +63,7 @@ echo "== OpenBLAS SGEMM ceiling"
 echo "== CLBlast SGEMM untuned / tuned"
 "$BUILD/clblast_sgemm" --device "$DEVICE" --n 2048 | tee "$OUT/clblast.txt"
 if command -v clblast_tuner_xgemm >/dev/null; then
-  (cd "$OUT" && timeout 1200 clblast_tuner_xgemm -platform 0 -device "$DEVICE" -precision 32 -m 1024 -n 1024 -k 1024 >/dev/null 2>&1 || true)
+  (cd "$OUT" && timeout 900 clblast_tuner_xgemm -platform 0 -device "$DEVICE" -precision 32 -m 512 -n 512 -k 512 -fraction 0.05 -runs 1 >/dev/null 2>&1 || true)
   tuned=$(ls "$OUT"/clblast_xgemm_*_32.json 2>/dev/null | head -1 || true)
   if [ -n "$tuned" ]; then
     cp "$tuned" bench/clblast_xgemm_tuned.json
@@ -87,6 +94,17 @@ for d in dv["sizes"]:
                  f"| {d['height']}x{d['width']} | {d['maxdisp']} | {d['median_ms']:.0f} | – | – | {gf:.1f} | {100 * gf / sg['gflops']:.0f} % | {d['peak_bytes'] / 2**20:.0f} | – |")
 lines.append("")
 lines.append(f"OpenBLAS SGEMM ceiling (numpy {sg['numpy']}, {sg['n']}^3): {sg['gflops']:.1f} GFLOP/s. PyTorch: {torch_rows[0]['torch'] if torch_rows else '?'}.")
+lines.append("")
+dd = json.load(open(os.path.join(out, "dvanet_default.json")))["sizes"][0]
+dr = json.load(open(os.path.join(out, "dvanet_direct.json")))["sizes"][0]
+d0 = dv["sizes"][0]
+lines.append(f"At {d0['height']}x{d0['width']}/{d0['maxdisp']}: tuned (this run's tuning file) {d0['median_ms']:.0f} ms; built-in defaults (DVANET_TUNING=off) {dd['median_ms']:.0f} ms ({dd['median_ms'] / d0['median_ms']:.2f}x the tuned time); direct conv3d instead of Winograd (DVANET_CONV3D=direct) {dr['median_ms']:.0f} ms ({dr['median_ms'] / d0['median_ms']:.2f}x). Medians of 3 runs for these two.")
+lines.append("")
+lines.append("Autotuner (`dvanet_tune --runs 3`) choices on this device:")
+lines.append("")
+lines.append("```")
+lines += [l.rstrip() for l in open(os.path.join(out, "tune.txt"))]
+lines.append("```")
 lines.append("")
 lines.append("CLBlast SGEMM on the same device:")
 lines.append("")
