@@ -2,14 +2,16 @@
 // shapes of the network, keeps the fastest, and writes them to the device's tuning file next to the
 // program cache (runtime/tuning.hpp), which every later Context on that device loads.
 //
-//   dvanet_tune [--device N] [--runs 3] [--quick] [--clblast] [--fraction 0.05] [--out FILE] [--dry-run]
+//   dvanet_tune [--device N] [--runs 3] [--quick] [--clblast | --clblast-json FILE] [--fraction 0.05]
+//               [--out FILE] [--dry-run]
 //
 // Knobs and their layer shapes (full resolution at 128x256 / maxdisp 192 unless --quick):
 //   conv3d_tile      direct conv3d (hourglass stride-2 32->64) + deconv3d (64->32), COB x XB
 //   winograd_lws     Winograd conv3d 32->32, work-group size
 //   conv2d_dense     first_conv 7x7 32->32, pixels per vector x vectors per work-item
 //   conv2d_pointwise MBConv 1x1 128->768, same
-//   clblast_xgemm    (--clblast) clblast::TuneXgemm at 512^3 over `fraction` of its search space
+//   clblast_xgemm    (--clblast) clblast::TuneXgemm at 512^3 over `fraction` of its search space, or
+//                    (--clblast-json) the best result of a clblast_tuner_xgemm run (clblast-utils)
 // Each candidate: a warm-up run (which also builds its program), then the median of --runs runs.
 // --quick: small shapes and two candidates per knob (the default and one other), for tests.
 // --clblast is slow on PoCL (every candidate is a program build; minutes even at --fraction 0.05).
@@ -25,6 +27,8 @@
 #include <cstring>
 #include <fstream>
 #include <functional>
+#include <iterator>
+#include <unordered_map>
 #include <random>
 #include <string>
 #include <vector>
@@ -75,7 +79,8 @@ struct Shapes {
 
 void usage() {
   std::puts(
-      "usage: dvanet_tune [--device N] [--runs 3] [--quick] [--clblast] [--fraction 0.05] [--out FILE] [--dry-run]\n"
+      "usage: dvanet_tune [--device N] [--runs 3] [--quick] [--clblast | --clblast-json FILE] [--fraction 0.05]\n"
+      "                   [--out FILE] [--dry-run]\n"
       "Times candidate kernel parameters on this device and writes the fastest to its tuning file\n"
       "(default: <program cache dir>/tune-<device hash>.txt, loaded by every later run).");
 }
@@ -86,7 +91,7 @@ int main(int argc, char** argv) {
   int device = 0, runs = 3;
   bool quick = false, tune_clblast = false, dry = false;
   double fraction = 0.05;
-  std::string out;
+  std::string out, clblast_json;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -114,6 +119,8 @@ int main(int argc, char** argv) {
       out = value();
     } else if (a == "--quick") {
       quick = true;
+    } else if (a == "--clblast-json") {
+      clblast_json = value();
     } else if (a == "--clblast") {
       tune_clblast = true;
     } else if (a == "--dry-run") {
@@ -132,6 +139,13 @@ int main(int argc, char** argv) {
   unsetenv("DVANET_CONV3D");
   unsetenv("DVANET_CONV2D");
   try {
+    std::unordered_map<std::string, size_t> imported;
+    if (!clblast_json.empty()) {  // read (and validate) before the slow part
+      std::ifstream f(clblast_json, std::ios::binary);
+      if (!f) throw dvanet::InputError("cannot read CLBlast tuner output " + clblast_json);
+      std::string text((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+      imported = dvanet::rt::clblast_tuner_best(text, clblast_json);
+    }
     Context ctx(device);
     const auto& lim = ctx.limits();
     if (out.empty()) out = ctx.tuning_path();
@@ -264,6 +278,11 @@ int main(int argc, char** argv) {
       std::printf("  -> %zu parameters\n", p.size());
     }
 
+    if (!imported.empty()) {
+      best.clblast_xgemm = imported;
+      ctx.set_tuning(best);  // CLBlast accepts them (or throws naming OverrideParameters)
+      std::printf("clblast_xgemm: %zu parameters from %s\n", imported.size(), clblast_json.c_str());
+    }
     const std::string text =
         dvanet::rt::format_tuning(best, "written by dvanet_tune for " + ctx.info().name + " (" + ctx.info().platform +
                                             ", driver " + ctx.info().driver + ")" + (quick ? ", --quick shapes" : ""));

@@ -10,46 +10,12 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <unordered_map>
 #include <vector>
 
 #include "runtime/context.hpp"
-
-namespace {
-
-// The tuner's JSON lists results as {"kernel": ..., "time": T, "parameters": {"KEY": V, ...}}; the
-// best (smallest time) entry's parameters are returned.
-std::unordered_map<std::string, size_t> best_parameters(const std::string& path) {
-  std::ifstream f(path);
-  if (!f) throw dvanet::InputError("cannot read tuner output " + path);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  const std::string s = ss.str();
-  std::unordered_map<std::string, size_t> best;
-  double best_time = 1e300;
-  const std::regex entry(R"re("time":\s*([0-9.eE+-]+),\s*"parameters":\s*\{([^}]*)\})re");
-  const std::regex kv(R"re("([A-Z_0-9]+)":\s*([0-9]+))re");
-  for (auto it = std::sregex_iterator(s.begin(), s.end(), entry); it != std::sregex_iterator(); ++it) {
-    const double t = std::stod((*it)[1]);
-    if (t <= 0 || t >= best_time) continue;
-    std::unordered_map<std::string, size_t> p;
-    const std::string body = (*it)[2];
-    for (auto k = std::sregex_iterator(body.begin(), body.end(), kv); k != std::sregex_iterator(); ++k)
-      p[(*k)[1]] = std::stoul((*k)[2]);
-    if (!p.empty()) {
-      best = p;
-      best_time = t;
-    }
-  }
-  if (best.empty()) throw dvanet::InputError("no parameters found in tuner output " + path);
-  best.erase("PRECISION");
-  return best;
-}
-
-}  // namespace
 
 int main(int argc, char** argv) {
   int device = 0, runs = 5;
@@ -65,7 +31,11 @@ int main(int argc, char** argv) {
   try {
     dvanet::rt::Context ctx(device);
     if (!tuned.empty()) {
-      auto p = best_parameters(tuned);
+      std::ifstream f(tuned, std::ios::binary);
+      if (!f) throw dvanet::InputError("cannot read tuner output " + tuned);
+      std::stringstream ss;
+      ss << f.rdbuf();
+      auto p = dvanet::rt::clblast_tuner_best(ss.str(), tuned);
       auto st = clblast::OverrideParameters(ctx.device(), "Xgemm", clblast::Precision::kSingle, p);
       if (st != clblast::StatusCode::kSuccess) throw dvanet::ClError("clblast::OverrideParameters", int(st), tuned);
     }

@@ -22,8 +22,22 @@ size_args=()
 for s in $SIZES; do size_args+=(--size "$s"); done
 FIRST=${SIZES%% *}
 
+echo "== CLBlast SGEMM untuned / tuned"
+"$BUILD/clblast_sgemm" --device "$DEVICE" --n 2048 | tee "$OUT/clblast.txt"
+if command -v clblast_tuner_xgemm >/dev/null; then
+  (cd "$OUT" && timeout 900 clblast_tuner_xgemm -platform 0 -device "$DEVICE" -precision 32 -m 512 -n 512 -k 512 -fraction 0.05 -runs 1 >/dev/null 2>&1 || true)
+  tuned=$(ls "$OUT"/clblast_xgemm_*_32.json 2>/dev/null | head -1 || true)
+  if [ -n "$tuned" ]; then
+    cp "$tuned" bench/clblast_xgemm_tuned.json
+    "$BUILD/clblast_sgemm" --device "$DEVICE" --n 2048 --tuned "$tuned" | tee -a "$OUT/clblast.txt"
+  fi
+fi
+
+
 echo "== autotuner (dvanet_tune: writes this device's tuning file, used by every run below)"
-"$BUILD/dvanet_tune" --device "$DEVICE" --runs 3 | tee "$OUT/tune.txt"
+clb=()
+[ -f bench/clblast_xgemm_tuned.json ] && [ -n "${tuned:-}" ] && clb=(--clblast-json "$tuned")
+"$BUILD/dvanet_tune" --device "$DEVICE" --runs 3 "${clb[@]}" | tee "$OUT/tune.txt"
 
 echo "== cold and warm start (time from launch to the end of the first 64x64 pair, maxdisp 64)"
 /usr/bin/python3 - "$BUILD" "$WEIGHTS" "$OUT" <<'PY' > "$OUT/start.json"
@@ -59,17 +73,6 @@ echo "== PyTorch reference ($TORCH_PY, $THREADS threads)"
 
 echo "== OpenBLAS SGEMM ceiling"
 "$TORCH_PY" tools/bench/sgemm_ceiling.py --n 4096 | tee "$OUT/sgemm.json"
-
-echo "== CLBlast SGEMM untuned / tuned"
-"$BUILD/clblast_sgemm" --device "$DEVICE" --n 2048 | tee "$OUT/clblast.txt"
-if command -v clblast_tuner_xgemm >/dev/null; then
-  (cd "$OUT" && timeout 900 clblast_tuner_xgemm -platform 0 -device "$DEVICE" -precision 32 -m 512 -n 512 -k 512 -fraction 0.05 -runs 1 >/dev/null 2>&1 || true)
-  tuned=$(ls "$OUT"/clblast_xgemm_*_32.json 2>/dev/null | head -1 || true)
-  if [ -n "$tuned" ]; then
-    cp "$tuned" bench/clblast_xgemm_tuned.json
-    "$BUILD/clblast_sgemm" --device "$DEVICE" --n 2048 --tuned "$tuned" | tee -a "$OUT/clblast.txt"
-  fi
-fi
 
 /usr/bin/python3 - "$OUT" "$RUNS" "$TORCH_PY" "$THREADS" <<'PY'
 import json, os, platform, subprocess, sys, datetime

@@ -137,6 +137,33 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
   }
 }
 
+TEST_CASE("CLBlast tuner JSON: the fastest entry's parameters; malformed entries skipped; nothing valid refused") {
+  const std::string json = R"({"kernel_family": "xgemm", "precision": "32", "results": [
+    {"kernel": "Xgemm", "time": 12.5, "parameters": {"GEMMK": 0, "MWG": 16, "PRECISION": 32}},
+    {"kernel": "Xgemm", "time": 3.25, "parameters": {"GEMMK": 0, "MWG": 64, "NWG": 32, "PRECISION": 32}},
+    {"kernel": "Xgemm", "time": 1.0, "parameters": {"bad key": 1}},
+    {"kernel": "Xgemm", "time": -1, "parameters": {"MWG": 8}},
+    {"kernel": "Xgemm", "time": 0.5, "parameters": {"MWG": 99999999999}},
+    {"kernel": "Xgemm", "time": 7.0, "parameters": {"MWG": 128}}
+  ]})";
+  const auto p = rt::clblast_tuner_best(json, "t.json");
+  CHECK(p.size() == 3);
+  CHECK(p.at("MWG") == 64);
+  CHECK(p.at("NWG") == 32);
+  CHECK(p.count("PRECISION") == 0);
+  for (const std::string bad : {std::string(""), std::string("{\"time\": 1.0}"), std::string("\"time\":\"time\":"),
+                                std::string("{\"time\": 2, \"parameters\": {\"MWG\": }}"),
+                                std::string("\xff\xfe\"time\": 1e999, \"parameters\": {\"A\": 1}")}) {
+    std::string what;
+    try {
+      (void)rt::clblast_tuner_best(bad, "bad.json");
+    } catch (const dvanet::InputError& e) {
+      what = e.what();
+    }
+    CHECK(what.find("bad.json") != std::string::npos);
+  }
+}
+
 TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles; broken files are ignored") {
   const std::string dir = temp_dir();
   EnvGuard cache("DVANET_CL_CACHE_DIR", dir);

@@ -1,6 +1,7 @@
 #include "runtime/tuning.hpp"
 
 #include <cctype>
+#include <cstdlib>
 #include <map>
 #include <sstream>
 #include <vector>
@@ -113,6 +114,64 @@ Tuning parse_tuning(const std::string& text, const std::string& path) {
   }
   if (!header) throw InputError("tuning file " + path + " is empty (no 'dvanet-cl tuning 1' header)");
   return t;
+}
+
+std::unordered_map<std::string, size_t> clblast_tuner_best(const std::string& text, const std::string& path) {
+  if (text.size() > (size_t(16) << 20)) throw InputError("CLBlast tuner output " + path + " is larger than 16 MB");
+  std::unordered_map<std::string, size_t> best;
+  double best_time = 1e300;
+  auto skip_ws = [&](size_t i) {
+    while (i < text.size() && (text[i] == ' ' || text[i] == '\n' || text[i] == '\r' || text[i] == '\t')) ++i;
+    return i;
+  };
+  for (size_t pos = text.find("\"time\":"); pos != std::string::npos; pos = text.find("\"time\":", pos + 1)) {
+    size_t i = skip_ws(pos + 7);
+    size_t j = i;
+    while (j < text.size() && j - i < 32 && (std::isdigit(static_cast<unsigned char>(text[j])) || text[j] == '.' ||
+                                             text[j] == 'e' || text[j] == 'E' || text[j] == '+' || text[j] == '-'))
+      ++j;
+    if (j == i) continue;
+    char* end = nullptr;
+    const std::string num = text.substr(i, j - i);
+    const double t = std::strtod(num.c_str(), &end);
+    if (end != num.c_str() + num.size() || !(t > 0) || t >= best_time) continue;
+    i = skip_ws(j);
+    if (i < text.size() && text[i] == ',') i = skip_ws(i + 1);
+    static const std::string kp = "\"parameters\":";
+    if (text.compare(i, kp.size(), kp) != 0) continue;
+    i = skip_ws(i + kp.size());
+    if (i >= text.size() || text[i] != '{') continue;
+    const size_t close = text.find('}', i);
+    if (close == std::string::npos || close - i > 4096) continue;
+    std::unordered_map<std::string, size_t> p;
+    bool ok = true;
+    size_t k = i + 1;
+    while (ok) {
+      k = skip_ws(k);
+      if (k >= close) break;
+      if (text[k] != '"') { ok = false; break; }
+      const size_t q = text.find('"', k + 1);
+      if (q == std::string::npos || q > close || q - k - 1 == 0 || q - k - 1 > 16) { ok = false; break; }
+      const std::string key = text.substr(k + 1, q - k - 1);
+      for (char c : key)
+        if (!(std::isupper(static_cast<unsigned char>(c)) || std::isdigit(static_cast<unsigned char>(c)) || c == '_')) ok = false;
+      k = skip_ws(q + 1);
+      if (!ok || k >= close || text[k] != ':') { ok = false; break; }
+      k = skip_ws(k + 1);
+      size_t v = 0, digits = 0;
+      while (k < close && std::isdigit(static_cast<unsigned char>(text[k])) && digits < 7) v = v * 10 + size_t(text[k++] - '0'), ++digits;
+      if (digits == 0 || (k < close && std::isdigit(static_cast<unsigned char>(text[k])))) { ok = false; break; }
+      p[key] = v;
+      k = skip_ws(k);
+      if (k < close && text[k] == ',') ++k;
+    }
+    if (!ok || p.empty()) continue;
+    p.erase("PRECISION");
+    best = p;
+    best_time = t;
+  }
+  if (best.empty()) throw InputError("no tuning result (\"time\" with \"parameters\") found in CLBlast tuner output " + path);
+  return best;
 }
 
 std::string format_tuning(const Tuning& t, const std::string& comment) {

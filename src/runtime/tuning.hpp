@@ -32,4 +32,9 @@ struct Tuning {
 Tuning parse_tuning(const std::string& text, const std::string& path);
 std::string format_tuning(const Tuning& t, const std::string& comment);
 
+// The parameters of the fastest result in a clblast_tuner_xgemm JSON file's text: its "results"
+// list holds {"kernel": .., "time": T, "parameters": {"KEY": V, ...}} entries; PRECISION is dropped.
+// Throws InputError naming `path` when no valid entry is found (or the text is over 16 MB).
+std::unordered_map<std::string, size_t> clblast_tuner_best(const std::string& text, const std::string& path);
+
 }  // namespace dvanet::rt
