@@ -248,7 +248,7 @@ def main(argv=None):
     torch.set_num_threads(args.threads)
     os.makedirs(args.models, exist_ok=True)
 
-    ck = torch.load(args.ckpt, map_location="cpu")
+    ck = torch.load(args.ckpt, map_location="cpu", weights_only=False)
     sd = ck["model"]
     st = ck["state"]
     cfg = st["config"]
@@ -321,7 +321,21 @@ def main(argv=None):
     png_bytes = panel_png(png, [row1, row2])
 
     cpu, ncpu = cpu_info()
-    hist = st.get("history", [])
+    # Earlier stages (train.py --init-from): oldest first, each {config, step, train_time_s, history}.
+    stages = []
+    node = st.get("init_from")
+    while node:
+        stages.insert(0, node)
+        node = node.get("init_from")
+    hist = []
+    off = 0
+    for sg_ in stages:
+        hist += [dict(h, step=h["step"] + off) for h in sg_.get("history", [])]
+        off += sg_["step"]
+    hist += [dict(h, step=h["step"] + off) for h in st.get("history", [])]
+    total_all = off + total
+    step_all = off + step
+    time_all = sum(sg_["train_time_s"] for sg_ in stages) + st["train_time_s"]
     pick = []
     if hist:
         idx = sorted(set([0] + [int(len(hist) * f) for f in (0.25, 0.5, 0.75)] + [len(hist) - 1]))
@@ -339,7 +353,7 @@ def main(argv=None):
     A("# DVANet trained on synthetic stereo (`dvanet_synth.safetensors`)\n")
     A(early)
     A("A DVANet (`tools/reference/dvanet_ref.py`, the 513-tensor layout of the original code, "
-      "5,124,298 parameters) trained from scratch, on a single CPU thread, on procedurally "
+      "5,124,298 parameters) trained from scratch on a 2-core CPU, on procedurally "
       "generated stereo pairs with exact ground truth (`tools/synth/synth.py`). It exists to "
       "give the OpenCL library a realistic (non-random) set of weights for tests and demos. It "
       "is small-compute and synthetic-only: do not expect the paper's accuracy.\n")
@@ -355,8 +369,8 @@ def main(argv=None):
       f"float32).")
     A(f"- `maxdisp = {maxdisp}` (the network must be built with this value). Inputs: RGB, "
       f"`(x/255 - 0.5)/0.5`, H and W multiples of 16 (pad top/right with -1 as the spec says).")
-    A(f"- Checkpoint: step {step} / {total}, `{args.ckpt}` (float32 state_dict + optimizer, "
-      f"outside git).\n")
+    A(f"- Checkpoint: step {step} / {total} of the last stage ({step_all} steps in all), "
+      f"`{args.ckpt}` (float32 state_dict + optimizer, outside git).\n")
     A("## Training data\n")
     A("Every step draws fresh scenes from `tools/synth/synth.py` (scene k of step s from "
       "`numpy.random.default_rng([seed, s])`): a slanted background plane plus 0-10 foreground "
@@ -373,8 +387,20 @@ def main(argv=None):
       "(d_min = 1.0, the paper's Scene Flow value; d < 1 px clipped for this target only).\n")
     A(f"Held-out set: {n_held} scenes at {cfg['heldout_crop']}, seed 12345, never trained on.\n")
     A("## Training recipe\n")
+    if stages:
+        A(f"{len(stages) + 1} stages, {total_all} steps in all; each stage is a full OneCycle "
+          f"schedule of its own (warm-up, linear anneal) with a fresh AdamW state, started from "
+          f"the previous stage's weights (`tools/train/train.py --init-from`), on fresh scenes "
+          f"(its own data seed):\n")
+        for i, sg_ in enumerate(stages):
+            c = sg_["config"]
+            A(f"- Stage {i + 1}: {sg_['step']} steps, crop {c['crop']}, batch {c['batch']}, data "
+              f"seed {c['seed']}, {c['threads']} thread(s), {sg_['train_time_s'] / 3600:.2f} h "
+              f"({sg_.get('started')} to {sg_.get('finished')}).")
+        A(f"- Stage {len(stages) + 1}: {total} steps, crop {cfg['crop']}, batch {cfg['batch']}, "
+          f"data seed {cfg['seed']}, {cfg['threads']} thread(s), {st['train_time_s'] / 3600:.2f} h.\n")
     A(f"- Crop {cfg['crop']} (scenes generated at that size), batch {cfg['batch']}, "
-      f"maxdisp {maxdisp}, {total} steps "
+      f"maxdisp {maxdisp}, {total} steps in the last stage "
       f"({'fixed' if cfg.get('steps') else 'sized from a ' + str(int(cfg['time_budget'])) + ' s wall-clock budget after ' + str(st.get('calib_steps')) + ' calibration steps at lr max/25'}).")
     A(f"- AdamW (weight decay {cfg['weight_decay']}), OneCycleLR max lr {cfg['max_lr']}, "
       f"anneal 'linear', pct_start 0.3, div 25, final div 1e4; gradient clipping at "
@@ -382,13 +408,21 @@ def main(argv=None):
     A("- Loss: smooth-L1 on the prior disparity, the final disparity and the normalized depth, "
       "each divided by its own detached value, summed (paper eq. total loss), over pixels with "
       "0 < d_gt < maxdisp, occluded pixels included (exact GT there).")
-    A(f"- Seed {cfg['seed']}; torch {torch.__version__} (Debian), {cfg['threads']} thread(s).\n")
+    train_torch = "?"
+    logp = os.path.join(os.path.dirname(os.path.abspath(args.ckpt)), "train.log")
+    if os.path.exists(logp):
+        import re
+        found = re.findall(r"torch (\S+), threads (\d+)", open(logp).read())
+        if found:
+            train_torch = found[-1][0]
+    A(f"- Seed {cfg['seed']}; the last stage trained with torch {train_torch}, "
+      f"{cfg['threads']} thread(s); this export and its evaluation ran torch {torch.__version__}.\n")
     A("## Compute\n")
     A(f"- Hardware: {cpu} ({ncpu} logical CPUs visible, shared with other jobs), no GPU; "
       f"{platform.platform()}.")
-    A(f"- Train time so far: {st['train_time_s'] / 3600:.2f} h of step compute "
-      f"(median {med_sps:.2f} s/step wall, including contention), started {st.get('started')}"
-      f"{', finished ' + st['finished'] if finished else ', still running'}.\n")
+    A(f"- Train time: {time_all / 3600:.2f} h of step compute over all stages "
+      f"(median {med_sps:.2f} s/step wall, including contention); the last stage started "
+      f"{st.get('started')}{', finished ' + st['finished'] if finished else ', still running'}.\n")
     if pick:
         A("| step | lr | smooth-L1 D0 | smooth-L1 D1 | smooth-L1 Z | train EPE (px) |")
         A("|---|---|---|---|---|---|")
@@ -412,7 +446,7 @@ def main(argv=None):
       "for training or model selection.\n")
     A("| method | EPE (px) / bad-2.0 (%) / bad-4.0 (%) | density |")
     A("|---|---|---|")
-    A(f"| DVANet synthetic (this file, step {step}) | {fmt(mm)} | 100 % |")
+    A(f"| DVANet synthetic (this file, step {step_all}) | {fmt(mm)} | 100 % |")
     A(f"| OpenCV StereoSGBM | {fmt(ms)} | {100 * sg_dens:.1f} % (filled) |")
     A(f"| OpenCV StereoBM | {fmt(mb)} | {100 * bm_dens:.1f} % (filled) |")
     A("")
@@ -424,7 +458,7 @@ def main(argv=None):
       "64-column band) are filled with the smaller of the nearest valid disparities to the "
       "left and right on the same row (KITTI-devkit style), so all three rows score the same "
       "pixels; density is the fraction the matcher produced itself.")
-    A(f"- DVANet forward at 384x256 took {t_moto:.0f} s on {cfg['threads']} CPU thread(s) "
+    A(f"- DVANet forward at 384x256 took {t_moto:.0f} s on {args.threads} CPU thread(s) "
       f"(PyTorch reference); held-out set {t_held:.0f} s.\n")
     A("| Motorcycle region | DVANet EPE (px) / bad-2.0 (%) / bad-4.0 (%) | StereoSGBM (filled), same |")
     A("|---|---|---|")
@@ -464,14 +498,14 @@ def main(argv=None):
       "limit accuracy; SGBM beats this model wherever the table above says so.")
     A("")
     A("## Reproduce\n")
-    A("See `tools/train/README.md` (training command, resume, and this export: "
-      "`/usr/bin/python3 tools/train/finish.py --ckpt /work/train_run/ckpt_last.pt`).")
+    A("See `tools/train/README.md` (training commands of both stages, resume, and this export: "
+      f"`/usr/bin/python3 tools/train/finish.py --ckpt {args.ckpt}`).")
     A(f"\n_Card written {time.strftime('%Y-%m-%d %H:%M:%S')} by tools/train/finish.py._")
     card = os.path.join(args.models, "MODEL_CARD.md")
     with open(card, "w") as f:
         f.write("\n".join(lines) + "\n")
     print(f"wrote {card}, {png} ({png_bytes} bytes)")
-    print(json.dumps({"step": step, "total": total, "heldout": hm, "motorcycle": mm,
+    print(json.dumps({"step": step_all, "total": total_all, "heldout": hm, "motorcycle": mm,
                       "sgbm": ms, "bm": mb}, indent=1))
     return 0
 
