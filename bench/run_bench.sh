@@ -65,6 +65,7 @@ echo "== dvanet_bench"
 echo "== dvanet_bench at the first size: built-in defaults (no tuning file) and the direct conv3d kernel (no Winograd)"
 DVANET_TUNING=off "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 3 --size "$FIRST" --json "$OUT/dvanet_default.json" | tee "$OUT/dvanet_default.txt"
 DVANET_CONV3D=direct "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 3 --size "$FIRST" --json "$OUT/dvanet_direct.json" | tee "$OUT/dvanet_direct.txt"
+DVANET_WINOGRAD_M=4 "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 3 --size "$FIRST" --json "$OUT/dvanet_f4.json" | tee "$OUT/dvanet_f4.txt"
 echo "== dvanet_bench --profile (per layer, first size)"
 "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 1 --size "${SIZES%% *}" --profile --json "$OUT/profile.json" > "$OUT/profile.txt"
 
@@ -100,8 +101,9 @@ lines.append(f"OpenBLAS SGEMM ceiling (numpy {sg['numpy']}, {sg['n']}^3): {sg['g
 lines.append("")
 dd = json.load(open(os.path.join(out, "dvanet_default.json")))["sizes"][0]
 dr = json.load(open(os.path.join(out, "dvanet_direct.json")))["sizes"][0]
+d4 = json.load(open(os.path.join(out, "dvanet_f4.json")))["sizes"][0]
 d0 = dv["sizes"][0]
-lines.append(f"At {d0['height']}x{d0['width']}/{d0['maxdisp']}: tuned (this run's tuning file) {d0['median_ms']:.0f} ms; built-in defaults (DVANET_TUNING=off) {dd['median_ms']:.0f} ms ({dd['median_ms'] / d0['median_ms']:.2f}x the tuned time); direct conv3d instead of Winograd (DVANET_CONV3D=direct) {dr['median_ms']:.0f} ms ({dr['median_ms'] / d0['median_ms']:.2f}x). Medians of 3 runs for these two.")
+lines.append(f"At {d0['height']}x{d0['width']}/{d0['maxdisp']}: tuned (this run's tuning file) {d0['median_ms']:.0f} ms; built-in defaults (DVANET_TUNING=off) {dd['median_ms']:.0f} ms ({dd['median_ms'] / d0['median_ms']:.2f}x the tuned time); direct conv3d instead of Winograd (DVANET_CONV3D=direct) {dr['median_ms']:.0f} ms ({dr['median_ms'] / d0['median_ms']:.2f}x); Winograd F(4) instead of F(2) (DVANET_WINOGRAD_M=4, opt-in) {d4['median_ms']:.0f} ms ({d4['median_ms'] / d0['median_ms']:.2f}x). Medians of 3 runs for these three.")
 lines.append("")
 lines.append("Autotuner (`dvanet_tune --runs 3`) choices on this device:")
 lines.append("")

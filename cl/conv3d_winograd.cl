@@ -1,22 +1,26 @@
-// 3x3x3 convolution, stride 1, padding 1, by Winograd F(2x2x2, 3x3x3):
-//   Y = A^T [ U (.) (B^T d B) ] A  along each of the three axes, with
-//   B^T = [1 0 -1 0; 0 1 1 0; 0 -1 1 0; 0 1 0 -1],  A^T = [1 1 1 0; 0 1 -1 -1],
-//   U = G g G^T (G = [1 0 0; .5 .5 .5; .5 -.5 .5; 0 0 1]) computed on the host in double.
-// 64 multiplies per 2x2x2 output tile and channel pair instead of 216 (3.375x fewer).
+// 3x3x3 convolution, stride 1, padding 1, by Winograd F(m x m x m, 3x3x3), m = WM = 2 or 4:
+//   Y = A^T [ U (.) (B^T d B) ] A  along each of the three axes (alpha = m + 2 points), U = G g G^T
+//   computed on the host in double (src/ops/conv3d_winograd.cpp holds G).
+//   m = 2: B^T = [1 0 -1 0; 0 1 1 0; 0 -1 1 0; 0 1 0 -1],  A^T = [1 1 1 0; 0 1 -1 -1];
+//          64 multiplies per 8 outputs and channel pair instead of 216 (3.375x fewer).
+//   m = 4: points 0, +-1, +-2, inf: B^T = [4 0 -5 0 1 0; 0 -4 -4 1 1 0; 0 4 -4 -1 1 0;
+//          0 -2 -1 2 1 0; 0 2 -1 -2 1 0; 0 4 0 -5 0 1], A^T = [1 1 1 1 1 0; 0 1 -1 2 -2 0;
+//          0 1 1 4 4 0; 0 1 -1 8 -8 1]; 216 multiplies per 64 outputs (8x fewer), larger roundings.
 //   out = act(conv3d(in) + bias [+ residual]), residual may be `out` itself (each output is read and
 //   written by the same work-item).
 //
-// One work-group = NT consecutive tiles along x of one (tile z, tile y) row, LWS work-items, three
+// One work-group = NT = 4 consecutive tiles along x of one (tile z, tile y) row, LWS work-items, three
 // phases separated by barriers, all through local memory (no global scratch, one launch per layer):
-//   1. input transform:  V[t][ci][j] = (B^T d B)_t of the 4x4x4 input patch of tile j, channel ci
+//   1. input transform:  V[t][ci][j] = (B^T d B)_t of the alpha^3 input patch of tile j, channel ci
 //   2. products:         M[t][co][j] = sum_ci U[t][co][ci] V[t][ci][j]   (COB channels x NT tiles
 //                        per (t, channel block), one OpenCL vector per tile: the GEMM register tile)
-//   3. output transform: the 2x2x2 outputs of tile j, channel co, from M[0..63][co][j].
-// Weights U are laid out [64][Cout/COB][Cin][COB] (output channels padded with zeros to COB).
+//   3. output transform: the m^3 outputs of tile j, channel co, from M[0..alpha^3-1][co][j].
+// Weights U are laid out [alpha^3][Cout/COB][Cin][COB] (output channels padded with zeros to COB),
+// position t = (a * alpha + b) * alpha + c for (z, y, x) = (a, b, c).
 //
-// Options: -DCOB=4|8|16 -DLWS=<work-group size>; NT is 4 (the transforms' vector lanes).
-// Global range: {ceil(ntx/NT) * LWS, nty, ntz}, local {LWS, 1, 1}; ntx = ceil(W/2) etc.
-// Local memory: 64 * NT * (Cin + Cout/COB*COB) floats, passed by the host (clSetKernelArg NULL).
+// Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>; NT is 4 (the transforms' vector lanes).
+// Global range: {ceil(ntx/NT) * LWS, nty, ntz}, local {LWS, 1, 1}; ntx = ceil(W/m) etc.
+// Local memory: alpha^3 * NT * (Cin + Cout/COB*COB) floats, passed by the host (clSetKernelArg NULL).
 
 #ifndef COB
 #define COB 16
@@ -25,6 +29,51 @@
 #ifndef LWS
 #define LWS 128
 #endif
+#ifndef WM
+#define WM 2
+#endif
+
+// B^T and A^T applied to alpha vectors (lanes: the 4 tiles of the work-group).
+#if WM == 2
+#define ALPHA 4
+inline void wino_bt(const float4* d, float4* e) {
+  e[0] = d[0] - d[2];
+  e[1] = d[1] + d[2];
+  e[2] = d[2] - d[1];
+  e[3] = d[1] - d[3];
+}
+inline void wino_at(const float4* m, float4* y) {
+  y[0] = m[0] + m[1] + m[2];
+  y[1] = m[1] - m[2] - m[3];
+}
+#define OVEC float8
+#define OVLOAD vload8
+#define OVSTORE vstore8
+#elif WM == 4
+#define ALPHA 6
+inline void wino_bt(const float4* d, float4* e) {
+  e[0] = 4.0f * d[0] - 5.0f * d[2] + d[4];
+  e[1] = d[3] + d[4] - 4.0f * (d[1] + d[2]);
+  e[2] = 4.0f * (d[1] - d[2]) + d[4] - d[3];
+  e[3] = 2.0f * (d[3] - d[1]) + d[4] - d[2];
+  e[4] = 2.0f * (d[1] - d[3]) + d[4] - d[2];
+  e[5] = 4.0f * d[1] - 5.0f * d[3] + d[5];
+}
+inline void wino_at(const float4* m, float4* y) {
+  const float4 p12 = m[1] + m[2], d12 = m[1] - m[2], p34 = m[3] + m[4], d34 = m[3] - m[4];
+  y[0] = m[0] + p12 + p34;
+  y[1] = d12 + 2.0f * d34;
+  y[2] = p12 + 4.0f * p34;
+  y[3] = d12 + 8.0f * d34 + m[5];
+}
+#define OVEC float16
+#define OVLOAD vload16
+#define OVSTORE vstore16
+#else
+#error "WM must be 2 or 4"
+#endif
+#define NPOS (ALPHA * ALPHA * ALPHA)
+#define SEG (WM * NT + 2)  // input columns of a work-group's row
 
 #if COB == 4
 #define VEC float4
@@ -58,12 +107,12 @@ inline float wino_act(float v, int act) {
   }
 }
 
-inline float8 wino_act8(float8 v, int act) {
+inline OVEC wino_actv(OVEC v, int act) {
   switch (act) {
     case 1:
-      return fmax(v, (float8)(0.0f));
+      return fmax(v, (OVEC)(0.0f));
     case 2:
-      return select(0.01f * v, v, v > (float8)(0.0f));
+      return select(0.01f * v, v, v > (OVEC)(0.0f));
     case 3:
       return v / (1.0f + exp(-v));
     case 4:
@@ -84,66 +133,71 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
   const int ncb = (Cout + COB - 1) / COB;
   const int Coutp = ncb * COB;
   const int plane = H * W;
-  const int z0 = 2 * tz - 1, y0 = 2 * ty - 1;
+  const int z0 = WM * tz - 1, y0 = WM * ty - 1;
 
   // 1. Input transform, one input channel (all NT = 4 tiles) per iteration, in float4 vectors whose
-  // lanes are the 4 tiles: each input row segment (10 floats) is read once, the x pass splits it
-  // into the 4 x components, the y and z passes work on whole vectors, and V is written as vectors.
+  // lanes are the 4 tiles: each input row segment (SEG floats) is read once, the x pass splits it
+  // into the alpha x components, the y and z passes work on whole vectors, V is written as vectors.
   for (int ci = lid; ci < Cin; ci += LWS) {
-    const int xs = 2 * tx0 - 1;  // first input column of the group
-    const bool xin = xs >= 0 && xs + 10 <= W;
+    const int xs = WM * tx0 - 1;  // first input column of the group
+    const bool xin = xs >= 0 && xs + SEG <= W;
     __global const float* src = in + (size_t)ci * D * plane;
-    float4 R[4][16];  // [x component c][a * 4 + b]
+    float4 R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
 #pragma unroll
-    for (int a = 0; a < 4; ++a) {
+    for (int a = 0; a < ALPHA; ++a) {
       const int z = z0 + a;
 #pragma unroll
-      for (int b = 0; b < 4; ++b) {
+      for (int b = 0; b < ALPHA; ++b) {
         const int y = y0 + b;
-        float d[10];
+        float d[SEG];
 #pragma unroll
-        for (int i = 0; i < 10; ++i) d[i] = 0.0f;
+        for (int i = 0; i < SEG; ++i) d[i] = 0.0f;
         if (z >= 0 && z < D && y >= 0 && y < H) {
           __global const float* row = src + (size_t)z * plane + y * W + xs;
           if (xin) {
 #pragma unroll
-            for (int i = 0; i < 10; ++i) d[i] = row[i];
+            for (int i = 0; i < SEG; ++i) d[i] = row[i];
           } else {
 #pragma unroll
-            for (int i = 0; i < 10; ++i) d[i] = (xs + i >= 0 && xs + i < W) ? row[i] : 0.0f;
+            for (int i = 0; i < SEG; ++i) d[i] = (xs + i >= 0 && xs + i < W) ? row[i] : 0.0f;
           }
         }
-        const float4 v0 = (float4)(d[0], d[2], d[4], d[6]), v1 = (float4)(d[1], d[3], d[5], d[7]);
-        const float4 v2 = (float4)(d[2], d[4], d[6], d[8]), v3 = (float4)(d[3], d[5], d[7], d[9]);
-        R[0][a * 4 + b] = v0 - v2;
-        R[1][a * 4 + b] = v1 + v2;
-        R[2][a * 4 + b] = v2 - v1;
-        R[3][a * 4 + b] = v1 - v3;
+        float4 v[ALPHA], e[ALPHA];
+#pragma unroll
+        for (int k = 0; k < ALPHA; ++k) v[k] = (float4)(d[k], d[WM + k], d[2 * WM + k], d[3 * WM + k]);
+        wino_bt(v, e);
+#pragma unroll
+        for (int c = 0; c < ALPHA; ++c) R[c][a * ALPHA + b] = e[c];
       }
     }
 #pragma unroll
-    for (int c = 0; c < 4; ++c) {
+    for (int c = 0; c < ALPHA; ++c) {
       float4* r = R[c];
+      float4 i4[ALPHA], o4[ALPHA];
 #pragma unroll
-      for (int a = 0; a < 4; ++a) {  // y pass
-        const float4 e0 = r[a * 4] - r[a * 4 + 2], e1 = r[a * 4 + 1] + r[a * 4 + 2];
-        const float4 e2 = r[a * 4 + 2] - r[a * 4 + 1], e3 = r[a * 4 + 1] - r[a * 4 + 3];
-        r[a * 4] = e0; r[a * 4 + 1] = e1; r[a * 4 + 2] = e2; r[a * 4 + 3] = e3;
+      for (int a = 0; a < ALPHA; ++a) {  // y pass
+#pragma unroll
+        for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];
+        wino_bt(i4, o4);
+#pragma unroll
+        for (int b = 0; b < ALPHA; ++b) r[a * ALPHA + b] = o4[b];
       }
 #pragma unroll
-      for (int b = 0; b < 4; ++b) {  // z pass
-        const float4 e0 = r[b] - r[8 + b], e1 = r[4 + b] + r[8 + b];
-        const float4 e2 = r[8 + b] - r[4 + b], e3 = r[4 + b] - r[12 + b];
-        r[b] = e0; r[4 + b] = e1; r[8 + b] = e2; r[12 + b] = e3;
+      for (int b = 0; b < ALPHA; ++b) {  // z pass
+#pragma unroll
+        for (int a = 0; a < ALPHA; ++a) i4[a] = r[a * ALPHA + b];
+        wino_bt(i4, o4);
+#pragma unroll
+        for (int a = 0; a < ALPHA; ++a) r[a * ALPHA + b] = o4[a];
       }
 #pragma unroll
-      for (int q = 0; q < 16; ++q) vstore4(r[q], 0, V + ((q * 4 + c) * Cin + ci) * NT);
+      for (int q = 0; q < ALPHA * ALPHA; ++q) vstore4(r[q], 0, V + ((q * ALPHA + c) * Cin + ci) * NT);
     }
   }
   barrier(CLK_LOCAL_MEM_FENCE);
 
   // 2. Products, one (t, channel block) per iteration.
-  for (int p = lid; p < 64 * ncb; p += LWS) {
+  for (int p = lid; p < NPOS * ncb; p += LWS) {
     const int t = p / ncb;
     const int cb = p - t * ncb;
     __global const float* ut = u + (size_t)(t * ncb + cb) * Cin * COB;
@@ -168,47 +222,62 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
   barrier(CLK_LOCAL_MEM_FENCE);
 
   // 3. Output transform, one output channel (all 4 tiles) per iteration, lanes = tiles: the z and y
-  // passes per x component, then the x pass gives the two output columns of every tile, which are
-  // interleaved into the row's 8 consecutive outputs.
+  // passes per x component, then the x pass gives the m output columns of every tile, interleaved
+  // into the row's WM * NT consecutive outputs.
   for (int co = lid; co < Cout; co += LWS) {
     __local const float* mp = M + co * NT;
     const int ts = Coutp * NT;  // stride between Winograd positions t
-    float4 U[4][4];  // [x component c][a' * 2 + b']
+    float4 U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
 #pragma unroll
-    for (int c = 0; c < 4; ++c) {
-      float4 q[16];
+    for (int c = 0; c < ALPHA; ++c) {
+      float4 q[ALPHA * ALPHA];
 #pragma unroll
-      for (int r = 0; r < 16; ++r) q[r] = vload4(0, mp + (r * 4 + c) * ts);
-      float4 s[8];  // [a' * 4 + b]
+      for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = vload4(0, mp + (r * ALPHA + c) * ts);
+      float4 s[WM * ALPHA];  // [a' * ALPHA + b]
+      float4 i4[ALPHA], o4[WM];
 #pragma unroll
-      for (int b = 0; b < 4; ++b) {
-        s[b] = q[b] + q[4 + b] + q[8 + b];
-        s[4 + b] = q[4 + b] - q[8 + b] - q[12 + b];
+      for (int b = 0; b < ALPHA; ++b) {  // z pass
+#pragma unroll
+        for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
+        wino_at(i4, o4);
+#pragma unroll
+        for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
       }
 #pragma unroll
-      for (int a = 0; a < 2; ++a) {
-        U[c][a * 2] = s[a * 4] + s[a * 4 + 1] + s[a * 4 + 2];
-        U[c][a * 2 + 1] = s[a * 4 + 1] - s[a * 4 + 2] - s[a * 4 + 3];
+      for (int a = 0; a < WM; ++a) {  // y pass
+#pragma unroll
+        for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
+        wino_at(i4, o4);
+#pragma unroll
+        for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
       }
     }
     const float bv = bias[co];
-    const int x0 = 2 * tx0;
+    const int x0 = WM * tx0;
     const size_t obase = (size_t)co * D * plane;
 #pragma unroll
-    for (int r = 0; r < 4; ++r) {
-      const int z = 2 * tz + r / 2, y = 2 * ty + r % 2;
+    for (int r = 0; r < WM * WM; ++r) {
+      const int z = WM * tz + r / WM, y = WM * ty + r % WM;
       if (z >= D || y >= H) continue;
-      const float4 o0 = U[0][r] + U[1][r] + U[2][r];  // x = x0 + 2j
-      const float4 o1 = U[1][r] - U[2][r] - U[3][r];  // x = x0 + 2j + 1
-      float8 o = (float8)(o0.x, o1.x, o0.y, o1.y, o0.z, o1.z, o0.w, o1.w) + (float8)(bv);
+      float4 i4[ALPHA], o4[WM];
+#pragma unroll
+      for (int c = 0; c < ALPHA; ++c) i4[c] = U[c][r];
+      wino_at(i4, o4);  // o4[k], lane j: output column x0 + WM * j + k
+      float ov[WM * NT];
+#pragma unroll
+      for (int k = 0; k < WM; ++k) {
+        float l[4];
+        vstore4(o4[k], 0, l);
+#pragma unroll
+        for (int j = 0; j < NT; ++j) ov[WM * j + k] = l[j] + bv;
+      }
       __global float* dst = out + obase + (size_t)z * plane + y * W + x0;
-      if (x0 + 8 <= W) {
-        if (has_res) o += vload8(0, res + (dst - out));
-        vstore8(wino_act8(o, act), 0, dst);
+      if (x0 + WM * NT <= W) {
+        OVEC o = OVLOAD(0, ov);
+        if (has_res) o += OVLOAD(0, res + (dst - out));
+        OVSTORE(wino_actv(o, act), 0, dst);
       } else {
-        float ov[8];
-        vstore8(o, 0, ov);
-        for (int i = 0; i < 8 && x0 + i < W; ++i) {
+        for (int i = 0; i < WM * NT && x0 + i < W; ++i) {
           float v = ov[i];
           if (has_res) v += res[(dst - out) + i];
           dst[i] = wino_act(v, act);

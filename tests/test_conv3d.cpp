@@ -70,7 +70,9 @@ struct Case {
   bool residual;
 };
 
-void run_case(const Case& c, unsigned seed) {
+// atol_rms > 0: the absolute tolerance becomes 2e-5 + atol_rms * rms(ref) (Winograd F(4), whose
+// transforms carry factors up to 8 per axis and round at the scale of the whole output).
+void run_case(const Case& c, unsigned seed, double atol_rms = 0.0) {
   auto& ctx = dvt::ctx();
   const auto in = dvt::randn(size_t(c.cin) * c.D * c.H * c.W, seed);
   const auto w = dvt::randn(size_t(c.cout) * c.cin * c.k * c.k * c.k, seed + 1, 0.2f);
@@ -93,7 +95,10 @@ void run_case(const Case& c, unsigned seed) {
   const auto got = ctx.to_host(tout);
   INFO("cin " << c.cin << " cout " << c.cout << " in " << c.D << "x" << c.H << "x" << c.W << " k " << c.k << " s "
               << c.s << " act " << int(c.act) << " residual " << c.residual);
-  DVT_CHECK_CLOSE(got, ref, 2e-5, 1e-4);
+  double rms = 0;
+  for (double v : ref) rms += v * v;
+  rms = std::sqrt(rms / double(std::max<size_t>(1, ref.size())));
+  DVT_CHECK_CLOSE(got, ref, 2e-5 + atol_rms * rms, 1e-4);
 }
 
 }  // namespace
@@ -347,6 +352,37 @@ TEST_CASE("conv3d Winograd path: in-place residual, PyTorch fixtures, determinis
   const auto direct = ctx.to_host(tout);
   DVT_CHECK_CLOSE(direct, ref, 2e-5, 1e-4);
   CHECK(direct != first);
+}
+
+// F(4x4x4, 3x3x3), opt-in (DVANET_WINOGRAD_M=4): the same cases; tolerance 2e-5 + 1.5e-4 * rms(ref)
+// absolute + 1e-4 relative (measured worst: 8e-5 * rms on these cases).
+namespace {
+struct WinoMGuard {
+  WinoMGuard() { setenv("DVANET_WINOGRAD_M", "4", 1); }
+  ~WinoMGuard() { unsetenv("DVANET_WINOGRAD_M"); }
+};
+}  // namespace
+
+TEST_CASE("conv3d Winograd F(4) (DVANET_WINOGRAD_M=4): odd shapes, activations, residual, borders") {
+  WinoMGuard m4;
+  Conv3dPathGuard path("winograd");
+  const double k = 1.5e-4;
+  unsigned seed = 3000;
+  for (Act a : {Act::None, Act::ReLU, Act::SiLU}) run_case({5, 7, 5, 7, 13, 3, 1, a, false}, seed += 10, k);
+  run_case({5, 7, 5, 7, 13, 3, 1, Act::LeakyReLU, true}, 3101, k);
+  for (int W : {1, 3, 4, 5, 9, 16, 17, 40}) run_case({3, 5, 3, 3, W, 3, 1, Act::None, false}, 3200 + W, k);
+  run_case({3, 5, 1, 1, 9, 3, 1, Act::None, false}, 3301, k);
+  run_case({3, 5, 5, 6, 2, 3, 1, Act::ReLU, true}, 3302, k);
+  run_case({32, 32, 9, 6, 19, 3, 1, Act::ReLU, false}, 3400, k);
+  run_case({64, 64, 4, 5, 9, 3, 1, Act::LeakyReLU, true}, 3401, k);
+  run_case({128, 128, 3, 2, 9, 3, 1, Act::ReLU, false}, 3402, k);  // too big for F(4) on PoCL: F(2)
+  run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 3403, k);
+  auto& ctx = dvt::ctx();
+  auto cw = ops::conv3d_weights(ctx, dvt::randn(size_t(32) * 32 * 27, 3500), {}, 32, 32, 3, 1, "m4");
+  if (ctx.limits().local_mem >= 230000) CHECK(cw.wino_m == 4);
+  setenv("DVANET_WINOGRAD_M", "3", 1);
+  CHECK_THROWS_AS(ops::conv3d_weights(ctx, dvt::randn(size_t(4) * 4 * 27, 3501), {}, 4, 4, 3, 1, "bad"),
+                  dvanet::InputError);
 }
 
 TEST_CASE("conv3d direct path at the Winograd layers' shapes (DVANET_CONV3D=direct)") {

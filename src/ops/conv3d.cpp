@@ -247,8 +247,13 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
   if (k == 3 && stride == 1) {
-    cw.wino_cob = detail3d::wino_cob(ctx, cout);
-    cw.wino = upload_floats(ctx, detail3d::wino_transform(w, cout, cin, cw.wino_cob), name + ".weight (Winograd)");
+    const int cob = detail3d::wino_cob(ctx, cout);
+    const int m = detail3d::wino_m(ctx, cin, cout, cob);
+    if (m) {
+      cw.wino_cob = cob;
+      cw.wino_m = m;
+      cw.wino = upload_floats(ctx, detail3d::wino_transform(w, cout, cin, cob, m), name + ".weight (Winograd)");
+    }
   }
   cw.weight = upload_floats(ctx, dev, name + ".weight");
   cw.bias = upload_floats(ctx, b, name + ".bias");

@@ -1,14 +1,17 @@
-// conv3d, 3x3x3 stride 1: Winograd F(2x2x2, 3x3x3) (cl/conv3d_winograd.cl).
+// conv3d, 3x3x3 stride 1: Winograd F(m x m x m, 3x3x3), m = 4 or 2 (cl/conv3d_winograd.cl).
 //
 // The weights are transformed once at upload, U = G g G^T along the three axes, in double and rounded
-// once to float, and packed [64][cout/cob][cin][cob]. One launch per layer: a work-group transforms
-// NT tiles of input into local memory, multiplies them with U (one GEMM register tile per Winograd
-// position and channel block) and transforms the products back, with bias, residual and activation.
-// NT = 4 tiles (the lanes of the transforms' float4 vectors). The local-memory block is
-// 64 * 4 * (cin + cout rounded up to cob) floats (64 KB at 32 -> 32 channels, 256 KB at 128 -> 128);
-// when the device's local memory cannot hold it (most GPUs have 32-64 KB), or the kernel cannot run
-// LWS work-items, the caller falls back to the direct kernel.
-#include <array>
+// once to float, and packed [(m+2)^3][cout/cob][cin][cob]. One launch per layer: a work-group
+// transforms 4 tiles of input into local memory, multiplies them with U (one GEMM register tile per
+// Winograd position and channel block) and transforms the products back, with bias, residual and
+// activation. The tile m is chosen at upload: 2 (64 products per 8 outputs) by default, or 4 (216
+// products per 64 outputs, about 1.25x faster on PoCL) with DVANET_WINOGRAD_M=4 — F(4) rounds more:
+// on the official fixture the disparity's error against float64 grows from mean 6.6e-4 / max 0.023 px
+// (F(2); PyTorch's own float32 run: 6.1e-4 / 0.029) to 9.5e-4 / 0.041 px, so parity-first is the
+// default. Either needs the work-group's local-memory block, (m+2)^3 * 4 * (cin + cout rounded up to
+// cob) floats, to fit the device (PoCL: 512 KB; F(2) at 32 -> 32 channels: 64 KB, F(4): 221 KB);
+// otherwise (most GPUs have 32-64 KB) the layer runs the direct kernel.
+#include <cstdlib>
 #include <sstream>
 #include <string>
 
@@ -16,102 +19,123 @@
 
 namespace dvanet::ops::detail3d {
 
+namespace {
+
+// Bytes of local memory of one work-group: (m+2)^3 positions x 4 tiles x (cin + cout padded) floats.
+size_t wino_local_bytes(int m, int cin, int cout, int cob) {
+  const size_t a = size_t(m + 2);
+  const size_t coutp = size_t((cout + cob - 1) / cob * cob);
+  return a * a * a * 4 * (size_t(cin) + coutp) * sizeof(float);
+}
+
+// DVANET_WINOGRAD_M=2|4 (read at every weight upload), 0 when unset.
+int forced_m() {
+  const char* e = std::getenv("DVANET_WINOGRAD_M");
+  if (!e || !*e) return 0;
+  if (std::string(e) == "2") return 2;
+  if (std::string(e) == "4") return 4;
+  throw InputError(std::string("DVANET_WINOGRAD_M='") + e + "': expected 2 or 4");
+}
+
+int lws_for(const rt::Context& ctx) {
+  const auto& lim = ctx.limits();
+  int lws = ctx.tuning().winograd_lws ? ctx.tuning().winograd_lws : lim.is_cpu ? 128 : 64;
+  if (lim.max_work_group && size_t(lws) > lim.max_work_group) lws = int(lim.max_work_group);
+  if (!lim.max_work_item_sizes.empty() && size_t(lws) > lim.max_work_item_sizes[0])
+    lws = int(lim.max_work_item_sizes[0]);
+  return lws;
+}
+
+}  // namespace
+
 int wino_cob(const rt::Context& ctx, int cout) {
   if (ctx.limits().is_cpu) return cout >= 16 ? 16 : 4;
   return cout >= 8 ? 8 : 4;
 }
 
-std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin, int cob) {
-  static const double G[4][3] = {{1, 0, 0}, {0.5, 0.5, 0.5}, {0.5, -0.5, 0.5}, {0, 0, 1}};
+int wino_m(const rt::Context& ctx, int cin, int cout, int cob) {
+  // Leave 1 KB of local memory for the implementation (some drivers reserve a little).
+  const uint64_t lm = ctx.limits().local_mem;
+  const uint64_t avail = lm > 1024 ? lm - 1024 : 0;
+  const int want = forced_m() ? forced_m() : 2;
+  if (wino_local_bytes(want, cin, cout, cob) <= avail) return want;
+  if (want == 4 && wino_local_bytes(2, cin, cout, cob) <= avail) return 2;  // F(4) too big: F(2)
+  return 0;
+}
+
+std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin, int cob, int m) {
+  static const double G2[4][3] = {{1, 0, 0}, {0.5, 0.5, 0.5}, {0.5, -0.5, 0.5}, {0, 0, 1}};
+  static const double G4[6][3] = {{1.0 / 4, 0, 0},
+                                  {-1.0 / 6, -1.0 / 6, -1.0 / 6},
+                                  {-1.0 / 6, 1.0 / 6, -1.0 / 6},
+                                  {1.0 / 24, 1.0 / 12, 1.0 / 6},
+                                  {1.0 / 24, -1.0 / 12, 1.0 / 6},
+                                  {0, 0, 1}};
+  if (m != 2 && m != 4) throw InputError("Winograd tile m = " + std::to_string(m) + " unsupported (2 or 4)");
+  const int A = m + 2;
+  auto G = [&](int i, int j) { return m == 2 ? G2[i][j] : G4[i][j]; };
   const int ncb = (cout + cob - 1) / cob;
-  std::vector<float> u(size_t(64) * ncb * cin * cob, 0.0f);
+  const size_t npos = size_t(A) * A * A;
+  std::vector<float> u(npos * ncb * cin * cob, 0.0f);
+  std::vector<double> gx(size_t(9) * A), gy(size_t(3) * A * A), gz(npos);
   for (int co = 0; co < cout; ++co)
     for (int ci = 0; ci < cin; ++ci) {
       const float* g = w.data() + (size_t(co) * cin + ci) * 27;
-      // Along x, then y, then z, each 3 -> 4.
-      double gx[3][3][4], gy[3][4][4], gz[4][4][4];
+      // Along x, then y, then z, each 3 -> A.
       for (int z = 0; z < 3; ++z)
         for (int y = 0; y < 3; ++y)
-          for (int c = 0; c < 4; ++c) {
+          for (int c = 0; c < A; ++c) {
             double s = 0;
-            for (int x = 0; x < 3; ++x) s += G[c][x] * g[(z * 3 + y) * 3 + x];
-            gx[z][y][c] = s;
+            for (int x = 0; x < 3; ++x) s += G(c, x) * g[(z * 3 + y) * 3 + x];
+            gx[size_t(z * 3 + y) * A + c] = s;
           }
       for (int z = 0; z < 3; ++z)
-        for (int b = 0; b < 4; ++b)
-          for (int c = 0; c < 4; ++c) {
+        for (int b = 0; b < A; ++b)
+          for (int c = 0; c < A; ++c) {
             double s = 0;
-            for (int y = 0; y < 3; ++y) s += G[b][y] * gx[z][y][c];
-            gy[z][b][c] = s;
+            for (int y = 0; y < 3; ++y) s += G(b, y) * gx[size_t(z * 3 + y) * A + c];
+            gy[size_t(z * A + b) * A + c] = s;
           }
-      for (int a = 0; a < 4; ++a)
-        for (int b = 0; b < 4; ++b)
-          for (int c = 0; c < 4; ++c) {
+      for (int a = 0; a < A; ++a)
+        for (int b = 0; b < A; ++b)
+          for (int c = 0; c < A; ++c) {
             double s = 0;
-            for (int z = 0; z < 3; ++z) s += G[a][z] * gy[z][b][c];
-            gz[a][b][c] = s;
+            for (int z = 0; z < 3; ++z) s += G(a, z) * gy[size_t(z * A + b) * A + c];
+            gz[size_t(a * A + b) * A + c] = s;
           }
-      for (int t = 0; t < 64; ++t) {
-        const size_t dst = ((size_t(t) * ncb + co / cob) * cin + ci) * cob + co % cob;
-        u[dst] = float(gz[t / 16][(t / 4) % 4][t % 4]);
-      }
+      for (size_t t = 0; t < npos; ++t) u[((t * ncb + co / cob) * cin + ci) * cob + co % cob] = float(gz[t]);
     }
   return u;
 }
 
-namespace {
-
-struct WinoConfig {
-  int nt = 0;  // tiles per work-group (4); 0: the block does not fit the device
-  int lws = 0;
-  size_t local_bytes = 0;
-};
-
-WinoConfig wino_config(const rt::Context& ctx, int cin, int cout, int cob) {
-  const auto& lim = ctx.limits();
-  WinoConfig c;
-  c.lws = ctx.tuning().winograd_lws ? ctx.tuning().winograd_lws : lim.is_cpu ? 128 : 64;
-  if (lim.max_work_group && size_t(c.lws) > lim.max_work_group) c.lws = int(lim.max_work_group);
-  if (!lim.max_work_item_sizes.empty() && size_t(c.lws) > lim.max_work_item_sizes[0])
-    c.lws = int(lim.max_work_item_sizes[0]);
-  const int coutp = (cout + cob - 1) / cob * cob;
-  // Leave 1 KB of local memory for the implementation (some drivers reserve a little).
-  const uint64_t avail = lim.local_mem > 1024 ? lim.local_mem - 1024 : 0;
-  const size_t bytes = size_t(64) * 4 * size_t(cin + coutp) * sizeof(float);
-  if (bytes <= avail) {
-    c.nt = 4;
-    c.local_bytes = bytes;
-  }
-  return c;
-}
-
-}  // namespace
-
 bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
                      const rt::Tensor* residual, const std::string& where) {
-  if (!w.wino || w.k != 3 || w.stride != 1) return false;
-  const int cob = w.wino_cob;
+  if (!w.wino || w.k != 3 || w.stride != 1 || (w.wino_m != 2 && w.wino_m != 4)) return false;
+  const int cob = w.wino_cob, m = w.wino_m;
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
-  const WinoConfig c = wino_config(ctx, w.cin, w.cout, cob);
-  if (c.nt == 0 || c.lws < 1) return false;
+  const int lws = lws_for(ctx);
+  const size_t bytes = wino_local_bytes(m, w.cin, w.cout, cob);
+  if (lws < 1 || bytes > ctx.limits().local_mem) return false;
+  const size_t npos = size_t(m + 2) * (m + 2) * (m + 2);
   const size_t ncb = size_t((w.cout + cob - 1) / cob);
-  if (w.wino.bytes() != size_t(64) * ncb * cob * w.cin * sizeof(float))
+  if (w.wino.bytes() != npos * ncb * cob * w.cin * sizeof(float))
     throw InputError(where + ": Winograd weight buffer has " + std::to_string(w.wino.bytes()) + " bytes, expected " +
-                     std::to_string(size_t(64) * ncb * cob * w.cin * sizeof(float)));
+                     std::to_string(npos * ncb * cob * w.cin * sizeof(float)));
   std::ostringstream opt;
-  opt << "-DCOB=" << cob << " -DLWS=" << c.lws;
+  opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws;
   cl_kernel kern = ctx.kernel("conv3d_winograd", "conv3d_wino", opt.str());
   size_t kwg = 0;
   rt::check(clGetKernelWorkGroupInfo(kern, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof(kwg), &kwg, nullptr),
             "clGetKernelWorkGroupInfo", where);
-  if (kwg && kwg < size_t(c.lws)) return false;
+  if (kwg && kwg < size_t(lws)) return false;
+  const size_t vbytes = npos * 4 * size_t(w.cin) * sizeof(float);
   rt::set_args(kern, where.c_str(), in, w.wino, w.bias, residual ? residual->mem() : out.mem(), out,
-               rt::LocalMem{size_t(64) * c.nt * w.cin * sizeof(float)},
-               rt::LocalMem{c.local_bytes - size_t(64) * c.nt * w.cin * sizeof(float)}, w.cin, D, H, W, w.cout,
-               static_cast<int>(act), residual ? 1 : 0);
-  const size_t ntx = size_t((W + 1) / 2), nty = size_t((H + 1) / 2), ntz = size_t((D + 1) / 2);
-  const size_t groups_x = (ntx + size_t(c.nt) - 1) / size_t(c.nt);
-  ctx.launch(kern, {groups_x * size_t(c.lws), nty, ntz}, {size_t(c.lws), 1, 1}, where + " winograd");
+               rt::LocalMem{vbytes}, rt::LocalMem{bytes - vbytes}, w.cin, D, H, W, w.cout, static_cast<int>(act),
+               residual ? 1 : 0);
+  const size_t ntx = size_t((W + m - 1) / m), nty = size_t((H + m - 1) / m), ntz = size_t((D + m - 1) / m);
+  const size_t groups_x = (ntx + 3) / 4;
+  ctx.launch(kern, {groups_x * size_t(lws), nty, ntz}, {size_t(lws), 1, 1},
+             where + " winograd F(" + std::to_string(m) + ")");
   return true;
 }
 

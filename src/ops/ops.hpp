@@ -23,10 +23,11 @@ struct ConvWeights {
   rt::Buffer bias;  // cout floats (zeros when the layer has none)
   int cin = 0, cout = 0, k = 1, stride = 1, groups = 1;
   std::string name;  // layer name, for errors and profiling
-  // conv3d k3 s1 only: Winograd-domain weights U = G g G^T, [64][cout/wino_cob][cin][wino_cob]
-  // (src/ops/conv3d_winograd.cpp); empty when the layer has no Winograd path.
+  // conv3d k3 s1 only: Winograd-domain weights U = G g G^T of F(m^3, 3^3), m = wino_m (2 or 4),
+  // [(m+2)^3][cout/wino_cob][cin][wino_cob] (src/ops/conv3d_winograd.cpp); empty when the layer has
+  // no Winograd path on this device.
   rt::Buffer wino;
-  int wino_cob = 0;
+  int wino_cob = 0, wino_m = 0;
 };
 
 // Folds eval-mode BatchNorm (eps 1e-5) into conv weights (PyTorch layout, output channel = dim
