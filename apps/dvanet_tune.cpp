@@ -275,13 +275,41 @@ int main(int argc, char** argv) {
       if (st != clblast::StatusCode::kSuccess) throw dvanet::ClError("clblast::TuneXgemm", int(st), "dvanet_tune");
       p.erase("PRECISION");
       best.clblast_xgemm = p;
-      std::printf("  -> %zu parameters\n", p.size());
+      std::printf("  -> %zu parameters (checked against the defaults below)\n", p.size());
     }
 
-    if (!imported.empty()) {
-      best.clblast_xgemm = imported;
-      ctx.set_tuning(best);  // CLBlast accepts them (or throws naming OverrideParameters)
-      std::printf("clblast_xgemm: %zu parameters from %s\n", imported.size(), clblast_json.c_str());
+    if (!imported.empty()) best.clblast_xgemm = imported;
+    // CLBlast parameters are kept only when they beat CLBlast's own defaults for this device on a
+    // square SGEMM (a tuner run over a small sample, or at another size, can pick slower ones).
+    if (!best.clblast_xgemm.empty()) {
+      const size_t n = quick ? 256 : 1024;
+      std::unordered_map<std::string, size_t> defaults;
+      if (clblast::RetrieveParameters(ctx.device(), "Xgemm", clblast::Precision::kSingle, defaults) !=
+          clblast::StatusCode::kSuccess)
+        defaults.clear();
+      Tensor A = ctx.from_host(randn(n * n, 8, 1.0f), {int(n), int(n)}, "tune.A");
+      Tensor B = ctx.from_host(randn(n * n, 9, 1.0f), {int(n), int(n)}, "tune.B");
+      Tensor Cm = ctx.tensor({int(n), int(n)}, "tune.C");
+      auto gemm = [&] {
+        const auto st = clblast::Gemm<float>(clblast::Layout::kRowMajor, clblast::Transpose::kNo,
+                                             clblast::Transpose::kNo, n, n, n, 1.0f, A.mem(), 0, n, B.mem(), 0, n,
+                                             0.0f, Cm.mem(), 0, n, ctx.queue_ptr());
+        if (st != clblast::StatusCode::kSuccess) throw dvanet::ClError("clblast::Gemm", int(st), "dvanet_tune SGEMM");
+      };
+      const double t_def = time_ms(ctx, runs, gemm);
+      Tuning with = best;
+      ctx.set_tuning(with);  // installs them (or throws naming OverrideParameters)
+      const double t_new = time_ms(ctx, runs, gemm);
+      const double gf = 2.0 * double(n) * n * n * 1e-6;
+      std::printf("clblast_xgemm (%s): SGEMM %zu^3 %.1f ms (%.2f GFLOP/s) vs CLBlast's defaults %.1f ms (%.2f GFLOP/s)",
+                  imported.empty() ? "TuneXgemm" : clblast_json.c_str(), n, t_new, gf / t_new, t_def, gf / t_def);
+      if (t_new < t_def) {
+        std::printf(" -> kept\n");
+      } else {
+        std::printf(" -> dropped (slower than the defaults)\n");
+        best.clblast_xgemm.clear();
+        if (!defaults.empty()) clblast::OverrideParameters(ctx.device(), "Xgemm", clblast::Precision::kSingle, defaults);
+      }
     }
     const std::string text =
         dvanet::rt::format_tuning(best, "written by dvanet_tune for " + ctx.info().name + " (" + ctx.info().platform +
