@@ -508,6 +508,14 @@ TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), fo
   run_conv3d(Conv3dCase{2, 5, 2, 3, 3, 3, 1, Act::SiLU, false}, 370);
 }
 
+TEST_CASE("small: conv3d Winograd F(4x4x4,3x3x3) (DVANET_WINOGRAD_M=4): a partial tile in every axis") {
+  ScopedEnv e("DVANET_CONV3D", "winograd");
+  ScopedEnv m("DVANET_WINOGRAD_M", "4");
+  // 1 -> 4 channels: the F(4) block (216 x 4 x (1 + 4) floats, 17 KB) fits oclgrind's 32 KB. The
+  // F(4) roundings stay far below this tolerance at 1 input channel.
+  run_conv3d(Conv3dCase{1, 4, 5, 6, 19, 3, 1, Act::ReLU, true}, 380);
+}
+
 TEST_CASE("small: the CLBlast paths (im2col + SGEMM + bias/activation) of conv2d and conv3d") {
   {
     ScopedEnv e("DVANET_CONV2D", "clblast");
