@@ -62,15 +62,22 @@ def read_tsv():
 # safetensors
 # ------------------------------------------------------------------------------------------------
 
+F16_MAX = 65504.0
+
+
+def fits_f16(t: torch.Tensor) -> bool:
+    """Whether a float tensor is stored as F16 (all finite values within the F16 range)."""
+    return bool(t.detach().abs().max() <= F16_MAX) if t.numel() else True
+
+
 def to_numpy_for_export(t: torch.Tensor):
     a = t.detach().cpu().numpy()
     if a.dtype == np.int64:
         return np.array(a, dtype="<i8", order="C"), "I64"
     if a.dtype in (np.float32, np.float64):
-        h = a.astype("<f2")
-        if not np.all(np.isfinite(h)) and np.all(np.isfinite(a)):
-            raise OverflowError("float16 overflow in export")
-        return np.array(h, order="C"), "F16"
+        if not fits_f16(t):  # e.g. a BatchNorm running_var beyond 65504: stored exactly as F32
+            return np.array(a, dtype="<f4", order="C"), "F32"
+        return np.array(a.astype("<f2"), order="C"), "F16"
     raise TypeError(f"unsupported dtype {a.dtype}")
 
 
@@ -139,13 +146,14 @@ def export(sd: dict, path: str):
             e = np.abs(a.astype(np.float64) - ref).max() / (np.abs(ref).max() + 1e-30)
             max_rel = max(max_rel, float(e))
     sha = hashlib.sha256(open(path, "rb").read()).hexdigest()
+    f32 = sorted(k for k, (dt, _) in back.items() if dt == "F32")
     return {"keys": len(back), "bytes": os.path.getsize(path), "sha256": sha,
-            "max_rel_rounding": max_rel, "tsv": tsv_path}
+            "max_rel_rounding": max_rel, "tsv": tsv_path, "f32": f32}
 
 
 def fp16_rounded_model(sd: dict, maxdisp: int):
     m = DVANet(maxdisp)
-    sd16 = {k: (v.half().float() if v.is_floating_point() else v) for k, v in sd.items()}
+    sd16 = {k: (v.half().float() if v.is_floating_point() and fits_f16(v) else v) for k, v in sd.items()}
     m.load_state_dict(sd16, strict=True)
     m.eval()
     return m
@@ -360,7 +368,10 @@ def main(argv=None):
     A("## File\n")
     A(f"- `models/dvanet_synth.safetensors`: {ex['keys']} tensors (exactly the keys and shapes "
       f"of `shared/dvanet_state_dict.tsv`), float32 parameters and BatchNorm statistics stored "
-      f"as **F16**, `num_batches_tracked` as **I64**; keys sorted, tensors contiguous in key "
+      f"as **F16**"
+      + (f" except {', '.join('`' + k + '`' for k in ex['f32'])} (values beyond the F16 range, "
+         f"stored exactly as **F32**)" if ex['f32'] else "")
+      + f", `num_batches_tracked` as **I64**; keys sorted, tensors contiguous in key "
       f"order, header padded with spaces to 8 bytes, no `__metadata__`. {ex['bytes']:,} bytes, "
       f"sha256 `{ex['sha256']}`.")
     A(f"- float16 rounding: max relative error per tensor {ex['max_rel_rounding']:.2e}; "
