@@ -409,6 +409,11 @@ void Context::set_tuning(const Tuning& t) {
 }
 
 Context::~Context() {
+  // CLBlast caches the programs and kernels it builds per (context, device) in process-wide maps;
+  // release them while our context is alive (else they outlive it, and a later context at the
+  // same address could even be handed them; under oclgrind the exit-time release corrupted the
+  // heap in about half the runs). Other live contexts only lose their cached CLBlast builds.
+  clblast::ClearCache();
   scratch_.clear();
   for (cl_mem m : deferred_) clReleaseMemObject(m);
   for (auto& kv : kernels_) clReleaseKernel(kv.second);
