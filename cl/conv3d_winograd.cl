@@ -75,38 +75,12 @@ inline void wino_at(const float4* m, float4* y) {
 #define NPOS (ALPHA * ALPHA * ALPHA)
 #define SEG (WM * NT + 2)  // input columns of a work-group's row
 
-#if COB == 4
-#define VEC float4
-#define VLOAD vload4
-#define VSTORE vstore4
-#elif COB == 8
-#define VEC float8
-#define VLOAD vload8
-#define VSTORE vstore8
-#elif COB == 16
-#define VEC float16
-#define VLOAD vload16
-#define VSTORE vstore16
-#else
+#if COB == 1
 #error "COB must be 4, 8 or 16"
 #endif
+#include "conv3d_common.cl"
 
-// act: 0 None, 1 ReLU, 2 LeakyReLU (0.01), 3 SiLU, 4 Sigmoid.
-inline float wino_act(float v, int act) {
-  switch (act) {
-    case 1:
-      return fmax(v, 0.0f);
-    case 2:
-      return v > 0.0f ? v : 0.01f * v;
-    case 3:
-      return v / (1.0f + exp(-v));
-    case 4:
-      return 1.0f / (1.0f + exp(-v));
-    default:
-      return v;
-  }
-}
-
+// apply_act (conv3d_common.cl) on the OVEC of a row segment.
 inline OVEC wino_actv(OVEC v, int act) {
   switch (act) {
     case 1:
@@ -280,7 +254,7 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
         for (int i = 0; i < WM * NT && x0 + i < W; ++i) {
           float v = ov[i];
           if (has_res) v += res[(dst - out) + i];
-          dst[i] = wino_act(v, act);
+          dst[i] = apply_act(v, act);
         }
       }
     }
