@@ -356,7 +356,15 @@ def _plane(rng, d0, xc, yc, box, lo, hi, max_slope):
 
 class SceneGenerator:
     def __init__(self, maxdisp: int = 64, photos: Optional[List[np.ndarray]] = None,
-                 max_shapes: int = 10):
+                 max_shapes: int = 10, variant: str = "v1"):
+        """variant "v1": the generator of training stages 1-2 and of the held-out set (its random
+        stream is unchanged). "v3" (stage 3) adds what the model card's failure analysis asked
+        for: thin structures (extra 1-3 px bars and poles), large texture-less planes in front,
+        stronger photometric differences between the views (gamma, vignetting), sensor noise
+        and JPEG artefacts."""
+        if variant not in ("v1", "v3"):
+            raise ValueError(f"unknown generator variant {variant!r}")
+        self.variant = variant
         self.maxdisp = maxdisp
         self.bank = TextureBank(photos)
         self.max_shapes = max_shapes
@@ -396,7 +404,39 @@ class SceneGenerator:
             pa, pb, pc = _plane(rng, d0, xc, yc, (x0, x1, y0, y1), self.lo, self.hi, 0.35)
             tex = self.bank.sample(rng, H, Wt, probs=(0.45, 0.3, 0.1, 0.15))
             layers.append(Layer(shp, pa, pb, pc, tex))
+        if self.variant == "v3":
+            layers += self._v3_layers(rng, H, W, Wt, a, b, c)
         return layers
+
+    def _v3_layers(self, rng, H, W, Wt, a, b, c) -> List[Layer]:
+        """Stage-3 additions: a large texture-less plane (a wall, a table top) in front of the
+        background w.p. 0.35, and 0-4 thin bars / poles 1-3 px wide in front of everything."""
+        out = []
+        if rng.random() < 0.35:
+            size = min(H, W) * rng.uniform(0.45, 0.9)
+            cx, cy = rng.uniform(0, W), rng.uniform(0, H)
+            n = rng.integers(4, 7)
+            ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+            rad = size * rng.uniform(0.7, 1.0, n)
+            shp = Polygon(cx + rad * np.cos(ang), cy + rad * np.sin(ang))
+            dc = a + b * cx + c * cy
+            d0 = rng.uniform(min(dc + 1.0, self.hi), self.hi)
+            pa, pb, pc = _plane(rng, d0, cx, cy, shp.bbox, self.lo, self.hi, 0.3)
+            out.append(Layer(shp, pa, pb, pc, self.bank.textureless(rng, H, Wt)))
+        for _ in range(rng.integers(0, 5)):
+            length = min(H, W) * rng.uniform(0.3, 1.2)
+            width = rng.uniform(1.0, 3.0)
+            cx, cy = rng.uniform(0, W + 0.3 * self.maxdisp), rng.uniform(0, H)
+            th = rng.uniform(0, np.pi) if rng.random() < 0.5 else np.pi / 2 + rng.normal(0, 0.1)
+            u = np.array([np.cos(th), np.sin(th)]) * length / 2
+            v = np.array([-np.sin(th), np.cos(th)]) * width / 2
+            pts = [(cx + su * u[0] + sv * v[0], cy + su * u[1] + sv * v[1])
+                   for su, sv in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            shp = Polygon([p[0] for p in pts], [p[1] for p in pts])
+            d0 = rng.uniform(0.3 * self.maxdisp, self.hi)
+            pa, pb, pc = _plane(rng, d0, cx, cy, shp.bbox, self.lo, self.hi, 0.1)
+            out.append(Layer(shp, pa, pb, pc, self.bank.sample(rng, H, Wt)))
+        return out
 
     # -- rendering -------------------------------------------------------------------------------
     @staticmethod
@@ -459,6 +499,28 @@ class SceneGenerator:
             out.append(img)
         return out
 
+    @staticmethod
+    def photometric_v3(rng, left, right):
+        """Stage-3 photometric effects on the float views: per-view gamma, vignetting, and
+        signal-dependent sensor noise (shot + read noise)."""
+        out = []
+        H, W = left.shape[:2]
+        yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+        for img in (left, right):
+            if rng.random() < 0.4:
+                g = rng.uniform(0.8, 1.25)
+                img = 255.0 * (np.clip(img, 0, None) / 255.0) ** g
+            if rng.random() < 0.3:
+                r2 = ((xx - W / 2) ** 2 + (yy - H / 2) ** 2) / (0.25 * (W * W + H * H))
+                img = img * (1.0 - rng.uniform(0.05, 0.35) * r2)[..., None]
+            if rng.random() < 0.5:
+                shot = rng.uniform(0.0, 0.6)
+                read = rng.uniform(0.5, 4.0)
+                sd = np.sqrt(np.clip(img, 0, None) * shot + read * read)
+                img = img + rng.standard_normal(img.shape).astype(np.float32) * sd
+            out.append(img.astype(np.float32))
+        return out
+
     def sample(self, rng, H: int, W: int, photometric: bool = True,
                layers: Optional[List[Layer]] = None) -> Dict[str, np.ndarray]:
         if layers is None:
@@ -467,9 +529,16 @@ class SceneGenerator:
         left, right = s["left"], s["right"]
         if photometric:
             left, right = self.photometric(rng, left, right)
+            if self.variant == "v3":
+                left, right = self.photometric_v3(rng, left, right)
         s["left_f"], s["right_f"] = left, right  # float, before quantization
         s["left"] = np.clip(np.rint(left), 0, 255).astype(np.uint8)
         s["right"] = np.clip(np.rint(right), 0, 255).astype(np.uint8)
+        if photometric and self.variant == "v3" and cv2 is not None and rng.random() < 0.3:
+            q = int(rng.integers(35, 95))  # JPEG artefacts, both views, same quality
+            for k in ("left", "right"):
+                ok, enc = cv2.imencode(".jpg", s[k][..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, q])
+                s[k] = np.ascontiguousarray(cv2.imdecode(enc, cv2.IMREAD_COLOR)[..., ::-1])
         s["depth"] = (D_MIN / np.maximum(s["disp"], D_MIN)).astype(np.float32)
         return s
 

@@ -88,8 +88,45 @@ def parse_args(argv=None):
     ap.add_argument("--resume", action="store_true", help="continue from OUT/ckpt_last.pt")
     ap.add_argument("--init-from", default="",
                     help="start a new run (fresh optimizer and OneCycle schedule) from the model "
-                         "weights of this checkpoint (a later training stage); ignored on --resume")
+                         "weights of this checkpoint (a later training stage); ignored on --resume. "
+                         "A .safetensors file (e.g. models/dvanet_synth.safetensors) works too; "
+                         "its earlier stages then come from --init-chain")
+    ap.add_argument("--init-chain", default="",
+                    help="JSON file describing the stages that produced a .safetensors "
+                         "--init-from (oldest first; see tools/train/stages_1_2.json)")
+    ap.add_argument("--amp", choices=["off", "bf16"], default="off",
+                    help="bf16: forward/backward under torch.autocast('cpu', bfloat16); weights, "
+                         "optimizer and loss stay float32")
+    ap.add_argument("--synth", choices=["v1", "v3"], default="v1",
+                    help="scene generator: v1 (stages 1-2) or v3 (stage 3: thin structures, large "
+                         "texture-less planes, stronger photometric differences, sensor noise, "
+                         "JPEG artefacts)")
     return ap.parse_args(argv)
+
+
+def init_from_safetensors(path, chain_path):
+    """A pseudo-checkpoint {model, state} from an exported .safetensors (F16/F32/I64) and the JSON
+    description of the stages that made it (list, oldest first, each {config, step,
+    train_time_s, started, finished, history}); the checkpoint chain itself lives outside git."""
+    import hashlib
+    import finish
+    sd = {}
+    for k, (dt, a) in finish.read_safetensors(path).items():
+        t = torch.from_numpy(np.array(a))
+        sd[k] = t.long() if dt == "I64" else t.float()
+    node = None
+    if chain_path:
+        with open(chain_path) as f:
+            for st in json.load(f):
+                st = dict(st)
+                st["init_from"] = node
+                node = st
+    if node is None:
+        node = {"step": 0, "train_time_s": 0.0, "config": {}, "history": [], "init_from": None}
+    node = dict(node)
+    node["path"] = os.path.abspath(path)
+    node["sha256"] = hashlib.sha256(open(path, "rb").read()).hexdigest()
+    return {"model": sd, "state": node}
 
 
 def hw(s):
@@ -179,7 +216,10 @@ def main(argv=None):
              "train_time_s": 0.0, "history": [], "config": vars(args),
              "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     if args.init_from and not (args.resume and os.path.exists(ckpt_path)):
-        ck = torch.load(args.init_from, map_location="cpu", weights_only=False)
+        if args.init_from.endswith(".safetensors"):
+            ck = init_from_safetensors(args.init_from, args.init_chain)
+        else:
+            ck = torch.load(args.init_from, map_location="cpu", weights_only=False)
         model.load_state_dict(ck["model"])
         ps = ck["state"]
         state["init_from"] = {"path": os.path.abspath(args.init_from), "step": ps["step"],
@@ -206,8 +246,10 @@ def main(argv=None):
         np.random.set_state(ck["rng"]["numpy"])
         # the data/config of the original run win over the command line (except bookkeeping)
         for k in ("maxdisp", "crop", "batch", "seed", "max_lr", "weight_decay", "clip",
-                  "heldout_n", "heldout_crop", "time_budget", "calib_steps", "steps"):
-            setattr(args, k, state["config"][k])
+                  "heldout_n", "heldout_crop", "time_budget", "calib_steps", "steps", "amp",
+                  "synth"):
+            if k in state["config"]:
+                setattr(args, k, state["config"][k])
         H, W = hw(args.crop)
         log(f"resumed from {ckpt_path} at step {state['step']} / {state['total_steps']}")
     elif args.resume:
@@ -215,10 +257,11 @@ def main(argv=None):
     log(f"config: {json.dumps(vars(args))}")
     log(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
 
-    gen = synth.SceneGenerator(args.maxdisp)
+    gen = synth.SceneGenerator(args.maxdisp, variant=args.synth)
     hh, hw_ = hw(args.heldout_crop)
+    # the held-out set always comes from the v1 generator (comparable across stages)
     heldout = synth.make_fixed_set(args.heldout_n, hh, hw_, args.maxdisp, seed=HELDOUT_SEED,
-                                   gen=gen)
+                                   gen=synth.SceneGenerator(args.maxdisp))
     moto = E.load_motorcycle()
 
     step = state["step"]
@@ -248,7 +291,12 @@ def main(argv=None):
             sched = make_scheduler(opt, state["total_steps"] - state["calib_steps"], args.max_lr)
 
         L, R, D, Z = make_batch(gen, args.seed, step, args.batch, H, W)
-        out = model(L, R)
+        if args.amp == "bf16":
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                out = model(L, R)
+            out = tuple(o.float() for o in out)
+        else:
+            out = model(L, R)
         loss, parts = compute_loss(out, D, Z, args.maxdisp)
         opt.zero_grad(set_to_none=True)
         loss.backward()
