@@ -26,6 +26,8 @@ endif()
 #     DVANET_CL_DEFER_RELEASE=1, because the same plugin loses track of a buffer slot that is freed
 #     and reused for a larger buffer (then reports every read of it; see runtime/context.hpp).
 # The on-disk program cache is off: every program is compiled by oclgrind's own compiler.
+# DVANET_TEST_DEVICE=oclgrind: the tests select the device by platform name and fail when no
+# platform matches, so these runs prove that they ran on oclgrind's platform.
 find_program(DVANET_OCLGRIND oclgrind)
 if(TARGET test_kernels_small)
   if(DVANET_OCLGRIND)
@@ -33,13 +35,23 @@ if(TARGET test_kernels_small)
     add_test(NAME oclgrind_kernels
              COMMAND ${DVANET_OCLGRIND} --check-api --data-races $<TARGET_FILE:test_kernels_small>)
     set_tests_properties(oclgrind_kernels PROPERTIES LABELS oclgrind TIMEOUT 900
-      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=0" FAIL_REGULAR_EXPRESSION "${_og_fail}")
+      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     add_test(NAME oclgrind_kernels_uninit
              COMMAND ${DVANET_OCLGRIND} --check-api --data-races --uninitialized --build-options -cl-opt-disable
                      $<TARGET_FILE:test_kernels_small>)
     set_tests_properties(oclgrind_kernels_uninit PROPERTIES LABELS oclgrind TIMEOUT 900
-      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=0;DVANET_CL_DEFER_RELEASE=1"
+      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind;DVANET_CL_DEFER_RELEASE=1"
       FAIL_REGULAR_EXPRESSION "${_og_fail}")
+    # The canary: the skipped doctest case with a deliberate out-of-bounds read, run alone under
+    # oclgrind. oclgrind must report it (the regular expression then marks the run failed, and
+    # WILL_FAIL turns that into a pass); a pass-through "oclgrind" reports nothing and fails here.
+    # DVANET_TEST_DEVICE=oclgrind (above too) fails any run that is not on oclgrind's platform.
+    add_test(NAME oclgrind_canary
+             COMMAND ${DVANET_OCLGRIND} --check-api $<TARGET_FILE:test_kernels_small>
+                     --no-skip "--test-case=oclgrind canary*")
+    set_tests_properties(oclgrind_canary PROPERTIES LABELS oclgrind TIMEOUT 300 WILL_FAIL TRUE
+      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind"
+      FAIL_REGULAR_EXPRESSION "Invalid read of size 4")
   else()
     message(STATUS "oclgrind not found: the oclgrind_kernels tests (label oclgrind) are not registered")
   endif()

@@ -107,8 +107,7 @@ struct Fixture {
     write_rgb_png(right, right_png);
     write_rgb_png(hconcat(left, right), pair_png);
 
-    const char* d = std::getenv("DVANET_TEST_DEVICE");
-    const ModelOptions mo{d ? std::atoi(d) : 0, weights, kMaxdisp, false};
+    const ModelOptions mo{dvt::test_device_index(), weights, kMaxdisp, false};
     {
       Model m(mo);  // compiles or loads the programs
       ref = m.run(left, right);

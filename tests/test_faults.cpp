@@ -53,8 +53,7 @@ ImageRGB8 textured(int w, int h, int shift) {
 }
 
 int test_device() {
-  const char* d = std::getenv("DVANET_TEST_DEVICE");
-  return d ? std::atoi(d) : 0;
+  return dvt::test_device_index();
 }
 ModelOptions options(int maxdisp = kMaxdisp) { return {test_device(), dvt::data_path("e2e/official/weights.ckpt"), maxdisp, false}; }
 

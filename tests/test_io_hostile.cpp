@@ -247,8 +247,7 @@ TEST_CASE("formats outside PNG, JPEG, BMP, PNM, TIFF and WebP never reach OpenCV
 }
 
 TEST_CASE("Model::run refuses bad ImageRGB8 sizes before any OpenCL call") {
-  const char* d = std::getenv("DVANET_TEST_DEVICE");
-  Model m({d ? std::atoi(d) : 0, dvt::data_path("e2e/official/weights.ckpt"), 64, false});
+  Model m({dvt::test_device_index(), dvt::data_path("e2e/official/weights.ckpt"), 64, false});
   auto img = [](int w, int h) {
     ImageRGB8 im;
     im.width = w;

@@ -44,8 +44,7 @@ std::unique_ptr<dvanet::rt::Context>& context_holder() {
 dvanet::rt::Context& C() {
   auto& c = context_holder();
   if (!c) {
-    const char* d = std::getenv("DVANET_TEST_DEVICE");
-    c = std::make_unique<dvanet::rt::Context>(d ? std::atoi(d) : 0);
+    c = std::make_unique<dvanet::rt::Context>(dvt::test_device_index());
   }
   return *c;
 }
@@ -660,4 +659,35 @@ TEST_CASE("small: trilinear upsampling and the fused disparity regression") {
     DVT_CHECK_CLOSE(ctx.to_host(td), rdisp, 2e-4, 1e-5);
     if (with_prob) DVT_CHECK_CLOSE(ctx.to_host(tp), rprob, 1e-6, 1e-4);
   }
+}
+
+// The canary of the oclgrind runs (tests/CMakeLists.txt: oclgrind_canary, WILL_FAIL). Skipped in
+// every normal run; the canary test runs it alone with --no-skip under oclgrind, which must report
+// the out-of-bounds read below ("Invalid read"). If "oclgrind" were a pass-through to the normal
+// driver, nothing would be reported, the case would pass and the WILL_FAIL test would fail: the
+// oclgrind tests prove that they ran under oclgrind. The kernel is built from source here with the
+// plain OpenCL API, so the canary does not depend on any program of the library.
+TEST_CASE("oclgrind canary: a deliberate out-of-bounds read" * doctest::skip()) {
+  auto& c = C();
+  const char* src =
+      "__kernel void canary(__global const float* a, __global float* out, int n) {\n"
+      "  const int i = get_global_id(0);\n"
+      "  if (i < n) out[i] = a[i + 1];  /* reads a[n]: one past the end */\n"
+      "}\n";
+  cl_int err = CL_SUCCESS;
+  cl_program p = clCreateProgramWithSource(c.context(), 1, &src, nullptr, &err);
+  REQUIRE(err == CL_SUCCESS);
+  cl_device_id dev = c.device();
+  REQUIRE(clBuildProgram(p, 1, &dev, "", nullptr, nullptr) == CL_SUCCESS);
+  cl_kernel k = clCreateKernel(p, "canary", &err);
+  REQUIRE(err == CL_SUCCESS);
+  const int n = 16;
+  Tensor a = c.from_host(Vf(n, 1.0f), {n}, "canary a");
+  Tensor out = c.tensor({n}, "canary out");
+  dvanet::rt::set_args(k, "canary", a, out, n);
+  c.launch(k, {size_t(n)}, {}, "canary");
+  c.finish("canary");
+  clReleaseKernel(k);
+  clReleaseProgram(p);
+  MESSAGE("canary kernel ran on platform " << c.info().platform);
 }

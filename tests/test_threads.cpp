@@ -39,8 +39,7 @@ ImageRGB8 textured(int w, int h, int shift, unsigned salt) {
 }
 
 ModelOptions options() {
-  const char* d = std::getenv("DVANET_TEST_DEVICE");
-  return {d ? std::atoi(d) : 0, dvt::data_path("e2e/official/weights.ckpt"), kMaxdisp, false};
+  return {dvt::test_device_index(), dvt::data_path("e2e/official/weights.ckpt"), kMaxdisp, false};
 }
 
 bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {

@@ -3,6 +3,7 @@
 #pragma once
 #include <doctest/doctest.h>
 
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -13,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "dvanet/dvanet.hpp"
 #include "io/npy.hpp"
 #include "runtime/context.hpp"
 
@@ -34,13 +36,38 @@ inline bool data_exists(const std::string& rel) {
   return bool(f);
 }
 
-// One OpenCL context per test process on device $DVANET_TEST_DEVICE (default 0).
+// The device the tests run on: $DVANET_TEST_DEVICE is a flat device index ("0") or a
+// case-insensitive substring of a platform name ("pocl", "intel", "oclgrind"); default 0. A name
+// that matches no platform fails the test (never a silent fallback to another device), so a stage
+// that expects a vendor proves it ran there; oclgrind's runs use "oclgrind", which only its own
+// platform matches.
+inline int test_device_index() {
+  static int idx = -1;
+  if (idx >= 0) return idx;
+  const char* e = std::getenv("DVANET_TEST_DEVICE");
+  const std::string want = e ? e : "";
+  if (want.empty()) return idx = 0;
+  if (want.find_first_not_of("0123456789") == std::string::npos) return idx = std::stoi(want);
+  auto lower = [](std::string s) {
+    for (auto& c : s) c = char(std::tolower(static_cast<unsigned char>(c)));
+    return s;
+  };
+  // PoCL's platform is called "Portable Computing Language": "pocl" is accepted for it.
+  const std::string w = lower(want) == "pocl" ? "portable computing language" : lower(want);
+  std::string seen;
+  for (const auto& d : dvanet::list_devices()) {
+    if (lower(d.platform).find(w) != std::string::npos) return idx = d.index;
+    seen += "\n  " + std::to_string(d.index) + ": " + d.platform + " / " + d.name;
+  }
+  FAIL("DVANET_TEST_DEVICE=" << want << " matches no OpenCL platform; devices:" << seen);
+  return -1;
+}
+inline std::string test_device_arg() { return std::to_string(test_device_index()); }
+
+// One OpenCL context per test process on the test device.
 inline dvanet::rt::Context& ctx() {
   static std::unique_ptr<dvanet::rt::Context> c;
-  if (!c) {
-    const char* d = std::getenv("DVANET_TEST_DEVICE");
-    c = std::make_unique<dvanet::rt::Context>(d ? std::atoi(d) : 0);
-  }
+  if (!c) c = std::make_unique<dvanet::rt::Context>(test_device_index());
   return *c;
 }
 
