@@ -20,12 +20,36 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// The issue's bar for the final disparity against the float64 answer: mean |err| <= 2e-3 px and
-// max <= 0.1 px; the normalized depth map: max |err| <= 1e-4 (values in [0, 1]).
-constexpr double kDispMean = 2e-3, kDispMax = 0.1, kDepthMax = 1e-4;
+// Parity bars of the default path (Winograd F(2) 3x3x3 convolutions, direct kernels elsewhere),
+// per case, at about twice the error measured against the float64 answer. Measured 2026-12-15 on
+// PoCL 3.1 (Debian), Intel Xeon (Sapphire Rapids class, AVX-512 + AMX), 2 cores, with this test's
+// own MESSAGE output. For comparison PyTorch's own float32 run of the original code on the official
+// case: mean 6.1e-4, max 0.029 px (tools/reference/check_official.py). `bias` bounds the signed mean
+// error (a systematic shift such as a wrong constant in the regression shows there first); its bar is
+// twice the measured |bias|, at least 1e-5 px.
+struct Bar {
+  const char* name;
+  double mean, max, bias, depth_max;
+  const char* measured;  // mean / max / bias / depth max, as measured
+};
+constexpr Bar kBars[] = {
+    {"official", 1.3e-3, 0.046, 1.0e-5, 6.4e-5, "6.62e-4 / 0.0228 / -2.40e-6 / 3.20e-5"},
+    {"crop_100x150", 1.6e-3, 0.032, 2.3e-5, 1.2e-4, "7.87e-4 / 0.0158 / -1.14e-5 / 6.02e-5"},
+    {"mask_both_96x96", 9.2e-4, 0.013, 3.6e-5, 7.8e-5, "4.61e-4 / 0.00647 / -1.79e-5 / 3.88e-5"},
+    {"mask_padb_96x128", 8.0e-4, 0.018, 2.6e-4, 5.4e-5, "4.01e-4 / 0.00908 / 1.30e-4 / 2.71e-5"},
+    {"mask_padr_128x96", 1.0e-3, 0.017, 1.2e-4, 5.3e-5, "5.21e-4 / 0.00855 / 5.90e-5 / 2.64e-5"},
+    {"md192_64x128", 4.7e-4, 0.0032, 4.4e-4, 4.8e-5, "2.33e-4 / 0.00157 / 2.17e-4 / 2.38e-5"},
+    {"md192_mask_both_90x84", 2.3e-4, 0.048, 8.8e-5, 5.7e-5, "1.15e-4 / 0.0241 / 4.39e-5 / 2.84e-5"},
+};
+const Bar& bar(const std::string& name) {
+  for (const auto& b : kBars)
+    if (name == b.name) return b;
+  FAIL("no parity bar for case " << name << " (add its measured figures to kBars)");
+  return kBars[0];
+}
 
 struct Err {
-  double mean = 0, max = 0;
+  double mean = 0, max = 0, bias = 0;
   size_t imax = 0;
   bool nan = false;
 };
@@ -33,21 +57,37 @@ template <class A>
 Err errors(const std::vector<A>& a, const std::vector<double>& b) {
   Err e;
   REQUIRE(a.size() == b.size());
-  double s = 0;
+  double s = 0, sb = 0;
   for (size_t i = 0; i < a.size(); ++i) {
-    if (std::isnan(double(a[i])) || std::isnan(b[i])) {
-      e.nan = true;
+    if (!std::isfinite(double(a[i])) || !std::isfinite(b[i])) {
+      e.nan = true;  // NaN or Inf on either side fails the case (checked by the caller)
       continue;
     }
     const double d = std::fabs(double(a[i]) - b[i]);
     s += d;
+    sb += double(a[i]) - b[i];
     if (d > e.max) {
       e.max = d;
       e.imax = i;
     }
   }
   e.mean = s / double(a.size());
+  e.bias = sb / double(a.size());
   return e;
+}
+
+// Checks one case's outputs against its bars and prints the measured figures.
+void check_bars(const std::string& name, const Err& ed, const Err& ez, const Bar& b) {
+  MESSAGE(name << ": disparity vs fp64 mean " << ed.mean << " px (bar " << b.mean << "), max " << ed.max
+               << " px at index " << ed.imax << " (bar " << b.max << "), bias " << ed.bias << " (bar " << b.bias
+               << "); depth_norm max " << ez.max << " (bar " << b.depth_max << "); measured when set: "
+               << std::string(b.measured));
+  CHECK_FALSE(ed.nan);
+  CHECK_FALSE(ez.nan);
+  CHECK(ed.mean <= b.mean);
+  CHECK(ed.max <= b.max);
+  CHECK(std::fabs(ed.bias) <= b.bias);
+  CHECK(ez.max <= b.depth_max);
 }
 
 dvanet::ImageRGB8 load_rgb(const std::string& path) {
@@ -100,32 +140,38 @@ TEST_CASE("official fixture: every intermediate and the outputs of the original 
   auto out_disp = ctx.to_host(ws.at("disp"));
   auto out_depth = ctx.to_host(ws.at("depth"));
 
-  // Intermediates against the original float32 run: |a-b| <= 1e-3 + 1e-3*|b| on at least 99.9 % of
-  // the elements (two float32 runs with different summation orders; deeper layers drift more).
-  for (const std::string name : {"features_left", "features_right", "fe_l2", "fe_depth_l3", "channel_attention",
-                                 "volume_diff", "volume_agg_4_attention_block", "classif_att_dis", "classif0"}) {
-    const std::string file = dir + name + ".npy";
-    if (!dvt::data_exists(file)) continue;  // only the intermediates committed to tests/data
+  // Intermediates against the original float32 run (two float32 runs with different summation
+  // orders; deeper layers drift more): EVERY element within |a-b| <= 1e-3 + 1e-3*|b|, and the
+  // largest difference within twice the one measured (2026-12-15, PoCL 3.1, Intel Xeon; in brackets).
+  struct Inter {
+    const char* name;
+    double max;
+  };
+  const Inter inters[] = {{"features_left", 6.5e-4 /* 3.23e-4 */},
+                          {"features_right", 8.7e-4 /* 4.35e-4 */},
+                          {"fe_l2", 1.3e-4 /* 6.25e-5 */},
+                          {"fe_depth_l3", 1.2e-3 /* 5.68e-4 */},
+                          {"channel_attention", 2.9e-4 /* 1.41e-4 */},
+                          {"volume_diff", 4.2e-4 /* 2.06e-4 */},
+                          {"volume_agg_4_attention_block", 6.3e-5 /* 3.13e-5 */},
+                          {"classif_att_dis", 6.5e-4 /* 3.24e-4 */},
+                          {"classif0", 0.012 /* 5.79e-3 */}};
+  for (const auto& in : inters) {
+    const std::string name = in.name;
     CAPTURE(name);
-    auto ref = io::read_npy(dvt::data_path(file));
+    auto ref = io::read_npy(dvt::data_path(dir + name + ".npy"));  // fails when a fixture is missing
     REQUIRE(traced.count(name) == 1);
-    auto r = dvt::allclose(traced[name], ref.data, 1e-3, 1e-3, 1e-3);
-    MESSAGE(name << ": max |diff| " << r.max_abs << ", mean " << r.mean_abs << ", " << r.bad << " of "
-                 << ref.data.size() << " outside; " << r.first);
+    auto r = dvt::allclose(traced[name], ref.data, 1e-3, 1e-3, 0.0);
+    MESSAGE(name << ": max |diff| " << r.max_abs << " (bar " << in.max << "), mean " << r.mean_abs << ", " << r.bad
+                 << " of " << ref.data.size() << " outside; " << r.first);
     CHECK(r.ok);
+    CHECK(r.max_abs <= in.max);
   }
 
   // Final outputs against the float64 run of the original code.
   auto d64 = io::read_npy(dvt::data_path(dir + "disparity_fp64.npy"));
   auto z64 = io::read_npy(dvt::data_path(dir + "depth_norm_fp64.npy"));
-  const Err ed = errors(out_disp, d64.data), ez = errors(out_depth, z64.data);
-  MESSAGE("official disparity vs fp64: mean " << ed.mean << " px, max " << ed.max << " px at index " << ed.imax
-                                              << "; depth_norm max " << ez.max);
-  CHECK_FALSE(ed.nan);
-  CHECK_FALSE(ez.nan);
-  CHECK(ed.mean <= kDispMean);
-  CHECK(ed.max <= kDispMax);
-  CHECK(ez.max <= kDepthMax);
+  check_bars("official", errors(out_disp, d64.data), errors(out_depth, z64.data), bar("official"));
 }
 
 TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attention-mask cases)") {
@@ -139,6 +185,13 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
   for (auto& e : fs::directory_iterator(root))
     if (e.is_directory() && e.path().filename() != "official") dirs.push_back(e.path());
   std::sort(dirs.begin(), dirs.end());
+  // Exactly the committed cases, each with its bar: a missing or an unexpected folder fails.
+  std::vector<std::string> names, expected;
+  for (const auto& d : dirs) names.push_back(d.filename().string());
+  for (const auto& b : kBars)
+    if (std::string(b.name) != "official") expected.push_back(b.name);
+  std::sort(expected.begin(), expected.end());
+  CHECK(names == expected);
   for (const auto& d : dirs) {
     const std::string name = d.filename().string();
     CAPTURE(name);
@@ -159,14 +212,8 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
     auto z64 = dvanet::io::read_npy((d / "depth_norm_fp64.npy").string());
     REQUIRE(out.width == left.width);
     REQUIRE(out.height == left.height);
-    const Err ed = errors(out.disparity, d64.data), ez = errors(out.depth_norm, z64.data);
-    MESSAGE(name << " (" << left.width << "x" << left.height << ", maxdisp " << maxdisp << "): disparity vs fp64 mean "
-                 << ed.mean << " px, max " << ed.max << " px at index " << ed.imax << "; depth_norm max " << ez.max);
-    CHECK_FALSE(ed.nan);
-    CHECK_FALSE(ez.nan);
-    CHECK(ed.mean <= kDispMean);
-    CHECK(ed.max <= kDispMax);
-    CHECK(ez.max <= kDepthMax);
+    MESSAGE(name << ": " << left.width << "x" << left.height << ", maxdisp " << maxdisp);
+    check_bars(name, errors(out.disparity, d64.data), errors(out.depth_norm, z64.data), bar(name));
     // A second run at the same size allocates nothing more and gives bit-identical outputs.
     // The peak covers every size this model ran so far, hence the running maximum of the estimates.
     const uint64_t peak = models[maxdisp]->peak_device_bytes();
@@ -177,7 +224,7 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
     CHECK(again.disparity == out.disparity);
     ++cases;
   }
-  CHECK(cases >= 3);
+  CHECK(cases == int(expected.size()));
 }
 
 TEST_CASE("the network's weight list matches the original checkpoints' 513 names and shapes") {
@@ -201,4 +248,60 @@ TEST_CASE("the network's weight list matches the original checkpoints' 513 names
     for (size_t i = 0; i < e.second.size(); ++i) s += (i ? "x" : "") + std::to_string(e.second[i]);
     CHECK((s.empty() ? std::string("scalar") : s) == tsv[e.first]);
   }
+}
+
+TEST_CASE("public API on the official pair: channel attention equals the original's, the probability volume is a "
+          "distribution whose expectation is the disparity") {
+  const std::string dir = "e2e/official/";
+  dvanet::ModelOptions o;
+  o.device = dvt::test_device_index();
+  o.weights = dvt::data_path(dir + "weights.ckpt");
+  o.maxdisp = 64;
+  dvanet::Model m(o);
+  const auto left = load_rgb(dvt::data_path(dir + "left.png")), right = load_rgb(dvt::data_path(dir + "right.png"));
+  dvanet::RunOptions ro;
+  ro.channel_attention = true;
+  ro.probability = true;
+  const dvanet::Outputs out = m.run(left, right, ro);
+  const int H = out.height, W = out.width, D = o.maxdisp;
+  REQUIRE(H == 128);
+  REQUIRE(W == 256);
+
+  // Channel attention: 32 x H/4 x W/4 (no padding at 128x256), against the original float32 run;
+  // measured max |diff| 1.41e-4 through the trace hook (same bar as the intermediates above).
+  auto ca = dvanet::io::read_npy(dvt::data_path(dir + "channel_attention.npy"));
+  REQUIRE(out.att_height == 32);
+  REQUIRE(out.att_width == 64);
+  auto r = dvt::allclose(out.channel_attention, ca.data, 1e-3, 1e-3, 0.0);
+  MESSAGE("channel_attention via RunOptions: max |diff| " << r.max_abs << "; " << r.first);
+  CHECK(r.ok);
+  CHECK(r.max_abs <= 2.9e-4);
+
+  // The output disparity is the same with and without the extra outputs.
+  const dvanet::Outputs plain = m.run(left, right);
+  CHECK(plain.disparity == out.disparity);
+
+  // Probability: D x H x W, non-negative, sums to 1 per pixel, and sum_d d P(d) is the disparity
+  // (the regression computes exactly this; float32 sums over 64 terms: measured max 1.06e-6 on the
+  // sum and 1.35e-5 px on the expectation, 2026-12-15, PoCL 3.1, Intel Xeon).
+  REQUIRE(out.probability.size() == size_t(D) * H * W);
+  double worst_sum = 0, worst_exp = 0;
+  size_t at_sum = 0, at_exp = 0;
+  bool negative = false;
+  for (size_t p = 0; p < size_t(H) * W; ++p) {
+    double s = 0, e = 0;
+    for (int d = 0; d < D; ++d) {
+      const double v = out.probability[size_t(d) * H * W + p];
+      negative |= !(v >= 0.0);
+      s += v;
+      e += d * v;
+    }
+    if (std::fabs(s - 1.0) > worst_sum) worst_sum = std::fabs(s - 1.0), at_sum = p;
+    if (std::fabs(e - out.disparity[p]) > worst_exp) worst_exp = std::fabs(e - out.disparity[p]), at_exp = p;
+  }
+  MESSAGE("probability: max |sum - 1| " << worst_sum << " at pixel " << at_sum << ", max |E[d] - disparity| "
+                                        << worst_exp << " px at pixel " << at_exp);
+  CHECK_FALSE(negative);
+  CHECK(worst_sum <= 2.2e-6);
+  CHECK(worst_exp <= 2.8e-5);
 }

@@ -247,10 +247,11 @@ def main(argv=None):
         # the data/config of the original run win over the command line (except bookkeeping)
         for k in ("maxdisp", "crop", "batch", "seed", "max_lr", "weight_decay", "clip",
                   "heldout_n", "heldout_crop", "time_budget", "calib_steps", "steps", "amp",
-                  "synth"):
+                  "synth", "threads", "no_fastcpu", "eval_every", "snapshot_every"):
             if k in state["config"]:
                 setattr(args, k, state["config"][k])
         H, W = hw(args.crop)
+        torch.set_num_threads(args.threads)
         log(f"resumed from {ckpt_path} at step {state['step']} / {state['total_steps']}")
     elif args.resume:
         log(f"--resume given but {ckpt_path} does not exist: starting fresh")
