@@ -102,6 +102,21 @@ dvanet::ImageRGB8 load_rgb(const std::string& path) {
   return im;
 }
 
+// Sets (or, with nullptr, removes) an environment variable for one scope, restoring it after.
+struct ScopedEnv {
+  std::string name, old;
+  bool had = false;
+  ScopedEnv(const char* n, const char* v) : name(n) {
+    if (const char* o = std::getenv(n)) had = true, old = o;
+    if (v) setenv(n, v, 1);
+    else unsetenv(n);
+  }
+  ~ScopedEnv() {
+    if (had) setenv(name.c_str(), old.c_str(), 1);
+    else unsetenv(name.c_str());
+  }
+};
+
 std::map<std::string, std::string> read_case(const std::string& path) {
   std::map<std::string, std::string> kv;
   std::ifstream f(path);
@@ -304,4 +319,60 @@ TEST_CASE("public API on the official pair: channel attention equals the origina
   CHECK_FALSE(negative);
   CHECK(worst_sum <= 2.2e-6);
   CHECK(worst_exp <= 2.8e-5);
+}
+
+// The opt-in kernel paths, each through the whole network on two cases (the official pair and the
+// padded crop_100x150), against the float64 answer, with bars at twice the error measured on each
+// path (2026-12-15, PoCL 3.1, Intel Xeon; measured mean / max in the comments).
+TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d and conv2d, Winograd F(4)") {
+  struct Path {
+    const char* name;
+    const char* var;
+    const char* value;
+    double mean[2], max[2];  // official, crop_100x150
+  };
+  const Path paths[] = {
+      {"direct conv3d", "DVANET_CONV3D", "direct", {1.4e-3, 1.6e-3}, {0.042, 0.035}},  // 6.76e-4 / 0.0210, 7.98e-4 / 0.0171
+      {"CLBlast conv3d", "DVANET_CONV3D", "clblast", {1.4e-3, 1.6e-3}, {0.042, 0.035}},  // as direct (bit-identical here)
+      {"CLBlast conv2d", "DVANET_CONV2D", "clblast", {1.3e-3, 1.6e-3}, {0.047, 0.034}},  // 6.55e-4 / 0.0233, 8.04e-4 / 0.0166
+      {"Winograd F(4x4x4)", "DVANET_WINOGRAD_M", "4", {1.9e-3, 2.1e-3}, {0.056, 0.044}},  // 9.36e-4 / 0.0281, 1.05e-3 / 0.0220
+  };
+  const char* cases[2] = {"official", "crop_100x150"};
+  std::vector<std::vector<float>> seen;  // the default path's official disparity
+  {
+    dvanet::ModelOptions o;
+    o.device = dvt::test_device_index();
+    o.weights = dvt::data_path("e2e/official/weights.ckpt");
+    o.maxdisp = 64;
+    seen.push_back(dvanet::Model(o)
+                       .run(load_rgb(dvt::data_path("e2e/official/left.png")),
+                            load_rgb(dvt::data_path("e2e/official/right.png")))
+                       .disparity);
+  }
+  for (const auto& p : paths) {
+    const std::string name = p.name;
+    CAPTURE(name);
+    ScopedEnv env(p.var, p.value);
+    dvanet::ModelOptions o;
+    o.device = dvt::test_device_index();
+    o.weights = dvt::data_path("e2e/official/weights.ckpt");
+    o.maxdisp = 64;
+    dvanet::Model m(o);
+    for (int c = 0; c < 2; ++c) {
+      const std::string cname = cases[c], d = "e2e/" + cname + "/";
+      const auto out = m.run(load_rgb(dvt::data_path(d + "left.png")), load_rgb(dvt::data_path(d + "right.png")));
+      const Err e = errors(out.disparity, dvanet::io::read_npy(dvt::data_path(d + "disparity_fp64.npy")).data);
+      if (c == 0) {
+        // The path really ran: its result differs (in the last bits at least) from the default
+        // path's. (Direct and CLBlast conv3d may agree bit for bit: both sum the same cin x 27
+        // products in the same order.)
+        CHECK(seen[0] != out.disparity);
+      }
+      MESSAGE(name << " on " << cname << ": disparity vs fp64 mean " << e.mean << " (bar " << p.mean[c]
+                     << "), max " << e.max << " at index " << e.imax << " (bar " << p.max[c] << ")");
+      CHECK_FALSE(e.nan);
+      CHECK(e.mean <= p.mean[c]);
+      CHECK(e.max <= p.max[c]);
+    }
+  }
 }
