@@ -1,0 +1,83 @@
+// The bundled model (models/dvanet_synth.safetensors), the one a user gets without --weights:
+// loaded through the public API and run on two crops of the bundled example, against the float64
+// answer of the reference computed from the same file (tests/data/bundled/, made by
+// tools/reference/export_bundled_fixture.py). The file itself must be the one the fixture was made
+// from (size and CRC-32 in case.txt): a byte flipped in the weights fails here.
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <fstream>
+#include <iterator>
+#include <map>
+
+#include "dvanet/dvanet.hpp"
+#include "io/image.hpp"
+#include "io/npy.hpp"
+#include "test_util.hpp"
+
+namespace {
+
+const std::string kModel = std::string(DVANET_TEST_DATA_DIR) + "/../../models/dvanet_synth.safetensors";
+
+std::map<std::string, std::string> read_kv(const std::string& path) {
+  std::map<std::string, std::string> kv;
+  std::ifstream f(path);
+  REQUIRE_MESSAGE(f, "cannot read " << path);
+  std::string line;
+  while (std::getline(f, line))
+    if (auto p = line.find('='); p != std::string::npos) kv[line.substr(0, p)] = line.substr(p + 1);
+  return kv;
+}
+
+}  // namespace
+
+TEST_CASE("the bundled model file is the one the fixture was computed from") {
+  std::ifstream f(kModel, std::ios::binary);
+  REQUIRE_MESSAGE(f, "bundled model missing: " << kModel);
+  const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  char hex[9];
+  std::snprintf(hex, sizeof hex, "%08x", dvanet::io::png_crc32(bytes.data(), bytes.size()));
+  for (const char* c : {"crop_128x96", "pad_100x80"}) {
+    auto kv = read_kv(dvt::data_path(std::string("bundled/") + c + "/case.txt"));
+    INFO("case " << c << " (rerun tools/reference/export_bundled_fixture.py after changing the model)");
+    CHECK(std::to_string(bytes.size()) == kv["model_bytes"]);
+    CHECK(std::string(hex) == kv["model_crc32"]);
+  }
+}
+
+TEST_CASE("the bundled model on crops of the bundled example equals the float64 reference") {
+  // Bars at twice the error measured on 2026-12-15 (PoCL 3.1, Intel Xeon, default path):
+  //   crop_128x96  mean 3.21e-6, max 2.54e-5, depth 4.1e-8;  pad_100x80  mean 2.95e-6, max 2.19e-5,
+  //   depth 4.1e-8 (the reference's own float32 run: mean 3.0e-6, max 1.9e-5).
+  struct Case {
+    const char* name;
+    double mean, max, depth_max;
+  } cases[] = {{"crop_128x96", 6.5e-6, 5.1e-5, 8.3e-8}, {"pad_100x80", 6.0e-6, 4.4e-5, 8.3e-8}};
+  std::map<int, std::unique_ptr<dvanet::Model>> models;
+  for (const auto& c : cases) {
+    const std::string dir = std::string("bundled/") + c.name + "/", name = c.name;
+    CAPTURE(name);
+    auto kv = read_kv(dvt::data_path(dir + "case.txt"));
+    const int maxdisp = std::stoi(kv.at("maxdisp"));
+    if (!models[maxdisp]) {
+      dvanet::ModelOptions o;
+      o.device = dvt::test_device_index();
+      o.weights = kModel;
+      o.maxdisp = maxdisp;
+      models[maxdisp] = std::make_unique<dvanet::Model>(o);
+    }
+    const auto left = dvanet::io::load_image_rgb8(dvt::data_path(dir + "left.png"));
+    const auto right = dvanet::io::load_image_rgb8(dvt::data_path(dir + "right.png"));
+    const auto out = models[maxdisp]->run(left, right);
+    const auto d64 = dvanet::io::read_npy(dvt::data_path(dir + "disparity_fp64.npy"));
+    const auto z64 = dvanet::io::read_npy(dvt::data_path(dir + "depth_norm_fp64.npy"));
+    REQUIRE(out.disparity.size() == d64.data.size());
+    auto rd = dvt::allclose(out.disparity, d64.data, c.max, 0.0);
+    auto rz = dvt::allclose(out.depth_norm, z64.data, c.depth_max, 0.0);
+    MESSAGE(name << ": disparity vs fp64 mean " << rd.mean_abs << " (bar " << c.mean << "), max " << rd.max_abs
+                 << " (bar " << c.max << "); depth_norm max " << rz.max_abs << "; " << rd.first);
+    CHECK(rd.ok);  // every pixel within the max bar, NaN fails
+    CHECK(rd.mean_abs <= c.mean);
+    CHECK(rz.ok);
+  }
+}
