@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <map>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -208,11 +209,16 @@ void check_disp_png(const fs::path& p, const std::vector<float>& ref) {
   CHECK(bad == 0);
 }
 
-void check_color_png(const fs::path& p) {
+// The colour PNG: exactly the turbo rendering of the in-process disparity (the colour map itself
+// is checked against its published values in test_io).
+void check_color_png(const fs::path& p, const std::vector<float>& ref) {
   const cv::Mat m = cv::imread(p.string(), cv::IMREAD_UNCHANGED);
   REQUIRE(m.type() == CV_8UC3);
   CHECK(m.cols == kSize);
   CHECK(m.rows == kSize);
+  const cv::Mat want = cv::imdecode(io::encode_disparity_color_png(ref, kSize, kSize), cv::IMREAD_UNCHANGED);
+  REQUIRE(want.size() == m.size());
+  CHECK(cv::countNonZero(cv::Mat(m != want).reshape(1)) == 0);
 }
 
 // Depth PFM and PLY against f*b/(d+doffs) of the reference disparity.
@@ -295,7 +301,7 @@ TEST_CASE("dvanet_cl PAIR: every output, checked against an in-process Model run
                                "pair.ply"}));
   check_disp_pfm(o / "pair_disp.pfm", f.ref.disparity);
   check_disp_png(o / "pair_disp.png", f.ref.disparity);
-  check_color_png(o / "pair_disp_color.png");
+  check_color_png(o / "pair_disp_color.png", f.ref.disparity);
   const auto dn = io::read_pfm((o / "pair_depthnorm.pfm").string());
   DVT_CHECK_CLOSE(dn.data, f.ref.depth_norm, 1e-6, 0.0);
   // no calibration file: cx, cy are the image centre
@@ -519,4 +525,139 @@ TEST_CASE("dvanet_cl: device and runtime errors exit 3 (2 for a bad device index
   CHECK(r.rc == 3);
   CHECK(r.err.find("pair_depthnorm.pfm") != std::string::npos);
   CHECK(files_in(o) == std::vector<std::string>{"pair_depthnorm.pfm"});  // nothing else, no temporaries
+}
+
+// The promises a user relies on without reading the code: the bundled model is the default, a
+// .safetensors file through --weights, -d, the default maxdisp, 16-bit / gray / RGBA inputs, the
+// maxdisp limit, a failing rerun keeps the previous outputs, and a disabled cache writes nothing.
+TEST_CASE("dvanet_cl: the bundled model is the default weights, and the same as --weights FILE.safetensors -d N") {
+  auto& f = fx();
+  const std::string bundled = std::string(DVANET_TEST_DATA_DIR) + "/../../models/dvanet_synth.safetensors";
+  const ModelOptions mo{dvt::test_device_index(), bundled, kMaxdisp, false};
+  const Outputs want = Model(mo).run(f.left, f.right);
+  CHECK(want.disparity != f.ref.disparity);  // really another model than the fixture's
+  const fs::path o1 = f.out("bundled_default"), o2 = f.out("bundled_explicit");
+  Result r = f.run({"--maxdisp", std::to_string(kMaxdisp), "-o", o1.string(), "-q", f.pair_png});
+  INFO("stderr: " << r.err);
+  REQUIRE(r.rc == 0);
+  check_disp_pfm(o1 / "pair_disp.pfm", want.disparity);
+  r = f.run({"-w", bundled, "-d", dvt::test_device_arg(), "--maxdisp", std::to_string(kMaxdisp), "-o", o2.string(), "-q",
+             f.pair_png});
+  REQUIRE(r.rc == 0);
+  CHECK(slurp(o1 / "pair_disp.pfm") == slurp(o2 / "pair_disp.pfm"));
+}
+
+TEST_CASE("dvanet_cl: without --maxdisp the run uses 192, the paper's range") {
+  auto& f = fx();
+  const ModelOptions mo{dvt::test_device_index(), f.weights, 192, false};
+  const Outputs want = Model(mo).run(f.left, f.right);
+  CHECK(want.disparity != f.ref.disparity);  // 192 gives another answer than 64 here
+  const fs::path o = f.out("default_maxdisp");
+  const Result r = f.run({"--weights", f.weights, "-o", o.string(), f.pair_png});
+  INFO("stderr: " << r.err);
+  REQUIRE(r.rc == 0);
+  CHECK(r.out.find("maxdisp 192") != std::string::npos);
+  check_disp_pfm(o / "pair_disp.pfm", want.disparity);
+}
+
+TEST_CASE("dvanet_cl: 16-bit, gray and RGBA inputs give the answer of their 8-bit RGB equivalent") {
+  auto& f = fx();
+  cv::Mat l8, r8;
+  cv::cvtColor(cv::Mat(kSize, kSize, CV_8UC3, f.left.data.data()), l8, cv::COLOR_RGB2BGR);
+  cv::cvtColor(cv::Mat(kSize, kSize, CV_8UC3, f.right.data.data()), r8, cv::COLOR_RGB2BGR);
+  // 16-bit: v * 257 reads back as v (round(v16 / 257)); RGBA: alpha ignored
+  cv::Mat l16, r16, la, ra, lg, rg;
+  l8.convertTo(l16, CV_16UC3, 257.0);
+  r8.convertTo(r16, CV_16UC3, 257.0);
+  cv::cvtColor(l8, la, cv::COLOR_BGR2BGRA);
+  cv::cvtColor(r8, ra, cv::COLOR_BGR2BGRA);
+  for (int y = 0; y < kSize; ++y)
+    for (int x = 0; x < kSize; ++x) la.at<cv::Vec4b>(y, x)[3] = uint8_t((x * 7 + y) & 255), ra.at<cv::Vec4b>(y, x)[3] = 3;
+  cv::cvtColor(l8, lg, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(r8, rg, cv::COLOR_BGR2GRAY);
+  REQUIRE(cv::imwrite(f.in("l16.png"), l16));
+  REQUIRE(cv::imwrite(f.in("r16.png"), r16));
+  REQUIRE(cv::imwrite(f.in("la.png"), la));
+  REQUIRE(cv::imwrite(f.in("ra.png"), ra));
+  REQUIRE(cv::imwrite(f.in("lg.png"), lg));
+  REQUIRE(cv::imwrite(f.in("rg.png"), rg));
+  // gray: the network sees the gray value in all three channels
+  auto gray_rgb = [](const cv::Mat& g) {
+    ImageRGB8 im;
+    im.width = g.cols;
+    im.height = g.rows;
+    for (int y = 0; y < g.rows; ++y)
+      for (int x = 0; x < g.cols; ++x) im.data.insert(im.data.end(), 3, g.at<uint8_t>(y, x));
+    return im;
+  };
+  const ModelOptions mo{dvt::test_device_index(), f.weights, kMaxdisp, false};
+  const Outputs want_gray = Model(mo).run(gray_rgb(lg), gray_rgb(rg));
+  CHECK(want_gray.disparity != f.ref.disparity);
+  struct In {
+    const char *l, *r;
+    const std::vector<float>* want;
+  } ins[] = {{"l16.png", "r16.png", &f.ref.disparity}, {"la.png", "ra.png", &f.ref.disparity},
+             {"lg.png", "rg.png", &want_gray.disparity}};
+  for (const auto& in : ins) {
+    const std::string l = in.l;
+    CAPTURE(l);
+    const fs::path o = f.out("formats");
+    std::error_code ec;
+    fs::remove_all(o, ec);
+    std::vector<std::string> a = f.base(o.string());
+    a.insert(a.end(), {f.in(in.l), f.in(in.r)});
+    const Result r = f.run(a);
+    INFO("stderr: " << r.err);
+    REQUIRE(r.rc == 0);
+    const std::string stem = l.substr(0, l.size() - 4);
+    check_disp_pfm(o / (stem + "_disp.pfm"), *in.want);
+  }
+}
+
+TEST_CASE("dvanet_cl: maxdisp above the limit is refused, naming it") {
+  check_fails({fx().pair_png, "--maxdisp", "1088"}, 2, "at most 1024");
+  check_fails({fx().pair_png, "--maxdisp", "999999999999"}, 2, "--maxdisp 999999999999");
+}
+
+TEST_CASE("dvanet_cl: a failing rerun into the same folder leaves the previous outputs intact") {
+  auto& f = fx();
+  const fs::path o = f.out("rerun");
+  std::vector<std::string> a = f.base(o.string());
+  a.push_back(f.pair_png);
+  REQUIRE(f.run(a).rc == 0);
+  std::map<std::string, std::string> before;
+  for (const auto& n : files_in(o)) before[n] = slurp(o / n);
+  REQUIRE(before.size() == 4);
+  // the same pair, failing mid-run (an OpenCL call fails inside the network)
+  const Result r = f.run(a, "DVANET_FAULT_INJECT=" + std::to_string(f.model_checks + f.run_checks / 2) + ":CL_OUT_OF_RESOURCES");
+  INFO("stderr: " << r.err);
+  CHECK(r.rc == 3);
+  std::map<std::string, std::string> after;
+  for (const auto& n : files_in(o)) after[n] = slurp(o / n);
+  CHECK(after == before);  // the same files, byte for byte, and no temporaries left
+}
+
+TEST_CASE("dvanet_cl: DVANET_CL_CACHE_DIR=off writes nothing to any cache location") {
+  auto& f = fx();
+  const fs::path home = f.root / "home", xdg = f.root / "xdg";
+  fs::create_directories(home);
+  fs::create_directories(xdg);
+  const fs::path o = f.out("nocache");
+  std::vector<std::string> a = f.base(o.string());
+  a.push_back(f.pair_png);
+  // (PoCL keeps a kernel cache of its own under $XDG_CACHE_HOME/pocl: pointed elsewhere here, since
+  // the promise is about dvanet-cl's files.)
+  const std::string pocl = "POCL_CACHE_DIR=" + quote((f.root / "pocl_cache").string());
+  const Result r = f.run(a, pocl + " DVANET_CL_CACHE_DIR=off HOME=" + quote(home.string()) +
+                                " XDG_CACHE_HOME=" + quote(xdg.string()));
+  INFO("stderr: " << r.err);
+  REQUIRE(r.rc == 0);
+  check_disp_pfm(o / "pair_disp.pfm", f.ref.disparity);
+  CHECK(files_in(home).empty());
+  CHECK(files_in(xdg).empty());
+  // and with the cache on, the same run does write there (so the check above can fail)
+  const Result r2 =
+      f.run(a, "env -u DVANET_CL_CACHE_DIR " + pocl + " HOME=" + quote(home.string()) + " XDG_CACHE_HOME=" + quote(xdg.string()));
+  REQUIRE(r2.rc == 0);
+  CHECK(files_in(xdg) == std::vector<std::string>{"dvanet-cl"});
 }

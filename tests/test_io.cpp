@@ -198,6 +198,27 @@ TEST_CASE("colour PNG: 8-bit, 3 channels, turbo, black for invalid") {
   CHECK(hi[2] > hi[0]);
 }
 
+TEST_CASE("colour PNG: the turbo colour map's published values at known disparities") {
+  // Disparities 0, 128, 255 (min 0, max 255: the gray level is the disparity) and 64, 191; the
+  // expected colours are entries 0, 64, 128, 191 and 255 of the Turbo look-up table (Google's
+  // published 256-entry table, which OpenCV's COLORMAP_TURBO uses), as RGB.
+  const std::vector<float> d = {0.0f, 64.0f, 128.0f, 191.0f, 255.0f};
+  const cv::Mat m = cv::imdecode(io::encode_disparity_color_png(d, 5, 1), cv::IMREAD_UNCHANGED);
+  REQUIRE(m.type() == CV_8UC3);
+  const int rgb[5][3] = {{48, 18, 59}, {40, 188, 235}, {164, 252, 60}, {251, 129, 34}, {122, 4, 3}};
+  for (int i = 0; i < 5; ++i) {
+    CAPTURE(i);
+    const cv::Vec3b p = m.at<cv::Vec3b>(0, i);  // BGR
+    CHECK(int(p[2]) == rgb[i][0]);
+    CHECK(int(p[1]) == rgb[i][1]);
+    CHECK(int(p[0]) == rgb[i][2]);
+  }
+  // the map is relative to the finite range: scaling and shifting the disparities changes nothing
+  std::vector<float> d2;
+  for (float v : d) d2.push_back(0.5f * v + 10.0f);
+  CHECK(io::encode_disparity_color_png(d2, 5, 1) == io::encode_disparity_color_png(d, 5, 1));
+}
+
 TEST_CASE("metric depth and point cloud; PLY binary little-endian roundtrip") {
   const std::vector<float> disp = {10.f, 0.f, -2.f, NAN, 4.f, 30.f};
   const auto z = io::metric_depth(disp, 100.0, 0.5, 2.0);
@@ -423,7 +444,7 @@ TEST_CASE("images: missing, empty, truncated and undecodable files are refused n
 
 TEST_CASE("images: huge declared dimensions are refused before decoding, naming the memory") {
   TempDir t;
-  const auto t0 = std::chrono::steady_clock::now();
+  const long rss0 = dvt::peak_rss_mb();
   write_bytes(t / "huge.png", crafted_png(100000, 100000, 16, 6));
   std::string e = error_of([&] { io::load_image_rgb8(t / "huge.png"); });
   CHECK(e.find("huge.png: declared size 100000x100000") != std::string::npos);
@@ -441,7 +462,9 @@ TEST_CASE("images: huge declared dimensions are refused before decoding, naming 
   write_bytes(t / "huge.jpg", j);
   e = error_of([&] { io::load_image_rgb8(t / "huge.jpg"); });
   CHECK(e.find("huge.jpg: declared size 60000x60000") != std::string::npos);
-  CHECK(std::chrono::steady_clock::now() - t0 < std::chrono::seconds(2));
+  // refused before decoding: no buffer of the declared sizes was ever allocated (the crafted
+  // files themselves are a few hundred bytes)
+  CHECK(dvt::peak_rss_mb() - rss0 < 64);
 
   // the header parser itself, and the CRC it checks
   const std::string nine = "123456789";

@@ -84,11 +84,7 @@ std::string error_of(const std::function<void()>& f) {
   return "(no InputError)";
 }
 
-long peak_rss_mb() {
-  struct rusage ru;
-  getrusage(RUSAGE_SELF, &ru);
-  return ru.ru_maxrss / 1024;
-}
+using dvt::peak_rss_mb;
 
 }  // namespace
 
@@ -199,7 +195,6 @@ TEST_CASE("BMP and PNM headers: huge declared sizes refused before decoding, nam
       {"bad.pam", text("P7\nWIDTH 4\nHEIGHT 4\nDEPTH 9\nMAXVAL 255\nENDHDR\n"), "corrupt PAM header: depth 9"},
   };
   const long rss0 = peak_rss_mb();
-  const auto t0 = std::chrono::steady_clock::now();
   for (auto c : cases) {
     c.file.resize(c.file.size() + 100, 7);
     const std::string e = error_of([&] { io::decode_image_rgb8(c.file, c.name); });
@@ -207,8 +202,7 @@ TEST_CASE("BMP and PNM headers: huge declared sizes refused before decoding, nam
     CHECK(e.rfind(c.name + ": ", 0) == 0);
     CHECK(e.find(c.needle) != std::string::npos);
   }
-  CHECK(std::chrono::steady_clock::now() - t0 < std::chrono::seconds(2));
-  CHECK(peak_rss_mb() - rss0 < 64);
+  CHECK(peak_rss_mb() - rss0 < 64);  // nothing was decoded at the declared sizes
   // small well-formed files of each still load
   const ImageRGB8 g = io::decode_image_rgb8(text("P2 2 1 255 10 250\n"), "ok.pgm");
   CHECK(g.data == std::vector<uint8_t>{10, 10, 10, 250, 250, 250});

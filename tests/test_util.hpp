@@ -10,6 +10,7 @@
 #include <fstream>
 #include <memory>
 #include <random>
+#include <sys/resource.h>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -69,6 +70,14 @@ inline dvanet::rt::Context& ctx() {
   static std::unique_ptr<dvanet::rt::Context> c;
   if (!c) c = std::make_unique<dvanet::rt::Context>(test_device_index());
   return *c;
+}
+
+// Peak resident set size of this process so far, in MiB (work done, not time: a parser that
+// decodes what it should refuse shows up here).
+inline long peak_rss_mb() {
+  struct rusage ru;
+  getrusage(RUSAGE_SELF, &ru);
+  return ru.ru_maxrss / 1024;
 }
 
 inline std::vector<float> randn(size_t n, unsigned seed, float scale = 1.0f) {
