@@ -41,7 +41,7 @@ dvanet::ImageRGB8 to_image(const cv::Mat& bgr) {
   return im;
 }
 
-// Multiply-accumulates of the network at H x W (padded) and maxdisp, from the layer shapes (spec 6).
+// Multiply-accumulates of the network at H x W (padded) and maxdisp, from the layer shapes (docs/design.md, "Cost").
 double model_gmac(int H, int W, int maxdisp) {
   const double cells = double(maxdisp / 4) * (H / 4) * (W / 4);
   return (270e3 * double(H) * W + 519e3 * cells) * 1e-9;

@@ -1,4 +1,4 @@
-// Windowed multi-head attention of the hourglass (spec section 3), the part between the qkv
+// Windowed multi-head attention of the hourglass (docs/design.md, "Windowed attention"), the part between the qkv
 // projection and final1x1 (both run as 1x1x1 conv3d).
 //
 // qkv {3C, D, Hp, Wp}: the projection over the zero-padded token grid (Hp, Wp multiples of 4), so

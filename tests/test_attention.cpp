@@ -1,4 +1,4 @@
-// attention_block (spec section 3) vs a CPU reference that follows the original code's steps
+// attention_block (docs/design.md, "Windowed attention") vs a CPU reference that follows the original code's steps
 // literally: zero-pad H and W to multiples of 4, a padded-flag image built the way the original
 // code builds it (all tokens flagged when only one pad is non-zero, so the mask vanishes), window
 // partition by explicit (d,h,w) token lists, qkv Linear, per-head softmax(q k^T * scale + mask) v,

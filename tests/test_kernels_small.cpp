@@ -208,7 +208,7 @@ Vd deconv3d_ref(const Vf& in, int cin, int D, int H, int W, const Vf& w, const V
   return out;
 }
 
-// Windowed attention of spec section 3: zero-padded token grid (H, W up to multiples of 4), 4x4x4
+// docs/design.md, "Windowed attention": zero-padded token grid (H, W up to multiples of 4), 4x4x4
 // windows of tokens in (d, h, w) order, per head softmax(q k^T / sqrt(hd) + mask) v where the mask
 // adds -1000 between a padded and a real token only when both pads are non-zero; crop; final1x1.
 Vd attention_ref(const Vf& in, int C, int D, int H, int W, const Vf& qw, const Vf& qb, const Vf& fw, const Vf& fb) {

@@ -1,4 +1,4 @@
-// Disparity metrics and the WRDE (include/dvanet/metrics.hpp, spec section 7): small cases computed
+// Disparity metrics and the WRDE (include/dvanet/metrics.hpp, docs/design.md, "Metrics"): small cases computed
 // by hand (each derivation is written next to it), edge cases, and agreement with the numpy
 // implementation tools/eval/wrde_numpy.py on random data (tests/data/metrics/) to 1e-9 relative.
 #include <cmath>

@@ -149,7 +149,7 @@ TEST_CASE("MBConv from conv2d + squeeze_excite against the PyTorch fixtures") {
     const int cin = fx_int(cs, "cin"), cout = fx_int(cs, "cout"), hidden = fx_int(cs, "hidden"),
               k = fx_int(cs, "kernel"), stride = fx_int(cs, "stride"), sq = fx_int(cs, "squeeze");
     const bool expand = fx_int(cs, "expand") != 0, residual = fx_int(cs, "residual") != 0;
-    CHECK(sq == std::max(1, cin / 4));  // spec: sq from the block's INPUT channels
+    CHECK(sq == std::max(1, cin / 4));  // docs/design.md, "Squeeze-excitation": sq from the block's INPUT channels
     std::vector<int64_t> xs;
     auto x = fx_f32(cs, "x", &xs);
     const int H = int(xs[2]), W = int(xs[3]);

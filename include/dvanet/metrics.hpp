@@ -1,4 +1,4 @@
-// Disparity and depth metrics of the DVANet paper (spec section 7).
+// Disparity and depth metrics of the DVANet paper (docs/design.md, "Metrics").
 //
 //   dvanet::metrics::DisparityAccumulator disp;
 //   dvanet::metrics::WrdeAccumulator wrde({/*focal*/ 719, /*baseline*/ 0.537, /*doffs*/ 0,
@@ -78,7 +78,7 @@ class DisparityAccumulator {
 };
 
 // ---------------------------------------------------------------------------------------------
-// WRDE, the weighted relative depth error (spec section 7), as the original evaluation computes it
+// WRDE, the weighted relative depth error (docs/design.md, "WRDE"), as the original evaluation computes it
 // ---------------------------------------------------------------------------------------------
 //
 // Per image (est, gt: W x H disparities):

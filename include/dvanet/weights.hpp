@@ -22,7 +22,7 @@ struct HostTensor {
 
 using WeightMap = std::map<std::string, HostTensor>;
 
-// Reads a torch.save(state_dict) zip (spec section 5).
+// Reads a torch.save(state_dict) zip (docs/design.md, "Checkpoint files (.ckpt)").
 WeightMap load_checkpoint(const std::string& path);
 // Reads a .safetensors file (F32, F16, BF16, I64).
 WeightMap load_safetensors(const std::string& path);

@@ -1,4 +1,4 @@
-// Disparity metrics and the WRDE (spec section 7). See include/dvanet/metrics.hpp for the rules.
+// Disparity metrics and the WRDE (docs/design.md, "Metrics"). See include/dvanet/metrics.hpp for the rules.
 #include "dvanet/metrics.hpp"
 
 #include <algorithm>

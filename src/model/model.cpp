@@ -42,7 +42,7 @@ void check_image(const ImageRGB8& im, const char* which) {
 }
 
 // RGB HWC uint8 -> normalized {3,Hp,Wp}: (x/255 - 0.5)/0.5, padded with -1 on the top rows and right
-// columns (spec section 1).
+// columns (docs/design.md, "Input normalisation" and "Padding and cropping").
 std::vector<float> normalize_padded(const ImageRGB8& im, int Hp, int Wp) {
   std::vector<float> out(size_t(3) * Hp * Wp, -1.0f);
   const int top = Hp - im.height;

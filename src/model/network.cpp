@@ -1,4 +1,4 @@
-// DVANet forward pass (spec section 4). Shapes are written {C,H,W} / {C,D,H,W} for batch 1;
+// DVANet forward pass (docs/design.md, "Forward pass"). Shapes are written {C,H,W} / {C,D,H,W} for batch 1;
 // H, W are the padded input size, h = H/4, w = W/4, D = maxdisp/4.
 #include "model/network.hpp"
 
@@ -131,7 +131,7 @@ class Loader {
     n.depth_l1 = stage(fe + "depth_l1", 2, 64, 64, 6, 3, 1);
     n.depth_l2 = stage(fe + "depth_l2", 1, 64, 32, 6, 3, 1);
     n.depth_l3 = stage(fe + "depth_l3", 2, 32, 32, 6, 3, 1);
-    // feature_extraction.final_conv exists in checkpoints but is unused (spec section 4).
+    // feature_extraction.final_conv exists in checkpoints but is unused (docs/design.md, "Feature extractor").
     take(fe + "final_conv.0.conv.weight", {1, 32, 1, 1});
     bn(fe + "final_conv.0.bn", 1);
 
@@ -230,7 +230,7 @@ struct Fwd {
     mbconv(w.depth_l3[1], at("d_d"), fatt, "q_e192", "q_dw192", "se192");         // {32,h,w}
   }
 
-  // Hourglass (spec section 2): x {32,D,h,w} -> out {32,D,h,w} (out must not alias x).
+  // Hourglass (docs/design.md, "Hourglass"): x {32,D,h,w} -> out {32,D,h,w} (out must not alias x).
   void hourglass(const HourglassW& g, const Tensor& x, Tensor& out, const std::string& trace_att = "") {
     conv3(x, at("hg_c1"), g.conv1, Act::ReLU);             // {64,D/2,h/2,w/2}
     conv3(at("hg_c1"), at("hg_c2"), g.conv2, Act::ReLU);   // {64,D/2,h/2,w/2}

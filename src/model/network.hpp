@@ -1,4 +1,4 @@
-// The DVANet network on the device: weights (BN folded at load) and the forward pass of spec section 4.
+// The DVANet network on the device: weights (BN folded at load) and the forward pass of docs/design.md, "Forward pass".
 #pragma once
 #include <functional>
 #include <map>
@@ -32,7 +32,7 @@ struct NetWeights {
   HourglassW dres1;
 };
 
-// The names and shapes of every weight the network reads (513 entries, spec section 4 and the tsv).
+// The names and shapes of every weight the network reads (513 entries, docs/design.md, "Weight names").
 ShapeList expected_weights();
 
 // Checks names and shapes (one message listing every problem), folds BN, uploads to the device.

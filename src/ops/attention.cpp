@@ -1,4 +1,4 @@
-// attention_block: the hourglass's windowed attention (spec section 3) in three launches:
+// attention_block: the hourglass's windowed attention (docs/design.md, "Windowed attention") in three launches:
 //   1. qkv = Linear(C -> 3C) over the token grid zero-padded to multiples of 4 in H and W, run as a
 //      1x1x1 conv3d whose output plane is larger than its input (padded tokens get the bias);
 //   2. cl/attention.cl: per (window, head) softmax(q k^T * scale + mask) v, cropped to {C,D,H,W};
@@ -53,7 +53,7 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   const int hd = C / w.heads;
   const int Hp = (H + 3) / 4 * 4, Wp = (W + 3) / 4 * 4;
   const int pad_b = Hp - H, pad_r = Wp - W;
-  // The original code masks only when both pads are non-zero (spec section 3).
+  // The original code masks only when both pads are non-zero (docs/design.md, "Attention mask rules").
   const int mask_on = (pad_b > 0 && pad_r > 0) ? 1 : 0;
 
   // Temporaries come from the context's scratch (shared by the three attention blocks, which run one

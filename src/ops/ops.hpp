@@ -96,7 +96,7 @@ struct AttentionWeights {
 AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& qkv_w, const std::vector<float>& qkv_b,
                                    const std::vector<float>& final_w, const std::vector<float>& final_b, int c,
                                    const std::string& name);
-// Windowed (4x4x4) multi-head attention of spec section 3 with its exact mask behaviour, then final1x1.
+// Windowed (4x4x4) multi-head attention of docs/design.md, "Windowed attention" (mask rules included), then final1x1.
 // in, out {C,D,H,W}; D divisible by 4.
 void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const AttentionWeights& w);
 

@@ -1,4 +1,4 @@
-// torch.save(state_dict) checkpoints (spec section 5): a zip of STORED entries with
+// torch.save(state_dict) checkpoints (docs/design.md, "Checkpoint files (.ckpt)"): a zip of STORED entries with
 // <root>/data.pkl (the pickle), <root>/data/<key> (raw little-endian storages), <root>/version and,
 // from newer PyTorch, <root>/byteorder and <root>/.data/serialization_id.
 #include <algorithm>

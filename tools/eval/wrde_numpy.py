@@ -1,12 +1,12 @@
 #!/usr/bin/python3
-"""numpy implementation of the paper's metrics (DVANET_SPEC.md section 7), used to cross-check the
+"""numpy implementation of the paper's metrics (docs/design.md, "Metrics"), used to cross-check the
 C++ library (include/dvanet/metrics.hpp): it writes random test cases and their expected figures
 under tests/data/metrics/, which tests/test_metrics.cpp compares to 1e-9 relative.
 
 usage: /usr/bin/python3 tools/eval/wrde_numpy.py [--out DIR]     (default tests/data/metrics)
        /usr/bin/python3 tools/eval/wrde_numpy.py --selftest      (hand-checked small cases)
 
-Written from the spec, bin by bin, the way the metric is defined (one boolean mask per bin), so
+Written from the metric's definition (docs/design.md, "WRDE"), bin by bin (one boolean mask per bin), so
 that it shares no code path with the C++ version (which bins each pixel with a binary search).
 
 Per case directory:

@@ -1,6 +1,6 @@
 """PyTorch reference implementation of the DVANet forward pass.
 
-Written from shared/DVANET_SPEC.md (the source of truth).  The module's state_dict has exactly
+Written from the project's specification (see docs/design.md).  The module's state_dict has exactly
 the 513 names and shapes of shared/dvanet_state_dict.tsv, so an original checkpoint loads with
 ``model.load_state_dict(torch.load(ckpt, map_location="cpu"), strict=True)``.
 
@@ -23,7 +23,7 @@ Interfaces
   ``upsample_trilinear``, ``soft_argmin``, ``disparity_regression``, ``depth_regression``) used by
   the modules below and by tools/reference/export_fixtures.py.
 * ``pad_to_multiple`` / ``normalize_uint8_rgb`` / ``run_padded`` implement the input pipeline of
-  spec section 1 (pad TOP rows and RIGHT columns with -1 in the normalized domain, crop back).
+  docs/design.md, "Padding and cropping" (pad TOP rows and RIGHT columns with -1 in the normalized domain, crop back).
 """
 from __future__ import annotations
 
@@ -152,14 +152,14 @@ def deconv3d_bn(x, weight, bn=None, act=None):
 
 
 def attention_mask_case(h: int, w: int, window: int = ATT_WINDOW) -> Tuple[int, int, bool]:
-    """Returns (pad_b, pad_r, masked) for an H' x W' plane (spec sec. 3)."""
+    """Returns (pad_b, pad_r, masked) for an H' x W' plane (docs/design.md, "Attention mask rules")."""
     pad_b = (-h) % window
     pad_r = (-w) % window
     return pad_b, pad_r, (pad_b > 0 and pad_r > 0)
 
 
 def window_attention(x, qkv_w, qkv_b, heads: int = ATT_HEADS, window: int = ATT_WINDOW):
-    """Windowed multi-head self-attention of spec sec. 3, steps 1-5 WITHOUT final1x1.
+    """Windowed multi-head self-attention (docs/design.md, "Windowed attention"), steps 1-5 WITHOUT final1x1.
 
     x: (B, C, D, H, W). Returns (B, C, D, H, W) (padding cropped)."""
     B, C, D, H, W = x.shape
@@ -526,7 +526,7 @@ class DVANet(nn.Module):
 
 
 # ----------------------------------------------------------------------------------------------
-# Input pipeline (spec sec. 1)
+# Input pipeline (docs/design.md, "Input normalisation" and "Padding and cropping")
 # ----------------------------------------------------------------------------------------------
 
 

@@ -117,7 +117,7 @@ class Case:
 
 def _attention_forced_mask(x, qw, qb, fw, fb, masked):
     """Attention block with the mask decision forced (diagnostic only: shows that a fixture
-    distinguishes the spec's mask quirk)."""
+    distinguishes the mask quirk of docs/design.md, "Attention mask rules")."""
     orig = ref.attention_mask_case
     try:
         ref.attention_mask_case = lambda h, w, window=4: ((-h) % window, (-w) % window, masked)

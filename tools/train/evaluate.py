@@ -5,7 +5,7 @@
   GT disparity resampled at the same pixel centres (bilinear where all 4 neighbours are known,
   else invalid) and multiplied by the horizontal scale 370/741 = 0.49933 (the nominal "x0.5";
   the difference is < 0.04 px at the largest disparity).  Network input padded to a multiple of
-  32 on the TOP rows and RIGHT columns with -1 (spec section 1), output cropped back.
+  32 on the TOP rows and RIGHT columns with -1 (docs/design.md, "Padding and cropping"), output cropped back.
 * Metrics over valid pixels 0.1 < d_gt < maxdisp (the original evaluation's rule): EPE,
   bad-2.0 and bad-4.0 (% of pixels with |error| > 2 / 4 px).
 * OpenCV baselines StereoSGBM / StereoBM with the parameters in SGBM_PARAMS / BM_PARAMS; their
