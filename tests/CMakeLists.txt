@@ -8,6 +8,12 @@ if(TARGET test_cli AND TARGET dvanet_cl)
   add_dependencies(test_cli dvanet_cl)
 endif()
 
+# test_convert runs the built dvanet_convert.
+if(TARGET test_convert AND TARGET dvanet_convert)
+  target_compile_definitions(test_convert PRIVATE DVANET_CONVERT_EXE="$<TARGET_FILE:dvanet_convert>")
+  add_dependencies(test_convert dvanet_convert)
+endif()
+
 # test_tuning runs the built dvanet_tune (the autotuner) on --quick shapes.
 if(TARGET test_tuning AND TARGET dvanet_tune)
   target_compile_definitions(test_tuning PRIVATE DVANET_TUNE_EXE="$<TARGET_FILE:dvanet_tune>")

@@ -1,0 +1,139 @@
+// dvanet_convert, run as a separate process: the original checkpoint converted to .safetensors
+// (float32: bit-identical weights and a bit-identical network output; --fp16: every float value the
+// round-to-nearest half of the original, and a network output within a measured bar), and its
+// error cases (exit 2, the file named, no output left behind).
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "dvanet/dvanet.hpp"
+#include "dvanet/weights.hpp"
+#include "io/image.hpp"
+#include "test_util.hpp"
+
+#ifndef DVANET_CONVERT_EXE
+#error "DVANET_CONVERT_EXE must name the built dvanet_convert (tests/CMakeLists.txt sets it)"
+#endif
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Tmp {
+  fs::path dir = fs::temp_directory_path() / ("dvanet_test_convert_" + std::to_string(::getpid()));
+  Tmp() {
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+  }
+  ~Tmp() {
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+  }
+};
+
+int run(const std::string& args, std::string* err = nullptr, const fs::path& errfile = "") {
+  std::string cmd = std::string("'") + DVANET_CONVERT_EXE + "' " + args;
+  if (!errfile.empty()) cmd += " 2>'" + errfile.string() + "'";
+  const int st = std::system(cmd.c_str());
+  if (err && !errfile.empty()) {
+    std::ifstream f(errfile);
+    *err = std::string(std::istreambuf_iterator<char>(f), {});
+  }
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+// IEEE half round-to-nearest-even of a float, back as float (normal range; the weights have no
+// values beyond it).
+float to_half(float x) {
+  if (x == 0.0f || !std::isfinite(x)) return x;
+  int e;
+  std::frexp(x, &e);                               // |x| in [2^(e-1), 2^e)
+  const float ulp = std::ldexp(1.0f, std::max(e - 11, -24));  // 10 fraction bits; subnormals below 2^-14
+  return std::nearbyint(x / ulp) * ulp;            // default rounding mode: to nearest even
+}
+
+dvanet::Outputs run_model(const std::string& weights) {
+  dvanet::ModelOptions o;
+  o.device = dvt::test_device_index();
+  o.weights = weights;
+  o.maxdisp = 64;
+  return dvanet::Model(o).run(dvanet::io::load_image_rgb8(dvt::data_path("e2e/official/left.png")),
+                              dvanet::io::load_image_rgb8(dvt::data_path("e2e/official/right.png")));
+}
+
+}  // namespace
+
+TEST_CASE("dvanet_convert: ckpt -> safetensors (float32 and --fp16), weights and outputs") {
+  Tmp t;
+  const std::string ckpt = dvt::data_path("e2e/official/weights.ckpt");
+  const fs::path f32 = t.dir / "w32.safetensors", f16 = t.dir / "w16.safetensors";
+  REQUIRE(run("'" + ckpt + "' '" + f32.string() + "'") == 0);
+  REQUIRE(run("'" + ckpt + "' '" + f16.string() + "' --fp16") == 0);
+  const auto w = dvanet::load_weights(ckpt), a = dvanet::load_weights(f32.string()),
+             b = dvanet::load_weights(f16.string());
+  REQUIRE(w.size() == 513);
+  REQUIRE(a.size() == w.size());
+  REQUIRE(b.size() == w.size());
+  size_t floats = 0, off16 = 0;
+  for (const auto& [k, v] : w) {
+    CAPTURE(k);
+    REQUIRE(a.count(k) == 1);
+    REQUIRE(b.count(k) == 1);
+    CHECK(a.at(k).shape == v.shape);
+    CHECK(b.at(k).shape == v.shape);
+    CHECK(a.at(k).i64 == v.i64);  // num_batches_tracked stays int64
+    CHECK(b.at(k).i64 == v.i64);
+    CHECK(a.at(k).f32 == v.f32);  // float32: bit for bit
+    REQUIRE(b.at(k).f32.size() == v.f32.size());
+    for (size_t i = 0; i < v.f32.size(); ++i, ++floats)
+      if (b.at(k).f32[i] != to_half(v.f32[i])) ++off16;
+    if (!v.f32.empty()) CHECK(b.at(k).source_dtype == dvanet::DType::F16);
+  }
+  CHECK(floats > 5000000);
+  CHECK(off16 == 0);  // every value is exactly the half rounding of the original
+
+  const auto o_ckpt = run_model(ckpt), o32 = run_model(f32.string()), o16 = run_model(f16.string());
+  CHECK(o32.disparity == o_ckpt.disparity);
+  CHECK(o32.depth_norm == o_ckpt.depth_norm);
+  // float16 weights change the answer by a measured amount (2026-12-15, PoCL 3.1, Intel Xeon:
+  // mean 0.526 px, max 20.9 px against the float32 weights' run: half precision is lossy for the
+  // original checkpoint, which `--fp16`'s help text says); bars at twice that.
+  double sum = 0, mx = 0;
+  for (size_t i = 0; i < o16.disparity.size(); ++i) {
+    const double d = std::fabs(double(o16.disparity[i]) - o_ckpt.disparity[i]);
+    CHECK_MESSAGE(std::isfinite(d), "non-finite disparity at index " << i);
+    sum += d;
+    mx = std::max(mx, d);
+  }
+  const double mean = sum / double(o16.disparity.size());
+  MESSAGE("fp16 weights vs float32 weights: disparity mean " << mean << " px, max " << mx << " px");
+  CHECK(mean <= 1.05);
+  CHECK(mx <= 42.0);
+  CHECK(o16.disparity != o_ckpt.disparity);
+}
+
+TEST_CASE("dvanet_convert: errors exit 2 naming the file, and leave no output") {
+  Tmp t;
+  std::string err;
+  const fs::path out = t.dir / "out.safetensors";
+  CHECK(run("'" + (t.dir / "missing.ckpt").string() + "' '" + out.string() + "'", &err, t.dir / "e1") == 2);
+  CHECK(err.find("missing.ckpt") != std::string::npos);
+  CHECK_FALSE(fs::exists(out));
+  {
+    std::ofstream f(t.dir / "junk.ckpt", std::ios::binary);
+    f << "PK\x03\x04 this is not a checkpoint";
+  }
+  CHECK(run("'" + (t.dir / "junk.ckpt").string() + "' '" + out.string() + "'", &err, t.dir / "e2") == 2);
+  CHECK(err.find("junk.ckpt") != std::string::npos);
+  CHECK_FALSE(fs::exists(out));
+  CHECK(run("only_one_argument", &err, t.dir / "e3") == 2);
+  CHECK(err.find("expected IN and OUT") != std::string::npos);
+  CHECK(run("a b --bogus", &err, t.dir / "e4") == 2);
+  CHECK(err.find("unknown option") != std::string::npos);
+  for (const auto& e : fs::directory_iterator(t.dir)) CHECK(e.path().extension() != ".safetensors");
+}
