@@ -376,3 +376,47 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     }
   }
 }
+
+TEST_CASE("profiling outputs: stage times, per-layer times and MACs present and consistent") {
+  dvanet::ModelOptions o;
+  o.device = dvt::test_device_index();
+  o.weights = dvt::data_path("e2e/official/weights.ckpt");
+  o.maxdisp = 64;
+  o.profiling = true;
+  dvanet::Model m(o);
+  const auto out = m.run(load_rgb(dvt::data_path("e2e/official/left.png")),
+                         load_rgb(dvt::data_path("e2e/official/right.png")));
+  // the four stages, each timed, adding up to no more than the whole run
+  std::vector<std::string> stages;
+  double sum = 0;
+  for (const auto& [k, v] : out.stage_ms) {
+    stages.push_back(k);
+    CHECK(v >= 0.0);
+    sum += v;
+  }
+  MESSAGE("stages: " << out.stage_ms.size() << ", sum " << sum << " ms, total " << out.total_ms << " ms");
+  CHECK(out.stage_ms.size() == 4);
+  CHECK(sum <= out.total_ms * 1.001 + 0.01);
+  // every counted layer has a kernel time, every MAC count is positive, and the total is the count
+  // of docs/design.md "Cost" for 128x256 / maxdisp 64: 25.96 GMAC
+  REQUIRE_FALSE(out.layer_macs.empty());
+  double macs = 0;
+  for (const auto& [k, v] : out.layer_macs) {
+    CAPTURE(k);
+    CHECK(v > 0.0);
+    CHECK(out.layer_ms.count(k) == 1);
+    macs += v;
+  }
+  for (const auto& [k, v] : out.layer_ms) CHECK(v >= 0.0);
+  MESSAGE("layers timed: " << out.layer_ms.size() << ", with MACs: " << out.layer_macs.size() << ", total "
+                           << macs / 1e9 << " GMAC");
+  CHECK(macs / 1e9 == doctest::Approx(25.96).epsilon(0.001));
+  // without profiling no layer times are kept, MACs still are
+  o.profiling = false;
+  dvanet::Model q(o);
+  const auto plain = q.run(load_rgb(dvt::data_path("e2e/official/left.png")),
+                           load_rgb(dvt::data_path("e2e/official/right.png")));
+  CHECK(plain.layer_ms.empty());
+  CHECK(plain.layer_macs == out.layer_macs);
+  CHECK(plain.disparity == out.disparity);  // profiling does not change the answer
+}
