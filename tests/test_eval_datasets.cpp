@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "dvanet/dvanet.hpp"
 #include "dvanet/metrics.hpp"
 #include "eval/datasets.hpp"
 #include "eval/plot.hpp"
@@ -741,6 +742,24 @@ TEST_CASE("dvanet_eval: the model on a small crop, next to StereoSGBM") {
   CHECK(json_number(js, "valid_pixels") > 0);
   CHECK(count(js, "\"method\": \"sgbm\"") == 1);
   CHECK(c.out.find("model ") != std::string::npos);
+
+  // The same figures in process: the crop of the pair through a Model with the same weights and
+  // maxdisp, the metrics over the original evaluation's valid pixels (0.1 < gt < maxdisp).
+  const auto pairs = ev::list_pairs(ev::DatasetKind::Middlebury, kMoto, {});
+  REQUIRE(pairs.size() == 1);
+  ev::Sample smp = ev::load_sample(ev::DatasetKind::Middlebury, pairs[0], {});
+  ev::crop_sample(&smp, 340, 220, 64, 64);
+  dvanet::ModelOptions mo;
+  mo.device = dvt::test_device_index();
+  mo.weights = w;
+  mo.maxdisp = 64;
+  const auto out = dvanet::Model(mo).run(smp.left, smp.right);
+  const auto valid = dvanet::metrics::valid_mask(smp.gt.data, 64.0, smp.mask.empty() ? nullptr : &smp.mask);
+  const auto m = dvanet::metrics::disparity_metrics(out.disparity, smp.gt.data, valid);
+  MESSAGE("in process: EPE " << m.epe << " over " << m.valid_pixels << " px; dvanet_eval: " << json_number(js, "epe"));
+  CHECK(json_number(js, "valid_pixels") == double(m.valid_pixels));
+  CHECK(json_number(js, "epe") == doctest::Approx(m.epe).epsilon(1e-5));
+  CHECK(json_number(js, "bad2") == doctest::Approx(m.bad2).epsilon(1e-5));
 }
 
 TEST_CASE("dvanet_eval: a KITTI folder with PNG estimates; calib files where present, the defaults elsewhere") {
