@@ -68,3 +68,10 @@ if(TARGET test_faults AND TARGET dvanet_cl)
   target_compile_definitions(test_faults PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
   add_dependencies(test_faults dvanet_cl)
 endif()
+
+# The Python tests under tools/ (label `python`): they fail when numpy is missing (python3-numpy is a
+# declared test dependency); check_official needs PyTorch and is reported as skipped without it.
+foreach(pt synth metrics reference)
+  add_test(NAME python_${pt} COMMAND ${CMAKE_SOURCE_DIR}/tools/run_python_tests.sh ${pt})
+  set_tests_properties(python_${pt} PROPERTIES LABELS python TIMEOUT 600 SKIP_RETURN_CODE 77)
+endforeach()
