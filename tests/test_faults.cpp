@@ -8,7 +8,7 @@
 //     enqueues, kernel arguments, transfers, clFinish, program loads) is a ClError whose message
 //     names the layer or stage; the Model stays usable and then gives bit-identical results;
 //   - the CLI with DVANET_FAULT_INJECT exits 3 with the layer in its message and writes no file.
-// DVANET_FAULT_SWEEP=1 additionally injects a fault at every check() call of a run and prints each
+// The skipped case "fault sweep" (run it with --no-skip) injects a fault at every check() call of a run and prints each
 // distinct (call, where) pair (used to review the `where` strings the ops pass).
 #include <sys/wait.h>
 #include <unistd.h>
@@ -378,8 +378,8 @@ TEST_CASE("faults during a Model's first run (program builds and loads) name the
   }
 }
 
-TEST_CASE("DVANET_FAULT_SWEEP=1: every check() call of a run, the distinct (call, where) pairs") {
-  if (!std::getenv("DVANET_FAULT_SWEEP")) return;
+// A diagnostic, not a check: skipped (and reported as skipped) unless run with --no-skip.
+TEST_CASE("fault sweep: every check() call of a run, the distinct (call, where) pairs" * doctest::skip()) {
   auto& s = shared();
   std::map<std::pair<std::string, std::string>, int> seen;
   for (long n = 1; n <= s.run_checks; ++n) {
