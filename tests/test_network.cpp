@@ -338,16 +338,30 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
       {"Winograd F(4x4x4)", "DVANET_WINOGRAD_M", "4", {1.9e-3, 2.1e-3}, {0.056, 0.044}},  // 9.36e-4 / 0.0281, 1.05e-3 / 0.0220
   };
   const char* cases[2] = {"official", "crop_100x150"};
-  std::vector<std::vector<float>> seen;  // the default path's official disparity
+  // A path proves that it ran by the work it enqueued or by its arithmetic: the number of OpenCL
+  // calls of a (warm) run, or the result, differs from the default path's. (Either alone would not
+  // do: the Winograd variants make the same calls, and on some devices the direct and CLBlast
+  // convolutions sum the same products in the same order and agree bit for bit.) Where a device's
+  // default already is one of these paths (Intel's CPU runtime takes the direct conv3d), that path's
+  // check fails by design until the library reports its per-layer path choice.
+  auto calls_of_run = [](dvanet::Model& m, const dvanet::ImageRGB8& l, const dvanet::ImageRGB8& r) {
+    m.run(l, r);  // builds or loads the programs, plans the buffers
+    const long c0 = dvanet::rt::checked_calls();
+    m.run(l, r);
+    return dvanet::rt::checked_calls() - c0;
+  };
+  const auto off_l = load_rgb(dvt::data_path("e2e/official/left.png")),
+             off_r = load_rgb(dvt::data_path("e2e/official/right.png"));
+  long default_calls = 0;
+  std::vector<float> default_disp;
   {
     dvanet::ModelOptions o;
     o.device = dvt::test_device_index();
     o.weights = dvt::data_path("e2e/official/weights.ckpt");
     o.maxdisp = 64;
-    seen.push_back(dvanet::Model(o)
-                       .run(load_rgb(dvt::data_path("e2e/official/left.png")),
-                            load_rgb(dvt::data_path("e2e/official/right.png")))
-                       .disparity);
+    dvanet::Model m(o);
+    default_calls = calls_of_run(m, off_l, off_r);
+    default_disp = m.run(off_l, off_r).disparity;
   }
   for (const auto& p : paths) {
     const std::string name = p.name;
@@ -358,16 +372,13 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     o.weights = dvt::data_path("e2e/official/weights.ckpt");
     o.maxdisp = 64;
     dvanet::Model m(o);
+    const long calls = calls_of_run(m, off_l, off_r);
+    MESSAGE(name << ": " << calls << " OpenCL calls per run (default path " << default_calls << ")");
+    CHECK((calls != default_calls || m.run(off_l, off_r).disparity != default_disp));
     for (int c = 0; c < 2; ++c) {
       const std::string cname = cases[c], d = "e2e/" + cname + "/";
       const auto out = m.run(load_rgb(dvt::data_path(d + "left.png")), load_rgb(dvt::data_path(d + "right.png")));
       const Err e = errors(out.disparity, dvanet::io::read_npy(dvt::data_path(d + "disparity_fp64.npy")).data);
-      if (c == 0) {
-        // The path really ran: its result differs (in the last bits at least) from the default
-        // path's. (Direct and CLBlast conv3d may agree bit for bit: both sum the same cin x 27
-        // products in the same order.)
-        CHECK(seen[0] != out.disparity);
-      }
       MESSAGE(name << " on " << cname << ": disparity vs fp64 mean " << e.mean << " (bar " << p.mean[c]
                      << "), max " << e.max << " at index " << e.imax << " (bar " << p.max[c] << ")");
       CHECK_FALSE(e.nan);
