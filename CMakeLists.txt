@@ -76,7 +76,18 @@ endforeach()
 if(DVANET_BUILD_TESTS)
   find_package(doctest REQUIRED)
   enable_testing()
-  add_library(dvanet_test_main STATIC ${CMAKE_SOURCE_DIR}/tests/doctest_main.cpp)
+  # The test suite's own OpenCL programs (tests/cl/*.cl), embedded into the test main library only.
+  file(GLOB DVANET_TEST_CL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/cl/*.cl)
+  string(REPLACE ";" "|" _test_cl_list "${DVANET_TEST_CL_SOURCES}")
+  add_custom_command(
+    OUTPUT ${DVANET_GEN_DIR}/test_program_sources.cpp
+    COMMAND ${CMAKE_COMMAND} -DOUT=${DVANET_GEN_DIR}/test_program_sources.cpp "-DSOURCES=${_test_cl_list}"
+            -DFUNC=test_program_sources -P ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
+    DEPENDS ${DVANET_TEST_CL_SOURCES} ${CMAKE_SOURCE_DIR}/cmake/embed_cl.cmake
+    COMMENT "Embedding the test suite's OpenCL kernels"
+    VERBATIM)
+  add_library(dvanet_test_main STATIC ${CMAKE_SOURCE_DIR}/tests/doctest_main.cpp
+              ${DVANET_GEN_DIR}/test_program_sources.cpp)
   target_link_libraries(dvanet_test_main PUBLIC doctest::doctest dvanet)
   target_include_directories(dvanet_test_main PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/tests)
   target_compile_definitions(dvanet_test_main PUBLIC
@@ -89,7 +100,7 @@ if(DVANET_BUILD_TESTS)
     target_link_libraries(${t} PRIVATE dvanet_test_main)
     add_test(NAME ${t} COMMAND ${t})
     # Hermetic: a tuning file left by dvanet_tune on this machine must not change the tested tiles
-    # (test_tuning sets the variable itself where it loads files).
+    # (test_tuning sets Settings::tuning_file itself where it loads files).
     set_tests_properties(${t} PROPERTIES TIMEOUT 900 LABELS unit ENVIRONMENT "DVANET_TUNING=off")
   endforeach()
   # Test-only helpers that live under tests/ (e.g. CLI tests run the built apps).

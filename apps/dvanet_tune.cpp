@@ -133,12 +133,16 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  setenv("DVANET_TUNING", "off", 1);  // tune from the defaults, not from an earlier file
-  unsetenv("DVANET_CONV3D_TILE");
-  unsetenv("DVANET_CONV2D_VEC");
-  unsetenv("DVANET_CONV3D");
-  unsetenv("DVANET_CONV2D");
   try {
+    // The cache directory (and Winograd m) of the environment, but tuned from the defaults: no
+    // earlier tuning file, no tile or path override.
+    dvanet::ModelOptions mo;
+    mo.device = device;
+    dvanet::rt::Settings settings = dvanet::rt::settings_for(mo);
+    settings.tuning_file = "off";
+    dvanet::rt::OpSettings ops;
+    ops.winograd_m = settings.ops.winograd_m;
+    settings.ops = ops;
     std::unordered_map<std::string, size_t> imported;
     if (!clblast_json.empty()) {  // read (and validate) before the slow part
       std::ifstream f(clblast_json, std::ios::binary);
@@ -146,7 +150,7 @@ int main(int argc, char** argv) {
       std::string text((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
       imported = dvanet::rt::clblast_tuner_best(text, clblast_json);
     }
-    Context ctx(device);
+    Context ctx(device, settings);
     const auto& lim = ctx.limits();
     if (out.empty()) out = ctx.tuning_path();
     if (out.empty() && !dry) {

@@ -29,7 +29,9 @@ int main(int argc, char** argv) {
     else if (a == "--tuned") tuned = argv[i + 1];
   }
   try {
-    dvanet::rt::Context ctx(device);
+    dvanet::ModelOptions mo;
+    mo.device = device;
+    dvanet::rt::Context ctx(device, dvanet::rt::settings_for(mo));
     if (!tuned.empty()) {
       std::ifstream f(tuned, std::ios::binary);
       if (!f) throw dvanet::InputError("cannot read tuner output " + tuned);

@@ -50,14 +50,15 @@ int main(int argc, char** argv) {
     }
   }
   try {
-    dvanet::rt::Context ctx(device);
+    dvanet::ModelOptions mo;
+    mo.device = device;
+    dvanet::rt::Context ctx(device, dvanet::rt::settings_for(mo));
     std::mt19937 g(1);
     std::normal_distribution<float> n(0.0f, 1.0f);
     std::vector<float> x(size_t(cin) * D * H * W), w(size_t(cout) * cin * 27), b(static_cast<size_t>(cout));
     for (auto& v : x) v = n(g);
     for (auto& v : w) v = 0.1f * n(g);
     for (auto& v : b) v = n(g);
-    auto cw = dvanet::ops::conv3d_weights(ctx, w, b, cout, cin, 3, 1, "bench");
     auto tin = ctx.from_host(x, {cin, D, H, W}, "in");
     auto tout = ctx.tensor({cout, D, H, W}, "out");
     const double gflop = 2.0 * 27 * cin * cout * double(D) * H * W * 1e-9;
@@ -67,7 +68,11 @@ int main(int argc, char** argv) {
     std::string p;
     std::vector<float> ref;
     while (std::getline(ss, p, ',')) {
-      setenv("DVANET_CONV3D", p.c_str(), 1);
+      auto ops = ctx.settings().ops;
+      ops.conv3d_path = dvanet::rt::parse_conv3d_path(p, "--paths");
+      ctx.set_op_settings(ops);
+      // Uploaded per path: only the CLBlast path's weights carry the copy its GEMM reads.
+      const auto cw = dvanet::ops::conv3d_weights(ctx, w, b, cout, cin, 3, 1, "bench");
       std::vector<double> t;
       for (int r = 0; r <= runs; ++r) {
         ctx.finish("bench");

@@ -24,7 +24,7 @@ endif()
 #     uninitialized-value plugin aborts a work-item on the `freeze` instruction that LLVM's optimizer
 #     emits (seen in attn_window and pack_pixels), so that check needs unoptimized code; and with
 #     DVANET_CL_DEFER_RELEASE=1, because the same plugin loses track of a buffer slot that is freed
-#     and reused for a larger buffer (then reports every read of it; see runtime/context.hpp).
+#     and reused for a larger buffer (then reports every read of it; see runtime/settings.hpp).
 # The on-disk program cache is off: every program is compiled by oclgrind's own compiler.
 find_program(DVANET_OCLGRIND oclgrind)
 if(TARGET test_kernels_small)

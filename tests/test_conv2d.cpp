@@ -73,15 +73,18 @@ std::vector<double> conv_ref(const std::vector<float>& in, int cin, int H, int W
   return out;
 }
 
-struct EnvGuard {  // sets an environment variable for one scope
-  std::string name;
-  EnvGuard(const char* n, const char* v) : name(n) {
-    if (v)
-      setenv(n, v, 1);
-    else
-      unsetenv(n);
-  }
-  ~EnvGuard() { unsetenv(name.c_str()); }
+namespace rt = dvanet::rt;
+
+// Selects the conv2d path of the shared context for one scope.
+struct PathScope : dvt::ScopedOps {
+  explicit PathScope(rt::Conv2dPath p) : ScopedOps([p](rt::OpSettings& o) { o.conv2d_path = p; }) {}
+};
+// Sets the direct kernels' register tile (VW, XV) for one scope.
+struct VecScope : dvt::ScopedOps {
+  VecScope(int vw, int xv) : ScopedOps([vw, xv](rt::OpSettings& o) {
+    o.conv2d_vw = vw;
+    o.conv2d_xv = xv;
+  }) {}
 };
 
 struct Case {
@@ -116,8 +119,10 @@ void run_case(const Case& c, unsigned seed) {
   const double atol = 1e-5 * std::max(1.0, std::sqrt(n_acc / 64.0)), rtol = 1e-4;
   INFO("case cin " << c.cin << " cout " << c.cout << " " << c.H << "x" << c.W << " k" << c.k << " s" << c.s << " g"
                    << c.groups << " act " << act_name(c.act) << " residual " << c.residual << " scale " << c.scale
-                   << " path " << (getenv("DVANET_CONV2D") ? getenv("DVANET_CONV2D") : "default") << " vec "
-                   << (getenv("DVANET_CONV2D_VEC") ? getenv("DVANET_CONV2D_VEC") : "default"));
+                   << " path " << rt::to_string(ctx.settings().ops.conv2d_path) << " vec "
+                   << (ctx.settings().ops.conv2d_vw ? std::to_string(ctx.settings().ops.conv2d_vw) + "," +
+                                                          std::to_string(ctx.settings().ops.conv2d_xv)
+                                                    : std::string("default")));
   DVT_CHECK_CLOSE(got, ref, atol, rtol);
 }
 
@@ -168,13 +173,13 @@ std::vector<Case> depthwise_cases() {
 }  // namespace
 
 TEST_CASE("conv2d dense, direct (default tiles)") {
-  EnvGuard p("DVANET_CONV2D", "direct");
+  PathScope p(rt::Conv2dPath::Direct);
   unsigned seed = 10;
   for (const auto& c : dense_cases()) run_case(c, seed += 10);
 }
 
 TEST_CASE("conv2d pointwise, direct") {
-  EnvGuard p("DVANET_CONV2D", "direct");
+  PathScope p(rt::Conv2dPath::Direct);
   unsigned seed = 500;
   for (const auto& c : pointwise_cases()) run_case(c, seed += 10);
 }
@@ -185,17 +190,17 @@ TEST_CASE("conv2d depthwise, direct") {
 }
 
 TEST_CASE("conv2d direct, other register tiles (VW=1: the GPU variant; VW=4)") {
-  EnvGuard p("DVANET_CONV2D", "direct");
+  PathScope p(rt::Conv2dPath::Direct);
   unsigned seed = 1300;
   {
-    EnvGuard v("DVANET_CONV2D_VEC", "1,4");  // the GPU variant
+    VecScope v(1, 4);  // the GPU variant
     const Case cs[] = {{5, 7, 13, 27, 3, 1, 1, Act::SiLU, true, true},
                        {7, 7, 13, 27, 3, 1, 7, Act::SiLU, true, true},
                        {5, 7, 13, 27, 1, 1, 1, Act::None, true, true}};
     for (const auto& c : cs) run_case(c, seed += 10);
   }
   {
-    EnvGuard v("DVANET_CONV2D_VEC", "4,2");
+    VecScope v(4, 2);
     const Case cs[] = {{5, 7, 13, 27, 3, 2, 1, Act::ReLU, false, false},
                        {5, 7, 14, 28, 3, 2, 1, Act::ReLU, false, false}};
     for (const auto& c : cs) run_case(c, seed += 10);
@@ -203,7 +208,7 @@ TEST_CASE("conv2d direct, other register tiles (VW=1: the GPU variant; VW=4)") {
 }
 
 TEST_CASE("conv2d im2col + CLBlast path") {
-  EnvGuard p("DVANET_CONV2D", "clblast");
+  PathScope p(rt::Conv2dPath::CLBlast);
   unsigned seed = 2000;
   const Case cs[] = {
       {5, 7, 13, 27, 3, 1, 1, Act::SiLU, true, true},
@@ -219,7 +224,7 @@ TEST_CASE("conv2d im2col + CLBlast path") {
 TEST_CASE("conv2d CLBlast path chunks im2col into buffers of at most 64 MB") {
   // 16->32 k9: 16*81 = 1296 rows x 4 B = 5184 B per output pixel -> 12945 pixels fit in 64 MiB, rounded
   // down to 80 whole rows of 160; the 96x160 output needs 2 chunks (80 rows, then 16).
-  EnvGuard p("DVANET_CONV2D", "clblast");
+  PathScope p(rt::Conv2dPath::CLBlast);
   auto& ctx = dvt::ctx();
   ctx.reset_peak();
   const uint64_t before = ctx.live_bytes();
@@ -242,8 +247,18 @@ TEST_CASE("conv2d rejects bad shapes and options") {
   CHECK_THROWS_AS(ops::conv2d_weights(ctx, w, {}, 7, 5, 5, 1, 1, "bad size"), dvanet::InputError);
   CHECK_THROWS_AS(ops::conv2d_weights(ctx, w, {}, 7, 5, 3, 3, 1, "bad stride"), dvanet::InputError);
   {
-    EnvGuard p("DVANET_CONV2D", "fast");
-    CHECK_THROWS_AS(ops::conv2d(ctx, in, out, cw, Act::None), dvanet::InputError);
+    // Not a path (the environment's spelling, DVANET_CONV2D=fast, is refused by rt::settings_for,
+    // tests/test_runtime.cpp); nor is a tile outside the kernels' variants.
+    const rt::OpSettings before = ctx.settings().ops;
+    rt::OpSettings bad = before;
+    bad.conv2d_path = static_cast<rt::Conv2dPath>(7);
+    CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+    bad = before;
+    bad.conv2d_vw = 3;
+    bad.conv2d_xv = 1;
+    CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+    CHECK(ctx.settings().ops.conv2d_path == before.conv2d_path);  // unchanged
+    CHECK(ctx.settings().ops.conv2d_vw == before.conv2d_vw);
   }
   try {
     ops::conv2d(ctx, in, wrong_out, cw, Act::None);

@@ -236,20 +236,19 @@ TEST_CASE("conv3d matches the PyTorch fixtures") {
     run_fixture(name);
 }
 
-// ---- The im2col3d + CLBlast SGEMM path (DVANET_CONV3D=clblast) against the same references. ----
+// ---- The im2col3d + CLBlast SGEMM path (Conv3dPath::CLBlast) against the same references. ----
+namespace rt = dvanet::rt;
 namespace {
-// Sets DVANET_CONV3D for the scope of a test case; unsets it at the end (also on a failed REQUIRE).
-struct Conv3dPathGuard {
-  explicit Conv3dPathGuard(const char* v) { setenv("DVANET_CONV3D", v, 1); }
-  ~Conv3dPathGuard() { unsetenv("DVANET_CONV3D"); }
-  Conv3dPathGuard(const Conv3dPathGuard&) = delete;
-  Conv3dPathGuard& operator=(const Conv3dPathGuard&) = delete;
+// Selects the conv3d path of the shared context for one scope; restores the previous one at its end
+// (also on a failed REQUIRE).
+struct Conv3dPathGuard : dvt::ScopedOps {
+  explicit Conv3dPathGuard(rt::Conv3dPath p) : ScopedOps([p](rt::OpSettings& o) { o.conv3d_path = p; }) {}
 };
 
 }  // namespace
 
-TEST_CASE("conv3d CLBlast path (DVANET_CONV3D=clblast): odd shapes, k 1 and 3, stride 1 and 2, residual, acts") {
-  Conv3dPathGuard path("clblast");
+TEST_CASE("conv3d CLBlast path (Conv3dPath::CLBlast): odd shapes, k 1 and 3, stride 1 and 2, residual, acts") {
+  Conv3dPathGuard path(rt::Conv3dPath::CLBlast);
   const Act acts[] = {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid};
   unsigned seed = 1010;
   for (Act a : acts) {
@@ -270,9 +269,9 @@ TEST_CASE("conv3d CLBlast path (DVANET_CONV3D=clblast): odd shapes, k 1 and 3, s
   run_case({32, 1, 4, 6, 10, 3, 1, Act::None, false}, 1303);  // classifier: 32 -> 1
 }
 
-TEST_CASE("conv3d CLBlast path: PyTorch fixture, in-place residual and a bad DVANET_CONV3D") {
+TEST_CASE("conv3d CLBlast path: PyTorch fixture, in-place residual, weights without its copy, a bad path") {
   {
-    Conv3dPathGuard path("clblast");
+    Conv3dPathGuard path(rt::Conv3dPath::CLBlast);
     run_fixture("conv3d_k3_s2_relu");
   }
   auto& ctx = dvt::ctx();
@@ -284,7 +283,7 @@ TEST_CASE("conv3d CLBlast path: PyTorch fixture, in-place residual and a bad DVA
   auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
   {
     // residual == out: the GEMM would overwrite the residual, so this call keeps the direct kernel.
-    Conv3dPathGuard path("clblast");
+    Conv3dPathGuard path(rt::Conv3dPath::CLBlast);
     auto tout = ctx.from_host(res, {cout, D, H, W}, "out");
     ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
     int Do, Ho, Wo;
@@ -292,17 +291,37 @@ TEST_CASE("conv3d CLBlast path: PyTorch fixture, in-place residual and a bad DVA
     DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-4);
   }
   {
-    Conv3dPathGuard path("gemm");
+    // Weights uploaded under another path hold only the packed layout (no unused PyTorch copy): the
+    // CLBlast path refuses them, naming the layer, instead of reading past the buffer.
+    auto packed = [&] {
+      Conv3dPathGuard direct(rt::Conv3dPath::Direct);
+      return ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "packed only");
+    }();
+    Conv3dPathGuard path(rt::Conv3dPath::CLBlast);
     auto tout = ctx.tensor({cout, D, H, W}, "out");
-    CHECK_THROWS_AS(ops::conv3d(ctx, tin, tout, cw, Act::None), dvanet::InputError);
+    try {
+      ops::conv3d(ctx, tin, tout, packed, Act::None);
+      FAIL("no exception");
+    } catch (const dvanet::InputError& e) {
+      CHECK(std::string(e.what()).find("packed only") != std::string::npos);
+    }
+    const auto with_copy = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "with copy");
+    CHECK(with_copy.weight.bytes() == packed.weight.bytes() + size_t(cout) * cin * 27 * sizeof(float));
+  }
+  {
+    // Not a path (the environment's spelling, DVANET_CONV3D=gemm, is refused by rt::settings_for,
+    // tests/test_runtime.cpp).
+    rt::OpSettings bad = ctx.settings().ops;
+    bad.conv3d_path = static_cast<rt::Conv3dPath>(9);
+    CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
   }
 }
 
 // ---- Winograd F(2x2x2,3x3x3) (cl/conv3d_winograd.cl): the default for k3 s1 layers with >= 16 output
-// channels; DVANET_CONV3D=winograd forces it for every k3 s1 layer (k1 and stride 2 stay direct).
+// channels; Conv3dPath::Winograd forces it for every k3 s1 layer (k1 and stride 2 stay direct).
 // Same tolerance as the direct kernel: the transforms add a few roundings per term, far below 1e-4.
-TEST_CASE("conv3d Winograd path (DVANET_CONV3D=winograd): odd shapes, every activation, residual, borders") {
-  Conv3dPathGuard path("winograd");
+TEST_CASE("conv3d Winograd path (Conv3dPath::Winograd): odd shapes, every activation, residual, borders") {
+  Conv3dPathGuard path(rt::Conv3dPath::Winograd);
   const Act acts[] = {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid};
   unsigned seed = 2000;
   for (Act a : acts) run_case({5, 7, 5, 7, 13, 3, 1, a, false}, seed += 10);  // 7 channels: 4-wide blocks
@@ -327,7 +346,7 @@ TEST_CASE("conv3d Winograd path (DVANET_CONV3D=winograd): odd shapes, every acti
 TEST_CASE("conv3d Winograd path: in-place residual, PyTorch fixtures, determinism") {
   auto& ctx = dvt::ctx();
   {
-    Conv3dPathGuard path("winograd");
+    Conv3dPathGuard path(rt::Conv3dPath::Winograd);
     for (const char* name : {"conv3d_k3_s1_relu", "conv3d_k3_s1_leaky", "conv3d_k3_s1_nobn_cout1"}) run_fixture(name);
   }
   const int cin = 16, cout = 16, D = 3, H = 5, W = 7;
@@ -346,7 +365,7 @@ TEST_CASE("conv3d Winograd path: in-place residual, PyTorch fixtures, determinis
   ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
   CHECK(ctx.to_host(tout) == first);
   // The default really is the Winograd kernel: its roundings differ from the direct kernel's.
-  Conv3dPathGuard path("direct");
+  Conv3dPathGuard path(rt::Conv3dPath::Direct);
   ctx.upload(tout.buf, res.data(), res.size() * sizeof(float), "out");
   ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
   const auto direct = ctx.to_host(tout);
@@ -354,18 +373,17 @@ TEST_CASE("conv3d Winograd path: in-place residual, PyTorch fixtures, determinis
   CHECK(direct != first);
 }
 
-// F(4x4x4, 3x3x3), opt-in (DVANET_WINOGRAD_M=4): the same cases; tolerance 2e-5 + 1.5e-4 * rms(ref)
+// F(4x4x4, 3x3x3), opt-in (winograd_m = 4): the same cases; tolerance 2e-5 + 1.5e-4 * rms(ref)
 // absolute + 1e-4 relative (measured worst: 8e-5 * rms on these cases).
 namespace {
-struct WinoMGuard {
-  WinoMGuard() { setenv("DVANET_WINOGRAD_M", "4", 1); }
-  ~WinoMGuard() { unsetenv("DVANET_WINOGRAD_M"); }
+struct WinoMGuard : dvt::ScopedOps {
+  WinoMGuard() : ScopedOps([](rt::OpSettings& o) { o.winograd_m = 4; }) {}
 };
 }  // namespace
 
-TEST_CASE("conv3d Winograd F(4) (DVANET_WINOGRAD_M=4): odd shapes, activations, residual, borders") {
+TEST_CASE("conv3d Winograd F(4) (winograd_m = 4): odd shapes, activations, residual, borders") {
   WinoMGuard m4;
-  Conv3dPathGuard path("winograd");
+  Conv3dPathGuard path(rt::Conv3dPath::Winograd);
   const double k = 1.5e-4;
   unsigned seed = 3000;
   for (Act a : {Act::None, Act::ReLU, Act::SiLU}) run_case({5, 7, 5, 7, 13, 3, 1, a, false}, seed += 10, k);
@@ -380,13 +398,14 @@ TEST_CASE("conv3d Winograd F(4) (DVANET_WINOGRAD_M=4): odd shapes, activations, 
   auto& ctx = dvt::ctx();
   auto cw = ops::conv3d_weights(ctx, dvt::randn(size_t(32) * 32 * 27, 3500), {}, 32, 32, 3, 1, "m4");
   if (ctx.limits().local_mem >= 230000) CHECK(cw.wino_m == 4);
-  setenv("DVANET_WINOGRAD_M", "3", 1);
-  CHECK_THROWS_AS(ops::conv3d_weights(ctx, dvt::randn(size_t(4) * 4 * 27, 3501), {}, 4, 4, 3, 1, "bad"),
-                  dvanet::InputError);
+  rt::OpSettings bad = ctx.settings().ops;
+  bad.winograd_m = 3;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+  CHECK(ctx.settings().ops.winograd_m == 4);  // unchanged
 }
 
-TEST_CASE("conv3d direct path at the Winograd layers' shapes (DVANET_CONV3D=direct)") {
-  Conv3dPathGuard path("direct");
+TEST_CASE("conv3d direct path at the Winograd layers' shapes (Conv3dPath::Direct)") {
+  Conv3dPathGuard path(rt::Conv3dPath::Direct);
   run_case({32, 32, 5, 6, 11, 3, 1, Act::ReLU, false}, 2700);
   run_case({64, 64, 2, 3, 5, 3, 1, Act::LeakyReLU, true}, 2701);
   run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 2702);

@@ -1,8 +1,8 @@
 // Device faults through the public API and the CLI:
 //   - device memory: a plan above CL_DEVICE_GLOBAL_MEM_SIZE or a buffer above
 //     CL_DEVICE_MAX_MEM_ALLOC_SIZE is refused before any OpenCL call (so before the first kernel),
-//     with the numbers; the real PoCL limits and capped ones (DVANET_DEVICE_MEM_LIMIT, see
-//     runtime/context.hpp) are both tested;
+//     with the numbers; the real PoCL limits and capped ones (Settings::mem_limit_*, see
+//     runtime/settings.hpp) are both tested;
 //   - a kernel build failure is a BuildError carrying the compiler's log;
 //   - a failing OpenCL call anywhere in Model::run (fault injection at the n-th check() call:
 //     enqueues, kernel arguments, transfers, clFinish, program loads) is a ClError whose message
@@ -52,33 +52,16 @@ ImageRGB8 textured(int w, int h, int shift) {
   return im;
 }
 
-int test_device() {
-  const char* d = std::getenv("DVANET_TEST_DEVICE");
-  return d ? std::atoi(d) : 0;
-}
+int test_device() { return dvt::test_device(); }
 ModelOptions options(int maxdisp = kMaxdisp) { return {test_device(), dvt::data_path("e2e/official/weights.ckpt"), maxdisp, false}; }
 
-struct ScopedEnv {
-  std::string name;
-  bool had = false;
-  std::string old;
-  ScopedEnv(const char* n, const char* v) : name(n) {
-    if (const char* o = std::getenv(n)) {
-      had = true;
-      old = o;
-    }
-    if (v)
-      setenv(n, v, 1);
-    else
-      unsetenv(n);
-  }
-  ~ScopedEnv() {
-    if (had)
-      setenv(name.c_str(), old.c_str(), 1);
-    else
-      unsetenv(name.c_str());
-  }
-};
+// The test settings with the device's memory capped (Settings::mem_limit_*).
+rt::Settings capped(uint64_t global, uint64_t max_alloc = 0) {
+  rt::Settings s = dvt::settings();
+  s.mem_limit_global = global;
+  s.mem_limit_alloc = max_alloc;
+  return s;
+}
 
 bool has(const std::string& s, const std::string& needle) { return s.find(needle) != std::string::npos; }
 
@@ -190,8 +173,7 @@ TEST_CASE("device memory: a plan above the device's global memory is refused bef
     }
   }
   // A capped device: 96 MiB of global memory.
-  ScopedEnv cap("DVANET_DEVICE_MEM_LIMIT", "96M");
-  Model m(options(192));
+  Model m(options(192), capped(uint64_t(96) << 20));
   CHECK(m.device().global_mem == uint64_t(96) << 20);
   REQUIRE(m.memory_needed(256, 256) > (uint64_t(96) << 20));
   const ImageRGB8 a = textured(256, 256, 0);
@@ -214,8 +196,8 @@ TEST_CASE("device memory: a plan above the device's global memory is refused bef
 }
 
 TEST_CASE("device memory: a buffer above CL_DEVICE_MAX_MEM_ALLOC_SIZE is refused before any OpenCL call") {
-  ScopedEnv cap("DVANET_DEVICE_MEM_LIMIT", "16G:4M");
-  Model m(options());
+  const rt::Settings cap = capped(uint64_t(16) << 30, uint64_t(4) << 20);
+  Model m(options(), cap);
   CHECK(m.device().max_alloc == uint64_t(4) << 20);
   const ImageRGB8 a = textured(256, 256, 0);  // {32,256,256} feature maps: 8 MiB each
   const long c0 = rt::checked_calls();
@@ -231,7 +213,7 @@ TEST_CASE("device memory: a buffer above CL_DEVICE_MAX_MEM_ALLOC_SIZE is refused
     CHECK(has(msg, "buffer ('"));
   }
   // Context::alloc itself names the buffer and both numbers.
-  rt::Context ctx(test_device());
+  rt::Context ctx(test_device(), cap);
   try {
     ctx.alloc(size_t(5) << 20, "volume probe");
     FAIL("no exception");
@@ -241,37 +223,33 @@ TEST_CASE("device memory: a buffer above CL_DEVICE_MAX_MEM_ALLOC_SIZE is refused
   }
 }
 
-TEST_CASE("DVANET_DEVICE_MEM_LIMIT: forms accepted, garbage refused naming the variable, limits only lowered") {
-  const auto real = rt::Context(test_device()).limits();
+// (The DVANET_DEVICE_MEM_LIMIT spellings, and garbage refused naming the variable, are checked with
+// the other environment overrides in tests/test_runtime.cpp.)
+TEST_CASE("device memory caps (Settings::mem_limit_*): global and max-alloc caps, limits only lowered") {
+  const auto real = rt::Context(test_device(), dvt::settings()).limits();
   {
-    ScopedEnv cap("DVANET_DEVICE_MEM_LIMIT", "2G:64K");
-    rt::Context c(test_device());
+    rt::Context c(test_device(), capped(uint64_t(2) << 30, 65536));
     CHECK(c.limits().global_mem == std::min<uint64_t>(real.global_mem, uint64_t(2) << 30));
     CHECK(c.limits().max_alloc == 65536);
     CHECK(c.info().max_alloc == 65536);
   }
   {
-    ScopedEnv cap("DVANET_DEVICE_MEM_LIMIT", "999999999999999");  // above the device: unchanged
-    rt::Context c(test_device());
+    rt::Context c(test_device(), capped(999999999999999ull));  // above the device: unchanged
     CHECK(c.limits().global_mem == real.global_mem);
     CHECK(c.limits().max_alloc == real.max_alloc);
   }
-  for (const char* bad : {"lots", "12Q", "-5", "0", "1G:", ":1M", "99999999999999999999999"}) {
-    ScopedEnv cap("DVANET_DEVICE_MEM_LIMIT", bad);
-    INFO(bad);
-    try {
-      rt::Context c(test_device());
-      FAIL("no exception");
-    } catch (const InputError& e) {
-      CHECK(has(e.what(), "DVANET_DEVICE_MEM_LIMIT"));
-    }
+  {
+    rt::Context c(test_device(), capped(uint64_t(96) << 20));  // no max-alloc cap: the global one
+    CHECK(c.limits().global_mem == std::min<uint64_t>(real.global_mem, uint64_t(96) << 20));
+    CHECK(c.limits().max_alloc == std::min<uint64_t>(real.max_alloc, c.limits().global_mem));
   }
 }
 
 // ================================================================ build failures
 
 TEST_CASE("a kernel build failure is a BuildError carrying the compiler's log; the context stays usable") {
-  rt::Context ctx(test_device());
+  auto owned = dvt::make_context();
+  rt::Context& ctx = *owned;
   try {
     ctx.kernel("runtime_test", "add_scaled", "-DBREAK_BUILD=1");
     FAIL("no exception");

@@ -10,7 +10,7 @@
 //     i.e. the kernels rely on the standard and not on PoCL's behaviour. Oclgrind reports a device
 //     that is not a CPU, so it runs the GPU variants of the launch geometry and register tiles, which
 //     the PoCL run does not cover; the PoCL run covers the CPU variants. Each op's PoCL-side test also
-//     forces the other conv2d vector variant (DVANET_CONV2D_VEC) here, so both runs see both.
+//     forces the other conv2d vector variant (OpSettings::conv2d_vw/xv) here, so both runs see both.
 //
 // Shapes are chosen to hit edge cases the larger op tests may not: output-channel counts that do not
 // fill a register tile, widths that are not a multiple of the pixel tile, planes smaller than the
@@ -43,10 +43,7 @@ std::unique_ptr<dvanet::rt::Context>& context_holder() {
 }
 dvanet::rt::Context& C() {
   auto& c = context_holder();
-  if (!c) {
-    const char* d = std::getenv("DVANET_TEST_DEVICE");
-    c = std::make_unique<dvanet::rt::Context>(d ? std::atoi(d) : 0);
-  }
+  if (!c) c = dvt::make_context();
   return *c;
 }
 struct ReleaseContextAtEnd : doctest::IReporter {
@@ -88,28 +85,6 @@ const char* act_name(Act a) {
   return "?";
 }
 
-// Sets an environment variable for one scope (the conv2d launcher reads DVANET_CONV2D_VEC per call).
-struct ScopedEnv {
-  std::string name;
-  bool had = false;
-  std::string old;
-  ScopedEnv(const char* n, const char* v) : name(n) {
-    if (const char* o = std::getenv(n)) {
-      had = true;
-      old = o;
-    }
-    if (v)
-      setenv(n, v, 1);
-    else
-      unsetenv(n);
-  }
-  ~ScopedEnv() {
-    if (had)
-      setenv(name.c_str(), old.c_str(), 1);
-    else
-      unsetenv(name.c_str());
-  }
-};
 
 // ---------------------------------------------------------------- 2D references
 
@@ -361,9 +336,14 @@ TEST_CASE("small: conv2d dense, depthwise, pointwise, strided; both vector varia
   // The device's own variant, then the other family: scalar lanes (VW=1, the GPU tiles) on a CPU,
   // 8-wide vectors on anything else.
   const bool cpu = C().limits().is_cpu;
-  for (const char* vec : {static_cast<const char*>(nullptr), cpu ? "1,4" : "8,1"}) {
-    ScopedEnv e("DVANET_CONV2D_VEC", vec);
-    INFO("DVANET_CONV2D_VEC=" << std::string(vec ? vec : "(device default)"));
+  const std::pair<int, int> other = cpu ? std::make_pair(1, 4) : std::make_pair(8, 1);
+  for (const std::pair<int, int> vec : {std::make_pair(0, 0), other}) {
+    dvt::ScopedOps e(C(), [&](dvanet::rt::OpSettings& o) {
+      o.conv2d_vw = vec.first;
+      o.conv2d_xv = vec.second;
+    });
+    INFO("conv2d tile " << (vec.first ? std::to_string(vec.first) + "," + std::to_string(vec.second)
+                                      : std::string("(device default)")));
     unsigned seed = 100;
     for (const auto& c : kConv2dCases) run_conv2d(c, seed += 10);
   }
@@ -504,13 +484,15 @@ TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles"
 
 TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), forced 4-wide blocks, borders") {
   run_conv3d(Conv3dCase{3, 16, 3, 3, 11, 3, 1, Act::ReLU, true}, 360);  // W 11: a partial 8-wide row store
-  ScopedEnv e("DVANET_CONV3D", "winograd");
+  dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) { o.conv3d_path = dvanet::rt::Conv3dPath::Winograd; });
   run_conv3d(Conv3dCase{2, 5, 2, 3, 3, 3, 1, Act::SiLU, false}, 370);
 }
 
-TEST_CASE("small: conv3d Winograd F(4x4x4,3x3x3) (DVANET_WINOGRAD_M=4): a partial tile in every axis") {
-  ScopedEnv e("DVANET_CONV3D", "winograd");
-  ScopedEnv m("DVANET_WINOGRAD_M", "4");
+TEST_CASE("small: conv3d Winograd F(4x4x4,3x3x3) (winograd_m = 4): a partial tile in every axis") {
+  dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) {
+    o.conv3d_path = dvanet::rt::Conv3dPath::Winograd;
+    o.winograd_m = 4;
+  });
   // 1 -> 4 channels: the F(4) block (216 x 4 x (1 + 4) floats, 17 KB) fits oclgrind's 32 KB. The
   // F(4) roundings stay far below this tolerance at 1 input channel.
   run_conv3d(Conv3dCase{1, 4, 5, 6, 19, 3, 1, Act::ReLU, true}, 380);
@@ -518,7 +500,7 @@ TEST_CASE("small: conv3d Winograd F(4x4x4,3x3x3) (DVANET_WINOGRAD_M=4): a partia
 
 TEST_CASE("small: the CLBlast paths (im2col + SGEMM + bias/activation) of conv2d and conv3d") {
   {
-    ScopedEnv e("DVANET_CONV2D", "clblast");
+    dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) { o.conv2d_path = dvanet::rt::Conv2dPath::CLBlast; });
     unsigned seed = 700;
     for (const Conv2dCase& c : {Conv2dCase{3, 5, 5, 11, 3, 1, 1, Act::SiLU, true, true},
                                 Conv2dCase{4, 9, 7, 9, 5, 2, 1, Act::LeakyReLU, false, false},
@@ -526,7 +508,7 @@ TEST_CASE("small: the CLBlast paths (im2col + SGEMM + bias/activation) of conv2d
       run_conv2d(c, seed += 10);
   }
   {
-    ScopedEnv e("DVANET_CONV3D", "clblast");
+    dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) { o.conv3d_path = dvanet::rt::Conv3dPath::CLBlast; });
     unsigned seed = 800;
     for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},
                                Conv3dCase{8, 16, 2, 2, 3, 1, 1, Act::None, true}})

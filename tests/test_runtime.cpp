@@ -1,10 +1,15 @@
 // The runtime layer: device listing, buffers and limits, kernel builds and the on-disk program
-// cache, typed errors and fault injection.
+// cache, typed errors and fault injection, and the settings (rt::settings_for with its DVANET_*
+// environment overrides: the one test of this suite that sets environment variables).
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "test_util.hpp"
 
@@ -23,7 +28,7 @@ TEST_CASE("list_devices numbers every device and the test device exists") {
 
 TEST_CASE("an out-of-range device index names the valid devices") {
   try {
-    Context c(9999);
+    Context c(9999, dvt::settings());
     FAIL("no exception");
   } catch (const dvanet::InputError& e) {
     CHECK(std::string(e.what()).find("device index 9999 is out of range") != std::string::npos);
@@ -85,16 +90,17 @@ TEST_CASE("program binaries are cached on disk and a corrupt entry is rebuilt") 
   namespace fs = std::filesystem;
   const fs::path dir = fs::temp_directory_path() / ("dvanet_cache_test_" + std::to_string(::getpid()));
   fs::remove_all(dir);
-  setenv("DVANET_CL_CACHE_DIR", dir.c_str(), 1);
+  auto s = dvt::settings();
+  s.cache_dir = dir.string();
   {
-    Context c1(dvt::ctx().info().index);
-    c1.kernel("runtime_test", "add_scaled", "-DSCALE=5.0f");
-    CHECK(c1.programs_compiled() == 1);
+    auto c1 = dvt::make_context(s);
+    c1->kernel("runtime_test", "add_scaled", "-DSCALE=5.0f");
+    CHECK(c1->programs_compiled() == 1);
   }
   {
-    Context c2(dvt::ctx().info().index);
-    c2.kernel("runtime_test", "add_scaled", "-DSCALE=5.0f");
-    CHECK(c2.programs_compiled() == 0);  // loaded from the cache: a second process compiles nothing
+    auto c2 = dvt::make_context(s);
+    c2->kernel("runtime_test", "add_scaled", "-DSCALE=5.0f");
+    CHECK(c2->programs_compiled() == 0);  // loaded from the cache: a second process compiles nothing
   }
   int files = 0;
   for (auto& e : fs::directory_iterator(dir)) {
@@ -106,17 +112,16 @@ TEST_CASE("program binaries are cached on disk and a corrupt entry is rebuilt") 
   }
   CHECK(files == 1);
   {
-    Context c3(dvt::ctx().info().index);
-    cl_kernel k = c3.kernel("runtime_test", "add_scaled", "-DSCALE=5.0f");
-    CHECK(c3.programs_compiled() == 1);  // the corrupt entry was rebuilt, not trusted
-    auto a = c3.from_host(std::vector<float>(4, 1.0f), {4}, "a");
-    auto b = c3.from_host(std::vector<float>(4, 1.0f), {4}, "b");
-    auto out = c3.tensor({4}, "out");
+    auto c3 = dvt::make_context(s);
+    cl_kernel k = c3->kernel("runtime_test", "add_scaled", "-DSCALE=5.0f");
+    CHECK(c3->programs_compiled() == 1);  // the corrupt entry was rebuilt, not trusted
+    auto a = c3->from_host(std::vector<float>(4, 1.0f), {4}, "a");
+    auto b = c3->from_host(std::vector<float>(4, 1.0f), {4}, "b");
+    auto out = c3->tensor({4}, "out");
     dvanet::rt::set_args(k, "t", a, b, out, 4);
-    c3.launch(k, {4}, {}, "t");
-    CHECK(c3.to_host(out)[3] == doctest::Approx(6.0f));
+    c3->launch(k, {4}, {}, "t");
+    CHECK(c3->to_host(out)[3] == doctest::Approx(6.0f));
   }
-  unsetenv("DVANET_CL_CACHE_DIR");
   fs::remove_all(dir);
 }
 
@@ -132,4 +137,204 @@ TEST_CASE("fault injection makes the n-th OpenCL call fail with the chosen statu
     CHECK(std::string(e.what()) == "clFinish failed with CL_OUT_OF_RESOURCES (-5) in layer volume_agg.0");
   }
   c.finish("after the fault");  // injection is one-shot
+}
+
+TEST_CASE("the test suite's kernels are not part of the library; a library program name cannot be added") {
+  Context c(dvt::test_device(), dvt::settings());  // without add_programs
+  try {
+    c.kernel("runtime_test", "add_scaled", "-DSCALE=3.0f");
+    FAIL("no exception");
+  } catch (const dvanet::DeviceError& e) {
+    CHECK(std::string(e.what()).find("no embedded OpenCL program named 'runtime_test'") != std::string::npos);
+  }
+  CHECK_THROWS_AS(c.add_programs({{"conv3d", "__kernel void f() {}"}}), dvanet::DeviceError);
+}
+
+TEST_CASE("Settings::fault_at arms fault injection when the Context is constructed") {
+  auto s = dvt::settings();
+  s.fault_at = 1;
+  s.fault_status = CL_INVALID_VALUE;
+  try {
+    Context c(dvt::test_device(), s);
+    FAIL("no exception");
+  } catch (const dvanet::ClError& e) {
+    CHECK(e.status() == CL_INVALID_VALUE);
+    CHECK(e.call() == "clGetPlatformIDs");  // the Context's first checked call
+  }
+  s.fault_at = 0;
+  Context ok(dvt::test_device(), s);
+  CHECK(ok.settings().fault_at == 0);
+}
+
+// ---------------------------------------------------------------- settings and the environment
+
+namespace {
+// The variables rt::settings_for reads, cleared for the scope of the test and restored at its end.
+const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",       "DVANET_CONV3D",
+                                     "DVANET_WINOGRAD_M",   "DVANET_CONV2D",       "DVANET_CONV3D_TILE",
+                                     "DVANET_CONV2D_VEC",   "DVANET_DEVICE_MEM_LIMIT", "DVANET_CL_DEFER_RELEASE",
+                                     "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME"};
+struct ClearedEnvironment {
+  std::vector<std::pair<std::string, std::string>> saved;
+  ClearedEnvironment() {
+    for (const char* n : kSettingsVars) {
+      if (const char* v = std::getenv(n)) saved.emplace_back(n, v);
+      unsetenv(n);
+    }
+  }
+  ~ClearedEnvironment() {
+    for (const char* n : kSettingsVars) unsetenv(n);
+    for (const auto& kv : saved) setenv(kv.first.c_str(), kv.second.c_str(), 1);
+  }
+};
+void set(const char* n, const char* v) { setenv(n, v, 1); }
+
+// settings_for(o) must throw InputError naming `var` and containing `accepted`.
+void check_refused(const dvanet::ModelOptions& o, const std::string& var, const std::string& value,
+                   const std::string& accepted) {
+  INFO(var << "='" << value << "'");
+  try {
+    (void)dvanet::rt::settings_for(o);
+    FAIL("no exception");
+  } catch (const dvanet::InputError& e) {
+    const std::string m = e.what();
+    INFO(m);
+    CHECK(m.find(var) != std::string::npos);
+    CHECK(m.find(accepted) != std::string::npos);
+  }
+}
+}  // namespace
+
+TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid values named with the accepted ones") {
+  namespace rt = dvanet::rt;
+  using dvanet::ModelOptions;
+  ClearedEnvironment env;
+  const ModelOptions def;
+
+  // Defaults; the cache directory follows the XDG base-directory rules.
+  set("XDG_CACHE_HOME", "/tmp/xdg");
+  set("HOME", "/tmp/home");
+  rt::Settings s = rt::settings_for(def);
+  CHECK(s.cache_dir == "/tmp/xdg/dvanet-cl");
+  CHECK(s.tuning_file.empty());
+  CHECK(s.ops.conv3d_path == rt::Conv3dPath::Auto);
+  CHECK(s.ops.conv2d_path == rt::Conv2dPath::Direct);
+  CHECK(s.ops.winograd_m == 2);
+  CHECK((s.ops.conv3d_cob == 0 && s.ops.conv3d_xb == 0 && s.ops.conv2d_vw == 0 && s.ops.conv2d_xv == 0));
+  CHECK((s.mem_limit_global == 0 && s.mem_limit_alloc == 0 && !s.defer_release && s.fault_at == 0));
+  unsetenv("XDG_CACHE_HOME");
+  CHECK(rt::settings_for(def).cache_dir == "/tmp/home/.cache/dvanet-cl");
+  unsetenv("HOME");
+  CHECK(rt::settings_for(def).cache_dir.empty());
+
+  // The ModelOptions fields.
+  ModelOptions o;
+  o.cache_dir = "/tmp/mine";
+  o.tuning_file = "/tmp/tune.txt";
+  o.conv3d_path = rt::Conv3dPath::Winograd;
+  o.winograd_m = 4;
+  o.conv2d_path = rt::Conv2dPath::CLBlast;
+  s = rt::settings_for(o);
+  CHECK(s.cache_dir == "/tmp/mine");
+  CHECK(s.tuning_file == "/tmp/tune.txt");
+  CHECK(s.ops.conv3d_path == rt::Conv3dPath::Winograd);
+  CHECK(s.ops.winograd_m == 4);
+  CHECK(s.ops.conv2d_path == rt::Conv2dPath::CLBlast);
+  {
+    ModelOptions off = o;
+    off.cache_dir = "off";
+    CHECK(rt::settings_for(off).cache_dir.empty());
+    ModelOptions bad = o;
+    bad.winograd_m = 3;
+    CHECK_THROWS_WITH_AS(rt::settings_for(bad), doctest::Contains("ModelOptions::winograd_m"), dvanet::InputError);
+  }
+
+  // An empty variable is an unset one: the fields stay.
+  for (const char* n : {"DVANET_TUNING", "DVANET_CONV3D", "DVANET_WINOGRAD_M", "DVANET_CONV2D", "DVANET_CONV3D_TILE",
+                        "DVANET_CONV2D_VEC", "DVANET_DEVICE_MEM_LIMIT", "DVANET_CL_DEFER_RELEASE", "DVANET_FAULT_INJECT"})
+    set(n, "");
+  s = rt::settings_for(o);
+  CHECK(s.tuning_file == "/tmp/tune.txt");
+  CHECK(s.ops.conv3d_path == rt::Conv3dPath::Winograd);
+  CHECK(s.ops.winograd_m == 4);
+  CHECK(s.ops.conv2d_path == rt::Conv2dPath::CLBlast);
+  CHECK((s.ops.conv3d_cob == 0 && s.ops.conv2d_vw == 0 && s.mem_limit_global == 0 && s.fault_at == 0));
+
+  // The overrides win over the fields.
+  set("DVANET_CL_CACHE_DIR", "/tmp/env-cache");
+  set("DVANET_TUNING", "off");
+  set("DVANET_CONV3D", "clblast");
+  set("DVANET_WINOGRAD_M", "2");
+  set("DVANET_CONV2D", "direct");
+  set("DVANET_CONV3D_TILE", "8x6");
+  set("DVANET_CONV2D_VEC", "1,4");
+  set("DVANET_DEVICE_MEM_LIMIT", "2G:64K");
+  set("DVANET_CL_DEFER_RELEASE", "1");
+  set("DVANET_FAULT_INJECT", "12:CL_INVALID_VALUE");
+  s = rt::settings_for(o);
+  CHECK(s.cache_dir == "/tmp/env-cache");
+  CHECK(s.tuning_file == "off");
+  CHECK(s.ops.conv3d_path == rt::Conv3dPath::CLBlast);
+  CHECK(s.ops.winograd_m == 2);
+  CHECK(s.ops.conv2d_path == rt::Conv2dPath::Direct);
+  CHECK((s.ops.conv3d_cob == 8 && s.ops.conv3d_xb == 6));
+  CHECK((s.ops.conv2d_vw == 1 && s.ops.conv2d_xv == 4));
+  CHECK(s.mem_limit_global == uint64_t(2) << 30);
+  CHECK(s.mem_limit_alloc == 65536);
+  CHECK(s.defer_release);
+  CHECK(s.fault_at == 12);
+  CHECK(s.fault_status == CL_INVALID_VALUE);
+  for (const char* off : {"off", "0", ""}) {
+    set("DVANET_CL_CACHE_DIR", off);
+    CHECK(rt::settings_for(o).cache_dir.empty());
+  }
+  set("DVANET_FAULT_INJECT", "5");
+  CHECK(rt::settings_for(o).fault_status == CL_OUT_OF_RESOURCES);
+  set("DVANET_FAULT_INJECT", "3:-42");
+  CHECK(rt::settings_for(o).fault_status == -42);
+  set("DVANET_FAULT_INJECT", "0");
+  CHECK(rt::settings_for(o).fault_at == 0);
+  set("DVANET_CL_DEFER_RELEASE", "0");
+  CHECK(!rt::settings_for(o).defer_release);
+  set("DVANET_DEVICE_MEM_LIMIT", "999999999999999");
+  s = rt::settings_for(o);
+  CHECK(s.mem_limit_global == 999999999999999ull);
+  CHECK(s.mem_limit_alloc == 0);
+
+  // The overrides reach a Context made with them: memory caps only lower the device's limits.
+  {
+    set("DVANET_DEVICE_MEM_LIMIT", "999999999999999");  // above the device: unchanged
+    set("DVANET_FAULT_INJECT", "0");
+    const auto real = Context(dvt::test_device(), dvt::settings()).limits();
+    set("DVANET_DEVICE_MEM_LIMIT", "2G:64K");
+    Context c(dvt::test_device(), dvt::settings());
+    CHECK(c.limits().global_mem == std::min<uint64_t>(real.global_mem, uint64_t(2) << 30));
+    CHECK(c.limits().max_alloc == 65536);
+    CHECK(c.info().max_alloc == 65536);
+    CHECK(c.settings().defer_release == false);
+  }
+  for (const char* n : kSettingsVars) unsetenv(n);
+
+  // Invalid values: InputError naming the variable and the accepted values.
+  const struct {
+    const char* var;
+    std::vector<const char*> values;
+    const char* accepted;
+  } bad[] = {
+      {"DVANET_CONV3D", {"gemm", "Direct", " auto"}, "expected auto, direct, winograd or clblast"},
+      {"DVANET_CONV2D", {"fast", "auto"}, "expected direct or clblast"},
+      {"DVANET_WINOGRAD_M", {"3", "4x", "0"}, "expected 2 or 4"},
+      {"DVANET_CONV3D_TILE", {"16x", "3x4", "16x4x", "x4", "16x33", "16"}, "cob 1, 4, 8 or 16 and xb 1..32"},
+      {"DVANET_CONV2D_VEC", {"2,1", "1,9", "1", "1,4,", "a,b"}, "VW 1, 4 or 8 and XV 1..8"},
+      {"DVANET_DEVICE_MEM_LIMIT", {"lots", "12Q", "-5", "0", "1G:", ":1M", "99999999999999999999999"},
+       "expected GLOBAL[:MAX_ALLOC] in bytes"},
+      {"DVANET_CL_DEFER_RELEASE", {"yes", "2"}, "expected 0 or 1"},
+      {"DVANET_FAULT_INJECT", {"abc", "3:NOPE", "3:5", "-1", "2:"}, "expected N[:STATUS]"},
+  };
+  for (const auto& b : bad)
+    for (const char* v : b.values) {
+      set(b.var, v);
+      check_refused(def, b.var, v, b.accepted);
+      unsetenv(b.var);
+    }
 }

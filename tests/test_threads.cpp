@@ -147,7 +147,8 @@ TEST_CASE("Contexts compiling the same programs at once share the on-disk cache 
   const fs::path dir = fs::temp_directory_path() / ("dvanet_cache_threads_" + std::to_string(::getpid()));
   const int dev = dvt::ctx().info().index;
   fs::remove_all(dir);
-  setenv("DVANET_CL_CACHE_DIR", dir.c_str(), 1);
+  rt::Settings settings = dvt::settings();
+  settings.cache_dir = dir.string();
   constexpr int kThreads = 3;
   const char* opts[] = {"-DSCALE=11.0f", "-DSCALE=12.0f", "-DSCALE=13.0f"};
   std::vector<std::string> errors(kThreads);
@@ -156,7 +157,8 @@ TEST_CASE("Contexts compiling the same programs at once share the on-disk cache 
   for (int t = 0; t < kThreads; ++t)
     th.emplace_back([&, t] {
       try {
-        rt::Context c(dev);
+        rt::Context c(dev, settings);
+        c.add_programs(rt::test_program_sources());
         ready.fetch_add(1);
         while (ready.load() < kThreads) std::this_thread::yield();
         for (const char* o : opts) {
@@ -185,10 +187,10 @@ TEST_CASE("Contexts compiling the same programs at once share the on-disk cache 
   CHECK(entries == 3);
   CHECK(temps == 0);
   {
-    rt::Context c(dev);
+    rt::Context c(dev, settings);
+    c.add_programs(rt::test_program_sources());
     for (const char* o : opts) c.kernel("runtime_test", "add_scaled", o);
     CHECK(c.programs_compiled() == 0);
   }
-  unsetenv("DVANET_CL_CACHE_DIR");
   fs::remove_all(dir);
 }

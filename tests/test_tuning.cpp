@@ -1,7 +1,7 @@
 // The autotuner's cache (runtime/tuning.hpp): parser (valid files round-trip, hostile or invalid
 // files are refused naming the line), loading by a Context (tuned tiles are what the ops use, and
-// results still match a CPU reference), a broken file ignored with the defaults, DVANET_TUNING=off,
-// and the dvanet_tune tool end to end on --quick shapes.
+// results still match a CPU reference), a broken file ignored with the defaults, Settings::tuning_file
+// ("off" or a file; DVANET_TUNING), and the dvanet_tune tool end to end on --quick shapes.
 #include <doctest/doctest.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -37,11 +37,14 @@ void write_file(const std::string& path, const std::string& text) {
   REQUIRE(bool(f));
 }
 
-struct EnvGuard {
-  std::string name;
-  EnvGuard(const char* n, const std::string& v) : name(n) { setenv(n, v.c_str(), 1); }
-  ~EnvGuard() { unsetenv(name.c_str()); }
-};
+// The test settings with the program cache in `dir` and the tuning file `tuning` ("" = the device's
+// file in the cache directory; CTest's DVANET_TUNING=off is overridden here).
+rt::Settings with_tuning(const std::string& dir, const std::string& tuning) {
+  rt::Settings s = dvt::settings();
+  if (!dir.empty()) s.cache_dir = dir;
+  s.tuning_file = tuning;
+  return s;
+}
 
 // conv3d 32 -> 32 k3 stride 2 (the direct kernel, whose tile the tuning sets) vs a double reference.
 void check_conv3d_stride2(rt::Context& ctx) {
@@ -166,11 +169,10 @@ TEST_CASE("CLBlast tuner JSON: the fastest entry's parameters; malformed entries
 
 TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles; broken files are ignored") {
   const std::string dir = temp_dir();
-  EnvGuard cache("DVANET_CL_CACHE_DIR", dir);
-  unsetenv("DVANET_TUNING");  // CTest sets it to off for the other tests
+  const rt::Settings tuned = with_tuning(dir, "");
   std::string path;
   {
-    rt::Context probe(0);
+    rt::Context probe(0, tuned);
     path = probe.tuning_path();
     CHECK(path.rfind(dir + "/tune-", 0) == 0);
     CHECK(probe.tuning().source == "defaults");
@@ -178,7 +180,7 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
   // A valid file with non-default tiles: loaded, used for packing and launches, results exact.
   write_file(path, "dvanet-cl tuning 1\n# test\nconv3d_tile 8 6\nwinograd_lws 64\nconv2d_dense 4 2\n");
   {
-    rt::Context ctx(0);
+    rt::Context ctx(0, tuned);
     CHECK(ctx.tuning().source == path);
     CHECK(ctx.tuning().conv3d_cob == 8);
     const auto tile = ops::detail3d::conv3d_tile(ctx, 32, false);
@@ -188,19 +190,17 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
     CHECK(ops::detail3d::conv3d_tile(ctx, 4, false).cob != 8);
     check_conv3d_stride2(ctx);
   }
-  // DVANET_TUNING=off: the file is not read.
+  // tuning_file "off" (DVANET_TUNING=off): the file is not read.
   {
-    EnvGuard off("DVANET_TUNING", "off");
-    rt::Context ctx(0);
+    rt::Context ctx(0, with_tuning(dir, "off"));
     CHECK(ctx.tuning().source == "defaults");
     CHECK(ctx.tuning().conv3d_cob == 0);
   }
-  // DVANET_TUNING=<file>: that file.
+  // tuning_file <file> (DVANET_TUNING=<file>): that file.
   {
     const std::string other = dir + "/other.txt";
     write_file(other, "dvanet-cl tuning 1\nconv3d_tile 4 2\n");
-    EnvGuard f("DVANET_TUNING", other);
-    rt::Context ctx(0);
+    rt::Context ctx(0, with_tuning(dir, other));
     CHECK(ctx.tuning().source == other);
     CHECK(ops::detail3d::conv3d_tile(ctx, 32, false).cob == 4);
     check_conv3d_stride2(ctx);
@@ -209,14 +209,14 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
   write_file(path, "dvanet-cl tuning 1\nconv3d_tile 16 \xff\xfe\n");
   {
     std::unique_ptr<rt::Context> ctx;
-    CHECK_NOTHROW(ctx = std::make_unique<rt::Context>(0));
+    CHECK_NOTHROW(ctx = std::make_unique<rt::Context>(0, tuned));
     CHECK(ctx->tuning().source == "defaults");
     CHECK(ctx->tuning().conv3d_cob == 0);
     check_conv3d_stride2(*ctx);
   }
   // Bad CLBlast parameters surface as a ClError naming OverrideParameters when set directly.
   {
-    rt::Context ctx(0);
+    rt::Context ctx(0, tuned);
     rt::Tuning t;
     t.clblast_xgemm = {{"NOT_A_PARAMETER", 1}};
     t.source = "test";
@@ -253,9 +253,7 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   CHECK(t.conv3d_cob != 0);
   CHECK(t.winograd_lws != 0);
   CHECK_FALSE(std::ifstream(out + ".tmp").good());
-  unsetenv("DVANET_TUNING");
-  EnvGuard f2("DVANET_TUNING", out);
-  rt::Context ctx(0);
+  rt::Context ctx(0, with_tuning("", out));
   CHECK(ctx.tuning().conv3d_cob == t.conv3d_cob);
   check_conv3d_stride2(ctx);
   // Usage errors: exit 2, nothing written.

@@ -7,14 +7,22 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <random>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "io/npy.hpp"
 #include "runtime/context.hpp"
+#include "runtime/settings.hpp"
+
+namespace dvanet::rt {
+// The test suite's own OpenCL programs (tests/cl/*.cl, embedded into the test main library only).
+const std::map<std::string, std::string>& test_program_sources();
+}  // namespace dvanet::rt
 
 namespace dvt {
 
@@ -34,15 +42,55 @@ inline bool data_exists(const std::string& rel) {
   return bool(f);
 }
 
-// One OpenCL context per test process on device $DVANET_TEST_DEVICE (default 0).
+// The device the tests run on: $DVANET_TEST_DEVICE (default 0).
+inline int test_device() {
+  const char* d = std::getenv("DVANET_TEST_DEVICE");
+  return d ? std::atoi(d) : 0;
+}
+
+// The settings of the test contexts: the library's defaults with the DVANET_* overrides of the
+// runner's environment (DVANET_CL_CACHE_DIR, CTest's DVANET_TUNING=off, oclgrind's
+// DVANET_CL_DEFER_RELEASE=1); tests change them through the returned value or ScopedOps.
+inline dvanet::rt::Settings settings() {
+  dvanet::ModelOptions o;
+  o.device = test_device();
+  return dvanet::rt::settings_for(o);
+}
+
+// A context on the test device with `s`, which also knows the test suite's own programs.
+inline std::unique_ptr<dvanet::rt::Context> make_context(const dvanet::rt::Settings& s = settings()) {
+  auto c = std::make_unique<dvanet::rt::Context>(test_device(), s);
+  c->add_programs(dvanet::rt::test_program_sources());
+  return c;
+}
+
+// One OpenCL context per test process (make_context()).
 inline dvanet::rt::Context& ctx() {
   static std::unique_ptr<dvanet::rt::Context> c;
-  if (!c) {
-    const char* d = std::getenv("DVANET_TEST_DEVICE");
-    c = std::make_unique<dvanet::rt::Context>(d ? std::atoi(d) : 0);
-  }
+  if (!c) c = make_context();
   return *c;
 }
+
+// Changes the op settings of a context for one scope (`edit` modifies a copy of the current ones)
+// and restores the previous ones at its end, also when a REQUIRE fails.
+class ScopedOps {
+ public:
+  template <class F>
+  ScopedOps(dvanet::rt::Context& c, F&& edit) : c_(c), old_(c.settings().ops) {
+    dvanet::rt::OpSettings o = old_;
+    edit(o);
+    c_.set_op_settings(o);
+  }
+  template <class F>
+  explicit ScopedOps(F&& edit) : ScopedOps(ctx(), std::forward<F>(edit)) {}
+  ~ScopedOps() { c_.set_op_settings(old_); }
+  ScopedOps(const ScopedOps&) = delete;
+  ScopedOps& operator=(const ScopedOps&) = delete;
+
+ private:
+  dvanet::rt::Context& c_;
+  dvanet::rt::OpSettings old_;
+};
 
 inline std::vector<float> randn(size_t n, unsigned seed, float scale = 1.0f) {
   std::mt19937 g(seed);

@@ -21,6 +21,10 @@
 
 namespace dvanet {
 
+namespace rt {
+struct Settings;  // src/runtime/settings.hpp (internal)
+}
+
 const char* version() noexcept;
 
 struct DeviceInfo {
@@ -47,11 +51,33 @@ struct ImageRGB8 {
   std::vector<uint8_t> data;  // width * height * 3
 };
 
+// Which kernels run the 3x3x3 (and 1x1x1) 3D convolutions. Auto: Winograd F(m^3, 3^3) for the 3x3x3
+// stride-1 layers with at least 16 output channels where the device's local memory holds a
+// work-group's block, the register-tiled direct kernel for the others. Direct / Winograd force a
+// kernel (Winograd: every 3x3x3 stride-1 layer; the others stay direct); CLBlast: im2col + SGEMM.
+enum class Conv3dPath { Auto, Direct, Winograd, CLBlast };
+// Which kernels run the 2D convolutions: the direct kernels (default; ~10x faster on PoCL) or im2col +
+// CLBlast SGEMM (depthwise layers stay direct).
+enum class Conv2dPath { Direct, CLBlast };
+
+// Model settings. Every field after `profiling` can also be set by an environment variable, which
+// then overrides the field (README, section "Settings", has the table of all variables).
 struct ModelOptions {
   int device = 0;
   std::string weights;      // .ckpt of the original code or .safetensors
   int maxdisp = 192;        // multiple of 64
   bool profiling = false;   // per-layer kernel times in Outputs::layer_ms
+  // On-disk cache of compiled OpenCL programs: "" = $XDG_CACHE_HOME/dvanet-cl (else
+  // ~/.cache/dvanet-cl), "off" = none, else this directory. (DVANET_CL_CACHE_DIR)
+  std::string cache_dir;
+  // Kernel parameters: "" = the device's file written by dvanet_tune into the cache directory (the
+  // built-in defaults when there is none), "off" = the built-in defaults, else this file. (DVANET_TUNING)
+  std::string tuning_file;
+  Conv3dPath conv3d_path = Conv3dPath::Auto;  // (DVANET_CONV3D)
+  // Winograd tile m of F(m^3, 3^3): 2, or 4 (about 1.1x faster end to end on PoCL, larger rounding;
+  // falls back to 2 where the F(4) block does not fit the local memory). (DVANET_WINOGRAD_M)
+  int winograd_m = 2;
+  Conv2dPath conv2d_path = Conv2dPath::Direct;  // (DVANET_CONV2D)
 };
 
 struct RunOptions {
@@ -75,6 +101,9 @@ struct Outputs {
 class Model {
  public:
   explicit Model(const ModelOptions& options);
+  // Internal (tests, tools): `settings` used as given instead of those of `options` and the
+  // environment (rt::settings_for); device, weights, maxdisp and profiling still come from `options`.
+  Model(const ModelOptions& options, const rt::Settings& settings);
   ~Model();
   Model(Model&&) noexcept;
   Model& operator=(Model&&) noexcept;

@@ -15,8 +15,8 @@ struct Model::Impl {
   net::NetWeights weights;
   net::Workspace ws;
   uint64_t weights_bytes;  // device memory of the weights (allocated at load)
-  Impl(const ModelOptions& o, const WeightMap& w)
-      : maxdisp(o.maxdisp), ctx(o.device, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
+  Impl(const ModelOptions& o, const rt::Settings& s, const WeightMap& w)
+      : maxdisp(o.maxdisp), ctx(o.device, s, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
         ws(ctx), weights_bytes(ctx.live_bytes()) {}
 };
 
@@ -69,11 +69,13 @@ std::string mib(uint64_t b) { return std::to_string((b + (1 << 20) - 1) >> 20) +
 
 }  // namespace
 
-Model::Model(const ModelOptions& o) {
+Model::Model(const ModelOptions& o) : Model(o, rt::settings_for(o)) {}  // the options, then the DVANET_* overrides
+
+Model::Model(const ModelOptions& o, const rt::Settings& s) {
   check_maxdisp(o.maxdisp);
   if (o.weights.empty()) throw InputError("no weights file given (--weights FILE)");
   const WeightMap w = load_weights(o.weights);
-  impl_ = std::make_unique<Impl>(o, w);
+  impl_ = std::make_unique<Impl>(o, s, w);
 }
 Model::~Model() = default;
 Model::Model(Model&&) noexcept = default;

@@ -1,18 +1,17 @@
 // 2D convolution: direct OpenCL kernels (cl/conv2d.cl) and an im2col + CLBlast SGEMM path.
 //
-// Path selection: environment variable DVANET_CONV2D=direct|clblast, read at every call (default
-// direct: on PoCL it measured ~10x faster than im2col + CLBlast for the network's layers, see
-// default_path()). Depthwise convolutions always use the direct kernel.
+// Path selection: OpSettings::conv2d_path (ModelOptions::conv2d_path, DVANET_CONV2D=direct|clblast),
+// read at every call (default direct: on PoCL it measured ~10x faster than im2col + CLBlast for the
+// network's layers, see the note at conv_path()). Depthwise convolutions always use the direct kernel.
 // Temporaries: the CLBlast path allocates an im2col buffer of at most 64 MB per call; the pointwise
 // kernel on CPUs allocates a repacked copy of its input (input size, rounded up to the tile).
-// Register tiles: DVANET_CONV2D_VEC="VW,XV" overrides the pixels-per-vector and vectors-per-work-item
-// of the direct kernels (VW 1, 4 or 8), e.g. to run the GPU variant (VW=1) on a CPU in tests. The
+// Register tiles: OpSettings::conv2d_vw/xv (DVANET_CONV2D_VEC="VW,XV") override the pixels-per-vector
+// and vectors-per-work-item of the direct kernels (VW 1, 4 or 8), e.g. to run the GPU variant (VW=1)
+// on a CPU in tests. The
 // output-channel tile (COUT_T) is fixed per kernel type because it defines the weight layout.
 #include <clblast.h>
 
 #include <algorithm>
-#include <cstdlib>
-#include <cstring>
 #include <string>
 
 #include "ops/op_util.hpp"
@@ -48,31 +47,16 @@ VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
   const auto& tu = ctx.tuning();
   if (pointwise && tu.conv2d_pw_vw) t = {tu.conv2d_pw_vw, tu.conv2d_pw_xv};
   if (!pointwise && !depthwise && tu.conv2d_dense_vw) t = {tu.conv2d_dense_vw, tu.conv2d_dense_xv};
-  if (const char* e = std::getenv("DVANET_CONV2D_VEC")) {
-    int vw = 0, xv = 0;
-    if (std::sscanf(e, "%d,%d", &vw, &xv) != 2 || (vw != 1 && vw != 4 && vw != 8) || xv < 1 || xv > 8)
-      throw InputError(std::string("DVANET_CONV2D_VEC='") + e + "': expected \"VW,XV\" with VW 1, 4 or 8 and XV 1..8");
-    t = {vw, xv};
-  }
+  const auto& ops = ctx.settings().ops;
+  if (ops.conv2d_vw) t = {ops.conv2d_vw, ops.conv2d_xv};  // the settings' override
   return t;
 }
 
-
-enum class Path { Direct, CLBlast };
-
 // Measured on PoCL 3.1 (AMD EPYC Zen 1, 2 cores, shared), GFLOP per CPU-second, direct vs im2col +
 // CLBlast 1.5.3 (untuned for PoCL): 32->32 k7 at 128x256 31 vs 2.7; 128->768 1x1 at 32x64 32 vs 3.6;
-// 768->128 1x1 at 32x64 28 vs 3.9 (run test_conv2d with DVANET_OPS2D_BENCH=1). Direct is the default
-// everywhere; on GPUs CLBlast has not been measured against the VW=1 direct kernels.
-Path default_path() { return Path::Direct; }
-
-Path conv_path() {
-  const char* e = std::getenv("DVANET_CONV2D");
-  if (!e || !*e) return default_path();
-  if (std::strcmp(e, "direct") == 0) return Path::Direct;
-  if (std::strcmp(e, "clblast") == 0) return Path::CLBlast;
-  throw InputError(std::string("DVANET_CONV2D='") + e + "': expected direct or clblast");
-}
+// 768->128 1x1 at 32x64 28 vs 3.9. Direct is the default everywhere (Conv2dPath's default); on GPUs
+// CLBlast has not been measured against the VW=1 direct kernels.
+Conv2dPath conv_path(const rt::Context& ctx) { return ctx.settings().ops.conv2d_path; }
 
 int act_code(Act a) {
   switch (a) {
@@ -219,7 +203,7 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
 
   const bool dw = is_depthwise(w.cin, w.cout, w.groups);
   const bool pw = is_pointwise(w.k, w.stride, w.groups);
-  if (!dw && conv_path() == Path::CLBlast) {
+  if (!dw && conv_path(ctx) == Conv2dPath::CLBlast) {
     conv2d_clblast(ctx, in, out, w, act, residual, in_scale, where);
     return;
   }

@@ -3,59 +3,33 @@
 // Each work-item computes `cob` consecutive output channels (one OpenCL vector) times `xb`
 // consecutive output x positions of one output row. The weights are packed at upload as
 // [cout/cob][cin][k][k][k][cob] so the kernel reads one contiguous vector per tap. The tile depends
-// on the device (measured on PoCL / AVX2: cob 16 x xb 4 runs at about 85% of the FMA peak) and can
-// be overridden for tuning with DVANET_CONV3D_TILE=<cob>x<xb> (cob 1, 4, 8 or 16); the override is
-// read once per process, so weights and launches always agree.
+// on the device (measured on PoCL / AVX2: cob 16 x xb 4 runs at about 85% of the FMA peak), the
+// tuning file, or the settings (OpSettings::conv3d_cob/xb, DVANET_CONV3D_TILE=<cob>x<xb>); weights
+// keep the tile they were packed with, and a launch with another one is refused.
 //
-// Second path: im2col3d + CLBlast SGEMM, selected per call by DVANET_CONV3D=direct|clblast (default
-// direct). The weight buffer holds the packed layout followed by the plain PyTorch
-// [cout][cin*k^3] copy the GEMM reads (offset = packed size, see gemm_offset()). The column buffer
-// is the context's scratch "conv3d.im2col", at most 64 MB (chunks of whole output rows).
+// Second path: im2col3d + CLBlast SGEMM, selected per call by OpSettings::conv3d_path (DVANET_CONV3D)
+// = CLBlast. Weights uploaded while that path is selected hold the packed layout followed by the
+// plain PyTorch [cout][cin*k^3] copy the GEMM reads (offset = packed size, see gemm_offset()); the
+// others hold the packed layout only. The column buffer is the context's scratch "conv3d.im2col", at
+// most 64 MB (chunks of whole output rows).
 #include <clblast.h>
 
 #include <algorithm>
-#include <cstdio>
-#include <cstdlib>
-#include <cstring>
 #include <sstream>
 #include <string>
-#include <utility>
 
 #include "ops/op_util.hpp"
 
 namespace dvanet::ops {
 namespace detail3d {
 
-namespace {
-// DVANET_CONV3D_TILE, parsed once: {0, 0} when unset; an invalid value is reported on every use.
-bool tile_override(int& cob, int& xb) {
-  static const std::pair<int, int> ov = [] {
-    const char* e = std::getenv("DVANET_CONV3D_TILE");
-    if (!e || !*e) return std::make_pair(0, 0);
-    int c = 0, x = 0;
-    char tail = 0;
-    if (std::sscanf(e, "%dx%d%c", &c, &x, &tail) == 2 && (c == 1 || c == 4 || c == 8 || c == 16) && x >= 1 &&
-        x <= 32)
-      return std::make_pair(c, x);
-    return std::make_pair(-1, 0);
-  }();
-  if (ov.first == 0) return false;
-  if (ov.first < 0)
-    throw InputError(std::string("DVANET_CONV3D_TILE='") + std::getenv("DVANET_CONV3D_TILE") +
-                     "' is invalid: expected <cob>x<xb> with cob 1, 4, 8 or 16 and xb 1..32 (e.g. 16x4)");
-  cob = ov.first;
-  xb = ov.second;
-  return true;
-}
-}  // namespace
-
 // The tile used for a layer with `cout` output channels on this device. `even_xb` for deconv3d.
 Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb) {
   Conv3dTile t;
-  int cob = 0, xb = 0;
-  if (tile_override(cob, xb)) {
-    t.cob = cob;
-    t.xb = xb;
+  const auto& ops = ctx.settings().ops;
+  if (ops.conv3d_cob) {
+    t.cob = ops.conv3d_cob;  // the settings' override
+    t.xb = ops.conv3d_xb;
   } else if (ctx.tuning().conv3d_cob && cout >= 16) {
     t.cob = ctx.tuning().conv3d_cob;  // autotuned for this device (apps/dvanet_tune)
     t.xb = ctx.tuning().conv3d_xb;
@@ -137,7 +111,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   const Conv3dTile t = conv3d_tile(ctx, cout, false);
   const int ncb = (cout + t.cob - 1) / t.cob;
   const size_t expect = size_t(ncb) * t.cob * cin * k * k * k * sizeof(float);
-  // conv3d_weights appends the plain [cout][cin*k^3] copy for the CLBlast path; attention's are packed only.
+  // conv3d_weights appends the plain [cout][cin*k^3] copy when the CLBlast path is selected at upload.
   const size_t plain = size_t(cout) * cin * k * k * k * sizeof(float);
   if (wbuf.bytes() != expect && wbuf.bytes() != expect + plain)
     throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
@@ -158,18 +132,6 @@ namespace {
 
 constexpr size_t kIm2col3dMaxBytes = size_t(64) << 20;
 
-enum class Path3d { Auto, Direct, Winograd, CLBlast };
-
-// DVANET_CONV3D, read at every call.
-Path3d conv3d_path() {
-  const char* e = std::getenv("DVANET_CONV3D");
-  if (!e || !*e || std::strcmp(e, "auto") == 0) return Path3d::Auto;
-  if (std::strcmp(e, "direct") == 0) return Path3d::Direct;
-  if (std::strcmp(e, "winograd") == 0) return Path3d::Winograd;
-  if (std::strcmp(e, "clblast") == 0) return Path3d::CLBlast;
-  throw InputError(std::string("DVANET_CONV3D='") + e + "': expected auto, direct, winograd or clblast");
-}
-
 // Offset (in floats) of the plain [cout][cin*k^3] weights inside the weight buffer: the packed size.
 size_t gemm_offset(const rt::Context& ctx, const ConvWeights& w) {
   const auto t = detail3d::conv3d_tile(ctx, w.cout, false);
@@ -187,7 +149,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   if (w.weight.bytes() != (a_off + size_t(w.cout) * rows) * sizeof(float))
     throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
                      std::to_string((a_off + size_t(w.cout) * rows) * sizeof(float)) +
-                     " (not uploaded by conv3d_weights?)");
+                     " (the CLBlast path needs weights uploaded by conv3d_weights while it is selected)");
   const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride);
 
   auto gemm = [&](cl_mem b, size_t n, size_t c_off) {
@@ -241,9 +203,9 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
                      std::to_string(cout) + "x" + std::to_string(cin) + "x" + std::to_string(k) + "x" +
                      std::to_string(k) + "x" + std::to_string(k));
   const auto t = detail3d::conv3d_tile(ctx, cout, false);
-  // The packed layout of the direct kernel, then the plain PyTorch copy for the CLBlast path.
+  // The packed layout of the direct kernel, then (CLBlast path only) the plain PyTorch copy.
   auto dev = detail3d::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
-  dev.insert(dev.end(), w.begin(), w.end());
+  if (ctx.settings().ops.conv3d_path == Conv3dPath::CLBlast) dev.insert(dev.end(), w.begin(), w.end());
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
   if (k == 3 && stride == 1) {
@@ -284,15 +246,15 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   detail3d::check_int_range(out, where);
   // The GEMM overwrites `out` before the epilogue reads the residual, so an in-place residual
   // (residual == out) stays on the direct kernel, which reads each residual value before writing it.
-  const Path3d path = conv3d_path();
-  if (path == Path3d::CLBlast && !(residual && residual->mem() == out.mem())) {
+  const Conv3dPath path = ctx.settings().ops.conv3d_path;
+  if (path == Conv3dPath::CLBlast && !(residual && residual->mem() == out.mem())) {
     conv3d_clblast(ctx, in, out, w, act, residual, where);
     return;
   }
   // Auto: Winograd for the layers that have its weights (k3 s1) with at least 16 output channels
   // (below that the padded channel block wastes most of the products; the network's 32 -> 1
   // classifiers stay direct).
-  if ((path == Path3d::Winograd || (path == Path3d::Auto && w.cout >= 16)) &&
+  if ((path == Conv3dPath::Winograd || (path == Conv3dPath::Auto && w.cout >= 16)) &&
       detail3d::conv3d_wino_run(ctx, in, out, w, act, residual, where))
     return;
   detail3d::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,

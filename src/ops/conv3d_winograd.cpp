@@ -5,13 +5,13 @@
 // transforms 4 tiles of input into local memory, multiplies them with U (one GEMM register tile per
 // Winograd position and channel block) and transforms the products back, with bias, residual and
 // activation. The tile m is chosen at upload: 2 (64 products per 8 outputs) by default, or 4 (216
-// products per 64 outputs, about 1.25x faster on PoCL) with DVANET_WINOGRAD_M=4 — F(4) rounds more:
+// products per 64 outputs, about 1.25x faster on PoCL) with OpSettings::winograd_m = 4
+// (ModelOptions::winograd_m, DVANET_WINOGRAD_M=4) — F(4) rounds more:
 // on the official fixture the disparity's error against float64 grows from mean 6.6e-4 / max 0.023 px
 // (F(2); PyTorch's own float32 run: 6.1e-4 / 0.029) to 9.5e-4 / 0.041 px, so parity-first is the
 // default. Either needs the work-group's local-memory block, (m+2)^3 * 4 * (cin + cout rounded up to
 // cob) floats, to fit the device (PoCL: 512 KB; F(2) at 32 -> 32 channels: 64 KB, F(4): 221 KB);
 // otherwise (most GPUs have 32-64 KB) the layer runs the direct kernel.
-#include <cstdlib>
 #include <sstream>
 #include <string>
 
@@ -26,15 +26,6 @@ size_t wino_local_bytes(int m, int cin, int cout, int cob) {
   const size_t a = size_t(m + 2);
   const size_t coutp = size_t((cout + cob - 1) / cob * cob);
   return a * a * a * 4 * (size_t(cin) + coutp) * sizeof(float);
-}
-
-// DVANET_WINOGRAD_M=2|4 (read at every weight upload), 0 when unset.
-int forced_m() {
-  const char* e = std::getenv("DVANET_WINOGRAD_M");
-  if (!e || !*e) return 0;
-  if (std::string(e) == "2") return 2;
-  if (std::string(e) == "4") return 4;
-  throw InputError(std::string("DVANET_WINOGRAD_M='") + e + "': expected 2 or 4");
 }
 
 int lws_for(const rt::Context& ctx) {
@@ -57,7 +48,7 @@ int wino_m(const rt::Context& ctx, int cin, int cout, int cob) {
   // Leave 1 KB of local memory for the implementation (some drivers reserve a little).
   const uint64_t lm = ctx.limits().local_mem;
   const uint64_t avail = lm > 1024 ? lm - 1024 : 0;
-  const int want = forced_m() ? forced_m() : 2;
+  const int want = ctx.settings().ops.winograd_m;  // read at every weight upload
   if (wino_local_bytes(want, cin, cout, cob) <= avail) return want;
   if (want == 4 && wino_local_bytes(2, cin, cout, cob) <= avail) return 2;  // F(4) too big: F(2)
   return 0;

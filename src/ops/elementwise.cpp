@@ -5,8 +5,6 @@
 #include "ops/op_util.hpp"
 
 namespace dvanet::ops {
-namespace {
-}  // namespace
 
 void activation(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, Act act, const std::string& name) {
   const std::string where = "activation '" + name + "' (in " + in.shape_str() + ", out " + out.shape_str() + ")";

@@ -50,8 +50,8 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
 // weights on this device, the weight transform, and the launch (false: not runnable on this device,
 // use the direct kernel).
 int wino_cob(const rt::Context& ctx, int cout);
-// The Winograd tile m (2, or 4 with DVANET_WINOGRAD_M=4) whose work-group block fits the device's
-// local memory; 0: none (direct kernel).
+// The Winograd tile m: ctx.settings().ops.winograd_m (2 or 4) when its work-group block fits the
+// device's local memory, else 2 when that fits; 0: none (direct kernel).
 int wino_m(const rt::Context& ctx, int cin, int cout, int cob);
 std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin, int cob, int m);
 bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,

@@ -42,8 +42,8 @@ ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const 
 // out = act(conv(in * in_scale) + bias + residual): the residual is added BEFORE the activation (the 3D
 // hourglass needs act(conv + bias + residual); MBConv's project conv uses Act::None, where both orders
 // agree). in_scale: {cin} per-input-channel factors (SE), residual: same shape as out; both optional.
-// Dense, depthwise (groups == cin == cout) and 1x1; odd k, stride 1 or 2. Path: DVANET_CONV2D=direct
-// (default) or clblast (im2col + CLBlast SGEMM; depthwise stays direct).
+// Dense, depthwise (groups == cin == cout) and 1x1; odd k, stride 1 or 2. Path: ctx.settings().ops
+// .conv2d_path, Direct (default) or CLBlast (im2col + CLBlast SGEMM; depthwise stays direct).
 void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr, const rt::Tensor* in_scale = nullptr);
 
@@ -59,7 +59,9 @@ void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, c
 
 // out = act(in), elementwise (same shape).
 void activation(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, Act act, const std::string& name);
-// Bilinear, align_corners=True: {C,h,w} -> {C,H,W}.
+// Bilinear, align_corners=True: {C,h,w} -> {C,H,W}. Not called by the network, which runs the fused
+// depth_regression below; kept as the op that checks the shared interpolation code of
+// cl/upsample2d.cl (tap/sample) alone against PyTorch's upsample (tests/test_upsample2d.cpp).
 void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name);
 // Normalized depth: Z(y,x) = sum_c softmax_c(up(F))(c,y,x) * c/(C-1), up = bilinear align_corners
 // {C,h,w} -> {H,W}; out shape {H,W}.
@@ -74,10 +76,10 @@ void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, c
 ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
                            int cin, int k, int stride, const std::string& name);
 // out = act(conv3d(in) + bias [+ residual]); k 1 (pad 0) or 3 (pad 1), stride 1 or 2.
-// Path, DVANET_CONV3D=auto (default): Winograd F(2x2x2,3x3x3) for k3 stride 1 where the layer has
-// Winograd weights and the device's local memory holds a tile block, else the register-tiled direct
-// kernel; =direct, =winograd (k3 s1 layers; others direct) or =clblast (im2col3d + CLBlast SGEMM)
-// force a path.
+// Path, ctx.settings().ops.conv3d_path, Auto (default): Winograd F(m^3, 3^3) for k3 stride 1 where
+// the layer has Winograd weights and the device's local memory holds a tile block, else the
+// register-tiled direct kernel; Direct, Winograd (k3 s1 layers; others direct) or CLBlast (im2col3d +
+// CLBlast SGEMM; needs weights uploaded while it is selected) force a path.
 void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr);
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
@@ -103,7 +105,9 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
 // out(c,d,y,x) = in(c,d,y,x) * softmax_d(att)(d,y,x); in {C,D,h,w}, att {1,D,h,w}.
 void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor& att, rt::Tensor& out,
                         const std::string& name);
-// Trilinear, align_corners=True: {C,d,h,w} -> {C,D,H,W}.
+// Trilinear, align_corners=True: {C,d,h,w} -> {C,D,H,W}. Not called by the network, which runs the
+// fused disparity_regression below; kept as the op that checks the interpolation rule of
+// cl/regression.cl alone against PyTorch's upsample (tests/test_regression.cpp).
 void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name);
 // Disparity regression: logits {1,D,h,w} -> trilinear (align_corners) to {maxdisp,H,W} -> softmax over
 // disparity -> disp{H,W} = sum_d d * P(d). prob {maxdisp,H,W} is written when given.

@@ -1,332 +1,34 @@
+// The Context: device selection, context and queue, the Settings it was made with, tuning, kernel
+// launches and synchronisation. Split by job: faults.cpp (check, fault injection), devices.cpp
+// (enumeration, list_devices), memory.cpp (buffers, limits, transfers), program_cache.cpp (builds,
+// the on-disk cache of program binaries).
 #include "runtime/context.hpp"
 
-#include <CL/cl_ext.h>
 #include <clblast.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 #include <algorithm>
-#include <atomic>
-#include <cerrno>
 #include <cstdio>
-#include <cstdlib>
-#include <cstring>
 #include <fstream>
-#include <mutex>
-#include <sstream>
 
-#include "runtime/embedded.hpp"
+#include "runtime/devices.hpp"
+#include "runtime/program_cache.hpp"
 
 namespace dvanet::rt {
 
-// ---------------------------------------------------------------- checks and fault injection
-
 namespace {
-std::atomic<long> g_calls{0};
-std::atomic<long> g_fault_at{0};
-std::atomic<int> g_fault_status{CL_SUCCESS};
-
-int status_from_name(const std::string& s) {
-  for (int st = 0; st >= -70; --st)
-    if (s == cl_status_name(st)) return st;
-  if (s == "CL_PLATFORM_NOT_FOUND_KHR") return CL_PLATFORM_NOT_FOUND_KHR;
-  char* end = nullptr;
-  long v = std::strtol(s.c_str(), &end, 10);
-  if (end && *end == '\0' && v < 0) return int(v);
-  return CL_OUT_OF_RESOURCES;
-}
-
-struct FaultEnv {
-  FaultEnv() {
-    if (const char* e = std::getenv("DVANET_FAULT_INJECT")) {
-      std::string s(e);
-      auto p = s.find(':');
-      long n = std::atol(s.substr(0, p).c_str());
-      int st = p == std::string::npos ? CL_OUT_OF_RESOURCES : status_from_name(s.substr(p + 1));
-      if (n > 0) set_fault_injection(n, st);
-    }
-  }
-};
-}  // namespace
-
-void set_fault_injection(long n, cl_int status) {
-  g_fault_status = status;
-  g_fault_at = n <= 0 ? 0 : g_calls.load() + n;
-}
-
-long checked_calls() { return g_calls.load(); }
-
-void check(cl_int status, const char* call, const std::string& where) {
-  static FaultEnv env;  // reads DVANET_FAULT_INJECT once
-  const long n = ++g_calls;
-  const long at = g_fault_at.load();
-  if (at != 0 && n == at) {
-    g_fault_at = 0;
-    status = g_fault_status.load();
-  }
-  if (status != CL_SUCCESS) throw ClError(call, status, where);
-}
-
-// ---------------------------------------------------------------- small helpers
-
-namespace {
-
-std::string platform_str(cl_platform_id p, cl_platform_info what) {
-  size_t n = 0;
-  if (clGetPlatformInfo(p, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
-  std::string s(n, '\0');
-  clGetPlatformInfo(p, what, n, s.data(), nullptr);
-  while (!s.empty() && s.back() == '\0') s.pop_back();
-  return s;
-}
-std::string device_str(cl_device_id d, cl_device_info what) {
-  size_t n = 0;
-  if (clGetDeviceInfo(d, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
-  std::string s(n, '\0');
-  clGetDeviceInfo(d, what, n, s.data(), nullptr);
-  while (!s.empty() && s.back() == '\0') s.pop_back();
-  return s;
-}
-template <class T>
-T device_val(cl_device_id d, cl_device_info what) {
-  T v{};
-  clGetDeviceInfo(d, what, sizeof(T), &v, nullptr);
-  return v;
-}
-
-struct FlatDevice {
-  cl_platform_id platform;
-  cl_device_id device;
-};
-
-std::vector<FlatDevice> all_devices() {
-  cl_uint np = 0;
-  cl_int st = clGetPlatformIDs(0, nullptr, &np);
-  if (st == CL_PLATFORM_NOT_FOUND_KHR || (st == CL_SUCCESS && np == 0))
-    throw DeviceError(
-        "no OpenCL platform found: install an OpenCL driver (for the CPU: `apt-get install pocl-opencl-icd`; "
-        "or your GPU vendor's OpenCL driver)");
-  check(st, "clGetPlatformIDs", "enumerating platforms");
-  std::vector<cl_platform_id> ps(np);
-  check(clGetPlatformIDs(np, ps.data(), nullptr), "clGetPlatformIDs", "enumerating platforms");
-  std::vector<FlatDevice> out;
-  for (cl_platform_id p : ps) {
-    cl_uint nd = 0;
-    if (clGetDeviceIDs(p, CL_DEVICE_TYPE_ALL, 0, nullptr, &nd) != CL_SUCCESS || nd == 0) continue;
-    std::vector<cl_device_id> ds(nd);
-    if (clGetDeviceIDs(p, CL_DEVICE_TYPE_ALL, nd, ds.data(), nullptr) != CL_SUCCESS) continue;
-    for (cl_device_id d : ds) out.push_back({p, d});
-  }
-  if (out.empty())
-    throw DeviceError(
-        "no OpenCL device found on any platform: install an OpenCL driver (for the CPU: `apt-get install "
-        "pocl-opencl-icd`; or your GPU vendor's OpenCL driver)");
-  return out;
-}
-
-DeviceInfo describe(int index, const FlatDevice& fd) {
-  DeviceInfo i;
-  i.index = index;
-  i.platform = platform_str(fd.platform, CL_PLATFORM_NAME);
-  i.name = device_str(fd.device, CL_DEVICE_NAME);
-  i.vendor = device_str(fd.device, CL_DEVICE_VENDOR);
-  i.version = device_str(fd.device, CL_DEVICE_VERSION);
-  i.driver = device_str(fd.device, CL_DRIVER_VERSION);
-  const auto type = device_val<cl_device_type>(fd.device, CL_DEVICE_TYPE);
-  i.type = (type & CL_DEVICE_TYPE_GPU) ? "GPU" : (type & CL_DEVICE_TYPE_CPU) ? "CPU"
-           : (type & CL_DEVICE_TYPE_ACCELERATOR) ? "ACCELERATOR" : "OTHER";
-  i.global_mem = device_val<cl_ulong>(fd.device, CL_DEVICE_GLOBAL_MEM_SIZE);
-  i.max_alloc = device_val<cl_ulong>(fd.device, CL_DEVICE_MAX_MEM_ALLOC_SIZE);
-  i.compute_units = device_val<cl_uint>(fd.device, CL_DEVICE_MAX_COMPUTE_UNITS);
-  return i;
-}
-
-uint64_t fnv1a(const std::string& s, uint64_t h = 1469598103934665603ull) {
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  return h;
-}
-std::string hex(uint64_t v) {
-  char b[17];
-  std::snprintf(b, sizeof b, "%016llx", static_cast<unsigned long long>(v));
-  return b;
-}
-
-bool mkdirs(const std::string& dir) {
-  if (dir.empty()) return false;
-  std::string cur;
-  std::stringstream ss(dir);
-  std::string part;
-  if (dir[0] == '/') cur = "/";
-  while (std::getline(ss, part, '/')) {
-    if (part.empty()) continue;
-    cur += part + "/";
-    if (::mkdir(cur.c_str(), 0755) != 0 && errno != EEXIST) return false;
-  }
-  return true;
-}
-
-std::string default_cache_dir() {
-  if (const char* e = std::getenv("DVANET_CL_CACHE_DIR")) {
-    std::string s(e);
-    if (s == "off" || s == "0" || s.empty()) return "";
-    return s;
-  }
-  if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) return std::string(x) + "/dvanet-cl";
-  if (const char* h = std::getenv("HOME"); h && *h) return std::string(h) + "/.cache/dvanet-cl";
-  return "";
-}
-
-constexpr char kCacheMagic[8] = {'D', 'V', 'C', 'L', 'B', 'I', 'N', '1'};
-
-// Cache file: magic, u64 key length, key, u64 binary length, binary, u64 fnv1a(binary).
-bool read_cache(const std::string& path, const std::string& key, std::vector<unsigned char>& bin) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) return false;
-  char magic[8];
-  uint64_t klen = 0, blen = 0, sum = 0;
-  if (!f.read(magic, 8) || std::memcmp(magic, kCacheMagic, 8) != 0) return false;
-  if (!f.read(reinterpret_cast<char*>(&klen), 8) || klen != key.size()) return false;
-  std::string k(klen, '\0');
-  if (!f.read(k.data(), std::streamsize(klen)) || k != key) return false;
-  if (!f.read(reinterpret_cast<char*>(&blen), 8) || blen == 0 || blen > (uint64_t(1) << 30)) return false;
-  bin.resize(blen);
-  if (!f.read(reinterpret_cast<char*>(bin.data()), std::streamsize(blen))) return false;
-  if (!f.read(reinterpret_cast<char*>(&sum), 8)) return false;
-  return sum == fnv1a(std::string(bin.begin(), bin.end()));
-}
-
-void write_cache(const std::string& dir, const std::string& path, const std::string& key,
-                 const std::vector<unsigned char>& bin) noexcept {
-  if (!mkdirs(dir)) return;
-  // Unique per process and per call: two Contexts of one process (threads) may write the same entry.
-  static std::atomic<unsigned long> seq{0};
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(seq.fetch_add(1));
-  {
-    std::ofstream f(tmp, std::ios::binary);
-    if (!f) return;
-    const uint64_t klen = key.size(), blen = bin.size(), sum = fnv1a(std::string(bin.begin(), bin.end()));
-    f.write(kCacheMagic, 8);
-    f.write(reinterpret_cast<const char*>(&klen), 8);
-    f.write(key.data(), std::streamsize(klen));
-    f.write(reinterpret_cast<const char*>(&blen), 8);
-    f.write(reinterpret_cast<const char*>(bin.data()), std::streamsize(blen));
-    f.write(reinterpret_cast<const char*>(&sum), 8);
-    if (!f) {
-      f.close();
-      std::remove(tmp.c_str());
-      return;
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) std::remove(tmp.c_str());
-}
-
-std::string build_log(cl_program p, cl_device_id d) {
-  size_t n = 0;
-  clGetProgramBuildInfo(p, d, CL_PROGRAM_BUILD_LOG, 0, nullptr, &n);
-  std::string log(n, '\0');
-  if (n) clGetProgramBuildInfo(p, d, CL_PROGRAM_BUILD_LOG, n, log.data(), nullptr);
-  while (!log.empty() && log.back() == '\0') log.pop_back();
-  return log;
-}
-
-}  // namespace
-
-std::string shape_str(const std::vector<int>& shape) {
-  std::string s;
-  for (size_t i = 0; i < shape.size(); ++i) s += (i ? "x" : "") + std::to_string(shape[i]);
-  return s.empty() ? "scalar" : s;
-}
-
-size_t Tensor::numel() const {
-  size_t n = 1;
-  for (int s : shape) n *= size_t(s);
-  return n;
-}
-std::string Tensor::shape_str() const { return rt::shape_str(shape); }
-
-// ---------------------------------------------------------------- Buffer
-
-Buffer::Buffer(Buffer&& o) noexcept : mem_(o.mem_), bytes_(o.bytes_), owner_(o.owner_) {
-  o.mem_ = nullptr;
-  o.bytes_ = 0;
-  o.owner_ = nullptr;
-}
-Buffer& Buffer::operator=(Buffer&& o) noexcept {
-  if (this != &o) {
-    reset();
-    mem_ = o.mem_;
-    bytes_ = o.bytes_;
-    owner_ = o.owner_;
-    o.mem_ = nullptr;
-    o.bytes_ = 0;
-    o.owner_ = nullptr;
-  }
-  return *this;
-}
-Buffer::~Buffer() { reset(); }
-void Buffer::reset() noexcept {
-  if (mem_) {
-    if (owner_ && owner_->defer_release_) {
-      try {
-        owner_->deferred_.push_back(mem_);
-      } catch (...) {
-        clReleaseMemObject(mem_);
-      }
-    } else {
-      clReleaseMemObject(mem_);
-    }
-    if (owner_) owner_->released(bytes_);
-  }
-  mem_ = nullptr;
-  bytes_ = 0;
-  owner_ = nullptr;
-}
-
-// ---------------------------------------------------------------- Context
-
-namespace {
-// "123", "4K", "200M", "2G" -> bytes; false when malformed or zero.
-bool parse_bytes(const std::string& s, uint64_t* out) {
-  if (s.empty() || s.size() > 24) return false;
-  size_t i = 0;
-  uint64_t v = 0;
-  while (i < s.size() && s[i] >= '0' && s[i] <= '9') {
-    const uint64_t d = uint64_t(s[i] - '0');
-    if (v > (UINT64_MAX - d) / 10) return false;
-    v = v * 10 + d;
-    ++i;
-  }
-  if (i == 0) return false;
-  int shift = 0;
-  if (i < s.size()) {
-    const char u = s[i++];
-    shift = (u == 'K' || u == 'k') ? 10 : (u == 'M' || u == 'm') ? 20 : (u == 'G' || u == 'g') ? 30 : -1;
-    if (shift < 0 || i != s.size()) return false;
-  }
-  if (shift && v > (UINT64_MAX >> shift)) return false;
-  *out = v << shift;
-  return *out > 0;
-}
-
-// DVANET_DEVICE_MEM_LIMIT=GLOBAL[:MAX_ALLOC] (test-only; see context.hpp).
-void apply_mem_limit(DeviceInfo& info) {
-  const char* e = std::getenv("DVANET_DEVICE_MEM_LIMIT");
-  if (!e || !*e) return;
-  const std::string s(e);
-  const auto colon = s.find(':');
-  uint64_t g = 0, a = 0;
-  if (!parse_bytes(s.substr(0, colon), &g) || (colon != std::string::npos && !parse_bytes(s.substr(colon + 1), &a)))
-    throw InputError("DVANET_DEVICE_MEM_LIMIT='" + s + "': expected GLOBAL[:MAX_ALLOC] in bytes (suffix K, M or G)");
-  if (colon == std::string::npos) a = g;
+// Settings::mem_limit_*: lowers the device's reported limits (test aid, DVANET_DEVICE_MEM_LIMIT).
+void apply_mem_limit(const Settings& s, DeviceInfo& info) {
+  if (s.mem_limit_global == 0) return;
+  const uint64_t g = s.mem_limit_global, a = s.mem_limit_alloc ? s.mem_limit_alloc : g;
   info.global_mem = std::min<uint64_t>(info.global_mem, g);
   info.max_alloc = std::min<uint64_t>(info.max_alloc, std::min(a, info.global_mem));
 }
 }  // namespace
 
-Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
+Context::Context(int device_index, const Settings& settings, ContextOptions opts)
+    : opts_(opts), settings_(settings) {
+  validate(settings_.ops);
+  if (settings_.fault_at > 0) set_fault_injection(settings_.fault_at, settings_.fault_status);
   const auto devs = all_devices();
   if (device_index < 0 || size_t(device_index) >= devs.size()) {
     std::string list;
@@ -339,8 +41,8 @@ Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
   platform_ = devs[device_index].platform;
   device_ = devs[device_index].device;
   info_ = describe(device_index, devs[device_index]);
-  apply_mem_limit(info_);
-  if (const char* e = std::getenv("DVANET_CL_DEFER_RELEASE")) defer_release_ = *e && std::string(e) != "0";
+  apply_mem_limit(settings_, info_);
+  defer_release_ = settings_.defer_release;
   limits_.max_alloc = info_.max_alloc;
   limits_.global_mem = info_.global_mem;
   limits_.local_mem = device_val<cl_ulong>(device_, CL_DEVICE_LOCAL_MEM_SIZE);
@@ -365,7 +67,7 @@ Context::Context(int device_index, ContextOptions opts) : opts_(opts) {
     ctx_ = nullptr;
     check(st, "clCreateCommandQueue", where);
   }
-  cache_dir_ = default_cache_dir();
+  cache_dir_ = settings_.cache_dir;
   cache_key_base_ = "platform=" + info_.platform + " " + platform_str(platform_, CL_PLATFORM_VERSION) +
                     "\ndevice=" + info_.name + "\nvendor=" + info_.vendor + "\ndriver=" + info_.driver +
                     "\nversion=" + info_.version;
@@ -378,10 +80,8 @@ std::string Context::tuning_path() const {
 
 void Context::load_tuning() {
   std::string path = tuning_path();
-  if (const char* e = std::getenv("DVANET_TUNING"); e && *e) {
-    if (std::string(e) == "off") return;
-    path = e;
-  }
+  if (settings_.tuning_file == "off") return;
+  if (!settings_.tuning_file.empty()) path = settings_.tuning_file;
   if (path.empty()) return;
   std::ifstream f(path, std::ios::binary);
   if (!f) return;  // not tuned yet: defaults
@@ -408,6 +108,11 @@ void Context::set_tuning(const Tuning& t) {
   tuning_ = t;
 }
 
+void Context::set_op_settings(const OpSettings& ops) {
+  validate(ops);
+  settings_.ops = ops;
+}
+
 Context::~Context() {
   // CLBlast caches the programs and kernels it builds per (context, device) in process-wide maps;
   // release them while our context is alive (else they outlive it, and a later context at the
@@ -423,183 +128,6 @@ Context::~Context() {
     clReleaseCommandQueue(queue_);
   }
   if (ctx_) clReleaseContext(ctx_);
-}
-
-Buffer Context::alloc(size_t bytes, const std::string& what) {
-  if (bytes == 0) bytes = 4;
-  if (bytes > limits_.max_alloc)
-    throw DeviceLimitError("buffer '" + what + "' needs " + std::to_string(bytes) +
-                           " bytes, above the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE of " +
-                           std::to_string(limits_.max_alloc) + " bytes on " + info_.name);
-  if (live_bytes_ + bytes > limits_.global_mem)
-    throw DeviceLimitError("buffer '" + what + "' (" + std::to_string(bytes) + " bytes) would bring device memory in use to " +
-                           std::to_string(live_bytes_ + bytes) + " bytes, above CL_DEVICE_GLOBAL_MEM_SIZE of " +
-                           std::to_string(limits_.global_mem) + " bytes on " + info_.name);
-  cl_int st = CL_SUCCESS;
-  cl_mem m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, bytes, nullptr, &st);
-  if (st == CL_SUCCESS && m == nullptr) st = CL_MEM_OBJECT_ALLOCATION_FAILURE;
-  try {
-    check(st, "clCreateBuffer", what + " (" + std::to_string(bytes) + " bytes)");
-  } catch (...) {
-    if (m) clReleaseMemObject(m);
-    throw;
-  }
-  Buffer b;
-  b.mem_ = m;
-  b.bytes_ = bytes;
-  b.owner_ = this;
-  live_bytes_ += bytes;
-  if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
-  return b;
-}
-
-const Buffer& Context::scratch(const std::string& key, size_t bytes) {
-  Buffer& b = scratch_[key];
-  if (b.bytes() < bytes) {
-    b = Buffer();  // release first, so the old and new sizes never count together
-    b = alloc(bytes, "scratch '" + key + "'");
-  }
-  return b;
-}
-
-Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, const std::string& what) {
-  if (offset % limits_.base_align != 0 || offset + bytes > parent.bytes() || bytes == 0)
-    throw DeviceError("internal: sub-buffer " + what + " [" + std::to_string(offset) + ", +" + std::to_string(bytes) +
-                      ") does not fit its " + std::to_string(parent.bytes()) + "-byte parent");
-  cl_buffer_region region{offset, bytes};
-  cl_int st = CL_SUCCESS;
-  cl_mem m = clCreateSubBuffer(parent.get(), CL_MEM_READ_WRITE, CL_BUFFER_CREATE_TYPE_REGION, &region, &st);
-  try {
-    check(st, "clCreateSubBuffer", what);
-  } catch (...) {
-    if (m) clReleaseMemObject(m);
-    throw;
-  }
-  Buffer b;
-  b.mem_ = m;
-  b.bytes_ = bytes;
-  b.owner_ = nullptr;  // not counted: the parent holds the memory
-  return b;
-}
-
-Tensor Context::tensor(const std::vector<int>& shape, const std::string& what) {
-  Tensor t;
-  t.shape = shape;
-  t.buf = alloc(t.numel() * sizeof(float), what + " " + shape_str(shape));
-  return t;
-}
-
-void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what) {
-  if (bytes > dst.bytes())
-    throw InputError("upload of " + std::to_string(bytes) + " bytes into the " + std::to_string(dst.bytes()) +
-                     "-byte buffer " + what);
-  if (bytes == 0) return;
-  check(clEnqueueWriteBuffer(queue_, dst.get(), CL_TRUE, 0, bytes, src, 0, nullptr, nullptr), "clEnqueueWriteBuffer",
-        what);
-  launches_since_sync_ = 0;  // a blocking transfer on the in-order queue: every earlier kernel completed
-}
-
-void Context::download(const Buffer& src, void* dst, size_t bytes, const std::string& what) {
-  if (bytes > src.bytes())
-    throw InputError("download of " + std::to_string(bytes) + " bytes from the " + std::to_string(src.bytes()) +
-                     "-byte buffer " + what);
-  if (bytes == 0) return;
-  check(clEnqueueReadBuffer(queue_, src.get(), CL_TRUE, 0, bytes, dst, 0, nullptr, nullptr), "clEnqueueReadBuffer",
-        what);
-  launches_since_sync_ = 0;
-}
-
-Tensor Context::from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what) {
-  Tensor t = tensor(shape, what);
-  if (data.size() != t.numel())
-    throw InputError(what + ": " + std::to_string(data.size()) + " values for shape " + shape_str(shape));
-  upload(t.buf, data.data(), data.size() * sizeof(float), what);
-  return t;
-}
-
-std::vector<float> Context::to_host(const Tensor& t, const std::string& what) {
-  std::vector<float> v(t.numel());
-  download(t.buf, v.data(), v.size() * sizeof(float), what + " " + t.shape_str());
-  return v;
-}
-
-void Context::fill_zero(const Buffer& b, const std::string& what) {
-  // clEnqueueFillBuffer is OpenCL 1.2; a zero pattern of 4 bytes covers float buffers.
-  const cl_uint zero = 0;
-  check(clEnqueueFillBuffer(queue_, b.get(), &zero, sizeof zero, 0, b.bytes() / 4 * 4, 0, nullptr, nullptr),
-        "clEnqueueFillBuffer", what);
-}
-
-cl_program Context::build_program(const std::string& program, const std::string& options) {
-  const auto& srcs = embedded_sources();
-  auto it = srcs.find(program);
-  if (it == srcs.end()) throw DeviceError("no embedded OpenCL program named '" + program + "'");
-  const std::string& source = it->second;
-  const std::string where = "program '" + program + "' options '" + options + "'";
-  const std::string key = cache_key_base_ + "\noptions=" + options + "\nsource=" + hex(fnv1a(source)) + "/" +
-                          std::to_string(source.size());
-  const std::string path = cache_dir_.empty() ? "" : cache_dir_ + "/" + program + "-" + hex(fnv1a(key)) + ".bin";
-  cl_int st = CL_SUCCESS;
-
-  // 1) a cached binary, verified; anything wrong with it means a rebuild from source.
-  std::vector<unsigned char> bin;
-  if (!path.empty() && read_cache(path, key, bin)) {
-    const unsigned char* ptr = bin.data();
-    size_t len = bin.size();
-    cl_int bst = CL_SUCCESS;
-    cl_program p = clCreateProgramWithBinary(ctx_, 1, &device_, &len, &ptr, &bst, &st);
-    if (st == CL_SUCCESS && bst == CL_SUCCESS && p) {
-      if (clBuildProgram(p, 1, &device_, options.c_str(), nullptr, nullptr) == CL_SUCCESS) return p;
-    }
-    if (p) clReleaseProgram(p);
-  }
-
-  // 2) from source.
-  const char* s = source.c_str();
-  const size_t slen = source.size();
-  cl_program p = clCreateProgramWithSource(ctx_, 1, &s, &slen, &st);
-  check(st, "clCreateProgramWithSource", where);
-  st = clBuildProgram(p, 1, &device_, options.c_str(), nullptr, nullptr);
-  if (st == CL_BUILD_PROGRAM_FAILURE || st == CL_INVALID_BUILD_OPTIONS) {
-    std::string log = build_log(p, device_);
-    clReleaseProgram(p);
-    throw BuildError(program, options, log);
-  }
-  try {
-    check(st, "clBuildProgram", where);
-  } catch (...) {
-    clReleaseProgram(p);
-    throw;
-  }
-  ++programs_compiled_;
-  if (!path.empty()) {
-    size_t blen = 0;
-    if (clGetProgramInfo(p, CL_PROGRAM_BINARY_SIZES, sizeof blen, &blen, nullptr) == CL_SUCCESS && blen > 0) {
-      std::vector<unsigned char> out(blen);
-      unsigned char* optr = out.data();
-      if (clGetProgramInfo(p, CL_PROGRAM_BINARIES, sizeof optr, &optr, nullptr) == CL_SUCCESS)
-        write_cache(cache_dir_, path, key, out);
-    }
-  }
-  return p;
-}
-
-cl_kernel Context::kernel(const std::string& program, const std::string& name, const std::string& options) {
-  const std::string pkey = program + "\n" + options;
-  const std::string kkey = pkey + "\n" + name;
-  if (auto it = kernels_.find(kkey); it != kernels_.end()) return it->second;
-  cl_program p;
-  if (auto it = programs_.find(pkey); it != programs_.end()) {
-    p = it->second;
-  } else {
-    p = build_program(program, options);
-    programs_[pkey] = p;
-  }
-  cl_int st = CL_SUCCESS;
-  cl_kernel k = clCreateKernel(p, name.c_str(), &st);
-  check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
-  kernels_[kkey] = k;
-  return k;
 }
 
 void Context::launch(cl_kernel k, const std::vector<size_t>& global, const std::vector<size_t>& local,
@@ -656,16 +184,3 @@ void Context::finish(const std::string& where) {
 }
 
 }  // namespace dvanet::rt
-
-namespace dvanet {
-
-const char* version() noexcept { return DVANET_VERSION; }
-
-std::vector<DeviceInfo> list_devices() {
-  const auto devs = rt::all_devices();
-  std::vector<DeviceInfo> out;
-  for (size_t i = 0; i < devs.size(); ++i) out.push_back(rt::describe(int(i), devs[i]));
-  return out;
-}
-
-}  // namespace dvanet

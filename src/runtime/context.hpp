@@ -14,6 +14,7 @@
 
 #include "dvanet/dvanet.hpp"
 #include "dvanet/errors.hpp"
+#include "runtime/settings.hpp"
 #include "runtime/tuning.hpp"
 
 namespace dvanet::rt {
@@ -22,8 +23,8 @@ namespace dvanet::rt {
 void check(cl_int status, const char* call, const std::string& where);
 
 // Fault injection: the n-th (1-based) call of check() from now on reports `status` instead of its
-// real result. n = 0 disables it. The environment variable DVANET_FAULT_INJECT="N:CL_STATUS_NAME"
-// (or "N:-5") sets the same at process start.
+// real result. n = 0 disables it. Settings::fault_at (DVANET_FAULT_INJECT="N:CL_STATUS_NAME" or
+// "N:-5") arms the same when a Context is constructed.
 void set_fault_injection(long n, cl_int status);
 long checked_calls();  // number of check() calls so far in this process
 
@@ -76,19 +77,12 @@ struct ContextOptions {
   bool profiling = false;  // enable CL_QUEUE_PROFILING_ENABLE and per-launch timing
 };
 
-// Test-only environment variables read by the Context constructor:
-//   DVANET_DEVICE_MEM_LIMIT=GLOBAL[:MAX_ALLOC]  caps the device's reported CL_DEVICE_GLOBAL_MEM_SIZE
-//     (and CL_DEVICE_MAX_MEM_ALLOC_SIZE, to MAX_ALLOC when given, else to GLOBAL) in bytes, so the
-//     memory checks can be tested on any device ("200000000", "4G:1M"; suffixes K, M, G = 2^10..).
-//     Only lowers the real limits; an unparsable value throws InputError naming the variable.
-//   DVANET_CL_DEFER_RELEASE=1  keeps released buffers until the Context is destroyed: oclgrind 21.10's
-//     --uninitialized check loses track of a buffer slot that is freed and reused for a larger
-//     buffer and then reports every read of it (tests/test_kernels_small.cpp runs with this on).
-
 class Context {
  public:
-  // Picks the device by its flat index over all platforms (as list_devices() numbers them).
-  explicit Context(int device_index, ContextOptions opts = {});
+  // Picks the device by its flat index over all platforms (as list_devices() numbers them). The
+  // settings (runtime/settings.hpp; settings_for() makes them from ModelOptions and the environment)
+  // are used as given: the Context reads no environment variable.
+  Context(int device_index, const Settings& settings, ContextOptions opts = {});
   ~Context();
   Context(const Context&) = delete;
   Context& operator=(const Context&) = delete;
@@ -122,6 +116,9 @@ class Context {
   // A kernel from the embedded program `program` (cl/<program>.cl) built with `options`
   // ("-DK=3 -DSTRIDE=2"). Programs are built once per (program, options) and cached on disk.
   cl_kernel kernel(const std::string& program, const std::string& name, const std::string& options = "");
+  // Programs that are not part of the library (the test suite's own kernels, tests/cl/), by name ->
+  // OpenCL source; kernel() finds them after the embedded ones. A name of the library is refused.
+  void add_programs(const std::map<std::string, std::string>& sources);
 
   // Enqueues `k` over `global` (1-3 dims). With a non-empty `local`, global sizes are rounded up to
   // multiples of it (kernels guard their ranges). `where` names the layer and shapes for errors.
@@ -138,10 +135,15 @@ class Context {
   void clear_profile() { kernel_ms_.clear(); }
   void record_event(cl_event ev);  // adds the event's run time to the current tag, releases it
 
+  // The settings this Context was made with; the op launchers read settings().ops at every call.
+  const Settings& settings() const { return settings_; }
+  // Replaces the op settings for later launches and weight uploads (validated: InputError).
+  void set_op_settings(const OpSettings& ops);
+
   // Program cache directory in use ("" when disabled).
   const std::string& cache_dir() const { return cache_dir_; }
   // Autotuned kernel parameters of this device (runtime/tuning.hpp), loaded at construction from
-  // tuning_path() (or $DVANET_TUNING = a file, or "off"). set_tuning() replaces them (the tuner and
+  // tuning_path() (or Settings::tuning_file: a file, or "off"). set_tuning() replaces them (the tuner and
   // tests); weights uploaded earlier keep the layout of the tuning they were packed with, so set it
   // before loading a model. CLBlast parameters are installed with clblast::OverrideParameters.
   const Tuning& tuning() const { return tuning_; }
@@ -154,7 +156,7 @@ class Context {
   friend class Buffer;
   void released(size_t bytes) noexcept { live_bytes_ -= bytes; }
   bool defer_release_ = false;
-  std::vector<cl_mem> deferred_;     // DVANET_CL_DEFER_RELEASE: released at destruction
+  std::vector<cl_mem> deferred_;     // Settings::defer_release: released at destruction
   std::string first_since_sync_;     // the first and last launch since the last finish()
   std::string last_since_sync_;
   long launches_since_sync_ = 0;
@@ -162,6 +164,8 @@ class Context {
   void load_tuning();
 
   ContextOptions opts_;
+  Settings settings_;
+  std::map<std::string, std::string> added_programs_;
   cl_platform_id platform_ = nullptr;
   cl_device_id device_ = nullptr;
   cl_context ctx_ = nullptr;

@@ -1,4 +1,5 @@
-// Used by tests/test_runtime.cpp: a trivial kernel that exercises build options and range guards.
+// The test suite's own program (embedded into the tests only, not the library; Context::add_programs):
+// a trivial kernel that exercises build options and range guards.
 #ifdef BREAK_BUILD
 #error "BREAK_BUILD is set: this build fails on purpose"
 #endif

@@ -1,0 +1,165 @@
+// Device memory: Buffer, tensors, Context::alloc with its checks against the device's (possibly
+// capped, Settings::mem_limit_*) limits, sub-buffers, scratch buffers and host transfers.
+#include <algorithm>
+
+#include "runtime/context.hpp"
+
+namespace dvanet::rt {
+
+std::string shape_str(const std::vector<int>& shape) {
+  std::string s;
+  for (size_t i = 0; i < shape.size(); ++i) s += (i ? "x" : "") + std::to_string(shape[i]);
+  return s.empty() ? "scalar" : s;
+}
+
+size_t Tensor::numel() const {
+  size_t n = 1;
+  for (int s : shape) n *= size_t(s);
+  return n;
+}
+std::string Tensor::shape_str() const { return rt::shape_str(shape); }
+
+// ---------------------------------------------------------------- Buffer
+
+Buffer::Buffer(Buffer&& o) noexcept : mem_(o.mem_), bytes_(o.bytes_), owner_(o.owner_) {
+  o.mem_ = nullptr;
+  o.bytes_ = 0;
+  o.owner_ = nullptr;
+}
+Buffer& Buffer::operator=(Buffer&& o) noexcept {
+  if (this != &o) {
+    reset();
+    mem_ = o.mem_;
+    bytes_ = o.bytes_;
+    owner_ = o.owner_;
+    o.mem_ = nullptr;
+    o.bytes_ = 0;
+    o.owner_ = nullptr;
+  }
+  return *this;
+}
+Buffer::~Buffer() { reset(); }
+void Buffer::reset() noexcept {
+  if (mem_) {
+    if (owner_ && owner_->defer_release_) {
+      try {
+        owner_->deferred_.push_back(mem_);
+      } catch (...) {
+        clReleaseMemObject(mem_);
+      }
+    } else {
+      clReleaseMemObject(mem_);
+    }
+    if (owner_) owner_->released(bytes_);
+  }
+  mem_ = nullptr;
+  bytes_ = 0;
+  owner_ = nullptr;
+}
+
+Buffer Context::alloc(size_t bytes, const std::string& what) {
+  if (bytes == 0) bytes = 4;
+  if (bytes > limits_.max_alloc)
+    throw DeviceLimitError("buffer '" + what + "' needs " + std::to_string(bytes) +
+                           " bytes, above the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE of " +
+                           std::to_string(limits_.max_alloc) + " bytes on " + info_.name);
+  if (live_bytes_ + bytes > limits_.global_mem)
+    throw DeviceLimitError("buffer '" + what + "' (" + std::to_string(bytes) + " bytes) would bring device memory in use to " +
+                           std::to_string(live_bytes_ + bytes) + " bytes, above CL_DEVICE_GLOBAL_MEM_SIZE of " +
+                           std::to_string(limits_.global_mem) + " bytes on " + info_.name);
+  cl_int st = CL_SUCCESS;
+  cl_mem m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, bytes, nullptr, &st);
+  if (st == CL_SUCCESS && m == nullptr) st = CL_MEM_OBJECT_ALLOCATION_FAILURE;
+  try {
+    check(st, "clCreateBuffer", what + " (" + std::to_string(bytes) + " bytes)");
+  } catch (...) {
+    if (m) clReleaseMemObject(m);
+    throw;
+  }
+  Buffer b;
+  b.mem_ = m;
+  b.bytes_ = bytes;
+  b.owner_ = this;
+  live_bytes_ += bytes;
+  if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
+  return b;
+}
+
+const Buffer& Context::scratch(const std::string& key, size_t bytes) {
+  Buffer& b = scratch_[key];
+  if (b.bytes() < bytes) {
+    b = Buffer();  // release first, so the old and new sizes never count together
+    b = alloc(bytes, "scratch '" + key + "'");
+  }
+  return b;
+}
+
+Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, const std::string& what) {
+  if (offset % limits_.base_align != 0 || offset + bytes > parent.bytes() || bytes == 0)
+    throw DeviceError("internal: sub-buffer " + what + " [" + std::to_string(offset) + ", +" + std::to_string(bytes) +
+                      ") does not fit its " + std::to_string(parent.bytes()) + "-byte parent");
+  cl_buffer_region region{offset, bytes};
+  cl_int st = CL_SUCCESS;
+  cl_mem m = clCreateSubBuffer(parent.get(), CL_MEM_READ_WRITE, CL_BUFFER_CREATE_TYPE_REGION, &region, &st);
+  try {
+    check(st, "clCreateSubBuffer", what);
+  } catch (...) {
+    if (m) clReleaseMemObject(m);
+    throw;
+  }
+  Buffer b;
+  b.mem_ = m;
+  b.bytes_ = bytes;
+  b.owner_ = nullptr;  // not counted: the parent holds the memory
+  return b;
+}
+
+Tensor Context::tensor(const std::vector<int>& shape, const std::string& what) {
+  Tensor t;
+  t.shape = shape;
+  t.buf = alloc(t.numel() * sizeof(float), what + " " + shape_str(shape));
+  return t;
+}
+
+void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what) {
+  if (bytes > dst.bytes())
+    throw InputError("upload of " + std::to_string(bytes) + " bytes into the " + std::to_string(dst.bytes()) +
+                     "-byte buffer " + what);
+  if (bytes == 0) return;
+  check(clEnqueueWriteBuffer(queue_, dst.get(), CL_TRUE, 0, bytes, src, 0, nullptr, nullptr), "clEnqueueWriteBuffer",
+        what);
+  launches_since_sync_ = 0;  // a blocking transfer on the in-order queue: every earlier kernel completed
+}
+
+void Context::download(const Buffer& src, void* dst, size_t bytes, const std::string& what) {
+  if (bytes > src.bytes())
+    throw InputError("download of " + std::to_string(bytes) + " bytes from the " + std::to_string(src.bytes()) +
+                     "-byte buffer " + what);
+  if (bytes == 0) return;
+  check(clEnqueueReadBuffer(queue_, src.get(), CL_TRUE, 0, bytes, dst, 0, nullptr, nullptr), "clEnqueueReadBuffer",
+        what);
+  launches_since_sync_ = 0;
+}
+
+Tensor Context::from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what) {
+  Tensor t = tensor(shape, what);
+  if (data.size() != t.numel())
+    throw InputError(what + ": " + std::to_string(data.size()) + " values for shape " + shape_str(shape));
+  upload(t.buf, data.data(), data.size() * sizeof(float), what);
+  return t;
+}
+
+std::vector<float> Context::to_host(const Tensor& t, const std::string& what) {
+  std::vector<float> v(t.numel());
+  download(t.buf, v.data(), v.size() * sizeof(float), what + " " + t.shape_str());
+  return v;
+}
+
+void Context::fill_zero(const Buffer& b, const std::string& what) {
+  // clEnqueueFillBuffer is OpenCL 1.2; a zero pattern of 4 bytes covers float buffers.
+  const cl_uint zero = 0;
+  check(clEnqueueFillBuffer(queue_, b.get(), &zero, sizeof zero, 0, b.bytes() / 4 * 4, 0, nullptr, nullptr),
+        "clEnqueueFillBuffer", what);
+}
+
+}  // namespace dvanet::rt

@@ -1,0 +1,187 @@
+// Program builds: the embedded (and added) OpenCL sources, compiled once per (program, options) and
+// kept in the on-disk cache of program binaries, keyed by platform, device, driver, options and
+// source; and the kernels of those programs.
+#include "runtime/program_cache.hpp"
+
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include "runtime/context.hpp"
+#include "runtime/embedded.hpp"
+
+namespace dvanet::rt {
+
+uint64_t fnv1a(const std::string& s, uint64_t h) {
+  for (unsigned char c : s) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+std::string hex(uint64_t v) {
+  char b[17];
+  std::snprintf(b, sizeof b, "%016llx", static_cast<unsigned long long>(v));
+  return b;
+}
+
+namespace {
+
+bool mkdirs(const std::string& dir) {
+  if (dir.empty()) return false;
+  std::string cur;
+  std::stringstream ss(dir);
+  std::string part;
+  if (dir[0] == '/') cur = "/";
+  while (std::getline(ss, part, '/')) {
+    if (part.empty()) continue;
+    cur += part + "/";
+    if (::mkdir(cur.c_str(), 0755) != 0 && errno != EEXIST) return false;
+  }
+  return true;
+}
+
+constexpr char kCacheMagic[8] = {'D', 'V', 'C', 'L', 'B', 'I', 'N', '1'};
+
+std::string build_log(cl_program p, cl_device_id d) {
+  size_t n = 0;
+  clGetProgramBuildInfo(p, d, CL_PROGRAM_BUILD_LOG, 0, nullptr, &n);
+  std::string log(n, '\0');
+  if (n) clGetProgramBuildInfo(p, d, CL_PROGRAM_BUILD_LOG, n, log.data(), nullptr);
+  while (!log.empty() && log.back() == '\0') log.pop_back();
+  return log;
+}
+
+}  // namespace
+
+bool read_cache(const std::string& path, const std::string& key, std::vector<unsigned char>& bin) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) return false;
+  char magic[8];
+  uint64_t klen = 0, blen = 0, sum = 0;
+  if (!f.read(magic, 8) || std::memcmp(magic, kCacheMagic, 8) != 0) return false;
+  if (!f.read(reinterpret_cast<char*>(&klen), 8) || klen != key.size()) return false;
+  std::string k(klen, '\0');
+  if (!f.read(k.data(), std::streamsize(klen)) || k != key) return false;
+  if (!f.read(reinterpret_cast<char*>(&blen), 8) || blen == 0 || blen > (uint64_t(1) << 30)) return false;
+  bin.resize(blen);
+  if (!f.read(reinterpret_cast<char*>(bin.data()), std::streamsize(blen))) return false;
+  if (!f.read(reinterpret_cast<char*>(&sum), 8)) return false;
+  return sum == fnv1a(std::string(bin.begin(), bin.end()));
+}
+
+void write_cache(const std::string& dir, const std::string& path, const std::string& key,
+                 const std::vector<unsigned char>& bin) noexcept {
+  if (!mkdirs(dir)) return;
+  // Unique per process and per call: two Contexts of one process (threads) may write the same entry.
+  static std::atomic<unsigned long> seq{0};
+  const std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(seq.fetch_add(1));
+  {
+    std::ofstream f(tmp, std::ios::binary);
+    if (!f) return;
+    const uint64_t klen = key.size(), blen = bin.size(), sum = fnv1a(std::string(bin.begin(), bin.end()));
+    f.write(kCacheMagic, 8);
+    f.write(reinterpret_cast<const char*>(&klen), 8);
+    f.write(key.data(), std::streamsize(klen));
+    f.write(reinterpret_cast<const char*>(&blen), 8);
+    f.write(reinterpret_cast<const char*>(bin.data()), std::streamsize(blen));
+    f.write(reinterpret_cast<const char*>(&sum), 8);
+    if (!f) {
+      f.close();
+      std::remove(tmp.c_str());
+      return;
+    }
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) std::remove(tmp.c_str());
+}
+
+cl_program Context::build_program(const std::string& program, const std::string& options) {
+  const auto& srcs = embedded_sources();
+  auto it = srcs.find(program);
+  if (it == srcs.end()) {
+    it = added_programs_.find(program);
+    if (it == added_programs_.end()) throw DeviceError("no embedded OpenCL program named '" + program + "'");
+  }
+  const std::string& source = it->second;
+  const std::string where = "program '" + program + "' options '" + options + "'";
+  const std::string key = cache_key_base_ + "\noptions=" + options + "\nsource=" + hex(fnv1a(source)) + "/" +
+                          std::to_string(source.size());
+  const std::string path = cache_dir_.empty() ? "" : cache_dir_ + "/" + program + "-" + hex(fnv1a(key)) + ".bin";
+  cl_int st = CL_SUCCESS;
+
+  // 1) a cached binary, verified; anything wrong with it means a rebuild from source.
+  std::vector<unsigned char> bin;
+  if (!path.empty() && read_cache(path, key, bin)) {
+    const unsigned char* ptr = bin.data();
+    size_t len = bin.size();
+    cl_int bst = CL_SUCCESS;
+    cl_program p = clCreateProgramWithBinary(ctx_, 1, &device_, &len, &ptr, &bst, &st);
+    if (st == CL_SUCCESS && bst == CL_SUCCESS && p) {
+      if (clBuildProgram(p, 1, &device_, options.c_str(), nullptr, nullptr) == CL_SUCCESS) return p;
+    }
+    if (p) clReleaseProgram(p);
+  }
+
+  // 2) from source.
+  const char* s = source.c_str();
+  const size_t slen = source.size();
+  cl_program p = clCreateProgramWithSource(ctx_, 1, &s, &slen, &st);
+  check(st, "clCreateProgramWithSource", where);
+  st = clBuildProgram(p, 1, &device_, options.c_str(), nullptr, nullptr);
+  if (st == CL_BUILD_PROGRAM_FAILURE || st == CL_INVALID_BUILD_OPTIONS) {
+    std::string log = build_log(p, device_);
+    clReleaseProgram(p);
+    throw BuildError(program, options, log);
+  }
+  try {
+    check(st, "clBuildProgram", where);
+  } catch (...) {
+    clReleaseProgram(p);
+    throw;
+  }
+  ++programs_compiled_;
+  if (!path.empty()) {
+    size_t blen = 0;
+    if (clGetProgramInfo(p, CL_PROGRAM_BINARY_SIZES, sizeof blen, &blen, nullptr) == CL_SUCCESS && blen > 0) {
+      std::vector<unsigned char> out(blen);
+      unsigned char* optr = out.data();
+      if (clGetProgramInfo(p, CL_PROGRAM_BINARIES, sizeof optr, &optr, nullptr) == CL_SUCCESS)
+        write_cache(cache_dir_, path, key, out);
+    }
+  }
+  return p;
+}
+
+cl_kernel Context::kernel(const std::string& program, const std::string& name, const std::string& options) {
+  const std::string pkey = program + "\n" + options;
+  const std::string kkey = pkey + "\n" + name;
+  if (auto it = kernels_.find(kkey); it != kernels_.end()) return it->second;
+  cl_program p;
+  if (auto it = programs_.find(pkey); it != programs_.end()) {
+    p = it->second;
+  } else {
+    p = build_program(program, options);
+    programs_[pkey] = p;
+  }
+  cl_int st = CL_SUCCESS;
+  cl_kernel k = clCreateKernel(p, name.c_str(), &st);
+  check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
+  kernels_[kkey] = k;
+  return k;
+}
+
+void Context::add_programs(const std::map<std::string, std::string>& sources) {
+  for (const auto& kv : sources) {
+    if (embedded_sources().count(kv.first))
+      throw DeviceError("program '" + kv.first + "' is already embedded in the library");
+    added_programs_[kv.first] = kv.second;
+  }
+}
+
+}  // namespace dvanet::rt

@@ -1,0 +1,19 @@
+// The on-disk cache of program binaries (private to the library).
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace dvanet::rt {
+
+uint64_t fnv1a(const std::string& s, uint64_t h = 1469598103934665603ull);
+std::string hex(uint64_t v);  // 16 lower-case hex digits
+
+// Cache file: magic, u64 key length, key, u64 binary length, binary, u64 fnv1a(binary). read_cache
+// returns false (and the caller rebuilds) for a missing, foreign or damaged file; write_cache writes
+// a unique temporary and renames it into place, and silently gives up on any error.
+bool read_cache(const std::string& path, const std::string& key, std::vector<unsigned char>& bin);
+void write_cache(const std::string& dir, const std::string& path, const std::string& key,
+                 const std::vector<unsigned char>& bin) noexcept;
+
+}  // namespace dvanet::rt

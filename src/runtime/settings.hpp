@@ -1,0 +1,72 @@
+// The library's settings: one value, made once from the ModelOptions fields and the documented
+// DVANET_* environment overrides (settings_for(), the only code of the library that reads the
+// environment), handed to the Context, and read by the launchers from it (ctx.settings()).
+//
+// Environment variables (README, section "Settings", has the same table):
+//   DVANET_CL_CACHE_DIR      DIR | off | 0 | ""  program-binary cache directory    ModelOptions::cache_dir
+//   DVANET_TUNING            FILE | off          kernel-parameter file             ModelOptions::tuning_file
+//   DVANET_CONV3D            auto | direct | winograd | clblast                   ModelOptions::conv3d_path
+//   DVANET_WINOGRAD_M        2 | 4               Winograd tile                     ModelOptions::winograd_m
+//   DVANET_CONV2D            direct | clblast                                      ModelOptions::conv2d_path
+//   DVANET_CONV3D_TILE       COBxXB              direct conv3d register tile       OpSettings::conv3d_cob/xb
+//   DVANET_CONV2D_VEC        VW,XV               direct conv2d register tile       OpSettings::conv2d_vw/xv
+//   DVANET_DEVICE_MEM_LIMIT  GLOBAL[:MAX_ALLOC]  caps the device's memory (tests)  Settings::mem_limit_*
+//   DVANET_CL_DEFER_RELEASE  0 | 1               keep freed buffers (oclgrind)     Settings::defer_release
+//   DVANET_FAULT_INJECT      N[:STATUS]          fail the N-th OpenCL call (tests) Settings::fault_at/_status
+// An empty value is the same as an unset variable (except DVANET_CL_CACHE_DIR, where "" is off, as
+// before). An invalid value throws InputError naming the variable and the accepted values.
+#pragma once
+#include <cstdint>
+#include <string>
+
+#include "dvanet/dvanet.hpp"
+
+namespace dvanet::rt {
+
+using dvanet::Conv2dPath;  // include/dvanet/dvanet.hpp
+using dvanet::Conv3dPath;
+
+// What the op launchers read at every call (conv paths, register tiles) or at every weight upload
+// (tiles and Winograd m define the weight layouts; the CLBlast conv3d path its extra copy).
+// Context::set_op_settings() changes them for later calls; weights keep the layout they were
+// uploaded with (a launch with another tile is refused, naming the layer).
+struct OpSettings {
+  Conv2dPath conv2d_path = Conv2dPath::Direct;
+  int conv2d_vw = 0, conv2d_xv = 0;  // 0, 0: the device's default or tuned tile; else VW 1|4|8, XV 1..8
+  Conv3dPath conv3d_path = Conv3dPath::Auto;
+  int conv3d_cob = 0, conv3d_xb = 0;  // 0, 0: the device's default or tuned tile; else COB 1|4|8|16, XB 1..32
+  int winograd_m = 2;                 // 2 or 4
+};
+
+struct Settings {
+  std::string cache_dir;    // program cache directory, resolved; "" = no disk cache
+  std::string tuning_file;  // "" = tune-<device hash>.txt in cache_dir, "off" = built-in defaults, else a file
+  // Test aids: caps of the device's reported CL_DEVICE_GLOBAL_MEM_SIZE / CL_DEVICE_MAX_MEM_ALLOC_SIZE
+  // in bytes (0 = the device's; only ever lowered; mem_limit_alloc 0 with a global cap = the cap).
+  uint64_t mem_limit_global = 0;
+  uint64_t mem_limit_alloc = 0;
+  // Keep released buffers until the Context is destroyed (oclgrind 21.10's --uninitialized check
+  // loses track of a buffer slot that is freed and reused for a larger buffer).
+  bool defer_release = false;
+  // When fault_at > 0, the Context's constructor arms set_fault_injection(fault_at, fault_status):
+  // the fault_at-th checked OpenCL call from then on (its own calls included) reports fault_status.
+  long fault_at = 0;
+  int fault_status = -5;  // CL_OUT_OF_RESOURCES
+  OpSettings ops;
+};
+
+// The settings of a Model made with `o`: its fields, then the DVANET_* environment overrides (the
+// table above). Throws InputError for an invalid field or variable value.
+Settings settings_for(const ModelOptions& o);
+
+// Throws InputError naming the field when a value is out of range (Context calls it).
+void validate(const OpSettings& ops);
+
+// Parsers shared by the environment overrides and the command-line tools; `what` names the
+// variable or option in the error message.
+Conv3dPath parse_conv3d_path(const std::string& value, const std::string& what);
+Conv2dPath parse_conv2d_path(const std::string& value, const std::string& what);
+const char* to_string(Conv3dPath p);
+const char* to_string(Conv2dPath p);
+
+}  // namespace dvanet::rt
