@@ -2,19 +2,10 @@
 // DVANET_* environment overrides (settings_for(), the only code of the library that reads the
 // environment), handed to the Context, and read by the launchers from it (ctx.settings()).
 //
-// Environment variables (README, section "Settings", has the same table):
-//   DVANET_CL_CACHE_DIR      DIR | off | 0 | ""  program-binary cache directory    ModelOptions::cache_dir
-//   DVANET_TUNING            FILE | off          kernel-parameter file             ModelOptions::tuning_file
-//   DVANET_CONV3D            auto | direct | winograd | clblast                   ModelOptions::conv3d_path
-//   DVANET_WINOGRAD_M        2 | 4               Winograd tile                     ModelOptions::winograd_m
-//   DVANET_CONV2D            direct | clblast                                      ModelOptions::conv2d_path
-//   DVANET_CONV3D_TILE       COBxXB              direct conv3d register tile       OpSettings::conv3d_cob/xb
-//   DVANET_CONV2D_VEC        VW,XV               direct conv2d register tile       OpSettings::conv2d_vw/xv
-//   DVANET_DEVICE_MEM_LIMIT  GLOBAL[:MAX_ALLOC]  caps the device's memory (tests)  Settings::mem_limit_*
-//   DVANET_CL_DEFER_RELEASE  0 | 1               keep freed buffers (oclgrind)     Settings::defer_release
-//   DVANET_FAULT_INJECT      N[:STATUS]          fail the N-th OpenCL call (tests) Settings::fault_at/_status
-// An empty value is the same as an unset variable (except DVANET_CL_CACHE_DIR, where "" is off, as
-// before). An invalid value throws InputError naming the variable and the accepted values.
+// The README's section "Settings" has the one table of every variable (values, default, effect, the
+// ModelOptions field); settings_for() in settings.cpp is its code. An empty value is the same as an
+// unset variable (except DVANET_CL_CACHE_DIR, where "" means off, as before). An invalid value throws
+// InputError naming the variable and the accepted values.
 #pragma once
 #include <cstdint>
 #include <string>

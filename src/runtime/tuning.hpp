@@ -2,7 +2,8 @@
 // program cache: <cache dir>/tune-<hash of platform, device, driver, version>.txt. A Context loads
 // the file of its device at construction; a missing file means the built-in defaults (chosen per
 // device type in the op launchers), an unreadable or invalid one is ignored with a warning on stderr
-// (the cache is an optimisation, never a reason to fail), and DVANET_TUNING=off disables loading.
+// (the cache is an optimisation, never a reason to fail), and Settings::tuning_file = "off"
+// (DVANET_TUNING=off) disables loading.
 //
 // File format (text, one setting per line, '#' comments):
 //   dvanet-cl tuning 1
