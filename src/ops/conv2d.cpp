@@ -7,8 +7,8 @@
 // kernel on CPUs allocates a repacked copy of its input (input size, rounded up to the tile).
 // Register tiles: OpSettings::conv2d_vw/xv (DVANET_CONV2D_VEC="VW,XV") override the pixels-per-vector
 // and vectors-per-work-item of the direct kernels (VW 1, 4 or 8), e.g. to run the GPU variant (VW=1)
-// on a CPU in tests. The
-// output-channel tile (COUT_T) is fixed per kernel type because it defines the weight layout.
+// on a CPU in tests. The output-channel tile (COUT_T) is fixed per kernel type because it defines
+// the weight layout.
 #include <clblast.h>
 
 #include <algorithm>
