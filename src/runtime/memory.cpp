@@ -1,7 +1,5 @@
 // Device memory: Buffer, tensors, Context::alloc with its checks against the device's (possibly
 // capped, Settings::mem_limit_*) limits, sub-buffers, scratch buffers and host transfers.
-#include <algorithm>
-
 #include "runtime/context.hpp"
 
 namespace dvanet::rt {
