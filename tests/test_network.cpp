@@ -102,21 +102,6 @@ dvanet::ImageRGB8 load_rgb(const std::string& path) {
   return im;
 }
 
-// Sets (or, with nullptr, removes) an environment variable for one scope, restoring it after.
-struct ScopedEnv {
-  std::string name, old;
-  bool had = false;
-  ScopedEnv(const char* n, const char* v) : name(n) {
-    if (const char* o = std::getenv(n)) had = true, old = o;
-    if (v) setenv(n, v, 1);
-    else unsetenv(n);
-  }
-  ~ScopedEnv() {
-    if (had) setenv(name.c_str(), old.c_str(), 1);
-    else unsetenv(name.c_str());
-  }
-};
-
 std::map<std::string, std::string> read_case(const std::string& path) {
   std::map<std::string, std::string> kv;
   std::ifstream f(path);
@@ -327,15 +312,15 @@ TEST_CASE("public API on the official pair: channel attention equals the origina
 TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d and conv2d, Winograd F(4)") {
   struct Path {
     const char* name;
-    const char* var;
-    const char* value;
-    double mean[2], max[2];  // official, crop_100x150
+    void (*set)(dvanet::ModelOptions&);  // the ModelOptions field that selects it
+    double mean[2], max[2];              // official, crop_100x150
   };
+  using MO = dvanet::ModelOptions;
   const Path paths[] = {
-      {"direct conv3d", "DVANET_CONV3D", "direct", {1.4e-3, 1.6e-3}, {0.042, 0.035}},  // 6.76e-4 / 0.0210, 7.98e-4 / 0.0171
-      {"CLBlast conv3d", "DVANET_CONV3D", "clblast", {1.4e-3, 1.6e-3}, {0.042, 0.035}},  // as direct (bit-identical here)
-      {"CLBlast conv2d", "DVANET_CONV2D", "clblast", {1.3e-3, 1.6e-3}, {0.047, 0.034}},  // 6.55e-4 / 0.0233, 8.04e-4 / 0.0166
-      {"Winograd F(4x4x4)", "DVANET_WINOGRAD_M", "4", {1.9e-3, 2.1e-3}, {0.056, 0.044}},  // 9.36e-4 / 0.0281, 1.05e-3 / 0.0220
+      {"direct conv3d", [](MO& o) { o.conv3d_path = dvanet::Conv3dPath::Direct; }, {1.4e-3, 1.6e-3}, {0.042, 0.035}},  // 6.76e-4 / 0.0210, 7.98e-4 / 0.0171
+      {"CLBlast conv3d", [](MO& o) { o.conv3d_path = dvanet::Conv3dPath::CLBlast; }, {1.4e-3, 1.6e-3}, {0.042, 0.035}},  // as direct (bit-identical here)
+      {"CLBlast conv2d", [](MO& o) { o.conv2d_path = dvanet::Conv2dPath::CLBlast; }, {1.3e-3, 1.6e-3}, {0.047, 0.034}},  // 6.55e-4 / 0.0233, 8.04e-4 / 0.0166
+      {"Winograd F(4x4x4)", [](MO& o) { o.winograd_m = 4; }, {1.9e-3, 2.1e-3}, {0.056, 0.044}},  // 9.36e-4 / 0.0281, 1.05e-3 / 0.0220
   };
   const char* cases[2] = {"official", "crop_100x150"};
   // A path proves that it ran by the work it enqueued or by its arithmetic: the number of OpenCL
@@ -366,11 +351,11 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
   for (const auto& p : paths) {
     const std::string name = p.name;
     CAPTURE(name);
-    ScopedEnv env(p.var, p.value);
     dvanet::ModelOptions o;
     o.device = dvt::test_device_index();
     o.weights = dvt::data_path("e2e/official/weights.ckpt");
     o.maxdisp = 64;
+    p.set(o);
     dvanet::Model m(o);
     const long calls = calls_of_run(m, off_l, off_r);
     MESSAGE(name << ": " << calls << " OpenCL calls per run (default path " << default_calls << ")");

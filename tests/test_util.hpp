@@ -8,16 +8,24 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <random>
 #include <sys/resource.h>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dvanet/dvanet.hpp"
 #include "io/npy.hpp"
 #include "runtime/context.hpp"
+#include "runtime/settings.hpp"
+
+namespace dvanet::rt {
+// The test suite's own OpenCL programs (tests/cl/*.cl, embedded into the test main library only).
+const std::map<std::string, std::string>& test_program_sources();
+}  // namespace dvanet::rt
 
 namespace dvt {
 
@@ -65,12 +73,52 @@ inline int test_device_index() {
 }
 inline std::string test_device_arg() { return std::to_string(test_device_index()); }
 
-// One OpenCL context per test process on the test device.
+// Kept for the callers written before test_device_index().
+inline int test_device() { return test_device_index(); }
+
+// The settings of the test contexts: the library's defaults with the DVANET_* overrides of the
+// runner's environment (DVANET_CL_CACHE_DIR, CTest's DVANET_TUNING=off, oclgrind's
+// DVANET_CL_DEFER_RELEASE=1); tests change them through the returned value or ScopedOps.
+inline dvanet::rt::Settings settings() {
+  dvanet::ModelOptions o;
+  o.device = test_device_index();
+  return dvanet::rt::settings_for(o);
+}
+
+// A context on the test device with `s`, which also knows the test suite's own programs.
+inline std::unique_ptr<dvanet::rt::Context> make_context(const dvanet::rt::Settings& s = settings()) {
+  auto c = std::make_unique<dvanet::rt::Context>(test_device_index(), s);
+  c->add_programs(dvanet::rt::test_program_sources());
+  return c;
+}
+
+// One OpenCL context per test process (make_context()).
 inline dvanet::rt::Context& ctx() {
   static std::unique_ptr<dvanet::rt::Context> c;
-  if (!c) c = std::make_unique<dvanet::rt::Context>(test_device_index());
+  if (!c) c = make_context();
   return *c;
 }
+
+// Changes the op settings of a context for one scope (`edit` modifies a copy of the current ones)
+// and restores the previous ones at its end, also when a REQUIRE fails.
+class ScopedOps {
+ public:
+  template <class F>
+  ScopedOps(dvanet::rt::Context& c, F&& edit) : c_(c), old_(c.settings().ops) {
+    dvanet::rt::OpSettings o = old_;
+    edit(o);
+    c_.set_op_settings(o);
+  }
+  template <class F>
+  explicit ScopedOps(F&& edit) : ScopedOps(ctx(), std::forward<F>(edit)) {}
+  ~ScopedOps() { c_.set_op_settings(old_); }
+  ScopedOps(const ScopedOps&) = delete;
+  ScopedOps& operator=(const ScopedOps&) = delete;
+
+ private:
+  dvanet::rt::Context& c_;
+  dvanet::rt::OpSettings old_;
+};
 
 // Peak resident set size of this process so far, in MiB (work done, not time: a parser that
 // decodes what it should refuse shows up here).
