@@ -137,3 +137,44 @@ TEST_CASE("dvanet_convert: errors exit 2 naming the file, and leave no output") 
   CHECK(err.find("unknown option") != std::string::npos);
   for (const auto& e : fs::directory_iterator(t.dir)) CHECK(e.path().extension() != ".safetensors");
 }
+
+TEST_CASE("weights metadata: written, read back, and the model's own maxdisp used when none is asked for") {
+  Tmp t;
+  const std::string ckpt = dvt::data_path("e2e/official/weights.ckpt");
+  dvanet::WeightMetadata none;
+  const auto w = dvanet::load_weights(ckpt, &none);
+  CHECK(none.empty());  // a checkpoint carries none
+  CHECK(dvanet::model_maxdisp(none, ckpt) == 192);
+  const fs::path p = (t.dir / "meta.safetensors");
+  const dvanet::WeightMetadata meta = {{"maxdisp", "128"}, {"trained_on", "synthetic \"scenes\" \\ tabs\t"},
+                                       {"input", "rgb, normalised (x/255-0.5)/0.5"}, {"note", "caf\xc3\xa9"}};
+  dvanet::save_safetensors(p.string(), w, false, meta);
+  dvanet::WeightMetadata back;
+  dvanet::load_weights(p.string(), &back);
+  auto want = meta;
+  want["format"] = "pt";
+  CHECK(back == want);
+  CHECK(dvanet::model_maxdisp(back, p.string()) == 128);
+  for (const char* bad : {"100", "0", "-64", "2048", "64.0", "", "1e2", "99999999999"}) {
+    CAPTURE(bad);
+    try {
+      dvanet::model_maxdisp({{"maxdisp", bad}}, "m.safetensors");
+      FAIL("accepted");
+    } catch (const dvanet::Error& e) {
+      CHECK(std::string(e.what()).find("m.safetensors") != std::string::npos);
+      CHECK(std::string(e.what()).find("maxdisp") != std::string::npos);
+    }
+  }
+  dvanet::ModelOptions o;
+  o.device = dvt::test_device_index();
+  o.weights = p.string();
+  CHECK(o.maxdisp == 0);
+  CHECK(dvanet::Model(o).maxdisp() == 128);  // the file's own
+  o.maxdisp = 64;
+  CHECK(dvanet::Model(o).maxdisp() == 64);  // asked for
+  o.maxdisp = 0;
+  o.weights = ckpt;
+  dvanet::Model m(o);
+  CHECK(m.maxdisp() == 192);  // the paper's, for an original checkpoint
+  CHECK(m.metadata().empty());
+}

@@ -65,7 +65,7 @@ enum class Conv2dPath { Direct, CLBlast };
 struct ModelOptions {
   int device = 0;
   std::string weights;      // .ckpt of the original code or .safetensors
-  int maxdisp = 192;        // multiple of 64
+  int maxdisp = 0;          // multiple of 64; 0 = the model's own (its metadata, else 192)
   bool profiling = false;   // per-layer kernel times in Outputs::layer_ms
   // On-disk cache of compiled OpenCL programs: "" = $XDG_CACHE_HOME/dvanet-cl (else
   // ~/.cache/dvanet-cl), "off" = none, else this directory. (DVANET_CL_CACHE_DIR)
@@ -114,7 +114,9 @@ class Model {
 
   // Device bytes (weights and buffers) a pair of this size needs (checked before any kernel runs).
   uint64_t memory_needed(int width, int height) const;
-  int maxdisp() const;
+  int maxdisp() const;  // the disparity range in use (ModelOptions::maxdisp or the model's own)
+  // The weights file's metadata (safetensors "__metadata__"; empty for a .ckpt).
+  const std::map<std::string, std::string>& metadata() const;
   const DeviceInfo& device() const;
   uint64_t peak_device_bytes() const;
 

@@ -22,15 +22,29 @@ struct HostTensor {
 
 using WeightMap = std::map<std::string, HostTensor>;
 
+// What a weights file says about itself: the string pairs of a safetensors file's "__metadata__"
+// (dvanet-cl writes "format", and for its own models "maxdisp", "trained_on", "input", "note");
+// empty for a PyTorch checkpoint, which carries none.
+using WeightMetadata = std::map<std::string, std::string>;
+
+// The disparity range a model was made for: its metadata's "maxdisp" (a positive multiple of 64,
+// at most 1024; anything else is an error naming the file), else 192, the paper's range (original
+// checkpoints). Used when ModelOptions::maxdisp is 0.
+constexpr int kPaperMaxdisp = 192;
+int model_maxdisp(const WeightMetadata& meta, const std::string& file);
+
 // Reads a torch.save(state_dict) zip (docs/design.md, "Checkpoint files (.ckpt)").
 WeightMap load_checkpoint(const std::string& path);
 // Reads a .safetensors file (F32, F16, BF16, I64).
 WeightMap load_safetensors(const std::string& path);
 // Picks the reader by the file's magic bytes ("PK\x03\x04" = checkpoint, else safetensors).
-// Refuses NaN or Inf in float tensors, naming the tensor.
-WeightMap load_weights(const std::string& path);
-// Writes a .safetensors file (float tensors as F32, or F16 when fp16 is set; int64 as I64), atomically.
-void save_safetensors(const std::string& path, const WeightMap& weights, bool fp16 = false);
+// Refuses NaN or Inf in float tensors, naming the tensor. `metadata`, when given, receives the
+// file's metadata (cleared first).
+WeightMap load_weights(const std::string& path, WeightMetadata* metadata = nullptr);
+// Writes a .safetensors file (float tensors as F32, or F16 when fp16 is set; int64 as I64), atomically;
+// `metadata` goes into "__metadata__" after "format": "pt".
+void save_safetensors(const std::string& path, const WeightMap& weights, bool fp16 = false,
+                      const WeightMetadata& metadata = {});
 
 // Expected names and shapes ("" -> scalar) of a network; compares and throws one WeightsError that lists
 // every missing, unexpected and mis-shaped key.

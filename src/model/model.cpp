@@ -11,12 +11,13 @@ namespace dvanet {
 
 struct Model::Impl {
   int maxdisp;
+  WeightMetadata metadata;
   rt::Context ctx;
   net::NetWeights weights;
   net::Workspace ws;
   uint64_t weights_bytes;  // device memory of the weights (allocated at load)
-  Impl(const ModelOptions& o, const rt::Settings& s, const WeightMap& w)
-      : maxdisp(o.maxdisp), ctx(o.device, s, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
+  Impl(const ModelOptions& o, const rt::Settings& s, const WeightMap& w, const WeightMetadata& meta, int md)
+      : maxdisp(md), metadata(meta), ctx(o.device, s, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
         ws(ctx), weights_bytes(ctx.live_bytes()) {}
 };
 
@@ -72,16 +73,20 @@ std::string mib(uint64_t b) { return std::to_string((b + (1 << 20) - 1) >> 20) +
 Model::Model(const ModelOptions& o) : Model(o, rt::settings_for(o)) {}  // the options, then the DVANET_* overrides
 
 Model::Model(const ModelOptions& o, const rt::Settings& s) {
-  check_maxdisp(o.maxdisp);
+  if (o.maxdisp != 0) check_maxdisp(o.maxdisp);
   if (o.weights.empty()) throw InputError("no weights file given (--weights FILE)");
-  const WeightMap w = load_weights(o.weights);
-  impl_ = std::make_unique<Impl>(o, s, w);
+  WeightMetadata meta;
+  const WeightMap w = load_weights(o.weights, &meta);
+  const int maxdisp = o.maxdisp != 0 ? o.maxdisp : model_maxdisp(meta, o.weights);
+  check_maxdisp(maxdisp);
+  impl_ = std::make_unique<Impl>(o, s, w, meta, maxdisp);
 }
 Model::~Model() = default;
 Model::Model(Model&&) noexcept = default;
 Model& Model::operator=(Model&&) noexcept = default;
 
 int Model::maxdisp() const { return impl_->maxdisp; }
+const std::map<std::string, std::string>& Model::metadata() const { return impl_->metadata; }
 const DeviceInfo& Model::device() const { return impl_->ctx.info(); }
 uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
 

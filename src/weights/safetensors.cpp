@@ -265,7 +265,8 @@ struct Span {
 
 }  // namespace
 
-WeightMap load_safetensors_from_memory(const uint8_t* data, size_t size, const std::string& name) {
+WeightMap load_safetensors_from_memory(const uint8_t* data, size_t size, const std::string& name,
+                                       WeightMetadata* metadata) {
   if (size < 8) fail(name, "file is " + std::to_string(size) + " bytes, too small for a safetensors header");
   const uint64_t hlen = detail::rd64(data);
   if (hlen > kMaxHeaderBytes)
@@ -297,6 +298,8 @@ WeightMap load_safetensors_from_memory(const uint8_t* data, size_t size, const s
       for (const auto& kv : v.obj)
         if (kv.second.type != Json::String)
           fail(name, "safetensors __metadata__ value of " + quote(kv.first) + " is not a string");
+      if (metadata)
+        for (const auto& kv : v.obj) (*metadata)[kv.first] = kv.second.text;
       continue;
     }
     const std::string tn = "tensor " + quote(key);
@@ -401,8 +404,9 @@ WeightMap load_safetensors_from_memory(const uint8_t* data, size_t size, const s
   return out;
 }
 
-WeightMap load_safetensors_from_memory(const std::vector<uint8_t>& bytes, const std::string& name) {
-  return load_safetensors_from_memory(bytes.data(), bytes.size(), name);
+WeightMap load_safetensors_from_memory(const std::vector<uint8_t>& bytes, const std::string& name,
+                                       WeightMetadata* metadata) {
+  return load_safetensors_from_memory(bytes.data(), bytes.size(), name, metadata);
 }
 
 WeightMap load_safetensors(const std::string& path) {
@@ -410,7 +414,8 @@ WeightMap load_safetensors(const std::string& path) {
   return load_safetensors_from_memory(bytes, path);
 }
 
-std::vector<uint8_t> serialize_safetensors(const WeightMap& weights, bool fp16, const std::string& name) {
+std::vector<uint8_t> serialize_safetensors(const WeightMap& weights, bool fp16, const std::string& name,
+                                           const WeightMetadata& metadata) {
   struct Out {
     const std::string* name;
     const HostTensor* t;
@@ -447,7 +452,16 @@ std::vector<uint8_t> serialize_safetensors(const WeightMap& weights, bool fp16, 
     at += bytes;
   }
 
-  std::string header = "{\"__metadata__\":{\"format\":\"pt\"}";
+  std::string header = "{\"__metadata__\":{\"format\":\"pt\"";
+  for (const auto& [k, v] : metadata) {
+    if (k == "format") continue;
+    if (!detail::valid_utf8(k) || !detail::valid_utf8(v)) fail(name, "metadata " + quote(k) + " is not valid UTF-8");
+    header += ',';
+    json_escape(header, k);
+    header += ':';
+    json_escape(header, v);
+  }
+  header += '}';
   for (const Out& o : outs) {
     header += ',';
     json_escape(header, *o.name);
@@ -494,8 +508,8 @@ std::vector<uint8_t> serialize_safetensors(const WeightMap& weights, bool fp16, 
   return buf;
 }
 
-void save_safetensors(const std::string& path, const WeightMap& weights, bool fp16) {
-  const std::vector<uint8_t> buf = serialize_safetensors(weights, fp16, path);
+void save_safetensors(const std::string& path, const WeightMap& weights, bool fp16, const WeightMetadata& metadata) {
+  const std::vector<uint8_t> buf = serialize_safetensors(weights, fp16, path, metadata);
 
   // Atomic replace: a fresh temporary file in the destination's directory, fsync, rename.
   static std::atomic<unsigned> counter{0};

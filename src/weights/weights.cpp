@@ -85,13 +85,13 @@ void check_finite(const WeightMap& weights, const std::string& name) {
   }
 }
 
-WeightMap load_weights_from_memory(const std::vector<uint8_t>& b, const std::string& name) {
+WeightMap load_weights_from_memory(const std::vector<uint8_t>& b, const std::string& name, WeightMetadata* metadata) {
   WeightMap w;
   const size_t n = b.size();
   if (n >= 4 && b[0] == 'P' && b[1] == 'K' && (b[2] == 3 || b[2] == 5) && (b[3] == 4 || b[3] == 6)) {
     w = load_checkpoint_from_memory(b, name);
   } else if (n >= 9 && b[8] == '{') {
-    w = load_safetensors_from_memory(b, name);
+    w = load_safetensors_from_memory(b, name, metadata);
   } else if (n >= 2 && b[0] == 0x80 && b[1] <= 5) {
     fail(name, "a bare pickle (legacy torch.save format before PyTorch 1.6?) is not supported; re-save it with "
                "torch >= 1.6 or convert it to .safetensors");
@@ -103,8 +103,21 @@ WeightMap load_weights_from_memory(const std::vector<uint8_t>& b, const std::str
   return w;
 }
 
-WeightMap load_weights(const std::string& path) {
-  return load_weights_from_memory(detail::read_file_bytes(path), path);
+WeightMap load_weights(const std::string& path, WeightMetadata* metadata) {
+  if (metadata) metadata->clear();
+  return load_weights_from_memory(detail::read_file_bytes(path), path, metadata);
+}
+
+int model_maxdisp(const WeightMetadata& meta, const std::string& file) {
+  const auto it = meta.find("maxdisp");
+  if (it == meta.end()) return kPaperMaxdisp;
+  const std::string& v = it->second;
+  int m = 0;
+  bool ok = !v.empty() && v.size() <= 4 && v.find_first_not_of("0123456789") == std::string::npos;
+  if (ok) m = std::stoi(v);
+  if (!ok || m <= 0 || m % 64 != 0 || m > 1024)
+    fail(file, "metadata \"maxdisp\" is '" + v.substr(0, 40) + "': expected a positive multiple of 64, at most 1024");
+  return m;
 }
 
 void check_weight_names(const WeightMap& weights, const ShapeList& expected, const std::string& file) {

@@ -16,12 +16,16 @@ namespace dvanet {
 // Parse a whole file already in memory; `name` is what error messages call the file.
 WeightMap load_checkpoint_from_memory(const std::vector<uint8_t>& bytes, const std::string& name);
 WeightMap load_checkpoint_from_memory(const uint8_t* data, size_t size, const std::string& name);
-WeightMap load_safetensors_from_memory(const std::vector<uint8_t>& bytes, const std::string& name);
-WeightMap load_safetensors_from_memory(const uint8_t* data, size_t size, const std::string& name);
+WeightMap load_safetensors_from_memory(const std::vector<uint8_t>& bytes, const std::string& name,
+                                       WeightMetadata* metadata = nullptr);
+WeightMap load_safetensors_from_memory(const uint8_t* data, size_t size, const std::string& name,
+                                       WeightMetadata* metadata = nullptr);
 // load_weights on a buffer: dispatch by magic, then the NaN / Inf check.
-WeightMap load_weights_from_memory(const std::vector<uint8_t>& bytes, const std::string& name);
+WeightMap load_weights_from_memory(const std::vector<uint8_t>& bytes, const std::string& name,
+                                   WeightMetadata* metadata = nullptr);
 // The bytes save_safetensors writes (header + data), for tests and fuzzers.
-std::vector<uint8_t> serialize_safetensors(const WeightMap& weights, bool fp16, const std::string& name);
+std::vector<uint8_t> serialize_safetensors(const WeightMap& weights, bool fp16, const std::string& name,
+                                           const WeightMetadata& metadata = {});
 // Throws WeightsError naming `name`, the tensor and the first index when a float tensor holds NaN/Inf.
 void check_finite(const WeightMap& weights, const std::string& name);
 
