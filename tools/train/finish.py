@@ -8,8 +8,10 @@ usage: /usr/bin/python3 tools/train/finish.py [--ckpt /work/train_run/ckpt_last.
    length N, N bytes of JSON {name: {"dtype", "shape", "data_offsets": [begin, end]}} with the keys
    sorted, padded with spaces to a multiple of 8, then the tensors back to back in key order
    (no gaps).  float32 tensors are stored as "F16" (IEEE half, round-to-nearest-even, overflow
-   is an error), num_batches_tracked as "I64".  No __metadata__ entry: the header holds exactly
-   the 513 tensors of shared/dvanet_state_dict.tsv (checked, with shapes).  The file is read back
+   is an error), num_batches_tracked as "I64".  A "__metadata__" entry states maxdisp (the range
+   trained for: the C++ library uses it when no maxdisp is asked for), trained_on, input, note;
+   besides it the header holds exactly the 513 tensors of shared/dvanet_state_dict.tsv (checked,
+   with shapes).  The file is read back
    and verified.
 2. Evaluation of the float16-rounded weights (what a reader of the file gets) on the held-out
    synthetic set and on the Motorcycle pair, next to OpenCV StereoSGBM / StereoBM.
@@ -81,9 +83,11 @@ def to_numpy_for_export(t: torch.Tensor):
     raise TypeError(f"unsupported dtype {a.dtype}")
 
 
-def write_safetensors(path: str, sd: dict):
+def write_safetensors(path: str, sd: dict, metadata: dict = None):
     keys = sorted(sd)
     header = {}
+    if metadata:
+        header["__metadata__"] = {str(k): str(v) for k, v in metadata.items()}
     blobs = []
     off = 0
     for k in keys:
@@ -111,6 +115,7 @@ def read_safetensors(path: str) -> dict:
     base = 8 + n
     out = {}
     expect = 0
+    header.pop("__metadata__", None)
     for k in sorted(header):
         h = header[k]
         b, e = h["data_offsets"]
@@ -123,7 +128,13 @@ def read_safetensors(path: str) -> dict:
     return out
 
 
-def export(sd: dict, path: str):
+def read_metadata(path: str) -> dict:
+    with open(path, "rb") as f:
+        (n,) = struct.unpack("<Q", f.read(8))
+        return json.loads(f.read(n).decode("utf-8")).get("__metadata__", {})
+
+
+def export(sd: dict, path: str, metadata: dict = None):
     tsv, tsv_path = read_tsv()
     got = {k: ("int64" if v.dtype == torch.int64 else "float32", list(v.shape)) for k, v in
            sd.items()}
@@ -133,8 +144,10 @@ def export(sd: dict, path: str):
     for k, (dt, shp) in tsv.items():
         if got[k] != (dt, shp):
             raise RuntimeError(f"{k}: tsv {dt} {shp}, model {got[k]}")
-    write_safetensors(path, sd)
+    write_safetensors(path, sd, metadata)
     back = read_safetensors(path)
+    if metadata:
+        assert read_metadata(path) == {str(k): str(v) for k, v in metadata.items()}
     assert len(back) == len(tsv) == 513, len(back)
     max_rel = 0.0
     for k, (dt, a) in back.items():
@@ -264,7 +277,12 @@ def main(argv=None):
     step, total = st["step"], st["total_steps"]
     finished = "finished" in st
     st_path = os.path.join(args.models, "dvanet_synth.safetensors")
-    ex = export(sd, st_path)
+    meta = {"format": "pt", "maxdisp": str(maxdisp),
+            "trained_on": "synthetic stereo scenes (tools/synth/synth.py), "
+                          f"{cfg['crop']} crops, disparities below {maxdisp} px; no real images",
+            "input": "rgb, normalised (x/255-0.5)/0.5, padded top/right with -1 to a multiple of 32",
+            "note": f"dvanet-cl bundled model, step {step} of the last stage; models/MODEL_CARD.md"}
+    ex = export(sd, st_path, meta)
     print(f"exported {st_path}: {ex}")
 
     model = fp16_rounded_model(sd, maxdisp)
@@ -372,14 +390,17 @@ def main(argv=None):
       + (f" except {', '.join('`' + k + '`' for k in ex['f32'])} (values beyond the F16 range, "
          f"stored exactly as **F32**)" if ex['f32'] else "")
       + f", `num_batches_tracked` as **I64**; keys sorted, tensors contiguous in key "
-      f"order, header padded with spaces to 8 bytes, no `__metadata__`. {ex['bytes']:,} bytes, "
+      f"order, header padded with spaces to 8 bytes, `__metadata__` with `maxdisp` = {maxdisp} "
+      f"(what `dvanet_cl` uses without `--maxdisp`), `trained_on`, `input`, `note`. "
+      f"{ex['bytes']:,} bytes, "
       f"sha256 `{ex['sha256']}`.")
     A(f"- float16 rounding: max relative error per tensor {ex['max_rel_rounding']:.2e}; "
       f"Motorcycle disparity of the float16-rounded weights vs the float32 checkpoint: max "
       f"|diff| {fp16_diff:.3g} px (all metrics below use the float16-rounded weights, run in "
       f"float32).")
-    A(f"- `maxdisp = {maxdisp}` (the network must be built with this value). Inputs: RGB, "
-      f"`(x/255 - 0.5)/0.5`, H and W multiples of 16 (pad top/right with -1 as the spec says).")
+    A(f"- Trained for `maxdisp = {maxdisp}` (stored in the file's metadata; dvanet-cl uses it "
+      f"when no `--maxdisp` is given). Inputs: RGB, `(x/255 - 0.5)/0.5`, padded on the top rows "
+      f"and right columns with -1 to a multiple of 32 (docs/design.md, \"Padding and cropping\").")
     A(f"- Checkpoint: step {step} / {total} of the last stage ({step_all} steps in all), "
       f"`{args.ckpt}` (float32 state_dict + optimizer, outside git).\n")
     A("## Training data\n")
