@@ -79,34 +79,10 @@ typedef float8 vec_t;
 #error "VW must be 1, 4 or 8"
 #endif
 
-// ---- activations ----
-inline float act1(float v) {
-#if ACT == 1
-  return fmax(v, 0.0f);
-#elif ACT == 2
-  return v >= 0.0f ? v : 0.01f * v;
-#elif ACT == 3
-  return v / (1.0f + exp(-v));
-#elif ACT == 4
-  return 1.0f / (1.0f + exp(-v));
-#else
-  return v;
-#endif
-}
+// ---- activations (common.cl; ACT is a build option, so the switch folds away) ----
+#include "common.cl"
 
-inline vec_t actv(vec_t v) {
-#if ACT == 1
-  return fmax(v, (vec_t)(0.0f));
-#elif ACT == 2
-  return select(v * 0.01f, v, v >= (vec_t)(0.0f));
-#elif ACT == 3
-  return v / ((vec_t)(1.0f) + exp(-v));
-#elif ACT == 4
-  return (vec_t)(1.0f) / ((vec_t)(1.0f) + exp(-v));
-#else
-  return v;
-#endif
-}
+inline vec_t actv(vec_t v) { ACT_SWITCH(vec_t, v, ACT) }
 
 // VW pixels of one input row, starting at input column ix (step STRIDE), zero outside [0, W).
 // `row` points at column 0 of that row; `off` is the element offset of column ix from the start of
@@ -489,6 +465,6 @@ __kernel void bias_act(__global float* restrict out, __global const float* restr
 #if HAS_RESIDUAL
   v += res[i];
 #endif
-  out[i] = act1(v);
+  out[i] = apply_act(v, ACT);
 }
 #endif  // PART == 2

@@ -28,8 +28,8 @@
 #define SPAN ((XB - 1) * STRIDE + K)
 #define KKK (K * K * K)
 
+#include "common.cl"
 #include "conv3d_common.cl"
-
 
 // Accumulates one input row segment (already in v[]) against the K taps along x of one (kz, ky).
 #define ACCUM_ROW(v, wr)                                       \
@@ -111,26 +111,7 @@ __kernel void conv3d(__global const float* restrict in, __global const float* re
     }
   }
 
-  const int oplane = Ho * Wo;
-  const int obase = oz * oplane + oy * Wo + x0;
-  const int nx = min(XB, Wo - x0);
-  float a[XB * COB];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
-  for (int c = 0; c < COB; ++c) {
-    const int co = cb * COB + c;
-    if (co >= Cout) break;
-    const float b = bias[co];
-    const int o = co * (Do * oplane) + obase;
-#pragma unroll
-    for (int xx = 0; xx < XB; ++xx) {
-      if (xx < nx) {
-        float r = a[xx * COB + c] + b;
-        if (has_res) r += res[o + xx];
-        out[o + xx] = apply_act(r, act);
-      }
-    }
-  }
+  store_tile(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);
 }
 
 // ---- im2col3d + CLBlast SGEMM path (src/ops/conv3d.cpp, DVANET_CONV3D=clblast) ----

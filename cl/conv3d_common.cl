@@ -1,6 +1,7 @@
 // Shared by the 3D convolution kernels (conv3d.cl, deconv3d.cl, conv3d_winograd.cl): the output
-// channel vector type for -DCOB and the runtime activation. Not a program of its own: the build
-// (cmake/embed_cl.cmake) pastes it where a kernel file says #include "conv3d_common.cl".
+// channel vector type for -DCOB and, for the direct kernels that tile x by -DXB, their store step.
+// Needs common.cl (the activations) before it. Not a program of its own: the build
+// (cmake/embed_cl.cmake) pastes it where a kernel file includes it by name.
 
 #if COB == 1
 #define VEC float
@@ -22,19 +23,32 @@
 #error "COB must be 1, 4, 8 or 16"
 #endif
 
-// act: 0 None, 1 ReLU, 2 LeakyReLU (0.01), 3 SiLU, 4 Sigmoid (a runtime argument: one branch per
-// output value costs nothing next to the convolution, and it keeps the number of programs small).
-inline float apply_act(float v, int act) {
-  switch (act) {
-    case 1:
-      return fmax(v, 0.0f);
-    case 2:
-      return v > 0.0f ? v : 0.01f * v;
-    case 3:
-      return v / (1.0f + exp(-v));
-    case 4:
-      return 1.0f / (1.0f + exp(-v));
-    default:
-      return v;
+#ifdef XB
+// The store step of conv3d and deconv3d: out = act(acc + bias [+ res]) for the COB output channels
+// from cb * COB (those below Cout) and the min(XB, Wo - x0) x positions from x0 of output row
+// (oz, oy); acc[xx] holds the COB channels of position x0 + xx.
+inline void store_tile(const VEC* acc, __global const float* restrict bias, __global const float* res,
+                       __global float* out, int cb, int Cout, int Do, int Ho, int Wo, int oz, int oy, int x0,
+                       int act, int has_res) {
+  const int oplane = Ho * Wo;
+  const int obase = oz * oplane + oy * Wo + x0;
+  const int nx = min(XB, Wo - x0);
+  float a[XB * COB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
+  for (int c = 0; c < COB; ++c) {
+    const int co = cb * COB + c;
+    if (co >= Cout) break;
+    const float b = bias[co];
+    const int o = co * (Do * oplane) + obase;
+#pragma unroll
+    for (int xx = 0; xx < XB; ++xx) {
+      if (xx < nx) {
+        float r = a[xx * COB + c] + b;
+        if (has_res) r += res[o + xx];
+        out[o + xx] = apply_act(r, act);
+      }
+    }
   }
 }
+#endif

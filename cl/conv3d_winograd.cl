@@ -78,23 +78,11 @@ inline void wino_at(const float4* m, float4* y) {
 #if COB == 1
 #error "COB must be 4, 8 or 16"
 #endif
+#include "common.cl"
 #include "conv3d_common.cl"
 
-// apply_act (conv3d_common.cl) on the OVEC of a row segment.
-inline OVEC wino_actv(OVEC v, int act) {
-  switch (act) {
-    case 1:
-      return fmax(v, (OVEC)(0.0f));
-    case 2:
-      return select(0.01f * v, v, v > (OVEC)(0.0f));
-    case 3:
-      return v / (1.0f + exp(-v));
-    case 4:
-      return 1.0f / (1.0f + exp(-v));
-    default:
-      return v;
-  }
-}
+// The activation (common.cl) on the OVEC of a row segment.
+inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
 
 __kernel void conv3d_wino(__global const float* restrict in, __global const float* restrict u,
                           __global const float* restrict bias, __global const float* res,

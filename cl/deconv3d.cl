@@ -24,8 +24,8 @@
 #if COB == 1
 #error "COB must be 4, 8 or 16"
 #endif
+#include "common.cl"
 #include "conv3d_common.cl"
-
 
 __kernel void deconv3d(__global const float* restrict in, __global const float* restrict w,
                        __global const float* restrict bias, __global const float* res, __global float* out,
@@ -88,24 +88,5 @@ __kernel void deconv3d(__global const float* restrict in, __global const float* 
     }
   }
 
-  const int oplane = Ho * Wo;
-  const int obase = oz * oplane + oy * Wo + x0;
-  const int nx = min(XB, Wo - x0);
-  float r[XB * COB];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, r);
-  for (int c = 0; c < COB; ++c) {
-    const int co = cb * COB + c;
-    if (co >= Cout) break;
-    const float bv = bias[co];
-    const int o = co * (Do * oplane) + obase;
-#pragma unroll
-    for (int xx = 0; xx < XB; ++xx) {
-      if (xx < nx) {
-        float s = r[xx * COB + c] + bv;
-        if (has_res) s += res[o + xx];
-        out[o + xx] = apply_act(s, act);
-      }
-    }
-  }
+  store_tile(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);
 }

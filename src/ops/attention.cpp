@@ -41,6 +41,7 @@ AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& q
 }
 
 void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const AttentionWeights& w) {
+  ctx.set_tag(w.name);
   const std::string where = w.name + " (attention " + in.shape_str() + ")";
   if (in.shape.size() != 4 || in.dim(0) != w.c)
     throw InputError(where + ": input must be {" + std::to_string(w.c) + ",D,H,W}");

@@ -74,17 +74,6 @@ Path conv_path() {
   throw InputError(std::string("DVANET_CONV2D='") + e + "': expected direct or clblast");
 }
 
-int act_code(Act a) {
-  switch (a) {
-    case Act::None: return 0;
-    case Act::ReLU: return 1;
-    case Act::LeakyReLU: return 2;
-    case Act::SiLU: return 3;
-    case Act::Sigmoid: return 4;
-  }
-  return 0;
-}
-
 // Offset (in floats) of the [cout][cin/groups*k*k] GEMM copy of the weights inside the weight buffer.
 size_t gemm_offset(const ConvWeights& w) {
   if (is_depthwise(w.cin, w.cout, w.groups)) return 0;
@@ -199,6 +188,7 @@ ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const 
 
 void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual, const rt::Tensor* in_scale) {
+  ctx.set_tag(w.name);
   const std::string where = layer_where(w, in, out);
   if (in.shape.size() != 3 || in.dim(0) != w.cin)
     throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",H,W}");

@@ -146,7 +146,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb;
   cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
   rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
-               static_cast<int>(act), residual ? 1 : 0);
+               act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((Wo + t.xb - 1) / t.xb);
   const size_t rows = size_t(Do) * size_t(Ho);
   ctx.launch(kern, {nxt, size_t(ncb), rows}, conv3d_local(ctx, nxt, rows), where);
@@ -224,7 +224,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   }
   cl_kernel k = ctx.kernel("conv3d", "conv3d_bias_act", opts);
   rt::set_args(k, where.c_str(), out, w.bias, residual ? residual->buf : w.bias, int(P), w.cout,
-               static_cast<int>(act), residual ? 1 : 0);
+               act_code(act), residual ? 1 : 0);
   ctx.launch(k, {P, size_t(w.cout)}, local_size(ctx, {16, 4}), where + " bias_act");
 }
 
@@ -268,6 +268,7 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
 
 void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual) {
+  ctx.set_tag(w.name);
   const std::string where = w.name + " (conv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
   if (in.shape.size() != 4 || in.dim(0) != w.cin)
     throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");

@@ -130,7 +130,7 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   if (kwg && kwg < size_t(lws)) return false;
   const size_t vbytes = npos * 4 * size_t(w.cin) * sizeof(float);
   rt::set_args(kern, where.c_str(), in, w.wino, w.bias, residual ? residual->mem() : out.mem(), out,
-               rt::LocalMem{vbytes}, rt::LocalMem{bytes - vbytes}, w.cin, D, H, W, w.cout, static_cast<int>(act),
+               rt::LocalMem{vbytes}, rt::LocalMem{bytes - vbytes}, w.cin, D, H, W, w.cout, act_code(act),
                residual ? 1 : 0);
   const size_t ntx = size_t((W + m - 1) / m), nty = size_t((H + m - 1) / m), ntz = size_t((D + m - 1) / m);
   const size_t groups_x = (ntx + 3) / 4;

@@ -28,6 +28,7 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
 
 void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
               const rt::Tensor* residual) {
+  ctx.set_tag(w.name);
   const std::string where = w.name + " (deconv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
   if (in.shape.size() != 4 || in.dim(0) != w.cin)
     throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
@@ -50,7 +51,7 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   opt << "-DCOB=" << t.cob << " -DXB=" << t.xb;
   cl_kernel k = ctx.kernel("deconv3d", "deconv3d", opt.str());
   rt::set_args(k, where.c_str(), in, w.weight, w.bias, residual ? residual->mem() : out.mem(), out, w.cin, D, H, W,
-               w.cout, static_cast<int>(act), residual ? 1 : 0);
+               w.cout, act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((2 * W + t.xb - 1) / t.xb);
   const size_t rows = size_t(4) * D * H;
   ctx.launch(k, {nxt, size_t(ncb), rows}, detail3d::conv3d_local(ctx, nxt, rows), where);

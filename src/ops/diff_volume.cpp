@@ -5,11 +5,9 @@
 #include "ops/op_util.hpp"
 
 namespace dvanet::ops {
-namespace {
-}  // namespace
-
 void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, const rt::Tensor* att,
                  rt::Tensor& out) {
+  ctx.set_tag("diff_volume");
   const std::string where = "diff_volume (FL " + fl.shape_str() + ", FR " + fr.shape_str() +
                             (att ? ", att " + att->shape_str() : std::string()) + ", out " + out.shape_str() + ")";
   if (fl.shape.size() != 3 || fl.shape != fr.shape) throw InputError(where + ": FL and FR must be the same {C,h,w}");

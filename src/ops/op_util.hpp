@@ -25,6 +25,19 @@ inline std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t
   return want;
 }
 
+// The activation's code in cl/common.cl (apply_act, ACT_SWITCH): the kernels' -DACT option or `act`
+// argument.
+inline int act_code(Act a) {
+  switch (a) {
+    case Act::None: return 0;
+    case Act::ReLU: return 1;
+    case Act::LeakyReLU: return 2;
+    case Act::SiLU: return 3;
+    case Act::Sigmoid: return 4;
+  }
+  return 0;
+}
+
 // A device buffer holding `v`.
 inline rt::Buffer upload_floats(rt::Context& ctx, const std::vector<float>& v, const std::string& what) {
   rt::Buffer b = ctx.alloc(v.size() * sizeof(float), what);

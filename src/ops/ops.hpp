@@ -2,6 +2,9 @@
 // Tensors are float32, batch 1, C order: 2D {C,H,W}, 3D {C,D,H,W}. Callers allocate outputs with the
 // right shape (so buffers can be planned and reused); launchers check shapes and throw InputError
 // naming the layer and the shapes on a mismatch. Launchers only enqueue; they never call finish.
+// Each launcher sets the context's profiling tag (rt::Context::set_tag) to its layer name: the
+// weights' name, the `name` argument, or the op's name for the weightless ops without one
+// (depth_regression, diff_volume), so kernel times are recorded per layer.
 #pragma once
 #include <string>
 #include <vector>

@@ -20,6 +20,7 @@ std::vector<size_t> local3d(const rt::Context& ctx) {
 }  // namespace
 
 void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name) {
+  ctx.set_tag(name);
   const std::string where = name + " (upsample_trilinear " + in.shape_str() + " -> " + out.shape_str() + ")";
   if (in.shape.size() != 4 || out.shape.size() != 4 || in.dim(0) != out.dim(0))
     throw InputError(where + ": input and output must be {C,D,H,W} with the same C");
@@ -35,6 +36,7 @@ void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out,
 
 void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp, rt::Tensor* prob,
                           const std::string& name) {
+  ctx.set_tag(name);
   const std::string where = name + " (disparity_regression " + logits.shape_str() + " -> " + disp.shape_str() +
                             ", maxdisp " + std::to_string(maxdisp) + ")";
   if (logits.shape.size() != 4 || logits.dim(0) != 1) throw InputError(where + ": logits must be {1,D,h,w}");

@@ -31,6 +31,7 @@ SEWeights se_weights(rt::Context& ctx, const std::vector<float>& w1, const std::
 }
 
 void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, const SEWeights& w) {
+  ctx.set_tag(w.name);
   const std::string where = "SE '" + w.name + "' (in " + in.shape_str() + ", scale " + scale.shape_str() + ")";
   if (in.shape.size() != 3 || in.dim(0) != w.c)
     throw InputError(where + ": input must be {" + std::to_string(w.c) + ",H,W}");

@@ -10,6 +10,7 @@ void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.
 
 void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor& att, rt::Tensor& out,
                         const std::string& name) {
+  ctx.set_tag(name);
   const std::string where = name + " (softmax_d_multiply " + in.shape_str() + " * " + att.shape_str() + ")";
   if (in.shape.size() != 4) throw InputError(where + ": input must be {C,D,H,W}");
   const int C = in.dim(0), D = in.dim(1), H = in.dim(2), W = in.dim(3);

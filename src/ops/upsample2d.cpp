@@ -10,6 +10,7 @@ float ac_scale(int n_in, int n_out) { return n_out > 1 ? float(n_in - 1) / float
 }  // namespace
 
 void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name) {
+  ctx.set_tag(name);
   const std::string where = "upsample_bilinear '" + name + "' (in " + in.shape_str() + ", out " + out.shape_str() + ")";
   if (in.shape.size() != 3 || out.shape.size() != 3 || in.dim(0) != out.dim(0))
     throw InputError(where + ": expected {C,h,w} -> {C,H,W}");
@@ -21,6 +22,7 @@ void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, 
 }
 
 void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out) {
+  ctx.set_tag("depth_regression");
   const std::string where = "depth_regression (F_att " + fatt.shape_str() + ", out " + out.shape_str() + ")";
   if (fatt.shape.size() != 3) throw InputError(where + ": F_att must be {C,h,w}");
   int H = 0, W = 0;
