@@ -125,8 +125,8 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
   out.height = H;
   const auto l = normalize_padded(left, Hp, Wp);
   const auto r = normalize_padded(right, Hp, Wp);
-  ctx.upload(impl_->ws.at("left").buf, l.data(), l.size() * 4, "left image");
-  ctx.upload(impl_->ws.at("right").buf, r.data(), r.size() * 4, "right image");
+  ctx.upload(impl_->ws.acts().left.buf, l.data(), l.size() * 4, "left image");
+  ctx.upload(impl_->ws.acts().right.buf, r.data(), r.size() * 4, "right image");
   ctx.clear_profile();
   net::ForwardOutputs fo = net::forward(ctx, impl_->weights, impl_->ws, impl_->maxdisp, ro.probability, &out.stage_ms,
                                           nullptr, &out.layer_macs);

@@ -161,96 +161,95 @@ class Loader {
 };
 
 // ------------------------------------------------------------------ forward helpers
+// One wrapper per op with weights: it counts the layer's multiply-accumulates (when asked) and
+// launches; the launcher itself sets the profiling tag to the layer name.
 
 struct Fwd {
   rt::Context& ctx;
-  Workspace& ws;
+  Activations& a;
   const TraceFn& trace;
   std::map<std::string, double>* macs;  // multiply-accumulates per layer, when wanted
 
   void count(const std::string& layer, double m) {
     if (macs) (*macs)[layer] += m;
   }
-
-  Tensor& at(const std::string& s) { return ws.at(s); }
   void tr(const std::string& name, const Tensor& t) {
     if (trace) trace(name, t);
   }
   void conv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr,
             const Tensor* scale = nullptr) {
-    ctx.set_tag(w.name);
     count(w.name, double(out.numel()) * (w.cin / w.groups) * w.k * w.k);
     ops::conv2d(ctx, in, out, w, act, res, scale);
   }
   void conv3(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr) {
-    ctx.set_tag(w.name);
     count(w.name, double(out.numel()) * w.cin * w.k * w.k * w.k);
     ops::conv3d(ctx, in, out, w, act, res);
   }
-
-  // MBConv: [expand 1x1 SiLU] -> depthwise kxk SiLU -> SE -> project 1x1 (SE scale fused) [+ in].
-  void mbconv(const MBConvW& m, const Tensor& in, Tensor& out, const std::string& e_slot, const std::string& dw_slot,
-              const std::string& se_slot) {
-    const Tensor* x = &in;
-    if (m.expand) {
-      conv(in, at(e_slot), m.exp, Act::SiLU);  // {C*e, H, W}
-      x = &at(e_slot);
-    }
-    Tensor& dw = at(dw_slot);  // {C*e, H/s, W/s}
-    conv(*x, dw, m.dw, Act::SiLU);
-    ctx.set_tag(m.se.name);
-    ops::squeeze_excite(ctx, dw, at(se_slot), m.se);  // {C*e}
-    conv(dw, out, m.proj, Act::None, m.residual ? &in : nullptr, &at(se_slot));
+  // ConvTranspose3d k3 s2: {cin,D,H,W} -> {cout,2D,2H,2W}; res may be `out` (accumulated in place).
+  void deconv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res) {
+    count(w.name, double(in.numel()) * w.cout * 27);
+    ops::deconv3d(ctx, in, out, w, act, res);
+  }
+  // Windowed attention block: {C,D,H,W} -> {C,D,H,W}.
+  void attention(const Tensor& in, Tensor& out, const ops::AttentionWeights& w) {
+    const double tokens = double(in.numel()) / w.c;  // before padding; qkv, attention, final
+    count(w.name, tokens * (3 * w.c * w.c + 2 * 64 * w.c + w.c * w.c));
+    ops::attention_block(ctx, in, out, w);
   }
 
-  // Feature extractor up to l4; returns fe_l2 in slot "fe_l2" for the depth branch.
+  // MBConv: [expand 1x1 SiLU into *e] -> depthwise kxk SiLU into dw -> SE scale into se -> project 1x1
+  // (SE scale fused) [+ in]. e may be null for a block without expansion.
+  void mbconv(const MBConvW& m, const Tensor& in, Tensor& out, Tensor* e, Tensor& dw, Tensor& se) {
+    const Tensor* x = &in;
+    if (m.expand) {
+      if (!e) throw DeviceError("internal: MBConv " + m.exp.name + " expands but has no expansion tensor");
+      conv(in, *e, m.exp, Act::SiLU);  // {C*e, H, W}
+      x = e;
+    }
+    conv(*x, dw, m.dw, Act::SiLU);  // {C*e, H/s, W/s}
+    ops::squeeze_excite(ctx, dw, se, m.se);  // {C*e}
+    conv(dw, out, m.proj, Act::None, m.residual ? &in : nullptr, &se);
+  }
+
+  // Feature extractor up to l4: feat {128,h,w}; leaves l2's output in fe_l2 for the depth branch.
   void features(const Tensor& img, Tensor& feat, const NetWeights& w, bool left) {
-    conv(img, at("full_a"), w.first[0], Act::SiLU);          // {32,H,W}
-    conv(at("full_a"), at("full_b"), w.first[1], Act::SiLU); // {32,H,W}
-    conv(at("full_b"), at("full_a"), w.first[2], Act::SiLU); // {32,H,W}
+    conv(img, a.full_a, w.first[0], Act::SiLU);       // {32,H,W}
+    conv(a.full_a, a.full_b, w.first[1], Act::SiLU);  // {32,H,W}
+    conv(a.full_b, a.full_a, w.first[2], Act::SiLU);  // {32,H,W}
     // The official fixture's fe_first_conv / fe_l2 files hold the RIGHT view (measured; its README
     // says left), so those names trace the right view and *_left the left one.
-    tr(left ? "fe_first_conv_left" : "fe_first_conv", at("full_a"));
-    mbconv(w.l1[0], at("full_a"), at("half_a"), "", "half_dw", "se32");  // {32,H/2,W/2}
-    mbconv(w.l1[1], at("half_a"), at("half_b"), "", "half_dw", "se32");  // {32,H/2,W/2}
-    mbconv(w.l2[0], at("half_b"), at("fe_l2"), "half_e192", "q_dw192", "se192");  // {64,h,w}
-    tr(left ? "fe_l2_left" : "fe_l2", at("fe_l2"));
-    mbconv(w.l3[0], at("fe_l2"), at("q_a"), "q_e384", "q_dw384", "se384");  // {128,h,w}
-    mbconv(w.l3[1], at("q_a"), at("q_b"), "q_e768", "q_dw768", "se768");    // {128,h,w}
-    mbconv(w.l4[0], at("q_b"), at("q_a"), "q_e768", "q_dw768", "se768");    // {128,h,w}
-    mbconv(w.l4[1], at("q_a"), feat, "q_e768", "q_dw768", "se768");         // {128,h,w}
+    tr(left ? "fe_first_conv_left" : "fe_first_conv", a.full_a);
+    mbconv(w.l1[0], a.full_a, a.half_a, nullptr, a.half_dw, a.se32);            // {32,H/2,W/2}
+    mbconv(w.l1[1], a.half_a, a.half_b, nullptr, a.half_dw, a.se32);            // {32,H/2,W/2}
+    mbconv(w.l2[0], a.half_b, a.fe_l2, &a.half_e192, a.q_dw192, a.se192);       // {64,h,w}
+    tr(left ? "fe_l2_left" : "fe_l2", a.fe_l2);
+    mbconv(w.l3[0], a.fe_l2, a.q_a, &a.q_e384, a.q_dw384, a.se384);  // {128,h,w}
+    mbconv(w.l3[1], a.q_a, a.q_b, &a.q_e768, a.q_dw768, a.se768);    // {128,h,w}
+    mbconv(w.l4[0], a.q_b, a.q_a, &a.q_e768, a.q_dw768, a.se768);    // {128,h,w}
+    mbconv(w.l4[1], a.q_a, feat, &a.q_e768, a.q_dw768, a.se768);     // {128,h,w}
   }
 
   // Depth branch on the left view's l2 output: F_att {32,h,w}.
   void depth_branch(const NetWeights& w, Tensor& fatt) {
-    mbconv(w.depth_l1[0], at("fe_l2"), at("d_a"), "q_e384", "q_dw384", "se384");  // {64,h,w}
-    mbconv(w.depth_l1[1], at("d_a"), at("d_b"), "q_e384", "q_dw384", "se384");    // {64,h,w}
-    mbconv(w.depth_l2[0], at("d_b"), at("d_c"), "q_e384", "q_dw384", "se384");    // {32,h,w}
-    mbconv(w.depth_l3[0], at("d_c"), at("d_d"), "q_e192", "q_dw192", "se192");    // {32,h,w}
-    mbconv(w.depth_l3[1], at("d_d"), fatt, "q_e192", "q_dw192", "se192");         // {32,h,w}
+    mbconv(w.depth_l1[0], a.fe_l2, a.d_a, &a.q_e384, a.q_dw384, a.se384);  // {64,h,w}
+    mbconv(w.depth_l1[1], a.d_a, a.d_b, &a.q_e384, a.q_dw384, a.se384);    // {64,h,w}
+    mbconv(w.depth_l2[0], a.d_b, a.d_c, &a.q_e384, a.q_dw384, a.se384);    // {32,h,w}
+    mbconv(w.depth_l3[0], a.d_c, a.d_d, &a.q_e192, a.q_dw192, a.se192);    // {32,h,w}
+    mbconv(w.depth_l3[1], a.d_d, fatt, &a.q_e192, a.q_dw192, a.se192);     // {32,h,w}
   }
 
   // Hourglass (spec section 2): x {32,D,h,w} -> out {32,D,h,w} (out must not alias x).
   void hourglass(const HourglassW& g, const Tensor& x, Tensor& out, const std::string& trace_att = "") {
-    conv3(x, at("hg_c1"), g.conv1, Act::ReLU);             // {64,D/2,h/2,w/2}
-    conv3(at("hg_c1"), at("hg_c2"), g.conv2, Act::ReLU);   // {64,D/2,h/2,w/2}
-    conv3(at("hg_c2"), at("hg_c3"), g.conv3, Act::ReLU);   // {128,D/4,h/4,w/4}
-    conv3(at("hg_c3"), at("hg_c4"), g.conv4, Act::ReLU);   // {128,D/4,h/4,w/4}
-    ctx.set_tag(g.att.name);
-    {
-      const double tokens = double(at("hg_c4").numel()) / 128;  // before padding; qkv, attention, final
-      count(g.att.name, tokens * (3 * 128 * 128 + 2 * 64 * 128 + 128 * 128));
-    }
-    ops::attention_block(ctx, at("hg_c4"), at("hg_a"), g.att);  // {128,D/4,h/4,w/4}, replaces conv4
-    if (!trace_att.empty()) tr(trace_att, at("hg_a"));
-    conv3(at("hg_c2"), at("hg_c1"), g.redir2, Act::None);  // redir2(c2) {64,D/2,h/2,w/2}
-    ctx.set_tag(g.conv5.name);
-    count(g.conv5.name, double(at("hg_a").numel()) * g.conv5.cout * 27);
-    ops::deconv3d(ctx, at("hg_a"), at("hg_c5"), g.conv5, Act::ReLU, &at("hg_c1"));  // ReLU(conv5(a)+redir2(c2))
-    conv3(x, out, g.redir1, Act::None);                    // redir1(x) {32,D,h,w}, into out
-    ctx.set_tag(g.conv6.name);
-    count(g.conv6.name, double(at("hg_c5").numel()) * g.conv6.cout * 27);
-    ops::deconv3d(ctx, at("hg_c5"), out, g.conv6, Act::ReLU, &out);  // ReLU(conv6(c5)+redir1(x)), in place
+    conv3(x, a.hg_c1, g.conv1, Act::ReLU);          // {64,D/2,h/2,w/2}
+    conv3(a.hg_c1, a.hg_c2, g.conv2, Act::ReLU);    // {64,D/2,h/2,w/2}
+    conv3(a.hg_c2, a.hg_c3, g.conv3, Act::ReLU);    // {128,D/4,h/4,w/4}
+    conv3(a.hg_c3, a.hg_c4, g.conv4, Act::ReLU);    // {128,D/4,h/4,w/4}
+    attention(a.hg_c4, a.hg_a, g.att);              // {128,D/4,h/4,w/4}, replaces conv4
+    if (!trace_att.empty()) tr(trace_att, a.hg_a);
+    conv3(a.hg_c2, a.hg_c1, g.redir2, Act::None);            // redir2(c2) {64,D/2,h/2,w/2}
+    deconv(a.hg_a, a.hg_c5, g.conv5, Act::ReLU, &a.hg_c1);   // ReLU(conv5(a) + redir2(c2))
+    conv3(x, out, g.redir1, Act::None);                      // redir1(x) {32,D,h,w}, into out
+    deconv(a.hg_c5, out, g.conv6, Act::ReLU, &out);          // ReLU(conv6(c5) + redir1(x)), in place
   }
 };
 
@@ -275,25 +274,33 @@ NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::s
 Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
   const int h = H / 4, w = W / 4, D = maxdisp / 4;
   const Phase P = Phase::Persistent, F = Phase::Features, V = Phase::Volumes;
+#define SLOT(field, shape, phase) Slot{#field, shape, phase, &Activations::field}
+#define SHAPE(...) std::vector<int>{__VA_ARGS__}
   Plan p = {
-      {"left", {3, H, W}, P}, {"right", {3, H, W}, P},
-      {"full_a", {32, H, W}, F}, {"full_b", {32, H, W}, F},
-      {"half_a", {32, H / 2, W / 2}, F}, {"half_b", {32, H / 2, W / 2}, F}, {"half_dw", {32, H / 2, W / 2}, F},
-      {"half_e192", {192, H / 2, W / 2}, F},
-      {"se32", {32}, F}, {"se192", {192}, F}, {"se384", {384}, F}, {"se768", {768}, F},
-      {"q_dw192", {192, h, w}, F}, {"q_e192", {192, h, w}, F}, {"q_e384", {384, h, w}, F}, {"q_dw384", {384, h, w}, F},
-      {"q_e768", {768, h, w}, F}, {"q_dw768", {768, h, w}, F},
-      {"fe_l2", {64, h, w}, F}, {"q_a", {128, h, w}, F}, {"q_b", {128, h, w}, F},
-      {"d_a", {64, h, w}, F}, {"d_b", {64, h, w}, F}, {"d_c", {32, h, w}, F}, {"d_d", {32, h, w}, F},
-      {"feat_l", {128, h, w}, P}, {"feat_r", {128, h, w}, P}, {"fatt", {32, h, w}, P}, {"chatt", {32, h, w}, P},
-      {"vA", {32, D, h, w}, V}, {"vB", {32, D, h, w}, V}, {"cagg", {32, D, h, w}, V},
-      {"hg_c1", {64, D / 2, h / 2, w / 2}, V}, {"hg_c2", {64, D / 2, h / 2, w / 2}, V}, {"hg_c5", {64, D / 2, h / 2, w / 2}, V},
-      {"hg_c3", {128, D / 4, h / 4, w / 4}, V}, {"hg_c4", {128, D / 4, h / 4, w / 4}, V}, {"hg_a", {128, D / 4, h / 4, w / 4}, V},
-      {"att", {1, D, h, w}, V}, {"logits", {1, D, h, w}, V},
-      {"disp", {H, W}, P}, {"depth", {H, W}, P},
+      SLOT(left, SHAPE(3, H, W), P), SLOT(right, SHAPE(3, H, W), P),
+      SLOT(full_a, SHAPE(32, H, W), F), SLOT(full_b, SHAPE(32, H, W), F),
+      SLOT(half_a, SHAPE(32, H / 2, W / 2), F), SLOT(half_b, SHAPE(32, H / 2, W / 2), F),
+      SLOT(half_dw, SHAPE(32, H / 2, W / 2), F), SLOT(half_e192, SHAPE(192, H / 2, W / 2), F),
+      SLOT(se32, SHAPE(32), F), SLOT(se192, SHAPE(192), F), SLOT(se384, SHAPE(384), F), SLOT(se768, SHAPE(768), F),
+      SLOT(q_dw192, SHAPE(192, h, w), F), SLOT(q_e192, SHAPE(192, h, w), F),
+      SLOT(q_e384, SHAPE(384, h, w), F), SLOT(q_dw384, SHAPE(384, h, w), F),
+      SLOT(q_e768, SHAPE(768, h, w), F), SLOT(q_dw768, SHAPE(768, h, w), F),
+      SLOT(fe_l2, SHAPE(64, h, w), F), SLOT(q_a, SHAPE(128, h, w), F), SLOT(q_b, SHAPE(128, h, w), F),
+      SLOT(d_a, SHAPE(64, h, w), F), SLOT(d_b, SHAPE(64, h, w), F), SLOT(d_c, SHAPE(32, h, w), F), SLOT(d_d, SHAPE(32, h, w), F),
+      SLOT(feat_l, SHAPE(128, h, w), P), SLOT(feat_r, SHAPE(128, h, w), P),
+      SLOT(fatt, SHAPE(32, h, w), P), SLOT(chatt, SHAPE(32, h, w), P),
+      SLOT(vA, SHAPE(32, D, h, w), V), SLOT(vB, SHAPE(32, D, h, w), V), SLOT(cagg, SHAPE(32, D, h, w), V),
+      SLOT(hg_c1, SHAPE(64, D / 2, h / 2, w / 2), V), SLOT(hg_c2, SHAPE(64, D / 2, h / 2, w / 2), V),
+      SLOT(hg_c5, SHAPE(64, D / 2, h / 2, w / 2), V),
+      SLOT(hg_c3, SHAPE(128, D / 4, h / 4, w / 4), V), SLOT(hg_c4, SHAPE(128, D / 4, h / 4, w / 4), V),
+      SLOT(hg_a, SHAPE(128, D / 4, h / 4, w / 4), V),
+      SLOT(att, SHAPE(1, D, h, w), V), SLOT(logits, SHAPE(1, D, h, w), V),
+      SLOT(disp, SHAPE(H, W), P), SLOT(depth, SHAPE(H, W), P),
   };
-  if (want_probability) p.push_back({"prob", {maxdisp, H, W}, P});
-  if (trace) p.push_back({"trace_volume_diff", {32, D, h, w}, P});
+  if (want_probability) p.push_back(SLOT(prob, SHAPE(maxdisp, H, W), P));
+  if (trace) p.push_back(SLOT(trace_volume_diff, SHAPE(32, D, h, w), P));
+#undef SHAPE
+#undef SLOT
   return p;
 }
 
@@ -349,32 +356,41 @@ void Workspace::prepare(int height, int width, int maxdisp, bool want_probabilit
   const std::string key = std::to_string(height) + "x" + std::to_string(width) + "/" + std::to_string(maxdisp) +
                           (want_probability ? "p" : "") + (trace ? "t" : "");
   if (key == key_) return;
-  slots_.clear();
-  key_.clear();
-  const Plan p = plan(height, width, maxdisp, want_probability, trace);
+  clear();
+  Plan p = plan(height, width, maxdisp, want_probability, trace);
   const auto place = pack(p, ctx_.limits().base_align);
+  // The buffers of their own first, then the regions inside them.
   for (size_t i = 0; i < p.size(); ++i)
-    if (place[i].parent < 0) slots_.emplace(p[i].name, ctx_.tensor(p[i].shape, "workspace '" + p[i].name + "'"));
+    if (place[i].parent < 0) acts_.*p[i].field = ctx_.tensor(p[i].shape, "workspace '" + p[i].name + "'");
   for (size_t i = 0; i < p.size(); ++i) {
     if (place[i].parent < 0) continue;
-    rt::Tensor t;
+    rt::Tensor& t = acts_.*p[i].field;
     t.shape = p[i].shape;
-    t.buf = ctx_.sub_buffer(slots_.at(p[place[i].parent].name).buf, place[i].offset, p[i].bytes(),
+    t.buf = ctx_.sub_buffer((acts_.*p[place[i].parent].field).buf, place[i].offset, p[i].bytes(),
                             "workspace '" + p[i].name + "'");
-    slots_.emplace(p[i].name, std::move(t));
   }
+  plan_ = std::move(p);
   key_ = key;
 }
 
+void Workspace::clear() {
+  acts_ = Activations{};
+  plan_.clear();
+  key_.clear();
+}
+
 rt::Tensor& Workspace::at(const std::string& slot) {
-  auto it = slots_.find(slot);
-  if (it == slots_.end()) throw DeviceError("internal: workspace slot '" + slot + "' is not planned");
-  return it->second;
+  for (const Slot& s : plan_)
+    if (s.name == slot) return acts_.*s.field;
+  throw DeviceError("internal: workspace slot '" + slot + "' is not planned");
 }
 
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace, std::map<std::string, double>* layer_macs) {
-  Fwd f{ctx, ws, trace, layer_macs};
+  Activations& a = ws.acts();
+  if (want_probability && !a.prob.buf) throw DeviceError("internal: workspace slot 'prob' is not planned");
+  if (trace && !a.trace_volume_diff.buf) throw DeviceError("internal: workspace slot 'trace_volume_diff' is not planned");
+  Fwd f{ctx, a, trace, layer_macs};
   auto t0 = std::chrono::steady_clock::now();
   auto stage_done = [&](const char* name) {
     if (!times) return;
@@ -384,72 +400,67 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   };
 
   // 1. Features of both views ({128,h,w}) and the depth branch of the left view.
-  f.features(ws.at("left"), ws.at("feat_l"), w, true);
-  f.tr("features_left", ws.at("feat_l"));
-  f.depth_branch(w, ws.at("fatt"));  // F_att {32,h,w}
-  f.tr("fe_depth_l3", ws.at("fatt"));
-  f.features(ws.at("right"), ws.at("feat_r"), w, false);
-  f.tr("features_right", ws.at("feat_r"));
-  ctx.set_tag("channel_attention");
-  ops::activation(ctx, ws.at("fatt"), ws.at("chatt"), Act::Sigmoid, "channel_attention");  // A {32,h,w}
-  f.tr("channel_attention", ws.at("chatt"));
-  ctx.set_tag("depth_regression");
-  ops::depth_regression(ctx, ws.at("fatt"), ws.at("depth"));  // Z {H,W}
+  f.features(a.left, a.feat_l, w, true);
+  f.tr("features_left", a.feat_l);
+  f.depth_branch(w, a.fatt);  // F_att {32,h,w}
+  f.tr("fe_depth_l3", a.fatt);
+  f.features(a.right, a.feat_r, w, false);
+  f.tr("features_right", a.feat_r);
+  ops::activation(ctx, a.fatt, a.chatt, Act::Sigmoid, "channel_attention");  // A {32,h,w}
+  f.tr("channel_attention", a.chatt);
+  ops::depth_regression(ctx, a.fatt, a.depth);  // Z {H,W}
   stage_done("feature extraction");
 
   // 2. Group-wise difference volume times the channel attention: V {32,D,h,w}.
-  ctx.set_tag("volume");
   if (trace) {
-    ops::diff_volume(ctx, ws.at("feat_l"), ws.at("feat_r"), nullptr, ws.at("trace_volume_diff"));
-    f.tr("volume_diff", ws.at("trace_volume_diff"));
+    ops::diff_volume(ctx, a.feat_l, a.feat_r, nullptr, a.trace_volume_diff);
+    f.tr("volume_diff", a.trace_volume_diff);
   }
-  ops::diff_volume(ctx, ws.at("feat_l"), ws.at("feat_r"), &ws.at("chatt"), ws.at("vA"));
-  f.tr("volume_attended", ws.at("vA"));
+  ops::diff_volume(ctx, a.feat_l, a.feat_r, &a.chatt, a.vA);
+  f.tr("volume_attended", a.vA);
   stage_done("volume");
 
   // 3. volume_agg: C_agg {32,D,h,w}. Three volume buffers serve the whole 3D part: vA, vB, cagg.
-  f.conv3(ws.at("vA"), ws.at("vB"), w.agg0, Act::ReLU);
-  f.conv3(ws.at("vB"), ws.at("vA"), w.agg2, Act::ReLU);
-  f.hourglass(w.agg4, ws.at("vA"), ws.at("vB"), "volume_agg_4_attention_block");
-  f.conv3(ws.at("vB"), ws.at("vA"), w.agg5, Act::ReLU);
-  f.conv3(ws.at("vA"), ws.at("vB"), w.agg7, Act::ReLU);
-  f.conv3(ws.at("vB"), ws.at("cagg"), w.agg9, Act::None);
-  f.tr("volume_agg", ws.at("cagg"));
+  f.conv3(a.vA, a.vB, w.agg0, Act::ReLU);
+  f.conv3(a.vB, a.vA, w.agg2, Act::ReLU);
+  f.hourglass(w.agg4, a.vA, a.vB, "volume_agg_4_attention_block");
+  f.conv3(a.vB, a.vA, w.agg5, Act::ReLU);
+  f.conv3(a.vA, a.vB, w.agg7, Act::ReLU);
+  f.conv3(a.vB, a.cagg, w.agg9, Act::None);
+  f.tr("volume_agg", a.cagg);
 
   // 4. Disparity attention logits att {1,D,h,w}.
-  f.conv3(ws.at("cagg"), ws.at("vA"), w.dres_att0, Act::LeakyReLU);
-  f.hourglass(w.dres_att2, ws.at("vA"), ws.at("vB"));
-  f.conv3(ws.at("vB"), ws.at("vA"), w.dres_att3, Act::LeakyReLU);
-  f.conv3(ws.at("vA"), ws.at("vB"), w.cls_att0, Act::ReLU);
-  f.conv3(ws.at("vB"), ws.at("att"), w.cls_att2, Act::None);
-  f.tr("classif_att_dis", ws.at("att"));
+  f.conv3(a.cagg, a.vA, w.dres_att0, Act::LeakyReLU);
+  f.hourglass(w.dres_att2, a.vA, a.vB);
+  f.conv3(a.vB, a.vA, w.dres_att3, Act::LeakyReLU);
+  f.conv3(a.vA, a.vB, w.cls_att0, Act::ReLU);
+  f.conv3(a.vB, a.att, w.cls_att2, Act::None);
+  f.tr("classif_att_dis", a.att);
 
   // 5. C_tda = C_agg * softmax_d(att) {32,D,h,w}, in place.
-  ctx.set_tag("softmax_d_multiply");
-  ops::softmax_d_multiply(ctx, ws.at("cagg"), ws.at("att"), ws.at("cagg"), "C_tda");
+  ops::softmax_d_multiply(ctx, a.cagg, a.att, a.cagg, "C_tda");
 
   // 6. logits = classif0(dres1(dres0(C_tda))) {1,D,h,w}.
-  f.conv3(ws.at("cagg"), ws.at("vA"), w.dres0[0], Act::ReLU);
-  f.conv3(ws.at("vA"), ws.at("vB"), w.dres0[1], Act::ReLU);
-  f.conv3(ws.at("vB"), ws.at("vA"), w.dres0[2], Act::ReLU);
-  f.hourglass(w.dres1, ws.at("vA"), ws.at("vB"));
-  f.tr("dres1", ws.at("vB"));
-  f.conv3(ws.at("vB"), ws.at("vA"), w.cls0[0], Act::ReLU);
-  f.conv3(ws.at("vA"), ws.at("vB"), w.cls0[1], Act::ReLU);
-  f.conv3(ws.at("vB"), ws.at("vA"), w.cls0[2], Act::ReLU);
-  f.conv3(ws.at("vA"), ws.at("logits"), w.cls0[3], Act::None);
-  f.tr("classif0", ws.at("logits"));
+  f.conv3(a.cagg, a.vA, w.dres0[0], Act::ReLU);
+  f.conv3(a.vA, a.vB, w.dres0[1], Act::ReLU);
+  f.conv3(a.vB, a.vA, w.dres0[2], Act::ReLU);
+  f.hourglass(w.dres1, a.vA, a.vB);
+  f.tr("dres1", a.vB);
+  f.conv3(a.vB, a.vA, w.cls0[0], Act::ReLU);
+  f.conv3(a.vA, a.vB, w.cls0[1], Act::ReLU);
+  f.conv3(a.vB, a.vA, w.cls0[2], Act::ReLU);
+  f.conv3(a.vA, a.logits, w.cls0[3], Act::None);
+  f.tr("classif0", a.logits);
   stage_done("aggregation");
 
   // 7. Trilinear upsampling to {maxdisp,H,W}, softmax over disparity, soft-argmin: disp {H,W}.
   ForwardOutputs out;
-  out.probability = want_probability ? &ws.at("prob") : nullptr;
-  ctx.set_tag("regression");
-  ops::disparity_regression(ctx, ws.at("logits"), maxdisp, ws.at("disp"), out.probability, "regression");
+  out.probability = want_probability ? &a.prob : nullptr;
+  ops::disparity_regression(ctx, a.logits, maxdisp, a.disp, out.probability, "regression");
   stage_done("regression");
-  out.disparity = &ws.at("disp");
-  out.depth_norm = &ws.at("depth");
-  out.channel_attention = &ws.at("chatt");
+  out.disparity = &a.disp;
+  out.depth_norm = &a.depth;
+  out.channel_attention = &a.chatt;
   return out;
 }
 

@@ -41,15 +41,66 @@ NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::s
 // Called with (name, tensor) for each intermediate of the fixture README when tracing is on.
 using TraceFn = std::function<void(const std::string&, const rt::Tensor&)>;
 
-// The buffer plan of one input size: every slot the forward pass uses, with its shape and the phase
-// in which it lives. Slots are shared by tensors whose lifetimes do not overlap (see forward()); the
-// feature-extraction scratch (phase 1) is placed inside the memory of the 3D volumes (phase 2), which
-// are dead until the features are done.
+// Every tensor of one forward pass at one input size, one field each (planned once per size by
+// Workspace::prepare). Shapes for batch 1: H, W are the padded input size, h = H/4, w = W/4,
+// D = maxdisp/4. Lifetimes (the Phase of plan()): [P] persistent, [F] feature-extraction scratch,
+// placed inside the memory of the [V] 3D volumes, which are dead until the features are done. Names
+// ending in a number give the channel count where several sizes of the same role exist.
+struct Activations {
+  // [P] inputs and results
+  rt::Tensor left, right;   // {3,H,W} the normalized views (Model uploads them)
+  rt::Tensor feat_l;        // {128,h,w} features of the left view (l4 output)
+  rt::Tensor feat_r;        // {128,h,w} features of the right view
+  rt::Tensor fatt;          // {32,h,w} F_att: the depth branch's output (left view)
+  rt::Tensor chatt;         // {32,h,w} channel attention A = sigmoid(F_att)
+  rt::Tensor disp;          // {H,W} disparity
+  rt::Tensor depth;         // {H,W} normalized depth regressed from F_att
+  rt::Tensor prob;          // {maxdisp,H,W} disparity probabilities (planned only when requested)
+  rt::Tensor trace_volume_diff;  // {32,D,h,w} the volume before the attention (planned only when tracing)
+
+  // [F] feature extractor, full resolution (first_conv ping-pong)
+  rt::Tensor full_a, full_b;  // {32,H,W}
+  // [F] half resolution (l1 and l2's expansion)
+  rt::Tensor half_a, half_b;  // {32,H/2,W/2} outputs of l1.0, l1.1
+  rt::Tensor half_dw;         // {32,H/2,W/2} l1's depthwise-conv output (no expansion, e = 1)
+  rt::Tensor half_e192;       // {192,H/2,W/2} l2.0's expansion, before its stride-2 depthwise conv
+  // [F] squeeze-excitation scales {C} of an MBConv with C expanded channels: se32 l1; se192 l2 and
+  // depth_l3; se384 l3.0, depth_l1 and depth_l2; se768 l3.1 and l4
+  rt::Tensor se32, se192, se384, se768;
+  // [F] quarter resolution: MBConv expansion (q_e) and depthwise (q_dw) outputs, by channel count,
+  // shared by the blocks of that width (as the se* above)
+  rt::Tensor q_e192, q_dw192;  // {192,h,w} (q_dw192 is also l2.0's stride-2 depthwise output)
+  rt::Tensor q_e384, q_dw384;  // {384,h,w}
+  rt::Tensor q_e768, q_dw768;  // {768,h,w}
+  rt::Tensor fe_l2;            // {64,h,w} l2 output (input of l3 and of the depth branch)
+  rt::Tensor q_a, q_b;         // {128,h,w} l3 / l4 ping-pong
+  rt::Tensor d_a, d_b;         // {64,h,w} depth branch: depth_l1.0, depth_l1.1 outputs
+  rt::Tensor d_c, d_d;         // {32,h,w} depth branch: depth_l2.0, depth_l3.0 outputs
+
+  // [V] 3D part: three full-size volumes serve it all
+  rt::Tensor vA, vB;  // {32,D,h,w} ping-pong volumes (first vA = the attended difference volume)
+  rt::Tensor cagg;    // {32,D,h,w} C_agg (volume_agg output), then in place C_tda
+  // [V] hourglass scratch (every hourglass uses the same)
+  rt::Tensor hg_c1;   // {64,D/2,h/2,w/2} conv1, later redir2(conv2)
+  rt::Tensor hg_c2;   // {64,D/2,h/2,w/2} conv2
+  rt::Tensor hg_c5;   // {64,D/2,h/2,w/2} ReLU(conv5(attention) + redir2(conv2))
+  rt::Tensor hg_c3;   // {128,D/4,h/4,w/4} conv3
+  rt::Tensor hg_c4;   // {128,D/4,h/4,w/4} conv4
+  rt::Tensor hg_a;    // {128,D/4,h/4,w/4} attention block output (replaces conv4)
+  // [V] logits
+  rt::Tensor att;     // {1,D,h,w} disparity attention logits (classif_att_dis)
+  rt::Tensor logits;  // {1,D,h,w} cost logits (classif0)
+};
+
+// The buffer plan of one input size: every tensor of Activations the forward pass uses, with its
+// shape and phase. The feature-extraction scratch (Phase::Features) is placed inside the memory of
+// the 3D volumes (Phase::Volumes).
 enum class Phase { Persistent, Features, Volumes };
 struct Slot {
-  std::string name;
+  std::string name;  // the field's name
   std::vector<int> shape;
   Phase phase;
+  rt::Tensor Activations::*field;
   uint64_t bytes() const;
 };
 using Plan = std::vector<Slot>;
@@ -66,19 +117,22 @@ uint64_t scratch_bytes(int height, int width, int maxdisp);
 // Device bytes of the packed plan: every buffer allocated, with the features' scratch inside the volumes.
 uint64_t plan_bytes(const Plan& p, uint64_t align = 256);
 
-// Device buffers of one input size, allocated once from the plan and reused across calls.
+// The device buffers of one input size, allocated once from the plan and reused across calls.
 class Workspace {
  public:
   explicit Workspace(rt::Context& ctx) : ctx_(ctx) {}
   // (Re)allocates every slot when the size or options differ from the current ones.
   void prepare(int height, int width, int maxdisp, bool want_probability, bool trace);
+  Activations& acts() { return acts_; }
+  // A planned tensor by its field name ("left", "disp"); throws DeviceError when it is not planned.
   rt::Tensor& at(const std::string& slot);
-  void clear() { slots_.clear(); key_.clear(); }
+  void clear();
 
  private:
   rt::Context& ctx_;
   std::string key_;
-  std::map<std::string, rt::Tensor> slots_;
+  Plan plan_;
+  Activations acts_;
 };
 
 struct ForwardOutputs {
@@ -92,10 +146,9 @@ struct ForwardOutputs {
 using StageTimes = std::map<std::string, double>;
 
 // left, right: normalized {3,H,W}, H and W multiples of 16 (32 in practice: the library pads).
-// The workspace must be prepared for this size; its slots "left" and "right" hold the inputs.
+// The workspace must be prepared for this size; its tensors left and right hold the inputs.
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace = nullptr,
                        std::map<std::string, double>* layer_macs = nullptr);
-
 
 }  // namespace dvanet::net
