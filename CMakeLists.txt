@@ -69,7 +69,7 @@ foreach(b_src IN LISTS DVANET_BENCH)
   get_filename_component(b ${b_src} NAME_WE)
   add_executable(${b} ${b_src})
   target_link_libraries(${b} PRIVATE dvanet)
-  target_include_directories(${b} PRIVATE ${CMAKE_SOURCE_DIR}/src)
+  target_include_directories(${b} PRIVATE ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/apps)  # apps/cli_util.hpp
 endforeach()
 
 # --- tests: every tests/test_<name>.cpp is one doctest executable and one CTest test ---

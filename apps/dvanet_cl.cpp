@@ -32,6 +32,7 @@
 
 #include <opencv2/core/version.hpp>
 
+#include "cli_util.hpp"
 #include "dvanet/dvanet.hpp"
 #include "dvanet/errors.hpp"
 #include "io/calib.hpp"
@@ -41,6 +42,11 @@
 
 namespace fs = std::filesystem;
 using namespace dvanet;
+using cli::median;
+using cli::one_line;
+using cli::parse_double;
+using cli::parse_int;
+using cli::UsageError;
 
 namespace {
 
@@ -83,34 +89,6 @@ outputs, for STEM = the file stem of PAIR or LEFT:
 exit codes: 0 ok, 2 usage or input error, 3 device or runtime error.
 )";
 
-// A bad command line: exit code 2, with a pointer to --help.
-class UsageError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-// Several lines of a library message joined into one ("valid devices: 0: a; 1: b").
-std::string one_line(const std::string& s) {
-  std::istringstream in(s);
-  std::string line, out;
-  while (std::getline(in, line)) {
-    const size_t a = line.find_first_not_of(" \t\r");
-    if (a == std::string::npos) continue;
-    const size_t b = line.find_last_not_of(" \t\r");
-    line = line.substr(a, b - a + 1);
-    if (!out.empty()) out += (out.back() == ':') ? " " : "; ";
-    out += line;
-  }
-  // Some library messages list every item (513 missing weight keys); keep the line readable.
-  const size_t kMax = 1000;
-  if (out.size() > kMax) {
-    size_t cut = out.rfind(' ', kMax);
-    if (cut == std::string::npos || cut < kMax / 2) cut = kMax;
-    out = out.substr(0, cut) + " ... (" + std::to_string(out.size() - cut) + " more characters)";
-  }
-  return out;
-}
-
 struct Args {
   std::vector<std::string> inputs;
   std::string left_dir, right_dir;
@@ -123,23 +101,6 @@ struct Args {
   bool ply = false, no_color = false, profile = false, quiet = false;
   bool list_devices = false, help = false, version = false;
 };
-
-int parse_int(const std::string& opt, const std::string& v) {
-  char* end = nullptr;
-  errno = 0;
-  const long x = std::strtol(v.c_str(), &end, 10);
-  if (v.empty() || *end != '\0' || errno == ERANGE || x < INT32_MIN || x > INT32_MAX)
-    throw UsageError(opt + " " + v + ": not an integer");
-  return int(x);
-}
-
-double parse_double(const std::string& opt, const std::string& v) {
-  char* end = nullptr;
-  errno = 0;
-  const double x = std::strtod(v.c_str(), &end);
-  if (v.empty() || *end != '\0' || errno == ERANGE || !std::isfinite(x)) throw UsageError(opt + " " + v + ": not a number");
-  return x;
-}
 
 Args parse_args(int argc, char** argv) {
   Args a;
@@ -371,26 +332,10 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
 
 // --------------------------------------------------------------------------- setup
 
-std::string exe_path() {
-  std::error_code ec;
-  const fs::path p = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? std::string() : p.string();
-}
-
 std::string resolve_weights(const Args& a) {
-  if (!a.weights.empty()) {
-    std::error_code ec;
-    if (!fs::exists(a.weights, ec)) throw InputError("--weights " + a.weights + ": no such file");
-    if (fs::is_directory(a.weights, ec)) throw InputError("--weights " + a.weights + ": is a directory, not a weights file");
-    return a.weights;
-  }
-  const std::string exe = exe_path();
-  const std::string found = io::find_bundled_weights(exe);
-  if (!found.empty()) return found;
-  std::string looked;
-  for (const auto& c : io::bundled_weights_candidates(exe)) looked += (looked.empty() ? "" : ", ") + c;
-  throw InputError(std::string("no weights: the bundled model ") + io::kBundledWeightsName + " was not found (looked in " + looked +
-                   "); pass --weights FILE (.ckpt or .safetensors)");
+  const std::string w = cli::resolve_weights(a.weights);
+  if (w.empty()) throw InputError("no weights: " + cli::bundled_model_not_found() + "; pass --weights FILE (.ckpt or .safetensors)");
+  return w;
 }
 
 std::string fmt_mem(uint64_t b) {
@@ -484,13 +429,6 @@ class Progress {
   bool quiet_, tty_, drawn_ = false;
 };
 
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 int dir_mode(const Options& o, const std::string& weights) {
   const Args& a = o.args;
   const auto lefts = list_images(a.left_dir, "--left-dir");
@@ -555,7 +493,7 @@ int dir_mode(const Options& o, const std::string& weights) {
     } catch (const InputError& e) {
       fail(one_line(e.what()), 2);
     } catch (const BuildError& e) {
-      fail(one_line(std::string(e.what()).substr(0, std::string(e.what()).find('\n'))), 3);
+      fail(cli::first_line(e.what()), 3);
     } catch (const std::bad_alloc&) {
       fail(p.label() + ": out of host memory", 3);
     } catch (const std::exception& e) {
@@ -565,15 +503,9 @@ int dir_mode(const Options& o, const std::string& weights) {
   }
   progress.finish();
   if (!a.quiet) {
-    double mean_p = 0, mean_n = 0;
-    for (double v : pair_ms) mean_p += v;
-    for (double v : net_ms) mean_n += v;
-    if (!pair_ms.empty()) {
-      mean_p /= double(pair_ms.size());
-      mean_n /= double(net_ms.size());
-    }
     std::printf("%zu pairs: %zu ok, %d failed; per pair: mean %.1f ms, median %.1f ms (network mean %.1f ms, median %.1f ms)\n",
-                lefts.size(), pair_ms.size(), failed, mean_p, median(pair_ms), mean_n, median(net_ms));
+                lefts.size(), pair_ms.size(), failed, cli::mean(pair_ms), median(pair_ms), cli::mean(net_ms),
+                median(net_ms));
     if (!pair_ms.empty()) std::printf("outputs in %s\n", o.out_dir.string().c_str());
   }
   return failed ? std::max(worst, 2) : 0;
@@ -645,8 +577,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "dvanet_cl: %s\n", one_line(e.what()).c_str());
     return 2;
   } catch (const BuildError& e) {
-    const std::string w = e.what();
-    std::fprintf(stderr, "dvanet_cl: %s\n", one_line(w.substr(0, w.find('\n'))).c_str());
+    std::fprintf(stderr, "dvanet_cl: %s\n", cli::first_line(e.what()).c_str());
     if (!quiet) std::fprintf(stderr, "build log:\n%s\n", e.log().c_str());
     return 3;
   } catch (const DeviceError& e) {

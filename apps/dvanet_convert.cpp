@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "cli_util.hpp"
 #include "dvanet/errors.hpp"
 #include "dvanet/weights.hpp"
 
@@ -22,12 +23,6 @@ const char* kUsage =
     "\n"
     "Exit status: 0 on success, 2 on bad arguments or an unusable input file.\n";
 
-std::string one_line(std::string s) {
-  for (char& c : s)
-    if (c == '\n' || c == '\r') c = ' ';
-  return s;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -42,7 +37,7 @@ int main(int argc, char** argv) {
     if (a == "--fp16") {
       fp16 = true;
     } else if (a.size() > 1 && a[0] == '-') {
-      std::fprintf(stderr, "dvanet_convert: unknown option '%s' (see --help)\n", one_line(a).c_str());
+      std::fprintf(stderr, "dvanet_convert: unknown option '%s' (see --help)\n", dvanet::cli::one_line(a).c_str());
       return 2;
     } else {
       pos.push_back(a);
@@ -62,7 +57,7 @@ int main(int argc, char** argv) {
                 fp16 ? "float16" : "float32");
     return 0;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "dvanet_convert: %s\n", one_line(e.what()).c_str());
+    std::fprintf(stderr, "dvanet_convert: %s\n", dvanet::cli::one_line(e.what()).c_str());
     return 2;
   }
 }

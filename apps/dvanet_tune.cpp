@@ -33,6 +33,7 @@
 #include <string>
 #include <vector>
 
+#include "cli_util.hpp"
 #include "ops/op_util.hpp"
 #include "runtime/context.hpp"
 #include "runtime/tuning.hpp"
@@ -52,11 +53,6 @@ std::vector<float> randn(size_t n, unsigned seed, float scale) {
   return v;
 }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
-}
-
 // Median wall time (ms) of `fn` (enqueue + finish) over `runs` runs after one warm-up.
 double time_ms(Context& ctx, int runs, const std::function<void()>& fn) {
   fn();
@@ -68,7 +64,7 @@ double time_ms(Context& ctx, int runs, const std::function<void()>& fn) {
     ctx.finish("tune");
     t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   }
-  return median(t);
+  return dvanet::cli::median(t);
 }
 
 struct Shapes {
@@ -92,46 +88,51 @@ int main(int argc, char** argv) {
   bool quick = false, tune_clblast = false, dry = false;
   double fraction = 0.05;
   std::string out, clblast_json;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "dvanet_tune: %s needs a value\n", a.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (a == "--device") {
-      device = std::atoi(value().c_str());
-    } else if (a == "--runs") {
-      runs = std::atoi(value().c_str());
-      if (runs < 1 || runs > 100) {
-        std::fprintf(stderr, "dvanet_tune: --runs must be 1..100\n");
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto value = [&]() -> std::string {
+        if (i + 1 >= argc) {
+          std::fprintf(stderr, "dvanet_tune: %s needs a value\n", a.c_str());
+          std::exit(2);
+        }
+        return argv[++i];
+      };
+      if (a == "--device") {
+        device = dvanet::cli::parse_int(a, value());
+      } else if (a == "--runs") {
+        runs = dvanet::cli::parse_int(a, value());
+        if (runs < 1 || runs > 100) {
+          std::fprintf(stderr, "dvanet_tune: --runs must be 1..100\n");
+          return 2;
+        }
+      } else if (a == "--fraction") {
+        fraction = dvanet::cli::parse_double(a, value());
+        if (!(fraction > 0 && fraction <= 1)) {
+          std::fprintf(stderr, "dvanet_tune: --fraction must be in (0, 1]\n");
+          return 2;
+        }
+      } else if (a == "--out") {
+        out = value();
+      } else if (a == "--quick") {
+        quick = true;
+      } else if (a == "--clblast-json") {
+        clblast_json = value();
+      } else if (a == "--clblast") {
+        tune_clblast = true;
+      } else if (a == "--dry-run") {
+        dry = true;
+      } else if (a == "-h" || a == "--help") {
+        usage();
+        return 0;
+      } else {
+        std::fprintf(stderr, "dvanet_tune: unknown option '%s' (see --help)\n", a.c_str());
         return 2;
       }
-    } else if (a == "--fraction") {
-      fraction = std::atof(value().c_str());
-      if (!(fraction > 0 && fraction <= 1)) {
-        std::fprintf(stderr, "dvanet_tune: --fraction must be in (0, 1]\n");
-        return 2;
-      }
-    } else if (a == "--out") {
-      out = value();
-    } else if (a == "--quick") {
-      quick = true;
-    } else if (a == "--clblast-json") {
-      clblast_json = value();
-    } else if (a == "--clblast") {
-      tune_clblast = true;
-    } else if (a == "--dry-run") {
-      dry = true;
-    } else if (a == "-h" || a == "--help") {
-      usage();
-      return 0;
-    } else {
-      std::fprintf(stderr, "dvanet_tune: unknown option '%s' (see --help)\n", a.c_str());
-      return 2;
     }
+  } catch (const dvanet::cli::UsageError& e) {
+    std::fprintf(stderr, "dvanet_tune: %s\n", e.what());
+    return 2;
   }
   setenv("DVANET_TUNING", "off", 1);  // tune from the defaults, not from an earlier file
   unsetenv("DVANET_CONV3D_TILE");

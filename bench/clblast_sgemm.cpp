@@ -15,18 +15,24 @@
 #include <unordered_map>
 #include <vector>
 
+#include "cli_util.hpp"
 #include "runtime/context.hpp"
 
 int main(int argc, char** argv) {
   int device = 0, runs = 5;
   size_t n = 2048;
   std::string tuned;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    std::string a = argv[i];
-    if (a == "--device") device = std::atoi(argv[i + 1]);
-    else if (a == "--n") n = std::strtoul(argv[i + 1], nullptr, 10);
-    else if (a == "--runs") runs = std::atoi(argv[i + 1]);
-    else if (a == "--tuned") tuned = argv[i + 1];
+  try {
+    for (int i = 1; i + 1 < argc; i += 2) {
+      std::string a = argv[i];
+      if (a == "--device") device = dvanet::cli::parse_int(a, argv[i + 1]);
+      else if (a == "--n") n = size_t(std::max(1, dvanet::cli::parse_int(a, argv[i + 1])));
+      else if (a == "--runs") runs = std::max(1, dvanet::cli::parse_int(a, argv[i + 1]));
+      else if (a == "--tuned") tuned = argv[i + 1];
+    }
+  } catch (const dvanet::cli::UsageError& e) {
+    std::fprintf(stderr, "clblast_sgemm: %s\n", e.what());
+    return 2;
   }
   try {
     dvanet::rt::Context ctx(device);
@@ -55,8 +61,7 @@ int main(int argc, char** argv) {
       gemm();
       t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     }
-    std::sort(t.begin(), t.end());
-    const double med = t[t.size() / 2];
+    const double med = dvanet::cli::median(t);
     std::printf("CLBlast SGEMM %zu^3 on %s (%s): median %.1f ms, %.2f GFLOP/s\n", n, ctx.info().name.c_str(),
                 tuned.empty() ? "untuned" : "tuned", med * 1e3, 2.0 * double(n) * n * n / med * 1e-9);
   } catch (const std::exception& e) {

@@ -18,18 +18,14 @@
 #include <string>
 #include <vector>
 
+#include "cli_util.hpp"
 #include "dvanet/dvanet.hpp"
 
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using dvanet::cli::median;
 double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n == 0 ? 0 : (n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]));
-}
 
 dvanet::ImageRGB8 to_image(const cv::Mat& bgr) {
   cv::Mat rgb;
@@ -54,26 +50,31 @@ int main(int argc, char** argv) {
   int device = 0, runs = 5;
   bool profile = false;
   std::vector<std::string> sizes;
-  for (int i = 1; i < argc; ++i) {
-    std::string a = argv[i];
-    auto next = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "dvanet_bench: %s needs a value\n", a.c_str());
-        std::exit(2);
+  try {
+    for (int i = 1; i < argc; ++i) {
+      std::string a = argv[i];
+      auto next = [&]() -> std::string {
+        if (i + 1 >= argc) {
+          std::fprintf(stderr, "dvanet_bench: %s needs a value\n", a.c_str());
+          std::exit(2);
+        }
+        return argv[++i];
+      };
+      if (a == "--weights") weights = next();
+      else if (a == "--device") device = dvanet::cli::parse_int(a, next());
+      else if (a == "--runs") runs = std::max(1, dvanet::cli::parse_int(a, next()));
+      else if (a == "--size") sizes.push_back(next());
+      else if (a == "--image") image = next();
+      else if (a == "--json") json = next();
+      else if (a == "--profile") profile = true;
+      else {
+        std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F]\n");
+        return 2;
       }
-      return argv[++i];
-    };
-    if (a == "--weights") weights = next();
-    else if (a == "--device") device = std::atoi(next().c_str());
-    else if (a == "--runs") runs = std::max(1, std::atoi(next().c_str()));
-    else if (a == "--size") sizes.push_back(next());
-    else if (a == "--image") image = next();
-    else if (a == "--json") json = next();
-    else if (a == "--profile") profile = true;
-    else {
-      std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F]\n");
-      return 2;
     }
+  } catch (const dvanet::cli::UsageError& e) {
+    std::fprintf(stderr, "dvanet_bench: %s\n", e.what());
+    return 2;
   }
   if (sizes.empty()) sizes = {"256x512:192"};
   try {

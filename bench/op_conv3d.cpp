@@ -13,41 +13,40 @@
 #include <string>
 #include <vector>
 
+#include "cli_util.hpp"
 #include "ops/ops.hpp"
-
-namespace {
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0 : (v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]));
-}
-}  // namespace
 
 int main(int argc, char** argv) {
   int device = 0, runs = 7, cin = 32, cout = 32, D = 48, H = 64, W = 128;
   std::string paths = "direct,winograd,clblast";
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (i + 1 >= argc) {
-      std::fprintf(stderr, "op_conv3d: %s needs a value\n", a.c_str());
-      return 2;
-    }
-    const std::string v = argv[++i];
-    if (a == "--device") {
-      device = std::atoi(v.c_str());
-    } else if (a == "--runs") {
-      runs = std::max(1, std::atoi(v.c_str()));
-    } else if (a == "--paths") {
-      paths = v;
-    } else if (a == "--shape") {
-      if (std::sscanf(v.c_str(), "%d:%d:%d:%d:%d", &cin, &cout, &D, &H, &W) != 5 || cin < 1 || cout < 1 || D < 1 ||
-          H < 1 || W < 1) {
-        std::fprintf(stderr, "op_conv3d: --shape '%s': expected CIN:COUT:D:H:W\n", v.c_str());
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "op_conv3d: %s needs a value\n", a.c_str());
         return 2;
       }
-    } else {
-      std::fprintf(stderr, "op_conv3d: unknown option %s\n", a.c_str());
-      return 2;
+      const std::string v = argv[++i];
+      if (a == "--device") {
+        device = dvanet::cli::parse_int(a, v);
+      } else if (a == "--runs") {
+        runs = std::max(1, dvanet::cli::parse_int(a, v));
+      } else if (a == "--paths") {
+        paths = v;
+      } else if (a == "--shape") {
+        if (std::sscanf(v.c_str(), "%d:%d:%d:%d:%d", &cin, &cout, &D, &H, &W) != 5 || cin < 1 || cout < 1 || D < 1 ||
+            H < 1 || W < 1) {
+          std::fprintf(stderr, "op_conv3d: --shape '%s': expected CIN:COUT:D:H:W\n", v.c_str());
+          return 2;
+        }
+      } else {
+        std::fprintf(stderr, "op_conv3d: unknown option %s\n", a.c_str());
+        return 2;
+      }
     }
+  } catch (const dvanet::cli::UsageError& e) {
+    std::fprintf(stderr, "op_conv3d: %s\n", e.what());
+    return 2;
   }
   try {
     dvanet::rt::Context ctx(device);
@@ -81,7 +80,7 @@ int main(int argc, char** argv) {
       double maxd = 0;
       if (ref.empty()) ref = out;
       for (size_t i = 0; i < out.size(); ++i) maxd = std::max(maxd, double(std::fabs(out[i] - ref[i])));
-      const double m = median(t);
+      const double m = dvanet::cli::median(t);
       std::printf("%-9s median %9.2f ms  %7.2f GFLOP/s (direct-equivalent)  max |diff| vs first path %.2e\n",
                   p.c_str(), m, gflop / (m * 1e-3), maxd);
     }

@@ -1,0 +1,117 @@
+// Helpers shared by the command-line tools of apps/ and bench/: one behaviour for error lines,
+// number parsing, medians and the bundled model's lookup. Header-only (each tool is one .cpp).
+#pragma once
+#include <algorithm>
+#include <cerrno>
+#include <climits>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include "dvanet/errors.hpp"
+#include "io/outputs.hpp"
+
+namespace dvanet::cli {
+
+// A bad command line: the tools exit with code 2 (dvanet_cl adds a pointer to --help).
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// Several lines of a library message joined into one ("valid devices: 0: a; 1: b"): each line
+// trimmed, empty lines dropped, joined by "; " (by " " after a line ending in ':'). Some library
+// messages list every item (513 missing weight keys): beyond 1,000 characters the line is cut at a
+// space and says how much was left out.
+inline std::string one_line(const std::string& s) {
+  std::istringstream in(s);
+  std::string line, out;
+  while (std::getline(in, line)) {
+    const size_t a = line.find_first_not_of(" \t\r");
+    if (a == std::string::npos) continue;
+    const size_t b = line.find_last_not_of(" \t\r");
+    line = line.substr(a, b - a + 1);
+    if (!out.empty()) out += (out.back() == ':') ? " " : "; ";
+    out += line;
+  }
+  const size_t kMax = 1000;
+  if (out.size() > kMax) {
+    size_t cut = out.rfind(' ', kMax);
+    if (cut == std::string::npos || cut < kMax / 2) cut = kMax;
+    out = out.substr(0, cut) + " ... (" + std::to_string(out.size() - cut) + " more characters)";
+  }
+  return out;
+}
+
+// The first line of a message, as one_line (a BuildError's message is followed by the build log).
+inline std::string first_line(const std::string& s) { return one_line(s.substr(0, s.find('\n'))); }
+
+// The value `v` of option `opt` as an int (base 10, the whole text, within the int range), else
+// UsageError "OPT V: not an integer".
+inline int parse_int(const std::string& opt, const std::string& v) {
+  char* end = nullptr;
+  errno = 0;
+  const long x = std::strtol(v.c_str(), &end, 10);
+  if (v.empty() || *end != '\0' || errno == ERANGE || x < INT_MIN || x > INT_MAX)
+    throw UsageError(opt + " " + v + ": not an integer");
+  return int(x);
+}
+
+// The value `v` of option `opt` as a finite double (the whole text), else UsageError
+// "OPT V: not a number".
+inline double parse_double(const std::string& opt, const std::string& v) {
+  char* end = nullptr;
+  errno = 0;
+  const double x = std::strtod(v.c_str(), &end);
+  if (v.empty() || *end != '\0' || errno == ERANGE || !std::isfinite(x)) throw UsageError(opt + " " + v + ": not a number");
+  return x;
+}
+
+// The mean; 0 for none.
+inline double mean(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return v.empty() ? 0 : s / double(v.size());
+}
+
+// The median (the mean of the two middle values for an even count); 0 for none.
+inline double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// The real path of the running executable (/proc/self/exe resolved), "" when unknown.
+inline std::string exe_path() {
+  std::error_code ec;
+  const std::filesystem::path p = std::filesystem::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string() : p.string();
+}
+
+// The bundled model (io::find_bundled_weights from this executable's place), "" when not found.
+inline std::string find_bundled_model() { return io::find_bundled_weights(exe_path()); }
+
+// "the bundled model dvanet_synth.safetensors was not found (looked in A, B, ...)".
+inline std::string bundled_model_not_found() {
+  std::string looked;
+  for (const auto& c : io::bundled_weights_candidates(exe_path())) looked += (looked.empty() ? "" : ", ") + c;
+  return std::string("the bundled model ") + io::kBundledWeightsName + " was not found (looked in " + looked + ")";
+}
+
+// The weights file to load: `given` (--weights) when it names a file, else the bundled model; "" when
+// nothing is given and no bundled model exists. Throws InputError for a missing or directory `given`.
+inline std::string resolve_weights(const std::string& given) {
+  if (given.empty()) return find_bundled_model();
+  std::error_code ec;
+  if (!std::filesystem::exists(given, ec)) throw InputError("--weights " + given + ": no such file");
+  if (std::filesystem::is_directory(given, ec)) throw InputError("--weights " + given + ": is a directory, not a weights file");
+  return given;
+}
+
+}  // namespace dvanet::cli
