@@ -128,7 +128,7 @@ std::string find_estimate(const std::string& dir, const PairSpec& pair);
 // it has the sample's size, cropped when it has the source frame's size; InputError otherwise.
 Disparity load_estimate(const std::string& path, const Sample& sample);
 
-// Default cameras and depth ranges (spec section 7).
+// Default cameras and depth ranges (spec section 7; defaults.cpp).
 struct DepthRange {
   double zmin = 0, zmax = 0, res = 0;
   bool known() const { return res > 0 && zmax > zmin; }
