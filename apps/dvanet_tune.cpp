@@ -27,10 +27,12 @@
 #include <cstring>
 #include <fstream>
 #include <functional>
+#include <initializer_list>
 #include <iterator>
 #include <unordered_map>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "cli_util.hpp"
@@ -65,6 +67,20 @@ double time_ms(Context& ctx, int runs, const std::function<void()>& fn) {
     t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   }
   return dvanet::cli::median(t);
+}
+
+// The candidates of a two-parameter knob: {0, 0} (the built-in defaults) first, then with --quick
+// only `quick_alt`, else every (a, b) of as x bs.
+std::vector<std::pair<int, int>> candidates(bool quick, std::pair<int, int> quick_alt, std::initializer_list<int> as,
+                                            std::initializer_list<int> bs) {
+  std::vector<std::pair<int, int>> c = {{0, 0}};
+  if (quick) {
+    c.push_back(quick_alt);
+    return c;
+  }
+  for (int a : as)
+    for (int b : bs) c.push_back({a, b});
+  return c;
 }
 
 struct Shapes {
@@ -168,13 +184,7 @@ int main(int argc, char** argv) {
       Tensor tup = ctx.tensor({32, 2 * ((s.D + 1) / 2), 2 * ((s.H + 1) / 2), 2 * ((s.W + 1) / 2)}, "tune.up");
       std::printf("conv3d_tile (conv3d 32->64 s2 + deconv3d 64->32 at {32,%d,%d,%d}):\n", s.D, s.H, s.W);
       double best_ms = 1e300, def_ms = 0;
-      std::vector<std::pair<int, int>> cands = {{0, 0}};
-      if (quick)
-        cands.push_back({8, 4});
-      else
-        for (int cob : {4, 8, 16})
-          for (int xb : {2, 4, 6, 8}) cands.push_back({cob, xb});
-      for (auto [cob, xb] : cands) {
+      for (auto [cob, xb] : candidates(quick, {8, 4}, {4, 8, 16}, {2, 4, 6, 8})) {
         Tuning t;
         t.conv3d_cob = cob;
         t.conv3d_xb = xb;
@@ -238,13 +248,7 @@ int main(int argc, char** argv) {
       std::printf("%s (conv2d %d->%d k%d at %dx%d):\n", pw ? "conv2d_pointwise" : "conv2d_dense", cin, cout, k, H, W);
       double best_ms = 1e300, def_ms = 0;
       int bvw = 0, bxv = 0;
-      std::vector<std::pair<int, int>> cands = {{0, 0}};
-      if (quick)
-        cands.push_back({4, 2});
-      else
-        for (int vw : {1, 4, 8})
-          for (int xv : {1, 2, 4}) cands.push_back({vw, xv});
-      for (auto [vw, xv] : cands) {
+      for (auto [vw, xv] : candidates(quick, {4, 2}, {1, 4, 8}, {1, 2, 4})) {
         Tuning t;
         (pw ? t.conv2d_pw_vw : t.conv2d_dense_vw) = vw;
         (pw ? t.conv2d_pw_xv : t.conv2d_dense_xv) = xv;

@@ -174,6 +174,14 @@ inline void epilogue(vec_t* acc, float b, __global const float* res, __global fl
 #define PART 0
 #endif
 
+// acc[o][j] += w[o] * v[j] for the COUT_T output channels o of one tap (their weights w[0..COUT_T-1])
+// and the XV input vectors v[j] (the dense and pointwise kernels' register tile).
+#define FMA_TILE(acc, w, v)                                                                     \
+  _Pragma("unroll") for (int o = 0; o < COUT_T; ++o) {                                          \
+    const float wo = (w)[o];                                                                    \
+    _Pragma("unroll") for (int j = 0; j < XV; ++j) acc[o][j] = fma((vec_t)(wo), v[j], acc[o][j]); \
+  }
+
 #if PART == 0
 // ---------------------------------------------------------------------------------------------
 // Dense KxK convolution. global = {ceil(Wo/TILE), Ho, ceil(Cout/COUT_T)}.
@@ -221,12 +229,7 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
             v[j] *= s;
 #endif
           }
-#pragma unroll
-          for (int o = 0; o < COUT_T; ++o) {
-            const float w = wrow[kx * COUT_T + o];
-#pragma unroll
-            for (int j = 0; j < XV; ++j) acc[o][j] = fma((vec_t)(w), v[j], acc[o][j]);
-          }
+          FMA_TILE(acc, wrow + kx * COUT_T, v)
         }
       } else {
         for (int kx = 0; kx < K; ++kx) {
@@ -239,12 +242,7 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
             v[j] *= s;
 #endif
           }
-#pragma unroll
-          for (int o = 0; o < COUT_T; ++o) {
-            const float w = wrow[kx * COUT_T + o];
-#pragma unroll
-            for (int j = 0; j < XV; ++j) acc[o][j] = fma((vec_t)(w), v[j], acc[o][j]);
-          }
+          FMA_TILE(acc, wrow + kx * COUT_T, v)
         }
       }
     }
@@ -297,12 +295,7 @@ __kernel void conv2d_pointwise(__global const float* restrict in, __global const
     vec_t v[XV];
 #pragma unroll
     for (int j = 0; j < XV; ++j) v[j] = VLOAD(blk + ci * TILE + j * VW);
-#pragma unroll
-    for (int o = 0; o < COUT_T; ++o) {
-      const float w = wblk[ci * COUT_T + o];
-#pragma unroll
-      for (int j = 0; j < XV; ++j) acc[o][j] = fma((vec_t)(w), v[j], acc[o][j]);
-    }
+    FMA_TILE(acc, wblk + ci * COUT_T, v)
   }
 #else
   if (n == TILE) {
@@ -316,12 +309,7 @@ __kernel void conv2d_pointwise(__global const float* restrict in, __global const
         v[j] *= scale[ci];
 #endif
       }
-#pragma unroll
-      for (int o = 0; o < COUT_T; ++o) {
-        const float w = wblk[ci * COUT_T + o];
-#pragma unroll
-        for (int j = 0; j < XV; ++j) acc[o][j] = fma((vec_t)(w), v[j], acc[o][j]);
-      }
+      FMA_TILE(acc, wblk + ci * COUT_T, v)
     }
   } else {
     for (int ci = 0; ci < Cin; ++ci) {
@@ -334,12 +322,7 @@ __kernel void conv2d_pointwise(__global const float* restrict in, __global const
         v[j] *= scale[ci];
 #endif
       }
-#pragma unroll
-      for (int o = 0; o < COUT_T; ++o) {
-        const float w = wblk[ci * COUT_T + o];
-#pragma unroll
-        for (int j = 0; j < XV; ++j) acc[o][j] = fma((vec_t)(w), v[j], acc[o][j]);
-      }
+      FMA_TILE(acc, wblk + ci * COUT_T, v)
     }
   }
 #endif
@@ -396,6 +379,9 @@ __kernel void conv2d_depthwise(__global const float* restrict in, __global const
   __global const float* wc = wt + (size_t)c * K * K;
 #if HAS_SCALE
   const float s = scale[c];
+#define DW_WEIGHT(i) (wc[i] * s)  // the SE scale of the channel folded into its taps
+#else
+#define DW_WEIGHT(i) (wc[i])
 #endif
   for (int ky = ky0; ky < ky1; ++ky) {
     const int rowoff = (c * H + iy0 + ky) * W;
@@ -403,21 +389,13 @@ __kernel void conv2d_depthwise(__global const float* restrict in, __global const
     if (interior) {
 #pragma unroll
       for (int kx = 0; kx < K; ++kx) {
-#if HAS_SCALE
-        const float w = wc[ky * K + kx] * s;
-#else
-        const float w = wc[ky * K + kx];
-#endif
+        const float w = DW_WEIGHT(ky * K + kx);
 #pragma unroll
         for (int j = 0; j < XV; ++j) acc[j] = fma((vec_t)(w), VLOADS(row + ix0 + j * VW * STRIDE + kx), acc[j]);
       }
     } else {
       for (int kx = 0; kx < K; ++kx) {
-#if HAS_SCALE
-        const float w = wc[ky * K + kx] * s;
-#else
-        const float w = wc[ky * K + kx];
-#endif
+        const float w = DW_WEIGHT(ky * K + kx);
 #pragma unroll
         for (int j = 0; j < XV; ++j) {
           const int ix = ix0 + j * VW * STRIDE + kx;

@@ -40,17 +40,44 @@
     }                                                          \
   }
 
+// Accumulates the window of one output row segment: for every input channel and (kz, ky) inside the
+// input, the row segment is loaded into v[SPAN] by LOAD_ROW(v, row), `row` pointing at column `col0`
+// of input row (iz, iy), then ACCUM_ROW. Written once for the two ways of loading below.
+#define ACCUM_WINDOW(col0, LOAD_ROW)                               \
+  for (int ci = 0; ci < Cin; ++ci) {                               \
+    __global const float* inc = in + ci * (D * plane) + (col0);    \
+    __global const float* wc = wb + ci * (KKK * COB);              \
+    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {           \
+      const int iz = iz0 + kz;                                     \
+      if (iz < 0 || iz >= D) continue;                             \
+      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {         \
+        const int iy = iy0 + ky;                                   \
+        if (iy < 0 || iy >= H) continue;                           \
+        __global const float* row = inc + iz * plane + iy * W;     \
+        float v[SPAN];                                             \
+        LOAD_ROW(v, row)                                           \
+        __global const float* wr = wc + (kz * K + ky) * (K * COB); \
+        ACCUM_ROW(v, wr)                                           \
+      }                                                            \
+    }                                                              \
+  }
+// The segment lies inside the row (row points at column ix0): SPAN plain reads.
+#define LOAD_INSIDE(v, row) _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = row[i];
+// It crosses the row's ends (row points at column 0): columns outside [0, W) read as zeros, through a
+// clamped (always valid) read.
+#define LOAD_BORDER(v, row)                          \
+  _Pragma("unroll") for (int i = 0; i < SPAN; ++i) { \
+    const int ix = ix0 + i;                          \
+    const float t = row[clamp(ix, 0, W - 1)];        \
+    v[i] = (ix >= 0 && ix < W) ? t : 0.0f;           \
+  }
+
 __kernel void conv3d(__global const float* restrict in, __global const float* restrict w,
                      __global const float* restrict bias, __global const float* res,
                      __global float* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho,
                      int Wo, int act, int has_res) {
-  const int xt = get_global_id(0);
-  const int cb = get_global_id(1);
-  const int oyz = get_global_id(2);
-  const int x0 = xt * XB;
-  if (x0 >= Wo || cb * COB >= Cout || oyz >= Do * Ho) return;
-  const int oz = oyz / Ho;
-  const int oy = oyz - oz * Ho;
+  int x0, cb, oz, oy;
+  if (!output_tile(Cout, Do, Ho, Wo, &x0, &cb, &oz, &oy)) return;
 
   VEC acc[XB];
 #pragma unroll
@@ -64,51 +91,9 @@ __kernel void conv3d(__global const float* restrict in, __global const float* re
   __global const float* wb = w + cb * (Cin * KKK * COB);
 
   if (x_inside) {
-    for (int ci = 0; ci < Cin; ++ci) {
-      __global const float* inc = in + ci * (D * plane) + ix0;
-      __global const float* wc = wb + ci * (KKK * COB);
-#pragma unroll 1
-      for (int kz = 0; kz < K; ++kz) {
-        const int iz = iz0 + kz;
-        if (iz < 0 || iz >= D) continue;
-#pragma unroll 1
-        for (int ky = 0; ky < K; ++ky) {
-          const int iy = iy0 + ky;
-          if (iy < 0 || iy >= H) continue;
-          __global const float* row = inc + iz * plane + iy * W;
-          float v[SPAN];
-#pragma unroll
-          for (int i = 0; i < SPAN; ++i) v[i] = row[i];
-          __global const float* wr = wc + (kz * K + ky) * (K * COB);
-          ACCUM_ROW(v, wr)
-        }
-      }
-    }
+    ACCUM_WINDOW(ix0, LOAD_INSIDE)
   } else {
-    for (int ci = 0; ci < Cin; ++ci) {
-      __global const float* inc = in + ci * (D * plane);
-      __global const float* wc = wb + ci * (KKK * COB);
-#pragma unroll 1
-      for (int kz = 0; kz < K; ++kz) {
-        const int iz = iz0 + kz;
-        if (iz < 0 || iz >= D) continue;
-#pragma unroll 1
-        for (int ky = 0; ky < K; ++ky) {
-          const int iy = iy0 + ky;
-          if (iy < 0 || iy >= H) continue;
-          __global const float* row = inc + iz * plane + iy * W;
-          float v[SPAN];
-#pragma unroll
-          for (int i = 0; i < SPAN; ++i) {
-            const int ix = ix0 + i;
-            const float t = row[clamp(ix, 0, W - 1)];
-            v[i] = (ix >= 0 && ix < W) ? t : 0.0f;
-          }
-          __global const float* wr = wc + (kz * K + ky) * (K * COB);
-          ACCUM_ROW(v, wr)
-        }
-      }
-    }
+    ACCUM_WINDOW(0, LOAD_BORDER)
   }
 
   store_tile(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);

@@ -24,12 +24,30 @@
 #endif
 
 #ifdef XB
+// The output tile of this work-item in the direct kernels' global range {ceil(Wo/XB), ceil(Cout/COB),
+// Do*Ho}: the XB x positions from *x0 of output row (*oz, *oy), the COB channels from *cb * COB.
+// false when it lies outside the output (the range may be rounded up).
+inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int* oz, int* oy) {
+  const int xt = get_global_id(0);
+  const int oyz = get_global_id(2);
+  *x0 = xt * XB;
+  *cb = get_global_id(1);
+  if (*x0 >= Wo || *cb * COB >= Cout || oyz >= Do * Ho) return false;
+  *oz = oyz / Ho;
+  *oy = oyz - *oz * Ho;
+  return true;
+}
+
 // The store step of conv3d and deconv3d: out = act(acc + bias [+ res]) for the COB output channels
 // from cb * COB (those below Cout) and the min(XB, Wo - x0) x positions from x0 of output row
-// (oz, oy); acc[xx] holds the COB channels of position x0 + xx.
-inline void store_tile(const VEC* acc, __global const float* restrict bias, __global const float* res,
-                       __global float* out, int cb, int Cout, int Do, int Ho, int Wo, int oz, int oy, int x0,
-                       int act, int has_res) {
+// (oz, oy); acc[xx] holds the COB channels of position x0 + xx. Always inlined: as a call (PoCL's
+// choice for this size) acc goes through memory and the direct kernels slow down. No restrict on the
+// pointers (the kernels' own apply): inlined restrict parameters become llvm.experimental.noalias.scope.decl,
+// which oclgrind cannot run.
+inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global const float* bias,
+                                                      __global const float* res, __global float* out, int cb,
+                                                      int Cout, int Do, int Ho, int Wo, int oz, int oy, int x0,
+                                                      int act, int has_res) {
   const int oplane = Ho * Wo;
   const int obase = oz * oplane + oy * Wo + x0;
   const int nx = min(XB, Wo - x0);

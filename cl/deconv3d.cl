@@ -31,13 +31,8 @@ __kernel void deconv3d(__global const float* restrict in, __global const float* 
                        __global const float* restrict bias, __global const float* res, __global float* out,
                        int Cin, int D, int H, int W, int Cout, int act, int has_res) {
   const int Do = 2 * D, Ho = 2 * H, Wo = 2 * W;
-  const int xt = get_global_id(0);
-  const int cb = get_global_id(1);
-  const int oyz = get_global_id(2);
-  const int x0 = xt * XB;
-  if (x0 >= Wo || cb * COB >= Cout || oyz >= Do * Ho) return;
-  const int oz = oyz / Ho;
-  const int oy = oyz - oz * Ho;
+  int x0, cb, oz, oy;
+  if (!output_tile(Cout, Do, Ho, Wo, &x0, &cb, &oz, &oy)) return;
   const int m0 = x0 / 2;
 
   VEC acc[XB];

@@ -107,6 +107,27 @@ std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const
   return bias;
 }
 
+ConvWeights upload_weights(rt::Context& ctx, ConvWeights cw, const std::vector<float>& dev, const std::vector<float>& bias,
+                           int cin, int cout, int k, int stride, const std::string& name) {
+  cw.weight = upload_floats(ctx, dev, name + ".weight");
+  cw.bias = upload_floats(ctx, bias, name + ".bias");
+  cw.cin = cin;
+  cw.cout = cout;
+  cw.k = k;
+  cw.stride = stride;
+  cw.groups = 1;
+  cw.name = name;
+  return cw;
+}
+
+void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor* residual,
+                  const std::vector<int>& oshape, const char* op, const std::string& where) {
+  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
+  if (residual && residual->shape != oshape)
+    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
+  if (in.mem() == out.mem()) throw InputError(where + ": " + op + " cannot run in place");
+}
+
 void check_int_range(const rt::Tensor& t, const std::string& where) {
   if (t.numel() >= (size_t(1) << 31))
     throw DeviceLimitError(where + ": tensor " + t.shape_str() + " has 2^31 or more elements (kernels index with int)");
@@ -255,15 +276,7 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
       cw.wino = upload_floats(ctx, detail3d::wino_transform(w, cout, cin, cob, m), name + ".weight (Winograd)");
     }
   }
-  cw.weight = upload_floats(ctx, dev, name + ".weight");
-  cw.bias = upload_floats(ctx, b, name + ".bias");
-  cw.cin = cin;
-  cw.cout = cout;
-  cw.k = k;
-  cw.stride = stride;
-  cw.groups = 1;
-  cw.name = name;
-  return cw;
+  return detail3d::upload_weights(ctx, std::move(cw), dev, b, cin, cout, k, stride, name);
 }
 
 void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
@@ -277,10 +290,7 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
                                    conv_out(W, w.k, w.stride)};
   if (D < 1 || H < 1 || W < 1 || oshape[1] < 1 || oshape[2] < 1 || oshape[3] < 1)
     throw InputError(where + ": empty input or output");
-  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
-  if (residual && residual->shape != oshape)
-    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
-  if (in.mem() == out.mem()) throw InputError(where + ": conv3d cannot run in place");
+  detail3d::check_output(in, out, residual, oshape, "conv3d", where);
   detail3d::check_int_range(in, where);
   detail3d::check_int_range(out, where);
   // The GEMM overwrites `out` before the epilogue reads the residual, so an in-place residual

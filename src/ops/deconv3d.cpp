@@ -14,16 +14,7 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
   const auto t = detail3d::conv3d_tile(ctx, cout, true);
   const auto packed = detail3d::conv3d_pack(w, cout, cin, 27, t.cob, true);
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
-  ConvWeights cw;
-  cw.weight = upload_floats(ctx, packed, name + ".weight");
-  cw.bias = upload_floats(ctx, b, name + ".bias");
-  cw.cin = cin;
-  cw.cout = cout;
-  cw.k = 3;
-  cw.stride = 2;
-  cw.groups = 1;
-  cw.name = name;
-  return cw;
+  return detail3d::upload_weights(ctx, ConvWeights{}, packed, b, cin, cout, 3, 2, name);
 }
 
 void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
@@ -35,10 +26,7 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
   if (D < 1 || H < 1 || W < 1) throw InputError(where + ": empty input");
   const std::vector<int> oshape = {w.cout, 2 * D, 2 * H, 2 * W};
-  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
-  if (residual && residual->shape != oshape)
-    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
-  if (in.mem() == out.mem()) throw InputError(where + ": deconv3d cannot run in place");
+  detail3d::check_output(in, out, residual, oshape, "deconv3d", where);
   detail3d::check_int_range(out, where);
 
   const auto t = detail3d::conv3d_tile(ctx, w.cout, true);

@@ -54,6 +54,13 @@ struct Conv3dTile {
 Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb);
 std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed);
 std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const std::string& name);
+// Uploads a 3D layer's device weights `dev` (its kernel's layout) and `bias` into `cw` under `name`
+// and sets the shape fields (groups 1); returns cw.
+ConvWeights upload_weights(rt::Context& ctx, ConvWeights cw, const std::vector<float>& dev, const std::vector<float>& bias,
+                           int cin, int cout, int k, int stride, const std::string& name);
+// The output checks of conv3d and deconv3d (`op`): out and residual of shape `oshape`, out not `in`.
+void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor* residual,
+                  const std::vector<int>& oshape, const char* op, const std::string& where);
 void check_int_range(const rt::Tensor& t, const std::string& where);
 std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
