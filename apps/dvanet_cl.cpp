@@ -223,7 +223,6 @@ void ensure_out_dir(const fs::path& p) {
   if (ec) throw InputError("--out " + p.string() + ": cannot create the directory: " + ec.message());
 }
 
-
 struct Pair {
   std::string stem;
   std::string left, right;  // right empty: `left` is a side-by-side image

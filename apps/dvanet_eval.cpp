@@ -119,7 +119,6 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 struct Help {};
 
-
 // ------------------------------------------------------------------------------------------------
 
 struct Options {
