@@ -27,12 +27,15 @@
 #include <cstring>
 #include <fstream>
 #include <functional>
+#include <initializer_list>
 #include <iterator>
 #include <unordered_map>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "cli_util.hpp"
 #include "ops/op_util.hpp"
 #include "runtime/context.hpp"
 #include "runtime/tuning.hpp"
@@ -52,11 +55,6 @@ std::vector<float> randn(size_t n, unsigned seed, float scale) {
   return v;
 }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
-}
-
 // Median wall time (ms) of `fn` (enqueue + finish) over `runs` runs after one warm-up.
 double time_ms(Context& ctx, int runs, const std::function<void()>& fn) {
   fn();
@@ -68,7 +66,21 @@ double time_ms(Context& ctx, int runs, const std::function<void()>& fn) {
     ctx.finish("tune");
     t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   }
-  return median(t);
+  return dvanet::cli::median(t);
+}
+
+// The candidates of a two-parameter knob: {0, 0} (the built-in defaults) first, then with --quick
+// only `quick_alt`, else every (a, b) of as x bs.
+std::vector<std::pair<int, int>> candidates(bool quick, std::pair<int, int> quick_alt, std::initializer_list<int> as,
+                                            std::initializer_list<int> bs) {
+  std::vector<std::pair<int, int>> c = {{0, 0}};
+  if (quick) {
+    c.push_back(quick_alt);
+    return c;
+  }
+  for (int a : as)
+    for (int b : bs) c.push_back({a, b});
+  return c;
 }
 
 struct Shapes {
@@ -92,46 +104,51 @@ int main(int argc, char** argv) {
   bool quick = false, tune_clblast = false, dry = false;
   double fraction = 0.05;
   std::string out, clblast_json;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "dvanet_tune: %s needs a value\n", a.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (a == "--device") {
-      device = std::atoi(value().c_str());
-    } else if (a == "--runs") {
-      runs = std::atoi(value().c_str());
-      if (runs < 1 || runs > 100) {
-        std::fprintf(stderr, "dvanet_tune: --runs must be 1..100\n");
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto value = [&]() -> std::string {
+        if (i + 1 >= argc) {
+          std::fprintf(stderr, "dvanet_tune: %s needs a value\n", a.c_str());
+          std::exit(2);
+        }
+        return argv[++i];
+      };
+      if (a == "--device") {
+        device = dvanet::cli::parse_int(a, value());
+      } else if (a == "--runs") {
+        runs = dvanet::cli::parse_int(a, value());
+        if (runs < 1 || runs > 100) {
+          std::fprintf(stderr, "dvanet_tune: --runs must be 1..100\n");
+          return 2;
+        }
+      } else if (a == "--fraction") {
+        fraction = dvanet::cli::parse_double(a, value());
+        if (!(fraction > 0 && fraction <= 1)) {
+          std::fprintf(stderr, "dvanet_tune: --fraction must be in (0, 1]\n");
+          return 2;
+        }
+      } else if (a == "--out") {
+        out = value();
+      } else if (a == "--quick") {
+        quick = true;
+      } else if (a == "--clblast-json") {
+        clblast_json = value();
+      } else if (a == "--clblast") {
+        tune_clblast = true;
+      } else if (a == "--dry-run") {
+        dry = true;
+      } else if (a == "-h" || a == "--help") {
+        usage();
+        return 0;
+      } else {
+        std::fprintf(stderr, "dvanet_tune: unknown option '%s' (see --help)\n", a.c_str());
         return 2;
       }
-    } else if (a == "--fraction") {
-      fraction = std::atof(value().c_str());
-      if (!(fraction > 0 && fraction <= 1)) {
-        std::fprintf(stderr, "dvanet_tune: --fraction must be in (0, 1]\n");
-        return 2;
-      }
-    } else if (a == "--out") {
-      out = value();
-    } else if (a == "--quick") {
-      quick = true;
-    } else if (a == "--clblast-json") {
-      clblast_json = value();
-    } else if (a == "--clblast") {
-      tune_clblast = true;
-    } else if (a == "--dry-run") {
-      dry = true;
-    } else if (a == "-h" || a == "--help") {
-      usage();
-      return 0;
-    } else {
-      std::fprintf(stderr, "dvanet_tune: unknown option '%s' (see --help)\n", a.c_str());
-      return 2;
     }
+  } catch (const dvanet::cli::UsageError& e) {
+    std::fprintf(stderr, "dvanet_tune: %s\n", e.what());
+    return 2;
   }
   try {
     // The cache directory (and Winograd m) of the environment, but tuned from the defaults: no
@@ -171,13 +188,7 @@ int main(int argc, char** argv) {
       Tensor tup = ctx.tensor({32, 2 * ((s.D + 1) / 2), 2 * ((s.H + 1) / 2), 2 * ((s.W + 1) / 2)}, "tune.up");
       std::printf("conv3d_tile (conv3d 32->64 s2 + deconv3d 64->32 at {32,%d,%d,%d}):\n", s.D, s.H, s.W);
       double best_ms = 1e300, def_ms = 0;
-      std::vector<std::pair<int, int>> cands = {{0, 0}};
-      if (quick)
-        cands.push_back({8, 4});
-      else
-        for (int cob : {4, 8, 16})
-          for (int xb : {2, 4, 6, 8}) cands.push_back({cob, xb});
-      for (auto [cob, xb] : cands) {
+      for (auto [cob, xb] : candidates(quick, {8, 4}, {4, 8, 16}, {2, 4, 6, 8})) {
         Tuning t;
         t.conv3d_cob = cob;
         t.conv3d_xb = xb;
@@ -241,13 +252,7 @@ int main(int argc, char** argv) {
       std::printf("%s (conv2d %d->%d k%d at %dx%d):\n", pw ? "conv2d_pointwise" : "conv2d_dense", cin, cout, k, H, W);
       double best_ms = 1e300, def_ms = 0;
       int bvw = 0, bxv = 0;
-      std::vector<std::pair<int, int>> cands = {{0, 0}};
-      if (quick)
-        cands.push_back({4, 2});
-      else
-        for (int vw : {1, 4, 8})
-          for (int xv : {1, 2, 4}) cands.push_back({vw, xv});
-      for (auto [vw, xv] : cands) {
+      for (auto [vw, xv] : candidates(quick, {4, 2}, {1, 4, 8}, {1, 2, 4})) {
         Tuning t;
         (pw ? t.conv2d_pw_vw : t.conv2d_dense_vw) = vw;
         (pw ? t.conv2d_pw_xv : t.conv2d_dense_xv) = xv;

@@ -24,20 +24,15 @@
 #if COB == 1
 #error "COB must be 4, 8 or 16"
 #endif
+#include "common.cl"
 #include "conv3d_common.cl"
-
 
 __kernel void deconv3d(__global const float* restrict in, __global const float* restrict w,
                        __global const float* restrict bias, __global const float* res, __global float* out,
                        int Cin, int D, int H, int W, int Cout, int act, int has_res) {
   const int Do = 2 * D, Ho = 2 * H, Wo = 2 * W;
-  const int xt = get_global_id(0);
-  const int cb = get_global_id(1);
-  const int oyz = get_global_id(2);
-  const int x0 = xt * XB;
-  if (x0 >= Wo || cb * COB >= Cout || oyz >= Do * Ho) return;
-  const int oz = oyz / Ho;
-  const int oy = oyz - oz * Ho;
+  int x0, cb, oz, oy;
+  if (!output_tile(Cout, Do, Ho, Wo, &x0, &cb, &oz, &oy)) return;
   const int m0 = x0 / 2;
 
   VEC acc[XB];
@@ -88,24 +83,5 @@ __kernel void deconv3d(__global const float* restrict in, __global const float* 
     }
   }
 
-  const int oplane = Ho * Wo;
-  const int obase = oz * oplane + oy * Wo + x0;
-  const int nx = min(XB, Wo - x0);
-  float r[XB * COB];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, r);
-  for (int c = 0; c < COB; ++c) {
-    const int co = cb * COB + c;
-    if (co >= Cout) break;
-    const float bv = bias[co];
-    const int o = co * (Do * oplane) + obase;
-#pragma unroll
-    for (int xx = 0; xx < XB; ++xx) {
-      if (xx < nx) {
-        float s = r[xx * COB + c] + bv;
-        if (has_res) s += res[o + xx];
-        out[o + xx] = apply_act(s, act);
-      }
-    }
-  }
+  store_tile(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);
 }

@@ -81,6 +81,27 @@ std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const
   return bias;
 }
 
+ConvWeights upload_weights(rt::Context& ctx, ConvWeights cw, const std::vector<float>& dev, const std::vector<float>& bias,
+                           int cin, int cout, int k, int stride, const std::string& name) {
+  cw.weight = upload_floats(ctx, dev, name + ".weight");
+  cw.bias = upload_floats(ctx, bias, name + ".bias");
+  cw.cin = cin;
+  cw.cout = cout;
+  cw.k = k;
+  cw.stride = stride;
+  cw.groups = 1;
+  cw.name = name;
+  return cw;
+}
+
+void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor* residual,
+                  const std::vector<int>& oshape, const char* op, const std::string& where) {
+  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
+  if (residual && residual->shape != oshape)
+    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
+  if (in.mem() == out.mem()) throw InputError(where + ": " + op + " cannot run in place");
+}
+
 void check_int_range(const rt::Tensor& t, const std::string& where) {
   if (t.numel() >= (size_t(1) << 31))
     throw DeviceLimitError(where + ": tensor " + t.shape_str() + " has 2^31 or more elements (kernels index with int)");
@@ -120,7 +141,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb;
   cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
   rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
-               static_cast<int>(act), residual ? 1 : 0);
+               act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((Wo + t.xb - 1) / t.xb);
   const size_t rows = size_t(Do) * size_t(Ho);
   ctx.launch(kern, {nxt, size_t(ncb), rows}, conv3d_local(ctx, nxt, rows), where);
@@ -186,7 +207,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   }
   cl_kernel k = ctx.kernel("conv3d", "conv3d_bias_act", opts);
   rt::set_args(k, where.c_str(), out, w.bias, residual ? residual->buf : w.bias, int(P), w.cout,
-               static_cast<int>(act), residual ? 1 : 0);
+               act_code(act), residual ? 1 : 0);
   ctx.launch(k, {P, size_t(w.cout)}, local_size(ctx, {16, 4}), where + " bias_act");
 }
 
@@ -217,19 +238,12 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
       cw.wino = upload_floats(ctx, detail3d::wino_transform(w, cout, cin, cob, m), name + ".weight (Winograd)");
     }
   }
-  cw.weight = upload_floats(ctx, dev, name + ".weight");
-  cw.bias = upload_floats(ctx, b, name + ".bias");
-  cw.cin = cin;
-  cw.cout = cout;
-  cw.k = k;
-  cw.stride = stride;
-  cw.groups = 1;
-  cw.name = name;
-  return cw;
+  return detail3d::upload_weights(ctx, std::move(cw), dev, b, cin, cout, k, stride, name);
 }
 
 void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual) {
+  ctx.set_tag(w.name);
   const std::string where = w.name + " (conv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
   if (in.shape.size() != 4 || in.dim(0) != w.cin)
     throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
@@ -238,10 +252,7 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
                                    conv_out(W, w.k, w.stride)};
   if (D < 1 || H < 1 || W < 1 || oshape[1] < 1 || oshape[2] < 1 || oshape[3] < 1)
     throw InputError(where + ": empty input or output");
-  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
-  if (residual && residual->shape != oshape)
-    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
-  if (in.mem() == out.mem()) throw InputError(where + ": conv3d cannot run in place");
+  detail3d::check_output(in, out, residual, oshape, "conv3d", where);
   detail3d::check_int_range(in, where);
   detail3d::check_int_range(out, where);
   // The GEMM overwrites `out` before the epilogue reads the residual, so an in-place residual

@@ -14,30 +14,19 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
   const auto t = detail3d::conv3d_tile(ctx, cout, true);
   const auto packed = detail3d::conv3d_pack(w, cout, cin, 27, t.cob, true);
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
-  ConvWeights cw;
-  cw.weight = upload_floats(ctx, packed, name + ".weight");
-  cw.bias = upload_floats(ctx, b, name + ".bias");
-  cw.cin = cin;
-  cw.cout = cout;
-  cw.k = 3;
-  cw.stride = 2;
-  cw.groups = 1;
-  cw.name = name;
-  return cw;
+  return detail3d::upload_weights(ctx, ConvWeights{}, packed, b, cin, cout, 3, 2, name);
 }
 
 void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
               const rt::Tensor* residual) {
+  ctx.set_tag(w.name);
   const std::string where = w.name + " (deconv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
   if (in.shape.size() != 4 || in.dim(0) != w.cin)
     throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
   if (D < 1 || H < 1 || W < 1) throw InputError(where + ": empty input");
   const std::vector<int> oshape = {w.cout, 2 * D, 2 * H, 2 * W};
-  if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
-  if (residual && residual->shape != oshape)
-    throw InputError(where + ": residual " + residual->shape_str() + " must be " + rt::shape_str(oshape));
-  if (in.mem() == out.mem()) throw InputError(where + ": deconv3d cannot run in place");
+  detail3d::check_output(in, out, residual, oshape, "deconv3d", where);
   detail3d::check_int_range(out, where);
 
   const auto t = detail3d::conv3d_tile(ctx, w.cout, true);
@@ -50,7 +39,7 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   opt << "-DCOB=" << t.cob << " -DXB=" << t.xb;
   cl_kernel k = ctx.kernel("deconv3d", "deconv3d", opt.str());
   rt::set_args(k, where.c_str(), in, w.weight, w.bias, residual ? residual->mem() : out.mem(), out, w.cin, D, H, W,
-               w.cout, static_cast<int>(act), residual ? 1 : 0);
+               w.cout, act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((2 * W + t.xb - 1) / t.xb);
   const size_t rows = size_t(4) * D * H;
   ctx.launch(k, {nxt, size_t(ncb), rows}, detail3d::conv3d_local(ctx, nxt, rows), where);

@@ -62,6 +62,27 @@ def load_motorcycle():
     return left, right, g
 
 
+def load_motorcycle_full():
+    """The pair at its shipped size (741x500, the quarter-size Middlebury 2014 images), GT as is
+    (inf = unknown)."""
+    from PIL import Image
+    left = np.asarray(Image.open(os.path.join(SKDATA, "motorcycle_left.png")).convert("RGB"))
+    right = np.asarray(Image.open(os.path.join(SKDATA, "motorcycle_right.png")).convert("RGB"))
+    gt = np.load(os.path.join(SKDATA, "motorcycle_disp.npz"))["arr_0"].astype(np.float32)
+    return left, right, gt
+
+
+def run_sgbm_n(left, right, ndisp: int):
+    """StereoSGBM with SGBM_PARAMS but numDisparities = ndisp (densified as run_sgbm)."""
+    import cv2
+    p = dict(SGBM_PARAMS, numDisparities=ndisp)
+    p["mode"] = getattr(cv2, "STEREO_SGBM_" + p["mode"])
+    d = cv2.StereoSGBM_create(**p).compute(left[..., ::-1].copy(), right[..., ::-1].copy())
+    d = d.astype(np.float32) / 16.0
+    inv = d < 0
+    return fill_invalid(d, inv), float(1 - inv.mean())
+
+
 def metrics(pred: np.ndarray, gt: np.ndarray, maxdisp: int, mask=None) -> Dict[str, float]:
     valid = np.isfinite(gt) & (gt > 0.1) & (gt < maxdisp)
     if mask is not None:

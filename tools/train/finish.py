@@ -321,6 +321,16 @@ def main(argv=None):
     fp16_diff = float(np.abs(disp32 - disp).max())
     sg, sg_dens = E.run_sgbm(left, right)
     bm, bm_dens = E.run_bm(left, right)
+    # full size (741x500) at the model's own maxdisp: what `dvanet_cl left.png right.png` runs
+    t0 = time.time()
+    fl, fr, fgt = E.load_motorcycle_full()
+    fdisp, _ = E.predict(model, fl, fr)
+    t_full = time.time() - t0
+    full = {"model": E.metrics(fdisp, fgt, 10 ** 6)}
+    for nd in (64, 128):
+        d_, dens_ = E.run_sgbm_n(fl, fr, nd)
+        full[f"sgbm{nd}"] = dict(E.metrics(d_, fgt, 10 ** 6), density=dens_)
+    print(f"full size: {full} ({t_full:.0f} s)")
     ms, mb = E.metrics(sg, gt, maxdisp), E.metrics(bm, gt, maxdisp)
     Tm = texture_strength(left)
     moto_valid = np.isfinite(gt)
@@ -376,6 +386,12 @@ def main(argv=None):
         f"tools/train/README.md).\n\n")
     lines = []
     A = lines.append
+    full_rows = ["| method | EPE (px) | bad-1 (%) | bad-2 (%) | bad-4 (%) |", "|---|---|---|---|---|"]
+    for k, lab in (("model", f"DVANet (this model, maxdisp {maxdisp}, fp16-rounded weights)"),
+                   ("sgbm64", "StereoSGBM, 64 disparities, densified"),
+                   ("sgbm128", "StereoSGBM, 128 disparities, densified")):
+        r = full[k]
+        full_rows.append(f"| {lab} | {r['epe']:.3f} | {r['bad1']:.2f} | {r['bad2']:.2f} | {r['bad4']:.2f} |")
     A("# DVANet trained on synthetic stereo (`dvanet_synth.safetensors`)\n")
     A(early)
     A("A DVANet (`tools/reference/dvanet_ref.py`, the 513-tensor layout of the original code, "
@@ -403,6 +419,14 @@ def main(argv=None):
       f"and right columns with -1 to a multiple of 32 (docs/design.md, \"Padding and cropping\").")
     A(f"- Checkpoint: step {step} / {total} of the last stage ({step_all} steps in all), "
       f"`{args.ckpt}` (float32 state_dict + optimizer, outside git).\n")
+    A("## Motorcycle at full size, with the CLI's defaults\n")
+    A(f"The pair as shipped (741x500, {full['model']['n']:,} pixels with ground truth), the model "
+      f"at its own maxdisp ({maxdisp}: what `dvanet_cl left.png right.png` runs with no option), "
+      f"all ground-truth pixels (no disparity cut-off); StereoSGBM with the parameters of "
+      f"`tools/train/evaluate.py` and invalid pixels filled from their row neighbours. Computed by "
+      f"`finish.py` with the reference network ({t_full:.0f} s on the CPU).\n")
+    lines.extend(full_rows)
+    A("")
     A("## Training data\n")
     A("Every step draws fresh scenes from `tools/synth/synth.py` (scene k of step s from "
       "`numpy.random.default_rng([seed, s])`): a slanted background plane plus 0-10 foreground "
