@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <climits>
+#include <cstdio>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -14,6 +15,7 @@
 #include <vector>
 
 #include "dvanet/errors.hpp"
+#include "dvanet/weights.hpp"
 #include "io/outputs.hpp"
 
 namespace dvanet::cli {
@@ -112,6 +114,28 @@ inline std::string resolve_weights(const std::string& given) {
   if (!std::filesystem::exists(given, ec)) throw InputError("--weights " + given + ": no such file");
   if (std::filesystem::is_directory(given, ec)) throw InputError("--weights " + given + ": is a directory, not a weights file");
   return given;
+}
+
+// --info: a weights file, its format, its metadata and the maxdisp a run takes without --maxdisp.
+inline int print_weights_info(const std::string& weights) {
+  WeightMetadata meta;
+  const WeightMap w = load_weights(weights, &meta);
+  size_t values = 0;
+  for (const auto& kv : w) values += kv.second.f32.size() + kv.second.i64.size();
+  std::printf("weights  %s\n", weights.c_str());
+  std::printf("tensors  %zu (%zu values)\n", w.size(), values);
+  char magic[2] = {0, 0};
+  if (FILE* f = std::fopen(weights.c_str(), "rb")) {
+    if (std::fread(magic, 1, 2, f) != 2) magic[0] = 0;
+    std::fclose(f);
+  }
+  const bool ckpt = magic[0] == 'P' && magic[1] == 'K';
+  std::printf("format   %s\n", ckpt ? "PyTorch checkpoint (zip)" : "safetensors");
+  std::printf("maxdisp  %d (%s)\n", model_maxdisp(meta, weights),
+              meta.count("maxdisp") ? "from the metadata" : "not in the file: the paper's 192");
+  if (meta.empty()) std::printf("metadata none\n");
+  for (const auto& [k, v] : meta) std::printf("metadata %s: %s\n", k.c_str(), one_line(v).c_str());
+  return 0;
 }
 
 }  // namespace dvanet::cli

@@ -56,6 +56,7 @@ const char* kUsage =
        dvanet_cl [options] --left-dir DIR --right-dir DIR
                                                 every pair matched by file name
        dvanet_cl --list-devices                 the OpenCL devices ("*" marks the default)
+       dvanet_cl --info [-w FILE]               what a weights file says about itself (metadata)
 
 DVANet stereo matching through OpenCL. Images: any format OpenCV reads, 8- or 16-bit (16-bit
 samples become 8-bit by round(v/257)), gray, RGB or RGBA (alpha ignored), at least 32x32 and at
@@ -65,7 +66,7 @@ options:
   -d, --device N        OpenCL device index from --list-devices (default 0)
   -w, --weights FILE    .ckpt of the original code or .safetensors (default: the bundled
                         models/dvanet_synth.safetensors)
-      --maxdisp N       disparity range, a multiple of 64 (default 192)
+      --maxdisp N       disparity range, a multiple of 64 (default: the model's own; 192 for .ckpt)
   -o, --out DIR         output directory, created if missing (default: current directory)
       --focal F         focal length in pixels      \  metric depth Z = F*B/(d + X),
       --baseline B      baseline (any unit)          > in B's unit; cx, cy default to the
@@ -94,12 +95,12 @@ struct Args {
   std::string left_dir, right_dir;
   int device = 0;
   std::string weights;
-  int maxdisp = 192;
+  int maxdisp = 0;  // 0: the model's own (ModelOptions::maxdisp)
   std::string out_dir = ".";
   std::optional<double> focal, baseline, doffs;
   std::string calib;
   bool ply = false, no_color = false, profile = false, quiet = false;
-  bool list_devices = false, help = false, version = false;
+  bool list_devices = false, help = false, version = false, info = false;
 };
 
 Args parse_args(int argc, char** argv) {
@@ -137,6 +138,7 @@ Args parse_args(int argc, char** argv) {
     if (opt == "-h" || opt == "--help") flag(a.help);
     else if (opt == "--version") flag(a.version);
     else if (opt == "--list-devices") flag(a.list_devices);
+    else if (opt == "--info") flag(a.info);
     else if (opt == "-q" || opt == "--quiet") flag(a.quiet);
     else if (opt == "--ply") flag(a.ply);
     else if (opt == "--no-color" || opt == "--no-colour") flag(a.no_color);
@@ -527,6 +529,9 @@ int run_cli(int argc, char** argv) {
       throw UsageError("--list-devices takes no input images");
     return list_devices_cmd(a);
   }
+  if (a.info && (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()))
+    throw UsageError("--info takes no input images (it describes --weights FILE, default the bundled model)");
+  if (a.info) return cli::print_weights_info(resolve_weights(a));
   const bool dirs = !a.left_dir.empty() || !a.right_dir.empty();
   if (dirs) {
     if (a.left_dir.empty() || a.right_dir.empty()) throw UsageError("--left-dir and --right-dir go together");
@@ -554,7 +559,7 @@ int run_cli(int argc, char** argv) {
   std::vector<std::string> written;
   const double ms = process_pair(model, o, p, im, &written);
   if (!a.quiet) {
-    std::printf("%s: %dx%d, maxdisp %d, %.1f ms on %s\n", p.label().c_str(), im.left.width, im.left.height, a.maxdisp, ms,
+    std::printf("%s: %dx%d, maxdisp %d, %.1f ms on %s\n", p.label().c_str(), im.left.width, im.left.height, model.maxdisp(), ms,
                 model.device().name.c_str());
     for (const auto& w : written) std::printf("  wrote %s\n", w.c_str());
   }

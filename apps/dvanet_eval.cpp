@@ -78,7 +78,8 @@ const char* kUsage =
     "\n"
     "Model and StereoSGBM:\n"
     "  --weights FILE           .ckpt or .safetensors (default: the bundled model when installed)\n"
-    "  --maxdisp N              model disparity range, multiple of 64 (default 192; rsrd 64)\n"
+    "  --maxdisp N              model disparity range, multiple of 64 (default: the model's own\n"
+    "                           from its metadata, else 192; rsrd 64)\n"
     "  --device N               OpenCL device (default 0)\n"
     "  --sgbm-ndisp N           StereoSGBM numDisparities (default: Middlebury ndisp, else --maxdisp;\n"
     "                           rounded up to a multiple of 16)\n"
@@ -333,7 +334,13 @@ int eval_dataset(const Options& o) {
              (o.crop ? ", crop " + std::to_string(o.crop_w) + "x" + std::to_string(o.crop_h) + "+" +
                            std::to_string(o.crop_x) + "+" + std::to_string(o.crop_y)
                      : std::string());
-  const int maxdisp = o.maxdisp > 0 ? o.maxdisp : (kind == ev::DatasetKind::Rsrd ? 64 : 192);
+  // default: the model's own range (its metadata), else 64 for RSRD and the paper's 192
+  int maxdisp = o.maxdisp > 0 ? o.maxdisp : (kind == ev::DatasetKind::Rsrd ? 64 : dvanet::kPaperMaxdisp);
+  if (o.maxdisp <= 0) {
+    const std::string w = dvanet::cli::resolve_weights(o.weights);
+    dvanet::WeightMetadata meta;
+    if (!w.empty() && (dvanet::load_weights(w, &meta), meta.count("maxdisp"))) maxdisp = dvanet::model_maxdisp(meta, w);
+  }
   run.max_disp_gt = std::isfinite(o.max_disp_gt) ? o.max_disp_gt : maxdisp;
   run.unit = !o.unit.empty() ? o.unit : (kind == ev::DatasetKind::Middlebury ? "mm" : "m");
 

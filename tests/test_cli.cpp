@@ -18,6 +18,7 @@
 #include <sstream>
 
 #include "dvanet/dvanet.hpp"
+#include "dvanet/weights.hpp"
 #include "io/image.hpp"
 #include "io/outputs.hpp"
 #include "io/pfm.hpp"
@@ -547,17 +548,45 @@ TEST_CASE("dvanet_cl: the bundled model is the default weights, and the same as 
   CHECK(slurp(o1 / "pair_disp.pfm") == slurp(o2 / "pair_disp.pfm"));
 }
 
-TEST_CASE("dvanet_cl: without --maxdisp the run uses 192, the paper's range") {
+TEST_CASE("dvanet_cl: without --maxdisp the run uses the model's own range (192 for an original checkpoint)") {
   auto& f = fx();
   const ModelOptions mo{dvt::test_device_index(), f.weights, 192, false};
   const Outputs want = Model(mo).run(f.left, f.right);
   CHECK(want.disparity != f.ref.disparity);  // 192 gives another answer than 64 here
   const fs::path o = f.out("default_maxdisp");
-  const Result r = f.run({"--weights", f.weights, "-o", o.string(), f.pair_png});
+  Result r = f.run({"--weights", f.weights, "-o", o.string(), f.pair_png});
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
   CHECK(r.out.find("maxdisp 192") != std::string::npos);
   check_disp_pfm(o / "pair_disp.pfm", want.disparity);
+
+  // the same weights with "maxdisp": "64" in their metadata: the run takes 64, and --info says so
+  const std::string w64 = f.in("w64.safetensors");
+  save_safetensors(w64, load_weights(f.weights), false, {{"maxdisp", "64"}, {"trained_on", "test"}});
+  const fs::path o64 = f.out("meta_maxdisp");
+  r = f.run({"--weights", w64, "-o", o64.string(), f.pair_png});
+  REQUIRE(r.rc == 0);
+  CHECK(r.out.find("maxdisp 64") != std::string::npos);
+  check_disp_pfm(o64 / "pair_disp.pfm", f.ref.disparity);
+  r = f.run({"--info", "-w", w64});
+  CHECK(r.rc == 0);
+  CHECK(r.out.find("maxdisp  64 (from the metadata)") != std::string::npos);
+  CHECK(r.out.find("metadata trained_on: test") != std::string::npos);
+  r = f.run({"--info", "-w", f.weights});
+  CHECK(r.rc == 0);
+  CHECK(r.out.find("PyTorch checkpoint") != std::string::npos);
+  CHECK(r.out.find("maxdisp  192 (not in the file") != std::string::npos);
+  // an invalid maxdisp in the metadata is refused naming the file
+  const std::string wbad = f.in("wbad.safetensors");
+  save_safetensors(wbad, load_weights(f.weights), false, {{"maxdisp", "100"}});
+  check_fails({"--weights", wbad, "--maxdisp", "0", f.pair_png}, 2, "--maxdisp 0");
+  const fs::path ob = f.root / "bad_meta_out";
+  r = f.run({"--weights", wbad, "-o", ob.string(), f.pair_png});
+  INFO("stderr: " << r.err);
+  CHECK(r.rc == 2);
+  CHECK(r.err.find("wbad.safetensors") != std::string::npos);
+  CHECK(r.err.find("maxdisp") != std::string::npos);
+  CHECK(files_in(ob).empty());
 }
 
 TEST_CASE("dvanet_cl: 16-bit, gray and RGBA inputs give the answer of their 8-bit RGB equivalent") {

@@ -178,3 +178,24 @@ TEST_CASE("weights metadata: written, read back, and the model's own maxdisp use
   CHECK(m.maxdisp() == 192);  // the paper's, for an original checkpoint
   CHECK(m.metadata().empty());
 }
+
+TEST_CASE("dvanet_convert --maxdisp / --note write the metadata, carried over by a second conversion") {
+  Tmp t;
+  const std::string ckpt = dvt::data_path("e2e/official/weights.ckpt");
+  const fs::path a = t.dir / "a.safetensors", b = t.dir / "b.safetensors";
+  REQUIRE(run("'" + ckpt + "' '" + a.string() + "' --maxdisp 128 --note 'sceneflow, converted'") == 0);
+  dvanet::WeightMetadata m;
+  dvanet::load_weights(a.string(), &m);
+  CHECK(m.at("maxdisp") == "128");
+  CHECK(m.at("note") == "sceneflow, converted");
+  REQUIRE(run("'" + a.string() + "' '" + b.string() + "' --fp16") == 0);
+  dvanet::WeightMetadata mb;
+  dvanet::load_weights(b.string(), &mb);
+  CHECK(mb == m);  // carried over
+  std::string err;
+  CHECK(run("'" + ckpt + "' '" + (t.dir / "c.safetensors").string() + "' --maxdisp 100", &err, t.dir / "e") == 2);
+  CHECK(err.find("--maxdisp 100") != std::string::npos);
+  CHECK_FALSE(fs::exists(t.dir / "c.safetensors"));
+  CHECK(run("'" + ckpt + "' '" + (t.dir / "c.safetensors").string() + "' --note", &err, t.dir / "e") == 2);
+  CHECK(err.find("--note needs a value") != std::string::npos);
+}
