@@ -94,3 +94,34 @@ TEST_CASE("diff_volume against the PyTorch fixtures") {
     DVT_CHECK_CLOSE(ctx.to_host(tout), expect.data, 1e-6, 1e-6);
   }
 }
+
+// The channel attention's convention in the network (docs/design.md, "Channel attention"): the
+// difference volume is multiplied by sigmoid(f_att), one factor per (group, y, x), broadcast over
+// d. The library fuses the multiply into diff_volume (its `att` input is the sigmoid, computed by
+// the activation kernel); this checks that convention, sigmoid kernel included, against PyTorch's
+// channel_attention_multiply fixture (volume (1,6,5,7,9), f_att (1,6,7,9), out float64).
+TEST_CASE("channel attention multiply: sigmoid(f_att) broadcast over d, against the PyTorch fixture") {
+  auto& ctx = dvt::ctx();
+  const std::string dir = "ops/channel_attention_multiply/";
+  REQUIRE(dvt::param(dvt::data_path(dir + "params.txt"), "op") == "channel_attention_multiply");
+  const auto vol = dvanet::io::read_npy(dvt::data_path(dir + "volume.npy"));
+  const auto fatt = dvanet::io::read_npy_f32(dvt::data_path(dir + "f_att.npy"));
+  const auto want = dvanet::io::read_npy(dvt::data_path(dir + "out.npy"));
+  const int G = 6, D = 5, h = 7, w = 9;
+  REQUIRE(vol.numel() == int64_t(G) * D * h * w);
+  REQUIRE(fatt.size() == size_t(G) * h * w);
+  auto tf = ctx.from_host(fatt, {G, h, w}, "f_att");
+  auto ts = ctx.tensor({G, h, w}, "sigmoid");
+  ops::activation(ctx, tf, ts, ops::Act::Sigmoid, "sigmoid");
+  const auto s = ctx.to_host(ts);
+  std::vector<double> got(vol.data.size());
+  for (int g = 0; g < G; ++g)
+    for (int d = 0; d < D; ++d)
+      for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x) {
+          const size_t i = dvt::idx4(g, d, y, x, D, h, w);
+          got[i] = vol.data[i] * double(s[dvt::idx3(g, y, x, h, w)]);
+        }
+  // float32 sigmoid (a few ulp) times O(1) values: measured max |diff| 1.5e-7 (2026-12-15, PoCL 3.1); bar 3e-7
+  DVT_CHECK_CLOSE(got, want.data, 3e-7, 0.0);
+}

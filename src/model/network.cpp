@@ -385,6 +385,17 @@ rt::Tensor& Workspace::at(const std::string& slot) {
   throw DeviceError("internal: workspace slot '" + slot + "' is not planned");
 }
 
+rt::Tensor& hourglass_forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, const std::string& which,
+                              const TraceFn& trace) {
+  Activations& a = ws.acts();
+  const HourglassW* g = which == "volume_agg.4" ? &w.agg4 : which == "dres_att_dis.2" ? &w.dres_att2
+                        : which == "dres1" ? &w.dres1 : nullptr;
+  if (!g) throw InputError("hourglass_forward: no hourglass '" + which + "' (volume_agg.4, dres_att_dis.2, dres1)");
+  Fwd f{ctx, a, trace, nullptr};
+  f.hourglass(*g, a.vA, a.vB, trace ? "attention" : "");
+  return a.vB;
+}
+
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace, std::map<std::string, double>* layer_macs) {
   Activations& a = ws.acts();

@@ -151,4 +151,11 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
                        StageTimes* times, const TraceFn& trace = nullptr,
                        std::map<std::string, double>* layer_macs = nullptr);
 
+// One hourglass of the network alone, for its fixture test: `which` is "volume_agg.4",
+// "dres_att_dis.2" or "dres1"; x is {32, maxdisp/4, H/4, W/4} of a workspace prepared for H x W at
+// maxdisp. The input goes into the volume slot vA, the output is vB (returned); `trace` receives
+// the attention block's output as "attention".
+rt::Tensor& hourglass_forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, const std::string& which,
+                              const TraceFn& trace = nullptr);
+
 }  // namespace dvanet::net
