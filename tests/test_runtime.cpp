@@ -338,3 +338,34 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
       unsetenv(b.var);
     }
 }
+
+TEST_CASE("a changed kernel source is never served from the cache: it is compiled and its new result used") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("dvanet_cache_src_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  auto s = dvt::settings();
+  s.cache_dir = dir.string();
+  auto src = [](const char* expr) {
+    return std::string("__kernel void f(__global float* out) { out[get_global_id(0)] = ") + expr + "; }\n";
+  };
+  auto result = [&](const std::string& source, int* compiled) {
+    dvanet::rt::Context c(dvt::test_device_index(), s);
+    c.add_programs({{"cache_probe", source}});
+    cl_kernel k = c.kernel("cache_probe", "f");
+    *compiled = c.programs_compiled();
+    auto out = c.tensor({2}, "out");
+    dvanet::rt::set_args(k, "f", out);
+    c.launch(k, {2}, {}, "f");
+    return c.to_host(out)[1];
+  };
+  int n = -1;
+  CHECK(result(src("1.0f"), &n) == 1.0f);
+  CHECK(n == 1);
+  CHECK(result(src("1.0f"), &n) == 1.0f);
+  CHECK(n == 0);  // the same source: from the cache
+  CHECK(result(src("2.0f"), &n) == 2.0f);  // same program name and options, new source
+  CHECK(n == 1);
+  CHECK(result(src("1.0f"), &n) == 1.0f);  // the first entry is still valid
+  CHECK(n == 0);
+  fs::remove_all(dir);
+}
