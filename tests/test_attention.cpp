@@ -1,8 +1,9 @@
-// attention_block (docs/design.md, "Windowed attention") vs a CPU reference that follows the original code's steps
-// literally: zero-pad H and W to multiples of 4, a padded-flag image built the way the original
-// code builds it (all tokens flagged when only one pad is non-zero, so the mask vanishes), window
-// partition by explicit (d,h,w) token lists, qkv Linear, per-head softmax(q k^T * scale + mask) v,
-// window reverse, crop, final1x1. Double precision.
+// attention_block (docs/design.md, "Windowed attention") vs a CPU reference (dvt::attention_ref,
+// reference_ops.hpp) that follows the original code's steps literally: zero-pad H and W to
+// multiples of 4, a padded-flag image built the way the original code builds it (all tokens flagged
+// when only one pad is non-zero, so the mask vanishes), window partition by explicit (d,h,w) token
+// lists, qkv Linear, per-head softmax(q k^T * scale + mask) v, window reverse, crop, final1x1.
+// Double precision.
 // The three mask cases: no padding, one pad only (padded tokens exist but NO mask), both pads (mask).
 // Tolerance: |gpu - ref| <= 2e-5 + 1e-4 * |ref|.
 #include <doctest/doctest.h>
@@ -14,13 +15,14 @@
 #include <vector>
 
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 namespace ops = dvanet::ops;
 
 namespace {
 
-constexpr int kC = 128, kHeads = 16, kHd = 8;
+constexpr int kC = 128;  // 16 heads of 8
 
 struct AttnWeights {
   std::vector<float> qkv_w, qkv_b, final_w, final_b;
@@ -35,90 +37,12 @@ AttnWeights make_weights(unsigned seed) {
   return w;
 }
 
-enum class MaskMode { Original, ForceMask, ForceNoMask };
+using dvt::MaskMode;
 
-// in {C,D,H,W} -> out {C,D,H,W}
+// dvt::attention_ref (reference_ops.hpp) with these weights: in {C,D,H,W} -> out {C,D,H,W}.
 std::vector<double> attention_ref(const std::vector<float>& in, int D, int H, int W, const AttnWeights& w,
                                   MaskMode mode = MaskMode::Original) {
-  const int Hp = (H + 3) / 4 * 4, Wp = (W + 3) / 4 * 4;
-  const int pad_b = Hp - H, pad_r = Wp - W;
-  // Padded-flag image of the original code.
-  std::vector<int> flag(size_t(Hp) * Wp, 0);
-  bool use_mask = false;
-  if (pad_b > 0 || pad_r > 0) {
-    for (int y = 0; y < Hp; ++y)
-      for (int x = 0; x < Wp; ++x) {
-        int f;
-        if (pad_b > 0 && pad_r > 0)
-          f = (y >= Hp - pad_b || x >= Wp - pad_r) ? 1 : 0;
-        else
-          f = 1;  // one pad only: the original marks every token as padded
-        flag[size_t(y) * Wp + x] = f;
-      }
-    use_mask = true;
-  }
-  if (mode == MaskMode::ForceMask) {
-    for (int y = 0; y < Hp; ++y)
-      for (int x = 0; x < Wp; ++x) flag[size_t(y) * Wp + x] = (y >= H || x >= W) ? 1 : 0;
-    use_mask = true;
-  }
-  if (mode == MaskMode::ForceNoMask) use_mask = false;
-
-  auto xin = [&](int c, int d, int y, int x) -> double {
-    return (y < H && x < W) ? double(in[dvt::idx4(c, d, y, x, D, H, W)]) : 0.0;
-  };
-  const double scale = std::pow(double(kHd), -0.5);
-  std::vector<double> heads(size_t(kC) * D * Hp * Wp, 0.0);  // attention output before final1x1, padded grid
-  for (int wd = 0; wd < D / 4; ++wd)
-    for (int wh = 0; wh < Hp / 4; ++wh)
-      for (int ww = 0; ww < Wp / 4; ++ww) {
-        // the window's 64 tokens, (d, h, w) order with w fastest
-        int tz[64], ty[64], tx[64];
-        for (int i = 0; i < 64; ++i) {
-          tz[i] = wd * 4 + i / 16;
-          ty[i] = wh * 4 + (i / 4) % 4;
-          tx[i] = ww * 4 + i % 4;
-        }
-        // qkv for the window: [64][3C]
-        std::vector<double> qkv(size_t(64) * 3 * kC);
-        for (int i = 0; i < 64; ++i)
-          for (int o = 0; o < 3 * kC; ++o) {
-            double s = w.qkv_b[o];
-            for (int c = 0; c < kC; ++c) s += double(w.qkv_w[size_t(o) * kC + c]) * xin(c, tz[i], ty[i], tx[i]);
-            qkv[size_t(i) * 3 * kC + o] = s;
-          }
-        for (int h = 0; h < kHeads; ++h)
-          for (int i = 0; i < 64; ++i) {
-            double logit[64], mx = -1e300;
-            for (int j = 0; j < 64; ++j) {
-              double dot = 0;
-              for (int e = 0; e < kHd; ++e)
-                dot += qkv[size_t(i) * 3 * kC + 0 * kC + h * kHd + e] * qkv[size_t(j) * 3 * kC + 1 * kC + h * kHd + e];
-              double l = dot * scale;
-              if (use_mask && flag[size_t(ty[i]) * Wp + tx[i]] != flag[size_t(ty[j]) * Wp + tx[j]]) l += -1000.0;
-              logit[j] = l;
-              mx = std::max(mx, l);
-            }
-            double sum = 0;
-            for (int j = 0; j < 64; ++j) sum += (logit[j] = std::exp(logit[j] - mx));
-            for (int e = 0; e < kHd; ++e) {
-              double acc = 0;
-              for (int j = 0; j < 64; ++j) acc += logit[j] / sum * qkv[size_t(j) * 3 * kC + 2 * kC + h * kHd + e];
-              heads[dvt::idx4(h * kHd + e, tz[i], ty[i], tx[i], D, Hp, Wp)] = acc;
-            }
-          }
-      }
-  // crop, then final1x1
-  std::vector<double> out(size_t(kC) * D * H * W);
-  for (int co = 0; co < kC; ++co)
-    for (int d = 0; d < D; ++d)
-      for (int y = 0; y < H; ++y)
-        for (int x = 0; x < W; ++x) {
-          double s = w.final_b[co];
-          for (int c = 0; c < kC; ++c) s += double(w.final_w[size_t(co) * kC + c]) * heads[dvt::idx4(c, d, y, x, D, Hp, Wp)];
-          out[dvt::idx4(co, d, y, x, D, H, W)] = s;
-        }
-  return out;
+  return dvt::attention_ref(in, kC, D, H, W, w.qkv_w, w.qkv_b, w.final_w, w.final_b, mode);
 }
 
 std::vector<float> run_gpu(const std::vector<float>& in, int D, int H, int W, const AttnWeights& w) {

@@ -40,28 +40,14 @@ namespace {
 constexpr int kMaxdisp = 64;
 constexpr int kSize = 64;
 
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
+using dvt::shell_quote;
+using dvt::slurp;
+using dvt::write_file;
 
 void write_rgb_png(const ImageRGB8& im, const std::string& path) {
   cv::Mat rgb(im.height, im.width, CV_8UC3, const_cast<uint8_t*>(im.data.data())), bgr;
   cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
   REQUIRE(cv::imwrite(path, bgr));
-}
-
-void write_bytes(const std::string& path, const std::string& b) {
-  std::ofstream f(path, std::ios::binary);
-  f.write(b.data(), std::streamsize(b.size()));
 }
 
 ImageRGB8 hconcat(const ImageRGB8& a, const ImageRGB8& b) {
@@ -135,9 +121,9 @@ struct Fixture {
     const fs::path o = root / ("stdout_" + std::to_string(runs)), e = root / ("stderr_" + std::to_string(runs));
     ++runs;
     std::string cmd = env.empty() ? "" : env + " ";
-    cmd += quote(DVANET_CLI_PATH);
-    for (const auto& a : args) cmd += " " + quote(a);
-    cmd += " >" + quote(o.string()) + " 2>" + quote(e.string()) + " </dev/null";
+    cmd += shell_quote(DVANET_CLI_PATH);
+    for (const auto& a : args) cmd += " " + shell_quote(a);
+    cmd += " >" + shell_quote(o.string()) + " 2>" + shell_quote(e.string()) + " </dev/null";
     const int st = std::system(cmd.c_str());
     Result r;
     r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + (WIFSIGNALED(st) ? WTERMSIG(st) : 0);
@@ -312,9 +298,9 @@ TEST_CASE("dvanet_cl PAIR: every output, checked against an in-process Model run
 TEST_CASE("dvanet_cl LEFT RIGHT with --calib, --no-color, --profile") {
   auto& f = fx();
   const std::string calib = f.in("calib.txt");
-  write_bytes(calib,
-              "cam0=[80 0 30.5; 0 80 28; 0 0 1]\ncam1=[80 0 32.5; 0 80 28; 0 0 1]\ndoffs=2\nbaseline=0.3\nwidth=64\nheight=64\n"
-              "ndisp=64\nisint=0\nvmin=1\nvmax=60\n");
+  write_file(calib,
+             "cam0=[80 0 30.5; 0 80 28; 0 0 1]\ncam1=[80 0 32.5; 0 80 28; 0 0 1]\ndoffs=2\nbaseline=0.3\nwidth=64\nheight=64\n"
+             "ndisp=64\nisint=0\nvmin=1\nvmax=60\n");
   const fs::path o = f.out("lr");
   std::vector<std::string> a = f.base(o.string());
   a.insert(a.end(), {f.left_png, f.right_png, "--calib", calib, "--ply", "--no-color", "--profile"});
@@ -350,7 +336,7 @@ TEST_CASE("dvanet_cl --left-dir/--right-dir: pairs by name, a missing partner re
   fs::copy_file(f.right_png, rd / "b.png");
   fs::copy_file(f.left_png, ld / "c.png");  // no partner
   fs::copy_file(f.right_png, rd / "d.png");  // no partner either
-  write_bytes((ld / "notes.txt").string(), "not an image");
+  write_file((ld / "notes.txt").string(), "not an image");
   const fs::path o = f.out("dirs");
   std::vector<std::string> a = f.base(o.string());
   a.insert(a.end(), {"--left-dir", ld.string(), "--right-dir", rd.string(), "--no-color"});
@@ -384,7 +370,7 @@ TEST_CASE("dvanet_cl: help, version, devices") {
   CHECK(r.out.find("OpenCL") != std::string::npos);
   CHECK(r.out.find("\n*  0  ") != std::string::npos);  // the default marked
   // no OpenCL platform at all
-  const std::string no_icd = "OCL_ICD_VENDORS=" + quote((f.root / "no_icd").string());
+  const std::string no_icd = "OCL_ICD_VENDORS=" + shell_quote((f.root / "no_icd").string());
   fs::create_directories(f.root / "no_icd");
   r = f.run({"--list-devices"}, no_icd);
   CHECK(r.rc == 3);
@@ -413,16 +399,16 @@ TEST_CASE("dvanet_cl: input errors exit 2 naming the file") {
   check_fails({(f.root / "in").string()}, 2, "is a directory");
   // truncated PNG and JPEG, empty file
   const std::string png = slurp(f.left_png);
-  write_bytes(f.in("cut.png"), png.substr(0, png.size() / 2));
+  write_file(f.in("cut.png"), png.substr(0, png.size() / 2));
   check_fails({f.in("cut.png"), f.right_png}, 2, "cut.png: truncated PNG");
   cv::Mat bgr(kSize, kSize, CV_8UC3, cv::Scalar(10, 200, 30));
   std::vector<uint8_t> jpg;
   REQUIRE(cv::imencode(".jpg", bgr, jpg));
-  write_bytes(f.in("cut.jpg"), std::string(jpg.begin(), jpg.begin() + long(jpg.size() * 2 / 3)));
+  write_file(f.in("cut.jpg"), std::string(jpg.begin(), jpg.begin() + long(jpg.size() * 2 / 3)));
   check_fails({f.in("cut.jpg"), f.right_png}, 2, "cut.jpg: truncated JPEG");
-  write_bytes(f.in("empty.png"), "");
+  write_file(f.in("empty.png"), "");
   check_fails({f.in("empty.png")}, 2, "empty.png: empty file");
-  write_bytes(f.in("garbage.png"), "this is not an image at all");
+  write_file(f.in("garbage.png"), "this is not an image at all");
   check_fails({f.in("garbage.png")}, 2, "garbage.png: cannot decode");
   // sizes
   cv::Mat small(48, 64, CV_8UC3, cv::Scalar(1, 2, 3));
@@ -451,11 +437,11 @@ TEST_CASE("dvanet_cl: input errors exit 2 naming the file") {
     };
     const std::string png_huge = h + chunk("IHDR", be(100000) + be(100000) + std::string("\x08\x02\0\0\0", 5)) +
                                  chunk("IDAT", std::string("\x78\x9c\x03\0\0\0\0\x01", 8)) + chunk("IEND", "");
-    write_bytes(f.in("huge.png"), png_huge);
+    write_file(f.in("huge.png"), png_huge);
   }
   check_fails({f.in("huge.png")}, 2, "huge.png: declared size 100000x100000");
   // calibration
-  write_bytes(f.in("bad_calib.txt"), "cam0=[80 0 30; 0 80 28]\nbaseline=0.3\n");
+  write_file(f.in("bad_calib.txt"), "cam0=[80 0 30; 0 80 28]\nbaseline=0.3\n");
   check_fails({f.pair_png, "--calib", f.in("bad_calib.txt")}, 2, "bad_calib.txt:1: cam0: must be a 3x3 matrix");
   check_fails({f.pair_png, "--calib", f.in("no_calib.txt")}, 2, "no_calib.txt: cannot open");
 }
@@ -470,14 +456,14 @@ TEST_CASE("dvanet_cl: weights errors exit 2 naming the file") {
   CHECK(r.err.find("missing.ckpt: no such file") != std::string::npos);
   // corrupt: a truncated checkpoint, and random bytes
   const std::string ck = slurp(f.weights);
-  write_bytes(f.in("truncated.ckpt"), ck.substr(0, ck.size() / 3));
+  write_file(f.in("truncated.ckpt"), ck.substr(0, ck.size() / 3));
   a[1] = f.in("truncated.ckpt");
   r = f.run(a);
   INFO("stderr: " << r.err);
   CHECK(r.rc == 2);
   CHECK(r.err.find("truncated.ckpt") != std::string::npos);
   CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
-  write_bytes(f.in("noise.ckpt"), std::string(4096, '\x5a'));
+  write_file(f.in("noise.ckpt"), std::string(4096, '\x5a'));
   a[1] = f.in("noise.ckpt");
   r = f.run(a);
   CHECK(r.rc == 2);
@@ -487,7 +473,7 @@ TEST_CASE("dvanet_cl: weights errors exit 2 naming the file") {
   std::string st(8, '\0');
   for (int i = 0; i < 8; ++i) st[i] = char((uint64_t(hdr.size()) >> (8 * i)) & 0xff);
   st += hdr + std::string(4, '\0');
-  write_bytes(f.in("wrong_keys.safetensors"), st);
+  write_file(f.in("wrong_keys.safetensors"), st);
   a[1] = f.in("wrong_keys.safetensors");
   r = f.run(a);
   INFO("stderr: " << r.err);
@@ -503,7 +489,8 @@ TEST_CASE("dvanet_cl: device and runtime errors exit 3 (2 for a bad device index
   check_fails({f.pair_png, "-d", "99"}, 2, "device index 99 is out of range; valid devices: 0: ");
   // no OpenCL platform
   fs::create_directories(f.root / "no_icd");
-  check_fails({f.pair_png}, 3, "no OpenCL platform found", "OCL_ICD_VENDORS=" + quote((f.root / "no_icd").string()));
+  check_fails({f.pair_png}, 3, "no OpenCL platform found",
+              "OCL_ICD_VENDORS=" + shell_quote((f.root / "no_icd").string()));
   // an input whose volumes exceed the device's memory
   {
     cv::Mat big(4096, 4096, CV_8UC3, cv::Scalar(90, 120, 150));
@@ -676,9 +663,9 @@ TEST_CASE("dvanet_cl: DVANET_CL_CACHE_DIR=off writes nothing to any cache locati
   a.push_back(f.pair_png);
   // (PoCL keeps a kernel cache of its own under $XDG_CACHE_HOME/pocl: pointed elsewhere here, since
   // the promise is about dvanet-cl's files.)
-  const std::string pocl = "POCL_CACHE_DIR=" + quote((f.root / "pocl_cache").string());
-  const Result r = f.run(a, pocl + " DVANET_CL_CACHE_DIR=off HOME=" + quote(home.string()) +
-                                " XDG_CACHE_HOME=" + quote(xdg.string()));
+  const std::string pocl = "POCL_CACHE_DIR=" + shell_quote((f.root / "pocl_cache").string());
+  const Result r = f.run(a, pocl + " DVANET_CL_CACHE_DIR=off HOME=" + shell_quote(home.string()) +
+                                " XDG_CACHE_HOME=" + shell_quote(xdg.string()));
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
   check_disp_pfm(o / "pair_disp.pfm", f.ref.disparity);
@@ -686,7 +673,8 @@ TEST_CASE("dvanet_cl: DVANET_CL_CACHE_DIR=off writes nothing to any cache locati
   CHECK(files_in(xdg).empty());
   // and with the cache on, the same run does write there (so the check above can fail)
   const Result r2 =
-      f.run(a, "env -u DVANET_CL_CACHE_DIR " + pocl + " HOME=" + quote(home.string()) + " XDG_CACHE_HOME=" + quote(xdg.string()));
+      f.run(a, "env -u DVANET_CL_CACHE_DIR " + pocl + " HOME=" + shell_quote(home.string()) +
+                   " XDG_CACHE_HOME=" + shell_quote(xdg.string()));
   REQUIRE(r2.rc == 0);
   CHECK(files_in(xdg) == std::vector<std::string>{"dvanet-cl"});
 }

@@ -12,66 +12,14 @@
 
 #include "io/npy.hpp"
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 using dvanet::ops::Act;
+using dvt::act_name;
 namespace ops = dvanet::ops;
 
 namespace {
-
-double act_ref(double v, Act a) {
-  switch (a) {
-    case Act::None: return v;
-    case Act::ReLU: return v > 0 ? v : 0;
-    case Act::LeakyReLU: return v >= 0 ? v : 0.01 * v;
-    case Act::SiLU: return v / (1 + std::exp(-v));
-    case Act::Sigmoid: return 1 / (1 + std::exp(-v));
-  }
-  return v;
-}
-const char* act_name(Act a) {
-  switch (a) {
-    case Act::None: return "none";
-    case Act::ReLU: return "relu";
-    case Act::LeakyReLU: return "leaky";
-    case Act::SiLU: return "silu";
-    case Act::Sigmoid: return "sigmoid";
-  }
-  return "?";
-}
-
-// Naive reference: out = act(conv(in * scale) + bias + residual), PyTorch weight layout
-// [cout][cin/groups][k][k], padding (k-1)/2, accumulated in double.
-std::vector<double> conv_ref(const std::vector<float>& in, int cin, int H, int W, const std::vector<float>& w,
-                             const std::vector<float>& bias, int cout, int k, int s, int groups, Act act,
-                             const std::vector<float>* res, const std::vector<float>* scale) {
-  const int p = (k - 1) / 2;
-  const int Ho = ops::conv_out(H, k, s), Wo = ops::conv_out(W, k, s);
-  const int cig = cin / groups, cog = cout / groups;
-  std::vector<double> out(size_t(cout) * Ho * Wo);
-  for (int co = 0; co < cout; ++co) {
-    const int g = co / cog;
-    for (int y = 0; y < Ho; ++y)
-      for (int x = 0; x < Wo; ++x) {
-        double acc = bias.empty() ? 0.0 : bias[co];
-        for (int cl = 0; cl < cig; ++cl) {
-          const int ci = g * cig + cl;
-          for (int ky = 0; ky < k; ++ky)
-            for (int kx = 0; kx < k; ++kx) {
-              const int iy = y * s + ky - p, ix = x * s + kx - p;
-              if (iy < 0 || iy >= H || ix < 0 || ix >= W) continue;
-              double v = in[dvt::idx3(ci, iy, ix, H, W)];
-              if (scale) v *= (*scale)[ci];
-              acc += v * w[((size_t(co) * cig + cl) * k + ky) * k + kx];
-            }
-        }
-        const size_t o = dvt::idx3(co, y, x, Ho, Wo);
-        if (res) acc += (*res)[o];
-        out[o] = act_ref(acc, act);
-      }
-  }
-  return out;
-}
 
 namespace rt = dvanet::rt;
 
@@ -93,7 +41,7 @@ struct Case {
   bool residual, scale;
 };
 
-// Runs one case on the device with the current path settings and checks it against conv_ref.
+// Runs one case on the device with the current path settings and checks it against dvt::conv2d_ref.
 void run_case(const Case& c, unsigned seed) {
   auto& ctx = dvt::ctx();
   const int cig = c.cin / c.groups;
@@ -114,7 +62,7 @@ void run_case(const Case& c, unsigned seed) {
   auto tsc = ctx.from_host(sc, {c.cin}, "scale");
   ops::conv2d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr, c.scale ? &tsc : nullptr);
   auto got = ctx.to_host(tout);
-  auto ref = conv_ref(in, c.cin, c.H, c.W, w, b, c.cout, c.k, c.s, c.groups, c.act, c.residual ? &res : nullptr,
+  auto ref = dvt::conv2d_ref(in, c.cin, c.H, c.W, w, b, c.cout, c.k, c.s, c.groups, c.act, c.residual ? &res : nullptr,
                       c.scale ? &sc : nullptr);
   const double atol = 1e-5 * std::max(1.0, std::sqrt(n_acc / 64.0)), rtol = 1e-4;
   INFO("case cin " << c.cin << " cout " << c.cout << " " << c.H << "x" << c.W << " k" << c.k << " s" << c.s << " g"
@@ -308,18 +256,10 @@ TEST_CASE("fold_batchnorm matches conv followed by eval BatchNorm") {
 // path is checked against the same naive reference above. Tolerance as above, scaled by the output
 // magnitude (BN can scale outputs beyond O(1)).
 namespace {
-std::string fx(const std::string& cs, const std::string& f) { return dvt::data_path("ops/" + cs + "/" + f); }
+std::string fx(const std::string& cs, const std::string& f) { return dvt::op_fixture(cs, f); }
 int fx_int(const std::string& cs, const std::string& key) { return std::stoi(dvt::param(fx(cs, "params.txt"), key)); }
 std::vector<float> fx_f32(const std::string& cs, const std::string& name) {
   return dvanet::io::read_npy_f32(fx(cs, name + ".npy"));
-}
-Act parse_act(const std::string& a) {
-  if (a == "silu") return Act::SiLU;
-  if (a == "relu") return Act::ReLU;
-  if (a == "leaky") return Act::LeakyReLU;
-  if (a == "sigmoid") return Act::Sigmoid;
-  REQUIRE_MESSAGE(a == "none", "unknown act " << a);
-  return Act::None;
 }
 }  // namespace
 
@@ -338,7 +278,7 @@ TEST_CASE("conv2d + folded BatchNorm against the PyTorch fixtures") {
     const int cin = fx_int(cs, "cin"), cout = fx_int(cs, "cout"), k = fx_int(cs, "kernel"),
               s = fx_int(cs, "stride"), groups = fx_int(cs, "groups");
     REQUIRE(fx_int(cs, "padding") == (k - 1) / 2);
-    const Act act = parse_act(dvt::param(fx(cs, "params.txt"), "act"));
+    const Act act = dvt::parse_act(dvt::param(fx(cs, "params.txt"), "act"));
     std::vector<int64_t> xs, ws;
     auto x = dvanet::io::read_npy_f32(fx(cs, "x.npy"), &xs);
     auto w = dvanet::io::read_npy_f32(fx(cs, "weight.npy"), &ws);

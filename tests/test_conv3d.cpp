@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 using dvanet::ops::Act;
@@ -19,50 +20,7 @@ namespace ops = dvanet::ops;
 
 namespace {
 
-double act_ref(double v, Act a) {
-  switch (a) {
-    case Act::ReLU:
-      return v > 0 ? v : 0;
-    case Act::LeakyReLU:
-      return v > 0 ? v : 0.01 * v;
-    case Act::SiLU:
-      return v / (1 + std::exp(-v));
-    case Act::Sigmoid:
-      return 1 / (1 + std::exp(-v));
-    default:
-      return v;
-  }
-}
-
-// PyTorch Conv3d (weight [cout][cin][k][k][k], padding (k-1)/2) + bias [+ residual], then act.
-std::vector<double> conv3d_ref(const std::vector<float>& in, int cin, int D, int H, int W, const std::vector<float>& w,
-                               const std::vector<float>& b, int cout, int k, int s, Act act,
-                               const std::vector<float>* res, int& Do, int& Ho, int& Wo) {
-  const int p = (k - 1) / 2;
-  Do = (D + 2 * p - k) / s + 1;
-  Ho = (H + 2 * p - k) / s + 1;
-  Wo = (W + 2 * p - k) / s + 1;
-  std::vector<double> out(size_t(cout) * Do * Ho * Wo);
-  for (int co = 0; co < cout; ++co)
-    for (int z = 0; z < Do; ++z)
-      for (int y = 0; y < Ho; ++y)
-        for (int x = 0; x < Wo; ++x) {
-          double acc = b.empty() ? 0.0 : b[co];
-          for (int ci = 0; ci < cin; ++ci)
-            for (int kz = 0; kz < k; ++kz)
-              for (int ky = 0; ky < k; ++ky)
-                for (int kx = 0; kx < k; ++kx) {
-                  const int iz = z * s - p + kz, iy = y * s - p + ky, ix = x * s - p + kx;
-                  if (iz < 0 || iz >= D || iy < 0 || iy >= H || ix < 0 || ix >= W) continue;
-                  acc += double(w[((size_t(co) * cin + ci) * k + kz) * k * k + ky * k + kx]) *
-                         in[dvt::idx4(ci, iz, iy, ix, D, H, W)];
-                }
-          const size_t o = dvt::idx4(co, z, y, x, Do, Ho, Wo);
-          if (res) acc += (*res)[o];
-          out[o] = act_ref(acc, act);
-        }
-  return out;
-}
+using dvt::conv3d_ref;
 
 struct Case {
   int cin, cout, D, H, W, k, s;
@@ -173,16 +131,7 @@ TEST_CASE("conv3d is deterministic and rejects bad shapes") {
 // [BN eval] -> act; float64 expected outputs. BN is folded here in double (w*g/sqrt(v+eps),
 // beta - mean*g/sqrt(v+eps)), rounded once to float.
 namespace {
-std::string fx(const std::string& c, const std::string& f) { return dvt::data_path("ops/" + c + "/" + f); }
-
-Act parse_act(const std::string& a) {
-  if (a == "relu") return Act::ReLU;
-  if (a == "leaky") return Act::LeakyReLU;
-  if (a == "silu") return Act::SiLU;
-  if (a == "sigmoid") return Act::Sigmoid;
-  REQUIRE(a == "none");
-  return Act::None;
-}
+std::string fx(const std::string& c, const std::string& f) { return dvt::op_fixture(c, f); }
 
 std::vector<int> drop_batch(const std::vector<int64_t>& s) {
   REQUIRE(s.size() >= 2);
@@ -199,7 +148,7 @@ void run_fixture(const std::string& name) {
   const std::string params = fx(name, "params.txt");
   const int cin = std::stoi(dvt::param(params, "cin")), cout = std::stoi(dvt::param(params, "cout"));
   const int k = std::stoi(dvt::param(params, "kernel")), s = std::stoi(dvt::param(params, "stride"));
-  const Act act = parse_act(dvt::param(params, "act"));
+  const Act act = dvt::parse_act(dvt::param(params, "act"));
   std::vector<int64_t> xs, ws;
   const auto x = dvanet::io::read_npy_f32(fx(name, "x.npy"), &xs);
   const auto w = dvanet::io::read_npy_f32(fx(name, "weight.npy"), &ws);

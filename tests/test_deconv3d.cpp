@@ -1,4 +1,4 @@
-// deconv3d (ConvTranspose3d k3 s2 p1 output_padding 1) vs a naive CPU reference written as a
+// deconv3d (ConvTranspose3d k3 s2 p1 output_padding 1) vs dvt::deconv3d_ref (reference_ops.hpp), written as a
 // SCATTER (each input voxel adds its 27 taps at o = 2*i - 1 + t, the definition of a transposed
 // convolution), independent of the gather the kernel uses. Weights [cin][cout][3][3][3].
 // Tolerance: |gpu - ref| <= 2e-5 + 1e-4 * |ref|.
@@ -10,57 +10,13 @@
 #include <vector>
 
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 using dvanet::ops::Act;
 namespace ops = dvanet::ops;
 
 namespace {
-
-double act_ref(double v, Act a) {
-  switch (a) {
-    case Act::ReLU:
-      return v > 0 ? v : 0;
-    case Act::LeakyReLU:
-      return v > 0 ? v : 0.01 * v;
-    case Act::SiLU:
-      return v / (1 + std::exp(-v));
-    case Act::Sigmoid:
-      return 1 / (1 + std::exp(-v));
-    default:
-      return v;
-  }
-}
-
-std::vector<double> deconv3d_ref(const std::vector<float>& in, int cin, int D, int H, int W,
-                                 const std::vector<float>& w, const std::vector<float>& b, int cout, Act act,
-                                 const std::vector<float>* res) {
-  const int Do = 2 * D, Ho = 2 * H, Wo = 2 * W;
-  std::vector<double> out(size_t(cout) * Do * Ho * Wo, 0.0);
-  for (int ci = 0; ci < cin; ++ci)
-    for (int z = 0; z < D; ++z)
-      for (int y = 0; y < H; ++y)
-        for (int x = 0; x < W; ++x) {
-          const double v = in[dvt::idx4(ci, z, y, x, D, H, W)];
-          for (int co = 0; co < cout; ++co)
-            for (int tz = 0; tz < 3; ++tz)
-              for (int ty = 0; ty < 3; ++ty)
-                for (int tx = 0; tx < 3; ++tx) {
-                  const int oz = 2 * z - 1 + tz, oy = 2 * y - 1 + ty, ox = 2 * x - 1 + tx;
-                  if (oz < 0 || oz >= Do || oy < 0 || oy >= Ho || ox < 0 || ox >= Wo) continue;
-                  out[dvt::idx4(co, oz, oy, ox, Do, Ho, Wo)] +=
-                      v * w[((size_t(ci) * cout + co) * 3 + tz) * 9 + ty * 3 + tx];
-                }
-        }
-  for (int co = 0; co < cout; ++co)
-    for (size_t i = 0; i < size_t(Do) * Ho * Wo; ++i) {
-      const size_t o = size_t(co) * Do * Ho * Wo + i;
-      double s = out[o] + (b.empty() ? 0.0 : b[co]);
-      if (res) s += (*res)[o];
-      out[o] = act_ref(s, act);
-    }
-  return out;
-}
 
 void run_case(int cin, int cout, int D, int H, int W, Act act, bool residual, unsigned seed) {
   auto& ctx = dvt::ctx();
@@ -70,7 +26,7 @@ void run_case(int cin, int cout, int D, int H, int W, Act act, bool residual, un
   const std::vector<int> oshape = {cout, 2 * D, 2 * H, 2 * W};
   std::vector<float> res;
   if (residual) res = dvt::randn(size_t(cout) * 8 * D * H * W, seed + 3);
-  const auto ref = deconv3d_ref(in, cin, D, H, W, w, b, cout, act, residual ? &res : nullptr);
+  const auto ref = dvt::deconv3d_ref(in, cin, D, H, W, w, b, cout, act, residual ? &res : nullptr);
   auto cw = ops::deconv3d_weights(ctx, w, b, cin, cout, "test.deconv3d");
   auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
   auto tout = ctx.tensor(oshape, "out");
@@ -113,7 +69,7 @@ TEST_CASE("deconv3d is deterministic and rejects bad shapes") {
   ops::deconv3d(ctx, tin, b, cw, Act::None);
   const auto ha = ctx.to_host(a), hb = ctx.to_host(b);
   CHECK(ha == hb);
-  DVT_CHECK_CLOSE(ha, deconv3d_ref(in, cin, D, H, W, w, {}, cout, Act::None, nullptr), 2e-5, 1e-4);
+  DVT_CHECK_CLOSE(ha, dvt::deconv3d_ref(in, cin, D, H, W, w, {}, cout, Act::None, nullptr), 2e-5, 1e-4);
   auto wrong = ctx.tensor({cout, 2 * D, 2 * H, 2 * W - 1}, "wrong");
   CHECK_THROWS_AS(ops::deconv3d(ctx, tin, wrong, cw, Act::None), dvanet::InputError);
   auto bad_in = ctx.tensor({cin + 1, D, H, W}, "bad_in");

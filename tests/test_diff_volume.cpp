@@ -1,4 +1,4 @@
-// diff_volume against a naive CPU reference.
+// diff_volume against a naive CPU reference (dvt::diff_volume_ref, reference_ops.hpp).
 //
 // Tolerance: each value is a mean of CPG float32 differences of N(0,1) inputs (times att): the
 // float32 rounding error is a few ulp of O(1) values, so atol 1e-6, rtol 1e-6; a wrong shift
@@ -7,6 +7,7 @@
 
 #include "io/npy.hpp"
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 namespace ops = dvanet::ops;
@@ -15,25 +16,13 @@ namespace {
 
 void run(int C, int G, int D, int h, int w, bool with_att, unsigned seed) {
   auto& ctx = dvt::ctx();
-  const int cpg = C / G;
   auto fl = dvt::randn(size_t(C) * h * w, seed), fr = dvt::randn(size_t(C) * h * w, seed + 1);
   auto att = dvt::randn(size_t(G) * h * w, seed + 2);
   auto tl = ctx.from_host(fl, {C, h, w}, "fl"), tr = ctx.from_host(fr, {C, h, w}, "fr");
   auto ta = ctx.from_host(att, {G, h, w}, "att");
   auto tout = ctx.tensor({G, D, h, w}, "vol");
   ops::diff_volume(ctx, tl, tr, with_att ? &ta : nullptr, tout);
-  std::vector<double> ref(size_t(G) * D * h * w, 0.0);
-  for (int g = 0; g < G; ++g)
-    for (int d = 0; d < D; ++d)
-      for (int y = 0; y < h; ++y)
-        for (int x = d; x < w; ++x) {
-          double s = 0;
-          for (int c = g * cpg; c < (g + 1) * cpg; ++c)
-            s += double(fl[dvt::idx3(c, y, x, h, w)]) - fr[dvt::idx3(c, y, x - d, h, w)];
-          s /= cpg;
-          if (with_att) s *= att[dvt::idx3(g, y, x, h, w)];
-          ref[dvt::idx4(g, d, y, x, D, h, w)] = s;
-        }
+  const auto ref = dvt::diff_volume_ref(fl, fr, with_att ? &att : nullptr, C, G, D, h, w);
   INFO("C " << C << " G " << G << " D " << D << " " << h << "x" << w << " att " << with_att);
   DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 1e-6, 1e-6);
 }

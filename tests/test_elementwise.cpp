@@ -6,23 +6,13 @@
 #include <cstring>
 
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 using dvanet::ops::Act;
 namespace ops = dvanet::ops;
 
 namespace {
-
-double ref(double v, Act a) {
-  switch (a) {
-    case Act::None: return v;
-    case Act::ReLU: return v > 0 ? v : 0;
-    case Act::LeakyReLU: return v >= 0 ? v : 0.01 * v;
-    case Act::SiLU: return v / (1 + std::exp(-v));
-    case Act::Sigmoid: return 1 / (1 + std::exp(-v));
-  }
-  return v;
-}
 
 std::vector<float> inputs() {
   auto v = dvt::randn(1001, 5, 4.0f);  // odd length: the range guard
@@ -39,7 +29,7 @@ TEST_CASE("activation: every Act, out of place and in place") {
   const int n = int(x.size());
   for (Act a : {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid}) {
     std::vector<double> r(x.size());
-    for (size_t i = 0; i < x.size(); ++i) r[i] = ref(x[i], a);
+    for (size_t i = 0; i < x.size(); ++i) r[i] = dvt::act_ref(x[i], a);
     auto tin = ctx.from_host(x, {n}, "in");
     auto tout = ctx.tensor({n}, "out");
     ops::activation(ctx, tin, tout, a, "act");

@@ -31,20 +31,8 @@ namespace dm = dvanet::metrics;
 
 namespace {
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    static int n = 0;
-    path = fs::temp_directory_path() / ("dvanet_test_eval_" + std::to_string(::getpid()) + "_" + std::to_string(n++));
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  std::string operator/(const std::string& name) const { return (path / name).string(); }
-};
+using dvt::slurp;
+using dvt::TempDir;
 
 std::string mk(const std::string& file) {
   fs::create_directories(fs::path(file).parent_path());
@@ -68,10 +56,7 @@ void write_u16(const std::string& path, const std::vector<uint16_t>& v, int w, i
   REQUIRE(cv::imwrite(mk(path), m));
 }
 
-void write_text(const std::string& path, const std::string& s) {
-  std::ofstream f(mk(path));
-  f << s;
-}
+void write_text(const std::string& path, const std::string& s) { dvt::write_file(mk(path), s); }
 
 // A disparity pattern in raw KITTI units (d * 256), with some invalid (0) pixels.
 std::vector<uint16_t> kitti_disp(int w, int h, unsigned seed) {
@@ -95,24 +80,11 @@ Cmd run_eval(const std::string& args) {
   Cmd c;
   const int st = std::system(cmd.c_str());
   c.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  auto slurp = [](const std::string& p) {
-    std::ifstream f(p);
-    std::stringstream ss;
-    ss << f.rdbuf();
-    return ss.str();
-  };
   c.out = slurp(base.string() + ".out");
   c.err = slurp(base.string() + ".err");
   fs::remove(base.string() + ".out");
   fs::remove(base.string() + ".err");
   return c;
-}
-
-std::string slurp(const std::string& p) {
-  std::ifstream f(p);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
 }
 
 // The first `"key": value` of a JSON text (the top-level figures come first); NaN for null.

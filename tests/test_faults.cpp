@@ -36,21 +36,7 @@ namespace {
 constexpr int kMaxdisp = 64;
 constexpr int kSize = 64;
 
-// A textured pair: the right view is the left one shifted by 5 pixels.
-ImageRGB8 textured(int w, int h, int shift) {
-  ImageRGB8 im;
-  im.width = w;
-  im.height = h;
-  im.data.resize(size_t(w) * h * 3);
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      for (int c = 0; c < 3; ++c) {
-        const int u = x + shift;
-        const unsigned v = unsigned(u * 37 + y * 91 + c * 53) * 2654435761u;
-        im.data[(size_t(y) * w + x) * 3 + c] = uint8_t(((u / 3 + y / 5) % 2 ? 60 : 180) + int(v >> 28));
-      }
-  return im;
-}
+using dvt::textured;  // a pair: textured(w, h, 0) and its right view at disparity 5, textured(w, h, 5)
 
 int test_device() { return dvt::test_device(); }
 ModelOptions options(int maxdisp = kMaxdisp) { return {test_device(), dvt::data_path("e2e/official/weights.ckpt"), maxdisp, false}; }
@@ -126,17 +112,8 @@ bool fault_run(long n, std::string* call, std::string* where, std::string* what)
   return false;
 }
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
+using dvt::shell_quote;
+using dvt::slurp;
 
 }  // namespace
 
@@ -401,11 +378,12 @@ TEST_CASE("dvanet_cl with DVANET_FAULT_INJECT: exit 3, the layer in the message,
   for (long n : {model_checks / 2, model_checks + run_checks / 5, model_checks + run_checks / 2,
                  model_checks + run_checks * 9 / 10}) {
     const fs::path o = root / ("out_" + std::to_string(n));
-    const std::string cmd = "DVANET_FAULT_INJECT=" + std::to_string(n) + ":CL_OUT_OF_RESOURCES " + quote(DVANET_CLI_PATH) +
-                            " --weights " + quote(dvt::data_path("e2e/official/weights.ckpt")) + " --maxdisp " +
-                            std::to_string(kMaxdisp) + " -o " + quote(o.string()) + " --ply --focal 80 --baseline 0.3 " +
-                            quote((root / "l.png").string()) + " " + quote((root / "r.png").string()) + " >" +
-                            quote((root / "stdout").string()) + " 2>" + quote((root / "stderr").string()) + " </dev/null";
+    const std::string cmd =
+        "DVANET_FAULT_INJECT=" + std::to_string(n) + ":CL_OUT_OF_RESOURCES " + shell_quote(DVANET_CLI_PATH) +
+        " --weights " + shell_quote(dvt::data_path("e2e/official/weights.ckpt")) + " --maxdisp " +
+        std::to_string(kMaxdisp) + " -o " + shell_quote(o.string()) + " --ply --focal 80 --baseline 0.3 " +
+        shell_quote((root / "l.png").string()) + " " + shell_quote((root / "r.png").string()) + " >" +
+        shell_quote((root / "stdout").string()) + " 2>" + shell_quote((root / "stderr").string()) + " </dev/null";
     const int st = std::system(cmd.c_str());
     const int rc = WIFEXITED(st) ? WEXITSTATUS(st) : 128;
     const std::string err = slurp(root / "stderr");

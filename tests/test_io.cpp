@@ -1,14 +1,9 @@
 // File I/O of the CLI: PFM, 16-bit PNG, colour PNG, PLY, calib.txt, image loading and its limits,
 // atomic writes.
-#include <unistd.h>
-
 #include <algorithm>
 #include <chrono>
-#include <functional>
 #include <cmath>
 #include <cstring>
-#include <filesystem>
-#include <fstream>
 #include <limits>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -19,36 +14,13 @@
 #include "io/pfm.hpp"
 #include "test_util.hpp"
 
-namespace fs = std::filesystem;
 using namespace dvanet;
 
 namespace {
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    static int n = 0;
-    path = fs::temp_directory_path() / ("dvanet_test_io_" + std::to_string(::getpid()) + "_" + std::to_string(n++));
-    fs::remove_all(path);
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  std::string operator/(const std::string& name) const { return (path / name).string(); }
-  std::vector<std::string> entries() const {
-    std::vector<std::string> v;
-    for (const auto& e : fs::directory_iterator(path)) v.push_back(e.path().filename().string());
-    std::sort(v.begin(), v.end());
-    return v;
-  }
-};
-
-void write_bytes(const std::string& path, const std::vector<uint8_t>& b) {
-  std::ofstream f(path, std::ios::binary);
-  f.write(reinterpret_cast<const char*>(b.data()), std::streamsize(b.size()));
-}
+using dvt::error_of;
+using dvt::TempDir;
+using dvt::write_bytes;
 
 float le_f32(const uint8_t* p) {
   uint32_t u = uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) | (uint32_t(p[3]) << 24);
@@ -57,39 +29,10 @@ float le_f32(const uint8_t* p) {
   return f;
 }
 
-void put_be32(std::vector<uint8_t>& v, uint32_t x) {
-  for (int i = 3; i >= 0; --i) v.push_back(uint8_t(x >> (8 * i)));
-}
-
-void put_chunk(std::vector<uint8_t>& v, const std::string& type, const std::vector<uint8_t>& data) {
-  put_be32(v, uint32_t(data.size()));
-  const size_t start = v.size();
-  v.insert(v.end(), type.begin(), type.end());
-  v.insert(v.end(), data.begin(), data.end());
-  put_be32(v, io::png_crc32(&v[start], v.size() - start));
-}
-
 // A PNG whose IHDR declares w x h (bit depth, colour type) with a tiny IDAT and IEND: a valid chunk
 // structure whose pixel data is far too short.
 std::vector<uint8_t> crafted_png(uint32_t w, uint32_t h, int depth, int color) {
-  std::vector<uint8_t> v = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
-  std::vector<uint8_t> ihdr;
-  put_be32(ihdr, w);
-  put_be32(ihdr, h);
-  ihdr.insert(ihdr.end(), {uint8_t(depth), uint8_t(color), 0, 0, 0});
-  put_chunk(v, "IHDR", ihdr);
-  put_chunk(v, "IDAT", {0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01});
-  put_chunk(v, "IEND", {});
-  return v;
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const InputError& e) {
-    return e.what();
-  }
-  return "<no InputError>";
+  return dvt::png_file(w, h, depth, color, {0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01});
 }
 
 }  // namespace

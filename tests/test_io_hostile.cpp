@@ -23,16 +23,8 @@ using Bytes = std::vector<uint8_t>;
 
 namespace {
 
-void be32(Bytes& v, uint32_t x) {
-  for (int i = 3; i >= 0; --i) v.push_back(uint8_t(x >> (8 * i)));
-}
-void chunk(Bytes& png, const char* type, const Bytes& data) {
-  be32(png, uint32_t(data.size()));
-  Bytes td(type, type + 4);
-  td.insert(td.end(), data.begin(), data.end());
-  png.insert(png.end(), td.begin(), td.end());
-  be32(png, io::png_crc32(td.data(), td.size()));
-}
+using dvt::put_be32;
+
 // zlib stream of `raw` in stored (uncompressed) deflate blocks.
 Bytes zlib_stored(const Bytes& raw) {
   Bytes z = {0x78, 0x01};
@@ -52,38 +44,21 @@ Bytes zlib_stored(const Bytes& raw) {
     a = (a + c) % 65521;
     b = (b + a) % 65521;
   }
-  be32(z, (b << 16) | a);
+  put_be32(z, (b << 16) | a);
   return z;
 }
 // A PNG of `rows` (each row's bytes without the filter byte), colour type / bit depth as given.
 Bytes make_png(uint32_t w, uint32_t h, int depth, int color, const std::vector<Bytes>& rows,
-               const std::vector<std::pair<const char*, Bytes>>& extra = {}) {
-  Bytes png = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
-  Bytes ihdr;
-  be32(ihdr, w);
-  be32(ihdr, h);
-  ihdr.insert(ihdr.end(), {uint8_t(depth), uint8_t(color), 0, 0, 0});
-  chunk(png, "IHDR", ihdr);
-  for (const auto& e : extra) chunk(png, e.first, e.second);
+               const std::vector<std::pair<std::string, Bytes>>& extra = {}) {
   Bytes raw;
   for (const auto& r : rows) {
     raw.push_back(0);  // filter: none
     raw.insert(raw.end(), r.begin(), r.end());
   }
-  chunk(png, "IDAT", zlib_stored(raw));
-  chunk(png, "IEND", {});
-  return png;
+  return dvt::png_file(w, h, depth, color, zlib_stored(raw), extra);
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const InputError& e) {
-    return e.what();
-  }
-  return "(no InputError)";
-}
-
+using dvt::error_of;
 using dvt::peak_rss_mb;
 
 }  // namespace

@@ -1,5 +1,6 @@
-// Every OpenCL kernel of the library on tiny shapes, against double-precision CPU references
-// written from the op contracts in src/ops/ops.hpp (not from the kernels).
+// Every OpenCL kernel of the library on tiny shapes, against the double-precision CPU references of
+// reference_ops.hpp (written from the op contracts in src/ops/ops.hpp, not from the kernels; the op
+// tests use the same ones).
 //
 // Two roles:
 //   - a unit test on the default device (PoCL), like every tests/test_*.cpp;
@@ -23,6 +24,7 @@
 #include <vector>
 
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 namespace ops = dvanet::ops;
@@ -63,183 +65,8 @@ struct ReleaseContextAtEnd : doctest::IReporter {
 };
 DOCTEST_REGISTER_LISTENER("release_cl_context", 1, ReleaseContextAtEnd);
 
-double act_ref(double v, Act a) {
-  switch (a) {
-    case Act::None: return v;
-    case Act::ReLU: return v > 0 ? v : 0;
-    case Act::LeakyReLU: return v >= 0 ? v : 0.01 * v;
-    case Act::SiLU: return v / (1 + std::exp(-v));
-    case Act::Sigmoid: return 1 / (1 + std::exp(-v));
-  }
-  return v;
-}
-
-const char* act_name(Act a) {
-  switch (a) {
-    case Act::None: return "none";
-    case Act::ReLU: return "relu";
-    case Act::LeakyReLU: return "leaky";
-    case Act::SiLU: return "silu";
-    case Act::Sigmoid: return "sigmoid";
-  }
-  return "?";
-}
-
-
-// ---------------------------------------------------------------- 2D references
-
-// out = act(conv(in * scale) + bias + residual); PyTorch weight [cout, cin/groups, k, k], pad (k-1)/2.
-Vd conv2d_ref(const Vf& in, int cin, int H, int W, const Vf& w, const Vf& bias, int cout, int k, int s, int groups,
-              Act act, const Vf* res, const Vf* scale) {
-  const int p = (k - 1) / 2, Ho = ops::conv_out(H, k, s), Wo = ops::conv_out(W, k, s);
-  const int cpg = cin / groups, opg = cout / groups;
-  Vd out(size_t(cout) * Ho * Wo);
-  for (int co = 0; co < cout; ++co) {
-    const int g = co / opg;
-    for (int y = 0; y < Ho; ++y)
-      for (int x = 0; x < Wo; ++x) {
-        double acc = bias[co];
-        for (int cl = 0; cl < cpg; ++cl) {
-          const int ci = g * cpg + cl;
-          const double sc = scale ? (*scale)[ci] : 1.0;
-          for (int ky = 0; ky < k; ++ky)
-            for (int kx = 0; kx < k; ++kx) {
-              const int iy = y * s - p + ky, ix = x * s - p + kx;
-              if (iy < 0 || iy >= H || ix < 0 || ix >= W) continue;
-              acc += double(w[((size_t(co) * cpg + cl) * k + ky) * k + kx]) * double(in[dvt::idx3(ci, iy, ix, H, W)]) * sc;
-            }
-        }
-        const size_t o = dvt::idx3(co, y, x, Ho, Wo);
-        if (res) acc += (*res)[o];
-        out[o] = act_ref(acc, act);
-      }
-  }
-  return out;
-}
-
-// Bilinear, align_corners=True, source coordinates computed in float as the op documents.
-double bilinear_at(const Vf& in, int c, int h, int w, float sy, float sx, int y, int x) {
-  const float fy = sy * float(y), fx = sx * float(x);
-  const int y0 = int(fy), x0 = int(fx), y1 = std::min(y0 + 1, h - 1), x1 = std::min(x0 + 1, w - 1);
-  const double ly = double(fy) - y0, lx = double(fx) - x0;
-  auto at = [&](int yy, int xx) { return double(in[dvt::idx3(c, yy, xx, h, w)]); };
-  return (1 - ly) * ((1 - lx) * at(y0, x0) + lx * at(y0, x1)) + ly * ((1 - lx) * at(y1, x0) + lx * at(y1, x1));
-}
-float ac(int n_in, int n_out) { return n_out > 1 ? float(n_in - 1) / float(n_out - 1) : 0.0f; }
-
-// ---------------------------------------------------------------- 3D references
-
-Vd conv3d_ref(const Vf& in, int cin, int D, int H, int W, const Vf& w, const Vf& bias, int cout, int k, int s, Act act,
-              const Vf* res) {
-  const int p = (k - 1) / 2, Do = ops::conv_out(D, k, s), Ho = ops::conv_out(H, k, s), Wo = ops::conv_out(W, k, s);
-  Vd out(size_t(cout) * Do * Ho * Wo);
-  for (int co = 0; co < cout; ++co)
-    for (int z = 0; z < Do; ++z)
-      for (int y = 0; y < Ho; ++y)
-        for (int x = 0; x < Wo; ++x) {
-          double acc = bias.empty() ? 0.0 : bias[co];
-          for (int ci = 0; ci < cin; ++ci)
-            for (int kz = 0; kz < k; ++kz)
-              for (int ky = 0; ky < k; ++ky)
-                for (int kx = 0; kx < k; ++kx) {
-                  const int iz = z * s - p + kz, iy = y * s - p + ky, ix = x * s - p + kx;
-                  if (iz < 0 || iz >= D || iy < 0 || iy >= H || ix < 0 || ix >= W) continue;
-                  acc += double(w[(((size_t(co) * cin + ci) * k + kz) * k + ky) * k + kx]) *
-                         double(in[dvt::idx4(ci, iz, iy, ix, D, H, W)]);
-                }
-          const size_t o = dvt::idx4(co, z, y, x, Do, Ho, Wo);
-          if (res) acc += (*res)[o];
-          out[o] = act_ref(acc, act);
-        }
-  return out;
-}
-
-// ConvTranspose3d k3 s2 p1 output_padding 1, weight [cin, cout, 3, 3, 3]: out index = 2 * in - 1 + k.
-Vd deconv3d_ref(const Vf& in, int cin, int D, int H, int W, const Vf& w, const Vf& bias, int cout, Act act,
-                const Vf* res) {
-  const int Do = 2 * D, Ho = 2 * H, Wo = 2 * W;
-  Vd out(size_t(cout) * Do * Ho * Wo, 0.0);
-  for (int ci = 0; ci < cin; ++ci)
-    for (int co = 0; co < cout; ++co)
-      for (int z = 0; z < D; ++z)
-        for (int y = 0; y < H; ++y)
-          for (int x = 0; x < W; ++x)
-            for (int kz = 0; kz < 3; ++kz)
-              for (int ky = 0; ky < 3; ++ky)
-                for (int kx = 0; kx < 3; ++kx) {
-                  const int oz = 2 * z - 1 + kz, oy = 2 * y - 1 + ky, ox = 2 * x - 1 + kx;
-                  if (oz < 0 || oz >= Do || oy < 0 || oy >= Ho || ox < 0 || ox >= Wo) continue;
-                  out[dvt::idx4(co, oz, oy, ox, Do, Ho, Wo)] +=
-                      double(in[dvt::idx4(ci, z, y, x, D, H, W)]) *
-                      double(w[(((size_t(ci) * cout + co) * 3 + kz) * 3 + ky) * 3 + kx]);
-                }
-  for (int co = 0; co < cout; ++co)
-    for (size_t i = 0; i < size_t(Do) * Ho * Wo; ++i) {
-      const size_t o = size_t(co) * Do * Ho * Wo + i;
-      double v = out[o] + (bias.empty() ? 0.0 : bias[co]);
-      if (res) v += (*res)[o];
-      out[o] = act_ref(v, act);
-    }
-  return out;
-}
-
-// docs/design.md, "Windowed attention": zero-padded token grid (H, W up to multiples of 4), 4x4x4
-// windows of tokens in (d, h, w) order, per head softmax(q k^T / sqrt(hd) + mask) v where the mask
-// adds -1000 between a padded and a real token only when both pads are non-zero; crop; final1x1.
-Vd attention_ref(const Vf& in, int C, int D, int H, int W, const Vf& qw, const Vf& qb, const Vf& fw, const Vf& fb) {
-  const int heads = 16, hd = C / heads;
-  const int Hp = (H + 3) / 4 * 4, Wp = (W + 3) / 4 * 4;
-  const bool mask = Hp > H && Wp > W;
-  auto x_at = [&](int c, int z, int y, int x) { return (y < H && x < W) ? double(in[dvt::idx4(c, z, y, x, D, H, W)]) : 0.0; };
-  Vd heads_out(size_t(C) * D * H * W, 0.0);
-  for (int wz = 0; wz < D / 4; ++wz)
-    for (int wy = 0; wy < Hp / 4; ++wy)
-      for (int wx = 0; wx < Wp / 4; ++wx) {
-        int tz[64], ty[64], tx[64];
-        for (int t = 0; t < 64; ++t) {
-          tz[t] = wz * 4 + t / 16;
-          ty[t] = wy * 4 + (t / 4) % 4;
-          tx[t] = wx * 4 + t % 4;
-        }
-        Vd qkv(size_t(64) * 3 * C);
-        for (int t = 0; t < 64; ++t)
-          for (int o = 0; o < 3 * C; ++o) {
-            double s = qb[o];
-            for (int c = 0; c < C; ++c) s += double(qw[size_t(o) * C + c]) * x_at(c, tz[t], ty[t], tx[t]);
-            qkv[size_t(t) * 3 * C + o] = s;
-          }
-        for (int h = 0; h < heads; ++h)
-          for (int i = 0; i < 64; ++i) {
-            if (ty[i] >= H || tx[i] >= W) continue;  // cropped away
-            double l[64], mx = -1e300;
-            const bool pi = ty[i] >= H || tx[i] >= W;
-            for (int j = 0; j < 64; ++j) {
-              double dot = 0;
-              for (int e = 0; e < hd; ++e) dot += qkv[size_t(i) * 3 * C + h * hd + e] * qkv[size_t(j) * 3 * C + C + h * hd + e];
-              l[j] = dot / std::sqrt(double(hd));
-              const bool pj = ty[j] >= H || tx[j] >= W;
-              if (mask && pi != pj) l[j] -= 1000.0;
-              mx = std::max(mx, l[j]);
-            }
-            double sum = 0;
-            for (int j = 0; j < 64; ++j) sum += (l[j] = std::exp(l[j] - mx));
-            for (int e = 0; e < hd; ++e) {
-              double a = 0;
-              for (int j = 0; j < 64; ++j) a += l[j] * qkv[size_t(j) * 3 * C + 2 * C + h * hd + e];
-              heads_out[dvt::idx4(h * hd + e, tz[i], ty[i], tx[i], D, H, W)] = a / sum;
-            }
-          }
-      }
-  Vd out(size_t(C) * D * H * W);
-  const size_t n = size_t(D) * H * W;
-  for (int co = 0; co < C; ++co)
-    for (size_t i = 0; i < n; ++i) {
-      double s = fb[co];
-      for (int c = 0; c < C; ++c) s += double(fw[size_t(co) * C + c]) * heads_out[size_t(c) * n + i];
-      out[size_t(co) * n + i] = s;
-    }
-  return out;
-}
+using dvt::act_name;
+using dvt::act_ref;
 
 // ---------------------------------------------------------------- conv2d cases
 
@@ -265,8 +92,8 @@ void run_conv2d(const Conv2dCase& c, unsigned seed) {
   Tensor tsc = ctx.from_host(sc, {c.cin}, "scale");
   Tensor tout = ctx.tensor({c.cout, Ho, Wo}, "out");
   ops::conv2d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr, c.scale ? &tsc : nullptr);
-  const Vd ref = conv2d_ref(x, c.cin, c.H, c.W, w, b, c.cout, c.k, c.s, c.groups, c.act, c.residual ? &r : nullptr,
-                            c.scale ? &sc : nullptr);
+  const Vd ref = dvt::conv2d_ref(x, c.cin, c.H, c.W, w, b, c.cout, c.k, c.s, c.groups, c.act,
+                                 c.residual ? &r : nullptr, c.scale ? &sc : nullptr);
   INFO("conv2d " << name << " " << c.cin << "->" << c.cout << " " << c.H << "x" << c.W << " act " << std::string(act_name(c.act))
                  << std::string(c.residual ? " +res" : "") << std::string(c.scale ? " *scale" : ""));
   DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-4);
@@ -362,22 +189,7 @@ TEST_CASE("small: squeeze-excite, planes smaller and larger than the work-group"
     Tensor tin = ctx.from_host(x, {cs.c, cs.H, cs.W}, "in");
     Tensor ts = ctx.tensor({cs.c}, "scale");
     ops::squeeze_excite(ctx, tin, ts, sw);
-    const int HW = cs.H * cs.W;
-    Vd mean(cs.c, 0.0), hid(cs.sq), ref(cs.c);
-    for (int c = 0; c < cs.c; ++c) {
-      for (int i = 0; i < HW; ++i) mean[c] += x[size_t(c) * HW + i];
-      mean[c] /= HW;
-    }
-    for (int j = 0; j < cs.sq; ++j) {
-      double s = b1[j];
-      for (int c = 0; c < cs.c; ++c) s += double(w1[size_t(j) * cs.c + c]) * mean[c];
-      hid[j] = act_ref(s, Act::SiLU);
-    }
-    for (int c = 0; c < cs.c; ++c) {
-      double s = b2[c];
-      for (int j = 0; j < cs.sq; ++j) s += double(w2[size_t(c) * cs.sq + j]) * hid[j];
-      ref[c] = act_ref(s, Act::Sigmoid);
-    }
+    const Vd ref = dvt::squeeze_excite_ref(x, cs.c, cs.H * cs.W, w1, b1, w2, b2, cs.sq);
     INFO("SE c " << cs.c << " sq " << cs.sq << " " << cs.H << "x" << cs.W);
     DVT_CHECK_CLOSE(ctx.to_host(ts), ref, 2e-6, 1e-5);
   }
@@ -393,11 +205,7 @@ TEST_CASE("small: bilinear upsampling (align_corners) and depth regression") {
     Tensor tin = ctx.from_host(x, {cs.c, cs.h, cs.w}, "in");
     Tensor tout = ctx.tensor({cs.c, cs.H, cs.W}, "out");
     ops::upsample_bilinear(ctx, tin, tout, "up");
-    Vd ref(size_t(cs.c) * cs.H * cs.W);
-    for (int c = 0; c < cs.c; ++c)
-      for (int y = 0; y < cs.H; ++y)
-        for (int xx = 0; xx < cs.W; ++xx)
-          ref[dvt::idx3(c, y, xx, cs.H, cs.W)] = bilinear_at(x, c, cs.h, cs.w, ac(cs.h, cs.H), ac(cs.w, cs.W), y, xx);
+    const Vd ref = dvt::upsample_bilinear_ref(x, cs.c, cs.h, cs.w, cs.H, cs.W);
     INFO("upsample " << cs.c << "x" << cs.h << "x" << cs.w << " -> " << cs.H << "x" << cs.W);
     DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-5);
   }
@@ -407,15 +215,7 @@ TEST_CASE("small: bilinear upsampling (align_corners) and depth regression") {
   Tensor tf = ctx.from_host(f, {Cc, h, w}, "fatt");
   Tensor tz = ctx.tensor({H, W}, "depth");
   ops::depth_regression(ctx, tf, tz);
-  Vd ref(size_t(H) * W);
-  for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x) {
-      double v[Cc], m = -1e300, s = 0, z = 0;
-      for (int c = 0; c < Cc; ++c) m = std::max(m, v[c] = bilinear_at(f, c, h, w, ac(h, H), ac(w, W), y, x));
-      for (int c = 0; c < Cc; ++c) s += (v[c] = std::exp(v[c] - m));
-      for (int c = 0; c < Cc; ++c) z += v[c] / s * c / (Cc - 1);
-      ref[size_t(y) * W + x] = z;
-    }
+  const Vd ref = dvt::depth_regression_ref(f, Cc, h, w, H, W);
   DVT_CHECK_CLOSE(ctx.to_host(tz), ref, 2e-5, 1e-5);
 }
 
@@ -429,19 +229,7 @@ TEST_CASE("small: group-wise difference volume, with and without the attention m
   for (bool with_att : {false, true}) {
     Tensor tout = ctx.tensor({G, D, h, w}, "vol");
     ops::diff_volume(ctx, tl, tr, with_att ? &ta : nullptr, tout);
-    Vd ref(size_t(G) * D * h * w, 0.0);
-    const int cpg = Cc / G;
-    for (int g = 0; g < G; ++g)
-      for (int d = 0; d < D; ++d)
-        for (int y = 0; y < h; ++y)
-          for (int x = d; x < w; ++x) {
-            double s = 0;
-            for (int c = g * cpg; c < (g + 1) * cpg; ++c)
-              s += double(fl[dvt::idx3(c, y, x, h, w)]) - double(fr[dvt::idx3(c, y, x - d, h, w)]);
-            s /= cpg;
-            if (with_att) s *= att[dvt::idx3(g, y, x, h, w)];
-            ref[dvt::idx4(g, d, y, x, D, h, w)] = s;
-          }
+    const Vd ref = dvt::diff_volume_ref(fl, fr, with_att ? &att : nullptr, Cc, G, D, h, w);
     INFO("with_att " << with_att);
     DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 1e-6, 1e-6);
   }
@@ -469,8 +257,8 @@ void run_conv3d(const Conv3dCase& c, unsigned seed) {
   ops::conv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
   INFO("conv3d " << c.cin << "->" << c.cout << " " << c.D << "x" << c.H << "x" << c.W << " k" << c.k << " s" << c.s);
   DVT_CHECK_CLOSE(ctx.to_host(tout),
-                  conv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.k, c.s, c.act, c.residual ? &r : nullptr), 2e-5,
-                  1e-4);
+                  dvt::conv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.k, c.s, c.act, c.residual ? &r : nullptr),
+                  2e-5, 1e-4);
 }
 }  // namespace
 
@@ -538,7 +326,8 @@ TEST_CASE("small: deconv3d (ConvTranspose3d k3 s2 p1 op1), residual, partial cha
     ops::deconv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
     INFO("deconv3d " << c.cin << "->" << c.cout << " " << c.D << "x" << c.H << "x" << c.W);
     DVT_CHECK_CLOSE(ctx.to_host(tout),
-                    deconv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.act, c.residual ? &r : nullptr), 2e-5, 1e-4);
+                    dvt::deconv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.act, c.residual ? &r : nullptr), 2e-5,
+                    1e-4);
   }
 }
 
@@ -559,7 +348,7 @@ TEST_CASE("small: windowed attention, masked and unmasked windows") {
     Tensor tout = ctx.tensor({Cc, cs.D, cs.H, cs.W}, "out");
     ops::attention_block(ctx, tin, tout, aw);
     INFO("attention C " << Cc << " " << cs.D << "x" << cs.H << "x" << cs.W);
-    DVT_CHECK_CLOSE(ctx.to_host(tout), attention_ref(x, Cc, cs.D, cs.H, cs.W, qw, qb, fw, fb), 2e-5, 1e-4);
+    DVT_CHECK_CLOSE(ctx.to_host(tout), dvt::attention_ref(x, Cc, cs.D, cs.H, cs.W, qw, qb, fw, fb), 2e-5, 1e-4);
   }
 }
 
@@ -570,17 +359,7 @@ TEST_CASE("small: softmax over disparity times the volume") {
   Tensor tin = ctx.from_host(x, {Cc, D, H, W}, "in"), ta = ctx.from_host(a, {1, D, H, W}, "att");
   Tensor tout = ctx.tensor({Cc, D, H, W}, "out");
   ops::softmax_d_multiply(ctx, tin, ta, tout, "sm");
-  Vd ref(x.size());
-  for (int y = 0; y < H; ++y)
-    for (int xx = 0; xx < W; ++xx) {
-      double m = -1e300, s = 0;
-      for (int d = 0; d < D; ++d) m = std::max(m, double(a[dvt::idx3(d, y, xx, H, W)]));
-      for (int d = 0; d < D; ++d) s += std::exp(a[dvt::idx3(d, y, xx, H, W)] - m);
-      for (int c = 0; c < Cc; ++c)
-        for (int d = 0; d < D; ++d)
-          ref[dvt::idx4(c, d, y, xx, D, H, W)] =
-              double(x[dvt::idx4(c, d, y, xx, D, H, W)]) * std::exp(a[dvt::idx3(d, y, xx, H, W)] - m) / s;
-    }
+  const Vd ref = dvt::softmax_d_multiply_ref(x, a, Cc, D, H, W);
   DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 1e-6, 1e-5);
 }
 
@@ -593,47 +372,15 @@ TEST_CASE("small: trilinear upsampling and the fused disparity regression") {
     Tensor tin = ctx.from_host(x, {Cc, d, h, w}, "in");
     Tensor tout = ctx.tensor({Cc, D, H, W}, "out");
     ops::upsample_trilinear(ctx, tin, tout, "tri");
-    Vd ref(size_t(Cc) * D * H * W);
-    const float sz = ac(d, D);
-    for (int c = 0; c < Cc; ++c)
-      for (int z = 0; z < D; ++z) {
-        const float fz = sz * float(z);
-        const int z0 = int(fz), z1 = std::min(z0 + 1, d - 1);
-        const double lz = double(fz) - z0;
-        for (int y = 0; y < H; ++y)
-          for (int xx = 0; xx < W; ++xx) {
-            Vf p0(x.begin() + long(size_t(c * d + z0) * h * w), x.begin() + long(size_t(c * d + z0 + 1) * h * w));
-            Vf p1(x.begin() + long(size_t(c * d + z1) * h * w), x.begin() + long(size_t(c * d + z1 + 1) * h * w));
-            ref[dvt::idx4(c, z, y, xx, D, H, W)] =
-                (1 - lz) * bilinear_at(p0, 0, h, w, ac(h, H), ac(w, W), y, xx) +
-                lz * bilinear_at(p1, 0, h, w, ac(h, H), ac(w, W), y, xx);
-          }
-      }
+    const Vd ref = dvt::upsample_trilinear_ref(x, Cc, d, h, w, D, H, W);
     DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 1e-5, 1e-5);
   }
   // regression: logits {1,4,3,5} -> {16,12,20}, softmax over d, sum d * P
   const int DL = 4, h = 3, w = 5, maxdisp = 16, H = 12, W = 20;
   const Vf lg = dvt::randn(size_t(DL) * h * w, 82, 3.0f);
   Tensor tl = ctx.from_host(lg, {1, DL, h, w}, "logits");
-  Vd rdisp(size_t(H) * W), rprob(size_t(maxdisp) * H * W);
-  const float sz = ac(DL, maxdisp);
-  for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x) {
-      double b[DL], v[maxdisp], m = -1e300, s = 0, ds = 0;
-      for (int k = 0; k < DL; ++k) b[k] = bilinear_at(lg, k, h, w, ac(h, H), ac(w, W), y, x);
-      for (int d = 0; d < maxdisp; ++d) {
-        const float fz = sz * float(d);
-        const int z0 = int(fz), z1 = std::min(z0 + 1, DL - 1);
-        const double lz = double(fz) - z0;
-        m = std::max(m, v[d] = (1 - lz) * b[z0] + lz * b[z1]);
-      }
-      for (int d = 0; d < maxdisp; ++d) s += (v[d] = std::exp(v[d] - m));
-      for (int d = 0; d < maxdisp; ++d) {
-        ds += d * v[d] / s;
-        rprob[dvt::idx3(d, y, x, H, W)] = v[d] / s;
-      }
-      rdisp[size_t(y) * W + x] = ds;
-    }
+  Vd rdisp, rprob;
+  dvt::disparity_regression_ref(lg, DL, h, w, maxdisp, H, W, rdisp, rprob);
   for (bool with_prob : {true, false}) {
     Tensor td = ctx.tensor({H, W}, "disp");
     Tensor tp = ctx.tensor({maxdisp, H, W}, "prob");

@@ -1,5 +1,5 @@
 // upsample_trilinear, disparity_regression (fused trilinear + softmax over disparity + soft-argmin)
-// and softmax_d_multiply vs naive CPU references in double.
+// and softmax_d_multiply vs naive CPU references in double (reference_ops.hpp).
 // Tolerances: trilinear |gpu - ref| <= 1e-5 + 1e-5*|ref| (float source coordinates);
 // probabilities 1e-6 + 1e-4*|ref|; disparities 2e-4 + 1e-5*|ref| px; softmax_d 1e-6 + 1e-5*|ref|.
 #include <doctest/doctest.h>
@@ -10,76 +10,18 @@
 #include <vector>
 
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 namespace ops = dvanet::ops;
 
 namespace {
 
-// align_corners=True source coordinate and the two taps with their weights.
-struct Tap {
-  int i0, i1;
-  double l0, l1;
-};
-Tap tap(int dst, int in, int out) {
-  const double src = out > 1 ? double(dst) * (in - 1) / (out - 1) : 0.0;
-  Tap t;
-  t.i0 = std::min(int(std::floor(src)), in - 1);
-  t.i1 = std::min(t.i0 + 1, in - 1);
-  t.l1 = src - t.i0;
-  t.l0 = 1 - t.l1;
-  return t;
-}
-
-std::vector<double> trilinear_ref(const std::vector<float>& in, int C, int d, int h, int w, int D, int H, int W) {
-  std::vector<double> out(size_t(C) * D * H * W);
-  for (int c = 0; c < C; ++c)
-    for (int z = 0; z < D; ++z) {
-      const Tap tz = tap(z, d, D);
-      for (int y = 0; y < H; ++y) {
-        const Tap ty = tap(y, h, H);
-        for (int x = 0; x < W; ++x) {
-          const Tap tx = tap(x, w, W);
-          double s = 0;
-          const int zs[2] = {tz.i0, tz.i1}, ys[2] = {ty.i0, ty.i1}, xs[2] = {tx.i0, tx.i1};
-          const double lz[2] = {tz.l0, tz.l1}, ly[2] = {ty.l0, ty.l1}, lx[2] = {tx.l0, tx.l1};
-          for (int a = 0; a < 2; ++a)
-            for (int b = 0; b < 2; ++b)
-              for (int e = 0; e < 2; ++e) s += lz[a] * ly[b] * lx[e] * in[dvt::idx4(c, zs[a], ys[b], xs[e], d, h, w)];
-          out[dvt::idx4(c, z, y, x, D, H, W)] = s;
-        }
-      }
-    }
-  return out;
-}
-
-// disp {H,W}, prob {maxdisp,H,W}
-void regression_ref(const std::vector<float>& logits, int d, int h, int w, int maxdisp, int H, int W,
-                    std::vector<double>& disp, std::vector<double>& prob) {
-  const auto up = trilinear_ref(logits, 1, d, h, w, maxdisp, H, W);
-  disp.assign(size_t(H) * W, 0.0);
-  prob.assign(size_t(maxdisp) * H * W, 0.0);
-  for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x) {
-      double mx = -1e300;
-      for (int k = 0; k < maxdisp; ++k) mx = std::max(mx, up[dvt::idx3(k, y, x, H, W)]);
-      double sum = 0;
-      for (int k = 0; k < maxdisp; ++k) sum += std::exp(up[dvt::idx3(k, y, x, H, W)] - mx);
-      double ds = 0;
-      for (int k = 0; k < maxdisp; ++k) {
-        const double p = std::exp(up[dvt::idx3(k, y, x, H, W)] - mx) / sum;
-        prob[dvt::idx3(k, y, x, H, W)] = p;
-        ds += k * p;
-      }
-      disp[size_t(y) * W + x] = ds;
-    }
-}
-
 void check_regression(int d, int h, int w, int maxdisp, int H, int W, float scale, unsigned seed) {
   auto& ctx = dvt::ctx();
   const auto logits = dvt::randn(size_t(d) * h * w, seed, scale);
   std::vector<double> rdisp, rprob;
-  regression_ref(logits, d, h, w, maxdisp, H, W, rdisp, rprob);
+  dvt::disparity_regression_ref(logits, d, h, w, maxdisp, H, W, rdisp, rprob);
   auto tl = ctx.from_host(logits, {1, d, h, w}, "logits");
   auto td = ctx.tensor({H, W}, "disp");
   auto tp = ctx.tensor({maxdisp, H, W}, "prob");
@@ -102,7 +44,7 @@ TEST_CASE("upsample_trilinear align_corners on odd sizes") {
   };
   for (const S s : {S{3, 5, 7, 13, 20, 28, 52}, S{2, 5, 7, 13, 20, 25, 37}, S{1, 1, 1, 3, 4, 3, 9}, S{2, 3, 4, 5, 3, 4, 5}}) {
     const auto in = dvt::randn(size_t(s.C) * s.d * s.h * s.w, 11 + s.W);
-    const auto ref = trilinear_ref(in, s.C, s.d, s.h, s.w, s.D, s.H, s.W);
+    const auto ref = dvt::upsample_trilinear_ref(in, s.C, s.d, s.h, s.w, s.D, s.H, s.W);
     auto ti = ctx.from_host(in, {s.C, s.d, s.h, s.w}, "in");
     auto to = ctx.tensor({s.C, s.D, s.H, s.W}, "out");
     ops::upsample_trilinear(ctx, ti, to, "test.up");
@@ -137,17 +79,7 @@ TEST_CASE("softmax_d_multiply") {
   const int C = 3, D = 7, H = 5, W = 9;
   const auto in = dvt::randn(size_t(C) * D * H * W, 40);
   const auto att = dvt::randn(size_t(D) * H * W, 41, 4.0f);
-  std::vector<double> ref(in.size());
-  for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x) {
-      double mx = -1e300, sum = 0;
-      for (int d = 0; d < D; ++d) mx = std::max(mx, double(att[dvt::idx3(d, y, x, H, W)]));
-      for (int d = 0; d < D; ++d) sum += std::exp(att[dvt::idx3(d, y, x, H, W)] - mx);
-      for (int c = 0; c < C; ++c)
-        for (int d = 0; d < D; ++d)
-          ref[dvt::idx4(c, d, y, x, D, H, W)] =
-              in[dvt::idx4(c, d, y, x, D, H, W)] * std::exp(att[dvt::idx3(d, y, x, H, W)] - mx) / sum;
-    }
+  const auto ref = dvt::softmax_d_multiply_ref(in, att, C, D, H, W);
   auto ti = ctx.from_host(in, {C, D, H, W}, "in");
   auto ta = ctx.from_host(att, {1, D, H, W}, "att");
   auto to = ctx.tensor({C, D, H, W}, "out");
@@ -162,7 +94,7 @@ TEST_CASE("softmax_d_multiply") {
 
 // ---- PyTorch fixtures (tests/data/ops/, float64 expected outputs).
 namespace {
-std::string fx(const std::string& c, const std::string& f) { return dvt::data_path("ops/" + c + "/" + f); }
+std::string fx(const std::string& c, const std::string& f) { return dvt::op_fixture(c, f); }
 }  // namespace
 
 TEST_CASE("upsample_trilinear matches the PyTorch fixture") {

@@ -88,8 +88,8 @@ TEST_CASE("a failed build carries the build log") {
 
 TEST_CASE("program binaries are cached on disk and a corrupt entry is rebuilt") {
   namespace fs = std::filesystem;
-  const fs::path dir = fs::temp_directory_path() / ("dvanet_cache_test_" + std::to_string(::getpid()));
-  fs::remove_all(dir);
+  const dvt::TempDir tmp("dvanet_cache_test");
+  const fs::path& dir = tmp.path;
   auto s = dvt::settings();
   s.cache_dir = dir.string();
   {
@@ -122,7 +122,6 @@ TEST_CASE("program binaries are cached on disk and a corrupt entry is rebuilt") 
     c3->launch(k, {4}, {}, "t");
     CHECK(c3->to_host(out)[3] == doctest::Approx(6.0f));
   }
-  fs::remove_all(dir);
 }
 
 TEST_CASE("fault injection makes the n-th OpenCL call fail with the chosen status, naming the call") {

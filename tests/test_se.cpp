@@ -1,4 +1,4 @@
-// squeeze_excite against a naive CPU reference (double).
+// squeeze_excite against a naive CPU reference (double; dvt::squeeze_excite_ref, reference_ops.hpp).
 //
 // Tolerance: the mean sums H*W float32 values (per-work-item partial sums, then a tree), fc1 sums C
 // products, fc2 sq products; sigmoid's slope is <= 1/4. With O(1) inputs the float32 rounding error
@@ -10,34 +10,13 @@
 
 #include "io/npy.hpp"
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 namespace ops = dvanet::ops;
 using dvanet::ops::Act;
 
 namespace {
-
-std::vector<double> se_ref(const std::vector<float>& in, int C, int HW, const std::vector<float>& w1,
-                           const std::vector<float>& b1, const std::vector<float>& w2, const std::vector<float>& b2,
-                           int sq) {
-  std::vector<double> mean(C), hid(sq), out(C);
-  for (int c = 0; c < C; ++c) {
-    double s = 0;
-    for (int i = 0; i < HW; ++i) s += in[size_t(c) * HW + i];
-    mean[c] = s / HW;
-  }
-  for (int j = 0; j < sq; ++j) {
-    double s = b1[j];
-    for (int c = 0; c < C; ++c) s += double(w1[size_t(j) * C + c]) * mean[c];
-    hid[j] = s / (1 + std::exp(-s));
-  }
-  for (int c = 0; c < C; ++c) {
-    double s = b2[c];
-    for (int j = 0; j < sq; ++j) s += double(w2[size_t(c) * sq + j]) * hid[j];
-    out[c] = 1 / (1 + std::exp(-s));
-  }
-  return out;
-}
 
 // cin: the MBConv block's input channels (sq = max(1, cin/4)); C: the SE's channels (cin * expand).
 void run(int cin, int C, int H, int W, unsigned seed, float mean_offset = 0.0f) {
@@ -54,7 +33,7 @@ void run(int cin, int C, int H, int W, unsigned seed, float mean_offset = 0.0f) 
   auto tsc = ctx.tensor({C}, "scale");
   ops::squeeze_excite(ctx, tin, tsc, sw);
   auto got = ctx.to_host(tsc);
-  auto ref = se_ref(in, C, H * W, w1, b1, w2, b2, sq);
+  auto ref = dvt::squeeze_excite_ref(in, C, H * W, w1, b1, w2, b2, sq);
   INFO("cin " << cin << " C " << C << " sq " << sq << " " << H << "x" << W);
   DVT_CHECK_CLOSE(got, ref, 2e-6, 1e-5);
 }
@@ -102,7 +81,7 @@ TEST_CASE("squeeze_excite rejects bad shapes") {
 
 // ---- PyTorch fixtures (tests/data/ops/, float64 expected outputs from float32 inputs) ----
 namespace {
-std::string fx(const std::string& cs, const std::string& f) { return dvt::data_path("ops/" + cs + "/" + f); }
+std::string fx(const std::string& cs, const std::string& f) { return dvt::op_fixture(cs, f); }
 int fx_int(const std::string& cs, const std::string& key) { return std::stoi(dvt::param(fx(cs, "params.txt"), key)); }
 std::vector<float> fx_f32(const std::string& cs, const std::string& name, std::vector<int64_t>* shape = nullptr) {
   return dvanet::io::read_npy_f32(fx(cs, name + ".npy"), shape);

@@ -5,11 +5,10 @@
 //   - several Contexts compiling the same programs at once share the on-disk program cache safely
 //     (temporary file + rename; every entry left is valid and no temporary is left behind).
 // The suite also runs in a ThreadSanitizer build (DVANET_TSAN=ON, see .ci/run and tests/tsan.supp).
-#include <unistd.h>
-
 #include <atomic>
 #include <cstring>
 #include <filesystem>
+#include <functional>
 #include <thread>
 
 #include "dvanet/dvanet.hpp"
@@ -23,20 +22,7 @@ namespace {
 
 constexpr int kMaxdisp = 64;
 
-ImageRGB8 textured(int w, int h, int shift, unsigned salt) {
-  ImageRGB8 im;
-  im.width = w;
-  im.height = h;
-  im.data.resize(size_t(w) * h * 3);
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      for (int c = 0; c < 3; ++c) {
-        const int u = x + shift;
-        const unsigned v = (unsigned(u * 37 + y * 91 + c * 53) + salt) * 2654435761u;
-        im.data[(size_t(y) * w + x) * 3 + c] = uint8_t(((u / 3 + y / 5) % 2 ? 60 : 180) + int(v >> 28));
-      }
-  return im;
-}
+using dvt::textured;
 
 ModelOptions options() {
   return {dvt::test_device_index(), dvt::data_path("e2e/official/weights.ckpt"), kMaxdisp, false};
@@ -67,6 +53,29 @@ RunOptions all_outputs() {
   return o;
 }
 
+// Runs body(t, together) on n threads, t = 0 .. n-1, where together() returns once every thread has
+// called it (what follows it overlaps across the threads). Returns each thread's exception message,
+// "" for a thread that returned.
+std::vector<std::string> on_threads(int n, const std::function<void(int, const std::function<void()>&)>& body) {
+  std::vector<std::string> errors(n);
+  std::atomic<int> ready{0};
+  const std::function<void()> together = [&] {
+    ready.fetch_add(1);
+    while (ready.load() < n) std::this_thread::yield();
+  };
+  std::vector<std::thread> th;
+  for (int t = 0; t < n; ++t)
+    th.emplace_back([&, t] {
+      try {
+        body(t, together);
+      } catch (const std::exception& e) {
+        errors[t] = e.what();
+      }
+    });
+  for (auto& x : th) x.join();
+  return errors;
+}
+
 }  // namespace
 
 TEST_CASE("determinism: bit-identical outputs across runs and across two Model instances") {
@@ -94,26 +103,16 @@ TEST_CASE("two threads, each with its own Model on the same device, give the sam
   }
   constexpr int kThreads = 2, kRounds = 2;
   std::vector<std::vector<Outputs>> got(kThreads);
-  std::vector<std::string> errors(kThreads);
-  std::atomic<int> ready{0};
-  std::vector<std::thread> th;
-  for (int t = 0; t < kThreads; ++t)
-    th.emplace_back([&, t] {
-      try {
-        Model m(options());  // constructed concurrently too
-        ready.fetch_add(1);
-        while (ready.load() < kThreads) std::this_thread::yield();  // overlap the runs
-        for (int r = 0; r < kRounds; ++r)
-          for (size_t i = 0; i < pairs().size(); ++i) {
-            // the threads walk the pairs in opposite orders, so different sizes run at once
-            const size_t k = t % 2 ? pairs().size() - 1 - i : i;
-            got[t].push_back(m.run(pairs()[k].left, pairs()[k].right, all_outputs()));
-          }
-      } catch (const std::exception& e) {
-        errors[t] = e.what();
+  const auto errors = on_threads(kThreads, [&](int t, const std::function<void()>& together) {
+    Model m(options());  // constructed concurrently too
+    together();          // overlap the runs
+    for (int r = 0; r < kRounds; ++r)
+      for (size_t i = 0; i < pairs().size(); ++i) {
+        // the threads walk the pairs in opposite orders, so different sizes run at once
+        const size_t k = t % 2 ? pairs().size() - 1 - i : i;
+        got[t].push_back(m.run(pairs()[k].left, pairs()[k].right, all_outputs()));
       }
-    });
-  for (auto& x : th) x.join();
+  });
   for (int t = 0; t < kThreads; ++t) {
     INFO("thread " << t << ": " << errors[t]);
     REQUIRE(errors[t].empty());
@@ -143,39 +142,29 @@ TEST_CASE("list_devices from several threads at once") {
 }
 
 TEST_CASE("Contexts compiling the same programs at once share the on-disk cache safely") {
-  const fs::path dir = fs::temp_directory_path() / ("dvanet_cache_threads_" + std::to_string(::getpid()));
+  const dvt::TempDir tmp("dvanet_cache_threads");
+  const fs::path dir = tmp.path;
   const int dev = dvt::ctx().info().index;
-  fs::remove_all(dir);
   rt::Settings settings = dvt::settings();
   settings.cache_dir = dir.string();
   constexpr int kThreads = 3;
   const char* opts[] = {"-DSCALE=11.0f", "-DSCALE=12.0f", "-DSCALE=13.0f"};
-  std::vector<std::string> errors(kThreads);
-  std::atomic<int> ready{0};
-  std::vector<std::thread> th;
-  for (int t = 0; t < kThreads; ++t)
-    th.emplace_back([&, t] {
-      try {
-        rt::Context c(dev, settings);
-        c.add_programs(rt::test_program_sources());
-        ready.fetch_add(1);
-        while (ready.load() < kThreads) std::this_thread::yield();
-        for (const char* o : opts) {
-          cl_kernel k = c.kernel("runtime_test", "add_scaled", o);
-          auto a = c.from_host(std::vector<float>(8, 1.0f), {8}, "a");
-          auto b = c.from_host(std::vector<float>(8, 1.0f), {8}, "b");
-          auto out = c.tensor({8}, "out");
-          rt::set_args(k, "t", a, b, out, 8);
-          c.launch(k, {8}, {}, "t");
-          const float want = 1.0f + float(std::atof(o + 8));
-          for (float v : c.to_host(out))
-            if (v != want) throw std::runtime_error(std::string("wrong value with ") + o);
-        }
-      } catch (const std::exception& e) {
-        errors[t] = e.what();
-      }
-    });
-  for (auto& x : th) x.join();
+  const auto errors = on_threads(kThreads, [&](int, const std::function<void()>& together) {
+    rt::Context c(dev, settings);
+    c.add_programs(rt::test_program_sources());
+    together();
+    for (const char* o : opts) {
+      cl_kernel k = c.kernel("runtime_test", "add_scaled", o);
+      auto a = c.from_host(std::vector<float>(8, 1.0f), {8}, "a");
+      auto b = c.from_host(std::vector<float>(8, 1.0f), {8}, "b");
+      auto out = c.tensor({8}, "out");
+      rt::set_args(k, "t", a, b, out, 8);
+      c.launch(k, {8}, {}, "t");
+      const float want = 1.0f + float(std::atof(o + 8));
+      for (float v : c.to_host(out))
+        if (v != want) throw std::runtime_error(std::string("wrong value with ") + o);
+    }
+  });
   for (int t = 0; t < kThreads; ++t) {
     INFO("thread " << t << ": " << errors[t]);
     CHECK(errors[t].empty());
@@ -191,5 +180,4 @@ TEST_CASE("Contexts compiling the same programs at once share the on-disk cache 
     for (const char* o : opts) c.kernel("runtime_test", "add_scaled", o);
     CHECK(c.programs_compiled() == 0);
   }
-  fs::remove_all(dir);
 }

@@ -3,8 +3,6 @@
 // results still match a CPU reference), a broken file ignored with the defaults, Settings::tuning_file
 // ("off" or a file; DVANET_TUNING), and the dvanet_tune tool end to end on --quick shapes.
 #include <doctest/doctest.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -17,6 +15,7 @@
 #include "ops/op_util.hpp"
 #include "runtime/context.hpp"
 #include "runtime/tuning.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 namespace rt = dvanet::rt;
@@ -24,18 +23,7 @@ namespace ops = dvanet::ops;
 
 namespace {
 
-std::string temp_dir() {
-  char tmpl[] = "/tmp/dvanet_tuning_XXXXXX";
-  const char* d = mkdtemp(tmpl);
-  REQUIRE(d != nullptr);
-  return d;
-}
-
-void write_file(const std::string& path, const std::string& text) {
-  std::ofstream f(path, std::ios::binary);
-  f << text;
-  REQUIRE(bool(f));
-}
+using dvt::write_file;
 
 // The test settings with the program cache in `dir` and the tuning file `tuning` ("" = the device's
 // file in the cache directory; CTest's DVANET_TUNING=off is overridden here).
@@ -53,23 +41,7 @@ void check_conv3d_stride2(rt::Context& ctx) {
   const auto w = dvt::randn(size_t(cout) * cin * 27, 42, 0.2f);
   const auto b = dvt::randn(size_t(cout), 43, 0.3f);
   const int Do = ops::conv_out(D, 3, 2), Ho = ops::conv_out(H, 3, 2), Wo = ops::conv_out(W, 3, 2);
-  std::vector<double> ref(size_t(cout) * Do * Ho * Wo);
-  for (int co = 0; co < cout; ++co)
-    for (int z = 0; z < Do; ++z)
-      for (int y = 0; y < Ho; ++y)
-        for (int xo = 0; xo < Wo; ++xo) {
-          double acc = b[co];
-          for (int ci = 0; ci < cin; ++ci)
-            for (int kz = 0; kz < 3; ++kz)
-              for (int ky = 0; ky < 3; ++ky)
-                for (int kx = 0; kx < 3; ++kx) {
-                  const int iz = 2 * z - 1 + kz, iy = 2 * y - 1 + ky, ix = 2 * xo - 1 + kx;
-                  if (iz < 0 || iz >= D || iy < 0 || iy >= H || ix < 0 || ix >= W) continue;
-                  acc += double(w[((size_t(co) * cin + ci) * 3 + kz) * 9 + ky * 3 + kx]) *
-                         x[((size_t(ci) * D + iz) * H + iy) * W + ix];
-                }
-          ref[((size_t(co) * Do + z) * Ho + y) * Wo + xo] = acc;
-        }
+  const auto ref = dvt::conv3d_ref(x, cin, D, H, W, w, b, cout, 3, 2, ops::Act::None);
   auto cw = ops::conv3d_weights(ctx, w, b, cout, cin, 3, 2, "tuned.conv3d");
   auto tin = ctx.from_host(x, {cin, D, H, W}, "in");
   auto tout = ctx.tensor({cout, Do, Ho, Wo}, "out");
@@ -168,7 +140,8 @@ TEST_CASE("CLBlast tuner JSON: the fastest entry's parameters; malformed entries
 }
 
 TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles; broken files are ignored") {
-  const std::string dir = temp_dir();
+  const dvt::TempDir tmp("dvanet_tuning");
+  const std::string dir = tmp.path.string();
   const rt::Settings tuned = with_tuning(dir, "");
   std::string path;
   {
@@ -236,19 +209,18 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
 }
 
 TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads") {
-  const std::string dir = temp_dir();
+  const dvt::TempDir tmp("dvanet_tuning");
+  const std::string dir = tmp.path.string();
   const std::string out = dir + "/tune.txt";
   const std::string cmd = std::string("DVANET_CL_CACHE_DIR=") + dir + " " + DVANET_TUNE_EXE + " --quick --runs 1 --out " +
                           out + " > " + dir + "/log.txt 2>&1";
   const int rc = std::system(cmd.c_str());
-  std::ifstream logf(dir + "/log.txt");
-  const std::string log((std::istreambuf_iterator<char>(logf)), std::istreambuf_iterator<char>());
+  const std::string log = dvt::slurp(dir + "/log.txt");
   INFO("dvanet_tune output:\n" << log);
   REQUIRE(rc == 0);
   CHECK(log.find("conv3d_tile") != std::string::npos);
   CHECK(log.find("wrote " + out) != std::string::npos);
-  std::ifstream f(out);
-  const std::string text((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  const std::string text = dvt::slurp(out);
   const rt::Tuning t = rt::parse_tuning(text, out);
   CHECK(t.conv3d_cob != 0);
   CHECK(t.winograd_lws != 0);

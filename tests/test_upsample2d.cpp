@@ -1,4 +1,5 @@
-// upsample_bilinear (align_corners=True) and the fused depth_regression against naive references.
+// upsample_bilinear (align_corners=True) and the fused depth_regression against naive references
+// (reference_ops.hpp).
 //
 // Reference coordinates are computed in double: s = o * (n_in-1)/(n_out-1). The kernel computes them
 // in float32 like PyTorch; the interpolation weight then differs by <= ~1e-7 * n_in, which moves a
@@ -10,32 +11,12 @@
 
 #include "io/npy.hpp"
 #include "ops/ops.hpp"
+#include "reference_ops.hpp"
 #include "test_util.hpp"
 
 namespace ops = dvanet::ops;
 
 namespace {
-
-struct Tap {
-  int i0, i1;
-  double l1;
-};
-Tap tap_ref(int o, int n_in, int n_out) {
-  const double s = n_out > 1 ? double(o) * (n_in - 1) / (n_out - 1) : 0.0;
-  Tap t;
-  t.i0 = std::min(int(std::floor(s)), n_in - 1);
-  t.i1 = std::min(t.i0 + 1, n_in - 1);
-  t.l1 = s - t.i0;
-  return t;
-}
-
-double bilinear_ref(const std::vector<float>& in, int c, int h, int w, int y, int x, int H, int W) {
-  const Tap ty = tap_ref(y, h, H), tx = tap_ref(x, w, W);
-  auto at = [&](int yy, int xx) { return double(in[dvt::idx3(c, yy, xx, h, w)]); };
-  const double top = (1 - tx.l1) * at(ty.i0, tx.i0) + tx.l1 * at(ty.i0, tx.i1);
-  const double bot = (1 - tx.l1) * at(ty.i1, tx.i0) + tx.l1 * at(ty.i1, tx.i1);
-  return (1 - ty.l1) * top + ty.l1 * bot;
-}
 
 void run_upsample(int C, int h, int w, int H, int W, unsigned seed) {
   auto& ctx = dvt::ctx();
@@ -43,10 +24,7 @@ void run_upsample(int C, int h, int w, int H, int W, unsigned seed) {
   auto tin = ctx.from_host(in, {C, h, w}, "in");
   auto tout = ctx.tensor({C, H, W}, "out");
   ops::upsample_bilinear(ctx, tin, tout, "up");
-  std::vector<double> ref(size_t(C) * H * W);
-  for (int c = 0; c < C; ++c)
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) ref[dvt::idx3(c, y, x, H, W)] = bilinear_ref(in, c, h, w, y, x, H, W);
+  const auto ref = dvt::upsample_bilinear_ref(in, C, h, w, H, W);
   INFO(C << "x" << h << "x" << w << " -> " << H << "x" << W);
   DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-5);
 }
@@ -57,20 +35,7 @@ void run_depth(int C, int h, int w, int H, int W, unsigned seed, float scale) {
   auto tf = ctx.from_host(f, {C, h, w}, "fatt");
   auto tout = ctx.tensor({H, W}, "depth");
   ops::depth_regression(ctx, tf, tout);
-  std::vector<double> ref(size_t(H) * W);
-  std::vector<double> v(C);
-  for (int y = 0; y < H; ++y)
-    for (int x = 0; x < W; ++x) {
-      double m = -1e300;
-      for (int c = 0; c < C; ++c) m = std::max(m, v[c] = bilinear_ref(f, c, h, w, y, x, H, W));
-      double den = 0, num = 0;
-      for (int c = 0; c < C; ++c) {
-        const double e = std::exp(v[c] - m);
-        den += e;
-        num += e * c / (C - 1);
-      }
-      ref[size_t(y) * W + x] = num / den;
-    }
+  const auto ref = dvt::depth_regression_ref(f, C, h, w, H, W);
   INFO("depth C " << C << " " << h << "x" << w << " -> " << H << "x" << W << " logit scale " << scale);
   DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-5);
 }

@@ -1,23 +1,31 @@
-// Shared helpers of the doctest suite: test data paths, a shared OpenCL context, .npy loading and
-// tolerance checks that print the first mismatch with its index.
+// Shared helpers of the doctest suite: test data paths, a shared OpenCL context, .npy loading,
+// tolerance checks that print the first mismatch with its index, temporary directories and file
+// helpers, test images and hand-built PNG files. The CPU references of the ops are in
+// reference_ops.hpp.
 #pragma once
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <memory>
 #include <random>
 #include <sys/resource.h>
 #include <sstream>
 #include <string>
+#include <system_error>
 #include <utility>
 #include <vector>
 
 #include "dvanet/dvanet.hpp"
+#include "io/image.hpp"
 #include "io/npy.hpp"
 #include "runtime/context.hpp"
 #include "runtime/settings.hpp"
@@ -39,6 +47,10 @@ inline std::string data_path(const std::string& rel) {
                                    " or check out tests/data)");
   }
   return p;
+}
+// A file of an op fixture: tests/data/ops/<name>/<file>.
+inline std::string op_fixture(const std::string& name, const std::string& file) {
+  return data_path("ops/" + name + "/" + file);
 }
 inline bool data_exists(const std::string& rel) {
   std::ifstream f(std::string(DVANET_TEST_DATA_DIR) + "/" + rel);
@@ -205,6 +217,116 @@ inline std::string param(const std::string& path, const std::string& key) {
   }
   FAIL("key '" << key << "' missing in " << path);
   return "";
+}
+
+// ---------------------------------------------------------------- files
+
+// A fresh directory under the system's temporary directory ($TMPDIR, else /tmp), named
+// PREFIX_XXXXXX by mkdtemp (unique across processes, so parallel test runs never share one), removed
+// with everything in it at the end of its scope.
+struct TempDir {
+  std::filesystem::path path;
+  explicit TempDir(const std::string& prefix = "dvanet_test") {
+    std::string tmpl = (std::filesystem::temp_directory_path() / (prefix + "_XXXXXX")).string();
+    REQUIRE_MESSAGE(::mkdtemp(tmpl.data()) != nullptr, "cannot create a temporary directory " << tmpl);
+    path = tmpl;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  // The path of `name` in the directory.
+  std::string operator/(const std::string& name) const { return (path / name).string(); }
+  // The names in the directory, sorted.
+  std::vector<std::string> entries() const {
+    std::vector<std::string> v;
+    for (const auto& e : std::filesystem::directory_iterator(path)) v.push_back(e.path().filename().string());
+    std::sort(v.begin(), v.end());
+    return v;
+  }
+};
+
+// The bytes of a file; "" when it cannot be read.
+inline std::string slurp(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::ostringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+// Writes a file (binary, replacing it); fails the test when it cannot be written.
+inline void write_file(const std::string& path, const std::string& bytes) {
+  std::ofstream f(path, std::ios::binary);
+  f.write(bytes.data(), std::streamsize(bytes.size()));
+  REQUIRE_MESSAGE(f.good(), "cannot write " << path);
+}
+inline void write_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
+  write_file(path, std::string(bytes.begin(), bytes.end()));
+}
+
+// `s` quoted for a POSIX shell command line: '...', each ' in it written as '\''.
+inline std::string shell_quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+// The message of the dvanet::InputError that f() throws; "(no InputError)" when it throws none.
+inline std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const dvanet::InputError& e) {
+    return e.what();
+  }
+  return "(no InputError)";
+}
+
+// ---------------------------------------------------------------- images
+
+// A textured image w x h: a checkerboard of 3x5-pixel cells plus hashed noise, where pixel x shows
+// the pattern at x + shift, so textured(w, h, d) is the right view of textured(w, h, 0) at disparity
+// d; `salt` varies the noise between pairs.
+inline dvanet::ImageRGB8 textured(int w, int h, int shift, unsigned salt = 0) {
+  dvanet::ImageRGB8 im;
+  im.width = w;
+  im.height = h;
+  im.data.resize(size_t(w) * h * 3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c) {
+        const int u = x + shift;
+        const unsigned v = (unsigned(u * 37 + y * 91 + c * 53) + salt) * 2654435761u;
+        im.data[(size_t(y) * w + x) * 3 + c] = uint8_t(((u / 3 + y / 5) % 2 ? 60 : 180) + int(v >> 28));
+      }
+  return im;
+}
+
+// Hand-built PNG files: big-endian integers, chunks with their CRC, and a whole file of signature,
+// IHDR (w, h, bit depth, colour type), the `extra` chunks, one IDAT holding `idat` and IEND.
+inline void put_be32(std::vector<uint8_t>& v, uint32_t x) {
+  for (int i = 3; i >= 0; --i) v.push_back(uint8_t(x >> (8 * i)));
+}
+inline void put_png_chunk(std::vector<uint8_t>& png, const std::string& type, const std::vector<uint8_t>& data) {
+  put_be32(png, uint32_t(data.size()));
+  const size_t start = png.size();
+  png.insert(png.end(), type.begin(), type.end());
+  png.insert(png.end(), data.begin(), data.end());
+  put_be32(png, dvanet::io::png_crc32(&png[start], png.size() - start));
+}
+inline std::vector<uint8_t> png_file(uint32_t w, uint32_t h, int depth, int color, const std::vector<uint8_t>& idat,
+                                     const std::vector<std::pair<std::string, std::vector<uint8_t>>>& extra = {}) {
+  std::vector<uint8_t> png = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
+  std::vector<uint8_t> ihdr;
+  put_be32(ihdr, w);
+  put_be32(ihdr, h);
+  ihdr.insert(ihdr.end(), {uint8_t(depth), uint8_t(color), 0, 0, 0});
+  put_png_chunk(png, "IHDR", ihdr);
+  for (const auto& e : extra) put_png_chunk(png, e.first, e.second);
+  put_png_chunk(png, "IDAT", idat);
+  put_png_chunk(png, "IEND", {});
+  return png;
 }
 
 }  // namespace dvt

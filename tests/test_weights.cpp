@@ -1,10 +1,6 @@
 // Tests of the weights readers/writers: the official DVANet checkpoint, a small real torch.save file,
 // safetensors round trips, and hostile inputs (generated here) with the expected error messages.
 #include <doctest/doctest.h>
-#include <dirent.h>
-#include <stdlib.h>
-#include <sys/stat.h>
-#include <unistd.h>
 
 #include <chrono>
 #include <cmath>
@@ -24,6 +20,7 @@
 #include "weights/pickle_reader.hpp"
 #include "weights/weights_internal.hpp"
 #include "weights/zip_reader.hpp"
+#include "test_util.hpp"
 
 using dvanet::DType;
 using dvanet::HostTensor;
@@ -45,38 +42,9 @@ std::string official_ckpt() {
   return p;
 }
 
-// A fresh temporary directory, removed (with its files) at the end of the test.
-struct TempDir {
-  std::string path;
-  TempDir() {
-    const char* t = std::getenv("TMPDIR");
-    std::string tmpl = std::string(t && *t ? t : "/tmp") + "/dvanet_test_weights_XXXXXX";
-    std::vector<char> buf(tmpl.begin(), tmpl.end());
-    buf.push_back('\0');
-    REQUIRE(::mkdtemp(buf.data()) != nullptr);
-    path = buf.data();
-  }
-  ~TempDir() {
-    for (const auto& f : files()) ::unlink((path + "/" + f).c_str());
-    ::rmdir(path.c_str());
-  }
-  std::vector<std::string> files() const {
-    std::vector<std::string> out;
-    if (DIR* d = ::opendir(path.c_str())) {
-      while (dirent* e = ::readdir(d))
-        if (std::strcmp(e->d_name, ".") && std::strcmp(e->d_name, "..")) out.push_back(e->d_name);
-      ::closedir(d);
-    }
-    return out;
-  }
-  std::string file(const std::string& name) const { return path + "/" + name; }
-};
+using dvt::TempDir;
+using dvt::write_bytes;
 
-void write_file(const std::string& path, const Bytes& b) {
-  std::ofstream f(path, std::ios::binary);
-  f.write(reinterpret_cast<const char*>(b.data()), std::streamsize(b.size()));
-  REQUIRE(f.good());
-}
 Bytes read_file(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   REQUIRE(f.good());
@@ -556,10 +524,10 @@ TEST_CASE("official checkpoint: safetensors round trip, f32 exact and f16 within
   const std::string path = official_ckpt();
   const WeightMap w = dvanet::load_checkpoint(path);
   TempDir dir;
-  const std::string p32 = dir.file("w32.safetensors"), p16 = dir.file("w16.safetensors");
+  const std::string p32 = dir / "w32.safetensors", p16 = dir / "w16.safetensors";
   dvanet::save_safetensors(p32, w);
   dvanet::save_safetensors(p16, w, /*fp16=*/true);
-  CHECK(dir.files().size() == 2);  // no temporary files left behind
+  CHECK(dir.entries().size() == 2);  // no temporary files left behind
 
   const Bytes raw = read_file(p32);
   const uint64_t hlen = dvanet::detail::rd64(raw.data());
@@ -614,7 +582,7 @@ TEST_CASE("official checkpoint: safetensors round trip, f32 exact and f16 within
   // Writing again gives the same bytes, over the existing file.
   dvanet::save_safetensors(p32, r32);
   CHECK(read_file(p32) == raw);
-  CHECK(dir.files().size() == 2);
+  CHECK(dir.entries().size() == 2);
 }
 
 TEST_CASE("official checkpoint: every truncation point is refused with a message") {
@@ -1334,19 +1302,20 @@ TEST_CASE("load_weights: dispatch, NaN / Inf refusal naming the tensor, not-a-we
   TSpec t{"layer.bad.weight", "FloatStorage", "0", 4, 0, {4}, {1}};
   const Bytes nan_ckpt = one_tensor_ckpt(t, f32_bytes({1, 2, std::numeric_limits<float>::quiet_NaN(), 4}));
   CHECK(ckpt(nan_ckpt).size() == 1);  // the reader itself keeps it...
-  write_file(dir.file("nan.ckpt"), nan_ckpt);
-  expect_error([&] { dvanet::load_weights(dir.file("nan.ckpt")); },
-               {dir.file("nan.ckpt"), "tensor 'layer.bad.weight' holds NaN at index 2"});  // ...load_weights refuses
+  write_bytes(dir / "nan.ckpt", nan_ckpt);
+  expect_error([&] { dvanet::load_weights(dir / "nan.ckpt"); },
+               {dir / "nan.ckpt", "tensor 'layer.bad.weight' holds NaN at index 2"});  // ...load_weights refuses
   // Inf in a safetensors file, also in f16
-  write_file(dir.file("inf.safetensors"),
+  write_bytes(dir / "inf.safetensors",
              make_st("{\"x.y\":{\"dtype\":\"F32\",\"shape\":[2],\"data_offsets\":[0,8]}}",
                      f32_bytes({-std::numeric_limits<float>::infinity(), 0})));
-  expect_error([&] { dvanet::load_weights(dir.file("inf.safetensors")); }, {"tensor 'x.y' holds Inf at index 0"});
+  expect_error([&] { dvanet::load_weights(dir / "inf.safetensors"); }, {"tensor 'x.y' holds Inf at index 0"});
   Bytes h;
   put16(h, 0x3c00);
   put16(h, 0x7e00);
-  write_file(dir.file("nan16.safetensors"), make_st("{\"q\":{\"dtype\":\"F16\",\"shape\":[2],\"data_offsets\":[0,4]}}", h));
-  expect_error([&] { dvanet::load_weights(dir.file("nan16.safetensors")); }, {"tensor 'q' holds NaN at index 1"});
+  write_bytes(dir / "nan16.safetensors",
+              make_st("{\"q\":{\"dtype\":\"F16\",\"shape\":[2],\"data_offsets\":[0,4]}}", h));
+  expect_error([&] { dvanet::load_weights(dir / "nan16.safetensors"); }, {"tensor 'q' holds NaN at index 1"});
   // bf16 Inf in a checkpoint
   TSpec b{"bf", "BFloat16Storage", "0", 1, 0, {1}, {1}};
   Bytes bf;
@@ -1354,23 +1323,23 @@ TEST_CASE("load_weights: dispatch, NaN / Inf refusal naming the tensor, not-a-we
   expect_error([&] { dvanet::load_weights_from_memory(one_tensor_ckpt(b, bf), "m"); }, {"tensor 'bf' holds Inf"});
 
   // not a weights file
-  write_file(dir.file("hello.txt"), Bytes{'h', 'e', 'l', 'l', 'o', ' ', 'w', 'o', 'r', 'l', 'd', '\n'});
-  expect_error([&] { dvanet::load_weights(dir.file("hello.txt")); }, {dir.file("hello.txt"), "not a weights file"});
-  write_file(dir.file("empty"), {});
-  expect_error([&] { dvanet::load_weights(dir.file("empty")); }, {"not a weights file"});
-  write_file(dir.file("legacy.pt"), Bytes{0x80, 0x02, 0x8a, 0x0a, 0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8});
-  expect_error([&] { dvanet::load_weights(dir.file("legacy.pt")); }, {"legacy torch.save format"});
-  expect_error([&] { dvanet::load_weights(dir.file("missing.ckpt")); },
-               {dir.file("missing.ckpt"), "cannot open weights file: No such file or directory"});
+  write_bytes(dir / "hello.txt", Bytes{'h', 'e', 'l', 'l', 'o', ' ', 'w', 'o', 'r', 'l', 'd', '\n'});
+  expect_error([&] { dvanet::load_weights(dir / "hello.txt"); }, {dir / "hello.txt", "not a weights file"});
+  write_bytes(dir / "empty", {});
+  expect_error([&] { dvanet::load_weights(dir / "empty"); }, {"not a weights file"});
+  write_bytes(dir / "legacy.pt", Bytes{0x80, 0x02, 0x8a, 0x0a, 0x6c, 0xfc, 0x9c, 0x46, 0xf9, 0x20, 0x6a, 0xa8});
+  expect_error([&] { dvanet::load_weights(dir / "legacy.pt"); }, {"legacy torch.save format"});
+  expect_error([&] { dvanet::load_weights(dir / "missing.ckpt"); },
+               {dir / "missing.ckpt", "cannot open weights file: No such file or directory"});
   expect_error([&] { dvanet::load_weights(dir.path); }, {"not a regular file"});
-  expect_error([&] { dvanet::load_checkpoint(dir.file("hello.txt")); }, {"too small for a zip archive"});
-  expect_error([&] { dvanet::load_safetensors(dir.file("hello.txt")); }, {"header length"});
+  expect_error([&] { dvanet::load_checkpoint(dir / "hello.txt"); }, {"too small for a zip archive"});
+  expect_error([&] { dvanet::load_safetensors(dir / "hello.txt"); }, {"header length"});
 
   // dispatch: a checkpoint and a safetensors file of the same weights load the same
-  write_file(dir.file("s.ckpt"), small_ckpt());
-  const WeightMap a = dvanet::load_weights(dir.file("s.ckpt"));
-  dvanet::save_safetensors(dir.file("s.safetensors"), a);
-  const WeightMap c = dvanet::load_weights(dir.file("s.safetensors"));
+  write_bytes(dir / "s.ckpt", small_ckpt());
+  const WeightMap a = dvanet::load_weights(dir / "s.ckpt");
+  dvanet::save_safetensors(dir / "s.safetensors", a);
+  const WeightMap c = dvanet::load_weights(dir / "s.safetensors");
   CHECK(c.size() == 3);
   CHECK(c.at("conv.weight").f32 == a.at("conv.weight").f32);
   CHECK(c.at("bn.num_batches_tracked").i64 == std::vector<int64_t>{42});
@@ -1381,22 +1350,22 @@ TEST_CASE("save_safetensors refuses what it cannot write faithfully; writes atom
   WeightMap w;
   w["big"].shape = {2};
   w["big"].f32 = {1, 70000};
-  expect_error([&] { dvanet::save_safetensors(dir.file("x.safetensors"), w, true); },
+  expect_error([&] { dvanet::save_safetensors(dir / "x.safetensors", w, true); },
                {"tensor 'big': value 70000", "out of float16 range"});
-  CHECK_NOTHROW(dvanet::save_safetensors(dir.file("x.safetensors"), w, false));
+  CHECK_NOTHROW(dvanet::save_safetensors(dir / "x.safetensors", w, false));
   w["big"].f32 = {1, std::numeric_limits<float>::quiet_NaN()};
-  expect_error([&] { dvanet::save_safetensors(dir.file("y.safetensors"), w); }, {"tensor 'big': holds NaN at index 1"});
+  expect_error([&] { dvanet::save_safetensors(dir / "y.safetensors", w); }, {"tensor 'big': holds NaN at index 1"});
   w["big"].f32 = {1, 2, 3};
-  expect_error([&] { dvanet::save_safetensors(dir.file("y.safetensors"), w); },
+  expect_error([&] { dvanet::save_safetensors(dir / "y.safetensors", w); },
                {"tensor 'big': shape 2 has 2 elements but the tensor holds 3 float values"});
   WeightMap bad;
   bad["\xff"].f32 = {1};
-  expect_error([&] { dvanet::save_safetensors(dir.file("y.safetensors"), bad); }, {"not a valid safetensors tensor name"});
-  expect_error([&] { dvanet::save_safetensors(dir.file("no/such/dir/x.safetensors"), WeightMap{}); },
+  expect_error([&] { dvanet::save_safetensors(dir / "y.safetensors", bad); }, {"not a valid safetensors tensor name"});
+  expect_error([&] { dvanet::save_safetensors(dir / "no/such/dir/x.safetensors", WeightMap{}); },
                {"cannot create a temporary file"});
   // only the successful file exists: failures leave nothing behind, and the good file is intact
-  CHECK(dir.files() == std::vector<std::string>{"x.safetensors"});
-  CHECK(dvanet::load_safetensors(dir.file("x.safetensors")).at("big").f32 == std::vector<float>{1, 70000});
+  CHECK(dir.entries() == std::vector<std::string>{"x.safetensors"});
+  CHECK(dvanet::load_safetensors(dir / "x.safetensors").at("big").f32 == std::vector<float>{1, 70000});
 }
 
 TEST_CASE("check_weight_names lists every missing, unexpected and mis-shaped key") {
