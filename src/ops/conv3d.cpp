@@ -94,6 +94,15 @@ ConvWeights upload_weights(rt::Context& ctx, ConvWeights cw, const std::vector<f
   return cw;
 }
 
+std::string begin_layer(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor& out, const ConvWeights& w,
+                        const char* op) {
+  ctx.set_tag(w.name);
+  const std::string where = w.name + " (" + op + " " + in.shape_str() + " -> " + out.shape_str() + ")";
+  if (in.shape.size() != 4 || in.dim(0) != w.cin)
+    throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
+  return where;
+}
+
 void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor* residual,
                   const std::vector<int>& oshape, const char* op, const std::string& where) {
   if (out.shape != oshape) throw InputError(where + ": output must be " + rt::shape_str(oshape));
@@ -243,10 +252,7 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
 
 void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual) {
-  ctx.set_tag(w.name);
-  const std::string where = w.name + " (conv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
-  if (in.shape.size() != 4 || in.dim(0) != w.cin)
-    throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
+  const std::string where = detail3d::begin_layer(ctx, in, out, w, "conv3d");
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
   const std::vector<int> oshape = {w.cout, conv_out(D, w.k, w.stride), conv_out(H, w.k, w.stride),
                                    conv_out(W, w.k, w.stride)};

@@ -19,10 +19,7 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
 
 void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
               const rt::Tensor* residual) {
-  ctx.set_tag(w.name);
-  const std::string where = w.name + " (deconv3d " + in.shape_str() + " -> " + out.shape_str() + ")";
-  if (in.shape.size() != 4 || in.dim(0) != w.cin)
-    throw InputError(where + ": input must be {" + std::to_string(w.cin) + ",D,H,W}");
+  const std::string where = detail3d::begin_layer(ctx, in, out, w, "deconv3d");
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
   if (D < 1 || H < 1 || W < 1) throw InputError(where + ": empty input");
   const std::vector<int> oshape = {w.cout, 2 * D, 2 * H, 2 * W};

@@ -58,6 +58,10 @@ std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const
 // and sets the shape fields (groups 1); returns cw.
 ConvWeights upload_weights(rt::Context& ctx, ConvWeights cw, const std::vector<float>& dev, const std::vector<float>& bias,
                            int cin, int cout, int k, int stride, const std::string& name);
+// The start of conv3d and deconv3d (`op`): tags the launches that follow with the layer's name and
+// checks that `in` is {w.cin,D,H,W}; returns the `where` of the layer's messages ("NAME (OP IN -> OUT)").
+std::string begin_layer(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor& out, const ConvWeights& w,
+                        const char* op);
 // The output checks of conv3d and deconv3d (`op`): out and residual of shape `oshape`, out not `in`.
 void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor* residual,
                   const std::vector<int>& oshape, const char* op, const std::string& where);

@@ -45,6 +45,7 @@ class Buffer {
 
  private:
   friend class Context;
+  Buffer(cl_mem m, size_t bytes, Context* owner) noexcept : mem_(m), bytes_(bytes), owner_(owner) {}
   void reset() noexcept;
   cl_mem mem_ = nullptr;
   size_t bytes_ = 0;

@@ -6,24 +6,21 @@
 namespace dvanet::rt {
 
 namespace {
-std::string device_str(cl_device_id d, cl_device_info what) {
+// A string property of an OpenCL object through its clGet*Info call (size query, then the value,
+// trailing NULs dropped); "" when the call fails.
+template <class Object, class Param>
+std::string info_str(cl_int (*get)(Object, Param, size_t, void*, size_t*), Object o, Param what) {
   size_t n = 0;
-  if (clGetDeviceInfo(d, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
+  if (get(o, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
   std::string s(n, '\0');
-  clGetDeviceInfo(d, what, n, s.data(), nullptr);
+  get(o, what, n, s.data(), nullptr);
   while (!s.empty() && s.back() == '\0') s.pop_back();
   return s;
 }
+std::string device_str(cl_device_id d, cl_device_info what) { return info_str(clGetDeviceInfo, d, what); }
 }  // namespace
 
-std::string platform_str(cl_platform_id p, cl_platform_info what) {
-  size_t n = 0;
-  if (clGetPlatformInfo(p, what, 0, nullptr, &n) != CL_SUCCESS || n == 0) return "";
-  std::string s(n, '\0');
-  clGetPlatformInfo(p, what, n, s.data(), nullptr);
-  while (!s.empty() && s.back() == '\0') s.pop_back();
-  return s;
-}
+std::string platform_str(cl_platform_id p, cl_platform_info what) { return info_str(clGetPlatformInfo, p, what); }
 
 std::vector<FlatDevice> all_devices() {
   cl_uint np = 0;

@@ -4,6 +4,27 @@
 
 namespace dvanet::rt {
 
+namespace {
+// The object that clCreateBuffer / clCreateSubBuffer returned with status `st`, through check();
+// when the call failed, whatever it returned is released before the error propagates.
+cl_mem checked_mem(cl_mem m, cl_int st, const char* call, const std::string& where) {
+  try {
+    check(st, call, where);
+  } catch (...) {
+    if (m) clReleaseMemObject(m);
+    throw;
+  }
+  return m;
+}
+
+// A host transfer (`op` "upload" into / "download" from the device buffer `b`) must fit the buffer.
+void check_fits(const char* op, const char* dir, size_t bytes, const Buffer& b, const std::string& what) {
+  if (bytes > b.bytes())
+    throw InputError(std::string(op) + " of " + std::to_string(bytes) + " bytes " + dir + " the " +
+                     std::to_string(b.bytes()) + "-byte buffer " + what);
+}
+}  // namespace
+
 std::string shape_str(const std::vector<int>& shape) {
   std::string s;
   for (size_t i = 0; i < shape.size(); ++i) s += (i ? "x" : "") + std::to_string(shape[i]);
@@ -68,16 +89,7 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   cl_int st = CL_SUCCESS;
   cl_mem m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, bytes, nullptr, &st);
   if (st == CL_SUCCESS && m == nullptr) st = CL_MEM_OBJECT_ALLOCATION_FAILURE;
-  try {
-    check(st, "clCreateBuffer", what + " (" + std::to_string(bytes) + " bytes)");
-  } catch (...) {
-    if (m) clReleaseMemObject(m);
-    throw;
-  }
-  Buffer b;
-  b.mem_ = m;
-  b.bytes_ = bytes;
-  b.owner_ = this;
+  Buffer b(checked_mem(m, st, "clCreateBuffer", what + " (" + std::to_string(bytes) + " bytes)"), bytes, this);
   live_bytes_ += bytes;
   if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
   return b;
@@ -99,17 +111,8 @@ Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, co
   cl_buffer_region region{offset, bytes};
   cl_int st = CL_SUCCESS;
   cl_mem m = clCreateSubBuffer(parent.get(), CL_MEM_READ_WRITE, CL_BUFFER_CREATE_TYPE_REGION, &region, &st);
-  try {
-    check(st, "clCreateSubBuffer", what);
-  } catch (...) {
-    if (m) clReleaseMemObject(m);
-    throw;
-  }
-  Buffer b;
-  b.mem_ = m;
-  b.bytes_ = bytes;
-  b.owner_ = nullptr;  // not counted: the parent holds the memory
-  return b;
+  // No owner: not counted, the parent holds the memory.
+  return Buffer(checked_mem(m, st, "clCreateSubBuffer", what), bytes, nullptr);
 }
 
 Tensor Context::tensor(const std::vector<int>& shape, const std::string& what) {
@@ -120,9 +123,7 @@ Tensor Context::tensor(const std::vector<int>& shape, const std::string& what) {
 }
 
 void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what) {
-  if (bytes > dst.bytes())
-    throw InputError("upload of " + std::to_string(bytes) + " bytes into the " + std::to_string(dst.bytes()) +
-                     "-byte buffer " + what);
+  check_fits("upload", "into", bytes, dst, what);
   if (bytes == 0) return;
   check(clEnqueueWriteBuffer(queue_, dst.get(), CL_TRUE, 0, bytes, src, 0, nullptr, nullptr), "clEnqueueWriteBuffer",
         what);
@@ -130,9 +131,7 @@ void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std
 }
 
 void Context::download(const Buffer& src, void* dst, size_t bytes, const std::string& what) {
-  if (bytes > src.bytes())
-    throw InputError("download of " + std::to_string(bytes) + " bytes from the " + std::to_string(src.bytes()) +
-                     "-byte buffer " + what);
+  check_fits("download", "from", bytes, src, what);
   if (bytes == 0) return;
   check(clEnqueueReadBuffer(queue_, src.get(), CL_TRUE, 0, bytes, dst, 0, nullptr, nullptr), "clEnqueueReadBuffer",
         what);
