@@ -1,5 +1,6 @@
 // Helpers shared by the command-line tools of apps/ and bench/: one behaviour for error lines,
-// number parsing, medians and the bundled model's lookup. Header-only (each tool is one .cpp).
+// number parsing, the settings of a tool's context, medians and the bundled model's lookup.
+// Header-only (each tool is one .cpp).
 #pragma once
 #include <algorithm>
 #include <cerrno>
@@ -14,9 +15,11 @@
 #include <system_error>
 #include <vector>
 
+#include "dvanet/dvanet.hpp"
 #include "dvanet/errors.hpp"
 #include "dvanet/weights.hpp"
 #include "io/outputs.hpp"
+#include "runtime/settings.hpp"
 
 namespace dvanet::cli {
 
@@ -25,6 +28,20 @@ class UsageError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+// A tool's last line: "TOOL: MESSAGE" on stderr; returns `code`, the tool's exit code.
+inline int error_exit(const char* tool, const std::string& message, int code) {
+  std::fprintf(stderr, "%s: %s\n", tool, message.c_str());
+  return code;
+}
+
+// The settings of a tool's own rt::Context on `device`: the library's defaults with the DVANET_*
+// overrides of the environment, as a Model on that device gets them.
+inline rt::Settings device_settings(int device) {
+  ModelOptions mo;
+  mo.device = device;
+  return rt::settings_for(mo);
+}
 
 // Several lines of a library message joined into one ("valid devices: 0: a; 1: b"): each line
 // trimmed, empty lines dropped, joined by "; " (by " " after a line ending in ':'). Some library

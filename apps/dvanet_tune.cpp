@@ -108,26 +108,17 @@ int main(int argc, char** argv) {
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
       auto value = [&]() -> std::string {
-        if (i + 1 >= argc) {
-          std::fprintf(stderr, "dvanet_tune: %s needs a value\n", a.c_str());
-          std::exit(2);
-        }
+        if (i + 1 >= argc) throw dvanet::cli::UsageError(a + " needs a value");
         return argv[++i];
       };
       if (a == "--device") {
         device = dvanet::cli::parse_int(a, value());
       } else if (a == "--runs") {
         runs = dvanet::cli::parse_int(a, value());
-        if (runs < 1 || runs > 100) {
-          std::fprintf(stderr, "dvanet_tune: --runs must be 1..100\n");
-          return 2;
-        }
+        if (runs < 1 || runs > 100) throw dvanet::cli::UsageError("--runs must be 1..100");
       } else if (a == "--fraction") {
         fraction = dvanet::cli::parse_double(a, value());
-        if (!(fraction > 0 && fraction <= 1)) {
-          std::fprintf(stderr, "dvanet_tune: --fraction must be in (0, 1]\n");
-          return 2;
-        }
+        if (!(fraction > 0 && fraction <= 1)) throw dvanet::cli::UsageError("--fraction must be in (0, 1]");
       } else if (a == "--out") {
         out = value();
       } else if (a == "--quick") {
@@ -142,20 +133,16 @@ int main(int argc, char** argv) {
         usage();
         return 0;
       } else {
-        std::fprintf(stderr, "dvanet_tune: unknown option '%s' (see --help)\n", a.c_str());
-        return 2;
+        throw dvanet::cli::UsageError("unknown option '" + a + "' (see --help)");
       }
     }
   } catch (const dvanet::cli::UsageError& e) {
-    std::fprintf(stderr, "dvanet_tune: %s\n", e.what());
-    return 2;
+    return dvanet::cli::error_exit("dvanet_tune", e.what(), 2);
   }
   try {
     // The cache directory (and Winograd m) of the environment, but tuned from the defaults: no
     // earlier tuning file, no tile or path override.
-    dvanet::ModelOptions mo;
-    mo.device = device;
-    dvanet::rt::Settings settings = dvanet::rt::settings_for(mo);
+    dvanet::rt::Settings settings = dvanet::cli::device_settings(device);
     settings.tuning_file = "off";
     dvanet::rt::OpSettings ops;
     ops.winograd_m = settings.ops.winograd_m;
@@ -347,11 +334,9 @@ int main(int argc, char** argv) {
     }
     std::printf("wrote %s\n%s", out.c_str(), text.c_str());
   } catch (const dvanet::InputError& e) {
-    std::fprintf(stderr, "dvanet_tune: %s\n", e.what());
-    return 2;
+    return dvanet::cli::error_exit("dvanet_tune", e.what(), 2);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "dvanet_tune: %s\n", e.what());
-    return 3;
+    return dvanet::cli::error_exit("dvanet_tune", e.what(), 3);
   }
   return 0;
 }

@@ -31,13 +31,10 @@ int main(int argc, char** argv) {
       else if (a == "--tuned") tuned = argv[i + 1];
     }
   } catch (const dvanet::cli::UsageError& e) {
-    std::fprintf(stderr, "clblast_sgemm: %s\n", e.what());
-    return 2;
+    return dvanet::cli::error_exit("clblast_sgemm", e.what(), 2);
   }
   try {
-    dvanet::ModelOptions mo;
-    mo.device = device;
-    dvanet::rt::Context ctx(device, dvanet::rt::settings_for(mo));
+    dvanet::rt::Context ctx(device, dvanet::cli::device_settings(device));
     if (!tuned.empty()) {
       std::ifstream f(tuned, std::ios::binary);
       if (!f) throw dvanet::InputError("cannot read tuner output " + tuned);
@@ -67,8 +64,7 @@ int main(int argc, char** argv) {
     std::printf("CLBlast SGEMM %zu^3 on %s (%s): median %.1f ms, %.2f GFLOP/s\n", n, ctx.info().name.c_str(),
                 tuned.empty() ? "untuned" : "tuned", med * 1e3, 2.0 * double(n) * n * n / med * 1e-9);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "clblast_sgemm: %s\n", e.what());
-    return 3;
+    return dvanet::cli::error_exit("clblast_sgemm", e.what(), 3);
   }
   return 0;
 }

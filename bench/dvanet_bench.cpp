@@ -54,10 +54,7 @@ int main(int argc, char** argv) {
     for (int i = 1; i < argc; ++i) {
       std::string a = argv[i];
       auto next = [&]() -> std::string {
-        if (i + 1 >= argc) {
-          std::fprintf(stderr, "dvanet_bench: %s needs a value\n", a.c_str());
-          std::exit(2);
-        }
+        if (i + 1 >= argc) throw dvanet::cli::UsageError(a + " needs a value");
         return argv[++i];
       };
       if (a == "--weights") weights = next();
@@ -73,8 +70,7 @@ int main(int argc, char** argv) {
       }
     }
   } catch (const dvanet::cli::UsageError& e) {
-    std::fprintf(stderr, "dvanet_bench: %s\n", e.what());
-    return 2;
+    return dvanet::cli::error_exit("dvanet_bench", e.what(), 2);
   }
   if (sizes.empty()) sizes = {"256x512:192"};
   try {
@@ -140,11 +136,9 @@ int main(int argc, char** argv) {
     js << "]}\n";
     if (!json.empty()) std::ofstream(json) << js.str();
   } catch (const dvanet::InputError& e) {
-    std::fprintf(stderr, "dvanet_bench: %s\n", e.what());
-    return 2;
+    return dvanet::cli::error_exit("dvanet_bench", e.what(), 2);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "dvanet_bench: %s\n", e.what());
-    return 3;
+    return dvanet::cli::error_exit("dvanet_bench", e.what(), 3);
   }
   return 0;
 }

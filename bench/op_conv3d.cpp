@@ -22,10 +22,7 @@ int main(int argc, char** argv) {
   try {
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "op_conv3d: %s needs a value\n", a.c_str());
-        return 2;
-      }
+      if (i + 1 >= argc) throw dvanet::cli::UsageError(a + " needs a value");
       const std::string v = argv[++i];
       if (a == "--device") {
         device = dvanet::cli::parse_int(a, v);
@@ -35,23 +32,17 @@ int main(int argc, char** argv) {
         paths = v;
       } else if (a == "--shape") {
         if (std::sscanf(v.c_str(), "%d:%d:%d:%d:%d", &cin, &cout, &D, &H, &W) != 5 || cin < 1 || cout < 1 || D < 1 ||
-            H < 1 || W < 1) {
-          std::fprintf(stderr, "op_conv3d: --shape '%s': expected CIN:COUT:D:H:W\n", v.c_str());
-          return 2;
-        }
+            H < 1 || W < 1)
+          throw dvanet::cli::UsageError("--shape '" + v + "': expected CIN:COUT:D:H:W");
       } else {
-        std::fprintf(stderr, "op_conv3d: unknown option %s\n", a.c_str());
-        return 2;
+        throw dvanet::cli::UsageError("unknown option " + a);
       }
     }
   } catch (const dvanet::cli::UsageError& e) {
-    std::fprintf(stderr, "op_conv3d: %s\n", e.what());
-    return 2;
+    return dvanet::cli::error_exit("op_conv3d", e.what(), 2);
   }
   try {
-    dvanet::ModelOptions mo;
-    mo.device = device;
-    dvanet::rt::Context ctx(device, dvanet::rt::settings_for(mo));
+    dvanet::rt::Context ctx(device, dvanet::cli::device_settings(device));
     std::mt19937 g(1);
     std::normal_distribution<float> n(0.0f, 1.0f);
     std::vector<float> x(size_t(cin) * D * H * W), w(size_t(cout) * cin * 27), b(static_cast<size_t>(cout));
@@ -90,8 +81,7 @@ int main(int argc, char** argv) {
                   p.c_str(), m, gflop / (m * 1e-3), maxd);
     }
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "op_conv3d: %s\n", e.what());
-    return 3;
+    return dvanet::cli::error_exit("op_conv3d", e.what(), 3);
   }
   return 0;
 }
