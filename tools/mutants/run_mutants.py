@@ -108,6 +108,13 @@ def sh(cmd, cwd, log, env=None, check=True):
 def copy_tree(dst):
     files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, check=True,
                            stdout=subprocess.PIPE).stdout.split(b"\0")
+    keep = {f.decode() for f in files if f}
+    # files that are no longer in the tree (moved or deleted since the last run) go
+    for root, _, names in os.walk(dst):
+        for n in names:
+            rel = os.path.relpath(os.path.join(root, n), dst)
+            if rel not in keep:
+                os.remove(os.path.join(root, n))
     for f in files:
         if not f:
             continue
