@@ -43,16 +43,24 @@ TEST_CASE("the bundled model file is the one the fixture was computed from") {
     CHECK(std::to_string(bytes.size()) == kv["model_bytes"]);
     CHECK(std::string(hex) == kv["model_crc32"]);
   }
+  // without a maxdisp the model runs at its own, the one its metadata states and the fixture used
+  dvanet::ModelOptions o;
+  o.device = dvt::test_device_index();
+  o.weights = kModel;
+  dvanet::Model m(o);
+  CHECK(std::to_string(m.maxdisp()) == read_kv(dvt::data_path("bundled/crop_128x96/case.txt"))["maxdisp"]);
+  CHECK(m.metadata().count("trained_on") == 1);
 }
 
 TEST_CASE("the bundled model on crops of the bundled example equals the float64 reference") {
-  // Bars at twice the error measured on 2026-12-15 (PoCL 3.1, Intel Xeon, default path):
-  //   crop_128x96  mean 3.21e-6, max 2.54e-5, depth 4.1e-8;  pad_100x80  mean 2.95e-6, max 2.19e-5,
-  //   depth 4.1e-8 (the reference's own float32 run: mean 3.0e-6, max 1.9e-5).
+  // Bars at twice the error measured on 2026-12-15 (PoCL 3.1, Intel Xeon, default path) with the
+  // stage-3 model (maxdisp 128 from its metadata; rerun after changing the model):
+  //   crop_128x96  mean 4.47e-6, max 7.81e-5, depth 3.5e-8;  pad_100x80  mean 4.26e-6, max 6.37e-5,
+  //   depth 3.4e-8 (the reference's own float32 run: mean 4.2e-6, max 6.7e-5).
   struct Case {
     const char* name;
     double mean, max, depth_max;
-  } cases[] = {{"crop_128x96", 6.5e-6, 5.1e-5, 8.3e-8}, {"pad_100x80", 6.0e-6, 4.4e-5, 8.3e-8}};
+  } cases[] = {{"crop_128x96", 9.0e-6, 1.6e-4, 7.0e-8}, {"pad_100x80", 8.6e-6, 1.3e-4, 7.0e-8}};
   std::map<int, std::unique_ptr<dvanet::Model>> models;
   for (const auto& c : cases) {
     const std::string dir = std::string("bundled/") + c.name + "/", name = c.name;
