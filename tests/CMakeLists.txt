@@ -49,15 +49,16 @@ if(TARGET test_kernels_small)
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind;DVANET_CL_DEFER_RELEASE=1"
       FAIL_REGULAR_EXPRESSION "${_og_fail}")
     # The canary: the skipped doctest case with a deliberate out-of-bounds read, run alone under
-    # oclgrind. oclgrind must report it (the regular expression then marks the run failed, and
-    # WILL_FAIL turns that into a pass); a pass-through "oclgrind" reports nothing and fails here.
-    # DVANET_TEST_DEVICE=oclgrind (above too) fails any run that is not on oclgrind's platform.
+    # oclgrind. It passes only when the output holds oclgrind's report of that read
+    # (PASS_REGULAR_EXPRESSION; the exit status is not looked at), so a pass-through "oclgrind", a
+    # missing oclgrind platform or a crash all fail it. DVANET_TEST_DEVICE=oclgrind (above too) fails
+    # any run that is not on oclgrind's platform.
     add_test(NAME oclgrind_canary
              COMMAND ${DVANET_OCLGRIND} --check-api $<TARGET_FILE:test_kernels_small>
                      --no-skip "--test-case=oclgrind canary*")
-    set_tests_properties(oclgrind_canary PROPERTIES LABELS oclgrind TIMEOUT 300 WILL_FAIL TRUE
+    set_tests_properties(oclgrind_canary PROPERTIES LABELS oclgrind TIMEOUT 300
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind"
-      FAIL_REGULAR_EXPRESSION "Invalid read of size 4")
+      PASS_REGULAR_EXPRESSION "Invalid read of size 4 at global memory address[^\n]*\n[ \t]*Kernel: canary")
   else()
     message(STATUS "oclgrind not found: the oclgrind_kernels tests (label oclgrind) are not registered")
   endif()

@@ -49,8 +49,8 @@ MUTANTS = [
     ("regression_bias_1e-3", "cl/regression.cl",
      "RSTORE(wsum / sum, 0, r);", "RSTORE(wsum / sum + 1e-3f, 0, r);",
      NET, "+1e-3 px bias in the soft-argmin"),
-    ("leaky_slope", "cl/conv3d_common.cl",
-     "return v > 0.0f ? v : 0.01f * v;", "return v > 0.0f ? v : 0.02f * v;",
+    ("leaky_slope", "cl/common.cl",
+     "return select((v) * 0.01f, (v), (v) >= (T)(0.0f));", "return select((v) * 0.02f, (v), (v) >= (T)(0.0f));",
      NET + "|^test_conv3d$", "LeakyReLU slope 0.02 instead of 0.01"),
     ("deconv_tap_parity", "cl/deconv3d.cl",
      "const int iz = (oz + 1 - tz) >> 1;", "const int iz = (oz - tz) >> 1;",
@@ -92,6 +92,8 @@ MUTANTS = [
      "^test_bundled$", "a few bytes of the bundled model's weights flipped"),
     ("oclgrind_pass_through", "(cmake)", "@oclgrind", None,
      "^oclgrind_", "oclgrind replaced by a pass-through to the normal driver"),
+    ("oclgrind_pass_through_canary", "(cmake)", "@oclgrind", None,
+     "^oclgrind_canary$", "the same, caught by the canary alone"),
 ]
 
 
