@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
@@ -78,8 +79,8 @@ const char* kUsage =
     "\n"
     "Model and StereoSGBM:\n"
     "  --weights FILE           .ckpt or .safetensors (default: the bundled model when installed)\n"
-    "  --maxdisp N              model disparity range, multiple of 64 (default: the model's own\n"
-    "                           from its metadata, else 192; rsrd 64)\n"
+    "  --maxdisp N              model disparity range, multiple of 64 (default: rsrd 64; else the\n"
+    "                           model's own from its metadata when it runs, else 192)\n"
     "  --device N               OpenCL device (default 0)\n"
     "  --sgbm-ndisp N           StereoSGBM numDisparities (default: Middlebury ndisp, else --maxdisp;\n"
     "                           rounded up to a multiple of 16)\n"
@@ -334,9 +335,12 @@ int eval_dataset(const Options& o) {
              (o.crop ? ", crop " + std::to_string(o.crop_w) + "x" + std::to_string(o.crop_h) + "+" +
                            std::to_string(o.crop_x) + "+" + std::to_string(o.crop_y)
                      : std::string());
-  // default: the model's own range (its metadata), else 64 for RSRD and the paper's 192
+  // default: 64 for RSRD (the paper's evaluation), else the model's own range (its metadata) when
+  // the model is one of the methods, else the paper's 192
   int maxdisp = o.maxdisp > 0 ? o.maxdisp : (kind == ev::DatasetKind::Rsrd ? 64 : dvanet::kPaperMaxdisp);
-  if (o.maxdisp <= 0) {
+  const bool runs_model = std::any_of(o.methods.begin(), o.methods.end(),
+                                      [](const MethodSpec& m) { return m.kind == MethodSpec::Model; });
+  if (o.maxdisp <= 0 && kind != ev::DatasetKind::Rsrd && runs_model) {
     const std::string w = dvanet::cli::resolve_weights(o.weights);
     dvanet::WeightMetadata meta;
     if (!w.empty() && (dvanet::load_weights(w, &meta), meta.count("maxdisp"))) maxdisp = dvanet::model_maxdisp(meta, w);

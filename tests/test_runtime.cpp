@@ -11,6 +11,7 @@
 #include <utility>
 #include <vector>
 
+#include "io/image.hpp"
 #include "test_util.hpp"
 
 using dvanet::rt::Context;
@@ -367,4 +368,32 @@ TEST_CASE("a changed kernel source is never served from the cache: it is compile
   CHECK(result(src("1.0f"), &n) == 1.0f);  // the first entry is still valid
   CHECK(n == 0);
   fs::remove_all(dir);
+}
+
+TEST_CASE("every cl_mem the library creates is released: the live count returns to its baseline") {
+  // A leaked buffer of ours would be invisible to LeakSanitizer (its memory belongs to the OpenCL
+  // driver, whose allocations the suppressions cover); the library counts its own handles instead.
+  const long base = dvanet::rt::live_mem_objects();
+  {
+    dvanet::ModelOptions o;
+    o.device = dvt::test_device_index();
+    o.weights = dvt::data_path("e2e/official/weights.ckpt");
+    o.maxdisp = 64;
+    dvanet::Model m(o);
+    const auto l = dvanet::io::load_image_rgb8(dvt::data_path("e2e/official/left.png"));
+    const auto r = dvanet::io::load_image_rgb8(dvt::data_path("e2e/official/right.png"));
+    m.run(l, r);
+    dvanet::RunOptions ro;
+    ro.probability = true;
+    m.run(l, r, ro);  // a second plan (with the probability volume) replaces the first
+    MESSAGE("cl_mem objects alive during a run: " << dvanet::rt::live_mem_objects() - base);
+    CHECK(dvanet::rt::live_mem_objects() > base + 100);
+  }
+  CHECK(dvanet::rt::live_mem_objects() == base);
+  // and the count does see a buffer that outlives its owner's scope (so the check above can fail)
+  auto c = dvt::make_context();
+  auto* kept = new dvanet::rt::Buffer(c->alloc(64, "kept"));
+  CHECK(dvanet::rt::live_mem_objects() == base + 1);
+  delete kept;
+  CHECK(dvanet::rt::live_mem_objects() == base);
 }

@@ -120,7 +120,10 @@ Context::~Context() {
   // heap in about half the runs). Other live contexts only lose their cached CLBlast builds.
   clblast::ClearCache();
   scratch_.clear();
-  for (cl_mem m : deferred_) clReleaseMemObject(m);
+  for (cl_mem m : deferred_) {
+    clReleaseMemObject(m);
+    mem_released();
+  }
   for (auto& kv : kernels_) clReleaseKernel(kv.second);
   for (auto& kv : programs_) clReleaseProgram(kv.second);
   if (queue_) {

@@ -27,6 +27,11 @@ void check(cl_int status, const char* call, const std::string& where);
 // "N:-5") arms the same when a Context is constructed.
 void set_fault_injection(long n, cl_int status);
 long checked_calls();  // number of check() calls so far in this process
+// cl_mem objects the library's contexts created (buffers and sub-buffers) and have not released
+// yet, process-wide: back to its earlier value once everything that allocated is gone (tested).
+long live_mem_objects();
+void mem_created() noexcept;
+void mem_released() noexcept;
 
 class Context;
 

@@ -1,8 +1,17 @@
 // Device memory: Buffer, tensors, Context::alloc with its checks against the device's (possibly
 // capped, Settings::mem_limit_*) limits, sub-buffers, scratch buffers and host transfers.
+#include <atomic>
+
 #include "runtime/context.hpp"
 
 namespace dvanet::rt {
+
+namespace {
+std::atomic<long> g_live_mem{0};  // cl_mem handles created by Context and not yet released
+}  // namespace
+void mem_created() noexcept { ++g_live_mem; }
+void mem_released() noexcept { --g_live_mem; }
+long live_mem_objects() { return g_live_mem.load(); }
 
 namespace {
 // The object that clCreateBuffer / clCreateSubBuffer returned with status `st`, through check();
@@ -62,12 +71,14 @@ void Buffer::reset() noexcept {
   if (mem_) {
     if (owner_ && owner_->defer_release_) {
       try {
-        owner_->deferred_.push_back(mem_);
+        owner_->deferred_.push_back(mem_);  // released (and uncounted) when the context goes
       } catch (...) {
         clReleaseMemObject(mem_);
+        mem_released();
       }
     } else {
       clReleaseMemObject(mem_);
+      mem_released();
     }
     if (owner_) owner_->released(bytes_);
   }
@@ -90,6 +101,7 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   cl_mem m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, bytes, nullptr, &st);
   if (st == CL_SUCCESS && m == nullptr) st = CL_MEM_OBJECT_ALLOCATION_FAILURE;
   Buffer b(checked_mem(m, st, "clCreateBuffer", what + " (" + std::to_string(bytes) + " bytes)"), bytes, this);
+  mem_created();
   live_bytes_ += bytes;
   if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
   return b;
@@ -111,8 +123,10 @@ Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, co
   cl_buffer_region region{offset, bytes};
   cl_int st = CL_SUCCESS;
   cl_mem m = clCreateSubBuffer(parent.get(), CL_MEM_READ_WRITE, CL_BUFFER_CREATE_TYPE_REGION, &region, &st);
-  // No owner: not counted, the parent holds the memory.
-  return Buffer(checked_mem(m, st, "clCreateSubBuffer", what), bytes, nullptr);
+  // No owner: its bytes are not counted (the parent holds the memory); the handle is.
+  Buffer b(checked_mem(m, st, "clCreateSubBuffer", what), bytes, nullptr);
+  mem_created();
+  return b;
 }
 
 Tensor Context::tensor(const std::vector<int>& shape, const std::string& what) {
