@@ -340,10 +340,14 @@ int eval_dataset(const Options& o) {
   int maxdisp = o.maxdisp > 0 ? o.maxdisp : (kind == ev::DatasetKind::Rsrd ? 64 : dvanet::kPaperMaxdisp);
   const bool runs_model = std::any_of(o.methods.begin(), o.methods.end(),
                                       [](const MethodSpec& m) { return m.kind == MethodSpec::Model; });
-  if (o.maxdisp <= 0 && kind != ev::DatasetKind::Rsrd && runs_model) {
-    const std::string w = dvanet::cli::resolve_weights(o.weights);
-    dvanet::WeightMetadata meta;
-    if (!w.empty() && (dvanet::load_weights(w, &meta), meta.count("maxdisp"))) maxdisp = dvanet::model_maxdisp(meta, w);
+  const std::string weights = runs_model ? dvanet::cli::resolve_weights(o.weights) : std::string();
+  std::unique_ptr<dvanet::Model> model;  // loaded once: ModelOptions::maxdisp 0 lets it pick its own
+  if (!weights.empty()) {
+    const bool own = o.maxdisp <= 0 && kind != ev::DatasetKind::Rsrd;
+    model = std::make_unique<dvanet::Model>(dvanet::ModelOptions{o.device, weights, own ? 0 : maxdisp, false});
+    maxdisp = model->maxdisp();
+    if (!o.quiet)
+      std::fprintf(stderr, "dvanet_eval: loaded %s (maxdisp %d, device %d)\n", weights.c_str(), maxdisp, o.device);
   }
   run.max_disp_gt = std::isfinite(o.max_disp_gt) ? o.max_disp_gt : maxdisp;
   run.unit = !o.unit.empty() ? o.unit : (kind == ev::DatasetKind::Middlebury ? "mm" : "m");
@@ -385,7 +389,6 @@ int eval_dataset(const Options& o) {
   }
 
   // methods
-  std::unique_ptr<dvanet::Model> model;
   int sgbm_ndisp = o.sgbm_ndisp;
   if (sgbm_ndisp == 0) {
     sgbm_ndisp = maxdisp;
@@ -400,16 +403,9 @@ int eval_dataset(const Options& o) {
     m.spec = spec;
     if (run.wrde) m.wrde = std::make_unique<dm::WrdeAccumulator>(run.wcfg);
     if (spec.kind == MethodSpec::Model && !model) {
-      const std::string weights = dvanet::cli::resolve_weights(o.weights);
-      if (weights.empty()) {
-        if (!o.default_methods)
-          throw dvanet::InputError("--method model needs --weights FILE (" + dvanet::cli::bundled_model_not_found() + ")");
-        m.skipped = std::string("no --weights given and no bundled ") + dvanet::io::kBundledWeightsName + " found";
-      } else {
-        if (!o.quiet)
-          std::fprintf(stderr, "dvanet_eval: loading %s (maxdisp %d, device %d)\n", weights.c_str(), maxdisp, o.device);
-        model = std::make_unique<dvanet::Model>(dvanet::ModelOptions{o.device, weights, maxdisp, false});
-      }
+      if (!o.default_methods)
+        throw dvanet::InputError("--method model needs --weights FILE (" + dvanet::cli::bundled_model_not_found() + ")");
+      m.skipped = std::string("no --weights given and no bundled ") + dvanet::io::kBundledWeightsName + " found";
     }
     if (spec.kind == MethodSpec::EstDir && !fs::is_directory(spec.dir))
       throw dvanet::InputError(spec.dir + ": no such directory (--est-dir)");
