@@ -38,7 +38,7 @@ constexpr int kSize = 64;
 
 using dvt::textured;  // a pair: textured(w, h, 0) and its right view at disparity 5, textured(w, h, 5)
 
-int test_device() { return dvt::test_device(); }
+int test_device() { return dvt::test_device_index(); }
 ModelOptions options(int maxdisp = kMaxdisp) { return {test_device(), dvt::data_path("e2e/official/weights.ckpt"), maxdisp, false}; }
 
 // The test settings with the device's memory capped (Settings::mem_limit_*).

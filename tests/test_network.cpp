@@ -3,8 +3,6 @@
 //   intermediates of its README, compared through the network's trace hook;
 // - every other case folder: 8-bit RGB pairs run through the public Model API (padding to a multiple
 //   of 32 and cropping inside the library), against the float64 answer of the PyTorch reference.
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <filesystem>
@@ -13,6 +11,7 @@
 
 #include "dvanet/dvanet.hpp"
 #include "dvanet/weights.hpp"
+#include "io/image.hpp"
 #include "model/network.hpp"
 #include "test_util.hpp"
 
@@ -92,17 +91,8 @@ void check_bars(const std::string& name, const Err& ed, const Err& ez, const Bar
   CHECK(ez.max <= b.depth_max);
 }
 
-dvanet::ImageRGB8 load_rgb(const std::string& path) {
-  cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
-  REQUIRE_MESSAGE(!bgr.empty(), "cannot read " << path);
-  cv::Mat rgb;
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  dvanet::ImageRGB8 im;
-  im.width = rgb.cols;
-  im.height = rgb.rows;
-  im.data.assign(rgb.data, rgb.data + rgb.total() * 3);
-  return im;
-}
+// The library's own image reader (what the CLI uses): 8-bit RGB.
+dvanet::ImageRGB8 load_rgb(const std::string& path) { return dvanet::io::load_image_rgb8(path); }
 
 std::map<std::string, std::string> read_case(const std::string& path) {
   std::map<std::string, std::string> kv;

@@ -140,7 +140,7 @@ TEST_CASE("fault injection makes the n-th OpenCL call fail with the chosen statu
 }
 
 TEST_CASE("the test suite's kernels are not part of the library; a library program name cannot be added") {
-  Context c(dvt::test_device(), dvt::settings());  // without add_programs
+  Context c(dvt::test_device_index(), dvt::settings());  // without add_programs
   try {
     c.kernel("runtime_test", "add_scaled", "-DSCALE=3.0f");
     FAIL("no exception");
@@ -155,14 +155,14 @@ TEST_CASE("Settings::fault_at arms fault injection when the Context is construct
   s.fault_at = 1;
   s.fault_status = CL_INVALID_VALUE;
   try {
-    Context c(dvt::test_device(), s);
+    Context c(dvt::test_device_index(), s);
     FAIL("no exception");
   } catch (const dvanet::ClError& e) {
     CHECK(e.status() == CL_INVALID_VALUE);
     CHECK(e.call() == "clGetPlatformIDs");  // the Context's first checked call
   }
   s.fault_at = 0;
-  Context ok(dvt::test_device(), s);
+  Context ok(dvt::test_device_index(), s);
   CHECK(ok.settings().fault_at == 0);
 }
 
@@ -305,9 +305,9 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   {
     set("DVANET_DEVICE_MEM_LIMIT", "999999999999999");  // above the device: unchanged
     set("DVANET_FAULT_INJECT", "0");
-    const auto real = Context(dvt::test_device(), dvt::settings()).limits();
+    const auto real = Context(dvt::test_device_index(), dvt::settings()).limits();
     set("DVANET_DEVICE_MEM_LIMIT", "2G:64K");
-    Context c(dvt::test_device(), dvt::settings());
+    Context c(dvt::test_device_index(), dvt::settings());
     CHECK(c.limits().global_mem == std::min<uint64_t>(real.global_mem, uint64_t(2) << 30));
     CHECK(c.limits().max_alloc == 65536);
     CHECK(c.info().max_alloc == 65536);

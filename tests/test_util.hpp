@@ -85,9 +85,6 @@ inline int test_device_index() {
 }
 inline std::string test_device_arg() { return std::to_string(test_device_index()); }
 
-// Kept for the callers written before test_device_index().
-inline int test_device() { return test_device_index(); }
-
 // The settings of the test contexts: the library's defaults with the DVANET_* overrides of the
 // runner's environment (DVANET_CL_CACHE_DIR, CTest's DVANET_TUNING=off, oclgrind's
 // DVANET_CL_DEFER_RELEASE=1); tests change them through the returned value or ScopedOps.
