@@ -50,7 +50,9 @@ class Buffer {
 
  private:
   friend class Context;
-  Buffer(cl_mem m, size_t bytes, Context* owner) noexcept : mem_(m), bytes_(bytes), owner_(owner) {}
+  Buffer(cl_mem m, size_t bytes, Context* owner) noexcept : mem_(m), bytes_(bytes), owner_(owner) {
+    if (m) mem_created();  // counted here, uncounted where released (live_mem_objects)
+  }
   void reset() noexcept;
   cl_mem mem_ = nullptr;
   size_t bytes_ = 0;

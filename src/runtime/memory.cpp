@@ -101,7 +101,6 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   cl_mem m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, bytes, nullptr, &st);
   if (st == CL_SUCCESS && m == nullptr) st = CL_MEM_OBJECT_ALLOCATION_FAILURE;
   Buffer b(checked_mem(m, st, "clCreateBuffer", what + " (" + std::to_string(bytes) + " bytes)"), bytes, this);
-  mem_created();
   live_bytes_ += bytes;
   if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
   return b;
@@ -124,9 +123,7 @@ Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, co
   cl_int st = CL_SUCCESS;
   cl_mem m = clCreateSubBuffer(parent.get(), CL_MEM_READ_WRITE, CL_BUFFER_CREATE_TYPE_REGION, &region, &st);
   // No owner: its bytes are not counted (the parent holds the memory); the handle is.
-  Buffer b(checked_mem(m, st, "clCreateSubBuffer", what), bytes, nullptr);
-  mem_created();
-  return b;
+  return Buffer(checked_mem(m, st, "clCreateSubBuffer", what), bytes, nullptr);
 }
 
 Tensor Context::tensor(const std::vector<int>& shape, const std::string& what) {
