@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <tuple>
+#include <utility>
 
 #include "dvanet/dvanet.hpp"
 #include "dvanet/weights.hpp"
@@ -321,11 +323,12 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
   // convolutions sum the same products in the same order and agree bit for bit.) Where a device's
   // default already is one of these paths (Intel's CPU runtime takes the direct conv3d), that path's
   // check fails by design until the library reports its per-layer path choice.
+  // The OpenCL calls of a warm run and its disparity.
   auto calls_of_run = [](dvanet::Model& m, const dvanet::ImageRGB8& l, const dvanet::ImageRGB8& r) {
     m.run(l, r);  // builds or loads the programs, plans the buffers
     const long c0 = dvanet::rt::checked_calls();
-    m.run(l, r);
-    return dvanet::rt::checked_calls() - c0;
+    auto disp = m.run(l, r).disparity;
+    return std::make_pair(dvanet::rt::checked_calls() - c0, std::move(disp));
   };
   const auto off_l = load_rgb(dvt::data_path("e2e/official/left.png")),
              off_r = load_rgb(dvt::data_path("e2e/official/right.png"));
@@ -337,8 +340,7 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     o.weights = dvt::data_path("e2e/official/weights.ckpt");
     o.maxdisp = 64;
     dvanet::Model m(o);
-    default_calls = calls_of_run(m, off_l, off_r);
-    default_disp = m.run(off_l, off_r).disparity;
+    std::tie(default_calls, default_disp) = calls_of_run(m, off_l, off_r);
   }
   for (const auto& p : paths) {
     const std::string name = p.name;
@@ -349,9 +351,9 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     o.maxdisp = 64;
     p.set(o);
     dvanet::Model m(o);
-    const long calls = calls_of_run(m, off_l, off_r);
+    const auto [calls, disp] = calls_of_run(m, off_l, off_r);
     MESSAGE(name << ": " << calls << " OpenCL calls per run (default path " << default_calls << ")");
-    CHECK((calls != default_calls || m.run(off_l, off_r).disparity != default_disp));
+    CHECK((calls != default_calls || disp != default_disp));
     for (int c = 0; c < 2; ++c) {
       const std::string cname = cases[c], d = "e2e/" + cname + "/";
       const auto out = m.run(load_rgb(dvt::data_path(d + "left.png")), load_rgb(dvt::data_path(d + "right.png")));
