@@ -51,13 +51,14 @@ target_compile_options(dvanet PRIVATE -Wall -Wextra)
 target_link_libraries(dvanet PUBLIC OpenCL::OpenCL clblast ${OpenCV_LIBS} Eigen3::Eigen)
 target_include_directories(dvanet SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
-# --- apps: every apps/<name>.cpp is one executable ---
+# --- apps: every apps/<name>.cpp is one executable, with the sources of apps/<name>/ if any ---
 file(GLOB DVANET_APPS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/*.cpp)
 foreach(app_src IN LISTS DVANET_APPS)
   get_filename_component(app ${app_src} NAME_WE)
-  add_executable(${app} ${app_src})
+  file(GLOB app_parts CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/${app}/*.cpp)
+  add_executable(${app} ${app_src} ${app_parts})
   target_link_libraries(${app} PRIVATE dvanet)
-  target_include_directories(${app} PRIVATE ${CMAKE_SOURCE_DIR}/src)
+  target_include_directories(${app} PRIVATE ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/apps)
   target_compile_definitions(${app} PRIVATE DVANET_VERSION="${PROJECT_VERSION}")
   install(TARGETS ${app} RUNTIME DESTINATION bin)
 endforeach()

@@ -1,0 +1,148 @@
+// dvanet_cl's command line: --help text and option parsing.
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <future>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <optional>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <opencv2/core/version.hpp>
+
+#include "cli_util.hpp"
+#include "dvanet_cl/dvanet_cl.hpp"
+#include "dvanet/dvanet.hpp"
+#include "dvanet/errors.hpp"
+#include "io/calib.hpp"
+#include "io/image.hpp"
+#include "io/outputs.hpp"
+#include "io/pfm.hpp"
+
+
+namespace dvanet::cl_app {
+
+using cli::median;
+using cli::one_line;
+using cli::parse_double;
+using cli::parse_int;
+using cli::UsageError;
+
+const char* const kUsage =
+    R"(usage: dvanet_cl [options] PAIR                 one side-by-side image: left view in the left half
+       dvanet_cl [options] LEFT RIGHT           two images of the same size
+       dvanet_cl [options] --left-dir DIR --right-dir DIR
+                                                every pair matched by file name
+       dvanet_cl --list-devices                 the OpenCL devices ("*" marks the default)
+       dvanet_cl --info [-w FILE]               what a weights file says about itself (metadata)
+
+DVANet stereo matching through OpenCL. Images: any format OpenCV reads, 8- or 16-bit (16-bit
+samples become 8-bit by round(v/257)), gray, RGB or RGBA (alpha ignored), at least 32x32 and at
+most 16384 pixels a side.
+
+options:
+  -d, --device N        OpenCL device index from --list-devices (default 0)
+  -w, --weights FILE    .ckpt of the original code or .safetensors (default: the bundled
+                        models/dvanet_synth.safetensors)
+      --maxdisp N       disparity range, a multiple of 64 (default: the model's own; 192 for .ckpt)
+  -o, --out DIR         output directory, created if missing (default: current directory)
+      --focal F         focal length in pixels      \  metric depth Z = F*B/(d + X),
+      --baseline B      baseline (any unit)          > in B's unit; cx, cy default to the
+      --doffs X         principal point x offset    /  image centre (default X = 0)
+      --calib FILE      Middlebury calib.txt (cam0, baseline, doffs); the options above override it
+      --ply             also write a coloured point cloud STEM.ply (needs calibration)
+      --no-color        do not write STEM_disp_color.png
+      --profile         print per-stage and per-layer times
+  -q, --quiet           print errors only
+  -h, --help            this help
+      --version         print the version
+
+outputs, for STEM = the file stem of PAIR or LEFT:
+  STEM_disp.pfm         float32 disparity of the left view in pixels (PFM, rows bottom to top)
+  STEM_disp.png         16-bit PNG, round(256 d) clamped to [1, 65535]; 0 = invalid (KITTI)
+  STEM_disp_color.png   8-bit turbo colour visualisation (unless --no-color)
+  STEM_depthnorm.pfm    the network's normalized depth map (float32 PFM)
+  STEM_depth.pfm        metric depth (with calibration; inf where unknown)
+  STEM.ply              binary little-endian PLY, x y z + RGB (with --ply and calibration)
+
+exit codes: 0 ok, 2 usage or input error, 3 device or runtime error.
+)";
+
+Args parse_args(int argc, char** argv) {
+  Args a;
+  bool only_positional = false;
+  for (int i = 1; i < argc; ++i) {
+    std::string arg = argv[i];
+    if (only_positional || arg.empty() || arg[0] != '-' || arg == "-") {
+      a.inputs.push_back(arg);
+      continue;
+    }
+    if (arg == "--") {
+      only_positional = true;
+      continue;
+    }
+    std::string opt = arg, inline_value;
+    bool has_inline = false;
+    if (arg.rfind("--", 0) == 0) {
+      const size_t eq = arg.find('=');
+      if (eq != std::string::npos) {
+        opt = arg.substr(0, eq);
+        inline_value = arg.substr(eq + 1);
+        has_inline = true;
+      }
+    }
+    auto value = [&]() -> std::string {
+      if (has_inline) return inline_value;
+      if (i + 1 >= argc) throw UsageError("option " + opt + " needs a value");
+      return argv[++i];
+    };
+    auto flag = [&](bool& b) {
+      if (has_inline) throw UsageError("option " + opt + " takes no value");
+      b = true;
+    };
+    if (opt == "-h" || opt == "--help") flag(a.help);
+    else if (opt == "--version") flag(a.version);
+    else if (opt == "--list-devices") flag(a.list_devices);
+    else if (opt == "--info") flag(a.info);
+    else if (opt == "-q" || opt == "--quiet") flag(a.quiet);
+    else if (opt == "--ply") flag(a.ply);
+    else if (opt == "--no-color" || opt == "--no-colour") flag(a.no_color);
+    else if (opt == "--profile") flag(a.profile);
+    else if (opt == "-d" || opt == "--device") {
+      a.device = parse_int(opt, value());
+      if (a.device < 0) throw UsageError(opt + " " + std::to_string(a.device) + ": the device index must be 0 or more (see --list-devices)");
+    } else if (opt == "-w" || opt == "--weights") a.weights = value();
+    else if (opt == "--maxdisp") {
+      const std::string v = value();
+      a.maxdisp = parse_int(opt, v);
+      if (a.maxdisp <= 0 || a.maxdisp % 64 != 0 || a.maxdisp > 1024)
+        throw UsageError("--maxdisp " + v + ": must be a positive multiple of 64 (64, 128, 192, ... at most 1024)");
+    } else if (opt == "-o" || opt == "--out") a.out_dir = value();
+    else if (opt == "--focal") {
+      a.focal = parse_double(opt, value());
+      if (!(*a.focal > 0)) throw UsageError("--focal must be positive");
+    } else if (opt == "--baseline") {
+      a.baseline = parse_double(opt, value());
+      if (!(*a.baseline > 0)) throw UsageError("--baseline must be positive");
+    } else if (opt == "--doffs") a.doffs = parse_double(opt, value());
+    else if (opt == "--calib") a.calib = value();
+    else if (opt == "--left-dir") a.left_dir = value();
+    else if (opt == "--right-dir") a.right_dir = value();
+    else throw UsageError("unknown option " + opt);
+  }
+  return a;
+}
+
+}  // namespace dvanet::cl_app
