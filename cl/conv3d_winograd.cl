@@ -18,7 +18,8 @@
 // Weights U are laid out [alpha^3][Cout/COB][Cin][COB] (output channels padded with zeros to COB),
 // position t = (a * alpha + b) * alpha + c for (z, y, x) = (a, b, c).
 //
-// Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>; NT is 4 (the transforms' vector lanes).
+// Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>; NT is 4 (the transforms' vector lanes);
+// conv3d_wino_chunked (below, for small local memories) also -DCC=<n> -DKC=<n>.
 // Global range: {ceil(ntx/NT) * LWS, nty, ntz}, local {LWS, 1, 1}; ntx = ceil(W/m) etc.
 // Local memory: alpha^3 * NT * (Cin + Cout/COB*COB) floats, passed by the host (clSetKernelArg NULL).
 
@@ -84,6 +85,134 @@ inline void wino_at(const float4* m, float4* y) {
 // The activation (common.cl) on the OVEC of a row segment.
 inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
 
+// Phase 1 for one input channel `src` (all NT = 4 tiles), in float4 vectors whose lanes are the 4
+// tiles: each input row segment (SEG floats) is read once, the x pass splits it into the alpha x
+// components, the y and z passes work on whole vectors. Position q * ALPHA + c of the channel goes to
+// Vc + (q * ALPHA + c) * vstride (4 floats: one per tile).
+inline void wino_input_channel(__global const float* src, int D, int H, int W, int z0, int y0, int xs,
+                               bool xin, __local float* Vc, int vstride) {
+  const int plane = H * W;
+  float4 R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
+#pragma unroll
+  for (int a = 0; a < ALPHA; ++a) {
+    const int z = z0 + a;
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {
+      const int y = y0 + b;
+      float d[SEG];
+#pragma unroll
+      for (int i = 0; i < SEG; ++i) d[i] = 0.0f;
+      if (z >= 0 && z < D && y >= 0 && y < H) {
+        __global const float* row = src + (size_t)z * plane + y * W + xs;
+        if (xin) {
+#pragma unroll
+          for (int i = 0; i < SEG; ++i) d[i] = row[i];
+        } else {
+#pragma unroll
+          for (int i = 0; i < SEG; ++i) d[i] = (xs + i >= 0 && xs + i < W) ? row[i] : 0.0f;
+        }
+      }
+      float4 v[ALPHA], e[ALPHA];
+#pragma unroll
+      for (int k = 0; k < ALPHA; ++k) v[k] = (float4)(d[k], d[WM + k], d[2 * WM + k], d[3 * WM + k]);
+      wino_bt(v, e);
+#pragma unroll
+      for (int c = 0; c < ALPHA; ++c) R[c][a * ALPHA + b] = e[c];
+    }
+  }
+#pragma unroll
+  for (int c = 0; c < ALPHA; ++c) {
+    float4* r = R[c];
+    float4 i4[ALPHA], o4[ALPHA];
+#pragma unroll
+    for (int a = 0; a < ALPHA; ++a) {  // y pass
+#pragma unroll
+      for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];
+      wino_bt(i4, o4);
+#pragma unroll
+      for (int b = 0; b < ALPHA; ++b) r[a * ALPHA + b] = o4[b];
+    }
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {  // z pass
+#pragma unroll
+      for (int a = 0; a < ALPHA; ++a) i4[a] = r[a * ALPHA + b];
+      wino_bt(i4, o4);
+#pragma unroll
+      for (int a = 0; a < ALPHA; ++a) r[a * ALPHA + b] = o4[a];
+    }
+#pragma unroll
+    for (int q = 0; q < ALPHA * ALPHA; ++q) vstore4(r[q], 0, Vc + (q * ALPHA + c) * vstride);
+  }
+}
+
+// Phase 3 for output channel `co` (all 4 tiles), lanes = tiles: the z and y passes per x component,
+// then the x pass gives the m output columns of every tile, interleaved into the row's WM * NT
+// consecutive outputs, with bias, residual and activation. The channel's products of position t are
+// at mp + t * ts (4 floats).
+inline void wino_output_channel(__local const float* mp, int ts, int co, __global const float* restrict bias,
+                                __global const float* res, __global float* out, int D, int H, int W, int tz,
+                                int ty, int tx0, int act, int has_res) {
+  const int plane = H * W;
+  float4 U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
+#pragma unroll
+  for (int c = 0; c < ALPHA; ++c) {
+    float4 q[ALPHA * ALPHA];
+#pragma unroll
+    for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = vload4(0, mp + (r * ALPHA + c) * ts);
+    float4 s[WM * ALPHA];  // [a' * ALPHA + b]
+    float4 i4[ALPHA], o4[WM];
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {  // z pass
+#pragma unroll
+      for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
+      wino_at(i4, o4);
+#pragma unroll
+      for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
+    }
+#pragma unroll
+    for (int a = 0; a < WM; ++a) {  // y pass
+#pragma unroll
+      for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
+      wino_at(i4, o4);
+#pragma unroll
+      for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
+    }
+  }
+  const float bv = bias[co];
+  const int x0 = WM * tx0;
+  const size_t obase = (size_t)co * D * plane;
+#pragma unroll
+  for (int r = 0; r < WM * WM; ++r) {
+    const int z = WM * tz + r / WM, y = WM * ty + r % WM;
+    if (z >= D || y >= H) continue;
+    float4 i4[ALPHA], o4[WM];
+#pragma unroll
+    for (int c = 0; c < ALPHA; ++c) i4[c] = U[c][r];
+    wino_at(i4, o4);  // o4[k], lane j: output column x0 + WM * j + k
+    float ov[WM * NT];
+#pragma unroll
+    for (int k = 0; k < WM; ++k) {
+      float l[4];
+      vstore4(o4[k], 0, l);
+#pragma unroll
+      for (int j = 0; j < NT; ++j) ov[WM * j + k] = l[j] + bv;
+    }
+    __global float* dst = out + obase + (size_t)z * plane + y * W + x0;
+    if (x0 + WM * NT <= W) {
+      OVEC o = OVLOAD(0, ov);
+      if (has_res) o += OVLOAD(0, res + (dst - out));
+      OVSTORE(wino_actv(o, act), 0, dst);
+    } else {
+      for (int i = 0; i < WM * NT && x0 + i < W; ++i) {
+        float v = ov[i];
+        if (has_res) v += res[(dst - out) + i];
+        dst[i] = apply_act(v, act);
+      }
+    }
+  }
+}
+
+// The whole block in local memory: V holds every input channel, M every output channel.
 __kernel void conv3d_wino(__global const float* restrict in, __global const float* restrict u,
                           __global const float* restrict bias, __global const float* res,
                           __global float* out, __local float* V, __local float* M, int Cin, int D,
@@ -96,66 +225,12 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
   const int Coutp = ncb * COB;
   const int plane = H * W;
   const int z0 = WM * tz - 1, y0 = WM * ty - 1;
+  const int xs = WM * tx0 - 1;  // first input column of the group
+  const bool xin = xs >= 0 && xs + SEG <= W;
 
-  // 1. Input transform, one input channel (all NT = 4 tiles) per iteration, in float4 vectors whose
-  // lanes are the 4 tiles: each input row segment (SEG floats) is read once, the x pass splits it
-  // into the alpha x components, the y and z passes work on whole vectors, V is written as vectors.
-  for (int ci = lid; ci < Cin; ci += LWS) {
-    const int xs = WM * tx0 - 1;  // first input column of the group
-    const bool xin = xs >= 0 && xs + SEG <= W;
-    __global const float* src = in + (size_t)ci * D * plane;
-    float4 R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
-#pragma unroll
-    for (int a = 0; a < ALPHA; ++a) {
-      const int z = z0 + a;
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) {
-        const int y = y0 + b;
-        float d[SEG];
-#pragma unroll
-        for (int i = 0; i < SEG; ++i) d[i] = 0.0f;
-        if (z >= 0 && z < D && y >= 0 && y < H) {
-          __global const float* row = src + (size_t)z * plane + y * W + xs;
-          if (xin) {
-#pragma unroll
-            for (int i = 0; i < SEG; ++i) d[i] = row[i];
-          } else {
-#pragma unroll
-            for (int i = 0; i < SEG; ++i) d[i] = (xs + i >= 0 && xs + i < W) ? row[i] : 0.0f;
-          }
-        }
-        float4 v[ALPHA], e[ALPHA];
-#pragma unroll
-        for (int k = 0; k < ALPHA; ++k) v[k] = (float4)(d[k], d[WM + k], d[2 * WM + k], d[3 * WM + k]);
-        wino_bt(v, e);
-#pragma unroll
-        for (int c = 0; c < ALPHA; ++c) R[c][a * ALPHA + b] = e[c];
-      }
-    }
-#pragma unroll
-    for (int c = 0; c < ALPHA; ++c) {
-      float4* r = R[c];
-      float4 i4[ALPHA], o4[ALPHA];
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) {  // y pass
-#pragma unroll
-        for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];
-        wino_bt(i4, o4);
-#pragma unroll
-        for (int b = 0; b < ALPHA; ++b) r[a * ALPHA + b] = o4[b];
-      }
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) {  // z pass
-#pragma unroll
-        for (int a = 0; a < ALPHA; ++a) i4[a] = r[a * ALPHA + b];
-        wino_bt(i4, o4);
-#pragma unroll
-        for (int a = 0; a < ALPHA; ++a) r[a * ALPHA + b] = o4[a];
-      }
-#pragma unroll
-      for (int q = 0; q < ALPHA * ALPHA; ++q) vstore4(r[q], 0, V + ((q * ALPHA + c) * Cin + ci) * NT);
-    }
-  }
+  // 1. Input transform, one input channel per iteration.
+  for (int ci = lid; ci < Cin; ci += LWS)
+    wino_input_channel(in + (size_t)ci * D * plane, D, H, W, z0, y0, xs, xin, V + ci * NT, Cin * NT);
   barrier(CLK_LOCAL_MEM_FENCE);
 
   // 2. Products, one (t, channel block) per iteration.
@@ -183,68 +258,85 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
   }
   barrier(CLK_LOCAL_MEM_FENCE);
 
-  // 3. Output transform, one output channel (all 4 tiles) per iteration, lanes = tiles: the z and y
-  // passes per x component, then the x pass gives the m output columns of every tile, interleaved
-  // into the row's WM * NT consecutive outputs.
-  for (int co = lid; co < Cout; co += LWS) {
-    __local const float* mp = M + co * NT;
-    const int ts = Coutp * NT;  // stride between Winograd positions t
-    float4 U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
+  // 3. Output transform, one output channel per iteration.
+  for (int co = lid; co < Cout; co += LWS)
+    wino_output_channel(M + co * NT, Coutp * NT, co, bias, res, out, D, H, W, tz, ty, tx0, act, has_res);
+}
+
+// The same convolution for small local memories (GPUs: 32-48 KB), F(2) only: input channels in
+// chunks of CC, output channels in chunks of KC (a multiple of COB). For each output chunk, every
+// input chunk is transformed into V (CC channels) and multiplied into accumulators held in registers
+// (ITEMS (t, channel block) pairs per work-item); the chunk's products then go to M (KC channels)
+// and are transformed back. Local memory: NPOS * NT * (CC + KC) floats; the input transform is
+// repeated once per output chunk. Options as above plus -DCC=<n> -DKC=<n>.
+#ifdef KC
+#if KC % COB != 0
+#error "KC must be a multiple of COB"
+#endif
+#define KCB (KC / COB)
+#define ITEMS ((NPOS * KCB + LWS - 1) / LWS)
+__kernel void conv3d_wino_chunked(__global const float* restrict in, __global const float* restrict u,
+                                  __global const float* restrict bias, __global const float* res,
+                                  __global float* out, __local float* V, __local float* M, int Cin,
+                                  int D, int H, int W, int Cout, int act, int has_res) {
+  const int lid = get_local_id(0);
+  const int tx0 = get_group_id(0) * NT;
+  const int ty = get_global_id(1);
+  const int tz = get_global_id(2);
+  const int ncb = (Cout + COB - 1) / COB;
+  const int plane = H * W;
+  const int z0 = WM * tz - 1, y0 = WM * ty - 1;
+  const int xs = WM * tx0 - 1;
+  const bool xin = xs >= 0 && xs + SEG <= W;
+
+  for (int co0 = 0; co0 < Cout; co0 += KC) {  // uniform across the work-group: the barriers below
+    VEC acc[ITEMS][NT];
 #pragma unroll
-    for (int c = 0; c < ALPHA; ++c) {
-      float4 q[ALPHA * ALPHA];
+    for (int k = 0; k < ITEMS; ++k)
 #pragma unroll
-      for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = vload4(0, mp + (r * ALPHA + c) * ts);
-      float4 s[WM * ALPHA];  // [a' * ALPHA + b]
-      float4 i4[ALPHA], o4[WM];
+      for (int j = 0; j < NT; ++j) acc[k][j] = (VEC)(0.0f);
+    for (int ci0 = 0; ci0 < Cin; ci0 += CC) {
+      const int cn = min(CC, Cin - ci0);
+      for (int c = lid; c < cn; c += LWS)
+        wino_input_channel(in + (size_t)(ci0 + c) * D * plane, D, H, W, z0, y0, xs, xin, V + c * NT, CC * NT);
+      barrier(CLK_LOCAL_MEM_FENCE);
 #pragma unroll
-      for (int b = 0; b < ALPHA; ++b) {  // z pass
+      for (int k = 0; k < ITEMS; ++k) {
+        const int p = lid + k * LWS;
+        const int t = p / KCB;
+        const int cb = co0 / COB + (p - t * KCB);
+        if (p < NPOS * KCB && cb < ncb) {
+          __global const float* ut = u + ((size_t)(t * ncb + cb) * Cin + ci0) * COB;
+          __local const float* vt = V + t * CC * NT;
+          for (int c = 0; c < cn; ++c) {
+            const VEC w = VLOAD(c, ut);
 #pragma unroll
-        for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
-        wino_at(i4, o4);
-#pragma unroll
-        for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
+            for (int j = 0; j < NT; ++j) acc[k][j] = fma((VEC)(vt[c * NT + j]), w, acc[k][j]);
+          }
+        }
       }
-#pragma unroll
-      for (int a = 0; a < WM; ++a) {  // y pass
-#pragma unroll
-        for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
-        wino_at(i4, o4);
-#pragma unroll
-        for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
-      }
+      barrier(CLK_LOCAL_MEM_FENCE);  // V is overwritten by the next chunk
     }
-    const float bv = bias[co];
-    const int x0 = WM * tx0;
-    const size_t obase = (size_t)co * D * plane;
 #pragma unroll
-    for (int r = 0; r < WM * WM; ++r) {
-      const int z = WM * tz + r / WM, y = WM * ty + r % WM;
-      if (z >= D || y >= H) continue;
-      float4 i4[ALPHA], o4[WM];
+    for (int k = 0; k < ITEMS; ++k) {
+      const int p = lid + k * LWS;
+      const int t = p / KCB;
+      const int cbl = p - t * KCB;
+      if (p < NPOS * KCB) {
+        __local float* mt = M + (t * KC + cbl * COB) * NT;
 #pragma unroll
-      for (int c = 0; c < ALPHA; ++c) i4[c] = U[c][r];
-      wino_at(i4, o4);  // o4[k], lane j: output column x0 + WM * j + k
-      float ov[WM * NT];
+        for (int j = 0; j < NT; ++j) {
+          float a[COB];
+          VSTORE(acc[k][j], 0, a);
 #pragma unroll
-      for (int k = 0; k < WM; ++k) {
-        float l[4];
-        vstore4(o4[k], 0, l);
-#pragma unroll
-        for (int j = 0; j < NT; ++j) ov[WM * j + k] = l[j] + bv;
-      }
-      __global float* dst = out + obase + (size_t)z * plane + y * W + x0;
-      if (x0 + WM * NT <= W) {
-        OVEC o = OVLOAD(0, ov);
-        if (has_res) o += OVLOAD(0, res + (dst - out));
-        OVSTORE(wino_actv(o, act), 0, dst);
-      } else {
-        for (int i = 0; i < WM * NT && x0 + i < W; ++i) {
-          float v = ov[i];
-          if (has_res) v += res[(dst - out) + i];
-          dst[i] = apply_act(v, act);
+          for (int c = 0; c < COB; ++c) mt[c * NT + j] = a[c];
         }
       }
     }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int c = lid; c < KC && co0 + c < Cout; c += LWS)
+      wino_output_channel(M + c * NT, KC * NT, co0 + c, bias, res, out, D, H, W, tz, ty, tx0, act, has_res);
+    barrier(CLK_LOCAL_MEM_FENCE);  // M (and V) are reused by the next output chunk
   }
 }
+#endif

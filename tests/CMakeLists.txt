@@ -20,6 +20,14 @@ if(TARGET test_tuning AND TARGET dvanet_tune)
   add_dependencies(test_tuning dvanet_tune)
 endif()
 
+# The whole network as a GPU with 32 KB of local memory runs it (DVANET_LOCAL_MEM_LIMIT: the chunked
+# Winograd kernel, direct kernels where no chunk fits), held to the same parity bars as the default run.
+if(TARGET test_network)
+  add_test(NAME network_gpu_local_32k COMMAND test_network "--test-case=official fixture*,end-to-end cases*")
+  set_tests_properties(network_gpu_local_32k PROPERTIES TIMEOUT 900 LABELS unit
+    ENVIRONMENT "DVANET_TUNING=off;DVANET_LOCAL_MEM_LIMIT=32768")
+endif()
+
 # test_kernels_small (every kernel on tiny shapes vs CPU references) also runs under oclgrind, a strict
 # interpreter of the OpenCL standard; its reports (out-of-bounds accesses, data races, divergent
 # barriers, API misuse, uninitialized values) go to stderr and fail the test through
@@ -48,6 +56,18 @@ if(TARGET test_kernels_small)
     set_tests_properties(oclgrind_kernels_uninit PROPERTIES LABELS oclgrind TIMEOUT 900
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind;DVANET_CL_DEFER_RELEASE=1"
       FAIL_REGULAR_EXPRESSION "${_og_fail}")
+    # GPU-shaped: the device limits of typical GPUs (48 KB local memory, work-groups up to 1024; and
+    # 32 KB / 256), so that the launchers choose what such a GPU would (the chunked Winograd kernel,
+    # GPU work-group sizes) and oclgrind checks those paths for races and out-of-bounds accesses.
+    foreach(_gpu "49152;1024" "32768;256")
+      list(GET _gpu 0 _lm)
+      list(GET _gpu 1 _wg)
+      add_test(NAME oclgrind_gpu_${_lm}_${_wg}
+               COMMAND ${DVANET_OCLGRIND} --check-api --data-races --local-mem-size ${_lm} --max-wgsize ${_wg}
+                       $<TARGET_FILE:test_kernels_small>)
+      set_tests_properties(oclgrind_gpu_${_lm}_${_wg} PROPERTIES LABELS oclgrind TIMEOUT 900
+        ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
+    endforeach()
     # The canary: the skipped doctest case with a deliberate out-of-bounds read, run alone under
     # oclgrind. It passes only when the output holds oclgrind's report of that read
     # (PASS_REGULAR_EXPRESSION; the exit status is not looked at), so a pass-through "oclgrind", a

@@ -322,6 +322,71 @@ TEST_CASE("conv3d Winograd path: in-place residual, PyTorch fixtures, determinis
   CHECK(direct != first);
 }
 
+// ---- Winograd F(2) for small local memories (conv3d_wino_chunked): what a GPU with 32 or 48 KB of
+// local memory runs for the layers whose whole block does not fit. OpSettings::local_mem_limit makes
+// this device plan as such a GPU would. The chunks accumulate the input channels in the same order
+// as the whole-block kernel, so both give bit-identical results (checked); against the reference the
+// F(2) tolerance (2e-5 + 1e-4 |ref|). Every case's whole block needs more than 47 KB, so the chunked
+// kernel must run under both limits (checked by the launch's name).
+TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial chunks, borders, network shapes") {
+  auto& ctx = dvt::ctx();
+  Conv3dPathGuard path(rt::Conv3dPath::Winograd);
+  struct C3 {
+    int cin, cout, D, H, W;
+    Act act;
+    bool residual;
+  };
+  const C3 cases[] = {
+      {13, 40, 3, 5, 13, Act::ReLU, false},     // a partial input chunk, a partial output chunk
+      {20, 37, 2, 3, 9, Act::SiLU, true},       // residual, 37 = partial channel block
+      {33, 17, 3, 4, 5, Act::LeakyReLU, false}, // 33 input channels: a 1-channel last chunk
+      {48, 1, 4, 6, 10, Act::None, false},      // a classifier head (32 -> 1 shape, wider input)
+      {32, 32, 5, 6, 11, Act::ReLU, false},     // full-resolution aggregation layer
+      {64, 64, 2, 3, 5, Act::LeakyReLU, true},  // hourglass level 1
+      {128, 128, 3, 2, 9, Act::ReLU, false},    // hourglass level 2
+      {32, 32, 1, 1, 1, Act::None, true},       // one voxel
+      {32, 32, 3, 3, 17, Act::Sigmoid, false},  // a row of 9 tiles: a partial work-group of tiles
+  };
+  unsigned seed = 2700;
+  for (const auto& c : cases) {
+    seed += 10;
+    const auto in = dvt::randn(size_t(c.cin) * c.D * c.H * c.W, seed);
+    const auto w = dvt::randn(size_t(c.cout) * c.cin * 27, seed + 1, 0.2f);
+    const auto b = dvt::randn(size_t(c.cout), seed + 2, 0.5f);
+    const std::vector<int> shape = {c.cout, c.D, c.H, c.W};
+    std::vector<float> res;
+    if (c.residual) res = dvt::randn(size_t(c.cout) * c.D * c.H * c.W, seed + 3);
+    int Do, Ho, Wo;
+    const auto ref = conv3d_ref(in, c.cin, c.D, c.H, c.W, w, b, c.cout, 3, 1, c.act, c.residual ? &res : nullptr, Do, Ho, Wo);
+    auto cw = ops::conv3d_weights(ctx, w, b, c.cout, c.cin, 3, 1, "test.smalllocal");
+    REQUIRE(cw.wino_m == 2);
+    auto tin = ctx.from_host(in, {c.cin, c.D, c.H, c.W}, "in");
+    rt::Tensor tres;
+    if (c.residual) tres = ctx.from_host(res, shape, "res");
+    auto run = [&] {
+      auto tout = ctx.tensor(shape, "out");
+      ops::conv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
+      return ctx.to_host(tout);
+    };
+    INFO("cin " << c.cin << " cout " << c.cout << " in " << c.D << "x" << c.H << "x" << c.W);
+    const auto whole = run();
+    REQUIRE(ctx.last_launch().find("winograd F(2)") != std::string::npos);
+    REQUIRE(ctx.last_launch().find("chunked") == std::string::npos);
+    for (uint64_t lm : {uint64_t(32768), uint64_t(49152)}) {
+      INFO("local memory limit " << lm);
+      dvt::ScopedOps cap([lm](rt::OpSettings& o) { o.local_mem_limit = lm; });
+      const auto got = run();
+      CHECK(ctx.last_launch().find("winograd F(2) chunked") != std::string::npos);
+      DVT_CHECK_CLOSE(got, ref, 2e-5, 1e-4);
+      CHECK(got == whole);
+    }
+  }
+  // Below what even one chunk needs (4 + 16 channels: 20 KB), the layer runs the direct kernel.
+  dvt::ScopedOps tiny([](rt::OpSettings& o) { o.local_mem_limit = 8192; });
+  run_case({32, 32, 3, 4, 7, 3, 1, Act::ReLU, false}, 2790);
+  CHECK(ctx.last_launch().find("winograd") == std::string::npos);
+}
+
 // F(4x4x4, 3x3x3), opt-in (winograd_m = 4): the same cases; tolerance 2e-5 + 1.5e-4 * rms(ref)
 // absolute + 1e-4 relative (measured worst: 8e-5 * rms on these cases).
 namespace {

@@ -276,6 +276,17 @@ TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), fo
   run_conv3d(Conv3dCase{2, 5, 2, 3, 3, 3, 1, Act::SiLU, false}, 370);
 }
 
+// The kernel a GPU with 24 KB of local memory runs for this layer (its whole block needs 38-46 KB):
+// 13 input channels in chunks of 4 (a 1-channel last chunk), 20 output channels in chunks of 16.
+TEST_CASE("small: conv3d Winograd F(2) chunked (local memory limited to 24 KB): partial chunks") {
+  dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) {
+    o.conv3d_path = dvanet::rt::Conv3dPath::Winograd;
+    o.local_mem_limit = 24576;
+  });
+  run_conv3d(Conv3dCase{13, 20, 3, 4, 11, 3, 1, Act::LeakyReLU, true}, 390);
+  CHECK(C().last_launch().find("winograd F(2) chunked") != std::string::npos);
+}
+
 TEST_CASE("small: conv3d Winograd F(4x4x4,3x3x3) (winograd_m = 4): a partial tile in every axis") {
   dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) {
     o.conv3d_path = dvanet::rt::Conv3dPath::Winograd;

@@ -10,8 +10,14 @@
 // on the official fixture the disparity's error against float64 grows from mean 6.6e-4 / max 0.023 px
 // (F(2); PyTorch's own float32 run: 6.1e-4 / 0.029) to 9.5e-4 / 0.041 px, so parity-first is the
 // default. Either needs the work-group's local-memory block, (m+2)^3 * 4 * (cin + cout rounded up to
-// cob) floats, to fit the device (PoCL: 512 KB; F(2) at 32 -> 32 channels: 64 KB, F(4): 221 KB);
-// otherwise (most GPUs have 32-64 KB) the layer runs the direct kernel.
+// cob) floats, to fit the device (PoCL: 512 KB; F(2) at 32 -> 32 channels: 64 KB, F(4): 221 KB).
+// Where it does not (most GPUs have 32-64 KB), F(2) runs the chunked kernel conv3d_wino_chunked:
+// input channels in chunks of CC, output channels in chunks of KC, (CC + KC) * 64 * 4 floats of
+// local memory (24 KB for CC 8, KC 16), the input transform repeated once per output chunk. Only
+// where that does not fit either does the layer run the direct kernel. The local memory planned with
+// is the device's, or less under OpSettings::local_mem_limit (DVANET_LOCAL_MEM_LIMIT, a test aid that
+// makes a CPU device choose as a GPU would).
+#include <algorithm>
 #include <sstream>
 #include <string>
 
@@ -28,6 +34,15 @@ size_t wino_local_bytes(int m, int cin, int cout, int cob) {
   return a * a * a * 4 * (size_t(cin) + coutp) * sizeof(float);
 }
 
+// Local memory a work-group may plan with: the device's (or the test cap), less 1 KB that some
+// drivers reserve for themselves.
+uint64_t local_avail(const rt::Context& ctx) {
+  uint64_t lm = ctx.limits().local_mem;
+  const uint64_t cap = ctx.settings().ops.local_mem_limit;
+  if (cap && cap < lm) lm = cap;
+  return lm > 1024 ? lm - 1024 : 0;
+}
+
 int lws_for(const rt::Context& ctx) {
   const auto& lim = ctx.limits();
   int lws = ctx.tuning().winograd_lws ? ctx.tuning().winograd_lws : lim.is_cpu ? 128 : 64;
@@ -35,6 +50,24 @@ int lws_for(const rt::Context& ctx) {
   if (!lim.max_work_item_sizes.empty() && size_t(lws) > lim.max_work_item_sizes[0])
     lws = int(lim.max_work_item_sizes[0]);
   return lws;
+}
+
+// Chunk sizes of conv3d_wino_chunked (F(2): 64 positions) that fit `avail`: the largest KC (a multiple
+// of cob, at most 2 (position, channel block) items per work-item so that the accumulators stay in
+// registers), then the largest CC of 16, 8, 4 (or cin when smaller). {0, 0}: nothing fits.
+struct Chunks {
+  int cc = 0, kc = 0;
+};
+Chunks wino_chunks(int lws, int cob, int cin, int cout, uint64_t avail) {
+  const int npos = 64;
+  const int coutp = (cout + cob - 1) / cob * cob;
+  const int kc_max = std::min(coutp, cob * std::max(1, 2 * lws / npos));
+  for (int kc = kc_max; kc >= cob; kc -= cob)
+    for (int cc : {16, 8, 4}) {
+      const int c = std::min(cc, cin);
+      if (uint64_t(npos) * 4 * uint64_t(c + kc) * sizeof(float) <= avail) return {c, kc};
+    }
+  return {};
 }
 
 }  // namespace
@@ -45,12 +78,11 @@ int wino_cob(const rt::Context& ctx, int cout) {
 }
 
 int wino_m(const rt::Context& ctx, int cin, int cout, int cob) {
-  // Leave 1 KB of local memory for the implementation (some drivers reserve a little).
-  const uint64_t lm = ctx.limits().local_mem;
-  const uint64_t avail = lm > 1024 ? lm - 1024 : 0;
+  const uint64_t avail = local_avail(ctx);
   const int want = ctx.settings().ops.winograd_m;  // read at every weight upload
   if (wino_local_bytes(want, cin, cout, cob) <= avail) return want;
   if (want == 4 && wino_local_bytes(2, cin, cout, cob) <= avail) return 2;  // F(4) too big: F(2)
+  if (wino_chunks(lws_for(ctx), cob, cin, cout, avail).kc) return 2;      // F(2), chunked
   return 0;
 }
 
@@ -105,8 +137,12 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   const int cob = w.wino_cob, m = w.wino_m;
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
   const int lws = lws_for(ctx);
+  if (lws < 1) return false;
+  const uint64_t avail = local_avail(ctx);
   const size_t bytes = wino_local_bytes(m, w.cin, w.cout, cob);
-  if (lws < 1 || bytes > ctx.limits().local_mem) return false;
+  const bool whole = bytes <= avail;
+  const Chunks ch = whole || m != 2 ? Chunks{} : wino_chunks(lws, cob, w.cin, w.cout, avail);
+  if (!whole && !ch.kc) return false;
   const size_t npos = size_t(m + 2) * (m + 2) * (m + 2);
   const size_t ncb = size_t((w.cout + cob - 1) / cob);
   if (w.wino.bytes() != npos * ncb * cob * w.cin * sizeof(float))
@@ -114,19 +150,21 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
                      std::to_string(npos * ncb * cob * w.cin * sizeof(float)));
   std::ostringstream opt;
   opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws;
-  cl_kernel kern = ctx.kernel("conv3d_winograd", "conv3d_wino", opt.str());
+  if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
+  cl_kernel kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
   size_t kwg = 0;
   rt::check(clGetKernelWorkGroupInfo(kern, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof(kwg), &kwg, nullptr),
             "clGetKernelWorkGroupInfo", where);
   if (kwg && kwg < size_t(lws)) return false;
-  const size_t vbytes = npos * 4 * size_t(w.cin) * sizeof(float);
+  const size_t vbytes = npos * 4 * size_t(whole ? w.cin : ch.cc) * sizeof(float);
+  const size_t mbytes = whole ? bytes - vbytes : npos * 4 * size_t(ch.kc) * sizeof(float);
   rt::set_args(kern, where.c_str(), in, w.wino, w.bias, residual ? residual->mem() : out.mem(), out,
-               rt::LocalMem{vbytes}, rt::LocalMem{bytes - vbytes}, w.cin, D, H, W, w.cout, act_code(act),
+               rt::LocalMem{vbytes}, rt::LocalMem{mbytes}, w.cin, D, H, W, w.cout, act_code(act),
                residual ? 1 : 0);
   const size_t ntx = size_t((W + m - 1) / m), nty = size_t((H + m - 1) / m), ntz = size_t((D + m - 1) / m);
   const size_t groups_x = (ntx + 3) / 4;
   ctx.launch(kern, {groups_x * size_t(lws), nty, ntz}, {size_t(lws), 1, 1},
-             where + " winograd F(" + std::to_string(m) + ")");
+             where + " winograd F(" + std::to_string(m) + ")" + (whole ? "" : " chunked"));
   return true;
 }
 

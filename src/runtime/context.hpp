@@ -135,6 +135,8 @@ class Context {
   // clFinish; an error names `where` and the kernels enqueued since the previous finish (an
   // asynchronous failure can come from any of them).
   void finish(const std::string& where);
+  // The `where` of the latest launch() (tests: which kernel variant a launcher chose).
+  const std::string& last_launch() const { return last_since_sync_; }
 
   // Profiling: when enabled, launch() records the kernel time (ns) under the current tag.
   bool profiling() const { return opts_.profiling; }

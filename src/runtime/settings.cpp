@@ -196,6 +196,10 @@ Settings settings_for(const ModelOptions& o) {
   if (const char* e = set("DVANET_CONV2D")) s.ops.conv2d_path = parse_conv2d_path(e, "DVANET_CONV2D");
   if (const char* e = set("DVANET_CONV3D_TILE")) parse_conv3d_tile(e, "DVANET_CONV3D_TILE", s.ops);
   if (const char* e = set("DVANET_CONV2D_VEC")) parse_conv2d_vec(e, "DVANET_CONV2D_VEC", s.ops);
+  if (const char* e = set("DVANET_LOCAL_MEM_LIMIT")) {
+    if (!parse_bytes(e, &s.ops.local_mem_limit) || s.ops.local_mem_limit == 0)
+      throw InputError(std::string("DVANET_LOCAL_MEM_LIMIT='") + e + "': expected a positive size in bytes (suffix K, M or G)");
+  }
   if (const char* e = set("DVANET_DEVICE_MEM_LIMIT")) parse_mem_limit(e, "DVANET_DEVICE_MEM_LIMIT", s);
   if (const char* e = set("DVANET_CL_DEFER_RELEASE")) {
     const std::string v = e;
