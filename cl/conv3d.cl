@@ -6,10 +6,17 @@
 // The output plane may be larger than the input's (Ho > H, Wo > W with K == 1): input positions
 // outside the input read as zeros (used by the attention block to pad tokens).
 //
-// Options: -DK=1|3 -DSTRIDE=1|2 -DCOB=1|4|8|16 -DXB=<tile width>. The activation and the residual
+// -DLINEAR=1 (the GPU mapping; docs/architecture.md, "Device limits of each kernel path"): the output
+// tiles are indexed linearly over (row, x tile) (conv3d_common.cl) and the x borders are branch-free:
+// the SPAN columns' clamped offsets and in-row masks are computed once per work-item and one copy of
+// the inner loop serves every tile, so neighbouring work-items never take different paths.
+// -DLINEAR=0 (CPUs): a tile inside the row reads its segment without masks (faster on PoCL), a tile
+// at the row's ends takes a second copy of the loop.
+// Options: -DK=1|3 -DSTRIDE=1|2 -DCOB=1|4|8|16 -DXB=<tile width> -DLINEAR=0|1. The activation and the residual
 // are runtime arguments (one uniform branch per output value): each program build costs PoCL about
 // 1-2 s of CPU, so variants are kept to what changes the inner loop.
-// Global range: {ceil(Wo/XB), cout/COB, Do*Ho}; every work-item outside the output returns.
+// Global range: {ceil(Wo/XB), cout/COB, Do*Ho} (LINEAR: {Do*Ho*ceil(Wo/XB), cout/COB, 1}); every
+// work-item outside the output returns.
 
 #ifndef K
 #define K 3
@@ -72,6 +79,10 @@
     v[i] = (ix >= 0 && ix < W) ? t : 0.0f;           \
   }
 
+// The same with the offsets and masks computed once (LINEAR): row points at column 0.
+#define LOAD_MASKED(v, row) \
+  _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = xm[i] ? row[xo[i]] : 0.0f;
+
 __kernel void conv3d(__global const float* restrict in, __global const float* restrict w,
                      __global const float* restrict bias, __global const float* res,
                      __global float* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho,
@@ -90,11 +101,23 @@ __kernel void conv3d(__global const float* restrict in, __global const float* re
   const bool x_inside = ix0 >= 0 && ix0 + SPAN <= W;
   __global const float* wb = w + cb * (Cin * KKK * COB);
 
+#if LINEAR
+  (void)x_inside;
+  int xo[SPAN];
+  bool xm[SPAN];
+#pragma unroll
+  for (int i = 0; i < SPAN; ++i) {
+    xo[i] = clamp(ix0 + i, 0, W - 1);
+    xm[i] = ix0 + i >= 0 && ix0 + i < W;
+  }
+  ACCUM_WINDOW(0, LOAD_MASKED)
+#else
   if (x_inside) {
     ACCUM_WINDOW(ix0, LOAD_INSIDE)
   } else {
     ACCUM_WINDOW(0, LOAD_BORDER)
   }
+#endif
 
   store_tile(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);
 }

@@ -27,9 +27,21 @@
 // The output tile of this work-item in the direct kernels' global range {ceil(Wo/XB), ceil(Cout/COB),
 // Do*Ho}: the XB x positions from *x0 of output row (*oz, *oy), the COB channels from *cb * COB.
 // false when it lies outside the output (the range may be rounded up).
+// With -DLINEAR=1 (conv3d only) the range is {rows * ceil(Wo/XB), ceil(Cout/COB), 1} instead: (row, x tile)
+// indexed linearly, x tile fastest, so the range is rounded up once, not per row.
+#ifndef LINEAR
+#define LINEAR 0
+#endif
 inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int* oz, int* oy) {
+#if LINEAR
+  const int nxt = (Wo + XB - 1) / XB;
+  const int g = get_global_id(0);
+  const int oyz = g / nxt;
+  const int xt = g - oyz * nxt;
+#else
   const int xt = get_global_id(0);
   const int oyz = get_global_id(2);
+#endif
   *x0 = xt * XB;
   *cb = get_global_id(1);
   if (*x0 >= Wo || *cb * COB >= Cout || oyz >= Do * Ho) return false;

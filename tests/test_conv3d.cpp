@@ -196,6 +196,50 @@ struct Conv3dPathGuard : dvt::ScopedOps {
 
 }  // namespace
 
+// The GPU mapping of the direct kernel (cl/conv3d.cl, LINEAR=1: (row, x tile) indexed linearly,
+// branch-free x borders), forced on this device: the cases above (every k, stride, border width,
+// channel count) at the same tolerance, and bit-identical to the row mapping (the same arithmetic in
+// the same order; only the indexing and the border reads differ).
+TEST_CASE("conv3d direct kernel, linear mapping (the GPU default): odd shapes, borders, bit-identical to rows") {
+  auto& ctx = dvt::ctx();
+  dvt::ScopedOps direct([](rt::OpSettings& o) {
+    o.conv3d_path = rt::Conv3dPath::Direct;
+    o.conv3d_map = 2;
+  });
+  unsigned seed = 3000;
+  for (int s : {1, 2}) {
+    run_case({5, 7, 5, 7, 13, 3, s, Act::LeakyReLU, s == 1}, seed += 10);
+    run_case({5, 7, 5, 7, 13, 1, s, Act::SiLU, false}, seed += 10);
+    for (int W : {1, 2, 3, 4, 17, 40}) run_case({3, 5, 3, 3, W, 3, s, Act::None, false}, seed += 10);
+  }
+  run_case({32, 32, 4, 6, 10, 3, 1, Act::ReLU, true}, 3100);
+  run_case({32, 64, 4, 6, 10, 3, 2, Act::ReLU, true}, 3101);
+  run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 3102);
+  run_case({32, 1, 4, 6, 10, 3, 1, Act::None, false}, 3103);
+  CHECK(ctx.last_launch().find(" linear") != std::string::npos);
+
+  const int cin = 6, cout = 9, D = 3, H = 5, W = 11;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 3200);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 3201, 0.2f);
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  for (int s : {1, 2}) {
+    auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
+    const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
+    auto run = [&](int map) {
+      dvt::ScopedOps m([map](rt::OpSettings& o) { o.conv3d_map = map; });
+      auto tout = ctx.tensor(shape, "out");
+      ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);
+      return ctx.to_host(tout);
+    };
+    const auto rows = run(1);
+    CHECK(ctx.last_launch().find(" linear") == std::string::npos);
+    CHECK(run(2) == rows);
+  }
+  rt::OpSettings bad = ctx.settings().ops;
+  bad.conv3d_map = 3;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+}
+
 TEST_CASE("conv3d CLBlast path (Conv3dPath::CLBlast): odd shapes, k 1 and 3, stride 1 and 2, residual, acts") {
   Conv3dPathGuard path(rt::Conv3dPath::CLBlast);
   const Act acts[] = {Act::None, Act::ReLU, Act::LeakyReLU, Act::SiLU, Act::Sigmoid};

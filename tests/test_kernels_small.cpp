@@ -262,12 +262,16 @@ void run_conv3d(const Conv3dCase& c, unsigned seed) {
 }
 }  // namespace
 
-TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles") {
-  unsigned seed = 300;
-  for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},
-                             Conv3dCase{6, 1, 2, 3, 7, 1, 1, Act::LeakyReLU, false}, Conv3dCase{5, 1, 3, 3, 9, 3, 1, Act::None, false},
-                             Conv3dCase{8, 16, 2, 2, 3, 1, 1, Act::None, true}, Conv3dCase{2, 4, 5, 3, 2, 3, 2, Act::ReLU, false}})
-    run_conv3d(c, seed += 10);
+// Both mappings of the direct kernel (cl/conv3d.cl LINEAR: the device's default, then the other one).
+TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles; row and linear mapping") {
+  for (int map : {0, C().limits().is_cpu ? 2 : 1}) {
+    dvt::ScopedOps e(C(), [map](dvanet::rt::OpSettings& o) { o.conv3d_map = map; });
+    unsigned seed = 300;
+    for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},
+                               Conv3dCase{6, 1, 2, 3, 7, 1, 1, Act::LeakyReLU, false}, Conv3dCase{5, 1, 3, 3, 9, 3, 1, Act::None, false},
+                               Conv3dCase{8, 16, 2, 2, 3, 1, 1, Act::None, true}, Conv3dCase{2, 4, 5, 3, 2, 3, 2, Act::ReLU, false}})
+      run_conv3d(c, seed += 10);
+  }
 }
 
 TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), forced 4-wide blocks, borders") {

@@ -133,6 +133,23 @@ std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows
   return {l0, 1, l2};
 }
 
+// Work-group of the linear mapping: 64 work-items, or the kernel's preferred multiple where that is
+// larger (SIMD width x a few on CPU runtimes that vectorize across work-items), within the kernel's
+// and the device's maximum.
+static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::string& where) {
+  size_t pref = 0, kwg = 0;
+  rt::check(clGetKernelWorkGroupInfo(k, ctx.device(), CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE, sizeof pref, &pref,
+                                     nullptr),
+            "clGetKernelWorkGroupInfo", where);
+  rt::check(clGetKernelWorkGroupInfo(k, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof kwg, &kwg, nullptr),
+            "clGetKernelWorkGroupInfo", where);
+  size_t l = std::max<size_t>(64, pref);
+  if (kwg) l = std::min(l, kwg);
+  if (ctx.limits().max_work_group) l = std::min(l, ctx.limits().max_work_group);
+  if (!ctx.limits().max_work_item_sizes.empty()) l = std::min(l, ctx.limits().max_work_item_sizes[0]);
+  return std::max<size_t>(1, l);
+}
+
 // Launches cl/conv3d.cl. The output plane may be larger than the input's (k == 1 only): positions
 // outside the input read as zeros.
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
@@ -146,14 +163,19 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   if (wbuf.bytes() != expect && wbuf.bytes() != expect + plain)
     throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
                      std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
+  const int map = ctx.settings().ops.conv3d_map;
+  const bool linear = map == 2 || (map == 0 && !ctx.limits().is_cpu);
   std::ostringstream opt;
-  opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb;
+  opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb << " -DLINEAR=" << (linear ? 1 : 0);
   cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
   rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
                act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((Wo + t.xb - 1) / t.xb);
   const size_t rows = size_t(Do) * size_t(Ho);
-  ctx.launch(kern, {nxt, size_t(ncb), rows}, conv3d_local(ctx, nxt, rows), where);
+  if (linear)
+    ctx.launch(kern, {nxt * rows, size_t(ncb), 1}, {linear_local(ctx, kern, where), 1, 1}, where + " linear");
+  else
+    ctx.launch(kern, {nxt, size_t(ncb), rows}, conv3d_local(ctx, nxt, rows), where);
 }
 
 }  // namespace detail3d

@@ -160,6 +160,8 @@ void validate(const OpSettings& o) {
     throw InputError("conv2d path " + std::to_string(p2) + " is not a Conv2dPath value");
   if (o.winograd_m != 2 && o.winograd_m != 4)
     throw InputError("winograd_m = " + std::to_string(o.winograd_m) + ": expected 2 or 4");
+  if (o.conv3d_map < 0 || o.conv3d_map > 2)
+    throw InputError("conv3d map " + std::to_string(o.conv3d_map) + ": expected 0 (device default), 1 (rows) or 2 (linear)");
   const bool tile3 = o.conv3d_cob || o.conv3d_xb;
   if (tile3 && (!(o.conv3d_cob == 1 || o.conv3d_cob == 4 || o.conv3d_cob == 8 || o.conv3d_cob == 16) ||
                 o.conv3d_xb < 1 || o.conv3d_xb > 32))
@@ -193,6 +195,11 @@ Settings settings_for(const ModelOptions& o) {
   if (const char* e = set("DVANET_TUNING")) s.tuning_file = e;
   if (const char* e = set("DVANET_CONV3D")) s.ops.conv3d_path = parse_conv3d_path(e, "DVANET_CONV3D");
   if (const char* e = set("DVANET_WINOGRAD_M")) s.ops.winograd_m = parse_winograd_m(e, "DVANET_WINOGRAD_M");
+  if (const char* e = set("DVANET_CONV3D_MAP")) {
+    const std::string v = e;
+    if (v != "rows" && v != "linear") throw InputError("DVANET_CONV3D_MAP='" + v + "': expected rows or linear");
+    s.ops.conv3d_map = v == "rows" ? 1 : 2;
+  }
   if (const char* e = set("DVANET_CONV2D")) s.ops.conv2d_path = parse_conv2d_path(e, "DVANET_CONV2D");
   if (const char* e = set("DVANET_CONV3D_TILE")) parse_conv3d_tile(e, "DVANET_CONV3D_TILE", s.ops);
   if (const char* e = set("DVANET_CONV2D_VEC")) parse_conv2d_vec(e, "DVANET_CONV2D_VEC", s.ops);

@@ -27,6 +27,10 @@ struct OpSettings {
   Conv3dPath conv3d_path = Conv3dPath::Auto;
   int conv3d_cob = 0, conv3d_xb = 0;  // 0, 0: the device's default or tuned tile; else COB 1|4|8|16, XB 1..32
   int winograd_m = 2;                 // 2 or 4
+  // Mapping of the direct conv3d kernel: 0 = the device's default (rows on CPUs, linear on GPUs),
+  // 1 = rows (global {x tiles, channel blocks, rows}), 2 = linear ((row, x tile) in one dimension,
+  // branch-free borders, work-group from the kernel's preferred multiple); cl/conv3d.cl, LINEAR.
+  int conv3d_map = 0;
   // Test aid: the local memory (bytes) the launchers plan with is at most this (0 = the device's
   // CL_DEVICE_LOCAL_MEM_SIZE), so that a CPU device chooses its kernels as a GPU with that much would.
   uint64_t local_mem_limit = 0;
