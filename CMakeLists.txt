@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(dvanet_cl VERSION 0.1.0 LANGUAGES C CXX)
+project(dvanet_cl VERSION 0.2.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -25,6 +25,7 @@ find_package(OpenCL REQUIRED)
 find_package(CLBlast REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 find_package(Eigen3 REQUIRED NO_MODULE)
+include(GNUInstallDirs)
 
 # --- OpenCL kernels, embedded as raw strings (rebuilt when any cl/*.cl changes) ---
 file(GLOB DVANET_CL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/cl/*.cl)
@@ -38,38 +39,28 @@ add_custom_command(
   COMMENT "Embedding OpenCL kernels"
   VERBATIM)
 
-# --- the library ---
-file(GLOB_RECURSE DVANET_LIB_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/*.cpp)
-add_library(dvanet STATIC ${DVANET_LIB_SOURCES} ${DVANET_GEN_DIR}/embedded_sources.cpp)
-target_include_directories(dvanet
-  PUBLIC ${CMAKE_SOURCE_DIR}/include
-  PRIVATE ${CMAKE_SOURCE_DIR}/src)
-target_compile_definitions(dvanet PUBLIC CL_TARGET_OPENCL_VERSION=120 CL_USE_DEPRECATED_OPENCL_1_2_APIS
-  PRIVATE DVANET_VERSION="${PROJECT_VERSION}" DVANET_INSTALL_DATADIR="${CMAKE_INSTALL_PREFIX}/share/dvanet-cl"
-          DVANET_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-target_compile_options(dvanet PRIVATE -Wall -Wextra)
-target_link_libraries(dvanet PUBLIC OpenCL::OpenCL clblast ${OpenCV_LIBS} Eigen3::Eigen)
-target_include_directories(dvanet SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
-
-# --- apps: every apps/<name>.cpp is one executable, with the sources of apps/<name>/ if any ---
+# --- the libraries (public libdvanet, internal dvanet_internal) and the apps: cmake/dvanet_library.cmake ---
+include(${CMAKE_SOURCE_DIR}/cmake/dvanet_library.cmake)
+# Every apps/<name>.cpp is one executable, with the sources of apps/<name>/ if any; all are installed.
+# dvanet_tune uses internal namespaces and links the internal library, the others the public one.
 file(GLOB DVANET_APPS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/*.cpp)
+set(DVANET_INSTALLED_APPS "")
 foreach(app_src IN LISTS DVANET_APPS)
   get_filename_component(app ${app_src} NAME_WE)
-  file(GLOB app_parts CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/${app}/*.cpp)
-  add_executable(${app} ${app_src} ${app_parts})
-  target_link_libraries(${app} PRIVATE dvanet)
-  target_include_directories(${app} PRIVATE ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/apps)
-  target_compile_definitions(${app} PRIVATE DVANET_VERSION="${PROJECT_VERSION}")
-  install(TARGETS ${app} RUNTIME DESTINATION bin)
+  set(_internal OFF)
+  if(app STREQUAL "dvanet_tune")
+    set(_internal ON)
+  endif()
+  dvanet_add_app(${app} ${app_src} ${_internal})
+  list(APPEND DVANET_INSTALLED_APPS ${app})
 endforeach()
-install(DIRECTORY ${CMAKE_SOURCE_DIR}/models/ DESTINATION share/dvanet-cl/models OPTIONAL)
 
 # --- bench ---
 file(GLOB DVANET_BENCH CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*.cpp)
 foreach(b_src IN LISTS DVANET_BENCH)
   get_filename_component(b ${b_src} NAME_WE)
   add_executable(${b} ${b_src})
-  target_link_libraries(${b} PRIVATE dvanet)
+  target_link_libraries(${b} PRIVATE dvanet_internal)
   target_include_directories(${b} PRIVATE ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/apps)  # apps/cli_util.hpp
 endforeach()
 
@@ -89,7 +80,7 @@ if(DVANET_BUILD_TESTS)
     VERBATIM)
   add_library(dvanet_test_main STATIC ${CMAKE_SOURCE_DIR}/tests/doctest_main.cpp
               ${DVANET_GEN_DIR}/test_program_sources.cpp)
-  target_link_libraries(dvanet_test_main PUBLIC doctest::doctest dvanet)
+  target_link_libraries(dvanet_test_main PUBLIC doctest::doctest dvanet_internal)
   target_include_directories(dvanet_test_main PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/tests)
   target_compile_definitions(dvanet_test_main PUBLIC
     DVANET_TEST_DATA_DIR="${CMAKE_SOURCE_DIR}/tests/data"
@@ -114,3 +105,7 @@ endif()
 if(DVANET_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# --- install rules, CMake/pkg-config package files, the Debian package ---
+include(${CMAKE_SOURCE_DIR}/cmake/dvanet_install.cmake)
+include(${CMAKE_SOURCE_DIR}/cmake/dvanet_package.cmake)

@@ -25,6 +25,7 @@
 #include <sstream>
 
 #include "dvanet/dvanet.hpp"
+#include "model/model_access.hpp"
 #include "runtime/context.hpp"
 #include "test_util.hpp"
 
@@ -150,7 +151,7 @@ TEST_CASE("device memory: a plan above the device's global memory is refused bef
     }
   }
   // A capped device: 96 MiB of global memory.
-  Model m(options(192), capped(uint64_t(96) << 20));
+  Model m = ModelAccess::make(options(192), capped(uint64_t(96) << 20));
   CHECK(m.device().global_mem == uint64_t(96) << 20);
   REQUIRE(m.memory_needed(256, 256) > (uint64_t(96) << 20));
   const ImageRGB8 a = textured(256, 256, 0);
@@ -174,7 +175,7 @@ TEST_CASE("device memory: a plan above the device's global memory is refused bef
 
 TEST_CASE("device memory: a buffer above CL_DEVICE_MAX_MEM_ALLOC_SIZE is refused before any OpenCL call") {
   const rt::Settings cap = capped(uint64_t(16) << 30, uint64_t(4) << 20);
-  Model m(options(), cap);
+  Model m = ModelAccess::make(options(), cap);
   CHECK(m.device().max_alloc == uint64_t(4) << 20);
   const ImageRGB8 a = textured(256, 256, 0);  // {32,256,256} feature maps: 8 MiB each
   const long c0 = rt::checked_calls();

@@ -18,14 +18,12 @@
 #include <vector>
 
 #include "dvanet/errors.hpp"
+#include "dvanet/export.hpp"
 
 namespace dvanet {
 
-namespace rt {
-struct Settings;  // src/runtime/settings.hpp (internal)
-}
-
-const char* version() noexcept;
+// The library's version, "MAJOR.MINOR.PATCH" (the package's; MAJOR is the SONAME's number).
+DVANET_API const char* version() noexcept;
 
 struct DeviceInfo {
   int index = 0;            // flat index over all platforms
@@ -42,7 +40,7 @@ struct DeviceInfo {
 
 // Every OpenCL device of every platform. Throws DeviceError when no platform is installed (with a
 // hint to install pocl-opencl-icd or a GPU driver).
-std::vector<DeviceInfo> list_devices();
+DVANET_API std::vector<DeviceInfo> list_devices();
 
 // An 8-bit RGB image (not BGR), rows top to bottom, 3 bytes a pixel, no row padding.
 struct ImageRGB8 {
@@ -98,12 +96,9 @@ struct Outputs {
   double total_ms = 0;
 };
 
-class Model {
+class DVANET_API Model {
  public:
   explicit Model(const ModelOptions& options);
-  // Internal (tests, tools): `settings` used as given instead of those of `options` and the
-  // environment (rt::settings_for); device, weights, maxdisp and profiling still come from `options`.
-  Model(const ModelOptions& options, const rt::Settings& settings);
   ~Model();
   Model(Model&&) noexcept;
   Model& operator=(Model&&) noexcept;
@@ -120,9 +115,13 @@ class Model {
   const DeviceInfo& device() const;
   uint64_t peak_device_bytes() const;
 
-  struct Impl;
+  struct Impl;  // opaque (pimpl): the class's layout is one pointer, whatever the library version
 
  private:
+  // The library's own ways in (tests and tools: a Model with explicit internal settings) go through
+  // ModelAccess (src/model/model_access.hpp), which is not part of the public API.
+  friend struct ModelAccess;
+  explicit Model(std::unique_ptr<Impl> impl) noexcept;
   std::unique_ptr<Impl> impl_;
 };
 

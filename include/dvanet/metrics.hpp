@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "dvanet/errors.hpp"
+#include "dvanet/export.hpp"
 
 namespace dvanet::metrics {
 
@@ -28,7 +29,7 @@ namespace dvanet::metrics {
 // ---------------------------------------------------------------------------------------------
 
 // Counts over the valid pixels of one or more images, and the figures derived from them.
-struct DisparityMetrics {
+struct DVANET_API DisparityMetrics {
   uint64_t valid_pixels = 0;
   double abs_err_sum = 0;   // sum of |est - gt|
   uint64_t over[4] = {};    // pixels with |est - gt| > 1, 2, 3, 4 px
@@ -48,14 +49,14 @@ struct DisparityMetrics {
 // Metrics of one image over the pixels where mask is nonzero (mask == nullptr: every pixel).
 // A NaN estimate at a valid pixel makes EPE NaN (it is never silently skipped); it counts in no
 // ">n px" figure since NaN compares false.
-DisparityMetrics disparity_metrics(const float* est, const float* gt, const uint8_t* mask, size_t n);
+DVANET_API DisparityMetrics disparity_metrics(const float* est, const float* gt, const uint8_t* mask, size_t n);
 // Same; throws InputError when the sizes differ (mask may be empty: every pixel).
-DisparityMetrics disparity_metrics(const std::vector<float>& est, const std::vector<float>& gt,
+DVANET_API DisparityMetrics disparity_metrics(const std::vector<float>& est, const std::vector<float>& gt,
                                    const std::vector<uint8_t>& mask);
 
 // The original evaluation's validity: gt finite and 0.1 < gt < max_disp (max_disp <= 0: no upper
 // bound), and extra[i] != 0 when extra is given (same size as gt). 1 = valid, 0 = invalid.
-std::vector<uint8_t> valid_mask(const std::vector<float>& gt, double max_disp,
+DVANET_API std::vector<uint8_t> valid_mask(const std::vector<float>& gt, double max_disp,
                                 const std::vector<uint8_t>* extra = nullptr);
 
 // Accumulates per-image metrics. mean() is the original evaluation's convention: each figure is
@@ -63,7 +64,7 @@ std::vector<uint8_t> valid_mask(const std::vector<float>& gt, double max_disp,
 // counted in skipped(); the original's further rule skipping images whose mask covers under a tenth
 // of the pixels with gt > 0 is not applied); its valid_pixels and counts are the totals.
 // pooled() treats all pixels of all images as one set.
-class DisparityAccumulator {
+class DVANET_API DisparityAccumulator {
  public:
   void add(const DisparityMetrics& image);
   int images() const { return images_; }
@@ -103,7 +104,7 @@ class DisparityAccumulator {
 // An estimate of 0 with doffs == 0 gives an infinite depth, so an infinite relative error in its bin
 // and an infinite WRDE (the original behaves the same); a negative estimate gives a negative depth
 // and a relative error above 1. Callers should fill holes before (dvanet_eval warns about them).
-struct WrdeConfig {
+struct DVANET_API WrdeConfig {
   double focal = 0;     // pixels
   double baseline = 0;  // the depth unit (m for KITTI/RSRD, mm for Middlebury)
   double doffs = 0;     // pixels, x-difference of the principal points (Middlebury)
@@ -119,7 +120,7 @@ struct WrdeConfig {
   int bins() const;  // int((zmax - zmin) / res)
 };
 
-struct WrdeBin {
+struct DVANET_API WrdeBin {
   double z_lo = 0, z_hi = 0;  // (z_lo, z_hi]
   double z_centre = 0;
   double rel_err_sum = 0;     // sum over the contributing images of their mean relative error (fraction)
@@ -149,7 +150,7 @@ struct DepthCamera {
   double focal = 0, baseline = 0, doffs = 0;
 };
 
-class WrdeAccumulator {
+class DVANET_API WrdeAccumulator {
  public:
   explicit WrdeAccumulator(const WrdeConfig& config);  // validates the config
   const WrdeConfig& config() const { return config_; }

@@ -8,11 +8,13 @@
 #include <utility>
 #include <vector>
 
+#include "dvanet/export.hpp"
+
 namespace dvanet {
 
 enum class DType { F32, F16, BF16, I64 };
 
-struct HostTensor {
+struct DVANET_API HostTensor {
   DType source_dtype = DType::F32;  // dtype in the file
   std::vector<int64_t> shape;       // empty for a scalar
   std::vector<float> f32;           // float tensors, converted to float32 (contiguous, C order)
@@ -31,24 +33,24 @@ using WeightMetadata = std::map<std::string, std::string>;
 // at most 1024; anything else is an error naming the file), else 192, the paper's range (original
 // checkpoints). Used when ModelOptions::maxdisp is 0.
 constexpr int kPaperMaxdisp = 192;
-int model_maxdisp(const WeightMetadata& meta, const std::string& file);
+DVANET_API int model_maxdisp(const WeightMetadata& meta, const std::string& file);
 
 // Reads a torch.save(state_dict) zip (docs/design.md, "Checkpoint files (.ckpt)").
-WeightMap load_checkpoint(const std::string& path);
+DVANET_API WeightMap load_checkpoint(const std::string& path);
 // Reads a .safetensors file (F32, F16, BF16, I64).
-WeightMap load_safetensors(const std::string& path);
+DVANET_API WeightMap load_safetensors(const std::string& path);
 // Picks the reader by the file's magic bytes ("PK\x03\x04" = checkpoint, else safetensors).
 // Refuses NaN or Inf in float tensors, naming the tensor. `metadata`, when given, receives the
 // file's metadata (cleared first).
-WeightMap load_weights(const std::string& path, WeightMetadata* metadata = nullptr);
+DVANET_API WeightMap load_weights(const std::string& path, WeightMetadata* metadata = nullptr);
 // Writes a .safetensors file (float tensors as F32, or F16 when fp16 is set; int64 as I64), atomically;
 // `metadata` goes into "__metadata__" after "format": "pt".
-void save_safetensors(const std::string& path, const WeightMap& weights, bool fp16 = false,
+DVANET_API void save_safetensors(const std::string& path, const WeightMap& weights, bool fp16 = false,
                       const WeightMetadata& metadata = {});
 
 // Expected names and shapes ("" -> scalar) of a network; compares and throws one WeightsError that lists
 // every missing, unexpected and mis-shaped key.
 using ShapeList = std::vector<std::pair<std::string, std::vector<int64_t>>>;
-void check_weight_names(const WeightMap& weights, const ShapeList& expected, const std::string& file);
+DVANET_API void check_weight_names(const WeightMap& weights, const ShapeList& expected, const std::string& file);
 
 }  // namespace dvanet

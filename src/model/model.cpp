@@ -1,9 +1,11 @@
 // dvanet::Model: weights loading, input padding and normalization, the forward pass, output crop.
 #include <chrono>
 #include <cmath>
+#include <utility>
 
 #include "dvanet/dvanet.hpp"
 #include "dvanet/weights.hpp"
+#include "model/model_access.hpp"
 #include "model/network.hpp"
 #include "runtime/context.hpp"
 
@@ -70,17 +72,23 @@ std::string mib(uint64_t b) { return std::to_string((b + (1 << 20) - 1) >> 20) +
 
 }  // namespace
 
-Model::Model(const ModelOptions& o) : Model(o, rt::settings_for(o)) {}  // the options, then the DVANET_* overrides
-
-Model::Model(const ModelOptions& o, const rt::Settings& s) {
+namespace {
+// The checks and the load behind every Model: `s` is used as given (Model(options) passes
+// rt::settings_for(options): the options, then the DVANET_* overrides).
+std::unique_ptr<Model::Impl> make_impl(const ModelOptions& o, const rt::Settings& s) {
   if (o.maxdisp != 0) check_maxdisp(o.maxdisp);
   if (o.weights.empty()) throw InputError("no weights file given (--weights FILE)");
   WeightMetadata meta;
   const WeightMap w = load_weights(o.weights, &meta);
   const int maxdisp = o.maxdisp != 0 ? o.maxdisp : model_maxdisp(meta, o.weights);
   check_maxdisp(maxdisp);
-  impl_ = std::make_unique<Impl>(o, s, w, meta, maxdisp);
+  return std::make_unique<Model::Impl>(o, s, w, meta, maxdisp);
 }
+}  // namespace
+
+Model::Model(const ModelOptions& o) : impl_(make_impl(o, rt::settings_for(o))) {}
+Model::Model(std::unique_ptr<Impl> impl) noexcept : impl_(std::move(impl)) {}
+Model ModelAccess::make(const ModelOptions& o, const rt::Settings& s) { return Model(make_impl(o, s)); }
 Model::~Model() = default;
 Model::Model(Model&&) noexcept = default;
 Model& Model::operator=(Model&&) noexcept = default;

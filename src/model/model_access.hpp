@@ -1,0 +1,16 @@
+// The library's internal way to build a dvanet::Model with explicit rt::Settings (tests and tools),
+// instead of the public Model(options), which takes rt::settings_for(options): the options, then
+// the DVANET_* environment overrides. Not part of the public API and not exported from
+// libdvanet.so: only code linked against the internal library (dvanet_internal) can call it.
+#pragma once
+#include "dvanet/dvanet.hpp"
+#include "runtime/settings.hpp"
+
+namespace dvanet {
+
+struct ModelAccess {
+  // `settings` used as given; device, weights, maxdisp and profiling still come from `options`.
+  static Model make(const ModelOptions& options, const rt::Settings& settings);
+};
+
+}  // namespace dvanet
