@@ -2,8 +2,9 @@
 #   cpack -G DEB        ->  dvanet-cl_<version>_<arch>.deb
 # installs under /usr what `cmake --install` installs. Depends is computed by dpkg-shlibdeps from
 # the ELF files (CLBlast, OpenCV, the OpenCL ICD loader, libstdc++ ...); an OpenCL driver is
-# recommended, not required (any vendor's ICD will do). The package has a shlibs file and the
-# ldconfig trigger for libdvanet.so.0 and no other maintainer script.
+# recommended, not required (any vendor's ICD will do). The package has a shlibs file, and the
+# only maintainer scripts are the postinst / postrm CPack writes for a library in /usr/lib: they run
+# ldconfig (tools/package/check_deb.sh checks that they do nothing else).
 set(CPACK_PACKAGE_NAME dvanet-cl)
 set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
 set(CPACK_PACKAGE_VENDOR "dvanet-cl")

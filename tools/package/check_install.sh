@@ -22,6 +22,8 @@ src=$(cd "$(dirname "$0")/../.." && pwd)
 dev=${DVANET_PKG_DEVICE:-0}
 py=${DVANET_PYTHON:-/usr/bin/python3}
 fail() { echo "check_install: $*" >&2; exit 1; }
+# loads EXE LIB: EXE's dynamic loader resolves LIB's SONAME to the file LIB (symlinks resolved).
+loads() { [ "$(readlink -f "$(ldd "$1" | awk -v n="$(basename "$2")" '$1 == n {print $3}')")" = "$(readlink -f "$2")" ]; }
 tmp=$(mktemp -d /tmp/dvanet-install.XXXXXX)
 trap 'rm -rf "$tmp"' EXIT
 
@@ -77,7 +79,7 @@ ${CXX:-c++} -std=c++17 -O2 -o "$tmp/consumer_pc" "$src/examples/consumer/main.cp
   $(PKG_CONFIG_PATH="$P/lib/pkgconfig" pkg-config --cflags --libs dvanet) -Wl,-rpath,"$P/lib" 2>"$tmp/pc.log" \
   || { cat "$tmp/pc.log" >&2; fail "examples/consumer/main.cpp does not build with pkg-config"; }
 for exe in "$tmp/consumer/dvanet_consumer" "$tmp/consumer_pc"; do
-  ldd "$exe" | grep -qF "libdvanet.so.$major => $P/lib/libdvanet.so.$major" || fail "$exe does not load $P/lib/libdvanet.so.$major"
+  loads "$exe" "$P/lib/libdvanet.so.$major" || fail "$exe does not load $P/lib/libdvanet.so.$major"
   "$exe" "$fx/weights.ckpt" "$tmp/left.ppm" "$tmp/right.ppm" "$tmp/disp.f32" 64 "$dev" || fail "$exe failed on the official fixture"
   "$py" - "$tmp/disp.f32" "$fx/disparity_fp64.npy" <<'PY' || fail "$exe: the disparity is outside the official case's bars"
 import sys, numpy as np
@@ -95,7 +97,7 @@ PY
 done
 
 # 5. The moved prefix's dvanet_cl with its own bundled model and example.
-ldd "$P/bin/dvanet_cl" | grep -qF "libdvanet.so.$major => $P/lib/libdvanet.so.$major" || fail "the moved dvanet_cl does not load $P/lib/libdvanet.so.$major"
+loads "$P/bin/dvanet_cl" "$P/lib/libdvanet.so.$major" || fail "the moved dvanet_cl does not load $P/lib/libdvanet.so.$major"
 "$P/bin/dvanet_cl" --info >"$tmp/info.txt" || fail "dvanet_cl --info failed in the moved prefix"
 grep -qE "^weights +$P/share/dvanet-cl/models/dvanet_synth.safetensors$" "$tmp/info.txt" \
   || fail "the moved dvanet_cl does not take the moved prefix's bundled model: $(head -1 "$tmp/info.txt")"
