@@ -36,7 +36,8 @@ inline int error_exit(const char* tool, const std::string& message, int code) {
 }
 
 // The settings of a tool's own rt::Context on `device`: the library's defaults with the DVANET_*
-// overrides of the environment, as a Model on that device gets them.
+// overrides of the environment, as a Model on that device gets them. Only for tools linked against
+// dvanet_internal (dvanet_tune, bench/): rt::settings_for is not exported by libdvanet.so.
 inline rt::Settings device_settings(int device) {
   ModelOptions mo;
   mo.device = device;

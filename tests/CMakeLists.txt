@@ -76,3 +76,11 @@ foreach(pt synth metrics reference)
   add_test(NAME python_${pt} COMMAND ${CMAKE_SOURCE_DIR}/tools/run_python_tests.sh ${pt})
   set_tests_properties(python_${pt} PROPERTIES LABELS python TIMEOUT 600 SKIP_RETURN_CODE 77)
 endforeach()
+
+# libdvanet.so exports only the public API, namespace dvanet:: (label `package`; the install tree and
+# the .deb are checked by tools/package/check_install.sh and check_deb.sh, a CI stage). Not in the
+# sanitizer builds, whose instrumented library exports the sanitizers' hooks too.
+if(BUILD_SHARED_LIBS AND TARGET dvanet AND NOT DVANET_SANITIZE AND NOT DVANET_TSAN)
+  add_test(NAME package_exports COMMAND ${CMAKE_SOURCE_DIR}/tools/package/check_exports.sh $<TARGET_FILE:dvanet>)
+  set_tests_properties(package_exports PROPERTIES LABELS package TIMEOUT 60)
+endif()
