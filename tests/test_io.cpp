@@ -4,6 +4,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <limits>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -481,4 +483,22 @@ TEST_CASE("bundled weights are looked for next to the executable, in the source 
   CHECK(c[0] == "/opt/x/models/dvanet_synth.safetensors");
   CHECK(c[1] == "/opt/x/share/dvanet-cl/models/dvanet_synth.safetensors");
   CHECK(c.back().find("share/dvanet-cl/models/dvanet_synth.safetensors") != std::string::npos);
+}
+
+TEST_CASE("a moved install prefix finds its own bundled model before the source tree's") {
+  // An install tree made here: PREFIX/bin/dvanet_cl and PREFIX/share/dvanet-cl/models/<model>; the
+  // source tree's models/ also holds the model (the build machine), but the prefix's comes first.
+  dvt::TempDir t("dvanet_prefix");
+  const std::filesystem::path prefix = t.path / "moved" / "prefix";
+  std::filesystem::create_directories(prefix / "bin");
+  std::filesystem::create_directories(prefix / "share" / "dvanet-cl" / "models");
+  const std::filesystem::path model = prefix / "share" / "dvanet-cl" / "models" / io::kBundledWeightsName;
+  { std::ofstream(model.string()) << "x"; }
+  const std::string exe = (prefix / "bin" / "dvanet_cl").string();
+  CHECK(io::find_bundled_weights(exe) == model.lexically_normal().string());
+  // Without it, the next candidate that exists (the source tree's models/, where this test runs).
+  std::filesystem::remove(model);
+  const std::string fallback = io::find_bundled_weights(exe);
+  const std::filesystem::path source_tree = std::filesystem::path(DVANET_TEST_DATA_DIR).parent_path().parent_path();
+  CHECK(fallback == (source_tree / "models" / io::kBundledWeightsName).string());
 }

@@ -2,11 +2,12 @@
 # check_install.sh BUILD_DIR: the install tree of a configured and built BUILD_DIR is complete,
 # relocatable and usable by a consumer (issue 14):
 #   1. cmake --install into a temporary prefix, then the prefix is MOVED elsewhere;
-#   2. the tree holds bin/, lib/libdvanet.so.<major>, include/dvanet/, lib/cmake/dvanet/,
+#   2. the tree holds bin/, lib/libdvanet.so.<major> (libdvanet.a for a -DBUILD_SHARED_LIBS=OFF
+#      build), include/dvanet/, lib/cmake/dvanet/,
 #      lib/pkgconfig/dvanet.pc, share/dvanet-cl/{models,examples}; no installed file names the
 #      original prefix; the public headers include no OpenCL, CLBlast, OpenCV or Eigen header and
 #      each compiles alone with only the prefix's include/;
-#   3. the exported symbols are the public API only (check_exports.sh);
+#   3. the exported symbols are the public API only (check_exports.sh; shared builds);
 #   4. examples/consumer is built against the moved prefix with CMAKE_PREFIX_PATH (find_package)
 #      and again with pkg-config, and both are run on the committed end-to-end fixture
 #      tests/data/e2e/official (the original checkpoint, maxdisp 64); the disparity is compared with
@@ -37,8 +38,11 @@ P="$tmp/elsewhere/moved"
 # 2. The tree.
 major=$(sed -n 's/^CMAKE_PROJECT_VERSION_MAJOR:STATIC=//p' "$build/CMakeCache.txt")
 version=$(sed -n 's/^CMAKE_PROJECT_VERSION:STATIC=//p' "$build/CMakeCache.txt")
-for f in bin/dvanet_cl bin/dvanet_eval bin/dvanet_convert bin/dvanet_tune \
-         "lib/libdvanet.so.$major" "lib/libdvanet.so.$version" lib/libdvanet.so \
+shared=$(sed -n 's/^BUILD_SHARED_LIBS:BOOL=//p' "$build/CMakeCache.txt")
+case "$shared" in ON|on|1|TRUE|true) shared=1; libs="lib/libdvanet.so.$major lib/libdvanet.so.$version lib/libdvanet.so" ;;
+                  *) shared=0; libs="lib/libdvanet.a" ;; esac
+# shellcheck disable=SC2086
+for f in bin/dvanet_cl bin/dvanet_eval bin/dvanet_convert bin/dvanet_tune $libs \
          include/dvanet/dvanet.hpp include/dvanet/errors.hpp include/dvanet/export.hpp include/dvanet/metrics.hpp \
          include/dvanet/weights.hpp lib/cmake/dvanet/dvanetConfig.cmake lib/cmake/dvanet/dvanetConfigVersion.cmake \
          lib/cmake/dvanet/dvanetTargets.cmake lib/pkgconfig/dvanet.pc share/dvanet-cl/models/dvanet_synth.safetensors \
@@ -57,7 +61,11 @@ for h in "$P"/include/dvanet/*.hpp; do
 done
 
 # 3. Exports.
-"$src/tools/package/check_exports.sh" "$P/lib/libdvanet.so.$major" || fail "exports"
+if [ "$shared" = 1 ]; then
+  "$src/tools/package/check_exports.sh" "$P/lib/libdvanet.so.$major" || fail "exports"
+else
+  echo "check_install: static build (BUILD_SHARED_LIBS=OFF): libdvanet.a, no exports or SONAME to check"
+fi
 
 # 4. The consumer, with find_package and with pkg-config, on the official fixture.
 fx="$src/tests/data/e2e/official"
@@ -76,10 +84,14 @@ grep -q "dvanet_DIR:PATH=$P/lib/cmake/dvanet" "$tmp/consumer/CMakeCache.txt" || 
 PKG_CONFIG_PATH="$P/lib/pkgconfig" pkg-config --exact-version="$version" dvanet || fail "pkg-config: dvanet $version not found in $P"
 # shellcheck disable=SC2046
 ${CXX:-c++} -std=c++17 -O2 -o "$tmp/consumer_pc" "$src/examples/consumer/main.cpp" \
-  $(PKG_CONFIG_PATH="$P/lib/pkgconfig" pkg-config --cflags --libs dvanet) -Wl,-rpath,"$P/lib" 2>"$tmp/pc.log" \
+  $(PKG_CONFIG_PATH="$P/lib/pkgconfig" pkg-config $([ "$shared" = 1 ] || echo --static) --cflags --libs dvanet) -Wl,-rpath,"$P/lib" 2>"$tmp/pc.log" \
   || { cat "$tmp/pc.log" >&2; fail "examples/consumer/main.cpp does not build with pkg-config"; }
 for exe in "$tmp/consumer/dvanet_consumer" "$tmp/consumer_pc"; do
-  loads "$exe" "$P/lib/libdvanet.so.$major" || fail "$exe does not load $P/lib/libdvanet.so.$major"
+  if [ "$shared" = 1 ]; then
+    loads "$exe" "$P/lib/libdvanet.so.$major" || fail "$exe does not load $P/lib/libdvanet.so.$major"
+  elif ldd "$exe" | grep -q libdvanet; then
+    fail "$exe loads a libdvanet.so although the prefix holds the static library"
+  fi
   "$exe" "$fx/weights.ckpt" "$tmp/left.ppm" "$tmp/right.ppm" "$tmp/disp.f32" 64 "$dev" || fail "$exe failed on the official fixture"
   "$py" - "$tmp/disp.f32" "$fx/disparity_fp64.npy" <<'PY' || fail "$exe: the disparity is outside the official case's bars"
 import sys, numpy as np
@@ -97,7 +109,7 @@ PY
 done
 
 # 5. The moved prefix's dvanet_cl with its own bundled model and example.
-loads "$P/bin/dvanet_cl" "$P/lib/libdvanet.so.$major" || fail "the moved dvanet_cl does not load $P/lib/libdvanet.so.$major"
+[ "$shared" = 0 ] || loads "$P/bin/dvanet_cl" "$P/lib/libdvanet.so.$major" || fail "the moved dvanet_cl does not load $P/lib/libdvanet.so.$major"
 "$P/bin/dvanet_cl" --info >"$tmp/info.txt" || fail "dvanet_cl --info failed in the moved prefix"
 grep -qE "^weights +$P/share/dvanet-cl/models/dvanet_synth.safetensors$" "$tmp/info.txt" \
   || fail "the moved dvanet_cl does not take the moved prefix's bundled model: $(head -1 "$tmp/info.txt")"
