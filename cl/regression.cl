@@ -27,7 +27,8 @@ __kernel void upsample_trilinear(__global const float* restrict in, __global flo
 
 // Fused regression: logits {1,DL,h,w} -> trilinear (align_corners) to {maxdisp,H,W} on the fly ->
 // softmax over disparity (max-subtracted) -> disp(y,x) = sum_d d * P(d); prob {maxdisp,H,W} when
-// write_prob. Each work-item computes XV consecutive pixels of a row as the lanes of one vector
+// write_prob; conf {H,W} when write_conf: the probability mass of the integer planes d with
+// |d - disp| <= 2 (at most 5 planes, recomputed from the interpolated logits of the pixel's lane). Each work-item computes XV consecutive pixels of a row as the lanes of one vector
 // (the disparity interpolation is the same for all of them, so the exponentials vectorize).
 // Global range {ceil(W/XV), H}. Options: -DDL=<low-res planes> -DXV=1|4|8.
 #ifndef DL
@@ -54,7 +55,8 @@ __kernel void upsample_trilinear(__global const float* restrict in, __global flo
 
 __kernel void disparity_regression(__global const float* restrict logits, __global float* restrict disp,
                                    __global float* restrict prob, int h, int w, int maxdisp, int H, int W,
-                                   float sz, float sy, float sx, int write_prob) {
+                                   float sz, float sy, float sx, int write_prob, __global float* restrict conf,
+                                   int write_conf) {
   const int xb = get_global_id(0) * XV;
   const int y = get_global_id(1);
   if (xb >= W || y >= H) return;
@@ -102,6 +104,25 @@ __kernel void disparity_regression(__global const float* restrict logits, __glob
   float r[XV];
   RSTORE(wsum / sum, 0, r);
   for (int i = 0; i < n; ++i) disp[y * W + xb + i] = r[i];
+  if (write_conf) {
+    float ms[XV], ss[XV];
+    RSTORE(m, 0, ms);
+    RSTORE(sum, 0, ss);
+    for (int i = 0; i < n; ++i) {
+      const float dh = r[i];
+      const int lo = max(0, (int)ceil(dh - 2.0f)), hi = min(maxdisp - 1, (int)floor(dh + 2.0f));
+      float mass = 0.0f;
+      for (int d = lo; d <= hi; ++d) {
+        const float fz = sz * (float)d;
+        const int z0 = (int)fz;
+        const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);
+        const float lz1 = fz - (float)z0;
+        const float v = (1.0f - lz1) * b[z0 * XV + i] + lz1 * b[z1 * XV + i];
+        mass += exp(v - ms[i]);
+      }
+      conf[y * W + xb + i] = min(1.0f, mass / ss[i]);
+    }
+  }
   if (!write_prob) return;
   const int plane = H * W;
   for (int d = 0; d < maxdisp; ++d) {

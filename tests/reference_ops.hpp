@@ -304,6 +304,20 @@ inline void disparity_regression_ref(const InVec& logits, int d, int h, int w, i
     }
 }
 
+// Confidence of the regression: at each pixel, the sum of prob(k) over the integers k in [0, maxdisp)
+// with |k - disp(y,x)| <= 2 (disp: the disparity the window is centred on, e.g. the device's own).
+template <class DispVec>
+inline RefVec confidence_ref(const RefVec& prob, const DispVec& disp, int maxdisp, int H, int W) {
+  RefVec c(size_t(H) * W, 0.0);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const double dh = disp[size_t(y) * W + x];
+      for (int k = 0; k < maxdisp; ++k)
+        if (std::abs(k - dh) <= 2.0) c[size_t(y) * W + x] += prob[idx3(k, y, x, H, W)];
+    }
+  return c;
+}
+
 // softmax_d_multiply: out(c,d,y,x) = in(c,d,y,x) * softmax_d(att)(d,y,x); in {C,D,H,W}, att {1,D,H,W}.
 inline RefVec softmax_d_multiply_ref(const InVec& in, const InVec& att, int C, int D, int H, int W) {
   RefVec out(in.size());

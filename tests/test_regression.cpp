@@ -1,7 +1,8 @@
 // upsample_trilinear, disparity_regression (fused trilinear + softmax over disparity + soft-argmin)
 // and softmax_d_multiply vs naive CPU references in double (reference_ops.hpp).
 // Tolerances: trilinear |gpu - ref| <= 1e-5 + 1e-5*|ref| (float source coordinates);
-// probabilities 1e-6 + 1e-4*|ref|; disparities 2e-4 + 1e-5*|ref| px; softmax_d 1e-6 + 1e-5*|ref|.
+// probabilities 1e-6 + 1e-4*|ref|; disparities 2e-4 + 1e-5*|ref| px; softmax_d 1e-6 + 1e-5*|ref|;
+// confidence 5e-7 + 5e-6*|ref|.
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -33,6 +34,17 @@ void check_regression(int d, int h, int w, int maxdisp, int H, int W, float scal
   auto td2 = ctx.tensor({H, W}, "disp2");
   ops::disparity_regression(ctx, tl, maxdisp, td2, nullptr);
   CHECK(ctx.to_host(td2) == ctx.to_host(td));
+  // With the confidence output: the same disparities, and the mass within +-2 px of the device's
+  // own disparity matches the reference summed over the reference probabilities. Measured max error
+  // 2.2e-7 where the confidence is small, 2.4e-6 where it is near 1 (the peaked case, scale 30).
+  auto td3 = ctx.tensor({H, W}, "disp3");
+  auto tc = ctx.tensor({H, W}, "conf");
+  ops::disparity_regression(ctx, tl, maxdisp, td3, nullptr, "reg.conf", &tc);
+  const auto d3 = ctx.to_host(td3);
+  CHECK(d3 == ctx.to_host(td));
+  const auto conf = ctx.to_host(tc);
+  DVT_CHECK_CLOSE(conf, dvt::confidence_ref(rprob, d3, maxdisp, H, W), 5e-7, 5e-6);
+  for (float c : conf) REQUIRE((c >= 0.0f && c <= 1.0f));
 }
 
 }  // namespace
@@ -60,6 +72,40 @@ TEST_CASE("disparity_regression: fused trilinear + softmax + soft-argmin") {
   check_regression(5, 2, 3, 64, 8, 12, 30.0f, 4);    // very peaked: max subtraction matters
 }
 
+TEST_CASE("disparity_regression confidence: known answers") {
+  auto& ctx = dvt::ctx();
+  // Equal logits: P(d) = 1/20, disparity 9.5, planes 8..11 lie within +-2 px: confidence 4/20.
+  auto flat = ctx.from_host(std::vector<float>(5 * 3 * 4, 0.0f), {1, 5, 3, 4}, "flat");
+  auto td = ctx.tensor({3, 4}, "disp");
+  auto tc = ctx.tensor({3, 4}, "conf");
+  ops::disparity_regression(ctx, flat, 20, td, nullptr, "flat", &tc);
+  for (float d : ctx.to_host(td)) CHECK(std::fabs(d - 9.5f) <= 1e-4f);  // measured 0
+  for (float c : ctx.to_host(tc)) CHECK(std::fabs(c - 0.2f) <= 1e-6f);  // measured 0
+  // One plane far above the others (identity upsampling, maxdisp = 5 planes): confidence 1 at the
+  // peak, and a two-peak pixel (planes 0 and 4 equal, disparity 2, both within 2 px) is also 1,
+  // while peaks at 0 and 19 of 20 planes (disparity 9.5) give almost 0.
+  std::vector<float> peak(5 * 1 * 2, -50.0f);
+  peak[3 * 2 + 0] = 50.0f;                        // pixel 0: plane 3
+  peak[0 * 2 + 1] = 50.0f, peak[4 * 2 + 1] = 50.0f;  // pixel 1: planes 0 and 4
+  auto tp = ctx.from_host(peak, {1, 5, 1, 2}, "peak");
+  auto td2 = ctx.tensor({1, 2}, "disp2");
+  auto tc2 = ctx.tensor({1, 2}, "conf2");
+  ops::disparity_regression(ctx, tp, 5, td2, nullptr, "peak", &tc2);
+  const auto d2 = ctx.to_host(td2), c2 = ctx.to_host(tc2);
+  CHECK(std::fabs(d2[0] - 3.0f) <= 1e-4f);
+  CHECK(std::fabs(d2[1] - 2.0f) <= 1e-4f);
+  CHECK(std::fabs(c2[0] - 1.0f) <= 1e-6f);
+  CHECK(std::fabs(c2[1] - 1.0f) <= 1e-6f);
+  std::vector<float> two(20, -50.0f);
+  two[0] = 50.0f, two[19] = 50.0f;
+  auto tt = ctx.from_host(two, {1, 20, 1, 1}, "two");
+  auto td3 = ctx.tensor({1, 1}, "disp3");
+  auto tc3 = ctx.tensor({1, 1}, "conf3");
+  ops::disparity_regression(ctx, tt, 20, td3, nullptr, "two", &tc3);
+  CHECK(std::fabs(ctx.to_host(td3)[0] - 9.5f) <= 1e-3f);
+  CHECK(ctx.to_host(tc3)[0] <= 1e-6f);
+}
+
 TEST_CASE("disparity_regression and upsample_trilinear reject bad shapes") {
   auto& ctx = dvt::ctx();
   auto tl = ctx.tensor({1, 5, 7, 13}, "logits");
@@ -70,6 +116,8 @@ TEST_CASE("disparity_regression and upsample_trilinear reject bad shapes") {
   CHECK_THROWS_AS(ops::disparity_regression(ctx, tl, 20, td, &tp), dvanet::InputError);
   auto t3 = ctx.tensor({28, 52, 1}, "disp3");
   CHECK_THROWS_AS(ops::disparity_regression(ctx, tl, 20, t3), dvanet::InputError);
+  auto tc = ctx.tensor({28, 51}, "conf");
+  CHECK_THROWS_AS(ops::disparity_regression(ctx, tl, 20, td, nullptr, "bad.conf", &tc), dvanet::InputError);
   auto up = ctx.tensor({2, 20, 28, 52}, "up");
   CHECK_THROWS_AS(ops::upsample_trilinear(ctx, tl, up, "bad.up"), dvanet::InputError);
 }

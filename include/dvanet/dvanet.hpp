@@ -66,6 +66,12 @@ struct ModelOptions {
   int device = 0;
   std::string weights;      // .ckpt of the original code or .safetensors
   int maxdisp = 0;          // multiple of 64; 0 = the model's own (its metadata, else 192)
+  // Speed/memory trade-off, 0 < scale <= 1: the network runs on both views area-down-sampled to
+  // round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
+  // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size
+  // (bilinear), the disparity divided by the scale in effect (scaled width / input width), so
+  // maxdisp and every output stay in full-resolution pixels. docs/design.md, "Scale".
+  double scale = 1.0;
   bool profiling = false;   // per-layer kernel times in Outputs::layer_ms
   // On-disk cache of compiled OpenCL programs: "" = $XDG_CACHE_HOME/dvanet-cl (else
   // ~/.cache/dvanet-cl), "off" = none, else this directory. (DVANET_CL_CACHE_DIR)
@@ -82,12 +88,29 @@ struct ModelOptions {
 
 struct RunOptions {
   bool channel_attention = false;  // fill Outputs::channel_attention
-  bool probability = false;        // fill Outputs::probability (maxdisp x H x W; large)
+  bool probability = false;        // fill Outputs::probability (maxdisp x H x W; large; scale 1 only)
+  // Fill Outputs::confidence: per pixel, the softmax probability mass of the integer disparities
+  // within +-2 px of the regressed one (computed in the regression kernel), in [0, 1].
+  bool confidence = false;
+  // In [0, 1]; pixels whose confidence is below it are invalid (computes the confidence; 0 = off).
+  float min_confidence = 0.0f;
+  // Left-right consistency threshold in pixels (> 0; 0 = off). Runs the network a second time, on the
+  // horizontally flipped, swapped pair, for the right view's disparity (Outputs::disparity_right;
+  // about twice the time); a left pixel x with disparity d is invalid when its match x - d (rounded)
+  // falls outside the right view or |d - disparity_right(x - d)| > lr_check.
+  float lr_check = 0.0f;
 };
+
+// Invalid pixels (min_confidence, lr_check) hold +infinity in Outputs::disparity (Middlebury's
+// convention for "no value") and 0 in Outputs::valid; confidence, disparity_right and depth_norm are
+// never marked.
 
 struct Outputs {
   int width = 0, height = 0;         // the input's size
-  std::vector<float> disparity;      // height x width, pixels
+  std::vector<float> disparity;      // height x width, pixels; +infinity where invalid (see above)
+  std::vector<float> confidence;     // height x width in [0,1], with confidence or min_confidence
+  std::vector<uint8_t> valid;        // height x width, 1 valid, 0 invalid; when a criterion is on
+  std::vector<float> disparity_right;  // height x width, the right view's disparity, with lr_check
   std::vector<float> depth_norm;     // height x width, the depth branch's normalized depth map
   std::vector<float> channel_attention;  // 32 x (Hp/4) x (Wp/4) of the padded input, on request
   int att_height = 0, att_width = 0;
@@ -102,7 +125,7 @@ class Model {
  public:
   explicit Model(const ModelOptions& options);
   // Internal (tests, tools): `settings` used as given instead of those of `options` and the
-  // environment (rt::settings_for); device, weights, maxdisp and profiling still come from `options`.
+  // environment (rt::settings_for); device, weights, maxdisp, scale and profiling still come from `options`.
   Model(const ModelOptions& options, const rt::Settings& settings);
   ~Model();
   Model(Model&&) noexcept;
@@ -115,6 +138,8 @@ class Model {
   // Device bytes (weights and buffers) a pair of this size needs (checked before any kernel runs).
   uint64_t memory_needed(int width, int height) const;
   int maxdisp() const;  // the disparity range in use (ModelOptions::maxdisp or the model's own)
+  int network_maxdisp() const;  // the range the network runs at: maxdisp() when scale is 1
+  double scale() const;         // ModelOptions::scale
   // The weights file's metadata (safetensors "__metadata__"; empty for a .ckpt).
   const std::map<std::string, std::string>& metadata() const;
   const DeviceInfo& device() const;

@@ -5,19 +5,23 @@
 #include "dvanet/dvanet.hpp"
 #include "dvanet/weights.hpp"
 #include "model/network.hpp"
+#include "model/stereo_post.hpp"
 #include "runtime/context.hpp"
 
 namespace dvanet {
 
 struct Model::Impl {
-  int maxdisp;
+  int maxdisp;      // the network's range (ModelOptions::maxdisp, scaled; "Scale" in docs/design.md)
+  int full_maxdisp;  // the caller's range, full-resolution pixels
+  double scale;
   WeightMetadata metadata;
   rt::Context ctx;
   net::NetWeights weights;
   net::Workspace ws;
   uint64_t weights_bytes;  // device memory of the weights (allocated at load)
   Impl(const ModelOptions& o, const rt::Settings& s, const WeightMap& w, const WeightMetadata& meta, int md)
-      : maxdisp(md), metadata(meta), ctx(o.device, s, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
+      : maxdisp(o.scale == 1.0 ? md : std::max(64, int(std::ceil(md * o.scale / 64.0)) * 64)),
+        full_maxdisp(md), scale(o.scale), metadata(meta), ctx(o.device, s, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
         ws(ctx), weights_bytes(ctx.live_bytes()) {}
 };
 
@@ -74,6 +78,8 @@ Model::Model(const ModelOptions& o) : Model(o, rt::settings_for(o)) {}  // the o
 
 Model::Model(const ModelOptions& o, const rt::Settings& s) {
   if (o.maxdisp != 0) check_maxdisp(o.maxdisp);
+  if (!(o.scale > 0.0 && o.scale <= 1.0))
+    throw InputError("invalid scale " + std::to_string(o.scale) + ": it must be in (0, 1]");
   if (o.weights.empty()) throw InputError("no weights file given (--weights FILE)");
   WeightMetadata meta;
   const WeightMap w = load_weights(o.weights, &meta);
@@ -85,17 +91,26 @@ Model::~Model() = default;
 Model::Model(Model&&) noexcept = default;
 Model& Model::operator=(Model&&) noexcept = default;
 
-int Model::maxdisp() const { return impl_->maxdisp; }
+int Model::maxdisp() const { return impl_->full_maxdisp; }
+int Model::network_maxdisp() const { return impl_->maxdisp; }
+double Model::scale() const { return impl_->scale; }
 const std::map<std::string, std::string>& Model::metadata() const { return impl_->metadata; }
 const DeviceInfo& Model::device() const { return impl_->ctx.info(); }
 uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
 
 uint64_t Model::memory_needed(int width, int height) const {
-  const int Hp = pad32(height), Wp = pad32(width);
+  const int Hp = pad32(post::scaled_size(height, impl_->scale)), Wp = pad32(post::scaled_size(width, impl_->scale));
   return impl_->weights_bytes +
          net::plan_bytes(net::plan(Hp, Wp, impl_->maxdisp, false, false), impl_->ctx.limits().base_align) +
          net::scratch_bytes(Hp, Wp, impl_->maxdisp);
 }
+
+namespace {
+// One forward pass of the network on a pair of the network's size: upload, forward, crop, download.
+Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& right, bool want_prob, bool want_att,
+                    bool want_conf);
+}  // namespace
+
 
 Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptions& ro) {
   const auto t_start = std::chrono::steady_clock::now();
@@ -105,50 +120,101 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
     throw InputError("left image is " + std::to_string(left.width) + "x" + std::to_string(left.height) +
                      " but right image is " + std::to_string(right.width) + "x" + std::to_string(right.height) +
                      ": the views must have the same size");
+  if (!(ro.min_confidence >= 0.0f && ro.min_confidence <= 1.0f))
+    throw InputError("invalid min_confidence " + std::to_string(ro.min_confidence) + ": it must be in [0, 1]");
+  if (!(ro.lr_check >= 0.0f) || std::isinf(ro.lr_check))
+    throw InputError("invalid lr_check " + std::to_string(ro.lr_check) + ": it must be a positive number of pixels (0 = off)");
+  Impl& m = *impl_;
+  const bool scaled = m.scale != 1.0;
+  if (scaled && ro.probability)
+    throw InputError("the probability volume is not available with scale " + std::to_string(m.scale) +
+                     " (it would be at the network's size); use scale 1");
+  const bool want_conf = ro.confidence || ro.min_confidence > 0.0f;
+  const int W = left.width, H = left.height;
+  const int Ws = post::scaled_size(W, m.scale), Hs = post::scaled_size(H, m.scale);
+  const ImageRGB8 ls = scaled ? post::resize_area(left, Ws, Hs) : ImageRGB8{};
+  const ImageRGB8 rs = scaled ? post::resize_area(right, Ws, Hs) : ImageRGB8{};
+  const ImageRGB8& l = scaled ? ls : left;
+  const ImageRGB8& r = scaled ? rs : right;
+  // Back to the input size: bilinear, disparities divided by the horizontal scale in effect.
+  const float to_full = float(W) / float(Ws);
+  auto full = [&](std::vector<float>& v, float factor) {
+    if (scaled) v = post::resize_linear(v, Ws, Hs, W, H, factor);
+  };
+
+  Outputs out = run_network(m, l, r, ro.probability, ro.channel_attention, want_conf);
+  full(out.disparity, to_full);
+  full(out.depth_norm, 1.0f);
+  full(out.confidence, 1.0f);
+  out.width = W;
+  out.height = H;
+  if (ro.lr_check > 0.0f) {
+    // The right view's disparity: the network on (flip(right), flip(left)), flipped back.
+    Outputs rv = run_network(m, post::flip_x(r), post::flip_x(l), false, false, false);
+    out.disparity_right = post::flip_x(rv.disparity, l.width, l.height);
+    full(out.disparity_right, to_full);
+    for (const auto& [k, v] : rv.stage_ms) out.stage_ms["right view: " + k] += v;
+    for (const auto& [k, v] : rv.layer_ms) out.layer_ms["right view: " + k] += v;
+  }
+  if (ro.min_confidence > 0.0f || ro.lr_check > 0.0f) {
+    out.valid.assign(size_t(W) * H, 1);
+    if (ro.min_confidence > 0.0f) post::confidence_check(out.confidence, ro.min_confidence, out.valid);
+    if (ro.lr_check > 0.0f) post::lr_check(out.disparity, out.disparity_right, W, H, ro.lr_check, out.valid);
+    post::mark_invalid(out.disparity, out.valid);
+  }
+  if (!ro.confidence && !out.confidence.empty()) out.confidence.clear();
+  out.total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_start).count();
+  return out;
+}
+
+namespace {
+Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& right, bool want_prob, bool want_att,
+                    bool want_conf) {
   const int H = left.height, W = left.width, Hp = pad32(H), Wp = pad32(W);
-  rt::Context& ctx = impl_->ctx;
+  rt::Context& ctx = m.ctx;
 
   // Device memory is checked before anything is allocated or any kernel runs.
-  const auto p = net::plan(Hp, Wp, impl_->maxdisp, ro.probability, false);
-  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align) + net::scratch_bytes(Hp, Wp, impl_->maxdisp);
-  const uint64_t weights_bytes = impl_->weights_bytes;
+  const auto p = net::plan(Hp, Wp, m.maxdisp, want_prob, false);
+  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align) + net::scratch_bytes(Hp, Wp, m.maxdisp);
+  const uint64_t weights_bytes = m.weights_bytes;
   if (need + weights_bytes > ctx.limits().global_mem)
     throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
-                           std::to_string(impl_->maxdisp) + " needs " + mib(need + weights_bytes) +
+                           std::to_string(m.maxdisp) + " needs " + mib(need + weights_bytes) +
                            " of device memory but " + ctx.info().name + " has " + mib(ctx.limits().global_mem) +
                            "; use a smaller --maxdisp or a smaller image");
   for (const auto& s : p) {
     const uint64_t b = s.bytes();
     if (b > ctx.limits().max_alloc)
       throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
-                             std::to_string(impl_->maxdisp) + " needs a " + mib(b) + " buffer ('" + s.name +
+                             std::to_string(m.maxdisp) + " needs a " + mib(b) + " buffer ('" + s.name +
                              "') but the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE is " + mib(ctx.limits().max_alloc) +
                              "; use a smaller --maxdisp or a smaller image");
   }
-  impl_->ws.prepare(Hp, Wp, impl_->maxdisp, ro.probability, false);
+  m.ws.prepare(Hp, Wp, m.maxdisp, want_prob, false);
 
   Outputs out;
   out.width = W;
   out.height = H;
   const auto l = normalize_padded(left, Hp, Wp);
   const auto r = normalize_padded(right, Hp, Wp);
-  ctx.upload(impl_->ws.acts().left.buf, l.data(), l.size() * 4, "left image");
-  ctx.upload(impl_->ws.acts().right.buf, r.data(), r.size() * 4, "right image");
+  ctx.upload(m.ws.acts().left.buf, l.data(), l.size() * 4, "left image");
+  ctx.upload(m.ws.acts().right.buf, r.data(), r.size() * 4, "right image");
   ctx.clear_profile();
-  net::ForwardOutputs fo = net::forward(ctx, impl_->weights, impl_->ws, impl_->maxdisp, ro.probability, &out.stage_ms,
-                                          nullptr, &out.layer_macs);
+  net::ForwardOutputs fo = net::forward(ctx, m.weights, m.ws, m.maxdisp, want_prob, &out.stage_ms, nullptr,
+                                        &out.layer_macs, want_conf);
   out.disparity = crop(ctx.to_host(*fo.disparity, "disparity"), 1, Hp, Wp, H, W);
   out.depth_norm = crop(ctx.to_host(*fo.depth_norm, "depth_norm"), 1, Hp, Wp, H, W);
-  if (ro.channel_attention) {
+  if (want_conf) out.confidence = crop(ctx.to_host(*fo.confidence, "confidence"), 1, Hp, Wp, H, W);
+  if (want_att) {
     out.channel_attention = ctx.to_host(*fo.channel_attention, "channel_attention");
     out.att_height = Hp / 4;
     out.att_width = Wp / 4;
   }
-  if (ro.probability) out.probability = crop(ctx.to_host(*fo.probability, "probability"), impl_->maxdisp, Hp, Wp, H, W);
+  if (want_prob) out.probability = crop(ctx.to_host(*fo.probability, "probability"), m.maxdisp, Hp, Wp, H, W);
   ctx.finish("outputs");
   if (ctx.profiling()) out.layer_ms = ctx.kernel_ms();
-  out.total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_start).count();
   return out;
 }
+}  // namespace
 
 }  // namespace dvanet

@@ -295,7 +295,7 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
       SLOT(hg_c3, SHAPE(128, D / 4, h / 4, w / 4), V), SLOT(hg_c4, SHAPE(128, D / 4, h / 4, w / 4), V),
       SLOT(hg_a, SHAPE(128, D / 4, h / 4, w / 4), V),
       SLOT(att, SHAPE(1, D, h, w), V), SLOT(logits, SHAPE(1, D, h, w), V),
-      SLOT(disp, SHAPE(H, W), P), SLOT(depth, SHAPE(H, W), P),
+      SLOT(disp, SHAPE(H, W), P), SLOT(depth, SHAPE(H, W), P), SLOT(conf, SHAPE(H, W), P),
   };
   if (want_probability) p.push_back(SLOT(prob, SHAPE(maxdisp, H, W), P));
   if (trace) p.push_back(SLOT(trace_volume_diff, SHAPE(32, D, h, w), P));
@@ -397,7 +397,8 @@ rt::Tensor& hourglass_forward(rt::Context& ctx, const NetWeights& w, Workspace& 
 }
 
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
-                       StageTimes* times, const TraceFn& trace, std::map<std::string, double>* layer_macs) {
+                       StageTimes* times, const TraceFn& trace, std::map<std::string, double>* layer_macs,
+                       bool want_confidence) {
   Activations& a = ws.acts();
   if (want_probability && !a.prob.buf) throw DeviceError("internal: workspace slot 'prob' is not planned");
   if (trace && !a.trace_volume_diff.buf) throw DeviceError("internal: workspace slot 'trace_volume_diff' is not planned");
@@ -467,7 +468,8 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   // 7. Trilinear upsampling to {maxdisp,H,W}, softmax over disparity, soft-argmin: disp {H,W}.
   ForwardOutputs out;
   out.probability = want_probability ? &a.prob : nullptr;
-  ops::disparity_regression(ctx, a.logits, maxdisp, a.disp, out.probability, "regression");
+  out.confidence = want_confidence ? &a.conf : nullptr;
+  ops::disparity_regression(ctx, a.logits, maxdisp, a.disp, out.probability, "regression", out.confidence);
   stage_done("regression");
   out.disparity = &a.disp;
   out.depth_norm = &a.depth;

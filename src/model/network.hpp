@@ -55,6 +55,7 @@ struct Activations {
   rt::Tensor chatt;         // {32,h,w} channel attention A = sigmoid(F_att)
   rt::Tensor disp;          // {H,W} disparity
   rt::Tensor depth;         // {H,W} normalized depth regressed from F_att
+  rt::Tensor conf;          // {H,W} confidence of the disparity (written only when requested)
   rt::Tensor prob;          // {maxdisp,H,W} disparity probabilities (planned only when requested)
   rt::Tensor trace_volume_diff;  // {32,D,h,w} the volume before the attention (planned only when tracing)
 
@@ -140,6 +141,7 @@ struct ForwardOutputs {
   rt::Tensor* depth_norm = nullptr;  // {H,W}
   rt::Tensor* channel_attention = nullptr;  // {32,H/4,W/4}
   rt::Tensor* probability = nullptr;        // {maxdisp,H,W}, only when requested
+  rt::Tensor* confidence = nullptr;         // {H,W}, only when requested
 };
 
 // Per-stage wall times in ms, filled by forward().
@@ -149,7 +151,7 @@ using StageTimes = std::map<std::string, double>;
 // The workspace must be prepared for this size; its tensors left and right hold the inputs.
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace = nullptr,
-                       std::map<std::string, double>* layer_macs = nullptr);
+                       std::map<std::string, double>* layer_macs = nullptr, bool want_confidence = false);
 
 // One hourglass of the network alone, for its fixture test: `which` is "volume_agg.4",
 // "dres_att_dis.2" or "dres1"; x is {32, maxdisp/4, H/4, W/4} of a workspace prepared for H x W at

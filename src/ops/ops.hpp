@@ -113,8 +113,10 @@ void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor
 // cl/regression.cl alone against PyTorch's upsample (tests/test_regression.cpp).
 void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name);
 // Disparity regression: logits {1,D,h,w} -> trilinear (align_corners) to {maxdisp,H,W} -> softmax over
-// disparity -> disp{H,W} = sum_d d * P(d). prob {maxdisp,H,W} is written when given.
+// disparity -> disp{H,W} = sum_d d * P(d). prob {maxdisp,H,W} is written when given; conf {H,W},
+// when given, gets the confidence sum of P(d) over the integer d with |d - disp| <= 2, in [0,1].
 void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp,
-                          rt::Tensor* prob = nullptr, const std::string& name = "regression");
+                          rt::Tensor* prob = nullptr, const std::string& name = "regression",
+                          rt::Tensor* conf = nullptr);
 
 }  // namespace dvanet::ops

@@ -35,7 +35,7 @@ void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out,
 }
 
 void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp, rt::Tensor* prob,
-                          const std::string& name) {
+                          const std::string& name, rt::Tensor* conf) {
   ctx.set_tag(name);
   const std::string where = name + " (disparity_regression " + logits.shape_str() + " -> " + disp.shape_str() +
                             ", maxdisp " + std::to_string(maxdisp) + ")";
@@ -51,13 +51,16 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
     throw InputError(where + ": probability output " + prob->shape_str() + " must be " +
                      rt::shape_str({maxdisp, H, W}));
   if (prob) detail3d::check_int_range(*prob, where);
+  if (conf && conf->shape != std::vector<int>{H, W})
+    throw InputError(where + ": confidence output " + conf->shape_str() + " must be " + rt::shape_str({H, W}));
   std::ostringstream opt;
   // CPU: 8 pixels per work-item as vector lanes (vectorized exp); GPU: one pixel per work-item.
   const int xv = ctx.limits().is_cpu ? 8 : 1;
   opt << "-DDL=" << DL << " -DXV=" << xv;
   cl_kernel k = ctx.kernel("regression", "disparity_regression", opt.str());
   rt::set_args(k, where.c_str(), logits, disp, prob ? prob->mem() : disp.mem(), h, w, maxdisp, H, W,
-               ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0);
+               ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0, conf ? conf->mem() : disp.mem(),
+               conf ? 1 : 0);
   const size_t nx = size_t((W + xv - 1) / xv);
   const std::vector<size_t> local = ctx.limits().is_cpu ? std::vector<size_t>{4, 1} : std::vector<size_t>{32, 4};
   ctx.launch(k, {nx, size_t(H)}, local, where);
