@@ -130,7 +130,7 @@ int run_cli(int argc, char** argv) {
   p.stem = fs::path(p.left).stem().string();
   if (p.stem.empty()) throw InputError(p.left + ": no file name to name the outputs after");
   const Loaded im = load_pair(p);  // input errors before the (slow) model load
-  Model model(ModelOptions{a.device, weights, a.maxdisp, a.profile});
+  Model model(model_options(a, weights));
   std::vector<std::string> written;
   const double ms = process_pair(model, o, p, im, &written);
   if (!a.quiet) {

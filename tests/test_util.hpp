@@ -300,6 +300,73 @@ inline dvanet::ImageRGB8 textured(int w, int h, int shift, unsigned salt = 0) {
   return im;
 }
 
+// A two-layer synthetic stereo scene with exact ground truth: a fronto-parallel background plane at
+// disparity `bg` and, in front of it, a fronto-parallel rectangle [x0, x1) x [y0, y1) (left-view
+// coordinates) at disparity `fg` > bg (fg = bg: a single plane). Both layers carry a multi-scale
+// value-noise texture painted in left-view coordinates (cells of 16, 8, 4 and 2 px, colour), so the
+// left view's disparity is exactly fg inside the rectangle and bg elsewhere. `occluded` marks the
+// left pixels whose surface is hidden in the right view: the background strip [x0 - (fg - bg), x0)
+// beside the rectangle, and the pixels whose match x - d leaves the right image (x < d). A flat
+// (texture-less) layer: `flat_bg` paints the background one constant grey.
+struct LayeredScene {
+  dvanet::ImageRGB8 left, right;
+  std::vector<float> disp;         // h x w, left view, pixels
+  std::vector<uint8_t> occluded;   // h x w, 1 = not visible in the right view
+};
+
+inline float value_noise(double u, double v, int cell, unsigned seed) {
+  auto hash = [&](long i, long j) {
+    uint32_t x = uint32_t(i * 73856093L) ^ uint32_t(j * 19349663L) ^ (seed * 83492791u);
+    x ^= x >> 13;
+    x *= 0x5bd1e995u;
+    x ^= x >> 15;
+    return float(x & 0xffff) / 65535.0f;
+  };
+  const double fu = u / cell, fv = v / cell;
+  const long i = long(std::floor(fu)), j = long(std::floor(fv));
+  const float a = float(fu - double(i)), b = float(fv - double(j));
+  const float sa = a * a * (3 - 2 * a), sb = b * b * (3 - 2 * b);
+  return (1 - sb) * ((1 - sa) * hash(i, j) + sa * hash(i + 1, j)) + sb * ((1 - sa) * hash(i, j + 1) + sa * hash(i + 1, j + 1));
+}
+
+// Texture value (0..255) of layer `layer` at left-view position (u, v), channel c.
+inline uint8_t scene_texture(double u, int v, int c, int layer, unsigned salt) {
+  const unsigned seed = salt * 7919u + unsigned(layer) * 104729u + unsigned(c) * 15485863u;
+  const float t = 0.40f * value_noise(u, v, 16, seed) + 0.30f * value_noise(u, v, 8, seed + 1) +
+                  0.20f * value_noise(u, v, 4, seed + 2) + 0.10f * value_noise(u, v, 2, seed + 3);
+  return uint8_t(std::lround(std::min(255.0f, std::max(0.0f, 20.0f + 215.0f * t))));
+}
+
+inline LayeredScene layered_scene(int w, int h, int bg, int fg, int x0, int x1, int y0, int y1, unsigned salt = 0,
+                                  bool flat_bg = false) {
+  LayeredScene s;
+  s.left = {w, h, std::vector<uint8_t>(size_t(w) * h * 3)};
+  s.right = s.left;
+  s.disp.assign(size_t(w) * h, float(bg));
+  s.occluded.assign(size_t(w) * h, 0);
+  auto in_fg = [&](int x, int y) { return fg != bg && x >= x0 && x < x1 && y >= y0 && y < y1; };
+  auto colour = [&](int u, int y, int c, bool front) -> uint8_t {
+    if (!front && flat_bg) return 128;
+    return scene_texture(u, y, c, front ? 1 : 0, salt);
+  };
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const bool f = in_fg(x, y);
+      const size_t i = size_t(y) * w + x;
+      if (f) s.disp[i] = float(fg);
+      const int d = f ? fg : bg;
+      // Hidden in the right view: the match leaves the image, or the front layer covers it there.
+      s.occluded[i] = uint8_t(x - d < 0 || (!f && in_fg(x - bg + fg, y)));
+      for (int c = 0; c < 3; ++c) {
+        s.left.data[i * 3 + c] = colour(x, y, c, f);
+        // Right pixel x shows the front layer when x + fg falls inside the rectangle, else the background.
+        const bool rf = in_fg(x + fg, y);
+        s.right.data[i * 3 + c] = colour(x + (rf ? fg : bg), y, c, rf);
+      }
+    }
+  return s;
+}
+
 // Hand-built PNG files: big-endian integers, chunks with their CRC, and a whole file of signature,
 // IHDR (w, h, bit depth, colour type), the `extra` chunks, one IDAT holding `idat` and IEND.
 inline void put_be32(std::vector<uint8_t>& v, uint32_t x) {

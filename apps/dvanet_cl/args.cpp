@@ -65,6 +65,15 @@ options:
       --ply             also write a coloured point cloud STEM.ply (needs calibration)
       --no-color        do not write STEM_disp_color.png
       --profile         print per-stage and per-layer times
+      --confidence      also write STEM_conf.pfm (float32 in [0,1]: the softmax probability within
+                        +-2 px of the disparity) and STEM_conf.png (8-bit, round(255 c))
+      --min-confidence C  pixels of confidence below C (0..1) are invalid
+      --lr-check PX     left-right check: also computes the right view's disparity (about twice
+                        the time) and invalidates left pixels whose match disagrees by more than PX
+                        pixels or falls outside the right view
+      --scale S         run the network at S times the size (0 < S <= 1; faster, less memory) and
+                        return the disparity at full size; --maxdisp stays in full-size pixels
+                        invalid pixels: PFM +inf, PNG16 0, colour black, depth +inf, no PLY point
   -q, --quiet           print errors only
   -h, --help            this help
       --version         print the version
@@ -140,6 +149,7 @@ Args parse_args(int argc, char** argv) {
     else if (opt == "--calib") a.calib = value();
     else if (opt == "--left-dir") a.left_dir = value();
     else if (opt == "--right-dir") a.right_dir = value();
+    else if (parse_stereo_option(a, opt, value, flag)) continue;
     else throw UsageError("unknown option " + opt);
   }
   return a;

@@ -135,7 +135,7 @@ int dir_mode(const Options& o, const std::string& weights) {
   }
 
   std::unique_ptr<Model> model;
-  if (!pairs.empty()) model = std::make_unique<Model>(ModelOptions{a.device, weights, a.maxdisp, a.profile});
+  if (!pairs.empty()) model = std::make_unique<Model>(model_options(a, weights));
 
   std::vector<double> pair_ms, net_ms;
   size_t index = size_t(failed);

@@ -3,11 +3,13 @@
 // options to Args and, where it needs more than a few lines, a file of its own here.
 #pragma once
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "dvanet/dvanet.hpp"
+#include "io/outputs.hpp"
 
 namespace dvanet::cl_app {
 
@@ -26,6 +28,9 @@ struct Args {
   std::string calib;
   bool ply = false, no_color = false, profile = false, quiet = false;
   bool list_devices = false, help = false, version = false, info = false;
+  // stereo.cpp: --confidence, --min-confidence C, --lr-check PX, --scale S
+  bool confidence = false;
+  double min_confidence = 0, lr_check = 0, scale = 1;
 };
 
 Args parse_args(int argc, char** argv);
@@ -70,6 +75,18 @@ std::vector<std::string> output_names(const Options& o, const std::string& stem)
 void print_profile(const Outputs& out, const std::string& stem);
 // Runs one pair and writes its outputs (all or none). Returns the network time in ms.
 double process_pair(Model& model, const Options& o, const Pair& p, const Loaded& im, std::vector<std::string>* written);
+
+// stereo.cpp. Parses the option when it is one of them (returns false otherwise).
+bool parse_stereo_option(Args& a, const std::string& opt, const std::function<std::string()>& value,
+                         const std::function<void(bool&)>& flag);
+ModelOptions model_options(const Args& a, const std::string& weights);  // device, weights, maxdisp, profile, scale
+RunOptions run_options(const Args& a);
+std::vector<std::string> stereo_output_names(const Args& a, const std::string& stem);
+// STEM_conf.pfm and STEM_conf.png (8-bit, round(255 c)) with --confidence.
+void add_stereo_outputs(const Args& a, const Outputs& out, const std::function<std::string(const std::string&)>& path,
+                        io::StagedFiles& files);
+// "LABEL: N of M pixels invalid (...)" when a criterion is on (unless --quiet).
+void print_validity(const Args& a, const Outputs& out, const std::string& label);
 
 // --left-dir / --right-dir: every pair matched by file name. Returns the exit code.
 int dir_mode(const Options& o, const std::string& weights);

@@ -118,6 +118,7 @@ std::vector<std::string> output_names(const Options& o, const std::string& stem)
   if (!o.args.no_color) v.push_back(stem + "_disp_color.png");
   if (o.metric.on) v.push_back(stem + "_depth.pfm");
   if (o.metric.on && o.args.ply) v.push_back(stem + ".ply");
+  for (auto& n : stereo_output_names(o.args, stem)) v.push_back(n);
   return v;
 }
 
@@ -147,7 +148,7 @@ void print_profile(const Outputs& out, const std::string& stem) {
 }
 
 double process_pair(Model& model, const Options& o, const Pair& p, const Loaded& im, std::vector<std::string>* written) {
-  const Outputs out = model.run(im.left, im.right);
+  const Outputs out = model.run(im.left, im.right, run_options(o.args));
   const int W = out.width, H = out.height;
   if (out.disparity.size() != size_t(W) * H || out.depth_norm.size() != size_t(W) * H)
     throw DeviceError("the network returned " + std::to_string(out.disparity.size()) + " disparities for a " + std::to_string(W) +
@@ -161,6 +162,7 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
   files.add(path("_disp.png"), io::encode_png16(io::disparity_to_u16(out.disparity), W, H));
   if (!o.args.no_color) files.add(path("_disp_color.png"), io::encode_disparity_color_png(out.disparity, W, H));
   files.add(path("_depthnorm.pfm"), io::encode_pfm(out.depth_norm, W, H));
+  add_stereo_outputs(o.args, out, path, files);
   if (o.metric.on) {
     const Metric& m = o.metric;
     if (!o.args.quiet && m.calib_w > 0 && m.calib_h > 0 && (m.calib_w != W || m.calib_h != H))
@@ -174,6 +176,7 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
     }
   }
   files.commit();
+  print_validity(o.args, out, p.stem);
   if (written) *written = files.paths();
   return out.total_ms;
 }

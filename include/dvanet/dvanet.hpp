@@ -60,18 +60,12 @@ enum class Conv3dPath { Auto, Direct, Winograd, CLBlast };
 // CLBlast SGEMM (depthwise layers stay direct).
 enum class Conv2dPath { Direct, CLBlast };
 
-// Model settings. Every field after `profiling` can also be set by an environment variable, which
-// then overrides the field (README, section "Settings", has the table of all variables).
+// Model settings. Every field after `profiling` but `scale` can also be set by an environment variable,
+// which then overrides the field (README, section "Settings", has the table of all variables).
 struct ModelOptions {
   int device = 0;
   std::string weights;      // .ckpt of the original code or .safetensors
   int maxdisp = 0;          // multiple of 64; 0 = the model's own (its metadata, else 192)
-  // Speed/memory trade-off, 0 < scale <= 1: the network runs on both views area-down-sampled to
-  // round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
-  // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size
-  // (bilinear), the disparity divided by the scale in effect (scaled width / input width), so
-  // maxdisp and every output stay in full-resolution pixels. docs/design.md, "Scale".
-  double scale = 1.0;
   bool profiling = false;   // per-layer kernel times in Outputs::layer_ms
   // On-disk cache of compiled OpenCL programs: "" = $XDG_CACHE_HOME/dvanet-cl (else
   // ~/.cache/dvanet-cl), "off" = none, else this directory. (DVANET_CL_CACHE_DIR)
@@ -84,6 +78,12 @@ struct ModelOptions {
   // falls back to 2 where the F(4) block does not fit the local memory). (DVANET_WINOGRAD_M)
   int winograd_m = 2;
   Conv2dPath conv2d_path = Conv2dPath::Direct;  // (DVANET_CONV2D)
+  // Speed/memory trade-off (no environment variable), 0 < scale <= 1: the network runs on both views
+  // area-down-sampled to round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
+  // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size
+  // (bilinear), the disparity divided by the scale in effect (scaled width / input width), so
+  // maxdisp and every output stay in full-resolution pixels. docs/design.md, "Scale".
+  double scale = 1.0;
 };
 
 struct RunOptions {
