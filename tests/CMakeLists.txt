@@ -8,6 +8,12 @@ if(TARGET test_cli AND TARGET dvanet_cl)
   add_dependencies(test_cli dvanet_cl)
 endif()
 
+# test_cli_stereo runs the built dvanet_cl (--confidence, --min-confidence, --lr-check, --scale).
+if(TARGET test_cli_stereo AND TARGET dvanet_cl)
+  target_compile_definitions(test_cli_stereo PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
+  add_dependencies(test_cli_stereo dvanet_cl)
+endif()
+
 # test_convert runs the built dvanet_convert.
 if(TARGET test_convert AND TARGET dvanet_convert)
   target_compile_definitions(test_convert PRIVATE DVANET_CONVERT_EXE="$<TARGET_FILE:dvanet_convert>")

@@ -139,7 +139,7 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
   // Back to the input size: bilinear, disparities divided by the horizontal scale in effect.
   const float to_full = float(W) / float(Ws);
   auto full = [&](std::vector<float>& v, float factor) {
-    if (scaled) v = post::resize_linear(v, Ws, Hs, W, H, factor);
+    if (scaled && !v.empty()) v = post::resize_linear(v, Ws, Hs, W, H, factor);
   };
 
   Outputs out = run_network(m, l, r, ro.probability, ro.channel_attention, want_conf);
