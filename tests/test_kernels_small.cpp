@@ -384,10 +384,14 @@ TEST_CASE("small: trilinear upsampling and the fused disparity regression") {
   for (bool with_prob : {true, false}) {
     Tensor td = ctx.tensor({H, W}, "disp");
     Tensor tp = ctx.tensor({maxdisp, H, W}, "prob");
-    ops::disparity_regression(ctx, tl, maxdisp, td, with_prob ? &tp : nullptr, "reg");
+    Tensor tc = ctx.tensor({H, W}, "conf");
+    // The confidence output rides along without the probabilities (the kernel's other branch).
+    ops::disparity_regression(ctx, tl, maxdisp, td, with_prob ? &tp : nullptr, "reg", with_prob ? nullptr : &tc);
     INFO("with_prob " << with_prob);
-    DVT_CHECK_CLOSE(ctx.to_host(td), rdisp, 2e-4, 1e-5);
+    const auto d = ctx.to_host(td);
+    DVT_CHECK_CLOSE(d, rdisp, 2e-4, 1e-5);
     if (with_prob) DVT_CHECK_CLOSE(ctx.to_host(tp), rprob, 1e-6, 1e-4);
+    if (!with_prob) DVT_CHECK_CLOSE(ctx.to_host(tc), dvt::confidence_ref(rprob, d, maxdisp, H, W), 5e-7, 5e-6);  // as test_regression
   }
 }
 
