@@ -1,5 +1,5 @@
 // Confidence, validity (min_confidence, lr_check) and scale through the public API
-// (include/dvanet/dvanet.hpp; docs/design.md, "Confidence, validity and scale"), with the bundled
+// (include/dvanet/dvanet.hpp; docs/design.md, "Confidence"; docs/stereo_options.md), with the bundled
 // model (models/dvanet_synth.safetensors) on synthetic two-layer scenes of known disparity built by
 // dvt::layered_scene (tests/test_util.hpp), plus the host-side helpers on hand-made maps. The bundled
 // model may be retrained: the network-level bars are margins on behaviour (ratios, fractions), each

@@ -82,7 +82,7 @@ struct ModelOptions {
   // area-down-sampled to round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
   // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size
   // (bilinear), the disparity divided by the scale in effect (scaled width / input width), so
-  // maxdisp and every output stay in full-resolution pixels. docs/design.md, "Scale".
+  // maxdisp and every output stay in full-resolution pixels. docs/stereo_options.md, "Scale".
   double scale = 1.0;
 };
 

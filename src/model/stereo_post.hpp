@@ -1,5 +1,5 @@
 // Host-side steps around the network for ModelOptions::scale and RunOptions::{min_confidence,
-// lr_check} (docs/design.md, "Scale" and "Validity"): resampling, flipping, the left-right check.
+// lr_check} (docs/stereo_options.md): resampling, flipping, the left-right check.
 #pragma once
 #include <cstdint>
 #include <vector>
