@@ -137,8 +137,10 @@ TEST_CASE("confidence: errors concentrate in the least confident pixels; min_con
 
   // min_confidence: every pixel below it is invalid and holds +inf, the others keep their value.
   ro.min_confidence = out.confidence[idx[n / 2]];  // the median
+  ro.confidence = false;  // min_confidence alone computes (and returns) the confidence too
   const Outputs mc = m.run(s.left, s.right, ro);
   REQUIRE(mc.valid.size() == n);
+  REQUIRE(mc.confidence == out.confidence);
   size_t invalid = 0;
   for (size_t i = 0; i < n; ++i) {
     const bool below = mc.confidence[i] < ro.min_confidence;

@@ -162,7 +162,6 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
     if (ro.lr_check > 0.0f) post::lr_check(out.disparity, out.disparity_right, W, H, ro.lr_check, out.valid);
     post::mark_invalid(out.disparity, out.valid);
   }
-  if (!ro.confidence && !out.confidence.empty()) out.confidence.clear();
   out.total_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_start).count();
   return out;
 }
