@@ -71,9 +71,10 @@ options:
       --lr-check PX     left-right check: also computes the right view's disparity (about twice
                         the time) and invalidates left pixels whose match disagrees by more than PX
                         pixels or falls outside the right view
+                        invalid pixels (both options): PFM +inf, PNG16 0, colour black, depth
+                        +inf, no PLY point
       --scale S         run the network at S times the size (0 < S <= 1; faster, less memory) and
                         return the disparity at full size; --maxdisp stays in full-size pixels
-                        invalid pixels: PFM +inf, PNG16 0, colour black, depth +inf, no PLY point
   -q, --quiet           print errors only
   -h, --help            this help
       --version         print the version
