@@ -6,8 +6,8 @@
 #   dvanet          the PUBLIC library, for consumers: libdvanet.so.<major> (SONAME, only the
 #                   DVANET_API symbols of namespace dvanet exported: cmake/dvanet.map), or libdvanet.a
 #                   with -DBUILD_SHARED_LIBS=OFF. Installed and exported as dvanet::dvanet. Its
-#                   usage requirements are include/ only: OpenCL, CLBlast (and OpenCV, Eigen, which
-#                   the engine does not use) stay private.
+#                   usage requirements are include/ only: OpenCL, CLBlast and OpenCV (core, imgproc,
+#                   calib3d: resampling and rectification) stay private.
 #   dvanet_internal STATIC: the engine's objects plus the tools' code (src/io, src/eval), for the
 #                   tests, the benchmarks and dvanet_tune, which use the
 #                   internal namespaces (rt::, ops::, net::, io::). Never installed.
@@ -34,7 +34,11 @@ set_target_properties(dvanet_core PROPERTIES POSITION_INDEPENDENT_CODE ON
 target_include_directories(dvanet_core PUBLIC ${CMAKE_SOURCE_DIR}/include PRIVATE ${CMAKE_SOURCE_DIR}/src)
 target_compile_definitions(dvanet_core PUBLIC ${_dvanet_cl_defs} PRIVATE DVANET_VERSION="${PROJECT_VERSION}")
 target_compile_options(dvanet_core PRIVATE -Wall -Wextra)
-target_link_libraries(dvanet_core PUBLIC OpenCL::OpenCL clblast)
+# OpenCV's core/imgproc/calib3d: the resampling of ModelOptions::scale and the rectification of
+# dvanet::Rectifier (private to the library: no OpenCV type or header in include/dvanet/).
+set(DVANET_CORE_OPENCV opencv_core opencv_imgproc opencv_calib3d)
+target_include_directories(dvanet_core SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(dvanet_core PUBLIC OpenCL::OpenCL clblast ${DVANET_CORE_OPENCV})
 
 add_library(dvanet_tools OBJECT ${DVANET_TOOLS_SOURCES})
 set_target_properties(dvanet_tools PROPERTIES POSITION_INDEPENDENT_CODE ON)
@@ -50,7 +54,7 @@ add_library(dvanet $<TARGET_OBJECTS:dvanet_core>)
 add_library(dvanet::dvanet ALIAS dvanet)
 target_include_directories(dvanet PUBLIC
   $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(dvanet PRIVATE OpenCL::OpenCL clblast)
+target_link_libraries(dvanet PRIVATE OpenCL::OpenCL clblast ${DVANET_CORE_OPENCV})
 set_target_properties(dvanet PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
   EXPORT_NAME dvanet)
 if(BUILD_SHARED_LIBS)

@@ -58,8 +58,8 @@ enum class Conv3dPath { Auto, Direct, Winograd, CLBlast };
 // CLBlast SGEMM (depthwise layers stay direct).
 enum class Conv2dPath { Direct, CLBlast };
 
-// Model settings. Every field after `profiling` can also be set by an environment variable, which
-// then overrides the field (README, section "Settings", has the table of all variables).
+// Model settings. Every field after `profiling` but `scale` can also be set by an environment variable,
+// which then overrides the field (README, section "Settings", has the table of all variables).
 struct ModelOptions {
   int device = 0;
   std::string weights;      // .ckpt of the original code or .safetensors
@@ -76,16 +76,39 @@ struct ModelOptions {
   // falls back to 2 where the F(4) block does not fit the local memory). (DVANET_WINOGRAD_M)
   int winograd_m = 2;
   Conv2dPath conv2d_path = Conv2dPath::Direct;  // (DVANET_CONV2D)
+  // Speed/memory trade-off (no environment variable), 0 < scale <= 1: the network runs on both views
+  // area-down-sampled to round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
+  // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size
+  // (bilinear), the disparity divided by the scale in effect (scaled width / input width), so
+  // maxdisp and every output stay in full-resolution pixels. docs/stereo_options.md, "Scale".
+  double scale = 1.0;
 };
 
 struct RunOptions {
   bool channel_attention = false;  // fill Outputs::channel_attention
-  bool probability = false;        // fill Outputs::probability (maxdisp x H x W; large)
+  bool probability = false;        // fill Outputs::probability (maxdisp x H x W; large; scale 1 only)
+  // Fill Outputs::confidence: per pixel, the softmax probability mass of the integer disparities
+  // within +-2 px of the regressed one (computed in the regression kernel), in [0, 1].
+  bool confidence = false;
+  // In [0, 1]; pixels whose confidence is below it are invalid (computes the confidence; 0 = off).
+  float min_confidence = 0.0f;
+  // Left-right consistency threshold in pixels (> 0; 0 = off). Runs the network a second time, on the
+  // horizontally flipped, swapped pair, for the right view's disparity (Outputs::disparity_right;
+  // about twice the time); a left pixel x with disparity d is invalid when its match x - d (rounded)
+  // falls outside the right view or |d - disparity_right(x - d)| > lr_check.
+  float lr_check = 0.0f;
 };
+
+// Invalid pixels (min_confidence, lr_check) hold +infinity in Outputs::disparity (Middlebury's
+// convention for "no value") and 0 in Outputs::valid; confidence, disparity_right and depth_norm are
+// never marked.
 
 struct Outputs {
   int width = 0, height = 0;         // the input's size
-  std::vector<float> disparity;      // height x width, pixels
+  std::vector<float> disparity;      // height x width, pixels; +infinity where invalid (see above)
+  std::vector<float> confidence;     // height x width in [0,1], with confidence or min_confidence
+  std::vector<uint8_t> valid;        // height x width, 1 valid, 0 invalid; when a criterion is on
+  std::vector<float> disparity_right;  // height x width, the right view's disparity, with lr_check
   std::vector<float> depth_norm;     // height x width, the depth branch's normalized depth map
   std::vector<float> channel_attention;  // 32 x (Hp/4) x (Wp/4) of the padded input, on request
   int att_height = 0, att_width = 0;
@@ -110,6 +133,8 @@ class DVANET_API Model {
   // Device bytes (weights and buffers) a pair of this size needs (checked before any kernel runs).
   uint64_t memory_needed(int width, int height) const;
   int maxdisp() const;  // the disparity range in use (ModelOptions::maxdisp or the model's own)
+  int network_maxdisp() const;  // the range the network runs at: maxdisp() when scale is 1
+  double scale() const;         // ModelOptions::scale
   // The weights file's metadata (safetensors "__metadata__"; empty for a .ckpt).
   const std::map<std::string, std::string>& metadata() const;
   const DeviceInfo& device() const;
