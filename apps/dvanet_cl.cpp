@@ -111,6 +111,8 @@ int run_cli(int argc, char** argv) {
   if (dirs) {
     if (a.left_dir.empty() || a.right_dir.empty()) throw UsageError("--left-dir and --right-dir go together");
     if (!a.inputs.empty()) throw UsageError("give either image files or --left-dir/--right-dir, not both");
+  } else if (a.skip_existing || a.fail_fast) {
+    throw UsageError(std::string(a.skip_existing ? "--skip-existing" : "--fail-fast") + " is for folder runs (--left-dir/--right-dir)");
   } else if (a.inputs.empty()) {
     throw UsageError("no input: give PAIR, LEFT RIGHT, or --left-dir DIR --right-dir DIR");
   } else if (a.inputs.size() > 2) {

@@ -64,6 +64,15 @@ if(TARGET test_kernels_small)
   endif()
 endif()
 
+# test_folder_runs (killed and resumed folder runs) and test_cache_concurrency (cold-cache starts of
+# several dvanet_cl processes) drive dvanet_cl too.
+foreach(t test_folder_runs test_cache_concurrency test_self_test)
+  if(TARGET ${t} AND TARGET dvanet_cl)
+    target_compile_definitions(${t} PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
+    add_dependencies(${t} dvanet_cl)
+  endif()
+endforeach()
+
 # test_faults also drives dvanet_cl (DVANET_FAULT_INJECT: exit 3, no output files).
 if(TARGET test_faults AND TARGET dvanet_cl)
   target_compile_definitions(test_faults PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")

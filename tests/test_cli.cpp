@@ -343,11 +343,11 @@ TEST_CASE("dvanet_cl --left-dir/--right-dir: pairs by name, a missing partner re
   const Result r = f.run(a);
   INFO("stdout: " << r.out);
   INFO("stderr: " << r.err);
-  CHECK(r.rc == 2);
+  CHECK(r.rc == 3);  // folder mode: 3 when any pair failed (issue 19)
   CHECK(r.err.find("c.png: no partner") != std::string::npos);
   CHECK(r.err.find("d.png has no partner") != std::string::npos);
   CHECK(r.err.find("a.png:") != std::string::npos);  // one progress line per pair (stderr is no TTY)
-  CHECK(r.out.find("3 pairs: 2 ok, 1 failed") != std::string::npos);
+  CHECK(r.out.find("3 pairs: 2 processed, 0 skipped, 1 failed") != std::string::npos);
   CHECK(r.out.find("median") != std::string::npos);
   CHECK(files_in(o) ==
         sorted({"a_disp.pfm", "a_disp.png", "a_depthnorm.pfm", "b_disp.pfm", "b_disp.png", "b_depthnorm.pfm"}));

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cerrno>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -17,7 +18,10 @@
 #include <map>
 #include <memory>
 #include <random>
+#include <fcntl.h>
 #include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <sstream>
 #include <string>
 #include <system_error>
@@ -278,6 +282,39 @@ inline std::string error_of(const std::function<void()>& f) {
     return e.what();
   }
   return "(no InputError)";
+}
+
+// ---------------------------------------------------------------- child processes
+
+// Starts `argv[0]` with `argv` (no shell), stdout and stderr to `log` (appended), stdin /dev/null,
+// and `env` ("NAME=VALUE") added to the environment. Returns the pid (fails the test on error).
+inline pid_t spawn(const std::vector<std::string>& argv, const std::string& log,
+                   const std::vector<std::string>& env = {}) {
+  REQUIRE(!argv.empty());
+  const pid_t pid = ::fork();
+  REQUIRE_MESSAGE(pid >= 0, "fork failed");
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644), in = ::open("/dev/null", O_RDONLY);
+    if (fd < 0 || in < 0) ::_exit(126);
+    ::dup2(in, 0);
+    ::dup2(fd, 1);
+    ::dup2(fd, 2);
+    for (const auto& e : env) ::putenv(const_cast<char*>(e.c_str()));
+    std::vector<char*> a;
+    for (const auto& s : argv) a.push_back(const_cast<char*>(s.c_str()));
+    a.push_back(nullptr);
+    ::execv(a[0], a.data());
+    ::_exit(127);
+  }
+  return pid;
+}
+
+// Waits for a child of spawn(); its exit code, or 128 + the signal that ended it.
+inline int wait_exit(pid_t pid) {
+  int st = 0;
+  while (::waitpid(pid, &st, 0) < 0)
+    if (errno != EINTR) return -1;
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + (WIFSIGNALED(st) ? WTERMSIG(st) : 0);
 }
 
 // ---------------------------------------------------------------- images

@@ -65,6 +65,8 @@ options:
       --ply             also write a coloured point cloud STEM.ply (needs calibration)
       --no-color        do not write STEM_disp_color.png
       --profile         print per-stage and per-layer times
+      --skip-existing   folder mode: skip pairs whose outputs all exist (resume a killed run)
+      --fail-fast       folder mode: stop at the first failing pair (default: go on, exit 3)
   -q, --quiet           print errors only
   -h, --help            this help
       --version         print the version
@@ -77,7 +79,8 @@ outputs, for STEM = the file stem of PAIR or LEFT:
   STEM_depth.pfm        metric depth (with calibration; inf where unknown)
   STEM.ply              binary little-endian PLY, x y z + RGB (with --ply and calibration)
 
-exit codes: 0 ok, 2 usage or input error, 3 device or runtime error.
+exit codes: 0 ok, 2 usage or input error, 3 device or runtime error; folder mode: 3 when any
+pair failed (the summary line counts processed / skipped / failed pairs).
 )";
 
 Args parse_args(int argc, char** argv) {
@@ -120,6 +123,8 @@ Args parse_args(int argc, char** argv) {
     else if (opt == "--ply") flag(a.ply);
     else if (opt == "--no-color" || opt == "--no-colour") flag(a.no_color);
     else if (opt == "--profile") flag(a.profile);
+    else if (opt == "--skip-existing") flag(a.skip_existing);
+    else if (opt == "--fail-fast") flag(a.fail_fast);
     else if (opt == "-d" || opt == "--device") {
       a.device = parse_int(opt, value());
       if (a.device < 0) throw UsageError(opt + " " + std::to_string(a.device) + ": the device index must be 0 or more (see --list-devices)");

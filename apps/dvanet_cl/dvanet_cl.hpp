@@ -26,6 +26,8 @@ struct Args {
   std::string calib;
   bool ply = false, no_color = false, profile = false, quiet = false;
   bool list_devices = false, help = false, version = false, info = false;
+  // Folder mode (dirs.cpp): skip pairs whose outputs are all present; stop at the first failure.
+  bool skip_existing = false, fail_fast = false;
 };
 
 Args parse_args(int argc, char** argv);
