@@ -104,6 +104,10 @@ int run_cli(int argc, char** argv) {
       throw UsageError("--list-devices takes no input images");
     return list_devices_cmd(a);
   }
+  if (a.self_test) {
+    if (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()) throw UsageError("--self-test takes no input images");
+    return self_test_cmd(a);
+  }
   if (a.info && (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()))
     throw UsageError("--info takes no input images (it describes --weights FILE, default the bundled model)");
   if (a.info) return cli::print_weights_info(resolve_weights(a));

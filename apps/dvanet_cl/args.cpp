@@ -47,6 +47,8 @@ const char* const kUsage =
                                                 every pair matched by file name
        dvanet_cl --list-devices                 the OpenCL devices ("*" marks the default)
        dvanet_cl --info [-w FILE]               what a weights file says about itself (metadata)
+       dvanet_cl --self-test [-d N]             does device N compute DVANet correctly? (every
+                                                kernel path against a float64 answer; exit 0 = yes)
 
 DVANet stereo matching through OpenCL. Images: any format OpenCV reads, 8- or 16-bit (16-bit
 samples become 8-bit by round(v/257)), gray, RGB or RGBA (alpha ignored), at least 32x32 and at
@@ -123,6 +125,7 @@ Args parse_args(int argc, char** argv) {
     else if (opt == "--ply") flag(a.ply);
     else if (opt == "--no-color" || opt == "--no-colour") flag(a.no_color);
     else if (opt == "--profile") flag(a.profile);
+    else if (opt == "--self-test") flag(a.self_test);
     else if (opt == "--skip-existing") flag(a.skip_existing);
     else if (opt == "--fail-fast") flag(a.fail_fast);
     else if (opt == "-d" || opt == "--device") {

@@ -28,6 +28,7 @@ struct Args {
   bool list_devices = false, help = false, version = false, info = false;
   // Folder mode (dirs.cpp): skip pairs whose outputs are all present; stop at the first failure.
   bool skip_existing = false, fail_fast = false;
+  bool self_test = false;  // --self-test (self_test.cpp)
 };
 
 Args parse_args(int argc, char** argv);
@@ -75,5 +76,8 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
 
 // --left-dir / --right-dir: every pair matched by file name. Returns the exit code.
 int dir_mode(const Options& o, const std::string& weights);
+
+// --self-test: dvanet::self_test() on the device, one line per path. Returns the exit code.
+int self_test_cmd(const Args& a);
 
 }  // namespace dvanet::cl_app

@@ -126,4 +126,34 @@ class Model {
   std::unique_ptr<Impl> impl_;
 };
 
+// ---- Device self-test (dvanet_cl --self-test): does this device compute DVANet correctly?
+// Runs a small fixture (a 128x96 crop of the bundled example and its float64 disparity from the
+// PyTorch reference, models/dvanet_synth.selftest.bin) through the bundled model on every kernel
+// path: the default one first, then each alternative (conv3d direct, Winograd F(2) everywhere,
+// Winograd F(4), CLBlast; conv2d CLBlast), and compares each disparity with the float64 answer.
+struct SelfTestOptions {
+  int device = 0;
+  std::string weights;  // "" = the bundled model
+  std::string fixture;  // "" = next to the weights: NAME.selftest.bin for NAME.safetensors
+};
+struct SelfTestPath {
+  std::string name;                  // e.g. "conv3d direct"
+  bool is_default = false;           // the path a plain Model takes (with the DVANET_* overrides)
+  bool ran = false;                  // false: the device does not support it (note says why)
+  bool pass = false;                 // ran, every value finite, mean and max within the bars
+  double mean_abs = 0, max_abs = 0;  // |disparity - float64 answer|, pixels
+  double mean_bar = 0, max_bar = 0;  // the limits of this path (README "Checking a new device")
+  double seconds = 0;                // model construction and one run
+  std::string note;                  // the error, when it did not run or failed with one
+};
+struct SelfTestReport {
+  DeviceInfo device;
+  std::string weights, fixture;
+  int width = 0, height = 0, maxdisp = 0;
+  std::vector<SelfTestPath> paths;  // paths[0] is the default path
+  bool default_pass = false;        // the verdict: the default path passed
+};
+// Throws InputError for a missing or damaged fixture, or one made for another weights file.
+SelfTestReport self_test(const SelfTestOptions& options = {});
+
 }  // namespace dvanet

@@ -12,6 +12,16 @@ examples/motorcycle_pair.png at (x0, y0) = (64, 16): padded to 96x128, no paddin
 80x100 crop at (20, 30) exercises the top/right padding with the bundled weights. The weights are
 read from the safetensors file (F16/F32/I64) and cast exactly to float64; maxdisp defaults to the
 file's metadata "maxdisp" when present, else 64.
+
+It also writes the device self-test's fixture next to the model (models/dvanet_synth.selftest.bin,
+read by `dvanet_cl --self-test` and dvanet::self_test(), installed with the model): the first crop's
+two views and its float64 disparity, in this little-endian layout (src/model/self_test.cpp parses it):
+  8 bytes  magic "DVSELFT1"
+  u32 x 6  version (1), width, height, maxdisp, model file size, model file CRC-32
+  u8       left view, height x width x 3 (RGB, rows top to bottom)
+  u8       right view, the same
+  f64      disparity, height x width
+  u32      CRC-32 of every byte before it
 """
 import argparse
 import hashlib
@@ -49,11 +59,30 @@ def read_safetensors(path):
     return sd, meta, hashlib.sha256(data).hexdigest(), zlib.crc32(data)
 
 
+SELFTEST_MAGIC = b"DVSELFT1"
+
+
+def write_selftest(path, left, right, d64, maxdisp, model_bytes, model_crc):
+    h, w = d64.shape
+    assert left.shape == (h, w, 3) and right.shape == (h, w, 3)
+    body = SELFTEST_MAGIC + struct.pack("<6I", 1, w, h, maxdisp, model_bytes, model_crc)
+    body += left.astype(np.uint8).tobytes() + right.astype(np.uint8).tobytes()
+    body += np.ascontiguousarray(d64, dtype="<f8").tobytes()
+    body += struct.pack("<I", zlib.crc32(body))
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(body)
+    os.replace(tmp, path)
+    print(f"{path}: self-test fixture {w}x{h}, maxdisp {maxdisp}, {len(body)} bytes")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=os.path.join(REPO, "models", "dvanet_synth.safetensors"))
     ap.add_argument("--maxdisp", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(REPO, "tests", "data", "bundled"))
+    ap.add_argument("--selftest", default="",
+                    help="the self-test fixture to write (default: MODEL with .safetensors -> .selftest.bin)")
     args = ap.parse_args()
     sd, meta, sha, crc = read_safetensors(args.model)
     maxdisp = args.maxdisp or int(meta.get("maxdisp", 64))
@@ -80,6 +109,9 @@ def main():
         model64.double().eval()
         d64, z64 = ref.run_padded(model64, L, R)
         save_npy(os.path.join(d, "disparity_fp64.npy"), d64)
+        if name == CROPS[0][0]:
+            st = args.selftest or os.path.splitext(args.model)[0] + ".selftest.bin"
+            write_selftest(st, L, R, d64, maxdisp, os.path.getsize(args.model), crc)
         save_npy(os.path.join(d, "depth_norm_fp64.npy"), z64)
         ed = np.abs(d32.astype(np.float64) - d64)
         write_case_txt(os.path.join(d, "case.txt"), case_geometry(h, w, maxdisp),
