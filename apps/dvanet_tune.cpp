@@ -16,6 +16,8 @@
 // --quick: small shapes and two candidates per knob (the default and one other), for tests.
 // --clblast is slow on PoCL (every candidate is a program build; minutes even at --fraction 0.05).
 // Exit status: 0 written, 2 usage, 3 device/runtime error (nothing written).
+#include <unistd.h>
+
 #include <clblast.h>
 #include <sys/stat.h>
 
@@ -316,7 +318,7 @@ int main(int argc, char** argv) {
       std::fputs(text.c_str(), stdout);
       return 0;
     }
-    const std::string tmp = out + ".tmp";
+    const std::string tmp = out + ".tmp." + std::to_string(::getpid());  // unique: tuners may run at once
     {
       std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
       f << text;

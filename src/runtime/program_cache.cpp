@@ -47,6 +47,15 @@ bool mkdirs(const std::string& dir) {
   return true;
 }
 
+// A cache directory that cannot be written (read-only, full, not a directory) means "no cache": the
+// builds go on from source, with one warning per process however many entries fail.
+std::atomic<bool> g_cache_warned{false};
+void warn_unwritable(const std::string& dir, const std::string& why) noexcept {
+  if (g_cache_warned.exchange(true)) return;
+  std::fprintf(stderr, "dvanet-cl: warning: cannot write the program cache in %s (%s); compiled programs are not cached\n",
+               dir.c_str(), why.c_str());
+}
+
 constexpr char kCacheMagic[8] = {'D', 'V', 'C', 'L', 'B', 'I', 'N', '1'};
 
 std::string build_log(cl_program p, cl_device_id d) {
@@ -78,13 +87,13 @@ bool read_cache(const std::string& path, const std::string& key, std::vector<uns
 
 void write_cache(const std::string& dir, const std::string& path, const std::string& key,
                  const std::vector<unsigned char>& bin) noexcept {
-  if (!mkdirs(dir)) return;
+  if (!mkdirs(dir)) return warn_unwritable(dir, std::strerror(errno));
   // Unique per process and per call: two Contexts of one process (threads) may write the same entry.
   static std::atomic<unsigned long> seq{0};
   const std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(seq.fetch_add(1));
   {
     std::ofstream f(tmp, std::ios::binary);
-    if (!f) return;
+    if (!f) return warn_unwritable(dir, std::strerror(errno));
     const uint64_t klen = key.size(), blen = bin.size(), sum = fnv1a(std::string(bin.begin(), bin.end()));
     f.write(kCacheMagic, 8);
     f.write(reinterpret_cast<const char*>(&klen), 8);
@@ -92,13 +101,24 @@ void write_cache(const std::string& dir, const std::string& path, const std::str
     f.write(reinterpret_cast<const char*>(&blen), 8);
     f.write(reinterpret_cast<const char*>(bin.data()), std::streamsize(blen));
     f.write(reinterpret_cast<const char*>(&sum), 8);
+    f.flush();
     if (!f) {
+      const int e = errno;
       f.close();
       std::remove(tmp.c_str());
-      return;
+      return warn_unwritable(dir, e ? std::strerror(e) : "write failed");
+    }
+    f.close();
+    if (!f) {
+      std::remove(tmp.c_str());
+      return warn_unwritable(dir, "write failed (disk full?)");
     }
   }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) std::remove(tmp.c_str());
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int e = errno;
+    std::remove(tmp.c_str());
+    warn_unwritable(dir, std::strerror(e));
+  }
 }
 
 cl_program Context::build_program(const std::string& program, const std::string& options) {

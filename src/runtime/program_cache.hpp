@@ -10,8 +10,10 @@ uint64_t fnv1a(const std::string& s, uint64_t h = 1469598103934665603ull);
 std::string hex(uint64_t v);  // 16 lower-case hex digits
 
 // Cache file: magic, u64 key length, key, u64 binary length, binary, u64 fnv1a(binary). read_cache
-// returns false (and the caller rebuilds) for a missing, foreign or damaged file; write_cache writes
-// a unique temporary and renames it into place, and silently gives up on any error.
+// returns false (and the caller rebuilds, then rewrites the entry) for a missing, foreign, truncated or
+// damaged file; write_cache writes a unique temporary (NAME.tmp.PID.SEQ) and renames it into place, so
+// a reader never sees half an entry; on any error it gives up, with one warning per process on stderr
+// (a read-only or full cache directory means "no cache", never an error).
 bool read_cache(const std::string& path, const std::string& key, std::vector<unsigned char>& bin);
 void write_cache(const std::string& dir, const std::string& path, const std::string& key,
                  const std::vector<unsigned char>& bin) noexcept;
