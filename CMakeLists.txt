@@ -104,6 +104,10 @@ if(DVANET_BUILD_TESTS)
     # (test_tuning sets Settings::tuning_file itself where it loads files).
     set_tests_properties(${t} PROPERTIES TIMEOUT 900 LABELS unit ENVIRONMENT "DVANET_TUNING=off")
   endforeach()
+  # The soak (hundreds of pairs through one Model, 1-2 minutes on PoCL): also `ctest -L soak`.
+  if(TEST test_soak)
+    set_tests_properties(test_soak PROPERTIES LABELS "unit;soak")
+  endif()
   # Test-only helpers that live under tests/ (e.g. CLI tests run the built apps).
   if(EXISTS ${CMAKE_SOURCE_DIR}/tests/CMakeLists.txt)
     add_subdirectory(tests)
