@@ -107,7 +107,11 @@ TEST_CASE("a truncated or corrupted cache entry is detected, rebuilt and rewritt
   dvt::write_file(entries[0].string(), b0.substr(0, b0.size() / 2));  // truncated
   b1[b1.size() / 2] = char(b1[b1.size() / 2] ^ 0x40);                 // one bit of the binary flipped
   dvt::write_file(entries[1].string(), b1);
+  // The temporary of a process killed while it wrote an entry (pid 999999999 exists on no system)
+  // is removed when the next Context opens the cache.
+  dvt::write_file(entries[2].string() + ".tmp.999999999.0", b0.substr(0, 10));
   REQUIRE(run_child(dir, d / "again.log") == 0);
+  CHECK_FALSE(fs::exists(entries[2].string() + ".tmp.999999999.0"));
   CHECK(dvt::slurp(d / "again.log").find("compiled 2\n") != std::string::npos);  // the two damaged ones
   int valid = 0, other = 0;
   count_entries(dir, &valid, &other);

@@ -192,3 +192,33 @@ TEST_CASE("folder run: a failing pair, the summary, --fail-fast, --skip-existing
   CHECK(run({DVANET_CLI_PATH, "--skip-existing", l, r}, d / "usage.log") == 2);
   CHECK(dvt::slurp(d / "usage.log").find("--skip-existing is for folder runs") != std::string::npos);
 }
+
+TEST_CASE("folder soak: 45 pairs of three alternating sizes in one run, each output equal to the first of its size") {
+  constexpr int kPairs = 45;
+  const int sizes[3][2] = {{64, 64}, {96, 64}, {64, 128}};
+  dvt::TempDir d("dvanet_folder_soak");
+  fs::create_directories(d / "L");
+  fs::create_directories(d / "R");
+  for (int k = 0; k < kPairs; ++k) {
+    const int w = sizes[k % 3][0], h = sizes[k % 3][1];
+    const auto l = dvt::textured(w, h, 0, unsigned(k % 3)), r = dvt::textured(w, h, 4, unsigned(k % 3));
+    char name[16];
+    std::snprintf(name, sizeof name, "s%02d.png", k);
+    REQUIRE(cv::imwrite(d / ("L/" + std::string(name)), cv::Mat(h, w, CV_8UC3, const_cast<uint8_t*>(l.data.data()))));
+    REQUIRE(cv::imwrite(d / ("R/" + std::string(name)), cv::Mat(h, w, CV_8UC3, const_cast<uint8_t*>(r.data.data()))));
+  }
+  REQUIRE(run(cli(d, "out"), d / "soak.log") == 0);
+  const std::string out = dvt::slurp(d / "soak.log");
+  CHECK(out.find(std::to_string(kPairs) + " pairs: " + std::to_string(kPairs) + " processed, 0 skipped, 0 failed") !=
+        std::string::npos);
+  size_t differing = 0;
+  for (int k = 3; k < kPairs; ++k)
+    for (const char* s : kSuffixes) {
+      char a[32], b[32];
+      std::snprintf(a, sizeof a, "out/s%02d%s", k, s);
+      std::snprintf(b, sizeof b, "out/s%02d%s", k % 3, s);
+      if (dvt::slurp(d / a).empty() || dvt::slurp(d / a) != dvt::slurp(d / b)) ++differing;
+    }
+  CHECK(differing == 0);
+  CHECK(hidden_files(d / "out").empty());
+}

@@ -68,6 +68,7 @@ Context::Context(int device_index, const Settings& settings, ContextOptions opts
     check(st, "clCreateCommandQueue", where);
   }
   cache_dir_ = settings_.cache_dir;
+  remove_stale_cache_temps(cache_dir_);  // left by processes killed while writing an entry
   cache_key_base_ = "platform=" + info_.platform + " " + platform_str(platform_, CL_PLATFORM_VERSION) +
                     "\ndevice=" + info_.name + "\nvendor=" + info_.vendor + "\ndriver=" + info_.driver +
                     "\nversion=" + info_.version;

@@ -3,6 +3,8 @@
 // source; and the kernels of those programs.
 #include "runtime/program_cache.hpp"
 
+#include <dirent.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -83,6 +85,31 @@ bool read_cache(const std::string& path, const std::string& key, std::vector<uns
   if (!f.read(reinterpret_cast<char*>(bin.data()), std::streamsize(blen))) return false;
   if (!f.read(reinterpret_cast<char*>(&sum), 8)) return false;
   return sum == fnv1a(std::string(bin.begin(), bin.end()));
+}
+
+int remove_stale_cache_temps(const std::string& dir) noexcept {
+  if (dir.empty()) return 0;
+  DIR* d = ::opendir(dir.c_str());
+  if (!d) return 0;
+  int removed = 0;
+  while (const dirent* e = ::readdir(d)) {
+    const std::string n = e->d_name;
+    const size_t t = n.find(".bin.tmp.");
+    if (t == std::string::npos) continue;
+    const std::string rest = n.substr(t + 9);  // PID.SEQ
+    const size_t dot = rest.find('.');
+    if (dot == 0 || dot == std::string::npos || dot > 9) continue;
+    long pid = 0;
+    bool digits = true;
+    for (size_t i = 0; i < dot; ++i) {
+      digits = digits && rest[i] >= '0' && rest[i] <= '9';
+      pid = pid * 10 + (rest[i] - '0');
+    }
+    if (!digits || pid <= 0 || pid == long(::getpid()) || ::kill(pid_t(pid), 0) == 0 || errno != ESRCH) continue;
+    if (::unlink((dir + "/" + n).c_str()) == 0) ++removed;
+  }
+  ::closedir(d);
+  return removed;
 }
 
 void write_cache(const std::string& dir, const std::string& path, const std::string& key,

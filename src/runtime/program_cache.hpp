@@ -15,6 +15,9 @@ std::string hex(uint64_t v);  // 16 lower-case hex digits
 // a reader never sees half an entry; on any error it gives up, with one warning per process on stderr
 // (a read-only or full cache directory means "no cache", never an error).
 bool read_cache(const std::string& path, const std::string& key, std::vector<unsigned char>& bin);
+// Removes the temporaries (NAME.bin.tmp.PID.SEQ) that processes which no longer exist left in `dir`
+// (killed while writing an entry); those of live processes are left alone. Returns the count.
+int remove_stale_cache_temps(const std::string& dir) noexcept;
 void write_cache(const std::string& dir, const std::string& path, const std::string& key,
                  const std::vector<unsigned char>& bin) noexcept;
 
