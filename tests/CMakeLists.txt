@@ -64,9 +64,9 @@ if(TARGET test_kernels_small)
   endif()
 endif()
 
-# test_folder_runs (killed and resumed folder runs) and test_cache_concurrency (cold-cache starts of
-# several dvanet_cl processes) drive dvanet_cl too.
-foreach(t test_folder_runs test_cache_concurrency test_self_test)
+# test_folder_runs (killed and resumed folder runs) and test_self_test (dvanet_cl --self-test's exit
+# codes) drive dvanet_cl too.
+foreach(t test_folder_runs test_self_test)
   if(TARGET ${t} AND TARGET dvanet_cl)
     target_compile_definitions(${t} PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
     add_dependencies(${t} dvanet_cl)
@@ -85,4 +85,3 @@ foreach(pt synth metrics reference)
   add_test(NAME python_${pt} COMMAND ${CMAKE_SOURCE_DIR}/tools/run_python_tests.sh ${pt})
   set_tests_properties(python_${pt} PROPERTIES LABELS python TIMEOUT 600 SKIP_RETURN_CODE 77)
 endforeach()
-
