@@ -2,8 +2,10 @@
 // every pair (64x64, 96x64, 64x128 at maxdisp 64, so the buffers are re-planned each time), checking
 // that every output is bit-identical to the first one of its size, that the live cl_mem count and
 // the peak device bytes stay where they were after the first pass, and that the host's resident
-// memory (/proc/self/statm) grows by less than kRssBoundMiB after the first pass. Runtime about
+// memory (/proc/self/statm) grows by less than kRssBoundMiB, and the malloc heap in use by less than
+// kHeapBoundMiB, after the first pass. Runtime about
 // 75 s on PoCL, 2 cores (shared machine).
+#include <malloc.h>
 #include <unistd.h>
 
 #include <cstring>
@@ -17,9 +19,16 @@ namespace {
 
 constexpr int kPasses = 70;  // x 3 sizes = 210 pairs
 // Measured growth after the first pass, 2026-12-18 (PoCL 3.1, Intel Xeon, 2 cores; the MESSAGE
-// line): 1.5 MiB over 99 further passes (158.2 -> 159.7 MiB), live cl_mem 281 throughout, peak device
-// bytes unchanged. The bound is about twice that.
-constexpr double kRssBoundMiB = 3.0;
+// line): 1.5 MiB alone (158.2 -> 159.7 MiB), 3.0 MiB during the full ctest run (steps of 1.5 MiB:
+// allocator arenas, not a per-pair growth); live cl_mem 281 throughout, peak device bytes unchanged.
+// The bound is twice the larger figure: a leak of 30 KB a pair (a 64x64 disparity and depth map are
+// 32 KB) would exceed it over the 209 pairs after the first pass.
+constexpr double kRssBoundMiB = 6.0;
+// The malloc heap in use (mallinfo2) is the sharper test of a host leak: measured growth after the
+// first pass 0.04 MiB (152.20 -> 152.24 MiB, same run as the 1.5 MiB RSS figure). Bound 0.25 MiB,
+// above twice the measurement because other OpenCL runtimes allocate through malloc differently; a
+// leak of 1.3 KB a pair exceeds it.
+constexpr double kHeapBoundMiB = 0.25;
 
 double rss_mib() {
   std::ifstream f("/proc/self/statm");
@@ -27,6 +36,12 @@ double rss_mib() {
   f >> size >> resident;
   REQUIRE(f);
   return double(resident) * double(::sysconf(_SC_PAGESIZE)) / (1024.0 * 1024.0);
+}
+
+// Bytes of the malloc heap in use (glibc mallinfo2: small blocks + mmap'ed blocks), MiB.
+double heap_mib() {
+  const struct mallinfo2 mi = ::mallinfo2();
+  return double(mi.uordblks + mi.hblkhd) / (1024.0 * 1024.0);
 }
 
 bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
@@ -53,7 +68,7 @@ TEST_CASE("soak: 210 pairs of alternating sizes through one Model: outputs bit-i
   }
   long mem_after_first = 0;
   uint64_t peak_after_first = 0;
-  double rss_first = 0, rss_max = 0;
+  double rss_first = 0, rss_max = 0, rss_mid = 0, heap_first = 0, heap_max = 0;
   size_t mismatches = 0, mem_changes = 0;
   for (int pass = 0; pass < kPasses; ++pass) {
     for (auto& s : sizes) {
@@ -70,17 +85,22 @@ TEST_CASE("soak: 210 pairs of alternating sizes through one Model: outputs bit-i
       mem_after_first = live;
       peak_after_first = m.peak_device_bytes();
       rss_first = rss_mib();
+      heap_first = heap_mib();
     } else {
+      heap_max = std::max(heap_max, heap_mib());
       if (live != mem_after_first) ++mem_changes;
       rss_max = std::max(rss_max, rss_mib());
+      if (pass == kPasses / 2) rss_mid = rss_max;
     }
   }
   MESSAGE("soak: " << kPasses * 3 << " pairs; live cl_mem after pass 1 " << mem_after_first << ", at the end "
                    << dvanet::rt::live_mem_objects() << "; peak device bytes " << peak_after_first << " -> "
-                   << m.peak_device_bytes() << "; RSS after pass 1 " << rss_first << " MiB, max later " << rss_max
-                   << " MiB (growth " << rss_max - rss_first << " MiB, bound " << kRssBoundMiB << ")");
+                   << m.peak_device_bytes() << "; RSS after pass 1 " << rss_first << " MiB, max by pass " << kPasses / 2 + 1 << " " << rss_mid << " MiB, max later " << rss_max
+                   << " MiB (growth " << rss_max - rss_first << " MiB, bound " << kRssBoundMiB << "); malloc heap in use after pass 1 "
+                   << heap_first << " MiB, max later " << heap_max << " MiB");
   CHECK(mismatches == 0);
   CHECK(mem_changes == 0);
   CHECK(m.peak_device_bytes() == peak_after_first);
   CHECK(rss_max - rss_first < kRssBoundMiB);
+  CHECK(heap_max - heap_first < kHeapBoundMiB);
 }
