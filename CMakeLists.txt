@@ -104,7 +104,7 @@ if(DVANET_BUILD_TESTS)
     # (test_tuning sets Settings::tuning_file itself where it loads files).
     set_tests_properties(${t} PROPERTIES TIMEOUT 900 LABELS unit ENVIRONMENT "DVANET_TUNING=off")
   endforeach()
-  # The soak (hundreds of pairs through one Model, 1-2 minutes on PoCL): also `ctest -L soak`.
+  # The soak (hundreds of pairs through one Model, about 100 s on PoCL, 2 cores): also `ctest -L soak`.
   if(TEST test_soak)
     set_tests_properties(test_soak PROPERTIES LABELS "unit;soak")
   endif()

@@ -3,8 +3,8 @@
 // that every output is bit-identical to the first one of its size, that the live cl_mem count and
 // the peak device bytes stay where they were after the first pass, and that the host's resident
 // memory (/proc/self/statm) grows by less than kRssBoundMiB, and the malloc heap in use by less than
-// kHeapBoundMiB, after the first pass. Runtime about
-// 75 s on PoCL, 2 cores (shared machine).
+// kHeapBoundMiB, after the first pass. Runtime on PoCL,
+// 2 cores: 95-105 s wall on this project's shared machine (about 35 s of CPU).
 #include <malloc.h>
 #include <unistd.h>
 
