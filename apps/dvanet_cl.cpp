@@ -104,6 +104,10 @@ int run_cli(int argc, char** argv) {
       throw UsageError("--list-devices takes no input images");
     return list_devices_cmd(a);
   }
+  if (a.self_test) {
+    if (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()) throw UsageError("--self-test takes no input images");
+    return self_test_cmd(a);
+  }
   if (a.info && (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()))
     throw UsageError("--info takes no input images (it describes --weights FILE, default the bundled model)");
   if (a.info) return cli::print_weights_info(resolve_weights(a));
@@ -111,6 +115,8 @@ int run_cli(int argc, char** argv) {
   if (dirs) {
     if (a.left_dir.empty() || a.right_dir.empty()) throw UsageError("--left-dir and --right-dir go together");
     if (!a.inputs.empty()) throw UsageError("give either image files or --left-dir/--right-dir, not both");
+  } else if (a.skip_existing || a.fail_fast) {
+    throw UsageError(std::string(a.skip_existing ? "--skip-existing" : "--fail-fast") + " is for folder runs (--left-dir/--right-dir)");
   } else if (a.inputs.empty()) {
     throw UsageError("no input: give PAIR, LEFT RIGHT, or --left-dir DIR --right-dir DIR");
   } else if (a.inputs.size() > 2) {

@@ -42,7 +42,7 @@ install(FILES ${CMAKE_BINARY_DIR}/package/dvanet.pc DESTINATION ${CMAKE_INSTALL_
 
 install(TARGETS ${DVANET_INSTALLED_APPS} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES ${CMAKE_SOURCE_DIR}/models/dvanet_synth.safetensors ${CMAKE_SOURCE_DIR}/models/MODEL_CARD.md
-              ${CMAKE_SOURCE_DIR}/models/dvanet_synth_failures.png
+              ${CMAKE_SOURCE_DIR}/models/dvanet_synth_failures.png ${CMAKE_SOURCE_DIR}/models/dvanet_synth.selftest.bin
         DESTINATION ${CMAKE_INSTALL_DATADIR}/dvanet-cl/models)
 install(FILES ${CMAKE_SOURCE_DIR}/examples/motorcycle_pair.png DESTINATION ${CMAKE_INSTALL_DATADIR}/dvanet-cl/examples)
 install(DIRECTORY ${CMAKE_SOURCE_DIR}/examples/consumer DESTINATION ${CMAKE_INSTALL_DATADIR}/dvanet-cl/examples)

@@ -47,6 +47,8 @@ const char* const kUsage =
                                                 every pair matched by file name
        dvanet_cl --list-devices                 the OpenCL devices ("*" marks the default)
        dvanet_cl --info [-w FILE]               what a weights file says about itself (metadata)
+       dvanet_cl --self-test [-d N]             does device N compute DVANet correctly? (every
+                                                kernel path against a float64 answer; exit 0 = yes)
 
 DVANet stereo matching through OpenCL. Images: any format OpenCV reads, 8- or 16-bit (16-bit
 samples become 8-bit by round(v/257)), gray, RGB or RGBA (alpha ignored), at least 32x32 and at
@@ -75,6 +77,8 @@ options:
                         +inf, no PLY point
       --scale S         run the network at S times the size (0 < S <= 1; faster, less memory) and
                         return the disparity at full size; --maxdisp stays in full-size pixels
+      --skip-existing   folder mode: skip pairs whose outputs all exist (resume a killed run)
+      --fail-fast       folder mode: stop at the first failing pair (default: go on, exit 3)
   -q, --quiet           print errors only
   -h, --help            this help
       --version         print the version
@@ -87,7 +91,8 @@ outputs, for STEM = the file stem of PAIR or LEFT:
   STEM_depth.pfm        metric depth (with calibration; inf where unknown)
   STEM.ply              binary little-endian PLY, x y z + RGB (with --ply and calibration)
 
-exit codes: 0 ok, 2 usage or input error, 3 device or runtime error.
+exit codes: 0 ok, 2 usage or input error, 3 device or runtime error; folder mode: 3 when any
+pair failed (the summary line counts processed / skipped / failed pairs).
 )";
 
 Args parse_args(int argc, char** argv) {
@@ -130,6 +135,9 @@ Args parse_args(int argc, char** argv) {
     else if (opt == "--ply") flag(a.ply);
     else if (opt == "--no-color" || opt == "--no-colour") flag(a.no_color);
     else if (opt == "--profile") flag(a.profile);
+    else if (opt == "--self-test") flag(a.self_test);
+    else if (opt == "--skip-existing") flag(a.skip_existing);
+    else if (opt == "--fail-fast") flag(a.fail_fast);
     else if (opt == "-d" || opt == "--device") {
       a.device = parse_int(opt, value());
       if (a.device < 0) throw UsageError(opt + " " + std::to_string(a.device) + ": the device index must be 0 or more (see --list-devices)");

@@ -31,6 +31,9 @@ struct Args {
   // stereo.cpp: --confidence, --min-confidence C, --lr-check PX, --scale S
   bool confidence = false;
   double min_confidence = 0, lr_check = 0, scale = 1;
+  // Folder mode (dirs.cpp): skip pairs whose outputs are all present; stop at the first failure.
+  bool skip_existing = false, fail_fast = false;
+  bool self_test = false;  // --self-test (self_test.cpp)
 };
 
 Args parse_args(int argc, char** argv);
@@ -90,5 +93,8 @@ void print_validity(const Args& a, const Outputs& out, const std::string& label)
 
 // --left-dir / --right-dir: every pair matched by file name. Returns the exit code.
 int dir_mode(const Options& o, const std::string& weights);
+
+// --self-test: dvanet::self_test() on the device, one line per path. Returns the exit code.
+int self_test_cmd(const Args& a);
 
 }  // namespace dvanet::cl_app

@@ -3,6 +3,8 @@
 // source; and the kernels of those programs.
 #include "runtime/program_cache.hpp"
 
+#include <dirent.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -47,6 +49,15 @@ bool mkdirs(const std::string& dir) {
   return true;
 }
 
+// A cache directory that cannot be written (read-only, full, not a directory) means "no cache": the
+// builds go on from source, with one warning per process however many entries fail.
+std::atomic<bool> g_cache_warned{false};
+void warn_unwritable(const std::string& dir, const std::string& why) noexcept {
+  if (g_cache_warned.exchange(true)) return;
+  std::fprintf(stderr, "dvanet-cl: warning: cannot write the program cache in %s (%s); compiled programs are not cached\n",
+               dir.c_str(), why.c_str());
+}
+
 constexpr char kCacheMagic[8] = {'D', 'V', 'C', 'L', 'B', 'I', 'N', '1'};
 
 std::string build_log(cl_program p, cl_device_id d) {
@@ -76,15 +87,40 @@ bool read_cache(const std::string& path, const std::string& key, std::vector<uns
   return sum == fnv1a(std::string(bin.begin(), bin.end()));
 }
 
+int remove_stale_cache_temps(const std::string& dir) noexcept {
+  if (dir.empty()) return 0;
+  DIR* d = ::opendir(dir.c_str());
+  if (!d) return 0;
+  int removed = 0;
+  while (const dirent* e = ::readdir(d)) {
+    const std::string n = e->d_name;
+    const size_t t = n.find(".bin.tmp.");
+    if (t == std::string::npos) continue;
+    const std::string rest = n.substr(t + 9);  // PID.SEQ
+    const size_t dot = rest.find('.');
+    if (dot == 0 || dot == std::string::npos || dot > 9) continue;
+    long pid = 0;
+    bool digits = true;
+    for (size_t i = 0; i < dot; ++i) {
+      digits = digits && rest[i] >= '0' && rest[i] <= '9';
+      pid = pid * 10 + (rest[i] - '0');
+    }
+    if (!digits || pid <= 0 || pid == long(::getpid()) || ::kill(pid_t(pid), 0) == 0 || errno != ESRCH) continue;
+    if (::unlink((dir + "/" + n).c_str()) == 0) ++removed;
+  }
+  ::closedir(d);
+  return removed;
+}
+
 void write_cache(const std::string& dir, const std::string& path, const std::string& key,
                  const std::vector<unsigned char>& bin) noexcept {
-  if (!mkdirs(dir)) return;
+  if (!mkdirs(dir)) return warn_unwritable(dir, std::strerror(errno));
   // Unique per process and per call: two Contexts of one process (threads) may write the same entry.
   static std::atomic<unsigned long> seq{0};
   const std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(seq.fetch_add(1));
   {
     std::ofstream f(tmp, std::ios::binary);
-    if (!f) return;
+    if (!f) return warn_unwritable(dir, std::strerror(errno));
     const uint64_t klen = key.size(), blen = bin.size(), sum = fnv1a(std::string(bin.begin(), bin.end()));
     f.write(kCacheMagic, 8);
     f.write(reinterpret_cast<const char*>(&klen), 8);
@@ -92,13 +128,24 @@ void write_cache(const std::string& dir, const std::string& path, const std::str
     f.write(reinterpret_cast<const char*>(&blen), 8);
     f.write(reinterpret_cast<const char*>(bin.data()), std::streamsize(blen));
     f.write(reinterpret_cast<const char*>(&sum), 8);
+    f.flush();
     if (!f) {
+      const int e = errno;
       f.close();
       std::remove(tmp.c_str());
-      return;
+      return warn_unwritable(dir, e ? std::strerror(e) : "write failed");
+    }
+    f.close();
+    if (!f) {
+      std::remove(tmp.c_str());
+      return warn_unwritable(dir, "write failed (disk full?)");
     }
   }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) std::remove(tmp.c_str());
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int e = errno;
+    std::remove(tmp.c_str());
+    warn_unwritable(dir, std::strerror(e));
+  }
 }
 
 cl_program Context::build_program(const std::string& program, const std::string& options) {
