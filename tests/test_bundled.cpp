@@ -53,14 +53,15 @@ TEST_CASE("the bundled model file is the one the fixture was computed from") {
 }
 
 TEST_CASE("the bundled model on crops of the bundled example equals the float64 reference") {
-  // Bars at twice the error measured on 2026-12-15 (PoCL 3.1, Intel Xeon, default path) with the
-  // stage-3 model (maxdisp 128 from its metadata; rerun after changing the model):
-  //   crop_128x96  mean 4.47e-6, max 7.81e-5, depth 3.5e-8;  pad_100x80  mean 4.26e-6, max 6.37e-5,
-  //   depth 3.4e-8 (the reference's own float32 run: mean 4.2e-6, max 6.7e-5).
+  // Bars at twice the error measured on 2026-12-18 (PoCL 3.1 and Intel's CPU runtime 2026.2, Intel
+  // Xeon, default path) with the stage-4 model (maxdisp 128 from its metadata; rerun after changing
+  // the model):
+  //   crop_128x96  mean 4.28e-6, max 8.33e-5, depth 4.1e-8;  pad_100x80  mean 4.07e-6, max 6.55e-5,
+  //   depth 3.3e-8 (the reference's own float32 run: mean 4.1e-6 / 3.9e-6, max 5.6e-5 / 5.4e-5).
   struct Case {
     const char* name;
     double mean, max, depth_max;
-  } cases[] = {{"crop_128x96", 9.0e-6, 1.6e-4, 7.0e-8}, {"pad_100x80", 8.6e-6, 1.3e-4, 7.0e-8}};
+  } cases[] = {{"crop_128x96", 8.6e-6, 1.7e-4, 8.3e-8}, {"pad_100x80", 8.2e-6, 1.3e-4, 6.6e-8}};
   std::map<int, std::unique_ptr<dvanet::Model>> models;
   for (const auto& c : cases) {
     const std::string dir = std::string("bundled/") + c.name + "/", name = c.name;

@@ -38,19 +38,21 @@ struct PathSpec {
   Bar bar;
 };
 const PathSpec kPaths[] = {
-    {"default", true, [](rt::OpSettings&) {}, {9.0e-6, 1.6e-4}},
-    // measured mean / max: 4.50e-6 / 7.99e-5
-    {"conv3d direct", false, [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::Direct; }, {9.0e-6, 1.6e-4}},
-    // 4.41e-6 / 8.18e-5
+    // Limits: twice the larger of PoCL's and Intel's measured mean / max (2026-12-18, stage-4 model).
+    // measured mean / max: PoCL 4.28e-6 / 8.33e-5, Intel 4.27e-6 / 7.94e-5
+    {"default", true, [](rt::OpSettings&) {}, {8.6e-6, 1.7e-4}},
+    // PoCL 4.34e-6 / 8.14e-5, Intel 4.32e-6 / 7.94e-5
+    {"conv3d direct", false, [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::Direct; }, {8.7e-6, 1.7e-4}},
+    // PoCL 4.26e-6 / 7.94e-5, Intel 4.25e-6 / 7.94e-5
     {"conv3d winograd F(2), every 3x3x3 layer", false,
-     [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::Winograd; o.winograd_m = 2; }, {8.8e-6, 1.7e-4}},
-    // 5.59e-6 / 7.64e-5
+     [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::Winograd; o.winograd_m = 2; }, {8.6e-6, 1.6e-4}},
+    // PoCL 4.39e-6 / 7.75e-5, Intel 4.55e-6 / 7.75e-5
     {"conv3d winograd F(4)", false, [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::Auto; o.winograd_m = 4; },
-     {1.2e-5, 1.6e-4}},
-    // 4.50e-6 / 7.99e-5 (bit-identical to direct here)
-    {"conv3d clblast", false, [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::CLBlast; }, {9.0e-6, 1.6e-4}},
-    // 4.46e-6 / 7.79e-5
-    {"conv2d clblast", false, [](rt::OpSettings& o) { o.conv2d_path = Conv2dPath::CLBlast; }, {9.0e-6, 1.6e-4}},
+     {9.1e-6, 1.6e-4}},
+    // PoCL 4.34e-6 / 8.14e-5, Intel 4.32e-6 / 7.94e-5 (bit-identical to direct on PoCL)
+    {"conv3d clblast", false, [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::CLBlast; }, {8.7e-6, 1.7e-4}},
+    // PoCL 4.27e-6 / 7.94e-5, Intel 4.29e-6 / 7.94e-5
+    {"conv2d clblast", false, [](rt::OpSettings& o) { o.conv2d_path = Conv2dPath::CLBlast; }, {8.6e-6, 1.6e-4}},
 };
 
 std::string describe(const rt::OpSettings& o) {
