@@ -107,6 +107,15 @@ int run_cli(int argc, char** argv) {
   if (a.info && (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()))
     throw UsageError("--info takes no input images (it describes --weights FILE, default the bundled model)");
   if (a.info) return cli::print_weights_info(resolve_weights(a));
+  if (video_requested(a)) {  // apps/dvanet_cl/video.cpp checks what combines with it
+    Options o;
+    o.args = a;
+    o.metric = make_metric(a);
+    o.rectify = make_rectifier(a);
+    const std::string weights = resolve_weights(a);
+    o.out_dir = check_out_dir(a.out_dir);
+    return video_mode(o, weights);
+  }
   const bool dirs = !a.left_dir.empty() || !a.right_dir.empty();
   if (dirs) {
     if (a.left_dir.empty() || a.right_dir.empty()) throw UsageError("--left-dir and --right-dir go together");
@@ -120,6 +129,7 @@ int run_cli(int argc, char** argv) {
   Options o;
   o.args = a;
   o.metric = make_metric(a);
+  o.rectify = make_rectifier(a);
   const std::string weights = resolve_weights(a);
   o.out_dir = check_out_dir(a.out_dir);
   if (dirs) return dir_mode(o, weights);
@@ -130,6 +140,7 @@ int run_cli(int argc, char** argv) {
   p.stem = fs::path(p.left).stem().string();
   if (p.stem.empty()) throw InputError(p.left + ": no file name to name the outputs after");
   const Loaded im = load_pair(p);  // input errors before the (slow) model load
+  if (o.rectify) prepare_rectifier(*o.rectify, im.left.width, im.left.height);
   Model model(ModelOptions{a.device, weights, a.maxdisp, a.profile});
   std::vector<std::string> written;
   const double ms = process_pair(model, o, p, im, &written);

@@ -45,6 +45,9 @@ const char* const kUsage =
        dvanet_cl [options] LEFT RIGHT           two images of the same size
        dvanet_cl [options] --left-dir DIR --right-dir DIR
                                                 every pair matched by file name
+       dvanet_cl [options] --video FILE         a side-by-side video (left view in the left half)
+       dvanet_cl [options] --video-left L --video-right R
+                                                two videos of the same size and frame count
        dvanet_cl --list-devices                 the OpenCL devices ("*" marks the default)
        dvanet_cl --info [-w FILE]               what a weights file says about itself (metadata)
 
@@ -63,6 +66,15 @@ options:
       --doffs X         principal point x offset    /  image centre (default X = 0)
       --calib FILE      Middlebury calib.txt (cam0, baseline, doffs); the options above override it
       --ply             also write a coloured point cloud STEM.ply (needs calibration)
+      --rectify FILE    rectify both views first from an OpenCV stereo calibration (FileStorage
+                        YAML/XML with K1|M1 D1 K2|M2 D2 R T [image_width image_height]); repeat
+                        for split files (intrinsics.yml + extrinsics.yml). Writes
+                        STEM_rect_left.png / STEM_rect_right.png; every output is in the rectified
+                        left frame, and depth / --ply use the rectified camera (no --focal; not
+                        with --calib, --focal, --baseline, --doffs)
+      --frames          video: also write STEM_NNNNNN_disp.pfm per processed frame (NNNNNN = the
+                        frame's index in the video; + STEM_NNNNNN_depth.pfm with calibration)
+      --every N         video: process every N-th frame only (0, N, 2N, ...; default 1)
       --no-color        do not write STEM_disp_color.png
       --profile         print per-stage and per-layer times
   -q, --quiet           print errors only
@@ -76,6 +88,9 @@ outputs, for STEM = the file stem of PAIR or LEFT:
   STEM_depthnorm.pfm    the network's normalized depth map (float32 PFM)
   STEM_depth.pfm        metric depth (with calibration; inf where unknown)
   STEM.ply              binary little-endian PLY, x y z + RGB (with --ply and calibration)
+  STEM_rect_left.png, STEM_rect_right.png   the rectified views (with --rectify)
+  STEM_disp_color.mp4   video: turbo colours over [0, maxdisp] (mp4v; STEM_disp_color.avi, MJPG,
+                        where OpenCV cannot write MP4); STEM = the stem of FILE or L
 
 exit codes: 0 ok, 2 usage or input error, 3 device or runtime error.
 )";
@@ -140,6 +155,16 @@ Args parse_args(int argc, char** argv) {
     else if (opt == "--calib") a.calib = value();
     else if (opt == "--left-dir") a.left_dir = value();
     else if (opt == "--right-dir") a.right_dir = value();
+    else if (opt == "--rectify") a.rectify.push_back(value());
+    else if (opt == "--video") a.video = value();
+    else if (opt == "--video-left") a.video_left = value();
+    else if (opt == "--video-right") a.video_right = value();
+    else if (opt == "--frames") flag(a.frames);
+    else if (opt == "--every") {
+      const std::string v = value();
+      a.every = parse_int(opt, v);
+      if (a.every < 1) throw UsageError("--every " + v + ": must be 1 or more");
+    }
     else throw UsageError("unknown option " + opt);
   }
   return a;

@@ -25,6 +25,7 @@
 
 #include "cli_util.hpp"
 #include "dvanet_cl/dvanet_cl.hpp"
+#include "dvanet_cl/progress.hpp"
 #include "dvanet/dvanet.hpp"
 #include "dvanet/errors.hpp"
 #include "io/calib.hpp"
@@ -65,38 +66,6 @@ std::vector<std::string> list_images(const std::string& dir, const char* opt) {
   std::sort(names.begin(), names.end());
   return names;
 }
-
-class Progress {
- public:
-  Progress(size_t total, bool quiet) : total_(total), quiet_(quiet), tty_(::isatty(2) != 0) {}
-  void done(size_t i, const std::string& name, double ms) {
-    if (quiet_) return;
-    if (tty_) {
-      const int width = 30;
-      const int filled = int(double(i) / double(std::max<size_t>(total_, 1)) * width);
-      std::string bar(size_t(filled), '#');
-      bar.resize(width, '.');
-      std::fprintf(stderr, "\r\033[K[%s] %zu/%zu  %s  %.0f ms", bar.c_str(), i, total_, name.c_str(), ms);
-      drawn_ = true;
-    } else {
-      std::fprintf(stderr, "[%zu/%zu] %s: %.1f ms\n", i, total_, name.c_str(), ms);
-    }
-    std::fflush(stderr);
-  }
-  // An error line: starts on a fresh line when the bar is drawn.
-  void error(const std::string& msg) {
-    if (tty_ && drawn_) std::fprintf(stderr, "\r\033[K");
-    std::fprintf(stderr, "dvanet_cl: %s\n", msg.c_str());
-    std::fflush(stderr);
-  }
-  void finish() {
-    if (tty_ && drawn_ && !quiet_) std::fprintf(stderr, "\n");
-  }
-
- private:
-  size_t total_;
-  bool quiet_, tty_, drawn_ = false;
-};
 
 int dir_mode(const Options& o, const std::string& weights) {
   const Args& a = o.args;

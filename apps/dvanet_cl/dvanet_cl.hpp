@@ -3,6 +3,7 @@
 // options to Args and, where it needs more than a few lines, a file of its own here.
 #pragma once
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -26,6 +27,10 @@ struct Args {
   std::string calib;
   bool ply = false, no_color = false, profile = false, quiet = false;
   bool list_devices = false, help = false, version = false, info = false;
+  std::vector<std::string> rectify;  // --rectify FILE (repeatable): OpenCV stereo calibration files
+  std::string video, video_left, video_right;  // --video FILE | --video-left L --video-right R
+  bool frames = false;                         // --frames: per-frame disparity PFMs of a video
+  int every = 1;                               // --every N: every N-th video frame
 };
 
 Args parse_args(int argc, char** argv);
@@ -59,10 +64,23 @@ struct Loaded {
 // Reads and checks a pair (sizes equal, at least 32x32); InputError names the file.
 Loaded load_pair(const Pair& p);
 
+// --rectify (rectify.cpp): the calibration and one dvanet::Rectifier per image size, made on first use.
+class PairRectifier;
+// Null without --rectify; InputError naming the file for a bad calibration.
+std::shared_ptr<PairRectifier> make_rectifier(const Args& a);
+// The metric outputs with --rectify: on, their camera taken per pair from the rectification;
+// --calib / --focal / --baseline / --doffs are refused with it (UsageError).
+Metric rectified_metric(const Args& a);
+// `im` rectified; *metric gets the rectified camera (focal and cx, cy of P1, baseline of P2, doffs 0).
+Loaded rectify_pair(const PairRectifier& r, const Loaded& im, Metric* metric);
+// Makes the rectifier for w x h now (its errors before the slow model load).
+void prepare_rectifier(const PairRectifier& r, int w, int h);
+
 struct Options {
   Args args;
   Metric metric;
   fs::path out_dir;
+  std::shared_ptr<PairRectifier> rectify;  // with --rectify
 };
 
 // The files a pair's run writes.
@@ -73,5 +91,9 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
 
 // --left-dir / --right-dir: every pair matched by file name. Returns the exit code.
 int dir_mode(const Options& o, const std::string& weights);
+
+// --video / --video-left + --video-right (video.cpp). Returns the exit code.
+bool video_requested(const Args& a);
+int video_mode(const Options& o, const std::string& weights);
 
 }  // namespace dvanet::cl_app

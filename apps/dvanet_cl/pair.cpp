@@ -42,6 +42,7 @@ using cli::parse_int;
 using cli::UsageError;
 
 Metric make_metric(const Args& a) {
+  if (!a.rectify.empty()) return rectified_metric(a);  // rectify.cpp
   Metric m;
   if (!a.calib.empty()) {
     const io::Calib c = io::read_calib(a.calib);
@@ -118,6 +119,7 @@ std::vector<std::string> output_names(const Options& o, const std::string& stem)
   if (!o.args.no_color) v.push_back(stem + "_disp_color.png");
   if (o.metric.on) v.push_back(stem + "_depth.pfm");
   if (o.metric.on && o.args.ply) v.push_back(stem + ".ply");
+  if (o.rectify) v.insert(v.end(), {stem + "_rect_left.png", stem + "_rect_right.png"});
   return v;
 }
 
@@ -146,7 +148,10 @@ void print_profile(const Outputs& out, const std::string& stem) {
   std::fflush(stdout);
 }
 
-double process_pair(Model& model, const Options& o, const Pair& p, const Loaded& im, std::vector<std::string>* written) {
+double process_pair(Model& model, const Options& o, const Pair& p, const Loaded& input, std::vector<std::string>* written) {
+  Metric metric = o.metric;
+  Loaded rectified;  // --rectify: the views and the camera of the rectified frame
+  const Loaded& im = o.rectify ? (rectified = rectify_pair(*o.rectify, input, &metric)) : input;
   const Outputs out = model.run(im.left, im.right);
   const int W = out.width, H = out.height;
   if (out.disparity.size() != size_t(W) * H || out.depth_norm.size() != size_t(W) * H)
@@ -161,8 +166,12 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
   files.add(path("_disp.png"), io::encode_png16(io::disparity_to_u16(out.disparity), W, H));
   if (!o.args.no_color) files.add(path("_disp_color.png"), io::encode_disparity_color_png(out.disparity, W, H));
   files.add(path("_depthnorm.pfm"), io::encode_pfm(out.depth_norm, W, H));
-  if (o.metric.on) {
-    const Metric& m = o.metric;
+  if (o.rectify) {
+    files.add(path("_rect_left.png"), io::encode_rgb_png(im.left));
+    files.add(path("_rect_right.png"), io::encode_rgb_png(im.right));
+  }
+  if (metric.on) {
+    const Metric& m = metric;
     if (!o.args.quiet && m.calib_w > 0 && m.calib_h > 0 && (m.calib_w != W || m.calib_h != H))
       std::fprintf(stderr, "dvanet_cl: warning: %s is for %dx%d images but %s is %dx%d; the metric outputs assume it fits\n",
                    m.calib_path.c_str(), m.calib_w, m.calib_h, p.stem.c_str(), W, H);

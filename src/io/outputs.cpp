@@ -133,6 +133,17 @@ std::vector<uint8_t> encode_png16(const std::vector<uint16_t>& v, int width, int
   return out;
 }
 
+std::vector<uint8_t> encode_rgb_png(const ImageRGB8& im) {
+  if (im.width <= 0 || im.height <= 0 || im.data.size() != size_t(im.width) * size_t(im.height) * 3)
+    throw OutputError("RGB PNG: " + std::to_string(im.data.size()) + " bytes for " + std::to_string(im.width) + "x" +
+                      std::to_string(im.height));
+  cv::Mat bgr;
+  cv::cvtColor(cv::Mat(im.height, im.width, CV_8UC3, const_cast<uint8_t*>(im.data.data())), bgr, cv::COLOR_RGB2BGR);
+  std::vector<uint8_t> out;
+  if (!cv::imencode(".png", bgr, out)) throw OutputError("RGB PNG: encoding failed");
+  return out;
+}
+
 std::vector<uint8_t> encode_disparity_color_png(const std::vector<float>& d, int width, int height) {
   if (width <= 0 || height <= 0 || d.size() != size_t(width) * size_t(height))
     throw OutputError("colour PNG: " + std::to_string(d.size()) + " values for " + std::to_string(width) + "x" + std::to_string(height));

@@ -46,6 +46,9 @@ std::vector<uint16_t> disparity_to_u16(const std::vector<float>& d);
 // A 16-bit gray PNG of `v` (height x width, rows top to bottom).
 std::vector<uint8_t> encode_png16(const std::vector<uint16_t>& v, int width, int height);
 
+// An 8-bit RGB PNG of `im` (e.g. a rectified view).
+std::vector<uint8_t> encode_rgb_png(const ImageRGB8& im);
+
 // An 8-bit colour PNG of the disparity through the turbo colour map (OpenCV's COLORMAP_TURBO),
 // linearly over [min, max] of the finite values; non-finite values are black.
 std::vector<uint8_t> encode_disparity_color_png(const std::vector<float>& d, int width, int height);
