@@ -8,6 +8,14 @@ if(TARGET test_cli AND TARGET dvanet_cl)
   add_dependencies(test_cli dvanet_cl)
 endif()
 
+# test_rectify and test_video run the built dvanet_cl too (--rectify, --video).
+foreach(t test_rectify test_video)
+  if(TARGET ${t} AND TARGET dvanet_cl)
+    target_compile_definitions(${t} PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
+    add_dependencies(${t} dvanet_cl)
+  endif()
+endforeach()
+
 # test_convert runs the built dvanet_convert.
 if(TARGET test_convert AND TARGET dvanet_convert)
   target_compile_definitions(test_convert PRIVATE DVANET_CONVERT_EXE="$<TARGET_FILE:dvanet_convert>")

@@ -18,6 +18,7 @@
 #include <memory>
 #include <random>
 #include <sys/resource.h>
+#include <sys/wait.h>
 #include <sstream>
 #include <string>
 #include <system_error>
@@ -268,6 +269,31 @@ inline std::string shell_quote(const std::string& s) {
   std::string q = "'";
   for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
   return q + "'";
+}
+
+// A built tool run as a separate process: its exit code (128 + signal when killed) and its stdout
+// and stderr, captured through files in `scratch` (an existing directory).
+struct ProcessResult {
+  int rc = -1;
+  std::string out, err;
+};
+inline ProcessResult run_process(const std::string& exe, const std::vector<std::string>& args, const std::string& scratch,
+                                 const std::string& env = "") {
+  static int n = 0;
+  const std::string o = scratch + "/stdout_" + std::to_string(n), e = scratch + "/stderr_" + std::to_string(n);
+  ++n;
+  std::string cmd = env.empty() ? "" : env + " ";
+  cmd += shell_quote(exe);
+  for (const auto& a : args) cmd += " " + shell_quote(a);
+  cmd += " >" + shell_quote(o) + " 2>" + shell_quote(e) + " </dev/null";
+  const int st = std::system(cmd.c_str());
+  ProcessResult r;
+  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + (WIFSIGNALED(st) ? WTERMSIG(st) : 0);
+  r.out = slurp(o);
+  r.err = slurp(e);
+  std::remove(o.c_str());
+  std::remove(e.c_str());
+  return r;
 }
 
 // The message of the dvanet::InputError that f() throws; "(no InputError)" when it throws none.

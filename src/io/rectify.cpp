@@ -7,6 +7,7 @@
 #include "dvanet/rectify.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -102,12 +103,47 @@ struct Parsed {
   std::map<std::string, Values> sizes;  // image_width, image_height (1x1)
 };
 
+// OpenCV 4.6's XML reader reads past the end of its buffer on a tag cut off after an attribute's
+// '=' (fuzz/regressions/stereo_calib/): XML text is checked first for tags that end, attribute
+// values in quotes, and comments that end.
+void check_xml_lexically(const std::string& t, const std::string& name) {
+  auto bad = [&](size_t at, const std::string& what) {
+    throw InputError(name + ": malformed XML at byte " + std::to_string(at) + ": " + what);
+  };
+  for (size_t i = 0; i < t.size(); ++i) {
+    if (t[i] != '<') continue;
+    if (t.compare(i, 4, "<!--") == 0) {
+      const size_t e = t.find("-->", i + 4);
+      if (e == std::string::npos) bad(i, "a comment that does not end");
+      i = e + 2;
+      continue;
+    }
+    size_t j = i + 1;
+    for (; j < t.size() && t[j] != '>'; ++j) {
+      if (t[j] == '<') bad(j, "'<' inside a tag");
+      if (t[j] == '"' || t[j] == '\'') {
+        const size_t e = t.find(t[j], j + 1);
+        if (e == std::string::npos) bad(j, "a quoted value that does not end");
+        j = e;
+      } else if (t[j] == '=') {
+        size_t k = j + 1;
+        while (k < t.size() && std::isspace(static_cast<unsigned char>(t[k]))) ++k;
+        if (k >= t.size() || (t[k] != '"' && t[k] != '\'')) bad(j, "an attribute value that is not quoted");
+      }
+    }
+    if (j >= t.size()) bad(i, "a tag that does not end");
+    i = j;
+  }
+}
+
 // One file's keys, merged into `p` (a key seen before must hold the same values).
 void parse_one(const std::string& name, const std::string& text, Parsed* p) {
   if (text.size() > kMaxFileBytes)
     throw InputError(name + ": " + std::to_string(text.size()) + " bytes, too large for a calibration file (at most 1 MiB)");
   if (text.find_first_not_of(" \t\r\n") == std::string::npos) throw InputError(name + ": empty calibration file");
   if (text.find('\0') != std::string::npos) throw InputError(name + ": not a text file (NUL byte)");
+  const size_t first = text.find_first_not_of(" \t\r\n");
+  if (text[first] == '<') check_xml_lexically(text, name);
   cv::FileStorage fs;
   try {
     if (!fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY))
@@ -156,6 +192,10 @@ void parse_one(const std::string& name, const std::string& text, Parsed* p) {
     std::string what = e.err.empty() ? e.what() : e.err;
     std::replace(what.begin(), what.end(), '\n', ' ');
     throw InputError(name + ": OpenCV cannot parse it as a FileStorage file (YAML or XML): " + what);
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::exception& e) {  // OpenCV's parser also lets std::length_error etc. escape (fuzz_stereo_calib)
+    throw InputError(name + ": OpenCV cannot parse it as a FileStorage file (YAML or XML): " + e.what());
   }
 }
 

@@ -1,0 +1,3 @@
+<?xml version="1.0"?>
+<opencv_storage>
+<K1 type_id=
