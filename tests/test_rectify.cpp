@@ -343,18 +343,29 @@ TEST_CASE("rectify: malformed calibration files are refused naming the file and 
   CHECK(parse("a.yml", with("image_width", "image_width: -5")).find("a.yml: image_width: expected a positive integer") != std::string::npos);
   CHECK(parse("a.yml", with("image_height", "")).find("image_width and image_height go together") != std::string::npos);
   // files OpenCV cannot parse, empty and binary files
-  CHECK(parse("cut.yml", good.substr(0, good.size() / 2) + "\n  [[[").find("cut.yml: OpenCV cannot") != std::string::npos);
-  CHECK(parse("x.xml", "<?xml version=\"1.0\"?>\n<opencv_storage>\n<K1 type_id=\"opencv-matrix\"><rows>3</rows>").find("x.xml: OpenCV cannot") != std::string::npos);
+  CHECK(parse("cut.yml", good.substr(0, good.size() / 2) + "\n  [[[").find("cut.yml:") == 0);
+  CHECK(parse("x.xml", "<?xml version=\"1.0\"?>\n<opencv_storage>\n<K1 type_id=\"opencv-matrix\"><rows>3</rows>").find("x.xml:3: <K1> does not end") !=
+        std::string::npos);
+  CHECK(parse("y.xml", "<opencv_storage>\n<K1><rows>3</cols></K1></opencv_storage>").find("y.xml:2: </cols> closes <rows>") != std::string::npos);
+  CHECK(parse("y.xml", "<opencv_storage><K1><a><b>1</b></a></K1></opencv_storage>").find("<b>: too deeply nested") != std::string::npos);
+  CHECK(parse("y.xml", "<storage></storage>").find("the root element is <storage>") != std::string::npos);
+  CHECK(parse("j.json", "{ \"K1\": 1 }").find("j.json:1: JSON FileStorage files are not supported") != std::string::npos);
+  CHECK(parse("t.yml", "K1: !!opencv-matrix\n\trows: 3\n").find("t.yml:2: a tab in the indentation") != std::string::npos);
+  CHECK(parse("t.yml", "K1: { rows: 3 }\n").find("t.yml:1: K1: flow maps") != std::string::npos);
+  CHECK(parse("t.yml", "T: [1, 0, 0]\nT: [2, 0, 0]\n").find("t.yml:2: T: given twice") != std::string::npos);
+  CHECK(parse("t.yml", "T: [1, 0,\n  0\n").find("t.yml:1: T: a sequence '[' that does not end") != std::string::npos);
+  CHECK(parse("t.yml", "T: [1, abc, 0]\n").find("t.yml: T: 'abc' is not a number") != std::string::npos);
   CHECK(parse("e.yml", "").find("e.yml: empty calibration file") != std::string::npos);
   CHECK(parse("b.yml", std::string("\x89PNG\r\n\x1a\n\0\0\0", 12)).find("b.yml: not a text file") != std::string::npos);
   CHECK(parse("big.yml", std::string(2 << 20, ' ') + "x").find("big.yml: 2097153 bytes, too large") != std::string::npos);
-  // fuzz_stereo_calib findings (fuzz/regressions/stereo_calib/): OpenCV's XML reader crashed on a
-  // tag cut off after '=', its YAML reader threw std::length_error on an empty key
-  CHECK(parse("t.xml", "<?xml version=\"1.0\"?>\n<opencv_storage>\n<K1 type_id=").find("t.xml: malformed XML at byte") != std::string::npos);
-  CHECK(parse("t.xml", "<?xml version=\"1.0\"?>\n<opencv_storage>\n<K1 type_id=\n").find("an attribute value that is not quoted") !=
+  // what fuzz_stereo_calib found in cv::FileStorage (fuzz/regressions/stereo_calib/, the reason for
+  // io::parse_filestorage): its XML reader crashed on a tag cut off after '=', its YAML reader threw
+  // std::length_error on an empty key and looped forever on a 51-byte file
+  CHECK(parse("t.xml", "<?xml version=\"1.0\"?>\n<opencv_storage>\n<K1 type_id=").find("t.xml:3: the tag <K1 does not end") != std::string::npos);
+  CHECK(parse("k.yml", "%YAML:1.0\n---\nD1: !!opencv-matrix\n   rows: 1\n   : 5\n").find("k.yml:5: expected 'key: value'") != std::string::npos);
+  CHECK(parse("h.yml", std::string("%YAML:1.rtavix\n   rows:-avix\nws:-1\n   c\xff" "2222222296\n")).find("h.yml:2: expected 'key: value'") !=
         std::string::npos);
-  CHECK(parse("k.yml", "%YAML:1.0\n---\nD1: !!opencv-matrix\n   rows: 1\n   : 5\n").find("k.yml: OpenCV cannot parse it") != std::string::npos);
-  CHECK(parse("list.yml", "%YAML:1.0\n---\n- 1\n- 2\n").find("list.yml: ") != std::string::npos);
+  CHECK(parse("list.yml", "%YAML:1.0\n---\n- 1\n- 2\n").find("list.yml:3: block sequences") != std::string::npos);
   // two files: a key given twice with different values; K1 and M1 in one file
   write_calibration(dir / "other.yml", make_scene(cv::Vec3d(0, 0, 0.01)).cal, false, true, false, false);
   const std::string e = dvt::error_of([&] { load_stereo_calibration({dir / "good.yml", dir / "other.yml"}); });
@@ -471,7 +482,7 @@ TEST_CASE("dvanet_cl --rectify: errors exit 2 with one line naming the file and 
     std::string needle;
   } cases[] = {
       {{"--rectify", dir / "intrinsics.yml"}, "intrinsics.yml: no key R"},
-      {{"--rectify", dir / "garbage.yml"}, "garbage.yml: OpenCV cannot"},
+      {{"--rectify", dir / "garbage.yml"}, "garbage.yml:2: text after the end of a sequence"},
       {{"--rectify", dir / "missing.yml"}, "missing.yml: cannot open calibration file"},
       {{"--rectify", dir / "calib.yml", "--calib", dir / "calib.yml"}, "--calib cannot be combined with --rectify"},
       {{"--rectify", dir / "calib.yml", "--focal", "100", "--baseline", "1"}, "--focal cannot be combined with --rectify"},

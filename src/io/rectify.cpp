@@ -1,9 +1,8 @@
 // Stereo calibration files (OpenCV FileStorage YAML/XML) and rectification (include/dvanet/rectify.hpp).
 //
-// The files are hostile input: OpenCV's parser throws cv::Exception on malformed text (caught here
-// and turned into InputError naming the file), and the matrices are read element by element from
-// the node tree, never through OpenCV's Mat reader, which allocates the rows x cols a file declares
-// before it looks at the data.
+// The files are hostile input: they are read by io::parse_filestorage (src/io/filestorage.hpp says
+// why not by cv::FileStorage), and a matrix's declared rows x cols is checked against the few
+// elements a calibration needs before its data is looked at.
 #include "dvanet/rectify.hpp"
 
 #include <algorithm>
@@ -21,6 +20,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "dvanet/errors.hpp"
+#include "io/filestorage.hpp"
 
 namespace dvanet {
 
@@ -46,56 +46,60 @@ std::string num(double v) {
   throw InputError(file + ": " + key + ": " + what);
 }
 
-double real_of(const cv::FileNode& n, const std::string& file, const std::string& key) {
-  if (!n.isReal() && !n.isInt()) fail(file, key, "expected a number");
-  const double v = n.isInt() ? double(int(n)) : double(n);
-  if (!std::isfinite(v)) fail(file, key, "non-finite value " + num(v));
+double real_of(const std::string& tok, const std::string& file, const std::string& key) {
+  std::string low;
+  for (char ch : tok) low += char(std::tolower(static_cast<unsigned char>(ch)));
+  if (low == ".nan" || low == "nan" || low == ".inf" || low == "+.inf" || low == "-.inf" || low == "inf" || low == "-inf")
+    fail(file, key, "non-finite value " + tok);
+  char* end = nullptr;
+  errno = 0;
+  const double v = std::strtod(tok.c_str(), &end);
+  if (tok.empty() || end != tok.c_str() + tok.size() || (errno == ERANGE && std::fabs(v) > 1)) fail(file, key, "'" + tok.substr(0, 40) + "' is not a number");
+  if (!std::isfinite(v)) fail(file, key, "non-finite value " + tok);
   return v;
+}
+
+int int_of(const io::FsNode* n, const std::string& file, const std::string& key, int lo, int hi, const char* what) {
+  if (!n || n->kind != io::FsNode::Scalar) fail(file, key, std::string("expected ") + what);
+  const double v = real_of(n->text, file, key);
+  if (!(v == std::floor(v)) || v < lo || v > hi) fail(file, key, std::string("expected ") + what + ", got " + n->text.substr(0, 40));
+  return int(v);
 }
 
 // A matrix node: an "opencv-matrix" map (rows, cols, dt, data) as cv::FileStorage writes a cv::Mat,
 // or a plain sequence of numbers (taken as 1 x n).
-Values read_matrix(const cv::FileNode& n, const std::string& file, const std::string& key) {
+Values read_matrix(const io::FsNode& n, const std::string& file, const std::string& key) {
   Values out;
   out.file = file;
-  cv::FileNode data;
-  if (n.isMap()) {
-    const cv::FileNode r = n["rows"], c = n["cols"];
-    if (!r.isInt() || !c.isInt()) fail(file, key, "a matrix needs integer rows and cols");
-    out.rows = int(r);
-    out.cols = int(c);
+  std::vector<std::string> data;
+  if (n.kind == io::FsNode::Map) {
+    out.rows = int_of(n.find("rows"), file, key, 0, 1 << 30, "integer rows");
+    out.cols = int_of(n.find("cols"), file, key, 0, 1 << 30, "integer cols");
     if (out.rows <= 0 || out.cols <= 0 || out.rows > kMaxElements || out.cols > kMaxElements ||
         out.rows * out.cols > kMaxElements)
       fail(file, key, "unexpected matrix size " + std::to_string(out.rows) + "x" + std::to_string(out.cols));
-    const cv::FileNode dt = n["dt"];
-    if (dt.isString()) {
-      const std::string t = std::string(dt);
+    if (const io::FsNode* dt = n.find("dt")) {
+      const std::string t = dt->kind == io::FsNode::Scalar ? dt->text : "?";
       if (t.size() != 1 || std::string("ucwsifd").find(t[0]) == std::string::npos)
-        fail(file, key, "expected a single-channel matrix, dt is '" + t + "'");
+        fail(file, key, "expected a single-channel matrix, dt is '" + t.substr(0, 20) + "'");
     }
-    data = n["data"];
-    if (!data.isSeq()) fail(file, key, "a matrix needs a data sequence");
+    const io::FsNode* d = n.find("data");
+    if (!d || d->kind == io::FsNode::Map) fail(file, key, "a matrix needs a data sequence");
+    data = d->kind == io::FsNode::Seq ? d->items : std::vector<std::string>{d->text};
     if (int(data.size()) != out.rows * out.cols)
       fail(file, key, "data holds " + std::to_string(data.size()) + " values for a " + std::to_string(out.rows) + "x" +
                           std::to_string(out.cols) + " matrix");
-  } else if (n.isSeq()) {
-    data = n;
-    if (data.size() == 0 || data.size() > size_t(kMaxElements))
+  } else if (n.kind == io::FsNode::Seq) {
+    data = n.items;
+    if (data.empty() || data.size() > size_t(kMaxElements))
       fail(file, key, "unexpected number of values " + std::to_string(data.size()));
     out.rows = 1;
     out.cols = int(data.size());
   } else {
     fail(file, key, "expected a matrix");
   }
-  for (size_t i = 0; i < data.size(); ++i) out.v.push_back(real_of(data[int(i)], file, key));
+  for (const auto& t : data) out.v.push_back(real_of(t, file, key));
   return out;
-}
-
-int read_int(const cv::FileNode& n, const std::string& file, const std::string& key) {
-  if (!n.isInt() && !n.isReal()) fail(file, key, "expected an integer");
-  const double v = n.isInt() ? double(int(n)) : double(n);
-  if (!(v == std::floor(v)) || v < 1 || v > 1e6) fail(file, key, "expected a positive integer, got " + num(v));
-  return int(v);
 }
 
 struct Parsed {
@@ -103,99 +107,46 @@ struct Parsed {
   std::map<std::string, Values> sizes;  // image_width, image_height (1x1)
 };
 
-// OpenCV 4.6's XML reader reads past the end of its buffer on a tag cut off after an attribute's
-// '=' (fuzz/regressions/stereo_calib/): XML text is checked first for tags that end, attribute
-// values in quotes, and comments that end.
-void check_xml_lexically(const std::string& t, const std::string& name) {
-  auto bad = [&](size_t at, const std::string& what) {
-    throw InputError(name + ": malformed XML at byte " + std::to_string(at) + ": " + what);
-  };
-  for (size_t i = 0; i < t.size(); ++i) {
-    if (t[i] != '<') continue;
-    if (t.compare(i, 4, "<!--") == 0) {
-      const size_t e = t.find("-->", i + 4);
-      if (e == std::string::npos) bad(i, "a comment that does not end");
-      i = e + 2;
-      continue;
-    }
-    size_t j = i + 1;
-    for (; j < t.size() && t[j] != '>'; ++j) {
-      if (t[j] == '<') bad(j, "'<' inside a tag");
-      if (t[j] == '"' || t[j] == '\'') {
-        const size_t e = t.find(t[j], j + 1);
-        if (e == std::string::npos) bad(j, "a quoted value that does not end");
-        j = e;
-      } else if (t[j] == '=') {
-        size_t k = j + 1;
-        while (k < t.size() && std::isspace(static_cast<unsigned char>(t[k]))) ++k;
-        if (k >= t.size() || (t[k] != '"' && t[k] != '\'')) bad(j, "an attribute value that is not quoted");
-      }
-    }
-    if (j >= t.size()) bad(i, "a tag that does not end");
-    i = j;
-  }
-}
-
 // One file's keys, merged into `p` (a key seen before must hold the same values).
 void parse_one(const std::string& name, const std::string& text, Parsed* p) {
   if (text.size() > kMaxFileBytes)
     throw InputError(name + ": " + std::to_string(text.size()) + " bytes, too large for a calibration file (at most 1 MiB)");
   if (text.find_first_not_of(" \t\r\n") == std::string::npos) throw InputError(name + ": empty calibration file");
   if (text.find('\0') != std::string::npos) throw InputError(name + ": not a text file (NUL byte)");
-  const size_t first = text.find_first_not_of(" \t\r\n");
-  if (text[first] == '<') check_xml_lexically(text, name);
-  cv::FileStorage fs;
-  try {
-    if (!fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY))
-      throw InputError(name + ": OpenCV cannot read it as a FileStorage file (YAML or XML)");
-    const cv::FileNode root = fs.root();
-    if (!root.isMap()) throw InputError(name + ": not a FileStorage map of keys (YAML or XML)");
-    auto merge = [&](std::map<std::string, Values>& into, const std::string& key, Values v) {
-      auto it = into.find(key);
-      if (it == into.end()) {
-        into.emplace(key, std::move(v));
-      } else if (it->second.v != v.v || it->second.rows != v.rows || it->second.cols != v.cols) {
-        fail(name, key, "differs from its value in " + it->second.file);
-      }
-    };
-    const std::pair<const char*, const char*> mats[] = {{"K1", "M1"}, {"K2", "M2"}, {"D1", nullptr},
-                                                        {"D2", nullptr}, {"R", nullptr}, {"T", nullptr}};
-    for (const auto& [key, alias] : mats) {
-      const cv::FileNode a = root[key];
-      const cv::FileNode b = alias ? root[alias] : cv::FileNode();
-      if (!a.empty() && !b.empty()) fail(name, key, std::string("given twice (as ") + key + " and " + alias + ")");
-      if (!a.empty()) merge(p->mats, key, read_matrix(a, name, key));
-      if (!b.empty()) merge(p->mats, key, read_matrix(b, name, alias));
+  const io::FsNode root = io::parse_filestorage(text, name);
+  auto merge = [&](std::map<std::string, Values>& into, const std::string& key, Values v) {
+    auto it = into.find(key);
+    if (it == into.end()) {
+      into.emplace(key, std::move(v));
+    } else if (it->second.v != v.v || it->second.rows != v.rows || it->second.cols != v.cols) {
+      fail(name, key, "differs from its value in " + it->second.file);
     }
-    for (const char* key : {"image_width", "image_height"}) {
-      const cv::FileNode n = root[key];
-      if (n.empty()) continue;
-      Values v;
-      v.rows = v.cols = 1;
-      v.file = name;
-      v.v = {double(read_int(n, name, key))};
-      merge(p->sizes, key, v);
-    }
-    const cv::FileNode sz = root["image_size"];
-    if (!sz.empty()) {
-      if (!sz.isSeq() || sz.size() != 2) fail(name, "image_size", "expected [width, height]");
-      const char* keys[] = {"image_width", "image_height"};
-      for (int i = 0; i < 2; ++i) {
-        Values v;
-        v.rows = v.cols = 1;
-        v.file = name;
-        v.v = {double(read_int(sz[i], name, "image_size"))};
-        merge(p->sizes, keys[i], v);
-      }
-    }
-  } catch (const cv::Exception& e) {
-    std::string what = e.err.empty() ? e.what() : e.err;
-    std::replace(what.begin(), what.end(), '\n', ' ');
-    throw InputError(name + ": OpenCV cannot parse it as a FileStorage file (YAML or XML): " + what);
-  } catch (const InputError&) {
-    throw;
-  } catch (const std::exception& e) {  // OpenCV's parser also lets std::length_error etc. escape (fuzz_stereo_calib)
-    throw InputError(name + ": OpenCV cannot parse it as a FileStorage file (YAML or XML): " + e.what());
+  };
+  const std::pair<const char*, const char*> mats[] = {{"K1", "M1"}, {"K2", "M2"}, {"D1", nullptr},
+                                                      {"D2", nullptr}, {"R", nullptr}, {"T", nullptr}};
+  for (const auto& [key, alias] : mats) {
+    const io::FsNode* a = root.find(key);
+    const io::FsNode* b = alias ? root.find(alias) : nullptr;
+    if (a && b) fail(name, key, std::string("given twice (as ") + key + " and " + alias + ")");
+    if (a) merge(p->mats, key, read_matrix(*a, name, key));
+    if (b) merge(p->mats, key, read_matrix(*b, name, alias));
+  }
+  auto size_value = [&](const io::FsNode* n, const std::string& key) {
+    Values v;
+    v.rows = v.cols = 1;
+    v.file = name;
+    v.v = {double(int_of(n, name, key, 1, 1000000, "a positive integer"))};
+    return v;
+  };
+  for (const char* key : {"image_width", "image_height"})
+    if (const io::FsNode* n = root.find(key)) merge(p->sizes, key, size_value(n, key));
+  if (const io::FsNode* sz = root.find("image_size")) {
+    if (sz->kind != io::FsNode::Seq || sz->items.size() != 2) fail(name, "image_size", "expected [width, height]");
+    io::FsNode w, h;
+    w.text = sz->items[0];
+    h.text = sz->items[1];
+    merge(p->sizes, "image_width", size_value(&w, "image_size"));
+    merge(p->sizes, "image_height", size_value(&h, "image_size"));
   }
 }
 
