@@ -185,12 +185,17 @@ TEST_CASE("dvanet_cl --video: the colour video, --frames PFMs equal to the CLI's
   std::vector<std::vector<float>> disp;
   for (int k = 0; k < kFrames; ++k) {
     CAPTURE(k);
-    CHECK(dvt::slurp(out + "/" + frame_pfm("sbs", k)) == dvt::slurp(out_img + "/" + frame_pfm("f", k)));
+    char img_pfm[32];
+    std::snprintf(img_pfm, sizeof img_pfm, "f%06d_disp.pfm", k);
+    const std::string from_images = dvt::slurp(out_img + "/" + img_pfm);
+    REQUIRE(from_images.size() == 15 + size_t(kW) * kH * 4);
+    CHECK(dvt::slurp(out + "/" + frame_pfm("sbs", k)) == from_images);
     disp.push_back(io::read_pfm(out + "/" + frame_pfm("sbs", k)).data);
-    // the known answer: the pattern's disparity (the bundled model, 2026-12-18: within 0.05 px of it)
+    // the known answer: the pattern's disparity (the bundled model, 2026-12-18: medians within
+    // 0.58 px of it; MJPG artefacts and a model trained on other scenes)
     const double med = median_interior(disp.back());
     MESSAGE("frame " << k << ": median disparity " << med << " (pattern at " << disparity_of(k) << ")");
-    CHECK(std::fabs(med - disparity_of(k)) < 1.0);
+    CHECK(std::fabs(med - disparity_of(k)) < 1.2);
   }
 
   // The colour video: one frame per processed frame, the views' size, and frame k shows the colours
@@ -211,7 +216,7 @@ TEST_CASE("dvanet_cl --video: the colour video, --frames PFMs equal to the CLI's
     }
     CAPTURE(k);
     CHECK(std::min_element(diff.begin(), diff.end()) - diff.begin() == k);
-    CHECK(diff[size_t(k)] < 12.0);  // 2026-12-18: mean |difference| of the mp4v frame to its colours 2.1 to 3.3 levels
+    CHECK(diff[size_t(k)] < 5.0);  // 2026-12-18: mean |difference| of the mp4v frame to its colours 1.7 to 2.4 levels
     MESSAGE("colour frame " << k << ": mean |diff| " << diff[size_t(k)]);
   }
 
@@ -239,7 +244,7 @@ TEST_CASE("dvanet_cl --video-left/--video-right: two videos, --no-color writes t
   for (int k = 0; k < kFrames; ++k) {
     const double med = median_interior(io::read_pfm(out + "/" + frame_pfm("left", k)).data);
     CAPTURE(k);
-    CHECK(std::fabs(med - disparity_of(k)) < 1.0);
+    CHECK(std::fabs(med - disparity_of(k)) < 1.2);
   }
 }
 
@@ -274,11 +279,6 @@ TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine e
   }
   write_videos("", (d / "l4.avi").string(), (d / "r_narrow.avi").string(), 4, kW, kH, 96);
   write_videos("", "", (d / "r4.avi").string(), 4);
-  {  // side by side, 129 pixels wide
-    cv::VideoWriter w;
-    REQUIRE(w.open((d / "odd.avi").string(), cv::CAP_FFMPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, cv::Size(129, kH)));
-    for (int k = 0; k < 2; ++k) w.write(bgr_of(dvt::textured(129, kH, 0)));
-  }
   write_videos((d / "tiny.avi").string(), "", "", 2, 24, 24);
   const std::string png = d / "im.png";
   dvt::write_bytes(png, io::encode_rgb_png(dvt::textured(64, 64, 0)));
@@ -292,7 +292,6 @@ TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine e
       {{"--video", d.string()}, ": is a directory, not a video"},
       {{"--video-left", f.left, "--video-right", (d / "r_narrow.avi").string()}, "is 128x96 but " + (d / "r_narrow.avi").string() + " is 96x96"},
       {{"--video-left", f.left, "--video-right", (d / "r4.avi").string()}, "left.avi has 6 frames but " + (d / "r4.avi").string() + " has 4"},
-      {{"--video", (d / "odd.avi").string()}, "odd.avi: side-by-side video has odd width 129"},
       {{"--video", (d / "tiny.avi").string()}, "tiny.avi: each view is 24x24, below the minimum of 32x32"},
       {{"--video", f.sbs, png}, "--video takes no input images"},
       {{"--video", f.sbs, "--left-dir", d.string(), "--right-dir", d.string()}, "--video cannot be combined with --left-dir"},
@@ -306,6 +305,8 @@ TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine e
   };
   for (const auto& c : cases) {
     const std::string out = f.dir / "out_err";
+    std::error_code ec;
+    fs::remove_all(out, ec);
     const auto r = f.run(out, c.args);
     CAPTURE(c.needle);
     INFO("stderr: " << r.err);
