@@ -8,10 +8,12 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "dvanet/rectify.hpp"
 #include "io/outputs.hpp"
 #include "io/pfm.hpp"
 #include "runtime/context.hpp"
@@ -248,6 +250,48 @@ TEST_CASE("dvanet_cl --video-left/--video-right: two videos, --no-color writes t
   }
 }
 
+TEST_CASE("dvanet_cl --video --rectify --frames: per-frame depth from the rectified camera") {
+  auto& f = fx();
+  // a rig of two identical cameras 0.1 apart, the right one turned by 0.3 degrees about y
+  StereoCalibration cal;
+  cal.K1 = cal.K2 = {100, 0, 63.5, 0, 100, 47.5, 0, 0, 1};
+  cal.D1 = cal.D2 = {0, 0, 0, 0, 0};
+  cv::Matx33d R;
+  cv::Rodrigues(cv::Vec3d(0, 0.005, 0), R);
+  for (int i = 0; i < 9; ++i) cal.R[size_t(i)] = R.val[i];
+  const cv::Vec3d T = -(R * cv::Vec3d(0.1, 0, 0));
+  cal.T = {T[0], T[1], T[2]};
+  const std::string yml = f.dir / "rig.yml";
+  {
+    cv::FileStorage fs(yml, cv::FileStorage::WRITE);
+    fs << "K1" << cv::Mat(3, 3, CV_64F, cal.K1.data()) << "D1" << cv::Mat(cal.D1) << "K2" << cv::Mat(3, 3, CV_64F, cal.K2.data())
+       << "D2" << cv::Mat(cal.D2) << "R" << cv::Mat(3, 3, CV_64F, cal.R.data()) << "T" << cv::Mat(3, 1, CV_64F, cal.T.data());
+  }
+  const Rectifier rect(cal, kW, kH);
+  const std::string out = f.dir / "out_rect";
+  const auto r = f.run(out, {"--video", f.sbs, "--rectify", yml, "--frames", "--every", "3", "--no-color"});
+  INFO("stderr: " << r.err);
+  REQUIRE(r.rc == 0);
+  CHECK(files_in(out) == std::vector<std::string>{"sbs_000000_depth.pfm", "sbs_000000_disp.pfm", "sbs_000003_depth.pfm", "sbs_000003_disp.pfm"});
+  for (int k : {0, 3}) {
+    const auto d = io::read_pfm(out + "/" + frame_pfm("sbs", k)).data;
+    char name[40];
+    std::snprintf(name, sizeof name, "sbs_%06d_depth.pfm", k);
+    const auto z = io::read_pfm(out + "/" + name).data;
+    REQUIRE(z.size() == d.size());
+    size_t bad = 0;
+    for (size_t i = 0; i < d.size(); ++i) {
+      const double want = d[i] > 0 ? rect.focal() * rect.baseline() / d[i] : INFINITY;
+      if (!(std::isinf(want) ? std::isinf(z[i]) : std::fabs(z[i] - want) <= 1e-5 * want)) ++bad;
+    }
+    CAPTURE(k);
+    CHECK(bad == 0);
+    // (the frames are a shifted pattern, not a rendered scene: the small turn the calibration
+    // claims moves the rectified disparity by about 0.5 px, inside this bar)
+    CHECK(std::fabs(median_interior(d) - disparity_of(k)) < 1.2);
+  }
+}
+
 TEST_CASE("dvanet_cl --video: a run failing half-way leaves no video under its final name (nor a temporary)") {
   auto& f = fx();
   // check() calls of a Model's construction and of one run at this size (the programs cached)
@@ -288,7 +332,7 @@ TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine e
   } cases[] = {
       {{"--video", (d / "missing.avi").string()}, "missing.avi: cannot open: no such file"},
       {{"--video", (d / "text.avi").string()}, "text.avi: not a video OpenCV can read"},
-      {{"--video", (d / "zero.avi").string()}, "zero.avi: "},
+      {{"--video", (d / "zero.avi").string()}, "zero.avi: no frames"},
       {{"--video", d.string()}, ": is a directory, not a video"},
       {{"--video-left", f.left, "--video-right", (d / "r_narrow.avi").string()}, "is 128x96 but " + (d / "r_narrow.avi").string() + " is 96x96"},
       {{"--video-left", f.left, "--video-right", (d / "r4.avi").string()}, "left.avi has 6 frames but " + (d / "r4.avi").string() + " has 4"},
