@@ -21,6 +21,7 @@ set(DVANET_FUZZ_PARSERS
   ${CMAKE_SOURCE_DIR}/src/io/pfm.cpp
   ${CMAKE_SOURCE_DIR}/src/io/calib.cpp
   ${CMAKE_SOURCE_DIR}/src/io/rectify.cpp
+  ${CMAKE_SOURCE_DIR}/src/io/filestorage.cpp
   ${CMAKE_SOURCE_DIR}/src/io/outputs.cpp)
 add_library(dvanet_fuzz_parsers STATIC ${DVANET_FUZZ_PARSERS})
 target_include_directories(dvanet_fuzz_parsers PUBLIC ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR}/src)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds and runs one libFuzzer target:  fuzz/run_fuzz.sh TARGET SECONDS [extra libFuzzer args]
-#   TARGET: ckpt | pickle | safetensors | pfm | image | calib   (or fuzz_<name>)
+#   TARGET: ckpt | pickle | safetensors | pfm | image | calib | stereo_calib   (or fuzz_<name>)
 # Seeds come from fuzz/corpus/<name>/ (small real files, committed); the growing corpus lives in
 # build-fuzz/corpus/<name>/ and crashes in build-fuzz/crashes/<name>/, so the source tree is not
 # touched. Every crash found belongs as a regression test in tests/ (see fuzz/README.md).
