@@ -466,6 +466,20 @@ TEST_CASE("dvanet_cl --rectify: rectified views, disparity and metric depth of t
   REQUIRE(r2.rc == 0);
   CHECK(dvt::slurp(out2 + "/left_rect_right.png") == dvt::slurp(out + "/left_rect_right.png"));
   CHECK(dvt::slurp(out2 + "/left_disp.pfm") == dvt::slurp(out + "/left_disp.pfm"));
+
+  // folder mode: the same pair rectified (one Rectifier per image size)
+  fs::create_directories(dir.path / "L");
+  fs::create_directories(dir.path / "R");
+  fs::copy_file(dir / "left.png", dir.path / "L" / "p.png");
+  fs::copy_file(dir / "right.png", dir.path / "R" / "p.png");
+  const std::string out3 = dir / "out3";
+  const auto r3 = dvt::run_process(
+      DVANET_CLI_PATH, args(out3, {"-q", "--no-color", "--rectify", dir / "calib.yml", "--left-dir", dir / "L", "--right-dir", dir / "R"}),
+      dir.path.string());
+  INFO("stderr (folders): " << r3.err);
+  REQUIRE(r3.rc == 0);
+  CHECK(dvt::slurp(out3 + "/p_rect_left.png") == dvt::slurp(out + "/left_rect_left.png"));
+  CHECK(dvt::slurp(out3 + "/p_depth.pfm") == dvt::slurp(out + "/left_depth.pfm"));
 }
 
 TEST_CASE("dvanet_cl --rectify: errors exit 2 with one line naming the file and key, and write nothing") {

@@ -313,6 +313,14 @@ TEST_CASE("dvanet_cl --video: a run failing half-way leaves no video under its f
   CHECK(files_in(out) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000001_disp.pfm"});
 }
 
+TEST_CASE("dvanet_cl --help names the video and rectification options") {
+  const auto r = dvt::run_process(DVANET_CLI_PATH, {"--help"}, fx().dir.path.string());
+  CHECK(r.rc == 0);
+  for (const char* o : {"--video FILE", "--video-left L --video-right R", "--frames", "--every N", "--rectify FILE", "STEM_disp_color.mp4",
+                        "STEM_rect_left.png"})
+    CHECK_MESSAGE(r.out.find(o) != std::string::npos, o);
+}
+
 TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine exit 2 with one line") {
   auto& f = fx();
   const fs::path d = f.dir.path;
