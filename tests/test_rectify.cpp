@@ -354,6 +354,11 @@ TEST_CASE("rectify: malformed calibration files are refused naming the file and 
   CHECK(parse("t.yml", "K1: { rows: 3 }\n").find("t.yml:1: K1: flow maps") != std::string::npos);
   CHECK(parse("t.yml", "T: [1, 0, 0]\nT: [2, 0, 0]\n").find("t.yml:2: T: given twice") != std::string::npos);
   CHECK(parse("t.yml", "T: [1, 0,\n  0\n").find("t.yml:1: T: a sequence '[' that does not end") != std::string::npos);
+  {
+    std::string many;
+    for (int i = 0; i < 5000; ++i) many += "k" + std::to_string(i) + ": 1\n";
+    CHECK(parse("many.yml", many).find("many.yml:4097: more than 4096 keys") != std::string::npos);
+  }
   CHECK(parse("t.yml", "T: [1, abc, 0]\n").find("t.yml: T: 'abc' is not a number") != std::string::npos);
   CHECK(parse("e.yml", "").find("e.yml: empty calibration file") != std::string::npos);
   CHECK(parse("b.yml", std::string("\x89PNG\r\n\x1a\n\0\0\0", 12)).find("b.yml: not a text file") != std::string::npos);

@@ -17,6 +17,7 @@
 #include <array>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dvanet/dvanet.hpp"
@@ -31,12 +32,13 @@ struct StereoCalibration {
   int image_width = 0, image_height = 0;  // the size it was calibrated at; 0 = not stated
 };
 
-// Reads OpenCV FileStorage files (YAML or XML, as cv::FileStorage writes them) and merges their
-// keys: K1 (or M1), D1, K2 (or M2), D2, R, T, optional image_width and image_height (or
+// Reads OpenCV FileStorage files (YAML or XML as cv::FileStorage writes them; read by a strict
+// reader of that subset, src/io/filestorage.hpp) and merges their keys: K1 (or M1), D1, K2 (or
+// M2), D2, R (3x3, or a Rodrigues 3-vector), T, optional image_width and image_height (or
 // image_size: [w, h]). Several files, e.g. intrinsics.yml + extrinsics.yml of OpenCV's stereo
 // calibration sample, are read in order; a key given in two files must have the same value. Throws
 // InputError naming the file and the key: unreadable or unparsable file, missing key, a matrix of
-// the wrong size or type, a non-finite value, a camera matrix that is not [fx 0 cx; 0 fy cy; 0 0 1]
+// the wrong size or type, a non-finite value, a camera matrix that is not [fx s cx; 0 fy cy; 0 0 1]
 // with fx, fy > 0, an R that is not a rotation, T = 0.
 StereoCalibration load_stereo_calibration(const std::vector<std::string>& files);
 

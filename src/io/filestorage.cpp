@@ -42,6 +42,7 @@ std::string unquote(const std::string& s, int line, const Err& err) {
 }
 
 void add_entry(FsNode& map, const std::string& key, FsNode value, int line, const Err& err) {
+  if (map.entries.size() >= 4096) err.at(line, "more than 4096 keys in one map");  // keeps find() cheap
   if (map.find(key)) err.at(line, key + ": given twice");
   map.entries.emplace_back(key, std::move(value));
 }
