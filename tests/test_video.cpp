@@ -227,7 +227,7 @@ TEST_CASE("dvanet_cl --video: the colour video, --frames PFMs equal to the CLI's
   const auto r2 = f.run(out2, {"--video", f.sbs, "--frames", "--every", "2"});
   INFO("stderr (--every 2): " << r2.err);
   REQUIRE(r2.rc == 0);
-  CHECK(r2.out.find("3 frames (every 2th frame") != std::string::npos);
+  CHECK(r2.out.find("3 frames (--every 2, 128x96") != std::string::npos);
   CHECK(files_in(out2) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000002_disp.pfm", "sbs_000004_disp.pfm", "sbs_disp_color.mp4"});
   for (int k : {0, 2, 4}) CHECK(dvt::slurp(out2 + "/" + frame_pfm("sbs", k)) == dvt::slurp(out + "/" + frame_pfm("sbs", k)));
   CHECK(read_video(out2 + "/sbs_disp_color.mp4").frames == 3);

@@ -302,7 +302,7 @@ int video_mode(const Options& o, const std::string& weights) {
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (!src.early_end().empty()) progress.error("warning: " + src.early_end());
   if (!a.quiet) {
-    const std::string which = a.every == 1 ? "every frame" : "every " + std::to_string(a.every) + "th frame";
+    const std::string which = a.every == 1 ? "every frame" : "--every " + std::to_string(a.every);
     std::printf("%s: %zu frames (%s, %dx%d, maxdisp %d) in %.1f s: %.2f frames/s (network mean %.1f ms) on %s\n",
                 src.name().c_str(), net_ms.size(), which.c_str(), src.width(), src.height(), model.maxdisp(), secs,
                 secs > 0 ? double(net_ms.size()) / secs : 0.0, cli::mean(net_ms), model.device().name.c_str());
