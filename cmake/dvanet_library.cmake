@@ -22,9 +22,12 @@ option(BUILD_SHARED_LIBS "Build libdvanet as a shared library (OFF: static libdv
 file(GLOB_RECURSE DVANET_CORE_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/src/model/*.cpp ${CMAKE_SOURCE_DIR}/src/runtime/*.cpp
   ${CMAKE_SOURCE_DIR}/src/ops/*.cpp ${CMAKE_SOURCE_DIR}/src/weights/*.cpp)
-list(APPEND DVANET_CORE_SOURCES ${CMAKE_SOURCE_DIR}/src/eval/metrics.cpp ${DVANET_GEN_DIR}/embedded_sources.cpp)
+# src/io/rectify.cpp implements the public include/dvanet/rectify.hpp (with its calibration-file reader).
+list(APPEND DVANET_CORE_SOURCES ${CMAKE_SOURCE_DIR}/src/eval/metrics.cpp ${CMAKE_SOURCE_DIR}/src/io/rectify.cpp
+     ${CMAKE_SOURCE_DIR}/src/io/filestorage.cpp ${DVANET_GEN_DIR}/embedded_sources.cpp)
 file(GLOB_RECURSE DVANET_TOOLS_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/io/*.cpp ${CMAKE_SOURCE_DIR}/src/eval/*.cpp)
-list(REMOVE_ITEM DVANET_TOOLS_SOURCES ${CMAKE_SOURCE_DIR}/src/eval/metrics.cpp)
+list(REMOVE_ITEM DVANET_TOOLS_SOURCES ${CMAKE_SOURCE_DIR}/src/eval/metrics.cpp ${CMAKE_SOURCE_DIR}/src/io/rectify.cpp
+     ${CMAKE_SOURCE_DIR}/src/io/filestorage.cpp)
 
 set(_dvanet_cl_defs CL_TARGET_OPENCL_VERSION=120 CL_USE_DEPRECATED_OPENCL_1_2_APIS)
 

@@ -13,6 +13,13 @@ if(TARGET test_cli_stereo AND TARGET dvanet_cl)
   target_compile_definitions(test_cli_stereo PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
   add_dependencies(test_cli_stereo dvanet_cl)
 endif()
+# test_rectify and test_video run the built dvanet_cl too (--rectify, --video).
+foreach(t test_rectify test_video)
+  if(TARGET ${t} AND TARGET dvanet_cl)
+    target_compile_definitions(${t} PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
+    add_dependencies(${t} dvanet_cl)
+  endif()
+endforeach()
 
 # test_convert runs the built dvanet_convert.
 if(TARGET test_convert AND TARGET dvanet_convert)

@@ -4,6 +4,7 @@
 #pragma once
 #include <filesystem>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -34,6 +35,10 @@ struct Args {
   // Folder mode (dirs.cpp): skip pairs whose outputs are all present; stop at the first failure.
   bool skip_existing = false, fail_fast = false;
   bool self_test = false;  // --self-test (self_test.cpp)
+  std::vector<std::string> rectify;  // --rectify FILE (repeatable): OpenCV stereo calibration files
+  std::string video, video_left, video_right;  // --video FILE | --video-left L --video-right R
+  bool frames = false;                         // --frames: per-frame disparity PFMs of a video
+  int every = 1;                               // --every N: every N-th video frame
 };
 
 Args parse_args(int argc, char** argv);
@@ -67,10 +72,23 @@ struct Loaded {
 // Reads and checks a pair (sizes equal, at least 32x32); InputError names the file.
 Loaded load_pair(const Pair& p);
 
+// --rectify (rectify.cpp): the calibration and one dvanet::Rectifier per image size, made on first use.
+class PairRectifier;
+// Null without --rectify; InputError naming the file for a bad calibration.
+std::shared_ptr<PairRectifier> make_rectifier(const Args& a);
+// The metric outputs with --rectify: on, their camera taken per pair from the rectification;
+// --calib / --focal / --baseline / --doffs are refused with it (UsageError).
+Metric rectified_metric(const Args& a);
+// `im` rectified; *metric gets the rectified camera (focal and cx, cy of P1, baseline of P2, doffs 0).
+Loaded rectify_pair(const PairRectifier& r, const Loaded& im, Metric* metric);
+// Makes the rectifier for w x h now (its errors before the slow model load).
+void prepare_rectifier(const PairRectifier& r, int w, int h);
+
 struct Options {
   Args args;
   Metric metric;
   fs::path out_dir;
+  std::shared_ptr<PairRectifier> rectify;  // with --rectify
 };
 
 // The files a pair's run writes.
@@ -96,5 +114,8 @@ int dir_mode(const Options& o, const std::string& weights);
 
 // --self-test: dvanet::self_test() on the device, one line per path. Returns the exit code.
 int self_test_cmd(const Args& a);
+// --video / --video-left + --video-right (video.cpp). Returns the exit code.
+bool video_requested(const Args& a);
+int video_mode(const Options& o, const std::string& weights);
 
 }  // namespace dvanet::cl_app
