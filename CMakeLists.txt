@@ -51,6 +51,14 @@ target_compile_options(dvanet PRIVATE -Wall -Wextra)
 target_link_libraries(dvanet PUBLIC OpenCL::OpenCL clblast ${OpenCV_LIBS} Eigen3::Eigen)
 target_include_directories(dvanet SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
+# --- Python package (issue 13): the extension module dvanet._dvanet, built by `pip install .`
+# (pyproject.toml turns this on and builds only its target). It links its own -fPIC static copy of
+# the library's sources, so it does not depend on how the `dvanet` target above is built.
+option(DVANET_BUILD_PYTHON "Build the Python extension module (python/CMakeLists.txt)" OFF)
+if(DVANET_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
+
 # --- apps: every apps/<name>.cpp is one executable, with the sources of apps/<name>/ if any ---
 file(GLOB DVANET_APPS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/*.cpp)
 foreach(app_src IN LISTS DVANET_APPS)

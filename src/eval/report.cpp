@@ -189,6 +189,8 @@ void write_plot(const Run& run, const std::string& path) {
 
 }  // namespace
 
+void add_wrde_notes(Run* run) { wrde_notes(run); }
+
 std::string fmt(const char* f, double v) {
   if (std::isnan(v)) return "-";
   if (std::isinf(v)) return v > 0 ? "inf" : "-inf";

@@ -70,6 +70,10 @@ struct ReportOptions {
   std::string plot;    // write the WRDE figure (PNG) here ("" = no)
 };
 
+// The WRDE notes finish_report() adds (no bin kept, estimates behind the camera), for callers that
+// build the JSON themselves (the Python module's wrde()).
+void add_wrde_notes(Run* run);
+
 // Adds the WRDE notes (no bin kept, estimates behind the camera), prints the report to stdout and
 // writes the JSON and the plot (atomically; io::OutputError when a file cannot be written).
 void finish_report(Run& run, const ReportOptions& options);

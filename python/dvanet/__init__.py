@@ -1,0 +1,221 @@
+"""DVANet stereo matching on any OpenCL device, from NumPy.
+
+    import dvanet
+    m = dvanet.Model()                      # the bundled model on device 0
+    r = m.run(left, right)                  # uint8/uint16 HxW, HxWx1, HxWx3 (RGB) or HxWx4 arrays
+    r.disparity, r.depth_norm               # float32 HxW numpy arrays
+    m.run(cv2.imread(a), cv2.imread(b), bgr=True)
+
+Errors: dvanet.Error > InputError (also ValueError) > WeightsError; DeviceError (also
+RuntimeError) > ClError, BuildError, DeviceLimitError; DeviceIndexError (both an InputError and a
+DeviceError); OutputError (also OSError); BusyError (also RuntimeError).
+
+Threads: Model.run releases the GIL while the device works, so Models in different threads run
+concurrently. A Model is not thread-safe: calling run() on one Model from a second thread while the
+first is inside raises BusyError (nothing is queued). Use one Model per thread.
+"""
+from __future__ import annotations
+
+import json as _json
+import os as _os
+from typing import Any, Dict, List, Optional, Sequence, Union
+
+import numpy as _np
+
+from ._errors import (BuildError, BusyError, ClError, DeviceError, DeviceIndexError, DeviceLimitError, Error,
+                      InputError, OutputError, WeightsError)
+from . import _dvanet
+
+__version__: str = _dvanet.version()
+
+__all__ = [
+    "__version__", "list_devices", "DeviceInfo", "Model", "Result", "bundled_model", "read_pfm", "write_pfm",
+    "write_png16", "read_image", "metrics", "wrde", "Error", "InputError", "WeightsError", "DeviceError",
+    "ClError", "BuildError", "DeviceLimitError", "DeviceIndexError", "OutputError", "BusyError",
+]
+
+DeviceInfo = _dvanet.DeviceInfo
+
+BUNDLED_MODEL_NAME = "dvanet_synth.safetensors"
+
+
+def bundled_model() -> str:
+    """Path of the bundled model inside the installed package (dvanet/models/)."""
+    p = _os.path.join(_os.path.dirname(_os.path.abspath(__file__)), "models", BUNDLED_MODEL_NAME)
+    if not _os.path.isfile(p):
+        raise WeightsError(f"the bundled model {BUNDLED_MODEL_NAME} was not found (looked in {p}); "
+                           "pass weights=FILE (.ckpt or .safetensors)")
+    return p
+
+
+def list_devices() -> List[DeviceInfo]:
+    """Every OpenCL device of every platform: index (the `device` of Model), platform, name, vendor,
+    type ("CPU", "GPU", ...), version, driver, global_mem and max_alloc (bytes), compute_units.
+    Raises DeviceError when no OpenCL platform is installed."""
+    return _dvanet.list_devices()
+
+
+class Result:
+    """The outputs of one Model.run.
+
+    disparity: float32 HxW, disparity of the left view in pixels.
+    depth_norm: float32 HxW, the depth branch's normalized depth map.
+    stage_ms: dict of stage name -> milliseconds; total_ms; layer_ms (with Model(profiling=True)).
+    channel_attention: float32 32 x Hp/4 x Wp/4 (with run(..., channel_attention=True)), else None.
+    probability: float32 maxdisp x H x W (with run(..., probability=True)), else None.
+    started, finished: time.monotonic() seconds at which the device work began and ended.
+    """
+
+    __slots__ = ("disparity", "depth_norm", "stage_ms", "layer_ms", "total_ms", "channel_attention", "probability",
+                 "started", "finished", "width", "height")
+
+    def __init__(self, d: Dict[str, Any]):
+        self.disparity = d["disparity"]
+        self.depth_norm = d["depth_norm"]
+        self.stage_ms = dict(d["stage_ms"])
+        self.layer_ms = dict(d["layer_ms"])
+        self.total_ms = float(d["total_ms"])
+        self.channel_attention = d.get("channel_attention")
+        self.probability = d.get("probability")
+        self.started = float(d["started"])
+        self.finished = float(d["finished"])
+        self.width = int(d["width"])
+        self.height = int(d["height"])
+
+    def __repr__(self) -> str:
+        return f"Result({self.width}x{self.height}, total_ms={self.total_ms:.1f})"
+
+
+def _image_array(a: Any, which: str) -> _np.ndarray:
+    a = _np.asarray(a)
+    if a.dtype not in (_np.uint8, _np.uint16):
+        raise InputError(f"{which} image: unsupported dtype {a.dtype}; uint8 or uint16 arrays are accepted")
+    return a
+
+
+class Model:
+    """A DVANet model on one OpenCL device.
+
+    weights: a .safetensors or original .ckpt file; None = the bundled model (shipped in the package).
+    device: index from list_devices().
+    maxdisp: disparity range, a multiple of 64; None = the model's own (its metadata, else 192).
+    cache_dir / tuning_file: as ModelOptions (None = default, "off" = none); the DVANET_* environment
+    variables override them (README, "Settings"). profiling: per-layer times in Result.layer_ms.
+    """
+
+    def __init__(self, weights: Optional[Union[str, _os.PathLike]] = None, device: int = 0,
+                 maxdisp: Optional[int] = None, *, cache_dir: Optional[str] = None,
+                 tuning_file: Optional[str] = None, profiling: bool = False):
+        w = bundled_model() if weights is None else _os.fspath(weights)
+        self.weights = w
+        self._m = _dvanet.Model(w, int(device), 0 if maxdisp is None else int(maxdisp), cache_dir or "",
+                                tuning_file or "", bool(profiling))
+
+    def run(self, left: Any, right: Any, bgr: bool = False, *, channel_attention: bool = False,
+            probability: bool = False) -> Result:
+        """Runs the network on one pair of the same size (at least 32x32).
+
+        left, right: uint8 or uint16 arrays HxW (gray), HxWx1, HxWx3 (RGB; BGR with bgr=True, as
+        cv2.imread returns them) or HxWx4 (RGBA / BGRA, the alpha is ignored). 16-bit samples become
+        round(v / 257) as dvanet_cl does with 16-bit files. The GIL is released while it runs.
+        """
+        # New RunOptions fields: add the keyword here, pass it on in `opts`, and add a line to
+        # run_fields() in python/src/model.cpp (and the keyword to _dvanet.pyi / __init__.pyi).
+        opts = {}
+        if channel_attention:
+            opts["channel_attention"] = True
+        if probability:
+            opts["probability"] = True
+        l, r = _image_array(left, "left"), _image_array(right, "right")
+        return Result(self._m.run(l, r, bool(bgr), opts))
+
+    @property
+    def maxdisp(self) -> int:
+        """The disparity range in use."""
+        return self._m.maxdisp
+
+    @property
+    def metadata(self) -> Dict[str, str]:
+        """The weights file's metadata (safetensors __metadata__; empty for a .ckpt)."""
+        return dict(self._m.metadata)
+
+    @property
+    def device(self) -> DeviceInfo:
+        return self._m.device
+
+    @property
+    def peak_device_bytes(self) -> int:
+        return self._m.peak_device_bytes
+
+    def memory_needed(self, width: int, height: int) -> int:
+        """Device bytes a pair of this size needs."""
+        return self._m.memory_needed(int(width), int(height))
+
+    def __repr__(self) -> str:
+        return f"Model({self.weights!r}, device={self.device.index}, maxdisp={self.maxdisp})"
+
+
+def _float2d(a: Any, what: str) -> _np.ndarray:
+    a = _np.asarray(a)
+    if a.dtype.kind not in "fiu":
+        raise InputError(f"{what}: unsupported dtype {a.dtype}; a real-valued HxW array expected")
+    return a.astype(_np.float32, copy=False)
+
+
+def read_pfm(path: Union[str, _os.PathLike]) -> _np.ndarray:
+    """Reads a PFM file: float32 HxW ("Pf") or HxWx3 ("PF"), rows top to bottom."""
+    return _dvanet.read_pfm(_os.fspath(path))
+
+
+def write_pfm(path: Union[str, _os.PathLike], array: Any) -> None:
+    """Writes a 2-D array as a little-endian "Pf" PFM (float32, written atomically), as dvanet_cl's
+    STEM_disp.pfm."""
+    _dvanet.write_pfm(_os.fspath(path), _float2d(array, _os.fspath(path)))
+
+
+def write_png16(path: Union[str, _os.PathLike], disparity: Any) -> None:
+    """Writes a disparity as dvanet_cl's STEM_disp.png: 16-bit PNG of round(256 d) clamped to
+    [1, 65535], 0 where d is not finite (KITTI convention); atomically."""
+    _dvanet.write_png16(_os.fspath(path), _float2d(disparity, _os.fspath(path)))
+
+
+def read_image(path: Union[str, _os.PathLike]) -> _np.ndarray:
+    """Reads an image file as dvanet_cl does (8/16-bit, gray/RGB/RGBA): uint8 HxWx3 RGB."""
+    return _dvanet.read_image(_os.fspath(path))
+
+
+def _mask(v: Any) -> Optional[_np.ndarray]:
+    if v is None:
+        return None
+    v = _np.asarray(v)
+    return v if v.dtype in (_np.bool_, _np.uint8) else (v != 0)
+
+
+def metrics(est: Any, gt: Any, valid: Any = None, max_disp: float = 192) -> Dict[str, float]:
+    """Disparity metrics of one image, as dvanet_eval: epe (px), bad1..bad4 (fractions of pixels
+    with |est - gt| > 1..4 px), d1 (KITTI: > 3 px and > 5 %), valid_pixels. The pixels counted are
+    those with a finite gt in (0.1, max_disp) (max_disp <= 0: no upper bound) where `valid` (bool or
+    uint8 HxW, optional) is nonzero. NaN figures when no pixel is counted."""
+    return _dvanet.metrics(_float2d(est, "est"), _float2d(gt, "gt"), _mask(valid), float(max_disp))
+
+
+def wrde(est: Any, gt: Any, focal: float, baseline: float, doffs: float = 0.0, *, zmin: float, zmax: float,
+         res: float, min_images: int = 10, min_pixels: int = 10, valid: Any = None, max_disp: float = 192,
+         unit: str = "m", label: str = "est") -> Dict[str, Any]:
+    """The paper's WRDE and every disparity figure, as the dict `dvanet_eval --est E --gt G --focal F
+    --baseline B --zmin .. --zmax .. --res .. --json FILE` writes (non-finite numbers are None).
+
+    est, gt: one HxW disparity each, or equal-length lists of them (a dataset: figures per image,
+    averaged as dvanet_eval does). Depth z = focal * baseline / (d + doffs). min_images: a depth bin
+    is kept with at least this many images (10, the paper's rule, as dvanet_eval; use 1 for one pair).
+    """
+    many = isinstance(est, (list, tuple))
+    ests = [_float2d(e, "est") for e in (est if many else [est])]
+    gts = [_float2d(g, "gt") for g in (gt if isinstance(gt, (list, tuple)) else [gt])]
+    if valid is None:
+        masks: List[Optional[_np.ndarray]] = []
+    else:
+        masks = [_mask(v) for v in (valid if isinstance(valid, (list, tuple)) else [valid])]
+    s = _dvanet.wrde_json(ests, gts, masks, float(focal), float(baseline), float(doffs), float(zmin), float(zmax),
+                          float(res), int(min_images), int(min_pixels), float(max_disp), str(unit), str(label))
+    return _json.loads(s)
