@@ -1,0 +1,125 @@
+"""Model.run: parity with the committed end-to-end fixtures within the C++ suite's own bars, the
+input conventions (dtype, channels, BGR, strides), and equality with dvanet_cl's outputs."""
+import os
+import tempfile
+
+import numpy as np
+import pytest
+
+from conftest import DATA, DEVICE, allclose, build_tool, cpp_bars, run_tool
+
+# tests/test_network.cpp kBars: {"name", mean, max, bias, depth_max, "measured"}
+E2E_BARS = cpp_bars("test_network.cpp",
+                    r'\{"(\w+)", ([0-9.e+-]+), ([0-9.e+-]+), ([0-9.e+-]+), ([0-9.e+-]+), "[^"]*"\}')
+# tests/test_bundled.cpp cases: {"name", mean, max, depth_max}
+BUNDLED_BARS = cpp_bars("test_bundled.cpp", r'\{"(\w+_\d+x\d+)", ([0-9.e+-]+), ([0-9.e+-]+), ([0-9.e+-]+)\}')
+
+
+def case_kv(d):
+    with open(os.path.join(d, "case.txt")) as f:
+        return dict(line.rstrip("\n").split("=", 1) for line in f if "=" in line)
+
+
+def test_bars_were_read():
+    assert set(E2E_BARS) == {"official", "crop_100x150", "mask_both_96x96", "mask_padb_96x128", "mask_padr_128x96",
+                             "md192_64x128", "md192_mask_both_90x84"}
+    assert set(BUNDLED_BARS) == {"crop_128x96", "pad_100x80"}
+
+
+# Three end-to-end cases (maxdisp 64 with padding and the attention mask, maxdisp 192 unpadded and
+# padded + masked): the rest are run by the C++ suite through the same library code.
+@pytest.mark.parametrize("case", ["mask_both_96x96", "md192_64x128", "md192_mask_both_90x84"])
+def test_e2e_parity_within_cpp_bars(dvanet, official_models, case):
+    d = os.path.join(DATA, "e2e", case)
+    kv = case_kv(d)
+    m = official_models(int(kv["maxdisp"]))
+    r = m.run(dvanet.read_image(os.path.join(d, "left.png")), dvanet.read_image(os.path.join(d, "right.png")))
+    mean_bar, max_bar, bias_bar, depth_bar = E2E_BARS[case]
+    d64 = np.load(os.path.join(d, "disparity_fp64.npy")).reshape(r.disparity.shape)
+    z64 = np.load(os.path.join(d, "depth_norm_fp64.npy")).reshape(r.depth_norm.shape)
+    assert r.disparity.dtype == np.float32 and r.disparity.shape == (int(kv["height"]), int(kv["width"]))
+    ok, mx, mean = allclose(r.disparity, d64, max_bar)
+    bias = float(np.mean(r.disparity.astype(np.float64) - d64))
+    okz, mxz, _ = allclose(r.depth_norm, z64, depth_bar)
+    print(f"{case}: mean {mean:.3g} (bar {mean_bar}), max {mx:.3g} (bar {max_bar}), bias {bias:.3g}, depth {mxz:.3g}")
+    assert ok and mean <= mean_bar and abs(bias) <= bias_bar and okz
+
+
+@pytest.mark.parametrize("case", ["crop_128x96", "pad_100x80"])
+def test_bundled_model_parity_within_cpp_bars(dvanet, bundled, case):
+    d = os.path.join(DATA, "bundled", case)
+    r = bundled.run(dvanet.read_image(os.path.join(d, "left.png")), dvanet.read_image(os.path.join(d, "right.png")))
+    mean_bar, max_bar, depth_bar = BUNDLED_BARS[case]
+    ok, mx, mean = allclose(r.disparity, np.load(os.path.join(d, "disparity_fp64.npy")).reshape(r.disparity.shape),
+                            max_bar)
+    okz, _, _ = allclose(r.depth_norm, np.load(os.path.join(d, "depth_norm_fp64.npy")).reshape(r.depth_norm.shape),
+                         depth_bar)
+    assert ok and mean <= mean_bar and okz
+
+
+def test_result_fields(bundled, small_pair):
+    r = bundled.run(*small_pair)
+    assert r.disparity.shape == r.depth_norm.shape == (64, 96)
+    assert r.disparity.dtype == r.depth_norm.dtype == np.float32
+    assert r.disparity.flags.c_contiguous and r.disparity.flags.writeable
+    assert set(r.stage_ms) == {"feature extraction", "volume", "aggregation", "regression"}
+    assert r.total_ms > 0 and r.started < r.finished
+    assert r.channel_attention is None and r.probability is None
+    assert bundled.maxdisp == 128 and bundled.metadata["maxdisp"] == "128"
+
+
+def test_optional_outputs(bundled, small_pair):
+    r = bundled.run(*small_pair, channel_attention=True, probability=True)
+    assert r.channel_attention.shape == (32, 64 // 4, 96 // 4)
+    assert r.probability.shape == (128, 64, 96)
+    # the probabilities sum to 1 over the disparities, and their mean is the disparity
+    s = r.probability.astype(np.float64).sum(axis=0)
+    assert allclose(s, np.ones_like(s), 1e-4)[0]  # measured 2.4e-7
+    mean_d = (r.probability.astype(np.float64) * np.arange(128)[:, None, None]).sum(axis=0)
+    assert allclose(mean_d, r.disparity, 2e-3)[0]  # measured 3.1e-5 px
+
+
+def test_input_conventions_give_identical_outputs(bundled, small_pair):
+    """Every accepted layout of the same pixels gives bit-identical results (the library is
+    deterministic): RGB, BGR with bgr=True, RGBA / BGRA, uint16 = 257 * uint8, strided views."""
+    l, r = small_pair
+    ref = bundled.run(l, r).disparity
+    same = lambda a, b, **kw: np.array_equal(bundled.run(a, b, **kw).disparity, ref)
+    assert same(l[..., ::-1], r[..., ::-1], bgr=True)                           # cv2.imread order (a view)
+    alpha = np.random.default_rng(1).integers(0, 256, l.shape[:2] + (1,), dtype=np.uint8)
+    assert same(np.concatenate([l, alpha], 2), np.concatenate([r, alpha], 2))  # RGBA: alpha ignored
+    assert same(l.astype(np.uint16) * 257, r.astype(np.uint16) * 257)          # round(v / 257)
+    assert same(np.asfortranarray(l), np.asfortranarray(r))
+    # not the same input: BGR read as RGB changes the result (the flag is not ignored)
+    assert not np.array_equal(bundled.run(l[..., ::-1], r[..., ::-1]).disparity, ref)
+
+
+def test_gray_layouts(bundled, small_pair):
+    gl, gr = small_pair[0][..., 1], small_pair[1][..., 1]
+    ref = bundled.run(gl, gr).disparity
+    assert np.array_equal(bundled.run(gl[..., None], gr[..., None]).disparity, ref)
+    assert np.array_equal(bundled.run(np.repeat(gl[..., None], 3, 2), np.repeat(gr[..., None], 3, 2)).disparity, ref)
+    # uint16 rounding: 257 k + 128 -> k, 257 k + 129 -> k + 1
+    assert np.array_equal(bundled.run(gl.astype(np.uint16) * 257 + 128, gr.astype(np.uint16) * 257 + 128).disparity, ref)
+
+
+def test_equals_dvanet_cl(dvanet, bundled, small_pair):
+    """The same pair through dvanet_cl: its PFM and 16-bit PNG are byte-identical to write_pfm /
+    write_png16 of Model.run's result."""
+    exe = build_tool("dvanet_cl")
+    with tempfile.TemporaryDirectory() as t:
+        # the pair as two binary PPM (P6) files, which numpy alone can write
+        lp, rp = os.path.join(t, "p.ppm"), os.path.join(t, "right.ppm")
+        for path, im in ((lp, small_pair[0]), (rp, small_pair[1])):
+            with open(path, "wb") as f:
+                f.write(b"P6\n%d %d\n255\n" % (im.shape[1], im.shape[0]) + im.tobytes())
+        run_tool([exe, "-q", "--no-color", "-d", str(DEVICE), "-o", os.path.join(t, "cli"), lp, rp])
+        r = bundled.run(dvanet.read_image(lp), dvanet.read_image(rp))
+        assert np.array_equal(dvanet.read_image(lp), small_pair[0])
+        dvanet.write_pfm(os.path.join(t, "py_disp.pfm"), r.disparity)
+        dvanet.write_png16(os.path.join(t, "py_disp.png"), r.disparity)
+        dvanet.write_pfm(os.path.join(t, "py_depthnorm.pfm"), r.depth_norm)
+        for a, b in (("cli/p_disp.pfm", "py_disp.pfm"), ("cli/p_disp.png", "py_disp.png"),
+                     ("cli/p_depthnorm.pfm", "py_depthnorm.pfm")):
+            with open(os.path.join(t, a), "rb") as fa, open(os.path.join(t, b), "rb") as fb:
+                assert fa.read() == fb.read(), f"{a} differs from {b}"
