@@ -4,6 +4,8 @@
 //   dvanet::Error -> Error; DeviceIndexError (Model(device=N) without device N); BusyError (one Model in two threads) -> BusyError; cv::Exception -> Error.
 #include <opencv2/core.hpp>
 
+#include <nanobind/stl/string.h>
+
 #include "bind.hpp"
 #include "dvanet/errors.hpp"
 #include "io/outputs.hpp"

@@ -110,10 +110,14 @@ def test_device_index_out_of_range(dvanet):
 
 
 def test_device_limit_error(dvanet, small_pair, monkeypatch):
-    monkeypatch.setenv("DVANET_DEVICE_MEM_LIMIT", "64M")
-    m = dvanet.Model(device=DEVICE)  # the weights fit in 64 MiB; a pair's buffers do not
-    with pytest.raises(dvanet.DeviceLimitError, match="a 96x64 pair at maxdisp 128"):
-        m.run(*small_pair)
+    # a 96x64 pair needs 55 MB with the bundled model (memory_needed), 512x256 285 MB
+    monkeypatch.setenv("DVANET_DEVICE_MEM_LIMIT", "100M")
+    m = dvanet.Model(device=DEVICE)
+    assert m.memory_needed(512, 256) > 100 << 20 > m.memory_needed(96, 64)
+    m.run(*small_pair)  # fits
+    big = np.zeros((256, 512), np.uint8)
+    with pytest.raises(dvanet.DeviceLimitError, match="a 512x256 pair at maxdisp 128"):
+        m.run(big, big)
 
 
 def test_cl_error_names_the_call(dvanet, small_pair, monkeypatch):

@@ -16,7 +16,7 @@ def test_pfm_round_trip_and_layout(dvanet, tmp_path):
     dvanet.write_pfm(p, a)
     raw = p.read_bytes()
     # Middlebury layout: "Pf", "W H", scale -1 (little-endian), rows bottom to top
-    assert raw == b"Pf\n3 2\n-1\n" + a[::-1].astype("<f4").tobytes()
+    assert raw == b"Pf\n3 2\n-1.0\n" + a[::-1].astype("<f4").tobytes()
     b = dvanet.read_pfm(p)
     assert b.dtype == np.float32 and np.array_equal(a, b)
     dvanet.write_pfm(p, a.astype(np.float64))  # real dtypes are converted to float32
@@ -153,5 +153,5 @@ def test_wrde_refuses_bad_config(dvanet):
     z = np.ones((40, 40), np.float32)
     with pytest.raises(dvanet.InputError, match="res"):
         dvanet.wrde(z, z, 700, 0.5, zmin=5, zmax=18, res=0)
-    with pytest.raises(dvanet.InputError, match="est is 40x40, gt 20x40"):
+    with pytest.raises(dvanet.InputError, match=r"est\[0\] is 40x40, gt\[0\] 40x20"):
         dvanet.wrde(z, z[:20], 700, 0.5, zmin=5, zmax=18, res=1)
