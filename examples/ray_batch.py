@@ -123,13 +123,14 @@ def main(argv=None) -> int:
     ctx = ray.data.DataContext.get_current()
     ctx.enable_progress_bars = False
 
-    ds = ray.data.from_items([{"left": os.path.abspath(l), "right": os.path.abspath(r)} for l, r in pairs])
-    ds = ds.repartition(len(pairs))  # one pair per block: the actors share the work pair by pair
+    # one pair per block, so that the actors share the work pair by pair
+    ds = ray.data.from_items([{"left": os.path.abspath(l), "right": os.path.abspath(r)} for l, r in pairs],
+                             override_num_blocks=len(pairs))
     use_gpu = args.gpus_per_worker > 0
     res = ds.map(Stereo,
                  fn_constructor_kwargs=dict(weights=args.weights, maxdisp=args.maxdisp, device=args.device,
                                             use_gpu=use_gpu, out_dir=out_dir),
-                 concurrency=args.workers,
+                 compute=ray.data.ActorPoolStrategy(size=args.workers),
                  num_cpus=args.cpus_per_worker,
                  num_gpus=args.gpus_per_worker if use_gpu else None).take_all()
     failed = [r for r in res if r["error"]]

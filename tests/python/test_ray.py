@@ -29,7 +29,7 @@ def test_ray_batch_equals_cli(dvanet, tmp_path):
     p = subprocess.run([sys.executable, os.path.join(REPO, "examples", "ray_batch.py"), "--left-dir",
                         str(tmp_path / "L"), "--right-dir", str(tmp_path / "R"), "-o", str(tmp_path / "ray"),
                         "--num-cpus", "2", "--workers", "2", "-d", str(DEVICE)],
-                       capture_output=True, text=True, cwd=str(tmp_path))
+                       capture_output=True, text=True, cwd=str(tmp_path), timeout=600)
     print(f"ray_batch.py: {time.monotonic() - t0:.1f} s\n{p.stdout}")
     assert p.returncode == 0, p.stdout + p.stderr
     assert "4 of 4 pairs written" in p.stdout
