@@ -6,6 +6,7 @@ DVANET_WHEEL: a wheel already built (.ci/run builds one); otherwise this test bu
 `pip wheel` (the persistent build folder and ccache keep that short)."""
 import glob
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -37,7 +38,11 @@ def test_list_devices(dvanet):
 def test_wheel_in_fresh_venv_outside_the_source_tree(tmp_path):
     wheel = os.environ.get("DVANET_WHEEL")
     if not wheel:
-        run_tool([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "dist"), REPO])
+        env = dict(os.environ)
+        if shutil.which("ccache") and "CMAKE_ARGS" not in env:  # as .ci/run and README build it
+            env.update(CMAKE_ARGS="-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache",
+                       CCACHE_BASEDIR=os.path.dirname(REPO), CCACHE_NOHASHDIR="true")
+        run_tool([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "dist"), REPO], env=env)
         wheel = glob.glob(str(tmp_path / "dist" / "dvanet-*.whl"))[0]
     venv.create(tmp_path / "v", with_pip=True)
     py = str(tmp_path / "v" / "bin" / "python")
