@@ -3,7 +3,7 @@
 
 Environment: DVANET_BUILD_DIR (default <repo>/build): where the CMake build's dvanet_cl and
 dvanet_eval are, for the comparisons with the command-line tools; DVANET_TEST_DEVICE (default 0):
-the OpenCL device index."""
+the OpenCL device, an index or part of a platform name as for the C++ suite."""
 import os
 import re
 import subprocess
@@ -14,7 +14,22 @@ import pytest
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 DATA = os.path.join(REPO, "tests", "data")
 OFFICIAL_CKPT = os.path.join(DATA, "e2e", "official", "weights.ckpt")
-DEVICE = int(os.environ.get("DVANET_TEST_DEVICE", "0"))
+
+
+def _test_device():
+    """DVANET_TEST_DEVICE as the C++ suite reads it (docs/testing.md): a flat device index, or a
+    case-insensitive part of a platform name, which must match (no silent fallback)."""
+    v = os.environ.get("DVANET_TEST_DEVICE", "0").strip() or "0"
+    if v.isdigit():
+        return int(v)
+    import dvanet
+    for d in dvanet.list_devices():
+        if v.lower() in d.platform.lower():
+            return d.index
+    raise RuntimeError(f"DVANET_TEST_DEVICE={v}: no OpenCL platform matches; devices: {dvanet.list_devices()}")
+
+
+DEVICE = _test_device()
 
 
 def build_tool(name):

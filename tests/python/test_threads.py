@@ -53,9 +53,16 @@ def test_main_thread_progresses_while_run_works(dvanet, bundled, small_pair):
 
 def test_one_model_from_two_threads_raises_busy(dvanet, small_pair):
     m = dvanet.Model(device=DEVICE)
-    box = {}
-    t = threading.Thread(target=lambda: box.setdefault("r", m.run(*small_pair)))
+    box, entering = {}, threading.Event()
+
+    def first():
+        entering.set()
+        box["r"] = m.run(*small_pair)  # ~0.5 s on PoCL
+
+    t = threading.Thread(target=first)
     t.start()
+    entering.wait()
+    time.sleep(0.05)  # the first thread is inside run() by now (it takes far longer than this)
     busy = None
     tiny = np.zeros((32, 32), np.uint8)
     while t.is_alive() and busy is None:
@@ -67,4 +74,5 @@ def test_one_model_from_two_threads_raises_busy(dvanet, small_pair):
     assert busy is not None, "the second thread was never refused"
     assert "already running in another thread" in str(busy) and isinstance(busy, RuntimeError)
     assert box["r"].disparity.shape == (64, 96)  # the first run was not disturbed
+    assert box["r"].started < box["r"].finished
     m.run(tiny, tiny)  # and the Model is usable again
