@@ -4,7 +4,7 @@
     pip install . "ray[data]"
     python examples/ray_batch.py --left-dir left/ --right-dir right/ -o out/            # local Ray
     python examples/ray_batch.py --address ray://head:10001 --left-dir /shared/left \\
-        --right-dir /shared/right -o /shared/out --gpus-per-worker 1 --workers 8        # a cluster
+        --right-dir /shared/right -o /shared/out --workers 8      # a cluster: one GPU per worker if it has GPUs
 
 Pairs are matched by file name (as `dvanet_cl --left-dir L --right-dir R`), or listed in a text
 file (--list FILE: one "LEFT RIGHT" per line). Each pair gives the files dvanet_cl writes with
@@ -12,11 +12,12 @@ file (--list FILE: one "LEFT RIGHT" per line). Each pair gives the files dvanet_
 STEM_depthnorm.pfm, where STEM is the left file's stem.
 
 Workers: a Ray Data actor pool of --workers callable-class instances, each holding one dvanet.Model
-(loaded once, in __init__). With --gpus-per-worker 1 every actor gets one GPU from Ray and opens the
-OpenCL GPU device that matches it (the n-th GPU device of the machine for CUDA_VISIBLE_DEVICES / the
-Ray GPU id n); otherwise actors take --cpus-per-worker CPUs and open --device (PoCL's CPU device by
-default). The input paths and the output folder must be visible to every node (a shared file system)
-on a cluster. Exit status: 0 when every pair was written, 1 when some failed (listed), 2 on bad
+(loaded once, in __init__). When the cluster has GPUs (or with --gpus-per-worker 1) every actor
+gets one GPU from Ray and opens the OpenCL GPU device that matches it (with CUDA_VISIBLE_DEVICES
+set by Ray an NVIDIA platform shows only that GPU; otherwise the k-th GPU device for Ray GPU id k);
+else actors take --cpus-per-worker CPUs and open --device (PoCL's CPU device by default). On a
+cluster the input paths and the output folder must be visible to every node (a shared file
+system). Exit status: 0 when every pair was written, 1 when some failed (listed), 2 on bad
 arguments.
 """
 from __future__ import annotations
@@ -40,15 +41,15 @@ def find_pairs(args: argparse.Namespace) -> List[Tuple[str, str]]:
                 if not parts:
                     continue
                 if len(parts) != 2:
-                    raise SystemExit(f"{args.list}:{n}: expected 'LEFT RIGHT', got {line.strip()!r}")
+                    raise ValueError(f"{args.list}:{n}: expected 'LEFT RIGHT', got {line.strip()!r}")
                 pairs.append((parts[0], parts[1]))
         return pairs
     if not (args.left_dir and args.right_dir):
-        raise SystemExit("give --left-dir and --right-dir, or --list FILE")
+        raise ValueError("give --left-dir and --right-dir, or --list FILE")
     names = sorted(n for n in os.listdir(args.left_dir) if n.lower().endswith(IMAGE_EXTS))
     missing = [n for n in names if not os.path.isfile(os.path.join(args.right_dir, n))]
     if missing:
-        raise SystemExit(f"{args.right_dir}: no right view for {', '.join(missing[:5])}")
+        raise ValueError(f"{args.right_dir}: no right view for {', '.join(missing[:5])}")
     return [(os.path.join(args.left_dir, n), os.path.join(args.right_dir, n)) for n in names]
 
 
@@ -102,13 +103,18 @@ def main(argv=None) -> int:
     p.add_argument("-d", "--device", type=int, default=0, help="OpenCL device of CPU workers (default 0)")
     p.add_argument("--workers", type=int, default=2, help="actors, i.e. Models (default 2)")
     p.add_argument("--cpus-per-worker", type=float, default=1, help="CPUs Ray reserves per actor (default 1)")
-    p.add_argument("--gpus-per-worker", type=float, default=0,
-                   help="1: one GPU per actor, OpenCL GPU device chosen to match (default 0: CPU workers)")
+    p.add_argument("--gpus-per-worker", type=float, default=None,
+                   help="1: one GPU per actor, the OpenCL GPU device chosen to match; 0: CPU workers on "
+                        "--device (default: 1 when the Ray cluster has GPUs, else 0)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
     args = p.parse_args(argv)
 
-    pairs = find_pairs(args)
+    try:
+        pairs = find_pairs(args)
+    except (ValueError, OSError) as e:
+        print(f"ray_batch.py: {e}", file=sys.stderr)
+        return 2
     if not pairs:
         print("no pairs found", file=sys.stderr)
         return 2
@@ -126,6 +132,8 @@ def main(argv=None) -> int:
     # one pair per block, so that the actors share the work pair by pair
     ds = ray.data.from_items([{"left": os.path.abspath(l), "right": os.path.abspath(r)} for l, r in pairs],
                              override_num_blocks=len(pairs))
+    if args.gpus_per_worker is None:
+        args.gpus_per_worker = 1 if ray.cluster_resources().get("GPU", 0) > 0 else 0
     use_gpu = args.gpus_per_worker > 0
     res = ds.map(Stereo,
                  fn_constructor_kwargs=dict(weights=args.weights, maxdisp=args.maxdisp, device=args.device,
