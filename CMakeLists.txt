@@ -41,6 +41,18 @@ add_custom_command(
 
 # --- the libraries (public libdvanet, internal dvanet_internal) and the apps: cmake/dvanet_library.cmake ---
 include(${CMAKE_SOURCE_DIR}/cmake/dvanet_library.cmake)
+
+# --- Python package (issue 13): the extension module dvanet._dvanet, built by `pip install .`
+# (pyproject.toml turns this on and builds only its target). It links its own -fPIC static copy of
+# the library's sources (the engine and the tools' code), so it does not depend on how the `dvanet`
+# target is built.
+set(DVANET_LIB_SOURCES ${DVANET_CORE_SOURCES} ${DVANET_TOOLS_SOURCES})
+list(REMOVE_ITEM DVANET_LIB_SOURCES ${DVANET_GEN_DIR}/embedded_sources.cpp)
+option(DVANET_BUILD_PYTHON "Build the Python extension module (python/CMakeLists.txt)" OFF)
+if(DVANET_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
+
 # Every apps/<name>.cpp is one executable, with the sources of apps/<name>/ if any; all are installed.
 # dvanet_tune uses internal namespaces and links the internal library, the others the public one.
 file(GLOB DVANET_APPS CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/*.cpp)
