@@ -38,4 +38,5 @@ target_compile_definitions(_dvanet PRIVATE DVANET_VERSION="${PROJECT_VERSION}")
 
 install(TARGETS _dvanet LIBRARY DESTINATION dvanet COMPONENT python)
 install(FILES ${CMAKE_SOURCE_DIR}/models/dvanet_synth.safetensors ${CMAKE_SOURCE_DIR}/models/MODEL_CARD.md
+              ${CMAKE_SOURCE_DIR}/models/dvanet_synth.selftest.bin
         DESTINATION dvanet/models COMPONENT python)

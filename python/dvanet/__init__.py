@@ -29,7 +29,7 @@ from . import _dvanet
 __version__: str = _dvanet.version()
 
 __all__ = [
-    "__version__", "list_devices", "DeviceInfo", "Model", "Result", "bundled_model", "read_pfm", "write_pfm",
+    "__version__", "list_devices", "self_test", "DeviceInfo", "Model", "Result", "bundled_model", "read_pfm", "write_pfm",
     "write_png16", "read_image", "metrics", "wrde", "Error", "InputError", "WeightsError", "DeviceError",
     "ClError", "BuildError", "DeviceLimitError", "DeviceIndexError", "OutputError", "BusyError",
 ]
@@ -37,6 +37,19 @@ __all__ = [
 DeviceInfo = _dvanet.DeviceInfo
 
 BUNDLED_MODEL_NAME = "dvanet_synth.safetensors"
+
+
+def self_test(device: int = 0, weights: Optional[Union[str, _os.PathLike]] = None,
+              fixture: Optional[str] = None) -> Dict[str, Any]:
+    """Does this device compute DVANet correctly? Runs the bundled model on its small fixture
+    (dvanet/models/dvanet_synth.selftest.bin, a float64 answer) through every kernel path, as
+    `dvanet_cl --self-test` does. Returns a dict: device, weights, fixture, width, height, maxdisp,
+    default_pass (the verdict: the default path is within its limits) and paths (one dict per path:
+    name, is_default, ran, pass, mean_abs, max_abs, mean_bar, max_bar, seconds, note).
+    weights: another .safetensors with its own NAME.selftest.bin next to it (or fixture=FILE).
+    """
+    w = bundled_model() if weights is None else _os.fspath(weights)
+    return _dvanet.self_test(int(device), w, fixture or "")
 
 
 def bundled_model() -> str:

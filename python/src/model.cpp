@@ -167,6 +167,48 @@ void bind_model(nb::module_& m) {
                "', type='" + d.type + "', global_mem=" + std::to_string(d.global_mem) + ")";
       });
 
+  // dvanet::self_test() as a dict: device, weights, fixture, width, height, maxdisp, default_pass
+  // and paths (a list of dicts with the fields of SelfTestPath).
+  m.def(
+      "self_test",
+      [](int device, const std::string& weights, const std::string& fixture) {
+        dvanet::SelfTestOptions so;
+        so.device = device;
+        so.weights = weights;
+        so.fixture = fixture;
+        dvanet::SelfTestReport rep;
+        {
+          nb::gil_scoped_release nogil;
+          rep = dvanet::self_test(so);
+        }
+        nb::dict r;
+        r["device"] = rep.device;
+        r["weights"] = rep.weights;
+        r["fixture"] = rep.fixture;
+        r["width"] = rep.width;
+        r["height"] = rep.height;
+        r["maxdisp"] = rep.maxdisp;
+        r["default_pass"] = rep.default_pass;
+        nb::list paths;
+        for (const auto& p : rep.paths) {
+          nb::dict d;
+          d["name"] = p.name;
+          d["is_default"] = p.is_default;
+          d["ran"] = p.ran;
+          d["pass"] = p.pass;
+          d["mean_abs"] = p.mean_abs;
+          d["max_abs"] = p.max_abs;
+          d["mean_bar"] = p.mean_bar;
+          d["max_bar"] = p.max_bar;
+          d["seconds"] = p.seconds;
+          d["note"] = p.note;
+          paths.append(d);
+        }
+        r["paths"] = paths;
+        return r;
+      },
+      nb::arg("device"), nb::arg("weights"), nb::arg("fixture"));
+
   m.def("list_devices", [] {
     nb::gil_scoped_release nogil;
     return dvanet::list_devices();

@@ -153,3 +153,18 @@ def test_confidence_validity_and_scale(dvanet, bundled, small_pair):
     assert h.disparity.shape == (64, 96) and np.isfinite(h.disparity).all()
     with pytest.raises(dvanet.InputError):
         dvanet.Model(device=DEVICE, scale=1.5)
+
+
+def test_self_test(dvanet):
+    # The packaged fixture through every kernel path of this device; the default path must pass.
+    r = dvanet.self_test(DEVICE)
+    assert r["default_pass"] is True
+    assert r["width"] == 128 and r["height"] == 96 and r["fixture"].endswith("dvanet_synth.selftest.bin")
+    names = [p["name"] for p in r["paths"]]
+    assert r["paths"][0]["is_default"] and len(names) == 6 and "conv3d direct" in names
+    for p in r["paths"]:
+        if p["ran"]:
+            assert p["pass"] and p["mean_abs"] <= p["mean_bar"] and p["max_abs"] <= p["max_bar"], p
+    with pytest.raises(dvanet.InputError):  # a fixture made for other weights
+        dvanet.self_test(DEVICE, weights=os.path.join(DATA, "e2e", "official", "weights.ckpt"),
+                         fixture=r["fixture"])
