@@ -81,6 +81,13 @@ if(TARGET test_kernels_small)
       set_tests_properties(oclgrind_gpu_${_lm}_${_wg} PROPERTIES LABELS oclgrind TIMEOUT 900
         ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     endforeach()
+    # A small GPU (work-groups of at most 32): the kernels with a fixed GPU work-group (softmax,
+    # regression, upsampling) fit it to the device instead of failing the launch.
+    add_test(NAME oclgrind_gpu_wg32
+             COMMAND ${DVANET_OCLGRIND} --check-api --max-wgsize 32 $<TARGET_FILE:test_kernels_small>
+                     "--test-case=small: softmax*,small: trilinear*,small: bilinear*")
+    set_tests_properties(oclgrind_gpu_wg32 PROPERTIES LABELS oclgrind TIMEOUT 600
+      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     # The canary: the skipped doctest case with a deliberate out-of-bounds read, run alone under
     # oclgrind. It passes only when the output holds oclgrind's report of that read
     # (PASS_REGULAR_EXPRESSION; the exit status is not looked at), so a pass-through "oclgrind", a

@@ -8,12 +8,11 @@
 
 namespace dvanet::ops {
 
-// Work-group size: on CPUs a fixed small shape (PoCL compiles one work-group function per local
-// size, so a size chosen per global shape would recompile for every layer shape), clipped to the
-// device limits; on GPUs the driver chooses (empty).
-inline std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
+// `want` fitted to the device: each dimension at most CL_DEVICE_MAX_WORK_ITEM_SIZES, and the largest
+// dimension halved until the product is at most CL_DEVICE_MAX_WORK_GROUP_SIZE (kernels guard their
+// rounded-up ranges, so any shape is correct; the launch would refuse one that does not fit).
+inline std::vector<size_t> fit_local(const rt::Context& ctx, std::vector<size_t> want) {
   const auto& lim = ctx.limits();
-  if (!lim.is_cpu) return {};
   for (size_t i = 0; i < want.size(); ++i)
     if (i < lim.max_work_item_sizes.size()) want[i] = std::max<size_t>(1, std::min(want[i], lim.max_work_item_sizes[i]));
   for (;;) {
@@ -23,6 +22,14 @@ inline std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t
     *std::max_element(want.begin(), want.end()) /= 2;
   }
   return want;
+}
+
+// Work-group size: on CPUs a fixed small shape (PoCL compiles one work-group function per local
+// size, so a size chosen per global shape would recompile for every layer shape), clipped to the
+// device limits; on GPUs the driver chooses (empty).
+inline std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
+  if (!ctx.limits().is_cpu) return {};
+  return fit_local(ctx, std::move(want));
 }
 
 // The activation's code in cl/common.cl (apply_act, ACT_SWITCH): the kernels' -DACT option or `act`

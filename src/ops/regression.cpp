@@ -2,7 +2,7 @@
 #include <algorithm>
 #include <sstream>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
 namespace detail3d {
@@ -15,7 +15,7 @@ float ac_scale(int in, int out) { return out > 1 ? float(in - 1) / float(out - 1
 
 std::vector<size_t> local3d(const rt::Context& ctx) {
   if (ctx.limits().is_cpu) return {16, 1, 1};  // constant: PoCL generates code per local size
-  return {32, 4, 1};
+  return fit_local(ctx, {32, 4, 1});
 }
 }  // namespace
 
@@ -62,7 +62,7 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
                ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0, conf ? conf->mem() : disp.mem(),
                conf ? 1 : 0);
   const size_t nx = size_t((W + xv - 1) / xv);
-  const std::vector<size_t> local = ctx.limits().is_cpu ? std::vector<size_t>{4, 1} : std::vector<size_t>{32, 4};
+  const std::vector<size_t> local = ctx.limits().is_cpu ? std::vector<size_t>{4, 1} : fit_local(ctx, {32, 4});
   ctx.launch(k, {nx, size_t(H)}, local, where);
 }
 

@@ -1,7 +1,7 @@
 // softmax_d_multiply (cl/softmax_d.cl): C_tda = C_agg * softmax_d(att).
 #include <algorithm>
 
-#include "ops/ops.hpp"
+#include "ops/op_util.hpp"
 
 namespace dvanet::ops {
 namespace detail3d {
@@ -24,7 +24,7 @@ void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor
   cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply", "-DXV=" + std::to_string(xv));
   rt::set_args(k, where.c_str(), in, att, out, C, D, H, W);
   const std::vector<size_t> local =
-      ctx.limits().is_cpu ? std::vector<size_t>{4, 1, 1} : std::vector<size_t>{32, 4, 1};
+      ctx.limits().is_cpu ? std::vector<size_t>{4, 1, 1} : fit_local(ctx, {32, 4, 1});
   ctx.launch(k, {size_t((W + xv - 1) / xv), size_t(H), size_t(C)}, local, where);
 }
 
