@@ -415,14 +415,22 @@ TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial ch
     INFO("cin " << c.cin << " cout " << c.cout << " in " << c.D << "x" << c.H << "x" << c.W);
     const auto whole = run();
     REQUIRE(ctx.last_launch().find("winograd F(2)") != std::string::npos);
-    REQUIRE(ctx.last_launch().find("chunked") == std::string::npos);
+    // Where the whole block (64 x 4 x (cin + cout padded) floats) fits the device's local memory less
+    // 1 KB (PoCL: always; Intel's 256 KB: not at 128 -> 128, where even the uncapped run is chunked),
+    // the whole-block kernel runs, and the chunks must equal it bit for bit.
+    const int cob = cw.wino_cob, coutp = (c.cout + cob - 1) / cob * cob;
+    const uint64_t lm = ctx.limits().local_mem;
+    const bool whole_fits = uint64_t(64) * 4 * uint64_t(c.cin + coutp) * 4 + 1024 <= lm;
+    const bool whole_ran = ctx.last_launch().find("chunked") == std::string::npos;
+    CHECK(whole_ran == whole_fits);
     for (uint64_t lm : {uint64_t(32768), uint64_t(49152)}) {
       INFO("local memory limit " << lm);
       dvt::ScopedOps cap([lm](rt::OpSettings& o) { o.local_mem_limit = lm; });
       const auto got = run();
       CHECK(ctx.last_launch().find("winograd F(2) chunked") != std::string::npos);
       DVT_CHECK_CLOSE(got, ref, 2e-5, 1e-4);
-      CHECK(got == whole);
+      if (whole_ran) CHECK(got == whole);
+      DVT_CHECK_CLOSE(whole, ref, 2e-5, 1e-4);
     }
   }
   // Below what even one chunk needs (4 + 16 channels: 20 KB), the layer runs the direct kernel.
