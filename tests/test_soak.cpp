@@ -24,6 +24,21 @@ constexpr int kPasses = 70;  // x 3 sizes = 210 pairs
 // The bound is twice the larger figure: a leak of 30 KB a pair (a 64x64 disparity and depth map are
 // 32 KB) would exceed it over the 209 pairs after the first pass.
 constexpr double kRssBoundMiB = 6.0;
+// Under AddressSanitizer (CI stage 2) freed blocks stay resident in ASan's quarantine (256 MB by
+// default) and mallinfo reports nothing, so the host-memory bounds mean nothing there (measured:
+// +164 MiB RSS); they are checked in the plain builds (stages 1 and 1b). Everything else is checked
+// in every build.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kHostMemoryChecked = false;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr bool kHostMemoryChecked = false;
+#else
+constexpr bool kHostMemoryChecked = true;
+#endif
+#else
+constexpr bool kHostMemoryChecked = true;
+#endif
 // The malloc heap in use (mallinfo2) is the sharper test of a host leak: measured growth after the
 // first pass 0.04 MiB (152.20 -> 152.24 MiB, same run as the 1.5 MiB RSS figure). Bound 0.25 MiB,
 // above twice the measurement because other OpenCL runtimes allocate through malloc differently; a
@@ -101,6 +116,10 @@ TEST_CASE("soak: 210 pairs of alternating sizes through one Model: outputs bit-i
   CHECK(mismatches == 0);
   CHECK(mem_changes == 0);
   CHECK(m.peak_device_bytes() == peak_after_first);
-  CHECK(rss_max - rss_first < kRssBoundMiB);
-  CHECK(heap_max - heap_first < kHeapBoundMiB);
+  if (kHostMemoryChecked) {
+    CHECK(rss_max - rss_first < kRssBoundMiB);
+    CHECK(heap_max - heap_first < kHeapBoundMiB);
+  } else {
+    MESSAGE("AddressSanitizer build: host-memory bounds not applicable (quarantine), checked in the plain builds");
+  }
 }
