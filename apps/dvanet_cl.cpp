@@ -89,6 +89,18 @@ int list_devices_cmd(const Args& a) {
 
 // --------------------------------------------------------------------------- main
 
+// The settings of a run (calibration, rectification, output folder) and its weights file, each
+// checked in this order before anything is loaded.
+Options make_options(const Args& a, std::string* weights) {
+  Options o;
+  o.args = a;
+  o.metric = make_metric(a);
+  o.rectify = make_rectifier(a);
+  *weights = resolve_weights(a);
+  o.out_dir = check_out_dir(a.out_dir);
+  return o;
+}
+
 int run_cli(int argc, char** argv) {
   const Args a = parse_args(argc, argv);
   if (a.help) {
@@ -112,12 +124,8 @@ int run_cli(int argc, char** argv) {
     throw UsageError("--info takes no input images (it describes --weights FILE, default the bundled model)");
   if (a.info) return cli::print_weights_info(resolve_weights(a));
   if (video_requested(a)) {  // apps/dvanet_cl/video.cpp checks what combines with it
-    Options o;
-    o.args = a;
-    o.metric = make_metric(a);
-    o.rectify = make_rectifier(a);
-    const std::string weights = resolve_weights(a);
-    o.out_dir = check_out_dir(a.out_dir);
+    std::string weights;
+    const Options o = make_options(a, &weights);
     return video_mode(o, weights);
   }
   const bool dirs = !a.left_dir.empty() || !a.right_dir.empty();
@@ -132,12 +140,8 @@ int run_cli(int argc, char** argv) {
     throw UsageError("too many inputs (" + std::to_string(a.inputs.size()) + "): give PAIR or LEFT RIGHT");
   }
 
-  Options o;
-  o.args = a;
-  o.metric = make_metric(a);
-  o.rectify = make_rectifier(a);
-  const std::string weights = resolve_weights(a);
-  o.out_dir = check_out_dir(a.out_dir);
+  std::string weights;
+  const Options o = make_options(a, &weights);
   if (dirs) return dir_mode(o, weights);
 
   Pair p;

@@ -8,13 +8,9 @@ if(TARGET test_cli AND TARGET dvanet_cl)
   add_dependencies(test_cli dvanet_cl)
 endif()
 
-# test_cli_stereo runs the built dvanet_cl (--confidence, --min-confidence, --lr-check, --scale).
-if(TARGET test_cli_stereo AND TARGET dvanet_cl)
-  target_compile_definitions(test_cli_stereo PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
-  add_dependencies(test_cli_stereo dvanet_cl)
-endif()
-# test_rectify and test_video run the built dvanet_cl too (--rectify, --video).
-foreach(t test_rectify test_video)
+# test_cli_stereo, test_rectify and test_video run the built dvanet_cl too (--confidence,
+# --min-confidence, --lr-check, --scale; --rectify; --video).
+foreach(t test_cli_stereo test_rectify test_video)
   if(TARGET ${t} AND TARGET dvanet_cl)
     target_compile_definitions(${t} PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
     add_dependencies(${t} dvanet_cl)

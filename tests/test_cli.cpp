@@ -142,15 +142,6 @@ Fixture& fx() {
   return f;
 }
 
-std::vector<std::string> files_in(const fs::path& dir) {
-  std::vector<std::string> v;
-  std::error_code ec;
-  if (!fs::exists(dir, ec)) return v;
-  for (const auto& e : fs::directory_iterator(dir)) v.push_back(e.path().filename().string());
-  std::sort(v.begin(), v.end());
-  return v;
-}
-
 std::vector<std::string> sorted(std::vector<std::string> v) {
   std::sort(v.begin(), v.end());
   return v;
@@ -270,7 +261,7 @@ void check_fails(const std::vector<std::string>& args, int rc, const std::string
   CHECK(r.err.find(needle) != std::string::npos);
   CHECK(r.err.rfind("dvanet_cl: ", 0) == 0);
   if (one_line) CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
-  CHECK(files_in(o).empty());
+  CHECK(dvt::files_in(o).empty());
 }
 
 }  // namespace
@@ -284,7 +275,7 @@ TEST_CASE("dvanet_cl PAIR: every output, checked against an in-process Model run
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
   CHECK(r.out.find("pair_disp.pfm") != std::string::npos);
-  CHECK(files_in(o) == sorted({"pair_disp.pfm", "pair_disp.png", "pair_disp_color.png", "pair_depthnorm.pfm", "pair_depth.pfm",
+  CHECK(dvt::files_in(o) == sorted({"pair_disp.pfm", "pair_disp.png", "pair_disp_color.png", "pair_depthnorm.pfm", "pair_depth.pfm",
                                "pair.ply"}));
   check_disp_pfm(o / "pair_disp.pfm", f.ref.disparity);
   check_disp_png(o / "pair_disp.png", f.ref.disparity);
@@ -307,7 +298,7 @@ TEST_CASE("dvanet_cl LEFT RIGHT with --calib, --no-color, --profile") {
   const Result r = f.run(a);
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
-  CHECK(files_in(o) == sorted({"left_disp.pfm", "left_disp.png", "left_depthnorm.pfm", "left_depth.pfm", "left.ply"}));
+  CHECK(dvt::files_in(o) == sorted({"left_disp.pfm", "left_disp.png", "left_depthnorm.pfm", "left_depth.pfm", "left.ply"}));
   check_disp_pfm(o / "left_disp.pfm", f.ref.disparity);
   check_disp_png(o / "left_disp.png", f.ref.disparity);
   check_metric(o / "left_depth.pfm", o / "left.ply", 80, 0.3, 2.0, 30.5, 28.0);
@@ -322,7 +313,7 @@ TEST_CASE("dvanet_cl LEFT RIGHT with --calib, --no-color, --profile") {
   const Result q = f.run(b);
   CHECK(q.rc == 0);
   CHECK(q.out.empty());
-  CHECK(files_in(o2) == sorted({"left_disp.pfm", "left_disp.png", "left_depthnorm.pfm"}));
+  CHECK(dvt::files_in(o2) == sorted({"left_disp.pfm", "left_disp.png", "left_depthnorm.pfm"}));
 }
 
 TEST_CASE("dvanet_cl --left-dir/--right-dir: pairs by name, a missing partner reported, the others processed") {
@@ -349,7 +340,7 @@ TEST_CASE("dvanet_cl --left-dir/--right-dir: pairs by name, a missing partner re
   CHECK(r.err.find("a.png:") != std::string::npos);  // one progress line per pair (stderr is no TTY)
   CHECK(r.out.find("3 pairs: 2 processed, 0 skipped, 1 failed") != std::string::npos);
   CHECK(r.out.find("median") != std::string::npos);
-  CHECK(files_in(o) ==
+  CHECK(dvt::files_in(o) ==
         sorted({"a_disp.pfm", "a_disp.png", "a_depthnorm.pfm", "b_disp.pfm", "b_disp.png", "b_depthnorm.pfm"}));
   check_disp_pfm(o / "a_disp.pfm", f.ref.disparity);
   check_disp_pfm(o / "b_disp.pfm", f.ref.disparity);
@@ -480,7 +471,7 @@ TEST_CASE("dvanet_cl: weights errors exit 2 naming the file") {
   CHECK(r.rc == 2);
   CHECK(r.err.find("wrong_keys.safetensors") != std::string::npos);
   CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
-  CHECK(files_in(o).empty());
+  CHECK(dvt::files_in(o).empty());
 }
 
 TEST_CASE("dvanet_cl: device and runtime errors exit 3 (2 for a bad device index), leaving no files") {
@@ -512,7 +503,7 @@ TEST_CASE("dvanet_cl: device and runtime errors exit 3 (2 for a bad device index
   INFO("stderr: " << r.err);
   CHECK(r.rc == 3);
   CHECK(r.err.find("pair_depthnorm.pfm") != std::string::npos);
-  CHECK(files_in(o) == std::vector<std::string>{"pair_depthnorm.pfm"});  // nothing else, no temporaries
+  CHECK(dvt::files_in(o) == std::vector<std::string>{"pair_depthnorm.pfm"});  // nothing else, no temporaries
 }
 
 // The promises a user relies on without reading the code: the bundled model is the default, a
@@ -573,7 +564,7 @@ TEST_CASE("dvanet_cl: without --maxdisp the run uses the model's own range (192 
   CHECK(r.rc == 2);
   CHECK(r.err.find("wbad.safetensors") != std::string::npos);
   CHECK(r.err.find("maxdisp") != std::string::npos);
-  CHECK(files_in(ob).empty());
+  CHECK(dvt::files_in(ob).empty());
 }
 
 TEST_CASE("dvanet_cl: 16-bit, gray and RGBA inputs give the answer of their 8-bit RGB equivalent") {
@@ -642,14 +633,14 @@ TEST_CASE("dvanet_cl: a failing rerun into the same folder leaves the previous o
   a.push_back(f.pair_png);
   REQUIRE(f.run(a).rc == 0);
   std::map<std::string, std::string> before;
-  for (const auto& n : files_in(o)) before[n] = slurp(o / n);
+  for (const auto& n : dvt::files_in(o)) before[n] = slurp(o / n);
   REQUIRE(before.size() == 4);
   // the same pair, failing mid-run (an OpenCL call fails inside the network)
   const Result r = f.run(a, "DVANET_FAULT_INJECT=" + std::to_string(f.model_checks + f.run_checks / 2) + ":CL_OUT_OF_RESOURCES");
   INFO("stderr: " << r.err);
   CHECK(r.rc == 3);
   std::map<std::string, std::string> after;
-  for (const auto& n : files_in(o)) after[n] = slurp(o / n);
+  for (const auto& n : dvt::files_in(o)) after[n] = slurp(o / n);
   CHECK(after == before);  // the same files, byte for byte, and no temporaries left
 }
 
@@ -669,12 +660,12 @@ TEST_CASE("dvanet_cl: DVANET_CL_CACHE_DIR=off writes nothing to any cache locati
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
   check_disp_pfm(o / "pair_disp.pfm", f.ref.disparity);
-  CHECK(files_in(home).empty());
-  CHECK(files_in(xdg).empty());
+  CHECK(dvt::files_in(home).empty());
+  CHECK(dvt::files_in(xdg).empty());
   // and with the cache on, the same run does write there (so the check above can fail)
   const Result r2 =
       f.run(a, "env -u DVANET_CL_CACHE_DIR " + pocl + " HOME=" + shell_quote(home.string()) +
                    " XDG_CACHE_HOME=" + shell_quote(xdg.string()));
   REQUIRE(r2.rc == 0);
-  CHECK(files_in(xdg) == std::vector<std::string>{"dvanet-cl"});
+  CHECK(dvt::files_in(xdg) == std::vector<std::string>{"dvanet-cl"});
 }

@@ -82,15 +82,6 @@ Env& env() {
   return e;
 }
 
-std::vector<std::string> files_in(const fs::path& dir) {
-  std::vector<std::string> v;
-  std::error_code ec;
-  if (!fs::exists(dir, ec)) return v;
-  for (const auto& e : fs::directory_iterator(dir)) v.push_back(e.path().filename().string());
-  std::sort(v.begin(), v.end());
-  return v;
-}
-
 }  // namespace
 
 TEST_CASE("dvanet_cl --confidence --min-confidence --lr-check: every output marks the invalid pixels") {
@@ -101,7 +92,7 @@ TEST_CASE("dvanet_cl --confidence --min-confidence --lr-check: every output mark
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
   CHECK(r.out.find("pixels invalid") != std::string::npos);
-  CHECK(files_in(o) == std::vector<std::string>{"scene_l.ply", "scene_l_conf.pfm", "scene_l_conf.png", "scene_l_depth.pfm",
+  CHECK(dvt::files_in(o) == std::vector<std::string>{"scene_l.ply", "scene_l_conf.pfm", "scene_l_conf.png", "scene_l_depth.pfm",
                                                 "scene_l_depthnorm.pfm", "scene_l_disp.pfm", "scene_l_disp.png",
                                                 "scene_l_disp_color.png"});
   // The same run in-process.
@@ -187,7 +178,7 @@ TEST_CASE("dvanet_cl --scale 0.5 on a side-by-side pair and in folder mode") {
   const Result r = e.run({pair, "-o", o.string(), "--scale", "0.5", "--no-color"});
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
-  CHECK(files_in(o) == std::vector<std::string>{"plane_depthnorm.pfm", "plane_disp.pfm", "plane_disp.png"});
+  CHECK(dvt::files_in(o) == std::vector<std::string>{"plane_depthnorm.pfm", "plane_disp.pfm", "plane_disp.png"});
   const auto pfm = io::read_pfm((o / "plane_disp.pfm").string());
   REQUIRE(pfm.width == kW);
   REQUIRE(pfm.height == kH);
@@ -207,7 +198,7 @@ TEST_CASE("dvanet_cl --scale 0.5 on a side-by-side pair and in folder mode") {
                           "--lr-check", "2", "--scale", "0.75", "--no-color"});
   INFO("stderr: " << d.err);
   REQUIRE(d.rc == 0);
-  CHECK(files_in(od) == std::vector<std::string>{"a_conf.pfm", "a_conf.png", "a_depthnorm.pfm", "a_disp.pfm", "a_disp.png"});
+  CHECK(dvt::files_in(od) == std::vector<std::string>{"a_conf.pfm", "a_conf.png", "a_depthnorm.pfm", "a_disp.pfm", "a_disp.png"});
   const auto dd = io::read_pfm((od / "a_disp.pfm").string());
   CHECK(std::count_if(dd.data.begin(), dd.data.end(), [](float v) { return std::isinf(v); }) > 0);
 }
@@ -235,7 +226,7 @@ TEST_CASE("dvanet_cl: --min-confidence, --lr-check and --scale refuse nonsense, 
     CHECK(r.rc == 2);
     CHECK(r.err.find(c.needle) != std::string::npos);
     CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
-    CHECK(files_in(o).empty());
+    CHECK(dvt::files_in(o).empty());
   }
   // --help describes them.
   const Result h = e.run({"--help"});

@@ -250,6 +250,16 @@ struct TempDir {
 };
 
 // The bytes of a file; "" when it cannot be read.
+// The names of the entries of `dir`, sorted (empty when it does not exist).
+inline std::vector<std::string> files_in(const std::filesystem::path& dir) {
+  std::vector<std::string> v;
+  std::error_code ec;
+  if (!std::filesystem::exists(dir, ec)) return v;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) v.push_back(e.path().filename().string());
+  std::sort(v.begin(), v.end());
+  return v;
+}
+
 inline std::string slurp(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   std::ostringstream s;

@@ -86,15 +86,6 @@ void write_videos(const std::string& sbs, const std::string& left, const std::st
   }
 }
 
-std::vector<std::string> files_in(const fs::path& dir) {
-  std::vector<std::string> v;
-  std::error_code ec;
-  if (!fs::exists(dir, ec)) return v;
-  for (const auto& e : fs::directory_iterator(dir)) v.push_back(e.path().filename().string());
-  std::sort(v.begin(), v.end());
-  return v;
-}
-
 std::string frame_pfm(const std::string& stem, int k) {
   char b[64];
   std::snprintf(b, sizeof b, "%s_%06d_disp.pfm", stem.c_str(), k);
@@ -163,7 +154,7 @@ TEST_CASE("dvanet_cl --video: the colour video, --frames PFMs equal to the CLI's
   std::vector<std::string> want = {"sbs_disp_color.mp4"};
   for (int k = 0; k < kFrames; ++k) want.push_back(frame_pfm("sbs", k));
   std::sort(want.begin(), want.end());
-  CHECK(files_in(out) == want);  // and no temporary left behind
+  CHECK(dvt::files_in(out) == want);  // and no temporary left behind
 
   // The same frames, decoded here and written as PNG pairs, through the folder mode.
   fs::create_directories(f.dir / "L");
@@ -228,7 +219,7 @@ TEST_CASE("dvanet_cl --video: the colour video, --frames PFMs equal to the CLI's
   INFO("stderr (--every 2): " << r2.err);
   REQUIRE(r2.rc == 0);
   CHECK(r2.out.find("3 frames (--every 2, 128x96") != std::string::npos);
-  CHECK(files_in(out2) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000002_disp.pfm", "sbs_000004_disp.pfm", "sbs_disp_color.mp4"});
+  CHECK(dvt::files_in(out2) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000002_disp.pfm", "sbs_000004_disp.pfm", "sbs_disp_color.mp4"});
   for (int k : {0, 2, 4}) CHECK(dvt::slurp(out2 + "/" + frame_pfm("sbs", k)) == dvt::slurp(out + "/" + frame_pfm("sbs", k)));
   CHECK(read_video(out2 + "/sbs_disp_color.mp4").frames == 3);
 }
@@ -242,7 +233,7 @@ TEST_CASE("dvanet_cl --video-left/--video-right: two videos, --no-color writes t
   CHECK(r.out.empty());
   std::vector<std::string> want;
   for (int k = 0; k < kFrames; ++k) want.push_back(frame_pfm("left", k));
-  CHECK(files_in(out) == want);
+  CHECK(dvt::files_in(out) == want);
   for (int k = 0; k < kFrames; ++k) {
     const double med = median_interior(io::read_pfm(out + "/" + frame_pfm("left", k)).data);
     CAPTURE(k);
@@ -272,7 +263,7 @@ TEST_CASE("dvanet_cl --video --rectify --frames: per-frame depth from the rectif
   const auto r = f.run(out, {"--video", f.sbs, "--rectify", yml, "--frames", "--every", "3", "--no-color"});
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
-  CHECK(files_in(out) == std::vector<std::string>{"sbs_000000_depth.pfm", "sbs_000000_disp.pfm", "sbs_000003_depth.pfm", "sbs_000003_disp.pfm"});
+  CHECK(dvt::files_in(out) == std::vector<std::string>{"sbs_000000_depth.pfm", "sbs_000000_disp.pfm", "sbs_000003_depth.pfm", "sbs_000003_disp.pfm"});
   for (int k : {0, 3}) {
     const auto d = io::read_pfm(out + "/" + frame_pfm("sbs", k)).data;
     char name[40];
@@ -310,7 +301,7 @@ TEST_CASE("dvanet_cl --video: a run failing half-way leaves no video under its f
   CHECK(res.rc == 3);
   CHECK(res.err.find("CL_OUT_OF_RESOURCES") != std::string::npos);
   // the two frames done have their PFMs; no video, no temporary
-  CHECK(files_in(out) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000001_disp.pfm"});
+  CHECK(dvt::files_in(out) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000001_disp.pfm"});
 }
 
 TEST_CASE("dvanet_cl --help names the video and rectification options") {
@@ -366,6 +357,6 @@ TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine e
     CHECK(r.err.find(c.needle) != std::string::npos);
     CHECK(r.err.rfind("dvanet_cl: ", 0) == 0);
     CHECK(std::count(r.err.begin(), r.err.end(), '\n') == 1);
-    CHECK(files_in(out).empty());
+    CHECK(dvt::files_in(out).empty());
   }
 }
