@@ -69,6 +69,12 @@ endforeach()
 
 # --- bench ---
 file(GLOB DVANET_BENCH CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*.cpp)
+# bench/device_check.cpp is the GPU check bundle's program (bench/make_device_bundle.sh): it links only
+# the public library (plus src/io/npy.cpp, which needs nothing else), so its closure stays small.
+list(FILTER DVANET_BENCH EXCLUDE REGEX "/device_check\\.cpp$")
+add_executable(device_check ${CMAKE_SOURCE_DIR}/bench/device_check.cpp ${CMAKE_SOURCE_DIR}/src/io/npy.cpp)
+target_link_libraries(device_check PRIVATE dvanet)
+target_include_directories(device_check PRIVATE ${CMAKE_SOURCE_DIR}/src)
 foreach(b_src IN LISTS DVANET_BENCH)
   get_filename_component(b ${b_src} NAME_WE)
   add_executable(${b} ${b_src})
