@@ -74,7 +74,7 @@ elapsed() { local n=${EPOCHREALTIME/./} t=${T0/./}; echo $(( (n - t) / 1000000 )
 # override from the caller (the paths are chosen by the steps below).
 for v in $(compgen -e DVANET_); do unset "$v"; done
 export DVANET_CL_CACHE_DIR=${CACHE:-$OUT/cl-cache}
-export HOME=${HOME:-$OUT/home}   # PoCL keeps its kernel cache under HOME
+export HOME=${HOME:-${CACHE:-$OUT}/home}   # PoCL keeps its kernel cache under HOME
 tool mkdir -p "$DVANET_CL_CACHE_DIR" "$HOME"
 
 # ---- 1. the driver

@@ -23,6 +23,12 @@ if(TARGET test_convert AND TARGET dvanet_convert)
   add_dependencies(test_convert dvanet_convert)
 endif()
 
+# test_device_check runs the built device_check (the GPU check bundle's program, bench/device_check.cpp).
+if(TARGET test_device_check AND TARGET device_check)
+  target_compile_definitions(test_device_check PRIVATE DVANET_DEVICE_CHECK_EXE="$<TARGET_FILE:device_check>")
+  add_dependencies(test_device_check device_check)
+endif()
+
 # test_tuning runs the built dvanet_tune (the autotuner) on --quick shapes.
 if(TARGET test_tuning AND TARGET dvanet_tune)
   target_compile_definitions(test_tuning PRIVATE DVANET_TUNE_EXE="$<TARGET_FILE:dvanet_tune>")
