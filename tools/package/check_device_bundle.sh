@@ -9,7 +9,8 @@
 #   --icd libpocl.so.2 instead of the NVIDIA search, at 64x128 / maxdisp 64, one run per path.
 # - `--chroot` (root only): the same inside an empty chroot holding only the unpacked bundle, PoCL
 #   with its own libraries, data files and `ld`, and no glibc but the bundle's (the chroot's
-#   /lib64/ld-linux-x86-64.so.2 and libc.so.6 are links into the bundle's lib/).
+#   /lib64/ld-linux-x86-64.so.2 and libc.so.6 are links into the bundle's lib/), with fresh /proc
+#   and /sys mounts (PoCL's hwloc needs them; unmounted before the folder is removed).
 # Then the JSON is checked: complete, every step exit code 0, every parity and self-test passed,
 # every benchmark with a median time and a peak device memory. Exit code 0 when all holds.
 # The compiled programs are kept in BUILD_DIR/device-check-cache between runs (cold: about 4 min
@@ -23,7 +24,13 @@ done
 POCL=$(readlink -f /usr/lib/x86_64-linux-gnu/libpocl.so.2)
 [ -f "$POCL" ] || { echo "check_device_bundle.sh: PoCL (libpocl.so.2) is not installed" >&2; exit 2; }
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/dvanet-bundle-check.XXXXXX")
-trap 'rm -rf "$WORK"' EXIT
+MOUNTS=()
+cleanup() {  # the chroot's kernel file systems are unmounted before anything is removed
+  local m
+  for m in "${MOUNTS[@]}"; do umount "$m" 2>/dev/null || umount -l "$m" 2>/dev/null || true; done
+  rm -rf --one-file-system "$WORK"
+}
+trap cleanup EXIT
 bench/make_device_bundle.sh "$WORK/made" "$BUILD"
 CACHE=$(mkdir -p "$BUILD/device-check-cache" && cd "$BUILD/device-check-cache" && pwd)
 
@@ -93,7 +100,12 @@ cp -L "$ld_bin" "$R/usr/bin/ld"
 ln -s /dvanet-device-check/lib/ld-linux-x86-64.so.2 "$R/lib64/ld-linux-x86-64.so.2"
 for g in libc.so.6 libm.so.6 libdl.so.2 libpthread.so.0 librt.so.1; do ln -s "/dvanet-device-check/lib/$g" "$R/$L/$g"; done
 mkdir -p "$R/cache" && cp -a "$CACHE/." "$R/cache/"
-echo "chroot: $(du -sm "$R" | cut -f1) MiB ($(ls "$R/$L" | wc -l) entries in /$L)"
+# /proc and /sys: the kernel's interfaces, which any machine has (PoCL's hwloc reads the CPU
+# topology there; NVIDIA's driver reads them too), fresh mounts, not the host's files.
+mkdir -p "$R/proc" "$R/sys"
+mount -t proc proc "$R/proc" && MOUNTS+=("$R/proc")
+mount -t sysfs -o ro sysfs "$R/sys" && MOUNTS+=("$R/sys")
+echo "chroot: $(du -smx "$R" | cut -f1) MiB ($(ls "$R/$L" | wc -l) entries in /$L)"
 t0=$(date +%s)
 env -i PATH=/usr/bin "$(command -v chroot)" "$R" /dvanet-device-check/lib/ld-linux-x86-64.so.2 --library-path /dvanet-device-check/lib \
   /dvanet-device-check/bin/bash /dvanet-device-check/device_check.sh --icd /$L/libpocl.so.2 --quick --cache /cache \
