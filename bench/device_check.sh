@@ -22,22 +22,28 @@
 # Every step has its own timeout (within what is left of --budget seconds, default 450: the whole
 # script stays under 8 minutes), a failing step does not stop the others, and everything goes to
 # OUT/device_check.json (rewritten after every step, so a killed run keeps what it measured) and
-# OUT/device_check.log. Exit code: 0 when every step ran and passed, 1 otherwise, 2 bad usage.
+# OUT/device_check.log. Exit code: 0 when every step ran and passed, 1 otherwise, 2 bad usage, 3 when
+# the bundle cannot run on this machine at all.
 set -u
 B=${BASH_SOURCE[0]%/*}
 [ "$B" = "${BASH_SOURCE[0]}" ] && B=.
 B=$(cd "$B" && pwd) || exit 2
 LD="$B/lib/ld-linux-x86-64.so.2"
 # Run under the bundle's own bash (5.2: EPOCHREALTIME), whatever shell the host has.
+unset LD_PRELOAD   # a host preload would be loaded into the bundle's programs too
 if [ -z "${DVANET_CHECK_REEXEC:-}" ]; then
   export DVANET_CHECK_REEXEC=1
+  if ! "$LD" --library-path "$B/lib" "$B/bin/bash" -c true; then
+    echo "device_check.sh: the bundle's own loader ($LD, glibc 2.36) cannot run on this machine" >&2
+    exit 3
+  fi
   exec "$LD" --library-path "$B/lib" "$B/bin/bash" "$B/device_check.sh" "$@"
 fi
 unset DVANET_CHECK_REEXEC
 tool() { "$LD" --library-path "$B/lib" "$B/bin/$1" "${@:2}"; }   # a bundled tool (timeout, mkdir, ...)
 
 OUT="" ICD="" DEVICE=0 SIZES="256x512 384x1248" MAXDISP=192 WARMUP=2 REPS=5 BUDGET=450 CACHE="" PROFILE=1
-usage() { local n=0 l; while IFS= read -r l; do n=$((n + 1)); [ $n -ge 2 ] && [ $n -le 29 ] && printf '%s\n' "${l#\# }"; done < "$B/device_check.sh"; }
+usage() { local n=0 l; while IFS= read -r l; do n=$((n + 1)); [ $n -ge 2 ] && [ $n -le 26 ] && printf '%s\n' "${l#\# }"; done < "$B/device_check.sh"; }
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) OUT=$2; shift 2 ;;
