@@ -18,7 +18,7 @@
 // Weights U are laid out [alpha^3][Cout/COB][Cin][COB] (output channels padded with zeros to COB),
 // position t = (a * alpha + b) * alpha + c for (z, y, x) = (a, b, c).
 //
-// Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>; NT is 4 (the transforms' vector lanes);
+// Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>, -DCH_OUT=1 / -DIN4=1 (CPU layouts, below); NT is 4 (the transforms' vector lanes);
 // conv3d_wino_chunked (below, for small local memories) also -DCC=<n> -DKC=<n>.
 // Global range: {ceil(ntx/NT) * LWS, nty, ntz}, local {LWS, 1, 1}; ntx = ceil(W/m) etc.
 // Local memory: alpha^3 * NT * (Cin + Cout/COB*COB) floats, passed by the host (clSetKernelArg NULL).
@@ -35,45 +35,65 @@
 #endif
 
 // B^T and A^T applied to alpha vectors (lanes: the 4 tiles of the work-group).
+// Defined for a vector type T by macros, so the channel-lane variants below share them.
 #if WM == 2
 #define ALPHA 4
-inline void wino_bt(const float4* d, float4* e) {
-  e[0] = d[0] - d[2];
-  e[1] = d[1] + d[2];
-  e[2] = d[2] - d[1];
-  e[3] = d[1] - d[3];
-}
-inline void wino_at(const float4* m, float4* y) {
-  y[0] = m[0] + m[1] + m[2];
-  y[1] = m[1] - m[2] - m[3];
-}
+#define DEF_WINO_BT(name, T)           \
+  inline void name(const T* d, T* e) { \
+    e[0] = d[0] - d[2];                \
+    e[1] = d[1] + d[2];                \
+    e[2] = d[2] - d[1];                \
+    e[3] = d[1] - d[3];                \
+  }
+#define DEF_WINO_AT(name, T)           \
+  inline void name(const T* m, T* y) { \
+    y[0] = m[0] + m[1] + m[2];         \
+    y[1] = m[1] - m[2] - m[3];         \
+  }
 #define OVEC float8
 #define OVLOAD vload8
 #define OVSTORE vstore8
 #elif WM == 4
 #define ALPHA 6
-inline void wino_bt(const float4* d, float4* e) {
-  e[0] = 4.0f * d[0] - 5.0f * d[2] + d[4];
-  e[1] = d[3] + d[4] - 4.0f * (d[1] + d[2]);
-  e[2] = 4.0f * (d[1] - d[2]) + d[4] - d[3];
-  e[3] = 2.0f * (d[3] - d[1]) + d[4] - d[2];
-  e[4] = 2.0f * (d[1] - d[3]) + d[4] - d[2];
-  e[5] = 4.0f * d[1] - 5.0f * d[3] + d[5];
-}
-inline void wino_at(const float4* m, float4* y) {
-  const float4 p12 = m[1] + m[2], d12 = m[1] - m[2], p34 = m[3] + m[4], d34 = m[3] - m[4];
-  y[0] = m[0] + p12 + p34;
-  y[1] = d12 + 2.0f * d34;
-  y[2] = p12 + 4.0f * p34;
-  y[3] = d12 + 8.0f * d34 + m[5];
-}
+#define DEF_WINO_BT(name, T)                      \
+  inline void name(const T* d, T* e) {            \
+    e[0] = 4.0f * d[0] - 5.0f * d[2] + d[4];      \
+    e[1] = d[3] + d[4] - 4.0f * (d[1] + d[2]);    \
+    e[2] = 4.0f * (d[1] - d[2]) + d[4] - d[3];    \
+    e[3] = 2.0f * (d[3] - d[1]) + d[4] - d[2];    \
+    e[4] = 2.0f * (d[1] - d[3]) + d[4] - d[2];    \
+    e[5] = 4.0f * d[1] - 5.0f * d[3] + d[5];      \
+  }
+#define DEF_WINO_AT(name, T)                                                            \
+  inline void name(const T* m, T* y) {                                                 \
+    const T p12 = m[1] + m[2], d12 = m[1] - m[2], p34 = m[3] + m[4], d34 = m[3] - m[4]; \
+    y[0] = m[0] + p12 + p34;                                                           \
+    y[1] = d12 + 2.0f * d34;                                                           \
+    y[2] = p12 + 4.0f * p34;                                                           \
+    y[3] = d12 + 8.0f * d34 + m[5];                                                    \
+  }
 #define OVEC float16
 #define OVLOAD vload16
 #define OVSTORE vstore16
 #else
 #error "WM must be 2 or 4"
 #endif
+DEF_WINO_BT(wino_bt, float4)
+DEF_WINO_AT(wino_at, float4)
 #define NPOS (ALPHA * ALPHA * ALPHA)
+// CPU variants (0 = the layout above, which keeps every work-item of a GPU work-group busy):
+//   -DCH_OUT=1: phase 2 stores its accumulators as they are, M[t][channel block][tile][COB], and phase
+//     3 transforms with lanes = the COB channels of a block (wino_output_block), one (block, tile)
+//     per work-item, instead of transposing every product into [t][channel][tile] first;
+//   -DIN4=1: phase 1 transforms 4 input channels per work-item in float16 vectors (lanes: 4 channels
+//     x 4 tiles, which is also V's layout, so one store per position), the rest one at a time.
+// Both compute each value with the same operations in the same order as the default layout.
+#ifndef CH_OUT
+#define CH_OUT 0
+#endif
+#ifndef IN4
+#define IN4 0
+#endif
 #define SEG (WM * NT + 2)  // input columns of a work-group's row
 
 #if COB == 1
@@ -84,6 +104,35 @@ inline void wino_at(const float4* m, float4* y) {
 
 // The activation (common.cl) on the OVEC of a row segment.
 inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
+
+// One input row segment of the group (SEG floats from xs; zeros outside the volume) split into the
+// alpha x components of the 4 tiles: v[k], lane j = column xs + WM * j + k. Inside, two vector loads
+// and swizzles; at the borders, element by element.
+inline __attribute__((always_inline)) void wino_row(__global const float* row, bool rin, bool xin, int xs, int W, float4* v) {
+  if (rin && xin) {
+#if WM == 2
+    const float8 lo = vload8(0, row), hi = vload8(0, row + 2);
+    v[0] = lo.even;
+    v[1] = lo.odd;
+    v[2] = hi.even;
+    v[3] = hi.odd;
+#else
+    const float16 lo = vload16(0, row), hi = vload16(0, row + 4);
+    v[0] = lo.s048c;
+    v[1] = lo.s159d;
+    v[2] = lo.s26ae;
+    v[3] = lo.s37bf;
+    v[4] = hi.s048c;
+    v[5] = hi.s159d;
+#endif
+    return;
+  }
+  float d[SEG];
+#pragma unroll
+  for (int i = 0; i < SEG; ++i) d[i] = rin && xs + i >= 0 && xs + i < W ? row[i] : 0.0f;
+#pragma unroll
+  for (int k = 0; k < ALPHA; ++k) v[k] = (float4)(d[k], d[WM + k], d[2 * WM + k], d[3 * WM + k]);
+}
 
 // Phase 1 for one input channel `src` (all NT = 4 tiles), in float4 vectors whose lanes are the 4
 // tiles: each input row segment (SEG floats) is read once, the x pass splits it into the alpha x
@@ -99,22 +148,8 @@ inline void wino_input_channel(__global const float* src, int D, int H, int W, i
 #pragma unroll
     for (int b = 0; b < ALPHA; ++b) {
       const int y = y0 + b;
-      float d[SEG];
-#pragma unroll
-      for (int i = 0; i < SEG; ++i) d[i] = 0.0f;
-      if (z >= 0 && z < D && y >= 0 && y < H) {
-        __global const float* row = src + (size_t)z * plane + y * W + xs;
-        if (xin) {
-#pragma unroll
-          for (int i = 0; i < SEG; ++i) d[i] = row[i];
-        } else {
-#pragma unroll
-          for (int i = 0; i < SEG; ++i) d[i] = (xs + i >= 0 && xs + i < W) ? row[i] : 0.0f;
-        }
-      }
       float4 v[ALPHA], e[ALPHA];
-#pragma unroll
-      for (int k = 0; k < ALPHA; ++k) v[k] = (float4)(d[k], d[WM + k], d[2 * WM + k], d[3 * WM + k]);
+      wino_row(src + (size_t)z * plane + y * W + xs, z >= 0 && z < D && y >= 0 && y < H, xin, xs, W, v);
       wino_bt(v, e);
 #pragma unroll
       for (int c = 0; c < ALPHA; ++c) R[c][a * ALPHA + b] = e[c];
@@ -144,6 +179,62 @@ inline void wino_input_channel(__global const float* src, int D, int H, int W, i
     for (int q = 0; q < ALPHA * ALPHA; ++q) vstore4(r[q], 0, Vc + (q * ALPHA + c) * vstride);
   }
 }
+
+#if IN4
+DEF_WINO_BT(wino_bt16, float16)
+// Phase 1 for the 4 input channels from `src` (channel stride cs): as wino_input_channel, with lanes
+// (channel, tile), so position q * ALPHA + c of the 4 channels goes to Vc + (q * ALPHA + c) * vstride
+// as 16 consecutive floats.
+inline void wino_input_4ch(__global const float* src, size_t cs, int D, int H, int W, int z0, int y0, int xs,
+                           bool xin, __local float* Vc, int vstride) {
+  const int plane = H * W;
+  float16 R[ALPHA][ALPHA * ALPHA];
+#pragma unroll
+  for (int a = 0; a < ALPHA; ++a) {
+    const int z = z0 + a;
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {
+      const int y = y0 + b;
+      const bool rin = z >= 0 && z < D && y >= 0 && y < H;
+      __global const float* row = src + (size_t)z * plane + y * W + xs;
+      float4 v0[ALPHA], v1[ALPHA], v2[ALPHA], v3[ALPHA];
+      wino_row(row, rin, xin, xs, W, v0);
+      wino_row(row + cs, rin, xin, xs, W, v1);
+      wino_row(row + 2 * cs, rin, xin, xs, W, v2);
+      wino_row(row + 3 * cs, rin, xin, xs, W, v3);
+      float16 v[ALPHA], e[ALPHA];
+#pragma unroll
+      for (int k = 0; k < ALPHA; ++k) v[k] = (float16)(v0[k], v1[k], v2[k], v3[k]);
+      wino_bt16(v, e);
+#pragma unroll
+      for (int c = 0; c < ALPHA; ++c) R[c][a * ALPHA + b] = e[c];
+    }
+  }
+#pragma unroll
+  for (int c = 0; c < ALPHA; ++c) {
+    float16* r = R[c];
+    float16 i4[ALPHA], o4[ALPHA];
+#pragma unroll
+    for (int a = 0; a < ALPHA; ++a) {  // y pass
+#pragma unroll
+      for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];
+      wino_bt16(i4, o4);
+#pragma unroll
+      for (int b = 0; b < ALPHA; ++b) r[a * ALPHA + b] = o4[b];
+    }
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {  // z pass
+#pragma unroll
+      for (int a = 0; a < ALPHA; ++a) i4[a] = r[a * ALPHA + b];
+      wino_bt16(i4, o4);
+#pragma unroll
+      for (int a = 0; a < ALPHA; ++a) r[a * ALPHA + b] = o4[a];
+    }
+#pragma unroll
+    for (int q = 0; q < ALPHA * ALPHA; ++q) vstore16(r[q], 0, Vc + (q * ALPHA + c) * vstride);
+  }
+}
+#endif
 
 // Phase 3 for output channel `co` (all 4 tiles), lanes = tiles: the z and y passes per x component,
 // then the x pass gives the m output columns of every tile, interleaved into the row's WM * NT
@@ -212,6 +303,76 @@ inline void wino_output_channel(__local const float* mp, int ts, int co, __globa
   }
 }
 
+#if CH_OUT
+DEF_WINO_AT(wino_atc, VEC)
+// Phase 3 with lanes = the COB output channels from cb * COB, for tile j of the group (-DCH_OUT=1):
+// the products of position t at mb + t * ts (COB floats each). The m^3 outputs are written channel by
+// channel, m consecutive x at a time, with bias, residual and activation.
+inline void wino_output_block(__local const float* mb, int ts, int cb, int j, __global const float* restrict bias,
+                              __global const float* res, __global float* out, int D, int H, int W, int Cout,
+                              int tz, int ty, int tx0, int act, int has_res) {
+  const int plane = H * W;
+  VEC U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
+#pragma unroll
+  for (int c = 0; c < ALPHA; ++c) {
+    VEC q[ALPHA * ALPHA];
+#pragma unroll
+    for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = VLOAD(0, mb + (r * ALPHA + c) * ts);
+    VEC s[WM * ALPHA];
+    VEC i4[ALPHA], o4[WM];
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {  // z pass
+#pragma unroll
+      for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
+      wino_atc(i4, o4);
+#pragma unroll
+      for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
+    }
+#pragma unroll
+    for (int a = 0; a < WM; ++a) {  // y pass
+#pragma unroll
+      for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
+      wino_atc(i4, o4);
+#pragma unroll
+      for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
+    }
+  }
+  const int co0 = cb * COB;
+  const int nco = min(COB, Cout - co0);
+  const int x0 = WM * (tx0 + j);
+  const int nx = min(WM, W - x0);
+  if (nx <= 0) return;
+  float bv[COB];
+#pragma unroll
+  for (int c = 0; c < COB; ++c) bv[c] = c < nco ? bias[co0 + c] : 0.0f;
+  const size_t cstride = (size_t)D * plane;
+#pragma unroll
+  for (int r = 0; r < WM * WM; ++r) {
+    const int z = WM * tz + r / WM, y = WM * ty + r % WM;
+    if (z >= D || y >= H) continue;
+    VEC i4[ALPHA], o4[WM];
+#pragma unroll
+    for (int c = 0; c < ALPHA; ++c) i4[c] = U[c][r];
+    wino_atc(i4, o4);  // o4[k], lane c: column x0 + k of channel co0 + c
+    float ov[WM * COB];
+#pragma unroll
+    for (int k = 0; k < WM; ++k) VSTORE(o4[k], k, ov);
+    const size_t base = (size_t)co0 * cstride + (size_t)z * plane + y * W + x0;
+    for (int c = 0; c < nco; ++c) {
+      const size_t o = base + c * cstride;
+#pragma unroll
+      for (int k = 0; k < WM; ++k) {
+        if (k < nx) {
+          float v = ov[k * COB + c] + bv[c];
+          if (has_res) v += res[o + k];
+          out[o + k] = apply_act(v, act);
+        }
+      }
+    }
+  }
+}
+#endif
+
 // The whole block in local memory: V holds every input channel, M every output channel.
 __kernel void conv3d_wino(__global const float* restrict in, __global const float* restrict u,
                           __global const float* restrict bias, __global const float* res,
@@ -228,8 +389,16 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
   const int xs = WM * tx0 - 1;  // first input column of the group
   const bool xin = xs >= 0 && xs + SEG <= W;
 
-  // 1. Input transform, one input channel per iteration.
+  // 1. Input transform, one input channel (IN4: four) per iteration.
+#if IN4
+  const int c4 = Cin / 4;
+  for (int q = lid; q < c4; q += LWS)
+    wino_input_4ch(in + (size_t)4 * q * D * plane, (size_t)D * plane, D, H, W, z0, y0, xs, xin, V + 4 * q * NT,
+                   Cin * NT);
+  for (int ci = 4 * c4 + lid; ci < Cin; ci += LWS)
+#else
   for (int ci = lid; ci < Cin; ci += LWS)
+#endif
     wino_input_channel(in + (size_t)ci * D * plane, D, H, W, z0, y0, xs, xin, V + ci * NT, Cin * NT);
   barrier(CLK_LOCAL_MEM_FENCE);
 
@@ -247,6 +416,10 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
 #pragma unroll
       for (int j = 0; j < NT; ++j) acc[j] = fma((VEC)(vt[ci * NT + j]), w, acc[j]);
     }
+#if CH_OUT
+#pragma unroll
+    for (int j = 0; j < NT; ++j) VSTORE(acc[j], p * NT + j, M);  // M[t][cb][j][COB], p = t * ncb + cb
+#else
     __local float* mt = M + (t * Coutp + cb * COB) * NT;
 #pragma unroll
     for (int j = 0; j < NT; ++j) {
@@ -255,12 +428,19 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
 #pragma unroll
       for (int c = 0; c < COB; ++c) mt[c * NT + j] = a[c];
     }
+#endif
   }
   barrier(CLK_LOCAL_MEM_FENCE);
 
-  // 3. Output transform, one output channel per iteration.
+  // 3. Output transform, one output channel (CH_OUT: one channel block of one tile) per iteration.
+#if CH_OUT
+  for (int p = lid; p < ncb * NT; p += LWS)
+    wino_output_block(M + p * COB, ncb * NT * COB, p / NT, p % NT, bias, res, out, D, H, W, Cout, tz, ty, tx0,
+                      act, has_res);
+#else
   for (int co = lid; co < Cout; co += LWS)
     wino_output_channel(M + co * NT, Coutp * NT, co, bias, res, out, D, H, W, tz, ty, tx0, act, has_res);
+#endif
 }
 
 // The same convolution for small local memories (GPUs: 32-48 KB), F(2) only: input channels in

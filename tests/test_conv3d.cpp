@@ -413,6 +413,9 @@ TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial ch
       return ctx.to_host(tout);
     };
     INFO("cin " << c.cin << " cout " << c.cout << " in " << c.D << "x" << c.H << "x" << c.W);
+    // Compared with the whole-block kernel in its gpu layout (the chunked kernel's): the cpu layout
+    // applies SiLU / sigmoid per element, not per row vector, which may differ in the last bit.
+    dvt::ScopedOps gpu_layout([](rt::OpSettings& o) { o.winograd_layout = 2; });
     const auto whole = run();
     REQUIRE(ctx.last_launch().find("winograd F(2)") != std::string::npos);
     // Where the whole block (64 x 4 x (cin + cout padded) floats) fits the device's local memory less
@@ -475,4 +478,61 @@ TEST_CASE("conv3d direct path at the Winograd layers' shapes (Conv3dPath::Direct
   run_case({32, 32, 5, 6, 11, 3, 1, Act::ReLU, false}, 2700);
   run_case({64, 64, 2, 3, 5, 3, 1, Act::LeakyReLU, true}, 2701);
   run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 2702);
+}
+
+// The whole-block Winograd kernel's two work-item layouts (OpSettings::winograd_layout; cpu: channel
+// lanes in the transforms, four input channels per work-item; gpu: one channel per work-item): the
+// same operations per value in the same order, so bit-identical outputs (checked; for SiLU and sigmoid
+// only within the tolerance: the cpu layout evaluates exp per element, the gpu layout per row vector),
+// both against the reference within the F(2) / F(4) tolerances; shapes with input channels not a
+// multiple of 4 (the single-channel tail of the cpu layout), partial channel blocks, every border,
+// residual in place.
+static double dvt_mean_sq(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x * x;
+  return s / double(std::max<size_t>(1, v.size()));
+}
+
+TEST_CASE("conv3d Winograd cpu and gpu layouts: bit-identical, F(2) and F(4), odd channel counts, borders") {
+  auto& ctx = dvt::ctx();
+  Conv3dPathGuard path(rt::Conv3dPath::Winograd);
+  struct S {
+    int cin, cout, D, H, W;
+  };
+  unsigned seed = 5000;
+  const Act acts[] = {Act::LeakyReLU, Act::SiLU, Act::None, Act::Sigmoid, Act::ReLU, Act::LeakyReLU};
+  for (int m : {2, 4})
+    for (int i = 0; i < 6; ++i) {
+      const S sh = std::vector<S>{S{5, 7, 5, 7, 13}, S{7, 20, 3, 6, 11}, S{32, 32, 5, 6, 19}, S{9, 1, 4, 5, 9},
+                                  S{4, 16, 1, 1, 3}, S{33, 17, 3, 4, 40}}[size_t(i)];
+      const Act act = acts[i];
+      INFO("m " << m << " cin " << sh.cin << " cout " << sh.cout << " in " << sh.D << "x" << sh.H << "x" << sh.W);
+      dvt::ScopedOps mg([m](rt::OpSettings& o) { o.winograd_m = m; });
+      const auto in = dvt::randn(size_t(sh.cin) * sh.D * sh.H * sh.W, ++seed);
+      const auto w = dvt::randn(size_t(sh.cout) * sh.cin * 27, ++seed, 0.2f);
+      const auto b = dvt::randn(size_t(sh.cout), ++seed);
+      const auto res = dvt::randn(size_t(sh.cout) * sh.D * sh.H * sh.W, ++seed);
+      auto cw = ops::conv3d_weights(ctx, w, b, sh.cout, sh.cin, 3, 1, "layout");
+      auto tin = ctx.from_host(in, {sh.cin, sh.D, sh.H, sh.W}, "in");
+      int Do, Ho, Wo;
+      const auto ref = conv3d_ref(in, sh.cin, sh.D, sh.H, sh.W, w, b, sh.cout, 3, 1, act, &res, Do, Ho, Wo);
+      auto run = [&](int layout) {
+        dvt::ScopedOps lg([layout](rt::OpSettings& o) { o.winograd_layout = layout; });
+        auto tout = ctx.from_host(res, {sh.cout, sh.D, sh.H, sh.W}, "out");
+        ops::conv3d(ctx, tin, tout, cw, act, &tout);
+        return ctx.to_host(tout);
+      };
+      const auto cpu = run(1);
+      const bool whole = ctx.last_launch().find(" cpu layout") != std::string::npos;
+      const auto gpu = run(2);
+      CHECK(ctx.last_launch().find(" cpu layout") == std::string::npos);
+      // The chunked kernel (small local memories) has one layout only.
+      if (whole && act != Act::SiLU && act != Act::Sigmoid) CHECK(cpu == gpu);
+      if (whole) CHECK(ctx.last_launch().find("winograd F(") != std::string::npos);
+      DVT_CHECK_CLOSE(gpu, ref, cw.wino_m == 4 ? 2e-5 + 1.5e-4 * std::sqrt(dvt_mean_sq(ref)) : 2e-5, 1e-4);
+      DVT_CHECK_CLOSE(cpu, ref, cw.wino_m == 4 ? 2e-5 + 1.5e-4 * std::sqrt(dvt_mean_sq(ref)) : 2e-5, 1e-4);
+    }
+  rt::OpSettings bad = ctx.settings().ops;
+  bad.winograd_layout = 3;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }

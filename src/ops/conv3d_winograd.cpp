@@ -72,6 +72,15 @@ Chunks wino_chunks(int lws, int cob, int cin, int cout, uint64_t avail) {
 
 }  // namespace
 
+// The whole-block kernel's CPU layouts (cl/conv3d_winograd.cl, CH_OUT and IN4): fewer, wider vector
+// operations per work-item, but only Cout / COB * 4 (resp. Cin / 4) busy work-items in the output
+// (input) transform, so GPUs keep the channel-per-work-item layout. OpSettings::winograd_layout
+// overrides the choice (0 = by device type).
+static bool wino_cpu_layout(const rt::Context& ctx) {
+  const int l = ctx.settings().ops.winograd_layout;
+  return l == 0 ? ctx.limits().is_cpu : l == 1;
+}
+
 int wino_cob(const rt::Context& ctx, int cout) {
   if (ctx.limits().is_cpu) return cout >= 16 ? 16 : 4;
   return cout >= 8 ? 8 : 4;
@@ -150,6 +159,8 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
                      std::to_string(npos * ncb * cob * w.cin * sizeof(float)));
   std::ostringstream opt;
   opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws;
+  const bool cpu_layout = whole && wino_cpu_layout(ctx);
+  if (cpu_layout) opt << " -DCH_OUT=1 -DIN4=1";
   if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
   cl_kernel kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
   size_t kwg = 0;
@@ -164,7 +175,7 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   const size_t ntx = size_t((W + m - 1) / m), nty = size_t((H + m - 1) / m), ntz = size_t((D + m - 1) / m);
   const size_t groups_x = (ntx + 3) / 4;
   ctx.launch(kern, {groups_x * size_t(lws), nty, ntz}, {size_t(lws), 1, 1},
-             where + " winograd F(" + std::to_string(m) + ")" + (whole ? "" : " chunked"));
+             where + " winograd F(" + std::to_string(m) + ")" + (whole ? cpu_layout ? " cpu layout" : "" : " chunked"));
   return true;
 }
 

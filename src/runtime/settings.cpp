@@ -160,6 +160,9 @@ void validate(const OpSettings& o) {
     throw InputError("conv2d path " + std::to_string(p2) + " is not a Conv2dPath value");
   if (o.winograd_m != 2 && o.winograd_m != 4)
     throw InputError("winograd_m = " + std::to_string(o.winograd_m) + ": expected 2 or 4");
+  if (o.winograd_layout < 0 || o.winograd_layout > 2)
+    throw InputError("Winograd layout " + std::to_string(o.winograd_layout) +
+                     ": expected 0 (device default), 1 (cpu) or 2 (gpu)");
   if (o.conv3d_map < 0 || o.conv3d_map > 2)
     throw InputError("conv3d map " + std::to_string(o.conv3d_map) + ": expected 0 (device default), 1 (rows) or 2 (linear)");
   const bool tile3 = o.conv3d_cob || o.conv3d_xb;
@@ -195,6 +198,11 @@ Settings settings_for(const ModelOptions& o) {
   if (const char* e = set("DVANET_TUNING")) s.tuning_file = e;
   if (const char* e = set("DVANET_CONV3D")) s.ops.conv3d_path = parse_conv3d_path(e, "DVANET_CONV3D");
   if (const char* e = set("DVANET_WINOGRAD_M")) s.ops.winograd_m = parse_winograd_m(e, "DVANET_WINOGRAD_M");
+  if (const char* e = set("DVANET_WINOGRAD_LAYOUT")) {
+    const std::string v = e;
+    if (v != "cpu" && v != "gpu") throw InputError("DVANET_WINOGRAD_LAYOUT='" + v + "': expected cpu or gpu");
+    s.ops.winograd_layout = v == "cpu" ? 1 : 2;
+  }
   if (const char* e = set("DVANET_CONV3D_MAP")) {
     const std::string v = e;
     if (v != "rows" && v != "linear") throw InputError("DVANET_CONV3D_MAP='" + v + "': expected rows or linear");

@@ -31,6 +31,10 @@ struct OpSettings {
   // 1 = rows (global {x tiles, channel blocks, rows}), 2 = linear ((row, x tile) in one dimension,
   // branch-free borders, work-group from the kernel's preferred multiple); cl/conv3d.cl, LINEAR.
   int conv3d_map = 0;
+  // Work-item layout of the whole-block Winograd kernel: 0 = the device's default (cpu on CPUs, gpu on
+  // GPUs), 1 = cpu (channel-lane transforms, cl/conv3d_winograd.cl CH_OUT / IN4), 2 = gpu (one channel
+  // per work-item in the transforms). Both give the same numbers.
+  int winograd_layout = 0;
   // Test aid: the local memory (bytes) the launchers plan with is at most this (0 = the device's
   // CL_DEVICE_LOCAL_MEM_SIZE), so that a CPU device chooses its kernels as a GPU with that much would.
   uint64_t local_mem_limit = 0;
