@@ -2,8 +2,10 @@
 // the split per stage and per layer (with profiling), peak device memory, and time to the first pair.
 //
 //   dvanet_bench --weights W [--device N] [--runs 5] [--size HxW:maxdisp ...] [--image pair.png]
-//                [--profile] [--json out.json]
-// The input is the bundled example pair resized to each size.
+//                [--profile] [--json out.json] [--ceiling GFLOPS | --sgemm-json sgemm.json]
+// The input is the bundled example pair resized to each size. With --profile the per-layer table is a
+// roofline (include/dvanet/roofline.hpp): FLOPs, bytes, time, GFLOP/s and % of the SGEMM ceiling
+// (--ceiling, or the "gflops" of tools/bench/sgemm_ceiling.py's JSON line), per layer and per class.
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -20,6 +22,7 @@
 
 #include "cli_util.hpp"
 #include "dvanet/dvanet.hpp"
+#include "dvanet/roofline.hpp"
 
 namespace {
 
@@ -43,10 +46,24 @@ double model_gmac(int H, int W, int maxdisp) {
   return (270e3 * double(H) * W + 519e3 * cells) * 1e-9;
 }
 
+// The "gflops" value of tools/bench/sgemm_ceiling.py's one-line JSON.
+double read_ceiling(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string s = ss.str();
+  const auto k = s.find("\"gflops\":");
+  double v = 0;
+  if (!f || k == std::string::npos || std::sscanf(s.c_str() + k + 9, "%lf", &v) != 1 || !(v > 0))
+    throw dvanet::InputError("--sgemm-json " + path + ": no positive \"gflops\" value (want sgemm_ceiling.py's output)");
+  return v;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string weights, image = "examples/motorcycle_pair.png", json;
+  std::string weights, image = "examples/motorcycle_pair.png", json, sgemm_json;
+  double ceiling = 0;
   int device = 0, runs = 5;
   bool profile = false;
   std::vector<std::string> sizes;
@@ -64,8 +81,10 @@ int main(int argc, char** argv) {
       else if (a == "--image") image = next();
       else if (a == "--json") json = next();
       else if (a == "--profile") profile = true;
+      else if (a == "--ceiling") ceiling = dvanet::cli::parse_double(a, next());
+      else if (a == "--sgemm-json") sgemm_json = next();
       else {
-        std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F]\n");
+        std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F] [--ceiling GFLOPS | --sgemm-json F]\n");
         return 2;
       }
     }
@@ -74,6 +93,7 @@ int main(int argc, char** argv) {
   }
   if (sizes.empty()) sizes = {"256x512:192"};
   try {
+    if (!sgemm_json.empty()) ceiling = read_ceiling(sgemm_json);
     cv::Mat pair = cv::imread(image, cv::IMREAD_COLOR);
     if (pair.empty() || pair.cols % 2) throw dvanet::InputError("cannot read side-by-side pair " + image);
     const cv::Mat lsrc = pair(cv::Rect(0, 0, pair.cols / 2, pair.rows)), rsrc = pair(cv::Rect(pair.cols / 2, 0, pair.cols / 2, pair.rows));
@@ -99,6 +119,7 @@ int main(int argc, char** argv) {
       std::vector<double> times;
       std::map<std::string, std::vector<double>> stage, layer;
       const auto macs = first.layer_macs;
+      const auto costs = first.layer_cost;
       for (int k = 0; k < runs; ++k) {
         auto out = m.run(L, R);
         times.push_back(out.total_ms);
@@ -109,17 +130,10 @@ int main(int argc, char** argv) {
       std::printf("%dx%d maxdisp %d: median %.1f ms over %d runs (first run %.1f ms, model load %.1f ms), %.1f GMAC, %.2f GFLOP/s, peak device memory %.1f MiB\n",
                   H, W, maxdisp, med, runs, first_ms, load_ms, gmac, 2 * gmac / (med * 1e-3), double(m.peak_device_bytes()) / (1 << 20));
       for (auto& kv : stage) std::printf("  stage %-20s %9.1f ms\n", kv.first.c_str(), median(kv.second));
-      if (profile) {
-        std::vector<std::pair<double, std::string>> top;
-        for (auto& kv : layer) top.push_back({median(kv.second), kv.first});
-        std::sort(top.rbegin(), top.rend());
-        for (auto& t : top) {
-          auto it = macs.find(t.second);
-          const double m = it == macs.end() ? 0 : it->second;
-          std::printf("  layer %-45s %9.2f ms %8.1f MMAC %7.2f GFLOP/s\n", t.second.c_str(), t.first, m * 1e-6,
-                      t.first > 0 ? 2 * m / (t.first * 1e6) : 0.0);
-        }
-      }
+      std::map<std::string, double> layer_med;
+      for (auto& kv : layer) layer_med[kv.first] = median(kv.second);
+      const auto roof = dvanet::roofline(layer_med, costs, ceiling);
+      if (profile) std::fputs(dvanet::roofline_text(roof).c_str(), stdout);
       js << (si ? ", " : "") << "{\"height\": " << H << ", \"width\": " << W << ", \"maxdisp\": " << maxdisp
          << ", \"median_ms\": " << med << ", \"first_ms\": " << first_ms << ", \"load_ms\": " << load_ms
          << ", \"gmac\": " << gmac << ", \"peak_bytes\": " << m.peak_device_bytes() << ", \"stages\": {";
@@ -131,7 +145,9 @@ int main(int argc, char** argv) {
       js << "}, \"layer_macs\": {";
       c = false;
       for (auto& kv : macs) { js << (c ? ", " : "") << "\"" << kv.first << "\": " << kv.second; c = true; }
-      js << "}}";
+      js << "}";
+      if (profile) js << ", \"roofline\": " << dvanet::roofline_json(roof);
+      js << "}";
     }
     js << "]}\n";
     if (!json.empty()) std::ofstream(json) << js.str();

@@ -103,6 +103,16 @@ struct RunOptions {
 // convention for "no value") and 0 in Outputs::valid; confidence, disparity_right and depth_norm are
 // never marked.
 
+// Cost of one layer, for the roofline table (include/dvanet/roofline.hpp, dvanet_bench --profile);
+// the counting rules are in docs/design.md, "Roofline".
+struct LayerCost {
+  std::string kind;         // layer class, e.g. "Winograd 3x3x3", "deconvolution", "32->1 heads"
+  double flops = 0;         // nominal: 2 x multiply-adds of the direct formula (other ops: their arithmetic)
+  double gemm_flops = 0;    // Winograd layers: 2 x the multiply-adds of the batched GEMM it runs; else 0
+  double bytes_read = 0;    // input(s), weights (as stored on the device), bias, residual, scale
+  double bytes_written = 0; // output(s)
+};
+
 struct Outputs {
   int width = 0, height = 0;         // the input's size
   std::vector<float> disparity;      // height x width, pixels; +infinity where invalid (see above)
@@ -116,6 +126,7 @@ struct Outputs {
   std::map<std::string, double> stage_ms;  // feature extraction, volume, aggregation, regression
   std::map<std::string, double> layer_ms;  // per layer, only with ModelOptions::profiling
   std::map<std::string, double> layer_macs;  // multiply-accumulates per layer (convs and attention)
+  std::map<std::string, LayerCost> layer_cost;  // per layer (both views summed), only with profiling
   double total_ms = 0;
 };
 

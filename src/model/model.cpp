@@ -208,7 +208,7 @@ Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& righ
   ctx.upload(m.ws.acts().right.buf, r.data(), r.size() * 4, "right image");
   ctx.clear_profile();
   net::ForwardOutputs fo = net::forward(ctx, m.weights, m.ws, m.maxdisp, want_prob, &out.stage_ms, nullptr,
-                                        &out.layer_macs, want_conf);
+                                        &out.layer_macs, want_conf, ctx.profiling() ? &out.layer_cost : nullptr);
   out.disparity = crop(ctx.to_host(*fo.disparity, "disparity"), 1, Hp, Wp, H, W);
   out.depth_norm = crop(ctx.to_host(*fo.depth_norm, "depth_norm"), 1, Hp, Wp, H, W);
   if (want_conf) out.confidence = crop(ctx.to_host(*fo.confidence, "confidence"), 1, Hp, Wp, H, W);

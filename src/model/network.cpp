@@ -4,6 +4,8 @@
 
 #include <chrono>
 
+#include "model/layer_cost.hpp"
+
 namespace dvanet::net {
 namespace {
 
@@ -169,9 +171,13 @@ struct Fwd {
   Activations& a;
   const TraceFn& trace;
   std::map<std::string, double>* macs;  // multiply-accumulates per layer, when wanted
+  std::map<std::string, LayerCost>* costs = nullptr;  // FLOPs / bytes per layer (roofline), when wanted
 
   void count(const std::string& layer, double m) {
     if (macs) (*macs)[layer] += m;
+  }
+  void tally(const std::string& layer, const LayerCost& c) {
+    if (costs) cost::add((*costs)[layer], c);
   }
   void tr(const std::string& name, const Tensor& t) {
     if (trace) trace(name, t);
@@ -179,21 +185,30 @@ struct Fwd {
   void conv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr,
             const Tensor* scale = nullptr) {
     count(w.name, double(out.numel()) * (w.cin / w.groups) * w.k * w.k);
+    tally(w.name, cost::conv2d(w.cin, w.cout, w.k, w.groups, in.dim(1), in.dim(2), out.dim(1), out.dim(2), res, scale));
     ops::conv2d(ctx, in, out, w, act, res, scale);
   }
   void conv3(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr) {
     count(w.name, double(out.numel()) * w.cin * w.k * w.k * w.k);
+    // Winograd where the op would take it (src/ops/conv3d.cpp: weights transformed at upload, at
+    // least 16 output channels, default or forced Winograd path).
+    const auto path = ctx.settings().ops.conv3d_path;
+    const bool wino = w.wino_m > 0 && (path == Conv3dPath::Winograd || (path == Conv3dPath::Auto && w.cout >= 16));
+    tally(w.name, cost::conv3d(w.cin, w.cout, w.k, in.dim(1), in.dim(2), in.dim(3), out.dim(1), out.dim(2), out.dim(3),
+                               res, wino ? w.wino_m : 0, w.wino_cob));
     ops::conv3d(ctx, in, out, w, act, res);
   }
   // ConvTranspose3d k3 s2: {cin,D,H,W} -> {cout,2D,2H,2W}; res may be `out` (accumulated in place).
   void deconv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res) {
     count(w.name, double(in.numel()) * w.cout * 27);
+    tally(w.name, cost::deconv3d(w.cin, w.cout, in.dim(1), in.dim(2), in.dim(3), res));
     ops::deconv3d(ctx, in, out, w, act, res);
   }
   // Windowed attention block: {C,D,H,W} -> {C,D,H,W}.
   void attention(const Tensor& in, Tensor& out, const ops::AttentionWeights& w) {
     const double tokens = double(in.numel()) / w.c;  // before padding; qkv, attention, final
     count(w.name, tokens * (3 * w.c * w.c + 2 * 64 * w.c + w.c * w.c));
+    tally(w.name, cost::attention(w.c, tokens));
     ops::attention_block(ctx, in, out, w);
   }
 
@@ -207,6 +222,7 @@ struct Fwd {
       x = e;
     }
     conv(*x, dw, m.dw, Act::SiLU);  // {C*e, H/s, W/s}
+    tally(m.se.name, cost::squeeze_excite(m.se.c, m.se.sq, dw.dim(1), dw.dim(2)));
     ops::squeeze_excite(ctx, dw, se, m.se);  // {C*e}
     conv(dw, out, m.proj, Act::None, m.residual ? &in : nullptr, &se);
   }
@@ -398,11 +414,12 @@ rt::Tensor& hourglass_forward(rt::Context& ctx, const NetWeights& w, Workspace& 
 
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace, std::map<std::string, double>* layer_macs,
-                       bool want_confidence) {
+                       bool want_confidence, std::map<std::string, LayerCost>* layer_cost) {
   Activations& a = ws.acts();
   if (want_probability && !a.prob.buf) throw DeviceError("internal: workspace slot 'prob' is not planned");
   if (trace && !a.trace_volume_diff.buf) throw DeviceError("internal: workspace slot 'trace_volume_diff' is not planned");
-  Fwd f{ctx, a, trace, layer_macs};
+  Fwd f{ctx, a, trace, layer_macs, layer_cost};
+  const int h = a.feat_l.dim(1), wq = a.feat_l.dim(2), D = maxdisp / 4, H = a.disp.dim(0), W = a.disp.dim(1);
   auto t0 = std::chrono::steady_clock::now();
   auto stage_done = [&](const char* name) {
     if (!times) return;
@@ -418,8 +435,10 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   f.tr("fe_depth_l3", a.fatt);
   f.features(a.right, a.feat_r, w, false);
   f.tr("features_right", a.feat_r);
+  f.tally("channel_attention", cost::elementwise(double(a.fatt.numel()), 3));  // exp, add, divide
   ops::activation(ctx, a.fatt, a.chatt, Act::Sigmoid, "channel_attention");  // A {32,h,w}
   f.tr("channel_attention", a.chatt);
+  f.tally("depth_regression", cost::depth_regression(a.fatt.dim(0), h, wq, H, W));
   ops::depth_regression(ctx, a.fatt, a.depth);  // Z {H,W}
   stage_done("feature extraction");
 
@@ -428,6 +447,7 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
     ops::diff_volume(ctx, a.feat_l, a.feat_r, nullptr, a.trace_volume_diff);
     f.tr("volume_diff", a.trace_volume_diff);
   }
+  f.tally("diff_volume", cost::diff_volume(a.feat_l.dim(0), a.vA.dim(0), D, h, wq));
   ops::diff_volume(ctx, a.feat_l, a.feat_r, &a.chatt, a.vA);
   f.tr("volume_attended", a.vA);
   stage_done("volume");
@@ -450,6 +470,7 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   f.tr("classif_att_dis", a.att);
 
   // 5. C_tda = C_agg * softmax_d(att) {32,D,h,w}, in place.
+  f.tally("C_tda", cost::softmax_multiply(a.cagg.dim(0), D, h, wq));
   ops::softmax_d_multiply(ctx, a.cagg, a.att, a.cagg, "C_tda");
 
   // 6. logits = classif0(dres1(dres0(C_tda))) {1,D,h,w}.
@@ -469,6 +490,7 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   ForwardOutputs out;
   out.probability = want_probability ? &a.prob : nullptr;
   out.confidence = want_confidence ? &a.conf : nullptr;
+  f.tally("regression", cost::disparity_regression(D, h, wq, maxdisp, H, W));
   ops::disparity_regression(ctx, a.logits, maxdisp, a.disp, out.probability, "regression", out.confidence);
   stage_done("regression");
   out.disparity = &a.disp;

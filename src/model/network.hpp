@@ -151,7 +151,8 @@ using StageTimes = std::map<std::string, double>;
 // The workspace must be prepared for this size; its tensors left and right hold the inputs.
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace = nullptr,
-                       std::map<std::string, double>* layer_macs = nullptr, bool want_confidence = false);
+                       std::map<std::string, double>* layer_macs = nullptr, bool want_confidence = false,
+                       std::map<std::string, LayerCost>* layer_cost = nullptr);
 
 // One hourglass of the network alone, for its fixture test: `which` is "volume_agg.4",
 // "dres_att_dis.2" or "dres1"; x is {32, maxdisp/4, H/4, W/4} of a workspace prepared for H x W at
