@@ -82,8 +82,9 @@ class Runner:
                 cfg["INFERENCE_PRECISION_HINT"] = "f32"
             self.compiled = core.compile_model(core.read_model(onnx), "CPU", cfg)
             self.req = self.compiled.create_infer_request()
-            self.version = f"OpenVINO {ov.__version__}"
-            self.precision = str(self.compiled.get_property("INFERENCE_PRECISION_HINT"))
+            self.version = f"OpenVINO {ov.__version__.split('-')[0]}"
+            prec = str(self.compiled.get_property("INFERENCE_PRECISION_HINT"))  # "<Type: 'bfloat16'>"
+            self.precision = prec.split("'")[1] if prec.count("'") == 2 else prec
             out = self.compiled.output("disparity")
 
             def run(l, r):

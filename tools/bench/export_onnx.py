@@ -31,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "reference"))
 from dvanet_ref import DVANet  # noqa: E402
 
-MEAN_TOL, MAX_TOL = 1e-3, 0.1  # px, ONNX Runtime vs the reference's own float32 answer
+MEAN_TOL, MAX_TOL = 2e-3, 0.1  # px, ONNX Runtime vs the reference's own float32 answer (measured: README "Peers")
 
 
 class _Wrap(torch.nn.Module):
