@@ -13,7 +13,8 @@ TorchScript exporter; torch 1.13 from Debian or a current PyPI torch with dynamo
 writes one); the reference model runs on it in float32 and its disparity is saved as OUT.ref.npy.
 --check-python: an interpreter with onnxruntime; it runs the exported file on the same inputs
 (bench_peer.py --peer onnxruntime) and the export fails (exit 1, file removed) unless the two
-disparities agree to mean <= 1e-3 px and max <= 0.1 px (measured: see bench/RESULTS.md).
+disparities agree to mean <= 1.5e-3 px and max <= 0.06 px (about 2x the measured 7.0e-4 / 0.028 px
+at 128x256/64 and 4.1e-4 / 0.029 px at 256x512/192, Debian torch 1.13 + ONNX Runtime 1.32).
 Prints one JSON line.
 """
 import argparse
@@ -31,7 +32,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "reference"))
 from dvanet_ref import DVANet  # noqa: E402
 
-MEAN_TOL, MAX_TOL = 2e-3, 0.1  # px, ONNX Runtime vs the reference's own float32 answer (measured: README "Peers")
+MEAN_TOL, MAX_TOL = 1.5e-3, 0.06  # px; measured 7.0e-4 / 0.028 (128x256/64), 4.1e-4 / 0.029 (256x512/192)
 
 
 class _Wrap(torch.nn.Module):
