@@ -28,13 +28,19 @@ EXTRAS=${EXTRAS-"sgemm profile clblast tune start variants"}
 BENCH_VENVS=${BENCH_VENVS:-$BUILD/bench-venvs}
 PEER_TIMEOUT=${PEER_TIMEOUT:-1800}
 OUT=${OUT:-$BUILD/bench-out}
+has() { case " $1 " in *" $2 "*) return 0 ;; *) return 1 ;; esac; }
+for p in $PEERS; do has "openvino-f32 openvino onnxruntime torch-pypi torch-debian" "$p" \
+  || { echo "run_bench: PEERS: unknown peer '$p' (openvino-f32 openvino onnxruntime torch-pypi torch-debian)" >&2; exit 2; }; done
+for x in $EXTRAS; do has "sgemm profile clblast tune start variants" "$x" \
+  || { echo "run_bench: EXTRAS: unknown part '$x' (sgemm profile clblast tune start variants)" >&2; exit 2; }; done
+for s in $SIZES; do [[ $s =~ ^[0-9]+x[0-9]+:[0-9]+$ ]] || { echo "run_bench: SIZES: bad size '$s' (want HxW:maxdisp)" >&2; exit 2; }; done
+[ -n "$SIZES" ] || { echo "run_bench: SIZES is empty" >&2; exit 2; }
 START_S=$(date +%s)
 LOAD_START=$(cut -d' ' -f1-3 /proc/loadavg)
 mkdir -p "$OUT" "$BENCH_VENVS"
 rm -f "$OUT"/peers.jsonl "$OUT"/exports.jsonl "$OUT"/profile.json "$OUT"/sgemm.json "$OUT"/dvanet_acc.json \
       "$OUT"/clblast.txt "$OUT"/tune.txt "$OUT"/start.json "$OUT"/dvanet_default.json "$OUT"/dvanet_direct.json \
       "$OUT"/dvanet_f4.json
-has() { case " $1 " in *" $2 "*) return 0 ;; *) return 1 ;; esac; }
 log() { echo "== $*"; }
 export OMP_NUM_THREADS=$THREADS
 SYSPY=/usr/bin/python3  # Debian's: numpy + cv2 for the inputs and the summary

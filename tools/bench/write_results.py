@@ -148,6 +148,13 @@ def roofline_lines(prof, first_only_layers=True):
     return lines
 
 
+def write_atomic(path, text):
+    tmp = path + ".part"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
 def replace_between(text, begin, end, body):
     i, j = text.find(begin), text.find(end)
     if i < 0 or j < i:
@@ -223,7 +230,7 @@ def report(a):
 
     old = open(a.results).read() if os.path.exists(a.results) else "# Benchmark results\n\nNewest first.\n"
     head, sep, rest = old.partition("\n## ")
-    open(a.results, "w").write(head.rstrip() + "\n\n" + section + ("\n## " + rest if sep else ""))
+    write_atomic(a.results, head.rstrip() + "\n\n" + section + ("\n## " + rest if sep else ""))
     print(section)
     if a.readme:
         body = [f"Measured by `bench/run_bench.sh` on {today[:10]}, {cpu} ({os.cpu_count()} cores), {a.threads} threads "
@@ -235,7 +242,7 @@ def report(a):
         if new is None:
             print(f"write_results.py: {a.readme} has no peer-table markers; not updated", file=sys.stderr)
         else:
-            open(a.readme, "w").write(new)
+            write_atomic(a.readme, new)
 
 
 def main():
