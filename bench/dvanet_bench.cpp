@@ -46,6 +46,17 @@ double model_gmac(int H, int W, int maxdisp) {
   return (270e3 * double(H) * W + 519e3 * cells) * 1e-9;
 }
 
+const char* const kUsage =
+    "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile]\n"
+    "                    [--json F] [--ceiling GFLOPS | --sgemm-json F]\n"
+    "  --size HxW:maxdisp   a size to time (repeatable; default 256x512:192)\n"
+    "  --runs N             timed runs after one warm-up (median; default 5)\n"
+    "  --profile            per-layer kernel times: the roofline table (FLOPs nominal and Winograd GEMM, bytes\n"
+    "                       read / written, ms, GFLOP/s, % of the SGEMM ceiling) per layer and per layer class\n"
+    "  --ceiling GFLOPS     the SGEMM ceiling for the % column\n"
+    "  --sgemm-json F       ... or the \"gflops\" of tools/bench/sgemm_ceiling.py's output F\n"
+    "  --json F             everything (with --profile: \"roofline\" per size) as JSON\n";
+
 // The "gflops" value of tools/bench/sgemm_ceiling.py's one-line JSON.
 double read_ceiling(const std::string& path) {
   std::ifstream f(path);
@@ -83,8 +94,11 @@ int main(int argc, char** argv) {
       else if (a == "--profile") profile = true;
       else if (a == "--ceiling") ceiling = dvanet::cli::parse_double(a, next());
       else if (a == "--sgemm-json") sgemm_json = next();
-      else {
-        std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F] [--ceiling GFLOPS | --sgemm-json F]\n");
+      else if (a == "--help" || a == "-h") {
+        std::fputs(kUsage, stdout);
+        return 0;
+      } else {
+        std::fputs(kUsage, stderr);
         return 2;
       }
     }
