@@ -148,8 +148,18 @@ rm -rf "$OUT/fixture_out"
 "$BUILD/dvanet_cl" -q -d "$DEVICE" --maxdisp "$FIX_MD" -w "$WEIGHTS" -o "$OUT/fixture_out" "$FIXTURE/left.png" "$FIXTURE/right.png" \
   && $SYSPY tools/bench/write_results.py --accuracy "$OUT/fixture_out/left_disp.pfm" "$FIXTURE" | tee "$OUT/dvanet_acc.json"
 
-# ---- ONNX exports (Debian's torch 1.13 when present, else the PyPI torch), checked with ONNX Runtime
-export_py=$(torch_debian || torch_pypi || true)
+# ---- ONNX exports (Debian's torch 1.13 when present, else the PyPI torch, whose exporter needs the onnx
+# package: installed with its two pure dependencies into $BENCH_VENVS/onnx-pkgs, PYTHONPATH only), checked
+# with ONNX Runtime
+export_env=()
+if ! export_py=$(torch_debian); then
+  export_py=$(torch_pypi || true)
+  if [ -n "$export_py" ] && ! "$export_py" -c "import onnx" 2>/dev/null; then
+    "$export_py" -m pip install --target "$BENCH_VENVS/onnx-pkgs" --no-deps onnx protobuf ml_dtypes \
+      >"$BENCH_VENVS/onnx-pkgs.pip.log" 2>&1 || true
+    export_env=(env "PYTHONPATH=$BENCH_VENVS/onnx-pkgs")
+  fi
+fi
 check_py=$(peer_python onnxruntime || true)
 onnx_for() {  # onnx_for SIZE -> path of the exported model ("" on failure); reused while newer than its sources
   local s=$1 f="$OUT/onnx/dvanet_${1/:/_}.onnx" inp="$OUT/in_${1/:/_}.npz"
@@ -158,7 +168,7 @@ onnx_for() {  # onnx_for SIZE -> path of the exported model ("" on failure); reu
   if [ ! -s "$f" ] || [ "$WEIGHTS" -nt "$f" ] || [ tools/reference/dvanet_ref.py -nt "$f" ] || [ tools/bench/export_onnx.py -nt "$f" ]; then
     [ -n "$export_py" ] || return 0
     local chk=(); [ -n "$check_py" ] && chk=(--check-python "$check_py")
-    "$export_py" tools/bench/export_onnx.py --weights "$WEIGHTS" --size "$s" --inputs "$inp" --out "$f" --threads "$THREADS" "${chk[@]}" \
+    "${export_env[@]}" "$export_py" tools/bench/export_onnx.py --weights "$WEIGHTS" --size "$s" --inputs "$inp" --out "$f" --threads "$THREADS" "${chk[@]}" \
       2>"$f.log" | tee -a "$OUT/exports.jsonl" >/dev/null || { tail -1 "$f.log" >&2; return 0; }
   fi
   [ -s "$f" ] && echo "$f"
