@@ -1,9 +1,17 @@
 // dvanet_tune: the autotuner. Times the candidate kernel parameters of every tunable op on layer
-// shapes of the network, keeps the fastest, and writes them to the device's tuning file next to the
-// program cache (runtime/tuning.hpp), which every later Context on that device loads.
+// shapes of the network, keeps the fastest, then times every path of every convolution shape class
+// (the per-layer table, apps/dvanet_tune/layers.cpp), checks the chosen table on the self-test
+// fixture, and writes it all to the device's tuning file next to the program cache
+// (runtime/tuning.hpp), which every later Context on that device loads.
 //
 //   dvanet_tune [--device N] [--runs 3] [--quick] [--clblast | --clblast-json FILE] [--fraction 0.05]
-//               [--out FILE] [--dry-run]
+//               [--size 256x512] [--maxdisp 192] [--no-layers] [--weights FILE] [--out FILE] [--dry-run]
+//
+// Per-layer table: each class at the size the network gives it for a --size / --maxdisp input; the
+// winners are checked by running the self-test fixture of the bundled model (or --weights, which
+// needs its NAME.selftest.bin) with them: when the disparity leaves the self-test's default-path
+// limits, the winograd4 entries become winograd2 and it is checked again; when it still fails (or no
+// fixture is found) the table is not written (the built-in table of the device type stays in use).
 //
 // Knobs and their layer shapes (full resolution at 128x256 / maxdisp 192 unless --quick):
 //   conv3d_tile      direct conv3d (hourglass stride-2 32->64) + deconv3d (64->32), COB x XB
@@ -38,6 +46,7 @@
 #include <vector>
 
 #include "cli_util.hpp"
+#include "dvanet_tune/layers.hpp"
 #include "ops/op_util.hpp"
 #include "runtime/context.hpp"
 #include "runtime/tuning.hpp"
@@ -49,27 +58,8 @@ using dvanet::rt::Tensor;
 using dvanet::rt::Tuning;
 namespace ops = dvanet::ops;
 
-std::vector<float> randn(size_t n, unsigned seed, float scale) {
-  std::mt19937 g(seed);
-  std::normal_distribution<float> d(0.0f, scale);
-  std::vector<float> v(n);
-  for (auto& x : v) x = d(g);
-  return v;
-}
-
-// Median wall time (ms) of `fn` (enqueue + finish) over `runs` runs after one warm-up.
-double time_ms(Context& ctx, int runs, const std::function<void()>& fn) {
-  fn();
-  ctx.finish("tune warm-up");
-  std::vector<double> t;
-  for (int r = 0; r < runs; ++r) {
-    const auto t0 = std::chrono::steady_clock::now();
-    fn();
-    ctx.finish("tune");
-    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-  }
-  return dvanet::cli::median(t);
-}
+using dvanet::tune::randn;
+using dvanet::tune::time_ms;
 
 // The candidates of a two-parameter knob: {0, 0} (the built-in defaults) first, then with --quick
 // only `quick_alt`, else every (a, b) of as x bs.
@@ -94,18 +84,24 @@ struct Shapes {
 void usage() {
   std::puts(
       "usage: dvanet_tune [--device N] [--runs 3] [--quick] [--clblast | --clblast-json FILE] [--fraction 0.05]\n"
-      "                   [--out FILE] [--dry-run]\n"
+      "                   [--size 256x512] [--maxdisp 192] [--no-layers] [--weights FILE] [--out FILE] [--dry-run]\n"
       "Times candidate kernel parameters on this device and writes the fastest to its tuning file\n"
-      "(default: <program cache dir>/tune-<device hash>.txt, loaded by every later run).");
+      "(default: <program cache dir>/tune-<device hash>.txt, loaded by every later run).\n"
+      "Then times every path of every convolution layer class (Winograd F(2)/F(4)/chunked, direct tiles,\n"
+      "CLBlast) at the layer sizes of a --size HxW / --maxdisp input and records the winners per layer,\n"
+      "after checking them on the bundled model's self-test fixture (--weights: another model with its\n"
+      "NAME.selftest.bin). --no-layers: global knobs only. Reset: delete the file (or DVANET_TUNING=off).");
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
   int device = 0, runs = 3;
-  bool quick = false, tune_clblast = false, dry = false;
+  bool quick = false, tune_clblast = false, dry = false, layers = true;
   double fraction = 0.05;
-  std::string out, clblast_json;
+  std::string out, clblast_json, weights_opt;
+  dvanet::tune::LayerOptions lo;
+  bool size_given = false;
   try {
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
@@ -131,6 +127,24 @@ int main(int argc, char** argv) {
         tune_clblast = true;
       } else if (a == "--dry-run") {
         dry = true;
+      } else if (a == "--no-layers") {
+        layers = false;
+      } else if (a == "--weights") {
+        weights_opt = value();
+      } else if (a == "--size") {
+        const std::string v = value();
+        const auto x = v.find('x');
+        if (x == std::string::npos) throw dvanet::cli::UsageError("--size '" + v + "': expected HxW, e.g. 256x512");
+        lo.height = dvanet::cli::parse_int(a, v.substr(0, x));
+        lo.width = dvanet::cli::parse_int(a, v.substr(x + 1));
+        size_given = true;
+        if (lo.height < 32 || lo.width < 32 || lo.height > 2048 || lo.width > 2048 || lo.height % 16 || lo.width % 16)
+          throw dvanet::cli::UsageError("--size " + v + ": H and W must be multiples of 16 in 32..2048");
+      } else if (a == "--maxdisp") {
+        lo.maxdisp = dvanet::cli::parse_int(a, value());
+        size_given = true;
+        if (lo.maxdisp < 64 || lo.maxdisp > 1024 || lo.maxdisp % 64)
+          throw dvanet::cli::UsageError("--maxdisp must be a multiple of 64 in 64..1024");
       } else if (a == "-h" || a == "--help") {
         usage();
         return 0;
@@ -179,6 +193,7 @@ int main(int argc, char** argv) {
       double best_ms = 1e300, def_ms = 0;
       for (auto [cob, xb] : candidates(quick, {8, 4}, {4, 8, 16}, {2, 4, 6, 8})) {
         Tuning t;
+        t.use_builtin = false;  // the global knob alone, not the built-in per-layer table
         t.conv3d_cob = cob;
         t.conv3d_xb = xb;
         ctx.set_tuning(t);
@@ -214,6 +229,7 @@ int main(int argc, char** argv) {
       for (int lws : lws_cands) {
         if (lws && lim.max_work_group && size_t(lws) > lim.max_work_group) continue;
         Tuning t;
+        t.use_builtin = false;
         t.winograd_lws = lws;
         ctx.set_tuning(t);
         const auto cw = ops::conv3d_weights(ctx, w, b, 32, 32, 3, 1, "tune.winograd");
@@ -243,6 +259,7 @@ int main(int argc, char** argv) {
       int bvw = 0, bxv = 0;
       for (auto [vw, xv] : candidates(quick, {4, 2}, {1, 4, 8}, {1, 2, 4})) {
         Tuning t;
+        t.use_builtin = false;
         (pw ? t.conv2d_pw_vw : t.conv2d_dense_vw) = vw;
         (pw ? t.conv2d_pw_xv : t.conv2d_dense_xv) = xv;
         ctx.set_tuning(t);
@@ -309,6 +326,57 @@ int main(int argc, char** argv) {
         if (!defaults.empty()) clblast::OverrideParameters(ctx.device(), "Xgemm", clblast::Precision::kSingle, defaults);
       }
     }
+    // --- per-layer paths (apps/dvanet_tune/layers.cpp), measured with the global knobs chosen above ---
+    if (layers) {
+      if (quick && !size_given) lo = {64, 128, 64, 1, true};
+      lo.runs = runs;
+      lo.quick = quick;
+      Tuning base = best;
+      base.use_builtin = false;
+      Tuning cand = best;
+      cand.layers = dvanet::tune::tune_layers(ctx, lo, base);
+      const std::string weights = weights_opt.empty() ? dvanet::cli::find_bundled_model() : weights_opt;
+      auto drop_f4 = [&] {
+        bool any = false;
+        for (auto& kv : cand.layers)
+          if (kv.second.path == dvanet::rt::LayerPath::Winograd4) kv.second.path = dvanet::rt::LayerPath::Winograd2, any = true;
+        return any;
+      };
+      bool ok = false;
+      if (weights.empty()) {
+        std::printf("per-layer table: no bundled model (%s) to check it on: winograd4 entries -> winograd2\n",
+                    dvanet::cli::bundled_model_not_found().c_str());
+        drop_f4();
+        ok = true;
+      }
+      for (int attempt = 0; !ok && attempt < 2; ++attempt) {
+        if (attempt == 1) {
+          if (!drop_f4()) break;
+          std::printf("per-layer table: checking again with winograd2 instead of winograd4\n");
+        }
+        char tmpl[] = "/tmp/dvanet_tune_check_XXXXXX";
+        const int fd = ::mkstemp(tmpl);
+        if (fd < 0) throw dvanet::DeviceError("dvanet_tune: cannot create a temporary file in /tmp");
+        const std::string check = dvanet::rt::format_tuning(cand, "dvanet_tune check");
+        const bool written = ::write(fd, check.data(), check.size()) == ssize_t(check.size());
+        ::close(fd);
+        std::string report;
+        try {
+          ok = written && dvanet::tune::validate_on_fixture(device, settings, weights, tmpl, report);
+        } catch (...) {
+          std::remove(tmpl);
+          throw;
+        }
+        std::remove(tmpl);
+        std::printf("per-layer table: %s -> %s\n", report.c_str(), ok ? "passed" : "FAILED");
+      }
+      if (ok) {
+        best.layers = cand.layers;
+      } else {
+        std::printf("per-layer table: not written (the device keeps the built-in table of its type)\n");
+      }
+    }
+
     const std::string text =
         dvanet::rt::format_tuning(best, "written by dvanet_tune for " + ctx.info().name + " (" + ctx.info().platform +
                                             ", driver " + ctx.info().driver + ")" + (quick ? ", --quick shapes" : ""));

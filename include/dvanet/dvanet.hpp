@@ -49,14 +49,16 @@ struct ImageRGB8 {
   std::vector<uint8_t> data;  // width * height * 3
 };
 
-// Which kernels run the 3x3x3 (and 1x1x1) 3D convolutions. Auto: Winograd F(m^3, 3^3) for the 3x3x3
-// stride-1 layers with at least 16 output channels where the device's local memory holds a
-// work-group's block, the register-tiled direct kernel for the others. Direct / Winograd force a
+// Which kernels run the 3x3x3 (and 1x1x1) 3D convolutions. Auto: per layer, the device's tuning table
+// (dvanet_tune; else the built-in table of its device type), and for a layer in neither: Winograd
+// F(m^3, 3^3) for the 3x3x3 stride-1 layers with at least 16 output channels where the device's local
+// memory holds a work-group's block, the register-tiled direct kernel for the others. Direct / Winograd force a
 // kernel (Winograd: every 3x3x3 stride-1 layer; the others stay direct); CLBlast: im2col + SGEMM.
 enum class Conv3dPath { Auto, Direct, Winograd, CLBlast };
-// Which kernels run the 2D convolutions: the direct kernels (default; ~10x faster on PoCL) or im2col +
-// CLBlast SGEMM (depthwise layers stay direct).
-enum class Conv2dPath { Direct, CLBlast };
+// Which kernels run the 2D convolutions: Auto (default) = per layer, the device's tuning table (else the
+// built-in table of its device type; direct for a layer in neither), or forced everywhere: the direct
+// kernels or im2col + CLBlast SGEMM (depthwise layers stay direct).
+enum class Conv2dPath { Direct, CLBlast, Auto };
 
 // Model settings. Every field after `profiling` but `scale` can also be set by an environment variable,
 // which then overrides the field (README, section "Settings", has the table of all variables).
@@ -75,7 +77,7 @@ struct ModelOptions {
   // Winograd tile m of F(m^3, 3^3): 2, or 4 (about 1.1x faster end to end on PoCL, larger rounding;
   // falls back to 2 where the F(4) block does not fit the local memory). (DVANET_WINOGRAD_M)
   int winograd_m = 2;
-  Conv2dPath conv2d_path = Conv2dPath::Direct;  // (DVANET_CONV2D)
+  Conv2dPath conv2d_path = Conv2dPath::Auto;  // (DVANET_CONV2D)
   // Speed/memory trade-off (no environment variable), 0 < scale <= 1: the network runs on both views
   // area-down-sampled to round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
   // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size

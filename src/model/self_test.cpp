@@ -55,6 +55,12 @@ const PathSpec kPaths[] = {
     {"conv2d clblast", false, [](rt::OpSettings& o) { o.conv2d_path = Conv2dPath::CLBlast; }, {8.6e-6, 1.6e-4}},
 };
 
+}  // namespace
+
+Bar default_bar() { return kPaths[0].bar; }
+
+namespace {
+
 std::string describe(const rt::OpSettings& o) {
   return std::string("conv3d ") + rt::to_string(o.conv3d_path) + ", winograd F(" + std::to_string(o.winograd_m) +
          "), conv2d " + rt::to_string(o.conv2d_path);

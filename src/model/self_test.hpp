@@ -32,6 +32,8 @@ std::string fixture_path_for(const std::string& weights);
 struct Bar {
   double mean, max;
 };
+// The default path's limits (dvanet_tune checks a tuned per-layer table against them).
+Bar default_bar();
 
 // TEST-ONLY hook: called with each path's name and its disparity before it is compared, so a test can
 // make a path deliberately wrong. Not reachable from dvanet::self_test() or the CLI.

@@ -1,8 +1,7 @@
 // 2D convolution: direct OpenCL kernels (cl/conv2d.cl) and an im2col + CLBlast SGEMM path.
 //
-// Path selection: OpSettings::conv2d_path (ModelOptions::conv2d_path, DVANET_CONV2D=direct|clblast),
-// read at every call (default direct: on PoCL it measured ~10x faster than im2col + CLBlast for the
-// network's layers, see the note at conv_path()). Depthwise convolutions always use the direct kernel.
+// Path selection: OpSettings::conv2d_path (ModelOptions::conv2d_path, DVANET_CONV2D=auto|direct|clblast),
+// read at every call; Auto (default) takes the layer's entry of the per-layer table (conv_path()). Depthwise convolutions always use the direct kernel.
 // Temporaries: the CLBlast path allocates an im2col buffer of at most 64 MB per call; the pointwise
 // kernel on CPUs allocates a repacked copy of its input (input size, rounded up to the tile).
 // Register tiles: OpSettings::conv2d_vw/xv (DVANET_CONV2D_VEC="VW,XV") override the pixels-per-vector
@@ -56,7 +55,15 @@ VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
 // CLBlast 1.5.3 (untuned for PoCL): 32->32 k7 at 128x256 31 vs 2.7; 128->768 1x1 at 32x64 32 vs 3.6;
 // 768->128 1x1 at 32x64 28 vs 3.9. Direct is the default everywhere (Conv2dPath's default); on GPUs
 // CLBlast has not been measured against the VW=1 direct kernels.
-Conv2dPath conv_path(const rt::Context& ctx) { return ctx.settings().ops.conv2d_path; }
+// Auto (the default setting): the layer's entry in the device's per-layer table (tuning file of
+// dvanet_tune, else the built-in table of the device type, runtime/tuning.cpp), direct without one.
+Conv2dPath conv_path(const rt::Context& ctx, const ConvWeights& w) {
+  const Conv2dPath p = ctx.settings().ops.conv2d_path;
+  if (p != Conv2dPath::Auto) return p;
+  const rt::LayerChoice* c =
+      rt::find_layer(ctx.tuning(), ctx.limits().is_cpu, rt::layer_key("conv2d", w.cin, w.cout, w.k, w.stride));
+  return c && c->path == rt::LayerPath::CLBlast ? Conv2dPath::CLBlast : Conv2dPath::Direct;
+}
 
 // Offset (in floats) of the [cout][cin/groups*k*k] GEMM copy of the weights inside the weight buffer.
 size_t gemm_offset(const ConvWeights& w) {
@@ -193,7 +200,7 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
 
   const bool dw = is_depthwise(w.cin, w.cout, w.groups);
   const bool pw = is_pointwise(w.k, w.stride, w.groups);
-  if (!dw && conv_path(ctx) == Conv2dPath::CLBlast) {
+  if (!dw && conv_path(ctx, w) == Conv2dPath::CLBlast) {
     conv2d_clblast(ctx, in, out, w, act, residual, in_scale, where);
     return;
   }

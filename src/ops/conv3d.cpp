@@ -8,7 +8,8 @@
 // keep the tile they were packed with, and a launch with another one is refused.
 //
 // Second path: im2col3d + CLBlast SGEMM, selected per call by OpSettings::conv3d_path (DVANET_CONV3D)
-// = CLBlast. Weights uploaded while that path is selected hold the packed layout followed by the
+// = CLBlast, or with Auto by the layer's entry of the per-layer table (runtime/tuning.hpp), which can
+// also choose the Winograd variant (F(2), F(4), chunked F(2)) or the direct tile of one layer. Weights uploaded while that path is selected hold the packed layout followed by the
 // plain PyTorch [cout][cin*k^3] copy the GEMM reads (offset = packed size, see gemm_offset()); the
 // others hold the packed layout only. The column buffer is the context's scratch "conv3d.im2col", at
 // most 64 MB (chunks of whole output rows).
@@ -24,12 +25,22 @@ namespace dvanet::ops {
 namespace detail3d {
 
 // The tile used for a layer with `cout` output channels on this device. `even_xb` for deconv3d.
-Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb) {
+const rt::LayerChoice* layer_choice(const rt::Context& ctx, bool auto_path, const std::string& key) {
+  if (!auto_path || key.empty()) return nullptr;
+  return rt::find_layer(ctx.tuning(), ctx.limits().is_cpu, key);
+}
+
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std::string& key) {
   Conv3dTile t;
   const auto& ops = ctx.settings().ops;
+  // The table's tile applies whatever the global path (it tunes the direct kernel of that layer).
+  const rt::LayerChoice* lc = layer_choice(ctx, true, key);
   if (ops.conv3d_cob) {
     t.cob = ops.conv3d_cob;  // the settings' override
     t.xb = ops.conv3d_xb;
+  } else if (lc && lc->path == rt::LayerPath::Direct && lc->cob) {
+    t.cob = lc->cob;  // this layer's entry of the per-layer table
+    t.xb = lc->xb;
   } else if (ctx.tuning().conv3d_cob && cout >= 16) {
     t.cob = ctx.tuning().conv3d_cob;  // autotuned for this device (apps/dvanet_tune)
     t.xb = ctx.tuning().conv3d_xb;
@@ -154,8 +165,8 @@ static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::strin
 // outside the input read as zeros.
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
-                const std::string& where) {
-  const Conv3dTile t = conv3d_tile(ctx, cout, false);
+                const std::string& where, const std::string& key) {
+  const Conv3dTile t = conv3d_tile(ctx, cout, false, key);
   const int ncb = (cout + t.cob - 1) / t.cob;
   const size_t expect = size_t(ncb) * t.cob * cin * k * k * k * sizeof(float);
   // conv3d_weights appends the plain [cout][cin*k^3] copy when the CLBlast path is selected at upload.
@@ -185,8 +196,10 @@ namespace {
 constexpr size_t kIm2col3dMaxBytes = size_t(64) << 20;
 
 // Offset (in floats) of the plain [cout][cin*k^3] weights inside the weight buffer: the packed size.
+std::string key_of(const ConvWeights& w) { return rt::layer_key("conv3d", w.cin, w.cout, w.k, w.stride); }
+
 size_t gemm_offset(const rt::Context& ctx, const ConvWeights& w) {
-  const auto t = detail3d::conv3d_tile(ctx, w.cout, false);
+  const auto t = detail3d::conv3d_tile(ctx, w.cout, false, key_of(w));
   const size_t ncb = size_t((w.cout + t.cob - 1) / t.cob);
   return ncb * t.cob * w.cin * w.k * w.k * w.k;
 }
@@ -254,15 +267,22 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
     throw InputError(name + ": conv3d weight has " + std::to_string(w.size()) + " values, expected " +
                      std::to_string(cout) + "x" + std::to_string(cin) + "x" + std::to_string(k) + "x" +
                      std::to_string(k) + "x" + std::to_string(k));
-  const auto t = detail3d::conv3d_tile(ctx, cout, false);
+  const std::string key = rt::layer_key("conv3d", cin, cout, k, stride);
+  const Conv3dPath gp = ctx.settings().ops.conv3d_path;
+  const rt::LayerChoice* lc = detail3d::layer_choice(ctx, gp == Conv3dPath::Auto, key);
+  const auto t = detail3d::conv3d_tile(ctx, cout, false, key);
   // The packed layout of the direct kernel, then (CLBlast path only) the plain PyTorch copy.
   auto dev = detail3d::conv3d_pack(w, cout, cin, int(kkk), t.cob, false);
-  if (ctx.settings().ops.conv3d_path == Conv3dPath::CLBlast) dev.insert(dev.end(), w.begin(), w.end());
+  if (gp == Conv3dPath::CLBlast || (lc && lc->path == rt::LayerPath::CLBlast)) dev.insert(dev.end(), w.begin(), w.end());
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   ConvWeights cw;
-  if (k == 3 && stride == 1) {
+  // Winograd weights, unless the table puts the layer on the direct or CLBlast path; F(4) where the
+  // table says winograd4, F(2) for its other Winograd entries, else the settings' m.
+  const bool no_wino = lc && (lc->path == rt::LayerPath::Direct || lc->path == rt::LayerPath::CLBlast);
+  if (k == 3 && stride == 1 && !no_wino) {
     const int cob = detail3d::wino_cob(ctx, cout);
-    const int m = detail3d::wino_m(ctx, cin, cout, cob);
+    const int want = lc ? (lc->path == rt::LayerPath::Winograd4 ? 4 : 2) : ctx.settings().ops.winograd_m;
+    const int m = detail3d::wino_m(ctx, cin, cout, cob, want);
     if (m) {
       cw.wino_cob = cob;
       cw.wino_m = m;
@@ -286,18 +306,25 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   // The GEMM overwrites `out` before the epilogue reads the residual, so an in-place residual
   // (residual == out) stays on the direct kernel, which reads each residual value before writing it.
   const Conv3dPath path = ctx.settings().ops.conv3d_path;
-  if (path == Conv3dPath::CLBlast && !(residual && residual->mem() == out.mem())) {
+  const std::string key = key_of(w);
+  // Auto: the layer's entry of the per-layer table (tuning file, else the device type's built-in one).
+  const rt::LayerChoice* lc = detail3d::layer_choice(ctx, path == Conv3dPath::Auto, key);
+  const bool clblast = path == Conv3dPath::CLBlast || (lc && lc->path == rt::LayerPath::CLBlast);
+  if (clblast && !(residual && residual->mem() == out.mem())) {
     conv3d_clblast(ctx, in, out, w, act, residual, where);
     return;
   }
-  // Auto: Winograd for the layers that have its weights (k3 s1) with at least 16 output channels
-  // (below that the padded channel block wastes most of the products; the network's 32 -> 1
-  // classifiers stay direct).
-  if ((path == Conv3dPath::Winograd || (path == Conv3dPath::Auto && w.cout >= 16)) &&
-      detail3d::conv3d_wino_run(ctx, in, out, w, act, residual, where))
+  // Without a table entry, Auto: Winograd for the layers that have its weights (k3 s1) with at least
+  // 16 output channels (below that the padded channel block wastes most of the products; the
+  // network's 32 -> 1 classifiers stay direct unless the table says otherwise).
+  const bool wino = lc ? lc->path == rt::LayerPath::Winograd2 || lc->path == rt::LayerPath::Winograd4 ||
+                             lc->path == rt::LayerPath::Winograd2Chunked
+                       : path == Conv3dPath::Winograd || (path == Conv3dPath::Auto && w.cout >= 16);
+  if (wino && detail3d::conv3d_wino_run(ctx, in, out, w, act, residual, where,
+                                        lc && lc->path == rt::LayerPath::Winograd2Chunked))
     return;
   detail3d::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
-                     w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where);
+                     w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where, key);
 }
 
 }  // namespace dvanet::ops

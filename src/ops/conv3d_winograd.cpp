@@ -77,9 +77,8 @@ int wino_cob(const rt::Context& ctx, int cout) {
   return cout >= 8 ? 8 : 4;
 }
 
-int wino_m(const rt::Context& ctx, int cin, int cout, int cob) {
+int wino_m(const rt::Context& ctx, int cin, int cout, int cob, int want) {
   const uint64_t avail = local_avail(ctx);
-  const int want = ctx.settings().ops.winograd_m;  // read at every weight upload
   if (wino_local_bytes(want, cin, cout, cob) <= avail) return want;
   if (want == 4 && wino_local_bytes(2, cin, cout, cob) <= avail) return 2;  // F(4) too big: F(2)
   if (wino_chunks(lws_for(ctx), cob, cin, cout, avail).kc) return 2;      // F(2), chunked
@@ -132,7 +131,7 @@ std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin
 }
 
 bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
-                     const rt::Tensor* residual, const std::string& where) {
+                     const rt::Tensor* residual, const std::string& where, bool chunked) {
   if (!w.wino || w.k != 3 || w.stride != 1 || (w.wino_m != 2 && w.wino_m != 4)) return false;
   const int cob = w.wino_cob, m = w.wino_m;
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
@@ -140,7 +139,7 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   if (lws < 1) return false;
   const uint64_t avail = local_avail(ctx);
   const size_t bytes = wino_local_bytes(m, w.cin, w.cout, cob);
-  const bool whole = bytes <= avail;
+  const bool whole = bytes <= avail && !(chunked && m == 2);
   const Chunks ch = whole || m != 2 ? Chunks{} : wino_chunks(lws, cob, w.cin, w.cout, avail);
   if (!whole && !ch.kc) return false;
   const size_t npos = size_t(m + 2) * (m + 2) * (m + 2);

@@ -1,5 +1,6 @@
 // deconv3d: ConvTranspose3d k3 s2 p1 output_padding 1 as a deterministic gather (cl/deconv3d.cl),
-// tiled like conv3d (see conv3d.cpp) with an even number of x positions per work-item.
+// tiled like conv3d (see conv3d.cpp) with an even number of x positions per work-item; the per-layer
+// table's `layer deconv3d` entry sets the tile of one layer (its only path is this kernel).
 #include <sstream>
 
 #include "ops/op_util.hpp"
@@ -11,7 +12,7 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
   if (w.size() != size_t(cin) * cout * 27)
     throw InputError(name + ": deconv3d weight has " + std::to_string(w.size()) + " values, expected " +
                      std::to_string(cin) + "x" + std::to_string(cout) + "x3x3x3");
-  const auto t = detail3d::conv3d_tile(ctx, cout, true);
+  const auto t = detail3d::conv3d_tile(ctx, cout, true, rt::layer_key("deconv3d", cin, cout, 3, 2));
   const auto packed = detail3d::conv3d_pack(w, cout, cin, 27, t.cob, true);
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
   return detail3d::upload_weights(ctx, ConvWeights{}, packed, b, cin, cout, 3, 2, name);
@@ -26,7 +27,7 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   detail3d::check_output(in, out, residual, oshape, "deconv3d", where);
   detail3d::check_int_range(out, where);
 
-  const auto t = detail3d::conv3d_tile(ctx, w.cout, true);
+  const auto t = detail3d::conv3d_tile(ctx, w.cout, true, rt::layer_key("deconv3d", w.cin, w.cout, 3, 2));
   const int ncb = (w.cout + t.cob - 1) / t.cob;
   const size_t expect = size_t(ncb) * t.cob * w.cin * 27 * sizeof(float);
   if (w.weight.bytes() != expect)

@@ -58,7 +58,13 @@ struct Conv3dTile {
   int cob = 8;  // output channels per work-item (vector width)
   int xb = 4;   // output x positions per work-item
 };
-Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb);
+// The direct kernel's tile of a layer with `cout` output channels: the settings' override, else the
+// tile of the layer's entry in the per-layer table (`key` = rt::layer_key(); "" = none: the
+// attention block's 1x1 convolutions), else the tuning file's global tile, else the device default.
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std::string& key = "");
+// The per-layer table's entry for `key` (rt::find_layer on the context's tuning and device type);
+// nullptr when the global path setting is not Auto (it forces its path) or the table has none.
+const rt::LayerChoice* layer_choice(const rt::Context& ctx, bool auto_path, const std::string& key);
 std::vector<float> conv3d_pack(const std::vector<float>& w, int cout, int cin, int kkk, int cob, bool transposed);
 std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const std::string& name);
 // Uploads a 3D layer's device weights `dev` (its kernel's layout) and `bias` into `cw` under `name`
@@ -76,17 +82,20 @@ void check_int_range(const rt::Tensor& t, const std::string& where);
 std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
-                const std::string& where);
+                const std::string& where, const std::string& key = "");
 // Winograd F(2x2x2,3x3x3) for 3x3x3 stride 1 (conv3d_winograd.cpp): the channel block of the packed
 // weights on this device, the weight transform, and the launch (false: not runnable on this device,
 // use the direct kernel).
 int wino_cob(const rt::Context& ctx, int cout);
-// The Winograd tile m: ctx.settings().ops.winograd_m (2 or 4) when its work-group block fits the
+// The Winograd tile m: `want` (2 or 4) when its work-group block fits the
 // device's local memory, else 2 when that fits; 0: none (direct kernel).
-int wino_m(const rt::Context& ctx, int cin, int cout, int cob);
+// want: the m asked for (the per-layer table's, else ctx.settings().ops.winograd_m).
+int wino_m(const rt::Context& ctx, int cin, int cout, int cob, int want);
 std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin, int cob, int m);
+// chunked: run the chunked F(2) kernel even where the whole block fits (the per-layer table's
+// winograd2-chunked).
 bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
-                     const rt::Tensor* residual, const std::string& where);
+                     const rt::Tensor* residual, const std::string& where, bool chunked = false);
 }  // namespace detail3d
 
 }  // namespace dvanet::ops

@@ -130,9 +130,10 @@ Conv3dPath parse_conv3d_path(const std::string& v, const std::string& what) {
 }
 
 Conv2dPath parse_conv2d_path(const std::string& v, const std::string& what) {
+  if (v == "auto") return Conv2dPath::Auto;
   if (v == "direct") return Conv2dPath::Direct;
   if (v == "clblast") return Conv2dPath::CLBlast;
-  throw InputError(what + "='" + v + "': expected direct or clblast");
+  throw InputError(what + "='" + v + "': expected auto, direct or clblast");
 }
 
 const char* to_string(Conv3dPath p) {
@@ -148,6 +149,7 @@ const char* to_string(Conv2dPath p) {
   switch (p) {
     case Conv2dPath::Direct: return "direct";
     case Conv2dPath::CLBlast: return "clblast";
+    case Conv2dPath::Auto: return "auto";
   }
   return "?";
 }
@@ -156,7 +158,7 @@ void validate(const OpSettings& o) {
   const int p3 = int(o.conv3d_path), p2 = int(o.conv2d_path);
   if (p3 < int(Conv3dPath::Auto) || p3 > int(Conv3dPath::CLBlast))
     throw InputError("conv3d path " + std::to_string(p3) + " is not a Conv3dPath value");
-  if (p2 < int(Conv2dPath::Direct) || p2 > int(Conv2dPath::CLBlast))
+  if (p2 < int(Conv2dPath::Direct) || p2 > int(Conv2dPath::Auto))
     throw InputError("conv2d path " + std::to_string(p2) + " is not a Conv2dPath value");
   if (o.winograd_m != 2 && o.winograd_m != 4)
     throw InputError("winograd_m = " + std::to_string(o.winograd_m) + ": expected 2 or 4");

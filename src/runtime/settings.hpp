@@ -22,7 +22,7 @@ using dvanet::Conv3dPath;
 // Context::set_op_settings() changes them for later calls; weights keep the layout they were
 // uploaded with (a launch with another tile is refused, naming the layer).
 struct OpSettings {
-  Conv2dPath conv2d_path = Conv2dPath::Direct;
+  Conv2dPath conv2d_path = Conv2dPath::Auto;  // Auto: the tuning's per-layer table, else direct
   int conv2d_vw = 0, conv2d_xv = 0;  // 0, 0: the device's default or tuned tile; else VW 1|4|8, XV 1..8
   Conv3dPath conv3d_path = Conv3dPath::Auto;
   int conv3d_cob = 0, conv3d_xb = 0;  // 0, 0: the device's default or tuned tile; else COB 1|4|8|16, XB 1..32

@@ -52,7 +52,81 @@ bool one_of(int v, std::initializer_list<int> set) {
   return false;
 }
 
+constexpr size_t kMaxLayers = 256;
+
+// `layer OP CIN COUT K S PATH [COB XB]` (tok[0] == "layer"); adds the entry to t.layers.
+void parse_layer(const std::vector<std::string>& tok, Tuning& t, const std::string& path, int line) {
+  if (tok.size() < 7) bad(path, line, "layer takes OP CIN COUT K S PATH [COB XB]");
+  const std::string& op = tok[1];
+  if (op != "conv3d" && op != "deconv3d" && op != "conv2d")
+    bad(path, line, "layer op '" + printable(op) + "' is not conv3d, deconv3d or conv2d");
+  const int cin = parse_int(tok[2], 1, 4096, path, line, "layer CIN");
+  const int cout = parse_int(tok[3], 1, 4096, path, line, "layer COUT");
+  const int k = parse_int(tok[4], 1, 15, path, line, "layer K");
+  const int s = parse_int(tok[5], 1, 2, path, line, "layer S");
+  if (op == "conv3d" && k != 1 && k != 3) bad(path, line, "layer conv3d K must be 1 or 3");
+  if (op == "deconv3d" && (k != 3 || s != 2)) bad(path, line, "layer deconv3d must have K 3 and S 2");
+  if (op == "conv2d" && k % 2 == 0) bad(path, line, "layer conv2d K must be odd");
+  const std::string& p = tok[6];
+  LayerChoice c;
+  if (p == "direct") {
+    c.path = LayerPath::Direct;
+  } else if (p == "winograd2") {
+    c.path = LayerPath::Winograd2;
+  } else if (p == "winograd4") {
+    c.path = LayerPath::Winograd4;
+  } else if (p == "winograd2-chunked") {
+    c.path = LayerPath::Winograd2Chunked;
+  } else if (p == "clblast") {
+    c.path = LayerPath::CLBlast;
+  } else {
+    bad(path, line, "layer path '" + printable(p) +
+                        "' is not direct, winograd2, winograd4, winograd2-chunked or clblast");
+  }
+  const bool wino = c.path == LayerPath::Winograd2 || c.path == LayerPath::Winograd4 ||
+                    c.path == LayerPath::Winograd2Chunked;
+  if (wino && !(op == "conv3d" && k == 3 && s == 1)) bad(path, line, "layer " + p + " needs conv3d K 3 S 1");
+  if (op == "deconv3d" && c.path != LayerPath::Direct) bad(path, line, "layer deconv3d has only the direct path");
+  const bool tiled = op != "conv2d" && c.path == LayerPath::Direct;
+  if (tok.size() != (tiled ? 9u : 7u))
+    bad(path, line, tiled ? "layer " + op + " direct takes the tile COB XB" : "layer " + op + " " + p + " takes no tile");
+  if (tiled) {
+    c.cob = parse_int(tok[7], 1, 16, path, line, "layer COB");
+    c.xb = parse_int(tok[8], 1, 32, path, line, "layer XB");
+    if (!one_of(c.cob, op == "deconv3d" ? std::initializer_list<int>{4, 8, 16} : std::initializer_list<int>{1, 4, 8, 16}))
+      bad(path, line, op == "deconv3d" ? "layer COB must be 4, 8 or 16" : "layer COB must be 1, 4, 8 or 16");
+    if (op == "deconv3d" && c.xb % 2) bad(path, line, "layer deconv3d XB must be even");
+  }
+  const std::string key = layer_key(op.c_str(), cin, cout, k, s);
+  if (t.layers.count(key)) bad(path, line, "layer " + key + " appears twice");
+  if (t.layers.size() >= kMaxLayers) bad(path, line, "more than " + std::to_string(kMaxLayers) + " layer lines");
+  t.layers[key] = c;
+}
+
 }  // namespace
+
+const char* to_string(LayerPath p) {
+  switch (p) {
+    case LayerPath::Direct: return "direct";
+    case LayerPath::Winograd2: return "winograd2";
+    case LayerPath::Winograd4: return "winograd4";
+    case LayerPath::Winograd2Chunked: return "winograd2-chunked";
+    case LayerPath::CLBlast: return "clblast";
+  }
+  return "?";
+}
+
+std::string layer_key(const char* op, int cin, int cout, int k, int stride) {
+  return std::string(op) + " " + std::to_string(cin) + " " + std::to_string(cout) + " " + std::to_string(k) + " " +
+         std::to_string(stride);
+}
+
+const LayerChoice* find_layer(const Tuning& t, bool is_cpu, const std::string& key) {
+  if (t.layers.empty() && !t.use_builtin) return nullptr;
+  const auto& table = t.layers.empty() ? builtin_layers(is_cpu) : t.layers;
+  const auto it = table.find(key);
+  return it == table.end() ? nullptr : &it->second;
+}
 
 Tuning parse_tuning(const std::string& text, const std::string& path) {
   if (text.size() > (1u << 16)) throw InputError("tuning file " + path + " is larger than 64 KB");
@@ -62,6 +136,7 @@ Tuning parse_tuning(const std::string& text, const std::string& path) {
   std::string raw;
   int line = 0;
   bool header = false;
+  int version = 0;
   while (std::getline(in, raw)) {
     ++line;
     for (char c : raw)
@@ -72,9 +147,10 @@ Tuning parse_tuning(const std::string& text, const std::string& path) {
     for (std::string w; ls >> w;) tok.push_back(w);
     if (tok.empty()) continue;
     if (!header) {
-      if (tok.size() != 3 || tok[0] != "dvanet-cl" || tok[1] != "tuning" || tok[2] != "1")
-        bad(path, line, "expected the header 'dvanet-cl tuning 1'");
+      if (tok.size() != 3 || tok[0] != "dvanet-cl" || tok[1] != "tuning" || (tok[2] != "1" && tok[2] != "2"))
+        bad(path, line, "expected the header 'dvanet-cl tuning 2' (or 1)");
       header = true;
+      version = tok[2][0] - '0';
       continue;
     }
     const std::string& key = tok[0];
@@ -108,11 +184,14 @@ Tuning parse_tuning(const std::string& text, const std::string& path) {
             bad(path, line, "CLBlast parameter name '" + printable(k) + "' is not [A-Z0-9_]");
         t.clblast_xgemm[k] = size_t(parse_int(tok[i].substr(eq + 1), 0, 4096, path, line, k));
       }
+    } else if (key == "layer") {
+      if (version < 2) bad(path, line, "layer lines need the header 'dvanet-cl tuning 2'");
+      parse_layer(tok, t, path, line);
     } else {
       bad(path, line, "unknown setting '" + printable(key) + "'");
     }
   }
-  if (!header) throw InputError("tuning file " + path + " is empty (no 'dvanet-cl tuning 1' header)");
+  if (!header) throw InputError("tuning file " + path + " is empty (no 'dvanet-cl tuning 2' header)");
   return t;
 }
 
@@ -176,7 +255,7 @@ std::unordered_map<std::string, size_t> clblast_tuner_best(const std::string& te
 
 std::string format_tuning(const Tuning& t, const std::string& comment) {
   std::ostringstream o;
-  o << "dvanet-cl tuning 1\n";
+  o << "dvanet-cl tuning 2\n";
   std::istringstream c(comment);
   for (std::string l; std::getline(c, l);) o << "# " << l << "\n";
   if (t.conv3d_cob) o << "conv3d_tile " << t.conv3d_cob << " " << t.conv3d_xb << "\n";
@@ -189,7 +268,23 @@ std::string format_tuning(const Tuning& t, const std::string& comment) {
     for (const auto& kv : sorted) o << " " << kv.first << "=" << kv.second;
     o << "\n";
   }
+  for (const auto& [key, c] : t.layers) {
+    o << "layer " << key << " " << to_string(c.path);
+    if (c.path == LayerPath::Direct && key.rfind("conv2d ", 0) != 0) o << " " << c.cob << " " << c.xb;
+    o << "\n";
+  }
   return o.str();
+}
+
+}  // namespace dvanet::rt
+
+namespace dvanet::rt {
+
+// The built-in per-layer tables (devices without a tuned `layer` line). BUILTIN-TABLE-PLACEHOLDER
+const std::map<std::string, LayerChoice>& builtin_layers(bool is_cpu) {
+  static const std::map<std::string, LayerChoice> cpu = {};
+  static const std::map<std::string, LayerChoice> gpu = {};
+  return is_cpu ? cpu : gpu;
 }
 
 }  // namespace dvanet::rt
