@@ -61,7 +61,19 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
   t.conv2d_pw_xv = 1;
   t.winograd_lws = 64;
   t.clblast_xgemm = {{"MWG", 32}, {"NWG", 64}, {"KWG", 16}};
+  t.layers[rt::layer_key("conv3d", 32, 32, 3, 1)] = {rt::LayerPath::Winograd4, 0, 0};
+  t.layers[rt::layer_key("conv3d", 64, 64, 3, 1)] = {rt::LayerPath::Winograd2Chunked, 0, 0};
+  t.layers[rt::layer_key("conv3d", 32, 1, 3, 1)] = {rt::LayerPath::Direct, 1, 8};
+  t.layers[rt::layer_key("conv3d", 32, 64, 3, 2)] = {rt::LayerPath::CLBlast, 0, 0};
+  t.layers[rt::layer_key("deconv3d", 64, 32, 3, 2)] = {rt::LayerPath::Direct, 8, 2};
+  t.layers[rt::layer_key("conv2d", 128, 768, 1, 1)] = {rt::LayerPath::CLBlast, 0, 0};
+  t.layers[rt::layer_key("conv2d", 32, 32, 7, 1)] = {rt::LayerPath::Direct, 0, 0};
   const std::string text = rt::format_tuning(t, "a comment\nover two lines");
+  CHECK(text.rfind("dvanet-cl tuning 2\n", 0) == 0);
+  CHECK(text.find("layer conv3d 32 32 3 1 winograd4\n") != std::string::npos);
+  CHECK(text.find("layer conv3d 64 64 3 1 winograd2-chunked\n") != std::string::npos);
+  CHECK(text.find("layer deconv3d 64 32 3 2 direct 8 2\n") != std::string::npos);
+  CHECK(text.find("layer conv2d 32 32 7 1 direct\n") != std::string::npos);
   const rt::Tuning u = rt::parse_tuning(text, "mem");
   CHECK(u.conv3d_cob == 8);
   CHECK(u.conv3d_xb == 6);
@@ -71,14 +83,25 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
   CHECK(u.conv2d_pw_xv == 1);
   CHECK(u.winograd_lws == 64);
   CHECK(u.clblast_xgemm == t.clblast_xgemm);
+  REQUIRE(u.layers.size() == 7);
+  for (const auto& [key, c] : t.layers) {
+    CAPTURE(key);
+    REQUIRE(u.layers.count(key) == 1);
+    CHECK(u.layers.at(key).path == c.path);
+    CHECK(u.layers.at(key).cob == c.cob);
+    CHECK(u.layers.at(key).xb == c.xb);
+  }
   CHECK(rt::format_tuning(u, "a comment\nover two lines") == text);
+  // Version 1 files (no layer lines) are still read.
+  CHECK(rt::parse_tuning("dvanet-cl tuning 1\nconv3d_tile 8 4\n", "v1").conv3d_cob == 8);
+  CHECK(rt::parse_tuning("dvanet-cl tuning 1\nconv3d_tile 8 4\n", "v1").layers.empty());
   // An empty tuning (all defaults) is valid too.
   CHECK(rt::parse_tuning(rt::format_tuning(rt::Tuning{}, ""), "mem").conv3d_cob == 0);
 
-  const std::string h = "dvanet-cl tuning 1\n";
+  const std::string h = "dvanet-cl tuning 1\n", h2 = "dvanet-cl tuning 2\n";
   const std::vector<std::pair<std::string, std::string>> bad = {
       {"", "empty"},
-      {"dvanet-cl tuning 2\n", "line 1"},
+      {"dvanet-cl tuning 3\n", "line 1"},
       {"conv3d_tile 16 4\n", "line 1: expected the header"},
       {h + "conv3d_tile 16\n", "line 2: conv3d_tile takes 2"},
       {h + "conv3d_tile 12 4\n", "COB must be 4, 8 or 16"},
@@ -98,7 +121,45 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
       {h + std::string("conv3d_tile 16 4\x01\n"), "control byte"},
       {h + std::string("conv3d_tile 16\0 4\n", 17), "control byte"},
       {h + std::string(70000, '#'), "larger than 64 KB"},
+      // Per-layer lines: version 2 only, strictly checked.
+      {h + "layer conv3d 32 32 3 1 winograd2\n", "line 2: layer lines need the header 'dvanet-cl tuning 2'"},
+      {h2 + "layer conv3d 32 32 3 1\n", "line 2: layer takes OP CIN COUT K S PATH"},
+      {h2 + "layer conv4d 32 32 3 1 direct 16 4\n", "layer op 'conv4d' is not"},
+      {h2 + "layer conv3d 0 32 3 1 clblast\n", "layer CIN: 0 is outside 1..4096"},
+      {h2 + "layer conv3d 32 5000 3 1 clblast\n", "layer COUT: 5000 is outside"},
+      {h2 + "layer conv3d 32 32 5 1 clblast\n", "conv3d K must be 1 or 3"},
+      {h2 + "layer conv3d 32 32 3 3 clblast\n", "layer S: 3 is outside 1..2"},
+      {h2 + "layer conv3d 32 32 3 2 winograd2\n", "winograd2 needs conv3d K 3 S 1"},
+      {h2 + "layer conv3d 32 32 1 1 winograd4\n", "winograd4 needs conv3d K 3 S 1"},
+      {h2 + "layer conv2d 32 32 3 1 winograd2\n", "needs conv3d K 3 S 1"},
+      {h2 + "layer conv3d 32 32 3 1 fastest\n", "layer path 'fastest' is not"},
+      {h2 + "layer conv3d 32 32 3 1 direct\n", "direct takes the tile COB XB"},
+      {h2 + "layer conv3d 32 32 3 1 direct 12 4\n", "layer COB must be 1, 4, 8 or 16"},
+      {h2 + "layer conv3d 32 32 3 1 direct 16 33\n", "layer XB: 33 is outside 1..32"},
+      {h2 + "layer conv3d 32 32 3 1 clblast 16 4\n", "clblast takes no tile"},
+      {h2 + "layer deconv3d 64 32 3 2 clblast\n", "deconv3d has only the direct path"},
+      {h2 + "layer deconv3d 64 32 3 1 direct 16 4\n", "deconv3d must have K 3 and S 2"},
+      {h2 + "layer deconv3d 64 32 3 2 direct 16 3\n", "deconv3d XB must be even"},
+      {h2 + "layer deconv3d 64 32 3 2 direct 1 4\n", "layer COB must be 4, 8 or 16"},
+      {h2 + "layer conv2d 32 32 4 1 direct\n", "conv2d K must be odd"},
+      {h2 + "layer conv2d 32 32 3 1 direct 8 1\n", "direct takes no tile"},
+      {h2 + "layer conv3d 32 32 3 1 clblast\nlayer conv3d 32 32 3 1 direct 16 4\n",
+       "line 3: layer conv3d 32 32 3 1 appears twice"},
+      {h2 + "layer conv3d +32 32 3 1 clblast\n", "not an integer"},
+      {h2 + "layer conv3d 32 32 3 1 clblast\x7f\n", "layer path 'clblast\\x7f' is not"},
   };
+  {
+    // At most 256 layer lines.
+    std::string many = h2;
+    for (int c = 1; c <= 257; ++c) many += "layer conv2d " + std::to_string(c) + " 8 1 1 clblast\n";
+    std::string what;
+    try {
+      (void)rt::parse_tuning(many, "/x/tune.txt");
+    } catch (const dvanet::InputError& e) {
+      what = e.what();
+    }
+    CHECK(what.find("line 258: more than 256 layer lines") != std::string::npos);
+  }
   for (const auto& [text2, msg] : bad) {
     INFO("file: " << text2.substr(0, 80));
     std::string what;
@@ -224,6 +285,15 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   const rt::Tuning t = rt::parse_tuning(text, out);
   CHECK(t.conv3d_cob != 0);
   CHECK(t.winograd_lws != 0);
+  // The per-layer part: a table row per measured class, the fixture check, the winners in the file.
+  CHECK(log.find("per-layer paths at 64x128 / maxdisp 64") != std::string::npos);
+  CHECK(log.find("conv3d 32 32 3 1") != std::string::npos);
+  CHECK(log.find("per-layer table: self-test fixture") != std::string::npos);
+  CHECK(log.find("-> passed") != std::string::npos);
+  CHECK(t.layers.size() == 5);
+  CHECK(t.layers.count("conv3d 32 32 3 1") == 1);
+  CHECK(t.layers.count("deconv3d 128 64 3 2") == 1);
+  CHECK(t.layers.count("conv2d 32 32 7 1") == 1);
   CHECK_FALSE(std::ifstream(out + ".tmp").good());
   rt::Context ctx(0, with_tuning("", out));
   CHECK(ctx.tuning().conv3d_cob == t.conv3d_cob);
@@ -233,4 +303,109 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   CHECK(WEXITSTATUS(std::system(bad.c_str())) == 2);
   CHECK_FALSE(std::ifstream(dir + "/never.txt").good());
   std::remove(out.c_str());
+}
+
+// The per-layer table decides the kernels of exactly the layer it names, under the Auto settings,
+// and an explicit global path still forces its kernel. Each variant is checked against the double
+// reference, |a-b| <= atol (outputs of magnitude ~4): conv3d F(2), direct and CLBlast measured max
+// |diff| 8.3e-6 (PoCL 3.1, 2026-12-18), bar 1.7e-5; F(4) 1.4e-4, bar 3e-4; deconv3d and conv2d
+// 2.3e-6, bar 5e-6.
+TEST_CASE("per-layer table: an entry changes the path of its layer (and only under Auto)") {
+  rt::Context ctx(dvt::test_device_index(), with_tuning("", "off"));
+  const int cin = 16, cout = 20, D = 4, H = 6, W = 10;
+  const auto x = dvt::randn(size_t(cin) * D * H * W, 61);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 62, 0.2f);
+  const auto b = dvt::randn(size_t(cout), 63, 0.3f);
+  const auto ref = dvt::conv3d_ref(x, cin, D, H, W, w, b, cout, 3, 1, ops::Act::ReLU);
+  auto tin = ctx.from_host(x, {cin, D, H, W}, "in");
+  auto tout = ctx.tensor({cout, D, H, W}, "out");
+  const std::string key = rt::layer_key("conv3d", cin, cout, 3, 1);
+  // Runs the layer with `table` (and the global conv3d path `gp`); returns the last launch's name.
+  auto run = [&](const std::map<std::string, rt::LayerChoice>& table, rt::Conv3dPath gp) {
+    rt::Tuning t;
+    t.layers = table;
+    ctx.set_tuning(t);
+    rt::OpSettings ops = ctx.settings().ops;
+    ops.conv3d_path = gp;
+    ctx.set_op_settings(ops);
+    const auto cw = ops::conv3d_weights(ctx, w, b, cout, cin, 3, 1, "tbl");
+    ops::conv3d(ctx, tin, tout, cw, ops::Act::ReLU);
+    const std::string where = ctx.last_launch();
+    // F(4) rounds more (its transforms have entries up to 1/4 and 24): its own bar.
+    const double atol = where.find("F(4)") != std::string::npos ? 3e-4 : 1.7e-5;
+    const auto r = dvt::allclose(ctx.to_host(tout), ref, atol, 0.0);
+    MESSAGE(where << ": max |diff| " << r.max_abs << " (bar " << atol << ")");
+    CHECK(r.ok);
+    return where;
+  };
+  using LP = rt::LayerPath;
+  const auto A = rt::Conv3dPath::Auto;
+  // No entry: the launcher's own rule (Winograd F(2) for >= 16 output channels where it fits).
+  const std::string dflt = run({{rt::layer_key("conv3d", 99, 99, 3, 1), {LP::CLBlast, 0, 0}}}, A);
+  CHECK(dflt.find("bias_act") == std::string::npos);
+  CHECK(run({{key, {LP::CLBlast, 0, 0}}}, A).find("bias_act") != std::string::npos);
+  CHECK(run({{key, {LP::Winograd2, 0, 0}}}, A).find("winograd F(2)") != std::string::npos);
+  if (ctx.limits().local_mem >= 230000) {  // the F(4) block fits (PoCL, Intel): F(4) runs
+    CHECK(run({{key, {LP::Winograd4, 0, 0}}}, A).find("winograd F(4)") != std::string::npos);
+  }
+  CHECK(run({{key, {LP::Winograd2Chunked, 0, 0}}}, A).find("winograd F(2) chunked") != std::string::npos);
+  const std::string direct = run({{key, {LP::Direct, 4, 8}}}, A);
+  CHECK(direct.find("winograd") == std::string::npos);
+  CHECK(direct.find("bias_act") == std::string::npos);
+  CHECK(ops::detail3d::conv3d_tile(ctx, cout, false, key).cob == 4);
+  CHECK(ops::detail3d::conv3d_tile(ctx, cout, false, key).xb == 8);
+  CHECK(ops::detail3d::conv3d_tile(ctx, cout, false).cob != 4);  // other layers: not this tile
+  // A forced global path wins over the entry.
+  CHECK(run({{key, {LP::CLBlast, 0, 0}}}, rt::Conv3dPath::Direct).find("bias_act") == std::string::npos);
+  CHECK(run({{key, {LP::Direct, 16, 4}}}, rt::Conv3dPath::CLBlast).find("bias_act") != std::string::npos);
+  CHECK(run({{key, {LP::Direct, 16, 4}}}, rt::Conv3dPath::Winograd).find("winograd F(2)") != std::string::npos);
+
+  // deconv3d: the entry's tile packs and runs the layer.
+  {
+    const int ci = 12, co = 8, d = 2, h = 3, wd = 5;
+    const auto dx = dvt::randn(size_t(ci) * d * h * wd, 64);
+    const auto dw = dvt::randn(size_t(ci) * co * 27, 65, 0.2f);
+    const auto db = dvt::randn(size_t(co), 66, 0.3f);
+    const auto dref = dvt::deconv3d_ref(dx, ci, d, h, wd, dw, db, co, ops::Act::None);
+    rt::Tuning t;
+    const std::string dkey = rt::layer_key("deconv3d", ci, co, 3, 2);
+    t.layers = {{dkey, {LP::Direct, 4, 6}}};
+    ctx.set_tuning(t);
+    CHECK(ops::detail3d::conv3d_tile(ctx, co, true, dkey).xb == 6);
+    const auto cw = ops::deconv3d_weights(ctx, dw, db, ci, co, "tbl.deconv");
+    auto din = ctx.from_host(dx, {ci, d, h, wd}, "din");
+    auto dout = ctx.tensor({co, 2 * d, 2 * h, 2 * wd}, "dout");
+    ops::deconv3d(ctx, din, dout, cw, ops::Act::None);
+    DVT_CHECK_CLOSE(ctx.to_host(dout), dref, 5e-6, 0.0);
+  }
+
+  // conv2d: dense k3 and 1x1, direct vs CLBlast by entry; Direct forced wins.
+  for (int k : {3, 1}) {
+    CAPTURE(k);
+    const int ci = 8, co = 12, h = 9, wd = 13;
+    const auto cx = dvt::randn(size_t(ci) * h * wd, 67);
+    const auto cwt = dvt::randn(size_t(co) * ci * k * k, 68, 0.3f);
+    const auto cb = dvt::randn(size_t(co), 69, 0.3f);
+    const auto cref = dvt::conv2d_ref(cx, ci, h, wd, cwt, cb, co, k, 1, 1, ops::Act::None);
+    auto cin2 = ctx.from_host(cx, {ci, h, wd}, "cin");
+    auto cout2 = ctx.tensor({co, h, wd}, "cout");
+    const std::string ckey = rt::layer_key("conv2d", ci, co, k, 1);
+    auto run2 = [&](LP p, rt::Conv2dPath gp) {
+      rt::Tuning t;
+      t.layers = {{ckey, {p, 0, 0}}};
+      ctx.set_tuning(t);
+      rt::OpSettings ops = ctx.settings().ops;
+      ops.conv2d_path = gp;
+      ctx.set_op_settings(ops);
+      const auto cw = ops::conv2d_weights(ctx, cwt, cb, co, ci, k, 1, 1, "tbl.conv2d");
+      ops::conv2d(ctx, cin2, cout2, cw, ops::Act::None);
+      const std::string where = ctx.last_launch();
+      DVT_CHECK_CLOSE(ctx.to_host(cout2), cref, 5e-6, 0.0);
+      return where;
+    };
+    CHECK(run2(LP::CLBlast, rt::Conv2dPath::Auto).find("bias_act") != std::string::npos);
+    CHECK(run2(LP::Direct, rt::Conv2dPath::Auto).find("bias_act") == std::string::npos);
+    CHECK(run2(LP::CLBlast, rt::Conv2dPath::Direct).find("bias_act") == std::string::npos);
+    CHECK(run2(LP::Direct, rt::Conv2dPath::CLBlast).find("bias_act") != std::string::npos);
+  }
 }

@@ -6,7 +6,8 @@
 //   deconv3d       direct (5 tiles; its only kernel)
 //   conv2d dense   direct, clblast (k > 1 and the 1x1 layers; depthwise layers always run direct)
 // A path whose launch does not run the kernel it names on this device (e.g. F(4) where its local
-// memory block does not fit) is shown as "-" and never chosen.
+// memory block does not fit) is shown as "-" and never chosen; one whose first timed run is over
+// twice the best so far is timed once only (shown as ">ms").
 #include "dvanet_tune/layers.hpp"
 
 #include <unistd.h>
@@ -48,6 +49,26 @@ double time_ms(rt::Context& ctx, int runs, const std::function<void()>& fn) {
 }
 
 namespace {
+
+// time_ms, but a candidate whose first timed run takes more than `cap_ms` (twice the best so far) is
+// not run again: that run is its figure (printed with '>'; it cannot win).
+double time_capped(rt::Context& ctx, int runs, double cap_ms, bool& capped, const std::function<void()>& fn) {
+  fn();
+  ctx.finish("tune warm-up");
+  std::vector<double> t;
+  capped = false;
+  for (int r = 0; r < runs; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    fn();
+    ctx.finish("tune");
+    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    if (r == 0 && t[0] > cap_ms) {
+      capped = true;
+      break;
+    }
+  }
+  return cli::median(t);
+}
 
 using rt::LayerChoice;
 using rt::LayerPath;
@@ -137,7 +158,10 @@ std::map<std::string, LayerChoice> tune_layers(rt::Context& ctx, const LayerOpti
               o.width, o.maxdisp, o.runs);
   const auto t_start = std::chrono::steady_clock::now();
   unsigned seed = 100;
-  for (const Spec& sp : kSpecs) {
+  for (size_t si = 0; si < std::size(kSpecs); ++si) {
+    // --quick (tests): one class of each kind.
+    if (o.quick && si != 0 && si != 2 && si != 8 && si != 11 && si != 18) continue;
+    const Spec& sp = kSpecs[si];
     const std::string op = sp.op;
     const std::string key = rt::layer_key(sp.op, sp.cin, sp.cout, sp.k, sp.s);
     std::vector<Candidate> cands;
@@ -198,7 +222,8 @@ std::map<std::string, LayerChoice> tune_layers(rt::Context& ctx, const LayerOpti
       else
         cw = ops::conv2d_weights(ctx, wts, bias, sp.cout, sp.cin, sp.k, sp.s, 1, "tune." + key);
       std::string where;
-      const double ms = time_ms(ctx, o.runs, [&] {
+      bool capped = false;
+      const double ms = time_capped(ctx, o.runs, 2 * best_ms, capped, [&] {
         if (op == "conv3d")
           ops::conv3d(ctx, tin, tout, cw, ops::Act::ReLU);
         else if (op == "deconv3d")
@@ -210,7 +235,7 @@ std::map<std::string, LayerChoice> tune_layers(rt::Context& ctx, const LayerOpti
       });
       const bool ok = ran_as(where, c);
       if (ok)
-        std::printf("  %s %.1f", c.label.c_str(), ms);
+        std::printf("  %s %s%.1f", c.label.c_str(), capped ? ">" : "", ms);
       else
         std::printf("  %s -", c.label.c_str());
       std::fflush(stdout);
