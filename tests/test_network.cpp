@@ -406,12 +406,14 @@ TEST_CASE("a tuned per-layer table keeps parity through the whole network (offic
   const auto disp = m.run(l, r).disparity;
   CHECK(disp != plain);  // the table changed the arithmetic (F(4) rounds differently)
   const char* cases[2] = {"official", "crop_100x150"};
-  const double mean_bar[2] = {1.9e-3, 2.0e-3}, max_bar[2] = {0.06, 0.05};  // measured: MEASURED
+  // measured mean / max, official: PoCL 8.61e-4 / 0.0284, Intel 8.41e-4 / 0.0226; crop_100x150: PoCL
+  // 1.02e-3 / 0.0190, Intel 1.03e-3 / 0.0177 (the crop's mean bar is capped at the issue-3 limit)
+  const double mean_bar[2] = {1.8e-3, 2.0e-3}, max_bar[2] = {0.057, 0.04};
   for (int c = 0; c < 2; ++c) {
     const std::string d = std::string("e2e/") + cases[c] + "/";
     const auto out = m.run(load_rgb(dvt::data_path(d + "left.png")), load_rgb(dvt::data_path(d + "right.png")));
     const Err e = errors(out.disparity, dvanet::io::read_npy(dvt::data_path(d + "disparity_fp64.npy")).data);
-    MESSAGE("tuned table on " << cases[c] << ": disparity vs fp64 mean " << e.mean << " (bar " << mean_bar[c] << "), max "
+    MESSAGE("tuned table on " << std::string(cases[c]) << ": disparity vs fp64 mean " << e.mean << " (bar " << mean_bar[c] << "), max "
                               << e.max << " (bar " << max_bar[c] << ")");
     CHECK_FALSE(e.nan);
     CHECK(e.mean <= mean_bar[c]);

@@ -224,7 +224,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   CHECK(s.cache_dir == "/tmp/xdg/dvanet-cl");
   CHECK(s.tuning_file.empty());
   CHECK(s.ops.conv3d_path == rt::Conv3dPath::Auto);
-  CHECK(s.ops.conv2d_path == rt::Conv2dPath::Direct);
+  CHECK(s.ops.conv2d_path == rt::Conv2dPath::Auto);  // the per-layer table (direct without one)
   CHECK(s.ops.winograd_m == 2);
   CHECK((s.ops.conv3d_cob == 0 && s.ops.conv3d_xb == 0 && s.ops.conv2d_vw == 0 && s.ops.conv2d_xv == 0));
   CHECK((s.mem_limit_global == 0 && s.mem_limit_alloc == 0 && !s.defer_release && s.fault_at == 0));
@@ -328,7 +328,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
     const char* accepted;
   } bad[] = {
       {"DVANET_CONV3D", {"gemm", "Direct", " auto"}, "expected auto, direct, winograd or clblast"},
-      {"DVANET_CONV2D", {"fast", "auto"}, "expected direct or clblast"},
+      {"DVANET_CONV2D", {"fast", "Auto", " auto"}, "expected auto, direct or clblast"},
       {"DVANET_WINOGRAD_M", {"3", "4x", "0"}, "expected 2 or 4"},
       {"DVANET_CONV3D_TILE", {"16x", "3x4", "16x4x", "x4", "16x33", "16"}, "cob 1, 4, 8 or 16 and xb 1..32"},
       {"DVANET_CONV2D_VEC", {"2,1", "1,9", "1", "1,4,", "a,b"}, "VW 1, 4 or 8 and XV 1..8"},

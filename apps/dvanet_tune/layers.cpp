@@ -51,12 +51,17 @@ double time_ms(rt::Context& ctx, int runs, const std::function<void()>& fn) {
 namespace {
 
 // time_ms, but a candidate whose first timed run takes more than `cap_ms` (twice the best so far) is
-// not run again: that run is its figure (printed with '>'; it cannot win).
+// not run again: that run is its figure (printed with '>'; it cannot win); one whose warm-up takes
+// over cap_ms + 10 s (program builds included) is not timed at all: the warm-up is its figure.
 double time_capped(rt::Context& ctx, int runs, double cap_ms, bool& capped, const std::function<void()>& fn) {
+  const auto w0 = std::chrono::steady_clock::now();
   fn();
   ctx.finish("tune warm-up");
+  const double warm = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - w0).count();
+  // The warm-up alone (its program builds allowed 10 s) already over the cap: that is the figure.
+  capped = warm > cap_ms + 10000;
+  if (capped) return warm;
   std::vector<double> t;
-  capped = false;
   for (int r = 0; r < runs; ++r) {
     const auto t0 = std::chrono::steady_clock::now();
     fn();

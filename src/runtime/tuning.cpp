@@ -280,10 +280,37 @@ std::string format_tuning(const Tuning& t, const std::string& comment) {
 
 namespace dvanet::rt {
 
-// The built-in per-layer tables (devices without a tuned `layer` line). BUILTIN-TABLE-PLACEHOLDER
+// The built-in per-layer tables (devices without a tuned `layer` line), from `dvanet_tune --device D`
+// (256x512 / 192, median of 3) on 2026-12-18, Intel(R) Xeon(R) Processor, 2 cores shared with other
+// builds (noisy): PoCL 3.1 (P) and Intel's OpenCL CPU runtime 2026.2 (I), ms per layer:
+//   conv3d 32 32 3 1    P winograd2 144 / F(4) 183 / direct 16x8 201 / clblast >1726
+//                       I winograd2 560 / F(4) 502 / direct 16x6 310 / clblast >10235   -> they disagree
+//   conv3d 64 64 3 1    P F(4) 67 / winograd2 70 / direct 82;  I winograd2 110 / direct 132 (F(4) does not fit)
+//   conv3d 128 128 3 1  P F(4) 25 / winograd2 33 / direct 66;  I chunked F(2) 115 / direct 136 (F(2) does not fit)
+//   conv3d 32 1 3 1     P direct 1x16 29 / 1x8 30 / winograd2 48;  I direct 4x8 156 / 1x8 159 / winograd2 355
+//   conv3d s2, 1x1x1 and deconv3d: direct on both (CLBlast 4-15x slower), best tile 16x8 (P) vs 16x4 / 16x6 (I)
+//   conv2d, all 13 classes: direct on both (CLBlast 2-35x slower; e.g. 32 32 7 1 P 363 vs 12904 ms)
+// The CPU table holds what both runtimes agree on: direct for every 2D layer and for the 32 -> 1
+// classifiers (entries without a tile, cob 0, keep the global/default tile). The 64- and 128-channel
+// 3x3x3 layers also agree (the Winograd family; F(4) is left to a tuned, fixture-checked table) and
+// are left to the launcher's rule, which gives exactly that (F(2), chunked where the block does not
+// fit: Intel) and keeps DVANET_WINOGRAD_M working for them. Where the runtimes disagree (32 -> 32
+// 3x3x3: Winograd on PoCL, direct on Intel; the tiles) the rule stays and dvanet_tune decides per
+// device. GPU: empty (no GPU has been measured here; the launchers' rules).
 const std::map<std::string, LayerChoice>& builtin_layers(bool is_cpu) {
-  static const std::map<std::string, LayerChoice> cpu = {};
-  static const std::map<std::string, LayerChoice> gpu = {};
+  static const std::map<std::string, LayerChoice> cpu = [] {
+    std::map<std::string, LayerChoice> t;
+    const LayerChoice direct{LayerPath::Direct, 0, 0};
+    t[layer_key("conv3d", 32, 1, 3, 1)] = direct;
+    for (const auto& c : {std::pair<int, int>{32, 32}, {32, 192}, {192, 64}, {64, 384}, {384, 128}, {128, 768},
+                          {768, 128}, {384, 64}, {384, 32}, {192, 32}})
+      t[layer_key("conv2d", c.first, c.second, 1, 1)] = direct;
+    t[layer_key("conv2d", 3, 32, 9, 1)] = direct;
+    t[layer_key("conv2d", 32, 32, 7, 1)] = direct;
+    t[layer_key("conv2d", 32, 32, 5, 1)] = direct;
+    return t;
+  }();
+  static const std::map<std::string, LayerChoice> gpu;
   return is_cpu ? cpu : gpu;
 }
 
