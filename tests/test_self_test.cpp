@@ -113,7 +113,7 @@ TEST_CASE("dvanet_cl --self-test: one line per path, device and driver, exit 0; 
   REQUIRE(dvt::wait_exit(dvt::spawn(base, d / "ok.log")) == 0);
   const std::string ok = dvt::slurp(d / "ok.log");
   INFO(ok);
-  CHECK(ok.find("default (conv3d auto, winograd F(2), conv2d direct)") != std::string::npos);
+  CHECK(ok.find("default (conv3d auto, winograd F(2), conv2d auto)") != std::string::npos);
   for (const char* p : {"conv3d direct", "conv3d winograd F(4)", "conv3d clblast", "conv2d clblast"})
     CHECK(ok.find(p) != std::string::npos);
   CHECK(ok.find("driver ") != std::string::npos);
