@@ -92,6 +92,21 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
     CHECK(u.layers.at(key).xb == c.xb);
   }
   CHECK(rt::format_tuning(u, "a comment\nover two lines") == text);
+  // Lookup: the file's table when it has entries, else the built-in table of the device type (CPU:
+  // measured, every 2D layer direct; GPU: none), or nothing where the tuner turns that off.
+  {
+    rt::Tuning none;
+    const rt::LayerChoice* c = rt::find_layer(none, true, "conv2d 32 32 7 1");
+    REQUIRE(c != nullptr);
+    CHECK(c->path == rt::LayerPath::Direct);
+    CHECK(rt::find_layer(none, false, "conv2d 32 32 7 1") == nullptr);
+    CHECK(rt::find_layer(none, true, "conv2d 5 5 7 1") == nullptr);
+    none.use_builtin = false;
+    CHECK(rt::find_layer(none, true, "conv2d 32 32 7 1") == nullptr);
+    CHECK(rt::find_layer(u, true, "conv2d 32 32 7 1")->path == rt::LayerPath::Direct);  // the file's
+    CHECK(rt::find_layer(u, true, "conv2d 32 32 5 1") == nullptr);  // not in the file: not the built-in
+    CHECK(rt::find_layer(u, true, "conv3d 32 32 3 1")->path == rt::LayerPath::Winograd4);
+  }
   // Version 1 files (no layer lines) are still read.
   CHECK(rt::parse_tuning("dvanet-cl tuning 1\nconv3d_tile 8 4\n", "v1").conv3d_cob == 8);
   CHECK(rt::parse_tuning("dvanet-cl tuning 1\nconv3d_tile 8 4\n", "v1").layers.empty());
@@ -301,6 +316,11 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   // Usage errors: exit 2, nothing written.
   const std::string bad = std::string(DVANET_TUNE_EXE) + " --runs 0 --out " + dir + "/never.txt > /dev/null 2>&1";
   CHECK(WEXITSTATUS(std::system(bad.c_str())) == 2);
+  for (const char* opt : {"--size 30x64", "--size 256", "--size 100x200", "--maxdisp 100", "--maxdisp 0"}) {
+    CAPTURE(opt);
+    const std::string b = std::string(DVANET_TUNE_EXE) + " " + opt + " --out " + dir + "/never.txt > /dev/null 2>&1";
+    CHECK(WEXITSTATUS(std::system(b.c_str())) == 2);
+  }
   CHECK_FALSE(std::ifstream(dir + "/never.txt").good());
   std::remove(out.c_str());
 }
