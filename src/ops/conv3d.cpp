@@ -9,8 +9,9 @@
 //
 // Second path: im2col3d + CLBlast SGEMM, selected per call by OpSettings::conv3d_path (DVANET_CONV3D)
 // = CLBlast, or with Auto by the layer's entry of the per-layer table (runtime/tuning.hpp), which can
-// also choose the Winograd variant (F(2), F(4), chunked F(2)) or the direct tile of one layer. Weights uploaded while that path is selected hold the packed layout followed by the
-// plain PyTorch [cout][cin*k^3] copy the GEMM reads (offset = packed size, see gemm_offset()); the
+// also choose the Winograd variant (F(2), F(4), chunked F(2)) or the direct tile of one layer.
+// Weights uploaded while that path is selected hold the packed layout followed by the plain PyTorch
+// [cout][cin*k^3] copy the GEMM reads (offset = packed size, see gemm_offset()); the
 // others hold the packed layout only. The column buffer is the context's scratch "conv3d.im2col", at
 // most 64 MB (chunks of whole output rows).
 #include <clblast.h>
@@ -24,12 +25,13 @@
 namespace dvanet::ops {
 namespace detail3d {
 
-// The tile used for a layer with `cout` output channels on this device. `even_xb` for deconv3d.
 const rt::LayerChoice* layer_choice(const rt::Context& ctx, bool auto_path, const std::string& key) {
   if (!auto_path || key.empty()) return nullptr;
   return rt::find_layer(ctx.tuning(), ctx.limits().is_cpu, key);
 }
 
+// The tile used for a layer with `cout` output channels (and table key `key`) on this device.
+// `even_xb` for deconv3d.
 Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std::string& key) {
   Conv3dTile t;
   const auto& ops = ctx.settings().ops;
