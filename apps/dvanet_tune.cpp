@@ -10,8 +10,10 @@
 // Per-layer table: each class at the size the network gives it for a --size / --maxdisp input; the
 // winners are checked by running the self-test fixture of the bundled model (or --weights, which
 // needs its NAME.selftest.bin) with them: when the disparity leaves the self-test's default-path
-// limits, the winograd4 entries become winograd2 and it is checked again; when it still fails (or no
-// fixture is found) the table is not written (the built-in table of the device type stays in use).
+// limits, the winograd4 entries become winograd2 and it is checked again; when it still fails the
+// table is not written (the built-in table of the device type stays in use). Without a bundled model
+// (and no --weights) the winograd4 entries become winograd2 unchecked; a --weights model without its
+// fixture is an input error (exit 2, nothing written).
 //
 // Knobs and their layer shapes (full resolution at 128x256 / maxdisp 192 unless --quick):
 //   conv3d_tile      direct conv3d (hourglass stride-2 32->64) + deconv3d (64->32), COB x XB
