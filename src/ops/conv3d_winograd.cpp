@@ -72,13 +72,19 @@ Chunks wino_chunks(int lws, int cob, int cin, int cout, uint64_t avail) {
 
 }  // namespace
 
-// The whole-block kernel's CPU layouts (cl/conv3d_winograd.cl, CH_OUT and IN4): fewer, wider vector
+// The whole-block kernel's CPU layout (cl/conv3d_winograd.cl, CH_OUT and IN4): fewer, wider vector
 // operations per work-item, but only Cout / COB * 4 (resp. Cin / 4) busy work-items in the output
-// (input) transform, so GPUs keep the channel-per-work-item layout. OpSettings::winograd_layout
-// overrides the choice (0 = by device type).
-static bool wino_cpu_layout(const rt::Context& ctx) {
+// (input) transform. Measured at 32 -> 32 channels, 48x64x128 (op_conv3d, Intel Xeon, 2 cores): on
+// PoCL, which runs each work-item as its own loop iteration, 1.5x (F(2)) and 1.7x (F(4)) faster than
+// the gpu layout; on Intel's CPU runtime, which maps neighbouring work-items onto SIMD lanes as a GPU
+// does, F(2) is 1.4x slower with it (371-412 vs 251-271 ms) and F(4) 1.2x faster (148-152 vs
+// 173-202 ms). GPUs keep the channel-per-work-item layout. OpSettings::winograd_layout overrides.
+static bool wino_cpu_layout(const rt::Context& ctx, int m) {
   const int l = ctx.settings().ops.winograd_layout;
-  return l == 0 ? ctx.limits().is_cpu : l == 1;
+  if (l != 0) return l == 1;
+  if (!ctx.limits().is_cpu) return false;
+  const bool simd_work_items = ctx.info().platform.find("Intel") != std::string::npos;
+  return !simd_work_items || m == 4;
 }
 
 int wino_cob(const rt::Context& ctx, int cout) {
@@ -158,7 +164,7 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
                      std::to_string(npos * ncb * cob * w.cin * sizeof(float)));
   std::ostringstream opt;
   opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws;
-  const bool cpu_layout = whole && wino_cpu_layout(ctx);
+  const bool cpu_layout = whole && wino_cpu_layout(ctx, m);
   if (cpu_layout) opt << " -DCH_OUT=1 -DIN4=1";
   if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
   cl_kernel kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());

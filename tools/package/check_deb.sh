@@ -50,7 +50,7 @@ dpkg-deb -f "$deb" Package Version Architecture Depends Recommends | sed 's/^/  
 [ "$(dpkg-deb -f "$deb" Version)" = "$version" ] || fail "Version is not $version"
 depends=$(dpkg-deb -f "$deb" Depends)
 for want in libclblast libopencv-core libopencv-imgcodecs 'ocl-icd-libopencl1' libstdc++6 libc6; do
-  printf '%s' "$depends" | grep -q "$want" || fail "Depends has no $want: $depends"
+  grep -q -- "$want" <<<"$depends" || fail "Depends has no $want: $depends"
 done
 [ "$(dpkg-deb -f "$deb" Recommends)" = "pocl-opencl-icd | opencl-icd" ] || fail "Recommends is '$(dpkg-deb -f "$deb" Recommends)'"
 dpkg-deb -e "$deb" "$tmp/control"
@@ -99,7 +99,7 @@ while read -r f; do
   [ ! -e "$f" ] || left="$left $f"
 done <"$tmp/installed"
 [ -z "$left" ] || fail "left after dpkg -r:$left"
-if ldconfig -p | grep -q libdvanet; then fail "ldconfig still lists libdvanet after dpkg -r"; fi
+if grep -q libdvanet <<<"$(ldconfig -p)"; then fail "ldconfig still lists libdvanet after dpkg -r"; fi
 $as_root dpkg --purge dvanet-cl >/dev/null 2>&1 || fail "dpkg --purge dvanet-cl failed"
 if dpkg -s dvanet-cl >/dev/null 2>&1; then fail "dpkg still knows dvanet-cl after --purge"; fi
 echo "check_deb: PASS ($(basename "$deb"): Depends from dpkg-shlibdeps, installed with apt-get, ran from /usr/bin, removed with nothing left)"

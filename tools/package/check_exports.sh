@@ -24,7 +24,7 @@ fi
 for want in 'dvanet::version()' 'dvanet::list_devices()' 'dvanet::Model::Model(dvanet::ModelOptions const&)' \
             'dvanet::Model::run(' 'typeinfo for dvanet::InputError' 'typeinfo for dvanet::DeviceError' \
             'dvanet::load_weights(' 'dvanet::metrics::WrdeAccumulator::result() const'; do
-  printf '%s\n' "$syms" | grep -qF "$want" || { echo "check_exports: $lib does not export $want" >&2; exit 1; }
+  grep -qF -- "$want" <<<"$syms" || { echo "check_exports: $lib does not export $want" >&2; exit 1; }
 done
 real=$(readlink -f "$lib")
 version=${real##*.so.}
