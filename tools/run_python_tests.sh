@@ -2,8 +2,9 @@
 # The Python tests of tools/, as CTest runs them (tests/CMakeLists.txt, label `python`):
 #   synth       tools/synth/test_synth.py (numpy; OpenCV optional)
 #   metrics     tools/eval/wrde_numpy.py --selftest (numpy)
-#   reference   tools/reference/check_official.py (needs PyTorch: exit 77 = skipped, reported as
-#               such by CTest, when /usr/bin/python3 has no torch; CI installs no PyTorch)
+#   reference   tools/reference/check_official.py (needs PyTorch and ../shared/official_fixture:
+#               exit 77 = skipped, reported as such by CTest, when either is missing; CI installs no
+#               PyTorch)
 # Interpreter: $DVANET_PYTHON, else /usr/bin/python3 (Debian's, where python3-numpy lives).
 set -u
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -16,6 +17,14 @@ case "${1:-}" in
       echo "SKIPPED: $py has no PyTorch (check_official.py needs it; run it where torch is installed)"
       exit 77
     fi
-    exec "$py" "$here/reference/check_official.py" ;;
+    # The check reads every intermediate of the ORIGINAL code's fixture, which lives beside the
+    # repository (../shared/official_fixture); the committed copy (tests/data/e2e/official) has only a
+    # subset. A clone without that folder reports the test as skipped, naming the path.
+    fix="$(cd "$here/.." && pwd)/../shared/official_fixture"
+    if [ ! -f "$fix/weights.ckpt" ]; then
+      echo "SKIPPED: $fix/weights.ckpt not found (check_official.py needs the full official fixture)"
+      exit 77
+    fi
+    exec "$py" "$here/reference/check_official.py" "$fix" ;;
   *) echo "usage: $0 synth|metrics|reference" >&2; exit 2 ;;
 esac
