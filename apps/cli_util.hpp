@@ -92,6 +92,13 @@ inline double parse_double(const std::string& opt, const std::string& v) {
   return x;
 }
 
+// The value of --precision: fp32 or fp16, else UsageError naming the option.
+inline Precision parse_precision(const std::string& opt, const std::string& v) {
+  if (v == "fp32") return Precision::FP32;
+  if (v == "fp16") return Precision::FP16;
+  throw UsageError(opt + " " + v + ": expected fp32 or fp16");
+}
+
 // The mean; 0 for none.
 inline double mean(const std::vector<double>& v) {
   double s = 0;

@@ -2,7 +2,7 @@
 // the split per stage and per layer (with profiling), peak device memory, and time to the first pair.
 //
 //   dvanet_bench --weights W [--device N] [--runs 5] [--size HxW:maxdisp ...] [--image pair.png]
-//                [--profile] [--json out.json]
+//                [--profile] [--json out.json] [--precision fp32|fp16]
 // The input is the bundled example pair resized to each size.
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -49,6 +49,7 @@ int main(int argc, char** argv) {
   std::string weights, image = "examples/motorcycle_pair.png", json;
   int device = 0, runs = 5;
   bool profile = false;
+  dvanet::Precision precision = dvanet::Precision::FP32;
   std::vector<std::string> sizes;
   try {
     for (int i = 1; i < argc; ++i) {
@@ -64,8 +65,9 @@ int main(int argc, char** argv) {
       else if (a == "--image") image = next();
       else if (a == "--json") json = next();
       else if (a == "--profile") profile = true;
+      else if (a == "--precision") precision = dvanet::cli::parse_precision(a, next());
       else {
-        std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F]\n");
+        std::fprintf(stderr, "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile] [--json F] [--precision fp32|fp16]\n");
         return 2;
       }
     }
@@ -86,7 +88,11 @@ int main(int argc, char** argv) {
       if (std::sscanf(sizes[si].c_str(), "%dx%d:%d", &H, &W, &maxdisp) != 3)
         throw dvanet::InputError("bad --size " + sizes[si] + " (want HxW:maxdisp)");
       const auto t_load0 = Clock::now();
-      if (!models[maxdisp]) models[maxdisp] = std::make_unique<dvanet::Model>(dvanet::ModelOptions{device, weights, maxdisp, profile});
+      if (!models[maxdisp]) {
+        dvanet::ModelOptions mo{device, weights, maxdisp, profile};
+        mo.precision = precision;
+        models[maxdisp] = std::make_unique<dvanet::Model>(mo);
+      }
       const double load_ms = ms(t_load0, Clock::now());
       auto& m = *models[maxdisp];
       cv::Mat l, r;

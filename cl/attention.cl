@@ -16,7 +16,9 @@
 // memory behind one barrier. USE_LOCAL=0 (CPUs): no barrier; each work-item reads the window's k
 // and v rows straight from qkv (they stay in cache across the work-group), because PoCL turns
 // values live across a barrier into per-work-item memory arrays, which is several times slower.
-// Options: -DHD=<head_dim> (8) -DUSE_LOCAL=0|1
+// Options: -DHD=<head_dim> (8) -DUSE_LOCAL=0|1 -DDV_HALF=0|1 (qkv and out stored as half, common.cl)
+
+#include "common.cl"
 
 #ifndef HD
 #define HD 8
@@ -27,7 +29,7 @@
 #define WT 64  // tokens per 4x4x4 window
 
 __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
-    __global const float* restrict qkv, __global float* restrict out, int C, int D, int H, int W, int Hp, int Wp,
+    __global const DV_T* restrict qkv, __global DV_T* restrict out, int C, int D, int H, int W, int Hp, int Wp,
     int mask_on, float scale) {
   const int t = get_local_id(0);
   const int win = get_group_id(0);
@@ -53,9 +55,9 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
   if (valid) {
     for (int j = 0; j < HD; ++j) {
       const int ch = head * HD + j;
-      q[j] = qkv[ch * plane + off];
-      kt[j * WT + t] = qkv[(C + ch) * plane + off];
-      vt[j * WT + t] = qkv[(2 * C + ch) * plane + off];
+      q[j] = DV_LD(qkv, ch * plane + off);
+      kt[j * WT + t] = DV_LD(qkv, (C + ch) * plane + off);
+      vt[j * WT + t] = DV_LD(qkv, (2 * C + ch) * plane + off);
     }
   }
   pf[t] = mine;
@@ -66,15 +68,15 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
 #define FLAGS8(s8) vload8((s8), pf)
 #else
   if (!valid) return;
-  for (int j = 0; j < HD; ++j) q[j] = qkv[(head * HD + j) * plane + off];
+  for (int j = 0; j < HD; ++j) q[j] = DV_LD(qkv, (head * HD + j) * plane + off);
   // keys 8*s8 .. 8*s8+7: plane z = wz*4 + s8/2, rows wy*4 + (2*s8)%4 and the next, columns wx*4 .. +3
-  __global const float* kbase = qkv + (C + head * HD) * plane + wx * 4;
-  __global const float* vbase = qkv + (2 * C + head * HD) * plane + wx * 4;
+  __global const DV_T* kbase = qkv + (C + head * HD) * plane + wx * 4;
+  __global const DV_T* vbase = qkv + (2 * C + head * HD) * plane + wx * 4;
 #define ROW8(s8) (((wz * 4 + ((s8) >> 1)) * Hp + wy * 4 + ((2 * (s8)) & 3)) * Wp)
 #define KEYS8(j, s8) \
-  (float8)(vload4(0, kbase + (j) * plane + ROW8(s8)), vload4(0, kbase + (j) * plane + ROW8(s8) + Wp))
+  (float8)(DV_LD4(0, kbase + (j) * plane + ROW8(s8)), DV_LD4(0, kbase + (j) * plane + ROW8(s8) + Wp))
 #define VALS8(j, s8) \
-  (float8)(vload4(0, vbase + (j) * plane + ROW8(s8)), vload4(0, vbase + (j) * plane + ROW8(s8) + Wp))
+  (float8)(DV_LD4(0, vbase + (j) * plane + ROW8(s8)), DV_LD4(0, vbase + (j) * plane + ROW8(s8) + Wp))
   const float4 xpad = fabs(convert_float4((int4)(wx * 4) + (int4)(0, 1, 2, 3) >= (int4)(W)));
 #define FLAGS8(s8)                                                                                   \
   (float8)(fmax(xpad, (float4)((wy * 4 + ((2 * (s8)) & 3)) >= H ? 1.0f : 0.0f)),                  \
@@ -116,7 +118,7 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
     for (int j = 0; j < HD; ++j) {
       const float4 a4 = acc[j].lo + acc[j].hi;
       const float2 a2 = a4.lo + a4.hi;
-      out[(head * HD + j) * oplane + o] = (a2.lo + a2.hi) * inv;
+      DV_ST(out, (head * HD + j) * oplane + o, (a2.lo + a2.hi) * inv);
     }
   }
 }

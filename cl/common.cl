@@ -24,3 +24,37 @@
   }
 
 inline float apply_act(float v, int act) { ACT_SWITCH(float, v, act) }
+
+// Storage precision of the 3D part (ModelOptions::precision; docs/design.md, "Precision"). With
+// -DDV_HALF=1 the volumes and the 3D weights are stored as half and converted to float at every
+// load and store (vload_half / vstore_half_rte: core OpenCL, no cl_khr_fp16 needed; a half value is
+// never held in a variable, only behind a pointer); all arithmetic stays float. Without it (the
+// default) these macros are plain float accesses, so the fp32 kernels are unchanged.
+//   DV_T           the element type behind a storage pointer (half or float)
+//   DV_LD(p, i)    element i of p as a float;  DV_ST(p, i, v): stores the float v as element i
+//   DV_LDn(i, p)   floatn from elements n*i .. n*i+n-1 (n = 4, 8, 16), as vloadn
+//   DV_STn(v, i, p) the floatn v into elements n*i .., as vstoren
+#ifndef DV_HALF
+#define DV_HALF 0
+#endif
+#if DV_HALF
+#define DV_T half
+#define DV_LD(p, i) vload_half((i), (p))
+#define DV_ST(p, i, v) vstore_half_rte((v), (i), (p))
+#define DV_LD4(i, p) vload_half4((i), (p))
+#define DV_LD8(i, p) vload_half8((i), (p))
+#define DV_LD16(i, p) vload_half16((i), (p))
+#define DV_ST4(v, i, p) vstore_half4_rte((v), (i), (p))
+#define DV_ST8(v, i, p) vstore_half8_rte((v), (i), (p))
+#define DV_ST16(v, i, p) vstore_half16_rte((v), (i), (p))
+#else
+#define DV_T float
+#define DV_LD(p, i) ((p)[i])
+#define DV_ST(p, i, v) ((p)[i] = (v))
+#define DV_LD4(i, p) vload4((i), (p))
+#define DV_LD8(i, p) vload8((i), (p))
+#define DV_LD16(i, p) vload16((i), (p))
+#define DV_ST4(v, i, p) vstore4((v), (i), (p))
+#define DV_ST8(v, i, p) vstore8((v), (i), (p))
+#define DV_ST16(v, i, p) vstore16((v), (i), (p))
+#endif

@@ -12,7 +12,8 @@
 // the inner loop serves every tile, so neighbouring work-items never take different paths.
 // -DLINEAR=0 (CPUs): a tile inside the row reads its segment without masks (faster on PoCL), a tile
 // at the row's ends takes a second copy of the loop.
-// Options: -DK=1|3 -DSTRIDE=1|2 -DCOB=1|4|8|16 -DXB=<tile width> -DLINEAR=0|1. The activation and the residual
+// Options: -DK=1|3 -DSTRIDE=1|2 -DCOB=1|4|8|16 -DXB=<tile width> -DLINEAR=0|1 -DDV_HALF=0|1 (conv3d only:
+// input, weights, residual and output stored as half, common.cl; im2col3d / conv3d_bias_act are float only). The activation and the residual
 // are runtime arguments (one uniform branch per output value): each program build costs PoCL about
 // 1-2 s of CPU, so variants are kept to what changes the inner loop.
 // Global range: {ceil(Wo/XB), cout/COB, Do*Ho} (LINEAR: {Do*Ho*ceil(Wo/XB), cout/COB, 1}); every
@@ -41,7 +42,7 @@
 // Accumulates one input row segment (already in v[]) against the K taps along x of one (kz, ky).
 #define ACCUM_ROW(v, wr)                                       \
   _Pragma("unroll") for (int kx = 0; kx < K; ++kx) {           \
-    const VEC wv = VLOAD(kx, (wr));                            \
+    const VEC wv = WVLOAD(kx, (wr));                           \
     _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) {        \
       acc[xx] = fma((VEC)(v[xx * STRIDE + kx]), wv, acc[xx]);  \
     }                                                          \
@@ -52,40 +53,40 @@
 // of input row (iz, iy), then ACCUM_ROW. Written once for the two ways of loading below.
 #define ACCUM_WINDOW(col0, LOAD_ROW)                               \
   for (int ci = 0; ci < Cin; ++ci) {                               \
-    __global const float* inc = in + ci * (D * plane) + (col0);    \
-    __global const float* wc = wb + ci * (KKK * COB);              \
+    __global const DV_T* inc = in + ci * (D * plane) + (col0);     \
+    __global const DV_T* wc = wb + ci * (KKK * COB);               \
     _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {           \
       const int iz = iz0 + kz;                                     \
       if (iz < 0 || iz >= D) continue;                             \
       _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {         \
         const int iy = iy0 + ky;                                   \
         if (iy < 0 || iy >= H) continue;                           \
-        __global const float* row = inc + iz * plane + iy * W;     \
+        __global const DV_T* row = inc + iz * plane + iy * W;      \
         float v[SPAN];                                             \
         LOAD_ROW(v, row)                                           \
-        __global const float* wr = wc + (kz * K + ky) * (K * COB); \
+        __global const DV_T* wr = wc + (kz * K + ky) * (K * COB);  \
         ACCUM_ROW(v, wr)                                           \
       }                                                            \
     }                                                              \
   }
 // The segment lies inside the row (row points at column ix0): SPAN plain reads.
-#define LOAD_INSIDE(v, row) _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = row[i];
+#define LOAD_INSIDE(v, row) _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = DV_LD(row, i);
 // It crosses the row's ends (row points at column 0): columns outside [0, W) read as zeros, through a
 // clamped (always valid) read.
 #define LOAD_BORDER(v, row)                          \
   _Pragma("unroll") for (int i = 0; i < SPAN; ++i) { \
     const int ix = ix0 + i;                          \
-    const float t = row[clamp(ix, 0, W - 1)];        \
+    const float t = DV_LD(row, clamp(ix, 0, W - 1)); \
     v[i] = (ix >= 0 && ix < W) ? t : 0.0f;           \
   }
 
 // The same with the offsets and masks computed once (LINEAR): row points at column 0.
 #define LOAD_MASKED(v, row) \
-  _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = xm[i] ? row[xo[i]] : 0.0f;
+  _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = xm[i] ? DV_LD(row, xo[i]) : 0.0f;
 
-__kernel void conv3d(__global const float* restrict in, __global const float* restrict w,
-                     __global const float* restrict bias, __global const float* res,
-                     __global float* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho,
+__kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* restrict w,
+                     __global const float* restrict bias, __global const DV_T* res,
+                     __global DV_T* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho,
                      int Wo, int act, int has_res) {
   int x0, cb, oz, oy;
   if (!output_tile(Cout, Do, Ho, Wo, &x0, &cb, &oz, &oy)) return;
@@ -99,7 +100,7 @@ __kernel void conv3d(__global const float* restrict in, __global const float* re
   const int iz0 = oz * STRIDE - PAD;
   const int plane = H * W;
   const bool x_inside = ix0 >= 0 && ix0 + SPAN <= W;
-  __global const float* wb = w + cb * (Cin * KKK * COB);
+  __global const DV_T* wb = w + cb * (Cin * KKK * COB);
 
 #if LINEAR
   (void)x_inside;

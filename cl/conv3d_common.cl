@@ -3,22 +3,28 @@
 // Needs common.cl (the activations) before it. Not a program of its own: the build
 // (cmake/embed_cl.cmake) pastes it where a kernel file includes it by name.
 
+// VLOAD / VSTORE: private or local float arrays; WVLOAD: the COB channels of a weight tap from the
+// (DV_T) weight buffer.
 #if COB == 1
 #define VEC float
 #define VLOAD(i, p) ((p)[i])
 #define VSTORE(v, i, p) ((p)[i] = (v))
+#define WVLOAD(i, p) DV_LD(p, i)
 #elif COB == 4
 #define VEC float4
 #define VLOAD vload4
 #define VSTORE vstore4
+#define WVLOAD DV_LD4
 #elif COB == 8
 #define VEC float8
 #define VLOAD vload8
 #define VSTORE vstore8
+#define WVLOAD DV_LD8
 #elif COB == 16
 #define VEC float16
 #define VLOAD vload16
 #define VSTORE vstore16
+#define WVLOAD DV_LD16
 #else
 #error "COB must be 1, 4, 8 or 16"
 #endif
@@ -57,7 +63,7 @@ inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int*
 // pointers (the kernels' own apply): inlined restrict parameters become llvm.experimental.noalias.scope.decl,
 // which oclgrind cannot run.
 inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global const float* bias,
-                                                      __global const float* res, __global float* out, int cb,
+                                                      __global const DV_T* res, __global DV_T* out, int cb,
                                                       int Cout, int Do, int Ho, int Wo, int oz, int oy, int x0,
                                                       int act, int has_res) {
   const int oplane = Ho * Wo;
@@ -75,8 +81,8 @@ inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global c
     for (int xx = 0; xx < XB; ++xx) {
       if (xx < nx) {
         float r = a[xx * COB + c] + b;
-        if (has_res) r += res[o + xx];
-        out[o + xx] = apply_act(r, act);
+        if (has_res) r += DV_LD(res, o + xx);
+        DV_ST(out, o + xx, apply_act(r, act));
       }
     }
   }

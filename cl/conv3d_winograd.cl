@@ -19,7 +19,8 @@
 // position t = (a * alpha + b) * alpha + c for (z, y, x) = (a, b, c).
 //
 // Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>; NT is 4 (the transforms' vector lanes);
-// conv3d_wino_chunked (below, for small local memories) also -DCC=<n> -DKC=<n>.
+// conv3d_wino_chunked (below, for small local memories) also -DCC=<n> -DKC=<n>. -DDV_HALF=1: input,
+// weights U, residual and output stored as half (common.cl); V and M in local memory stay float.
 // Global range: {ceil(ntx/NT) * LWS, nty, ntz}, local {LWS, 1, 1}; ntx = ceil(W/m) etc.
 // Local memory: alpha^3 * NT * (Cin + Cout/COB*COB) floats, passed by the host (clSetKernelArg NULL).
 
@@ -50,6 +51,8 @@ inline void wino_at(const float4* m, float4* y) {
 #define OVEC float8
 #define OVLOAD vload8
 #define OVSTORE vstore8
+#define OVLOADG DV_LD8
+#define OVSTOREG DV_ST8
 #elif WM == 4
 #define ALPHA 6
 inline void wino_bt(const float4* d, float4* e) {
@@ -70,6 +73,8 @@ inline void wino_at(const float4* m, float4* y) {
 #define OVEC float16
 #define OVLOAD vload16
 #define OVSTORE vstore16
+#define OVLOADG DV_LD16
+#define OVSTOREG DV_ST16
 #else
 #error "WM must be 2 or 4"
 #endif
@@ -89,7 +94,7 @@ inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
 // tiles: each input row segment (SEG floats) is read once, the x pass splits it into the alpha x
 // components, the y and z passes work on whole vectors. Position q * ALPHA + c of the channel goes to
 // Vc + (q * ALPHA + c) * vstride (4 floats: one per tile).
-inline void wino_input_channel(__global const float* src, int D, int H, int W, int z0, int y0, int xs,
+inline void wino_input_channel(__global const DV_T* src, int D, int H, int W, int z0, int y0, int xs,
                                bool xin, __local float* Vc, int vstride) {
   const int plane = H * W;
   float4 R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
@@ -103,13 +108,13 @@ inline void wino_input_channel(__global const float* src, int D, int H, int W, i
 #pragma unroll
       for (int i = 0; i < SEG; ++i) d[i] = 0.0f;
       if (z >= 0 && z < D && y >= 0 && y < H) {
-        __global const float* row = src + (size_t)z * plane + y * W + xs;
+        __global const DV_T* row = src + (size_t)z * plane + y * W + xs;
         if (xin) {
 #pragma unroll
-          for (int i = 0; i < SEG; ++i) d[i] = row[i];
+          for (int i = 0; i < SEG; ++i) d[i] = DV_LD(row, i);
         } else {
 #pragma unroll
-          for (int i = 0; i < SEG; ++i) d[i] = (xs + i >= 0 && xs + i < W) ? row[i] : 0.0f;
+          for (int i = 0; i < SEG; ++i) d[i] = (xs + i >= 0 && xs + i < W) ? DV_LD(row, i) : 0.0f;
         }
       }
       float4 v[ALPHA], e[ALPHA];
@@ -150,7 +155,7 @@ inline void wino_input_channel(__global const float* src, int D, int H, int W, i
 // consecutive outputs, with bias, residual and activation. The channel's products of position t are
 // at mp + t * ts (4 floats).
 inline void wino_output_channel(__local const float* mp, int ts, int co, __global const float* restrict bias,
-                                __global const float* res, __global float* out, int D, int H, int W, int tz,
+                                __global const DV_T* res, __global DV_T* out, int D, int H, int W, int tz,
                                 int ty, int tx0, int act, int has_res) {
   const int plane = H * W;
   float4 U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
@@ -197,25 +202,25 @@ inline void wino_output_channel(__local const float* mp, int ts, int co, __globa
 #pragma unroll
       for (int j = 0; j < NT; ++j) ov[WM * j + k] = l[j] + bv;
     }
-    __global float* dst = out + obase + (size_t)z * plane + y * W + x0;
+    __global DV_T* dst = out + obase + (size_t)z * plane + y * W + x0;
     if (x0 + WM * NT <= W) {
       OVEC o = OVLOAD(0, ov);
-      if (has_res) o += OVLOAD(0, res + (dst - out));
-      OVSTORE(wino_actv(o, act), 0, dst);
+      if (has_res) o += OVLOADG(0, res + (dst - out));
+      OVSTOREG(wino_actv(o, act), 0, dst);
     } else {
       for (int i = 0; i < WM * NT && x0 + i < W; ++i) {
         float v = ov[i];
-        if (has_res) v += res[(dst - out) + i];
-        dst[i] = apply_act(v, act);
+        if (has_res) v += DV_LD(res, (dst - out) + i);
+        DV_ST(dst, i, apply_act(v, act));
       }
     }
   }
 }
 
 // The whole block in local memory: V holds every input channel, M every output channel.
-__kernel void conv3d_wino(__global const float* restrict in, __global const float* restrict u,
-                          __global const float* restrict bias, __global const float* res,
-                          __global float* out, __local float* V, __local float* M, int Cin, int D,
+__kernel void conv3d_wino(__global const DV_T* restrict in, __global const DV_T* restrict u,
+                          __global const float* restrict bias, __global const DV_T* res,
+                          __global DV_T* out, __local float* V, __local float* M, int Cin, int D,
                           int H, int W, int Cout, int act, int has_res) {
   const int lid = get_local_id(0);
   const int tx0 = get_group_id(0) * NT;
@@ -237,13 +242,13 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
   for (int p = lid; p < NPOS * ncb; p += LWS) {
     const int t = p / ncb;
     const int cb = p - t * ncb;
-    __global const float* ut = u + (size_t)(t * ncb + cb) * Cin * COB;
+    __global const DV_T* ut = u + (size_t)(t * ncb + cb) * Cin * COB;
     __local const float* vt = V + t * Cin * NT;
     VEC acc[NT];
 #pragma unroll
     for (int j = 0; j < NT; ++j) acc[j] = (VEC)(0.0f);
     for (int ci = 0; ci < Cin; ++ci) {
-      const VEC w = VLOAD(ci, ut);
+      const VEC w = WVLOAD(ci, ut);
 #pragma unroll
       for (int j = 0; j < NT; ++j) acc[j] = fma((VEC)(vt[ci * NT + j]), w, acc[j]);
     }
@@ -275,9 +280,9 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
 #endif
 #define KCB (KC / COB)
 #define ITEMS ((NPOS * KCB + LWS - 1) / LWS)
-__kernel void conv3d_wino_chunked(__global const float* restrict in, __global const float* restrict u,
-                                  __global const float* restrict bias, __global const float* res,
-                                  __global float* out, __local float* V, __local float* M, int Cin,
+__kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global const DV_T* restrict u,
+                                  __global const float* restrict bias, __global const DV_T* res,
+                                  __global DV_T* out, __local float* V, __local float* M, int Cin,
                                   int D, int H, int W, int Cout, int act, int has_res) {
   const int lid = get_local_id(0);
   const int tx0 = get_group_id(0) * NT;
@@ -306,10 +311,10 @@ __kernel void conv3d_wino_chunked(__global const float* restrict in, __global co
         const int t = p / KCB;
         const int cb = co0 / COB + (p - t * KCB);
         if (p < NPOS * KCB && cb < ncb) {
-          __global const float* ut = u + ((size_t)(t * ncb + cb) * Cin + ci0) * COB;
+          __global const DV_T* ut = u + ((size_t)(t * ncb + cb) * Cin + ci0) * COB;
           __local const float* vt = V + t * CC * NT;
           for (int c = 0; c < cn; ++c) {
-            const VEC w = VLOAD(c, ut);
+            const VEC w = WVLOAD(c, ut);
 #pragma unroll
             for (int j = 0; j < NT; ++j) acc[k][j] = fma((VEC)(vt[c * NT + j]), w, acc[k][j]);
           }

@@ -7,7 +7,7 @@
 // at an even x, which read the XB/2 + 1 input positions m0 .. m0 + XB/2 (m0 = x0/2).
 // Weights are laid out at upload as [cout/COB][cin][3][3][3][COB] from PyTorch's [cin][cout][3][3][3].
 //
-// Options: -DCOB=4|8|16 -DXB=<even tile width>
+// Options: -DCOB=4|8|16 -DXB=<even tile width> -DDV_HALF=0|1 (input, weights, residual, output as half)
 // Global range: {ceil(Wo/XB), cout/COB, Do*Ho}.
 
 #ifndef COB
@@ -27,8 +27,8 @@
 #include "common.cl"
 #include "conv3d_common.cl"
 
-__kernel void deconv3d(__global const float* restrict in, __global const float* restrict w,
-                       __global const float* restrict bias, __global const float* res, __global float* out,
+__kernel void deconv3d(__global const DV_T* restrict in, __global const DV_T* restrict w,
+                       __global const float* restrict bias, __global const DV_T* res, __global DV_T* out,
                        int Cin, int D, int H, int W, int Cout, int act, int has_res) {
   const int Do = 2 * D, Ho = 2 * H, Wo = 2 * W;
   int x0, cb, oz, oy;
@@ -44,11 +44,11 @@ __kernel void deconv3d(__global const float* restrict in, __global const float* 
   const int ny = (oy & 1) ? 2 : 1;
   const bool x_inside = m0 + XH < W;  // all XH + 1 input positions exist
   const int plane = H * W;
-  __global const float* wb = w + cb * (Cin * 27 * COB);
+  __global const DV_T* wb = w + cb * (Cin * 27 * COB);
 
   for (int ci = 0; ci < Cin; ++ci) {
-    __global const float* inc = in + ci * (D * plane) + m0;
-    __global const float* wc = wb + ci * (27 * COB);
+    __global const DV_T* inc = in + ci * (D * plane) + m0;
+    __global const DV_T* wc = wb + ci * (27 * COB);
     for (int a = 0; a < nz; ++a) {
       const int tz = (oz & 1) ? 2 * a : 1;
       const int iz = (oz + 1 - tz) >> 1;
@@ -57,22 +57,22 @@ __kernel void deconv3d(__global const float* restrict in, __global const float* 
         const int ty = (oy & 1) ? 2 * b : 1;
         const int iy = (oy + 1 - ty) >> 1;
         if (iy >= H) continue;
-        __global const float* row = inc + iz * plane + iy * W;
+        __global const DV_T* row = inc + iz * plane + iy * W;
         float v[XH + 1];
         if (x_inside) {
 #pragma unroll
-          for (int i = 0; i <= XH; ++i) v[i] = row[i];
+          for (int i = 0; i <= XH; ++i) v[i] = DV_LD(row, i);
         } else {
 #pragma unroll
           for (int i = 0; i <= XH; ++i) {
-            const float t = row[min(i, W - 1 - m0)];
+            const float t = DV_LD(row, min(i, W - 1 - m0));
             v[i] = (m0 + i < W) ? t : 0.0f;
           }
         }
-        __global const float* wr = wc + (tz * 3 + ty) * (3 * COB);
-        const VEC w0 = VLOAD(0, wr);
-        const VEC w1 = VLOAD(1, wr);
-        const VEC w2 = VLOAD(2, wr);
+        __global const DV_T* wr = wc + (tz * 3 + ty) * (3 * COB);
+        const VEC w0 = WVLOAD(0, wr);
+        const VEC w1 = WVLOAD(1, wr);
+        const VEC w2 = WVLOAD(2, wr);
 #pragma unroll
         for (int j = 0; j < XH; ++j) {
           acc[2 * j] = fma((VEC)(v[j]), w1, acc[2 * j]);

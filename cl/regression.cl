@@ -1,9 +1,11 @@
 // Trilinear upsampling (align_corners=True) and the fused disparity regression.
 // Source coordinates follow PyTorch: src = scale * dst with scale = (in - 1) / (out - 1) in float
 // (0 when out == 1), i0 = floor(src), i1 = min(i0 + 1, in - 1), weights l1 = src - i0, l0 = 1 - l1.
+// -DDV_HALF=1: the low-resolution input (in, logits) is stored as half (common.cl); outputs stay float.
+#include "common.cl"
 
 // {C,d,h,w} -> {C,D,H,W}. Global range {W, H, C*D}.
-__kernel void upsample_trilinear(__global const float* restrict in, __global float* restrict out, int C, int d,
+__kernel void upsample_trilinear(__global const DV_T* restrict in, __global float* restrict out, int C, int d,
                                  int h, int w, int D, int H, int W, float sz, float sy, float sx) {
   const int x = get_global_id(0);
   const int y = get_global_id(1);
@@ -16,12 +18,12 @@ __kernel void upsample_trilinear(__global const float* restrict in, __global flo
   const int z1 = z0 + (z0 < d - 1 ? 1 : 0), y1 = y0 + (y0 < h - 1 ? 1 : 0), x1 = x0 + (x0 < w - 1 ? 1 : 0);
   const float lz1 = fz - (float)z0, ly1 = fy - (float)y0, lx1 = fx - (float)x0;
   const float lz0 = 1.0f - lz1, ly0 = 1.0f - ly1, lx0 = 1.0f - lx1;
-  __global const float* p0 = in + (c * d + z0) * h * w;
-  __global const float* p1 = in + (c * d + z1) * h * w;
-  const float a = ly0 * (lx0 * p0[y0 * w + x0] + lx1 * p0[y0 * w + x1]) +
-                  ly1 * (lx0 * p0[y1 * w + x0] + lx1 * p0[y1 * w + x1]);
-  const float b = ly0 * (lx0 * p1[y0 * w + x0] + lx1 * p1[y0 * w + x1]) +
-                  ly1 * (lx0 * p1[y1 * w + x0] + lx1 * p1[y1 * w + x1]);
+  __global const DV_T* p0 = in + (c * d + z0) * h * w;
+  __global const DV_T* p1 = in + (c * d + z1) * h * w;
+  const float a = ly0 * (lx0 * DV_LD(p0, y0 * w + x0) + lx1 * DV_LD(p0, y0 * w + x1)) +
+                  ly1 * (lx0 * DV_LD(p0, y1 * w + x0) + lx1 * DV_LD(p0, y1 * w + x1));
+  const float b = ly0 * (lx0 * DV_LD(p1, y0 * w + x0) + lx1 * DV_LD(p1, y0 * w + x1)) +
+                  ly1 * (lx0 * DV_LD(p1, y1 * w + x0) + lx1 * DV_LD(p1, y1 * w + x1));
   out[(cz * H + y) * W + x] = lz0 * a + lz1 * b;
 }
 
@@ -53,7 +55,7 @@ __kernel void upsample_trilinear(__global const float* restrict in, __global flo
 #error "XV must be 1, 4 or 8"
 #endif
 
-__kernel void disparity_regression(__global const float* restrict logits, __global float* restrict disp,
+__kernel void disparity_regression(__global const DV_T* restrict logits, __global float* restrict disp,
                                    __global float* restrict prob, int h, int w, int maxdisp, int H, int W,
                                    float sz, float sy, float sx, int write_prob, __global float* restrict conf,
                                    int write_conf) {
@@ -73,9 +75,9 @@ __kernel void disparity_regression(__global const float* restrict logits, __glob
     const int x1 = x0 + (x0 < w - 1 ? 1 : 0);
     const float lx1 = fx - (float)x0, lx0 = 1.0f - lx1;
     for (int k = 0; k < DL; ++k) {
-      __global const float* p = logits + k * h * w;
-      b[k * XV + i] =
-          ly0 * (lx0 * p[y0 * w + x0] + lx1 * p[y0 * w + x1]) + ly1 * (lx0 * p[y1 * w + x0] + lx1 * p[y1 * w + x1]);
+      __global const DV_T* p = logits + k * h * w;
+      b[k * XV + i] = ly0 * (lx0 * DV_LD(p, y0 * w + x0) + lx1 * DV_LD(p, y0 * w + x1)) +
+                      ly1 * (lx0 * DV_LD(p, y1 * w + x0) + lx1 * DV_LD(p, y1 * w + x1));
     }
   }
 #define VAL(dd, out_v)                                                  \

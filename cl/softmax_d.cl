@@ -2,27 +2,28 @@
 // in, out {C,D,H,W} (out may alias in); att {1,D,H,W}. Each work-item handles XV consecutive pixels
 // of one row of one channel as vector lanes and recomputes the softmax statistics of its pixels
 // (vectorized exponentials; no temporary buffer). Global range {ceil(W/XV), H, C}.
-// Options: -DXV=1|4|8.
+// Options: -DXV=1|4|8 -DDV_HALF=0|1 (in, att and out stored as half, common.cl).
+#include "common.cl"
 #ifndef XV
 #define XV 8
 #endif
 #if XV == 1
 #define SVEC float
-#define SLOAD(i, p) ((p)[i])
-#define SSTORE(v, i, p) ((p)[i] = (v))
+#define SLOAD(i, p) DV_LD(p, i)
+#define SSTORE(v, i, p) DV_ST(p, i, v)
 #elif XV == 4
 #define SVEC float4
-#define SLOAD vload4
-#define SSTORE vstore4
+#define SLOAD DV_LD4
+#define SSTORE DV_ST4
 #elif XV == 8
 #define SVEC float8
-#define SLOAD vload8
-#define SSTORE vstore8
+#define SLOAD DV_LD8
+#define SSTORE DV_ST8
 #else
 #error "XV must be 1, 4 or 8"
 #endif
 
-__kernel void softmax_d_multiply(__global const float* in, __global const float* restrict att, __global float* out,
+__kernel void softmax_d_multiply(__global const DV_T* in, __global const DV_T* restrict att, __global DV_T* out,
                                  int C, int D, int H, int W) {
   const int x0 = get_global_id(0) * XV;
   const int y = get_global_id(1);
@@ -30,9 +31,9 @@ __kernel void softmax_d_multiply(__global const float* in, __global const float*
   if (x0 >= W || y >= H || c >= C) return;
   const int plane = H * W;
   const int p = y * W + x0;
-  __global const float* a = att + p;
-  __global const float* src = in + c * D * plane + p;
-  __global float* dst = out + c * D * plane + p;
+  __global const DV_T* a = att + p;
+  __global const DV_T* src = in + c * D * plane + p;
+  __global DV_T* dst = out + c * D * plane + p;
   if (x0 + XV <= W) {
     SVEC m = (SVEC)(-INFINITY);
     for (int d = 0; d < D; ++d) m = fmax(m, SLOAD(0, a + d * plane));
@@ -45,12 +46,12 @@ __kernel void softmax_d_multiply(__global const float* in, __global const float*
   } else {
     for (int i = 0; i < W - x0; ++i) {  // the row's last, partial group of pixels
       float m = -INFINITY;
-      for (int d = 0; d < D; ++d) m = fmax(m, a[d * plane + i]);
+      for (int d = 0; d < D; ++d) m = fmax(m, DV_LD(a, d * plane + i));
       float sum = 0.0f;
-      for (int d = 0; d < D; ++d) sum += exp(a[d * plane + i] - m);
+      for (int d = 0; d < D; ++d) sum += exp(DV_LD(a, d * plane + i) - m);
       for (int d = 0; d < D; ++d) {
-        const float prob = exp(a[d * plane + i] - m) / sum;
-        dst[d * plane + i] = src[d * plane + i] * prob;
+        const float prob = exp(DV_LD(a, d * plane + i) - m) / sum;
+        DV_ST(dst, d * plane + i, DV_LD(src, d * plane + i) * prob);
       }
     }
   }

@@ -89,6 +89,8 @@ options:
                         +inf, no PLY point
       --scale S         run the network at S times the size (0 < S <= 1; faster, less memory) and
                         return the disparity at full size; --maxdisp stays in full-size pixels
+      --precision P     fp32 (default) or fp16: store the cost volumes and 3D weights as half
+                        (about half the device memory, float arithmetic; README "Precision")
       --skip-existing   folder mode: skip pairs whose outputs all exist (resume a killed run)
       --fail-fast       folder mode: stop at the first failing pair (default: go on, exit 3)
   -q, --quiet           print errors only
@@ -184,6 +186,7 @@ Args parse_args(int argc, char** argv) {
       if (a.every < 1) throw UsageError("--every " + v + ": must be 1 or more");
     }
     else if (parse_stereo_option(a, opt, value, flag)) continue;
+    else if (parse_precision_option(a, opt, value)) continue;
     else throw UsageError("unknown option " + opt);
   }
   return a;

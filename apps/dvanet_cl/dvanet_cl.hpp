@@ -39,6 +39,7 @@ struct Args {
   std::string video, video_left, video_right;  // --video FILE | --video-left L --video-right R
   bool frames = false;                         // --frames: per-frame disparity PFMs of a video
   int every = 1;                               // --every N: every N-th video frame
+  Precision precision = Precision::FP32;       // --precision fp32|fp16 (precision.cpp)
 };
 
 Args parse_args(int argc, char** argv);
@@ -102,6 +103,8 @@ bool parse_stereo_option(Args& a, const std::string& opt, const std::function<st
                          const std::function<void(bool&)>& flag);
 ModelOptions model_options(const Args& a, const std::string& weights);  // device, weights, maxdisp, profile, scale
 RunOptions run_options(const Args& a);
+// precision.cpp: --precision (returns false for another option).
+bool parse_precision_option(Args& a, const std::string& opt, const std::function<std::string()>& value);
 std::vector<std::string> stereo_output_names(const Args& a, const std::string& stem);
 // STEM_conf.pfm and STEM_conf.png (8-bit, round(255 c)) with --confidence.
 void add_stereo_outputs(const Args& a, const Outputs& out, const std::function<std::string(const std::string&)>& path,

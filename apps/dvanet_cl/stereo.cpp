@@ -47,6 +47,7 @@ bool parse_stereo_option(Args& a, const std::string& opt, const std::function<st
 ModelOptions model_options(const Args& a, const std::string& weights) {
   ModelOptions mo{a.device, weights, a.maxdisp, a.profile};
   mo.scale = a.scale;
+  mo.precision = a.precision;  // --precision (precision.cpp)
   return mo;
 }
 

@@ -57,6 +57,12 @@ enum class Conv3dPath { Auto, Direct, Winograd, CLBlast };
 // Which kernels run the 2D convolutions: the direct kernels (default; ~10x faster on PoCL) or im2col +
 // CLBlast SGEMM (depthwise layers stay direct).
 enum class Conv2dPath { Direct, CLBlast };
+// Storage precision of the 3D part (the cost volumes and every 3D layer's weights). FP32: float32
+// everywhere (the default). FP16: the volumes and the 3D weights are stored as IEEE half and converted
+// to float at every load, all arithmetic in float: about half the device memory of the volumes, a
+// small disparity difference (README "Precision"). Not with Conv3dPath::CLBlast (InputError). The
+// 2D feature extraction stays float32 in both.
+enum class Precision { FP32, FP16 };
 
 // Model settings. Every field after `profiling` but `scale` can also be set by an environment variable,
 // which then overrides the field (README, section "Settings", has the table of all variables).
@@ -76,6 +82,7 @@ struct ModelOptions {
   // falls back to 2 where the F(4) block does not fit the local memory). (DVANET_WINOGRAD_M)
   int winograd_m = 2;
   Conv2dPath conv2d_path = Conv2dPath::Direct;  // (DVANET_CONV2D)
+  Precision precision = Precision::FP32;        // (DVANET_PRECISION=fp32|fp16)
   // Speed/memory trade-off (no environment variable), 0 < scale <= 1: the network runs on both views
   // area-down-sampled to round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
   // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size

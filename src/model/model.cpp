@@ -21,6 +21,7 @@ struct Model::Impl {
   net::NetWeights weights;
   net::Workspace ws;
   uint64_t weights_bytes;  // device memory of the weights (allocated at load)
+  bool half() const { return ctx.settings().precision == Precision::FP16; }
   Impl(const ModelOptions& o, const rt::Settings& s, const WeightMap& w, const WeightMetadata& meta, int md)
       : maxdisp(o.scale == 1.0 ? md : std::max(64, int(std::ceil(md * o.scale / 64.0)) * 64)),
         full_maxdisp(md), scale(o.scale), metadata(meta), ctx(o.device, s, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
@@ -109,8 +110,8 @@ uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
 uint64_t Model::memory_needed(int width, int height) const {
   const int Hp = pad32(post::scaled_size(height, impl_->scale)), Wp = pad32(post::scaled_size(width, impl_->scale));
   return impl_->weights_bytes +
-         net::plan_bytes(net::plan(Hp, Wp, impl_->maxdisp, false, false), impl_->ctx.limits().base_align) +
-         net::scratch_bytes(Hp, Wp, impl_->maxdisp);
+         net::plan_bytes(net::plan(Hp, Wp, impl_->maxdisp, false, false, impl_->half()), impl_->ctx.limits().base_align) +
+         net::scratch_bytes(Hp, Wp, impl_->maxdisp, impl_->half());
 }
 
 namespace {
@@ -181,8 +182,8 @@ Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& righ
   rt::Context& ctx = m.ctx;
 
   // Device memory is checked before anything is allocated or any kernel runs.
-  const auto p = net::plan(Hp, Wp, m.maxdisp, want_prob, false);
-  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align) + net::scratch_bytes(Hp, Wp, m.maxdisp);
+  const auto p = net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half());
+  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align) + net::scratch_bytes(Hp, Wp, m.maxdisp, m.half());
   const uint64_t weights_bytes = m.weights_bytes;
   if (need + weights_bytes > ctx.limits().global_mem)
     throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +

@@ -271,10 +271,10 @@ NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::s
   return l.network();
 }
 
-Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
+Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool half) {
   const int h = H / 4, w = W / 4, D = maxdisp / 4;
   const Phase P = Phase::Persistent, F = Phase::Features, V = Phase::Volumes;
-#define SLOT(field, shape, phase) Slot{#field, shape, phase, &Activations::field}
+#define SLOT(field, shape, phase) Slot{#field, shape, phase, &Activations::field, rt::DType::F32, 0}
 #define SHAPE(...) std::vector<int>{__VA_ARGS__}
   Plan p = {
       SLOT(left, SHAPE(3, H, W), P), SLOT(right, SHAPE(3, H, W), P),
@@ -301,11 +301,20 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
   if (trace) p.push_back(SLOT(trace_volume_diff, SHAPE(32, D, h, w), P));
 #undef SHAPE
 #undef SLOT
+  // Overlays of the feature scratch (Slot::overlay): in the order of Fwd::features / depth_branch,
+  // at most one slot of each group is live at a time.
+  for (Slot& s : p) {
+    if (s.name == "full_a" || s.name == "half_e192" || s.name == "q_e192" || s.name == "q_e384" || s.name == "q_e768")
+      s.overlay = 1;
+    if (s.name == "full_b" || s.name == "half_dw" || s.name == "q_dw192" || s.name == "q_dw384" || s.name == "q_dw768")
+      s.overlay = 2;
+    if (half && (s.phase == V || s.name == "trace_volume_diff")) s.dtype = rt::DType::F16;
+  }
   return p;
 }
 
 uint64_t Slot::bytes() const {
-  uint64_t n = 4;
+  uint64_t n = rt::elem_size(dtype);
   for (int d : shape) n *= uint64_t(d);
   return n;
 }
@@ -317,9 +326,18 @@ std::vector<Placement> pack(const Plan& p, uint64_t align) {
   std::vector<std::pair<int, uint64_t>> hosts;  // (slot index, bytes used)
   for (size_t i = 0; i < p.size(); ++i)
     if (p[i].phase == Phase::Volumes) hosts.push_back({int(i), 0});
+  // The feature slots, an overlay group as one item of its largest member's size (the leader).
   std::vector<size_t> feats;
-  for (size_t i = 0; i < p.size(); ++i)
-    if (p[i].phase == Phase::Features) feats.push_back(i);
+  std::map<int, size_t> leader;
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (p[i].phase != Phase::Features) continue;
+    if (p[i].overlay == 0) {
+      feats.push_back(i);
+    } else if (!leader.count(p[i].overlay) || p[i].bytes() > p[leader[p[i].overlay]].bytes()) {
+      leader[p[i].overlay] = i;
+    }
+  }
+  for (const auto& g : leader) feats.push_back(g.second);
   std::stable_sort(feats.begin(), feats.end(), [&](size_t a, size_t b) { return p[a].bytes() > p[b].bytes(); });
   for (size_t i : feats) {
     for (auto& h : hosts) {
@@ -331,17 +349,24 @@ std::vector<Placement> pack(const Plan& p, uint64_t align) {
       }
     }
   }
+  // The other members of a group: the leader's region (inside a volume, or the leader's own buffer).
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (p[i].phase != Phase::Features || p[i].overlay == 0) continue;
+    const size_t l = leader[p[i].overlay];
+    if (i == l) continue;
+    out[i] = out[l].parent >= 0 ? out[l] : Placement{int(l), 0};
+  }
   return out;
 }
 
-uint64_t scratch_bytes(int H, int W, int maxdisp) {
+uint64_t scratch_bytes(int H, int W, int maxdisp, bool half) {
   // Attention input {128, D/4, h/4, w/4} with h/4, w/4 padded to multiples of 4 (cl/attention.cl).
   const uint64_t d = maxdisp / 16, hh = H / 16, ww = W / 16, hp = (hh + 3) / 4 * 4, wp = (ww + 3) / 4 * 4;
   // The 1x1 convs' packed input on CPUs (src/ops/conv2d.cpp): at most the largest 1x1 input,
   // {768, H/4, W/4} (pixels rounded up to a tile of at most 64), or {32, H/2, W/2} at half resolution.
   const uint64_t px4 = (uint64_t(H / 4) * (W / 4) + 63) / 64 * 64, px2 = (uint64_t(H / 2) * (W / 2) + 63) / 64 * 64;
   const uint64_t packed = std::max(768 * px4, 32 * px2);
-  return 4 * (3 * 128 * d * hp * wp + 128 * d * hh * ww + packed);
+  return (half ? 2 : 4) * (3 * 128 * d * hp * wp + 128 * d * hh * ww) + 4 * packed;
 }
 
 uint64_t plan_bytes(const Plan& p, uint64_t align) {
@@ -357,15 +382,16 @@ void Workspace::prepare(int height, int width, int maxdisp, bool want_probabilit
                           (want_probability ? "p" : "") + (trace ? "t" : "");
   if (key == key_) return;
   clear();
-  Plan p = plan(height, width, maxdisp, want_probability, trace);
+  Plan p = plan(height, width, maxdisp, want_probability, trace, ctx_.settings().precision == Precision::FP16);
   const auto place = pack(p, ctx_.limits().base_align);
   // The buffers of their own first, then the regions inside them.
   for (size_t i = 0; i < p.size(); ++i)
-    if (place[i].parent < 0) acts_.*p[i].field = ctx_.tensor(p[i].shape, "workspace '" + p[i].name + "'");
+    if (place[i].parent < 0) acts_.*p[i].field = ctx_.tensor(p[i].shape, "workspace '" + p[i].name + "'", p[i].dtype);
   for (size_t i = 0; i < p.size(); ++i) {
     if (place[i].parent < 0) continue;
     rt::Tensor& t = acts_.*p[i].field;
     t.shape = p[i].shape;
+    t.dtype = p[i].dtype;
     t.buf = ctx_.sub_buffer((acts_.*p[place[i].parent].field).buf, place[i].offset, p[i].bytes(),
                             "workspace '" + p[i].name + "'");
   }

@@ -95,17 +95,23 @@ struct Activations {
 
 // The buffer plan of one input size: every tensor of Activations the forward pass uses, with its
 // shape and phase. The feature-extraction scratch (Phase::Features) is placed inside the memory of
-// the 3D volumes (Phase::Volumes).
+// the 3D volumes (Phase::Volumes). With `half` (Precision::FP16) the volumes, the logits and the
+// traced difference volume are half tensors; the rest stays float32.
 enum class Phase { Persistent, Features, Volumes };
 struct Slot {
   std::string name;  // the field's name
   std::vector<int> shape;
   Phase phase;
   rt::Tensor Activations::*field;
+  rt::DType dtype = rt::DType::F32;
+  // Features only: slots of the same overlay group (> 0) are never live at the same time (the
+  // MBConv expansion outputs: group 1; the depthwise outputs: group 2; first_conv's ping-pong belongs
+  // to one each) and share one region, as large as the group's largest slot.
+  int overlay = 0;
   uint64_t bytes() const;
 };
 using Plan = std::vector<Slot>;
-Plan plan(int height, int width, int maxdisp, bool want_probability, bool trace);
+Plan plan(int height, int width, int maxdisp, bool want_probability, bool trace, bool half = false);
 
 // Where each slot goes: its own buffer (parent == -1) or a region of the buffer of slot `parent`.
 struct Placement {
@@ -114,7 +120,7 @@ struct Placement {
 };
 std::vector<Placement> pack(const Plan& p, uint64_t align);
 // Device bytes of the ops' own scratch (the attention blocks' qkv and head outputs) at this size.
-uint64_t scratch_bytes(int height, int width, int maxdisp);
+uint64_t scratch_bytes(int height, int width, int maxdisp, bool half = false);
 // Device bytes of the packed plan: every buffer allocated, with the features' scratch inside the volumes.
 uint64_t plan_bytes(const Plan& p, uint64_t align = 256);
 

@@ -33,9 +33,10 @@ AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& q
   w.name = name;
   const auto tq = detail3d::conv3d_tile(ctx, 3 * c, false);
   const auto tf = detail3d::conv3d_tile(ctx, c, false);
-  w.qkv_w = upload_floats(ctx, detail3d::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), name + ".qkv_3d.weight");
+  w.half = weights_half(ctx);
+  w.qkv_w = ctx.upload_values(detail3d::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), w.half, name + ".qkv_3d.weight");
   w.qkv_b = upload_floats(ctx, qkv_b, name + ".qkv_3d.bias");
-  w.final_w = upload_floats(ctx, detail3d::conv3d_pack(final_w, c, c, 1, tf.cob, false), name + ".final1x1.weight");
+  w.final_w = ctx.upload_values(detail3d::conv3d_pack(final_w, c, c, 1, tf.cob, false), w.half, name + ".final1x1.weight");
   w.final_b = upload_floats(ctx, final_b, name + ".final1x1.bias");
   return w;
 }
@@ -51,6 +52,8 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   if (out.shape != in.shape) throw InputError(where + ": output " + out.shape_str() + " must be " + in.shape_str());
   if (in.mem() == out.mem()) throw InputError(where + ": attention cannot run in place");
   if (w.heads < 1 || C % w.heads != 0) throw InputError(where + ": bad head count");
+  check_precision(where, w.half, {&in, &out});
+  const size_t es = w.half ? 2 : sizeof(float);
   const int hd = C / w.heads;
   const int Hp = (H + 3) / 4 * 4, Wp = (W + 3) / 4 * 4;
   const int pad_b = Hp - H, pad_r = Wp - W;
@@ -64,13 +67,13 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
     shape_only.shape = {3 * C, D, Hp, Wp};
     detail3d::check_int_range(shape_only, where);
   }
-  const rt::Buffer& qkv = ctx.scratch("attention.qkv", size_t(3) * C * D * Hp * Wp * sizeof(float));
+  const rt::Buffer& qkv = ctx.scratch("attention.qkv", size_t(3) * C * D * Hp * Wp * es);
   detail3d::conv3d_run(ctx, in.mem(), C, D, H, W, qkv.get(), 3 * C, D, Hp, Wp, w.qkv_w, w.qkv_b, 1, 1, Act::None,
-                     nullptr, where + " qkv_3d");
+                     nullptr, where + " qkv_3d", w.half);
 
-  const rt::Buffer& att = ctx.scratch("attention.heads", size_t(C) * D * H * W * sizeof(float));
+  const rt::Buffer& att = ctx.scratch("attention.heads", size_t(C) * D * H * W * es);
   // CPUs (PoCL): no local memory / barrier (see cl/attention.cl).
-  const std::string opt = "-DHD=" + std::to_string(hd) + " -DUSE_LOCAL=" + (ctx.limits().is_cpu ? "0" : "1");
+  const std::string opt = "-DHD=" + std::to_string(hd) + " -DUSE_LOCAL=" + (ctx.limits().is_cpu ? "0" : "1") + half_opt(w.half);
   cl_kernel k = ctx.kernel("attention", "attn_window", opt);
   const float scale = float(1.0 / std::sqrt(double(hd)));
   rt::set_args(k, where.c_str(), qkv, att, C, D, H, W, Hp, Wp, mask_on, scale);
@@ -78,7 +81,7 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   ctx.launch(k, {nwin * 64, size_t(w.heads)}, {64, 1}, where + " windows");
 
   detail3d::conv3d_run(ctx, att.get(), C, D, H, W, out.mem(), C, D, H, W, w.final_w, w.final_b, 1, 1, Act::None,
-                     nullptr, where + " final1x1");
+                     nullptr, where + " final1x1", w.half);
 }
 
 }  // namespace dvanet::ops

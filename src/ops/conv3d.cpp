@@ -83,7 +83,8 @@ std::vector<float> bias_or_zeros(const std::vector<float>& bias, int cout, const
 
 ConvWeights upload_weights(rt::Context& ctx, ConvWeights cw, const std::vector<float>& dev, const std::vector<float>& bias,
                            int cin, int cout, int k, int stride, const std::string& name) {
-  cw.weight = upload_floats(ctx, dev, name + ".weight");
+  cw.half = weights_half(ctx);
+  cw.weight = ctx.upload_values(dev, cw.half, name + ".weight");
   cw.bias = upload_floats(ctx, bias, name + ".bias");
   cw.cin = cin;
   cw.cout = cout;
@@ -154,19 +155,21 @@ static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::strin
 // outside the input read as zeros.
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
-                const std::string& where) {
+                const std::string& where, bool half) {
   const Conv3dTile t = conv3d_tile(ctx, cout, false);
   const int ncb = (cout + t.cob - 1) / t.cob;
-  const size_t expect = size_t(ncb) * t.cob * cin * k * k * k * sizeof(float);
+  const size_t es = half ? 2 : sizeof(float);
+  const size_t expect = size_t(ncb) * t.cob * cin * k * k * k * es;
   // conv3d_weights appends the plain [cout][cin*k^3] copy when the CLBlast path is selected at upload.
-  const size_t plain = size_t(cout) * cin * k * k * k * sizeof(float);
+  const size_t plain = size_t(cout) * cin * k * k * k * es;
   if (wbuf.bytes() != expect && wbuf.bytes() != expect + plain)
     throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
                      std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
   const int map = ctx.settings().ops.conv3d_map;
   const bool linear = map == 2 || (map == 0 && !ctx.limits().is_cpu);
   std::ostringstream opt;
-  opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb << " -DLINEAR=" << (linear ? 1 : 0);
+  opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb << " -DLINEAR=" << (linear ? 1 : 0)
+      << half_opt(half);
   cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
   rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
                act_code(act), residual ? 1 : 0);
@@ -266,7 +269,8 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
     if (m) {
       cw.wino_cob = cob;
       cw.wino_m = m;
-      cw.wino = upload_floats(ctx, detail3d::wino_transform(w, cout, cin, cob, m), name + ".weight (Winograd)");
+      cw.wino = ctx.upload_values(detail3d::wino_transform(w, cout, cin, cob, m), weights_half(ctx),
+                                  name + ".weight (Winograd)");
     }
   }
   return detail3d::upload_weights(ctx, std::move(cw), dev, b, cin, cout, k, stride, name);
@@ -283,9 +287,12 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   detail3d::check_output(in, out, residual, oshape, "conv3d", where);
   detail3d::check_int_range(in, where);
   detail3d::check_int_range(out, where);
+  check_precision(where, w.half, {&in, &out, residual});
   // The GEMM overwrites `out` before the epilogue reads the residual, so an in-place residual
   // (residual == out) stays on the direct kernel, which reads each residual value before writing it.
   const Conv3dPath path = ctx.settings().ops.conv3d_path;
+  if (path == Conv3dPath::CLBlast && w.half)
+    throw InputError(where + ": the conv3d path clblast cannot run precision fp16 (CLBlast SGEMM is float32 only)");
   if (path == Conv3dPath::CLBlast && !(residual && residual->mem() == out.mem())) {
     conv3d_clblast(ctx, in, out, w, act, residual, where);
     return;
@@ -297,7 +304,7 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
       detail3d::conv3d_wino_run(ctx, in, out, w, act, residual, where))
     return;
   detail3d::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
-                     w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where);
+                     w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where, w.half);
 }
 
 }  // namespace dvanet::ops

@@ -145,11 +145,12 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   if (!whole && !ch.kc) return false;
   const size_t npos = size_t(m + 2) * (m + 2) * (m + 2);
   const size_t ncb = size_t((w.cout + cob - 1) / cob);
-  if (w.wino.bytes() != npos * ncb * cob * w.cin * sizeof(float))
+  const size_t es = w.half ? 2 : sizeof(float);
+  if (w.wino.bytes() != npos * ncb * cob * w.cin * es)
     throw InputError(where + ": Winograd weight buffer has " + std::to_string(w.wino.bytes()) + " bytes, expected " +
-                     std::to_string(npos * ncb * cob * w.cin * sizeof(float)));
+                     std::to_string(npos * ncb * cob * w.cin * es));
   std::ostringstream opt;
-  opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws;
+  opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws << half_opt(w.half);
   if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
   cl_kernel kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
   size_t kwg = 0;

@@ -25,15 +25,16 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   const std::vector<int> oshape = {w.cout, 2 * D, 2 * H, 2 * W};
   detail3d::check_output(in, out, residual, oshape, "deconv3d", where);
   detail3d::check_int_range(out, where);
+  check_precision(where, w.half, {&in, &out, residual});
 
   const auto t = detail3d::conv3d_tile(ctx, w.cout, true);
   const int ncb = (w.cout + t.cob - 1) / t.cob;
-  const size_t expect = size_t(ncb) * t.cob * w.cin * 27 * sizeof(float);
+  const size_t expect = size_t(ncb) * t.cob * w.cin * 27 * (w.half ? 2 : sizeof(float));
   if (w.weight.bytes() != expect)
     throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
                      std::to_string(expect) + " (not uploaded by deconv3d_weights?)");
   std::ostringstream opt;
-  opt << "-DCOB=" << t.cob << " -DXB=" << t.xb;
+  opt << "-DCOB=" << t.cob << " -DXB=" << t.xb << half_opt(w.half);
   cl_kernel k = ctx.kernel("deconv3d", "deconv3d", opt.str());
   rt::set_args(k, where.c_str(), in, w.weight, w.bias, residual ? residual->mem() : out.mem(), out, w.cin, D, H, W,
                w.cout, act_code(act), residual ? 1 : 0);

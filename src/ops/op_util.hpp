@@ -1,6 +1,7 @@
 // Helpers shared by the op launchers of src/ops/ (private to the library).
 #pragma once
 #include <algorithm>
+#include <initializer_list>
 #include <string>
 #include <vector>
 
@@ -45,6 +46,19 @@ inline int act_code(Act a) {
   return 0;
 }
 
+// The build option of the half-storage kernel variants (cl/common.cl, DV_HALF); "" for float32, so the
+// float32 programs keep their options (and their cache entries) unchanged.
+inline const char* half_opt(bool half) { return half ? " -DDV_HALF=1" : ""; }
+// Whether the weights uploaded now are stored as half (Settings::precision).
+inline bool weights_half(const rt::Context& ctx) { return ctx.settings().precision == Precision::FP16; }
+// InputError unless every tensor given (null entries skipped) has the storage `half` of the layer.
+inline void check_precision(const std::string& where, bool half, std::initializer_list<const rt::Tensor*> ts) {
+  for (const rt::Tensor* t : ts)
+    if (t && t->half() != half)
+      throw InputError(where + ": tensor " + t->shape_str() + " is " + (t->half() ? "fp16" : "fp32") +
+                       " but the layer runs " + (half ? "fp16" : "fp32") + " (precision mismatch)");
+}
+
 // A device buffer holding `v`.
 inline rt::Buffer upload_floats(rt::Context& ctx, const std::vector<float>& v, const std::string& what) {
   rt::Buffer b = ctx.alloc(v.size() * sizeof(float), what);
@@ -74,9 +88,10 @@ void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor*
                   const std::vector<int>& oshape, const char* op, const std::string& where);
 void check_int_range(const rt::Tensor& t, const std::string& where);
 std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
+// half: in, out, residual and wbuf are half storage (ConvWeights::half).
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
-                const std::string& where);
+                const std::string& where, bool half = false);
 // Winograd F(2x2x2,3x3x3) for 3x3x3 stride 1 (conv3d_winograd.cpp): the channel block of the packed
 // weights on this device, the weight transform, and the launch (false: not runnable on this device,
 // use the direct kernel).

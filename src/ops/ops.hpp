@@ -31,6 +31,9 @@ struct ConvWeights {
   // no Winograd path on this device.
   rt::Buffer wino;
   int wino_cob = 0, wino_m = 0;
+  // 3D layers: weight and wino stored as half (uploaded while Settings::precision was FP16; the bias
+  // stays float); such a layer takes half tensors only, and a float32 layer float32 ones.
+  bool half = false;
 };
 
 // Folds eval-mode BatchNorm (eps 1e-5) into conv weights (PyTorch layout, output channel = dim
@@ -97,6 +100,7 @@ struct AttentionWeights {
   rt::Buffer final_w, final_b;  // [C, C], [C]
   int c = 128, heads = 16;
   std::string name;
+  bool half = false;  // qkv_w, final_w stored as half (as ConvWeights::half)
 };
 AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& qkv_w, const std::vector<float>& qkv_b,
                                    const std::vector<float>& final_w, const std::vector<float>& final_b, int c,

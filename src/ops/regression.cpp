@@ -29,7 +29,8 @@ void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out,
   if (C < 1 || d < 1 || h < 1 || w < 1 || D < 1 || H < 1 || W < 1) throw InputError(where + ": empty tensor");
   if (in.mem() == out.mem()) throw InputError(where + ": cannot run in place");
   detail3d::check_int_range(out, where);
-  cl_kernel k = ctx.kernel("regression", "upsample_trilinear");
+  check_precision(where, false, {&out});  // the input may be half, the output is float32
+  cl_kernel k = ctx.kernel("regression", "upsample_trilinear", half_opt(in.half()));
   rt::set_args(k, where.c_str(), in, out, C, d, h, w, D, H, W, ac_scale(d, D), ac_scale(h, H), ac_scale(w, W));
   ctx.launch(k, {size_t(W), size_t(H), size_t(C) * size_t(D)}, local3d(ctx), where);
 }
@@ -53,10 +54,11 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
   if (prob) detail3d::check_int_range(*prob, where);
   if (conf && conf->shape != std::vector<int>{H, W})
     throw InputError(where + ": confidence output " + conf->shape_str() + " must be " + rt::shape_str({H, W}));
+  check_precision(where, false, {&disp, prob, conf});  // the logits may be half, the outputs are float32
   std::ostringstream opt;
   // CPU: 8 pixels per work-item as vector lanes (vectorized exp); GPU: one pixel per work-item.
   const int xv = ctx.limits().is_cpu ? 8 : 1;
-  opt << "-DDL=" << DL << " -DXV=" << xv;
+  opt << "-DDL=" << DL << " -DXV=" << xv << half_opt(logits.half());
   cl_kernel k = ctx.kernel("regression", "disparity_regression", opt.str());
   rt::set_args(k, where.c_str(), logits, disp, prob ? prob->mem() : disp.mem(), h, w, maxdisp, H, W,
                ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0, conf ? conf->mem() : disp.mem(),

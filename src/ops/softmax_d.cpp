@@ -19,9 +19,10 @@ void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor
   if (out.shape != in.shape) throw InputError(where + ": output " + out.shape_str() + " must be " + in.shape_str());
   if (att.mem() == out.mem()) throw InputError(where + ": output cannot alias att");  // (it may alias in)
   detail3d::check_int_range(in, where);
+  check_precision(where, in.half(), {&att, &out});
   // CPU: 8 pixels per work-item as vector lanes; GPU: one pixel per work-item.
   const int xv = ctx.limits().is_cpu ? 8 : 1;
-  cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply", "-DXV=" + std::to_string(xv));
+  cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply", "-DXV=" + std::to_string(xv) + half_opt(in.half()));
   rt::set_args(k, where.c_str(), in, att, out, C, D, H, W);
   const std::vector<size_t> local =
       ctx.limits().is_cpu ? std::vector<size_t>{4, 1, 1} : fit_local(ctx, {32, 4, 1});

@@ -59,10 +59,22 @@ class Buffer {
   Context* owner_ = nullptr;
 };
 
-// A float32 device tensor, C order, batch 1: shape {C,H,W} or {C,D,H,W} (or any rank).
+// Element type of a device tensor: float32, or half (IEEE binary16) storage of the fp16 precision
+// (ModelOptions::precision: the 3D volumes; docs/design.md, "Precision").
+enum class DType { F32, F16 };
+inline size_t elem_size(DType t) { return t == DType::F16 ? 2 : 4; }
+// float <-> IEEE half, round to nearest even (as vstore_half_rte); infinities and NaN kept, values above
+// the half range become infinity (src/runtime/half.cpp).
+uint16_t float_to_half(float f);
+float half_to_float(uint16_t h);
+
+// A device tensor, C order, batch 1: shape {C,H,W} or {C,D,H,W} (or any rank), float32 or half.
 struct Tensor {
   Buffer buf;
   std::vector<int> shape;
+  DType dtype = DType::F32;
+  bool half() const { return dtype == DType::F16; }
+  size_t bytes() const { return numel() * elem_size(dtype); }
   size_t numel() const;
   int dim(int i) const { return shape.at(i < 0 ? shape.size() + i : i); }
   cl_mem mem() const { return buf.get(); }
@@ -105,7 +117,7 @@ class Context {
   // Device memory. alloc() checks the size against CL_DEVICE_MAX_MEM_ALLOC_SIZE and the live total
   // against CL_DEVICE_GLOBAL_MEM_SIZE, and throws DeviceLimitError naming `what` and the numbers.
   Buffer alloc(size_t bytes, const std::string& what);
-  Tensor tensor(const std::vector<int>& shape, const std::string& what);
+  Tensor tensor(const std::vector<int>& shape, const std::string& what, DType dtype = DType::F32);
   // A region [offset, offset+bytes) of `parent` (offset a multiple of limits().base_align). It does not
   // count as new device memory; the parent must outlive it.
   Buffer sub_buffer(const Buffer& parent, size_t offset, size_t bytes, const std::string& what);
@@ -114,8 +126,12 @@ class Context {
   const Buffer& scratch(const std::string& key, size_t bytes);
   void upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what);
   void download(const Buffer& src, void* dst, size_t bytes, const std::string& what);
-  Tensor from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what);
+  // Host floats in and out; a half tensor converts on the way (round to nearest even going in).
+  Tensor from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what,
+                   DType dtype = DType::F32);
   std::vector<float> to_host(const Tensor& t, const std::string& what = "download");
+  // The device buffer of `v` as float32, or as half when `half` (weights of the fp16 precision).
+  Buffer upload_values(const std::vector<float>& v, bool half, const std::string& what);
   void fill_zero(const Buffer& b, const std::string& what);
   uint64_t live_bytes() const { return live_bytes_; }
   uint64_t peak_bytes() const { return peak_bytes_; }

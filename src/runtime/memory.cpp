@@ -126,11 +126,25 @@ Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, co
   return Buffer(checked_mem(m, st, "clCreateSubBuffer", what), bytes, nullptr);
 }
 
-Tensor Context::tensor(const std::vector<int>& shape, const std::string& what) {
+Tensor Context::tensor(const std::vector<int>& shape, const std::string& what, DType dtype) {
   Tensor t;
   t.shape = shape;
-  t.buf = alloc(t.numel() * sizeof(float), what + " " + shape_str(shape));
+  t.dtype = dtype;
+  t.buf = alloc(t.bytes(), what + " " + shape_str(shape) + (dtype == DType::F16 ? " (fp16)" : ""));
   return t;
+}
+
+Buffer Context::upload_values(const std::vector<float>& v, bool half, const std::string& what) {
+  if (!half) {
+    Buffer b = alloc(v.size() * sizeof(float), what);
+    upload(b, v.data(), v.size() * sizeof(float), what);
+    return b;
+  }
+  std::vector<uint16_t> h(v.size());
+  for (size_t i = 0; i < v.size(); ++i) h[i] = float_to_half(v[i]);
+  Buffer b = alloc(h.size() * sizeof(uint16_t), what + " (fp16)");
+  upload(b, h.data(), h.size() * sizeof(uint16_t), what);
+  return b;
 }
 
 void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what) {
@@ -149,17 +163,30 @@ void Context::download(const Buffer& src, void* dst, size_t bytes, const std::st
   launches_since_sync_ = 0;
 }
 
-Tensor Context::from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what) {
-  Tensor t = tensor(shape, what);
-  if (data.size() != t.numel())
-    throw InputError(what + ": " + std::to_string(data.size()) + " values for shape " + shape_str(shape));
-  upload(t.buf, data.data(), data.size() * sizeof(float), what);
+Tensor Context::from_host(const std::vector<float>& data, const std::vector<int>& shape, const std::string& what,
+                          DType dtype) {
+  {
+    Tensor probe;
+    probe.shape = shape;
+    if (data.size() != probe.numel())
+      throw InputError(what + ": " + std::to_string(data.size()) + " values for shape " + shape_str(shape));
+  }
+  Tensor t;
+  t.shape = shape;
+  t.dtype = dtype;
+  t.buf = upload_values(data, dtype == DType::F16, what + " " + shape_str(shape));
   return t;
 }
 
 std::vector<float> Context::to_host(const Tensor& t, const std::string& what) {
   std::vector<float> v(t.numel());
-  download(t.buf, v.data(), v.size() * sizeof(float), what + " " + t.shape_str());
+  if (!t.half()) {
+    download(t.buf, v.data(), v.size() * sizeof(float), what + " " + t.shape_str());
+    return v;
+  }
+  std::vector<uint16_t> h(t.numel());
+  download(t.buf, h.data(), h.size() * sizeof(uint16_t), what + " " + t.shape_str() + " (fp16)");
+  for (size_t i = 0; i < h.size(); ++i) v[i] = half_to_float(h[i]);
   return v;
 }
 

@@ -135,6 +135,14 @@ Conv2dPath parse_conv2d_path(const std::string& v, const std::string& what) {
   throw InputError(what + "='" + v + "': expected direct or clblast");
 }
 
+Precision parse_precision(const std::string& v, const std::string& what) {
+  if (v == "fp32") return Precision::FP32;
+  if (v == "fp16") return Precision::FP16;
+  throw InputError(what + "='" + v + "': expected fp32 or fp16");
+}
+
+const char* to_string(Precision p) { return p == Precision::FP16 ? "fp16" : "fp32"; }
+
 const char* to_string(Conv3dPath p) {
   switch (p) {
     case Conv3dPath::Auto: return "auto";
@@ -182,6 +190,9 @@ Settings settings_for(const ModelOptions& o) {
   if (o.winograd_m != 2 && o.winograd_m != 4)
     throw InputError("ModelOptions::winograd_m = " + std::to_string(o.winograd_m) + ": expected 2 or 4");
   s.ops.winograd_m = o.winograd_m;
+  if (o.precision != Precision::FP32 && o.precision != Precision::FP16)
+    throw InputError("ModelOptions::precision = " + std::to_string(int(o.precision)) + ": expected FP32 or FP16");
+  s.precision = o.precision;
   validate(s.ops);  // the enums
   std::string cache = o.cache_dir;
 
@@ -214,6 +225,11 @@ Settings settings_for(const ModelOptions& o) {
     s.defer_release = v == "1";
   }
   if (const char* e = set("DVANET_FAULT_INJECT")) parse_fault(e, "DVANET_FAULT_INJECT", s);
+  if (const char* e = set("DVANET_PRECISION")) s.precision = parse_precision(e, "DVANET_PRECISION");
+  // The CLBlast conv3d path multiplies float32 matrices: it cannot read half volumes.
+  if (s.precision == Precision::FP16 && s.ops.conv3d_path == Conv3dPath::CLBlast)
+    throw InputError("precision fp16 cannot run the conv3d path clblast (CLBlast SGEMM is float32 only): use auto, "
+                     "direct or winograd, or precision fp32");
 
   // The cache directory: "off" / "0" none; "" the XDG base-directory default.
   if (cache == "off" || cache == "0") {

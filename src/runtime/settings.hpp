@@ -16,6 +16,7 @@ namespace dvanet::rt {
 
 using dvanet::Conv2dPath;  // include/dvanet/dvanet.hpp
 using dvanet::Conv3dPath;
+using dvanet::Precision;
 
 // What the op launchers read at every call (conv paths, register tiles) or at every weight upload
 // (tiles and Winograd m define the weight layouts; the CLBlast conv3d path its extra copy).
@@ -50,6 +51,9 @@ struct Settings {
   // the fault_at-th checked OpenCL call from then on (its own calls included) reports fault_status.
   long fault_at = 0;
   int fault_status = -5;  // CL_OUT_OF_RESOURCES
+  // Storage of the volumes and the 3D weights (ModelOptions::precision, DVANET_PRECISION): read when the
+  // weights are uploaded and the workspace is planned; fixed for the Context's lifetime.
+  Precision precision = Precision::FP32;
   OpSettings ops;
 };
 
@@ -64,6 +68,8 @@ void validate(const OpSettings& ops);
 // variable or option in the error message.
 Conv3dPath parse_conv3d_path(const std::string& value, const std::string& what);
 Conv2dPath parse_conv2d_path(const std::string& value, const std::string& what);
+Precision parse_precision(const std::string& value, const std::string& what);
+const char* to_string(Precision p);
 const char* to_string(Conv3dPath p);
 const char* to_string(Conv2dPath p);
 
