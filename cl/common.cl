@@ -34,6 +34,8 @@ inline float apply_act(float v, int act) { ACT_SWITCH(float, v, act) }
 //   DV_LD(p, i)    element i of p as a float;  DV_ST(p, i, v): stores the float v as element i
 //   DV_LDn(i, p)   floatn from elements n*i .. n*i+n-1 (n = 4, 8, 16), as vloadn
 //   DV_STn(v, i, p) the floatn v into elements n*i .., as vstoren
+//   DV_LDUn / DV_STUn: the same for addresses aligned to one element only (PoCL's vload_halfn /
+//   vstore_halfn assume an n-element alignment: unaligned row offsets crashed its vectorized code).
 #ifndef DV_HALF
 #define DV_HALF 0
 #endif
@@ -47,6 +49,33 @@ inline float apply_act(float v, int act) { ACT_SWITCH(float, v, act) }
 #define DV_ST4(v, i, p) vstore_half4_rte((v), (i), (p))
 #define DV_ST8(v, i, p) vstore_half8_rte((v), (i), (p))
 #define DV_ST16(v, i, p) vstore_half16_rte((v), (i), (p))
+inline float4 dv_ldu4(size_t i, __global const half* p) {
+  p += 4 * i;
+  return (float4)(vload_half(0, p), vload_half(1, p), vload_half(2, p), vload_half(3, p));
+}
+inline float8 dv_ldu8(size_t i, __global const half* p) { return (float8)(dv_ldu4(2 * i, p), dv_ldu4(2 * i + 1, p)); }
+inline float16 dv_ldu16(size_t i, __global const half* p) { return (float16)(dv_ldu8(2 * i, p), dv_ldu8(2 * i + 1, p)); }
+inline void dv_stu4(float4 v, size_t i, __global half* p) {
+  p += 4 * i;
+  vstore_half_rte(v.s0, 0, p);
+  vstore_half_rte(v.s1, 1, p);
+  vstore_half_rte(v.s2, 2, p);
+  vstore_half_rte(v.s3, 3, p);
+}
+inline void dv_stu8(float8 v, size_t i, __global half* p) {
+  dv_stu4(v.lo, 2 * i, p);
+  dv_stu4(v.hi, 2 * i + 1, p);
+}
+inline void dv_stu16(float16 v, size_t i, __global half* p) {
+  dv_stu8(v.lo, 2 * i, p);
+  dv_stu8(v.hi, 2 * i + 1, p);
+}
+#define DV_LDU4 dv_ldu4
+#define DV_LDU8 dv_ldu8
+#define DV_LDU16 dv_ldu16
+#define DV_STU4 dv_stu4
+#define DV_STU8 dv_stu8
+#define DV_STU16 dv_stu16
 #else
 #define DV_T float
 #define DV_LD(p, i) ((p)[i])
@@ -57,4 +86,10 @@ inline float apply_act(float v, int act) { ACT_SWITCH(float, v, act) }
 #define DV_ST4(v, i, p) vstore4((v), (i), (p))
 #define DV_ST8(v, i, p) vstore8((v), (i), (p))
 #define DV_ST16(v, i, p) vstore16((v), (i), (p))
+#define DV_LDU4 vload4
+#define DV_LDU8 vload8
+#define DV_LDU16 vload16
+#define DV_STU4 vstore4
+#define DV_STU8 vstore8
+#define DV_STU16 vstore16
 #endif

@@ -4,7 +4,7 @@
 // (cmake/embed_cl.cmake) pastes it where a kernel file includes it by name.
 
 // VLOAD / VSTORE: private or local float arrays; WVLOAD: the COB channels of a weight tap from the
-// (DV_T) weight buffer.
+// (DV_T) weight buffer (a float one with -DDV_WEIGHTS_FLOAT=1 / #define DV_WEIGHTS_FLOAT 1).
 #if COB == 1
 #define VEC float
 #define VLOAD(i, p) ((p)[i])
@@ -27,6 +27,10 @@
 #define WVLOAD DV_LD16
 #else
 #error "COB must be 1, 4, 8 or 16"
+#endif
+#if defined(DV_WEIGHTS_FLOAT) && DV_WEIGHTS_FLOAT  // float weights whatever DV_HALF (Winograd's U)
+#undef WVLOAD
+#define WVLOAD VLOAD
 #endif
 
 #ifdef XB

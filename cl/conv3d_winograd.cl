@@ -20,7 +20,7 @@
 //
 // Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>; NT is 4 (the transforms' vector lanes);
 // conv3d_wino_chunked (below, for small local memories) also -DCC=<n> -DKC=<n>. -DDV_HALF=1: input,
-// weights U, residual and output stored as half (common.cl); V and M in local memory stay float.
+// residual and output stored as half (common.cl); U, V and M stay float.
 // Global range: {ceil(ntx/NT) * LWS, nty, ntz}, local {LWS, 1, 1}; ntx = ceil(W/m) etc.
 // Local memory: alpha^3 * NT * (Cin + Cout/COB*COB) floats, passed by the host (clSetKernelArg NULL).
 
@@ -51,8 +51,8 @@ inline void wino_at(const float4* m, float4* y) {
 #define OVEC float8
 #define OVLOAD vload8
 #define OVSTORE vstore8
-#define OVLOADG DV_LD8
-#define OVSTOREG DV_ST8
+#define OVLOADG DV_LDU8
+#define OVSTOREG DV_STU8
 #elif WM == 4
 #define ALPHA 6
 inline void wino_bt(const float4* d, float4* e) {
@@ -73,8 +73,8 @@ inline void wino_at(const float4* m, float4* y) {
 #define OVEC float16
 #define OVLOAD vload16
 #define OVSTORE vstore16
-#define OVLOADG DV_LD16
-#define OVSTOREG DV_ST16
+#define OVLOADG DV_LDU16
+#define OVSTOREG DV_STU16
 #else
 #error "WM must be 2 or 4"
 #endif
@@ -84,6 +84,9 @@ inline void wino_at(const float4* m, float4* y) {
 #if COB == 1
 #error "COB must be 4, 8 or 16"
 #endif
+// The transformed weights U stay float32 with DV_HALF (rounding U to half cost F(4) up to 6 % of the
+// output's rms in the fp16 test, F(2) 0.1 %: the transforms' factors amplify it).
+#define DV_WEIGHTS_FLOAT 1
 #include "common.cl"
 #include "conv3d_common.cl"
 
@@ -218,7 +221,7 @@ inline void wino_output_channel(__local const float* mp, int ts, int co, __globa
 }
 
 // The whole block in local memory: V holds every input channel, M every output channel.
-__kernel void conv3d_wino(__global const DV_T* restrict in, __global const DV_T* restrict u,
+__kernel void conv3d_wino(__global const DV_T* restrict in, __global const float* restrict u,
                           __global const float* restrict bias, __global const DV_T* res,
                           __global DV_T* out, __local float* V, __local float* M, int Cin, int D,
                           int H, int W, int Cout, int act, int has_res) {
@@ -242,7 +245,7 @@ __kernel void conv3d_wino(__global const DV_T* restrict in, __global const DV_T*
   for (int p = lid; p < NPOS * ncb; p += LWS) {
     const int t = p / ncb;
     const int cb = p - t * ncb;
-    __global const DV_T* ut = u + (size_t)(t * ncb + cb) * Cin * COB;
+    __global const float* ut = u + (size_t)(t * ncb + cb) * Cin * COB;
     __local const float* vt = V + t * Cin * NT;
     VEC acc[NT];
 #pragma unroll
@@ -280,7 +283,7 @@ __kernel void conv3d_wino(__global const DV_T* restrict in, __global const DV_T*
 #endif
 #define KCB (KC / COB)
 #define ITEMS ((NPOS * KCB + LWS - 1) / LWS)
-__kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global const DV_T* restrict u,
+__kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global const float* restrict u,
                                   __global const float* restrict bias, __global const DV_T* res,
                                   __global DV_T* out, __local float* V, __local float* M, int Cin,
                                   int D, int H, int W, int Cout, int act, int has_res) {
@@ -311,7 +314,7 @@ __kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global con
         const int t = p / KCB;
         const int cb = co0 / COB + (p - t * KCB);
         if (p < NPOS * KCB && cb < ncb) {
-          __global const DV_T* ut = u + ((size_t)(t * ncb + cb) * Cin + ci0) * COB;
+          __global const float* ut = u + ((size_t)(t * ncb + cb) * Cin + ci0) * COB;
           __local const float* vt = V + t * CC * NT;
           for (int c = 0; c < cn; ++c) {
             const VEC w = WVLOAD(c, ut);

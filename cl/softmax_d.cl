@@ -13,12 +13,12 @@
 #define SSTORE(v, i, p) DV_ST(p, i, v)
 #elif XV == 4
 #define SVEC float4
-#define SLOAD DV_LD4
-#define SSTORE DV_ST4
+#define SLOAD DV_LDU4
+#define SSTORE DV_STU4
 #elif XV == 8
 #define SVEC float8
-#define SLOAD DV_LD8
-#define SSTORE DV_ST8
+#define SLOAD DV_LDU8
+#define SSTORE DV_STU8
 #else
 #error "XV must be 1, 4 or 8"
 #endif

@@ -149,6 +149,13 @@ inline std::vector<float> randn(size_t n, unsigned seed, float scale = 1.0f) {
   return v;
 }
 
+// `v` rounded to IEEE half and back (what a tensor of the fp16 precision stores; rt::float_to_half).
+inline std::vector<float> round_half(const std::vector<float>& v) {
+  std::vector<float> r(v.size());
+  for (size_t i = 0; i < v.size(); ++i) r[i] = dvanet::rt::half_to_float(dvanet::rt::float_to_half(v[i]));
+  return r;
+}
+
 struct CloseResult {
   bool ok = true;
   size_t bad = 0;

@@ -297,6 +297,11 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool hal
       SLOT(att, SHAPE(1, D, h, w), V), SLOT(logits, SHAPE(1, D, h, w), V),
       SLOT(disp, SHAPE(H, W), P), SLOT(depth, SHAPE(H, W), P), SLOT(conf, SHAPE(H, W), P),
   };
+  {
+    // The packed input of the largest 1x1 convolution (as scratch_bytes below counts it).
+    const uint64_t px4 = (uint64_t(H / 4) * (W / 4) + 63) / 64 * 64, px2 = (uint64_t(H / 2) * (W / 2) + 63) / 64 * 64;
+    p.push_back(768 * px4 >= 32 * px2 ? SLOT(pack, SHAPE(768, int(px4)), F) : SLOT(pack, SHAPE(32, int(px2)), F));
+  }
   if (want_probability) p.push_back(SLOT(prob, SHAPE(maxdisp, H, W), P));
   if (trace) p.push_back(SLOT(trace_volume_diff, SHAPE(32, D, h, w), P));
 #undef SHAPE
@@ -308,6 +313,9 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool hal
       s.overlay = 1;
     if (s.name == "full_b" || s.name == "half_dw" || s.name == "q_dw192" || s.name == "q_dw384" || s.name == "q_dw768")
       s.overlay = 2;
+    // l1.0's output until l2.0, l3.0's output (l3, l4), then depth_l1.0's and depth_l2.0's.
+    if (s.name == "half_a" || s.name == "q_a" || s.name == "d_a" || s.name == "d_c") s.overlay = 3;
+    if (s.name == "half_b" || s.name == "q_b" || s.name == "d_b" || s.name == "d_d") s.overlay = 4;
     if (half && (s.phase == V || s.name == "trace_volume_diff")) s.dtype = rt::DType::F16;
   }
   return p;
@@ -362,11 +370,9 @@ std::vector<Placement> pack(const Plan& p, uint64_t align) {
 uint64_t scratch_bytes(int H, int W, int maxdisp, bool half) {
   // Attention input {128, D/4, h/4, w/4} with h/4, w/4 padded to multiples of 4 (cl/attention.cl).
   const uint64_t d = maxdisp / 16, hh = H / 16, ww = W / 16, hp = (hh + 3) / 4 * 4, wp = (ww + 3) / 4 * 4;
-  // The 1x1 convs' packed input on CPUs (src/ops/conv2d.cpp): at most the largest 1x1 input,
-  // {768, H/4, W/4} (pixels rounded up to a tile of at most 64), or {32, H/2, W/2} at half resolution.
-  const uint64_t px4 = (uint64_t(H / 4) * (W / 4) + 63) / 64 * 64, px2 = (uint64_t(H / 2) * (W / 2) + 63) / 64 * 64;
-  const uint64_t packed = std::max(768 * px4, 32 * px2);
-  return (half ? 2 : 4) * (3 * 128 * d * hp * wp + 128 * d * hh * ww) + 4 * packed;
+  // The 1x1 convs' packed input on CPUs (src/ops/conv2d.cpp) is the workspace slot `pack` (lent to
+  // the context as that scratch), not counted here.
+  return (half ? 2 : 4) * (3 * 128 * d * hp * wp + 128 * d * hh * ww);
 }
 
 uint64_t plan_bytes(const Plan& p, uint64_t align) {
@@ -395,11 +401,21 @@ void Workspace::prepare(int height, int width, int maxdisp, bool want_probabilit
     t.buf = ctx_.sub_buffer((acts_.*p[place[i].parent].field).buf, place[i].offset, p[i].bytes(),
                             "workspace '" + p[i].name + "'");
   }
+  // The packed-input scratch of the 1x1 convolutions, lent to the context (a region of the root buffer:
+  // OpenCL has no sub-buffers of sub-buffers).
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (p[i].field != &Activations::pack) continue;
+    const bool own = place[i].parent < 0;
+    const rt::Buffer& root = own ? acts_.pack.buf : (acts_.*p[place[i].parent].field).buf;
+    ctx_.lend_scratch("conv2d.packed_input", ctx_.sub_buffer(root, own ? 0 : place[i].offset, p[i].bytes(),
+                                                             "workspace 'pack' (lent)"));
+  }
   plan_ = std::move(p);
   key_ = key;
 }
 
 void Workspace::clear() {
+  ctx_.lend_scratch("conv2d.packed_input", rt::Buffer());
   acts_ = Activations{};
   plan_.clear();
   key_.clear();

@@ -77,6 +77,9 @@ struct Activations {
   rt::Tensor q_a, q_b;         // {128,h,w} l3 / l4 ping-pong
   rt::Tensor d_a, d_b;         // {64,h,w} depth branch: depth_l1.0, depth_l1.1 outputs
   rt::Tensor d_c, d_d;         // {32,h,w} depth branch: depth_l2.0, depth_l3.0 outputs
+  // [F] the 1x1 convolutions' packed input (CPUs, src/ops/conv2d.cpp), lent to the context as its
+  // scratch "conv2d.packed_input": {768, h*w rounded up to 64} floats (or {32, (H/2)*(W/2) rounded})
+  rt::Tensor pack;
 
   // [V] 3D part: three full-size volumes serve it all
   rt::Tensor vA, vB;  // {32,D,h,w} ping-pong volumes (first vA = the attended difference volume)
@@ -128,6 +131,9 @@ uint64_t plan_bytes(const Plan& p, uint64_t align = 256);
 class Workspace {
  public:
   explicit Workspace(rt::Context& ctx) : ctx_(ctx) {}
+  ~Workspace() { clear(); }
+  Workspace(const Workspace&) = delete;
+  Workspace& operator=(const Workspace&) = delete;
   // (Re)allocates every slot when the size or options differ from the current ones.
   void prepare(int height, int width, int maxdisp, bool want_probability, bool trace);
   Activations& acts() { return acts_; }

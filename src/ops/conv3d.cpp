@@ -269,8 +269,8 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
     if (m) {
       cw.wino_cob = cob;
       cw.wino_m = m;
-      cw.wino = ctx.upload_values(detail3d::wino_transform(w, cout, cin, cob, m), weights_half(ctx),
-                                  name + ".weight (Winograd)");
+      // U stays float32 in fp16 too (cl/conv3d_winograd.cl, DV_WEIGHTS_FLOAT).
+      cw.wino = upload_floats(ctx, detail3d::wino_transform(w, cout, cin, cob, m), name + ".weight (Winograd)");
     }
   }
   return detail3d::upload_weights(ctx, std::move(cw), dev, b, cin, cout, k, stride, name);

@@ -145,7 +145,7 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   if (!whole && !ch.kc) return false;
   const size_t npos = size_t(m + 2) * (m + 2) * (m + 2);
   const size_t ncb = size_t((w.cout + cob - 1) / cob);
-  const size_t es = w.half ? 2 : sizeof(float);
+  const size_t es = sizeof(float);  // U is float32 in both precisions (cl/conv3d_winograd.cl)
   if (w.wino.bytes() != npos * ncb * cob * w.cin * es)
     throw InputError(where + ": Winograd weight buffer has " + std::to_string(w.wino.bytes()) + " bytes, expected " +
                      std::to_string(npos * ncb * cob * w.cin * es));

@@ -121,6 +121,7 @@ Context::~Context() {
   // heap in about half the runs). Other live contexts only lose their cached CLBlast builds.
   clblast::ClearCache();
   scratch_.clear();
+  lent_.clear();
   for (cl_mem m : deferred_) {
     clReleaseMemObject(m);
     mem_released();

@@ -124,6 +124,11 @@ class Context {
   // A scratch buffer shared by every op that asks for `key`, at least `bytes` long; it grows (and is
   // reallocated) only when a larger size is asked for, so steady-state runs allocate nothing.
   const Buffer& scratch(const std::string& key, size_t bytes);
+  // Lends `region` (a sub-buffer of the caller's memory, e.g. the workspace's) as the scratch of `key`:
+  // scratch(key, n) returns it while n <= its size, instead of allocating. An empty Buffer ends the
+  // loan (the lender must end it before its memory goes). The model lends the 1x1 convolutions'
+  // packed input this way, so that it lives inside the 3D volumes' memory (net::plan).
+  void lend_scratch(const std::string& key, Buffer region);
   void upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what);
   void download(const Buffer& src, void* dst, size_t bytes, const std::string& what);
   // Host floats in and out; a half tensor converts on the way (round to nearest even going in).
@@ -204,6 +209,7 @@ class Context {
   std::map<std::string, cl_program> programs_;  // key: program + '\n' + options
   std::map<std::string, cl_kernel> kernels_;    // key: program + '\n' + options + '\n' + name
   std::map<std::string, Buffer> scratch_;
+  std::map<std::string, Buffer> lent_;  // lend_scratch
   uint64_t live_bytes_ = 0;
   uint64_t peak_bytes_ = 0;
   int programs_compiled_ = 0;

@@ -106,7 +106,18 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   return b;
 }
 
+void Context::lend_scratch(const std::string& key, Buffer region) {
+  if (region) {
+    scratch_.erase(key);  // an own buffer of this key is not needed any more
+    lent_[key] = std::move(region);
+  } else {
+    lent_.erase(key);
+  }
+}
+
 const Buffer& Context::scratch(const std::string& key, size_t bytes) {
+  const auto lent = lent_.find(key);
+  if (lent != lent_.end() && lent->second.bytes() >= bytes) return lent->second;
   Buffer& b = scratch_[key];
   if (b.bytes() < bytes) {
     b = Buffer();  // release first, so the old and new sizes never count together
