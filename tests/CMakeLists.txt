@@ -84,6 +84,23 @@ if(TARGET test_kernels_small)
                      "--test-case=small: softmax*,small: trilinear*,small: bilinear*")
     set_tests_properties(oclgrind_gpu_wg32 PROPERTIES LABELS oclgrind TIMEOUT 600
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
+    # fp16 storage (test_precision: every op's half variant, -DDV_HALF=1): CPU-shaped and GPU-shaped
+    # (32 KB / 256: the chunked Winograd kernel and the GPU mappings with half loads and stores).
+    if(TARGET test_precision)
+      foreach(_gpu "cpu" "32768;256")
+        if(_gpu STREQUAL "cpu")
+          set(_og_name oclgrind_fp16)
+          set(_og_args "")
+        else()
+          set(_og_name oclgrind_fp16_gpu)
+          set(_og_args --local-mem-size 32768 --max-wgsize 256)
+        endif()
+        add_test(NAME ${_og_name}
+                 COMMAND ${DVANET_OCLGRIND} --check-api --data-races ${_og_args} $<TARGET_FILE:test_precision>)
+        set_tests_properties(${_og_name} PROPERTIES LABELS oclgrind TIMEOUT 1800
+          ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
+      endforeach()
+    endif()
     # The canary: the skipped doctest case with a deliberate out-of-bounds read, run alone under
     # oclgrind. It passes only when the output holds oclgrind's report of that read
     # (PASS_REGULAR_EXPRESSION; the exit status is not looked at), so a pass-through "oclgrind", a

@@ -669,3 +669,29 @@ TEST_CASE("dvanet_cl: DVANET_CL_CACHE_DIR=off writes nothing to any cache locati
   REQUIRE(r2.rc == 0);
   CHECK(dvt::files_in(xdg) == std::vector<std::string>{"dvanet-cl"});
 }
+
+TEST_CASE("dvanet_cl --precision fp16: the in-process fp16 answer; a bad value or variable exits 2 naming it") {
+  auto& f = fx();
+  const fs::path o = f.out("fp16");
+  std::vector<std::string> a = f.base(o.string());
+  a.insert(a.end(), {f.pair_png, "--precision", "fp16", "--no-color"});
+  const Result r = f.run(a);
+  INFO("stderr: " << r.err);
+  REQUIRE(r.rc == 0);
+  ModelOptions mo{dvt::test_device_index(), f.weights, kMaxdisp, false};
+  mo.precision = Precision::FP16;
+  const Outputs ref16 = Model(mo).run(f.left, f.right);
+  check_disp_pfm(o / "pair_disp.pfm", ref16.disparity);  // the same device and path: the same values
+  CHECK(ref16.disparity != f.ref.disparity);                // and not the fp32 ones
+  // --precision=fp32 is the default: the fp32 answer
+  const fs::path o32 = f.out("fp32");
+  std::vector<std::string> b = f.base(o32.string());
+  b.insert(b.end(), {f.pair_png, "--precision=fp32", "--no-color"});
+  REQUIRE(f.run(b).rc == 0);
+  check_disp_pfm(o32 / "pair_disp.pfm", f.ref.disparity);
+  check_fails({f.pair_png, "--precision", "fp8"}, 2, "--precision fp8: expected fp32 or fp16");
+  check_fails({f.pair_png, "--precision"}, 2, "option --precision needs a value");
+  check_fails({f.pair_png}, 2, "DVANET_PRECISION='half': expected fp32 or fp16", "DVANET_PRECISION=half");
+  check_fails({f.pair_png}, 2, "precision fp16 cannot run the conv3d path clblast",
+              "DVANET_PRECISION=fp16 DVANET_CONV3D=clblast");
+}

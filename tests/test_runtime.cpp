@@ -179,7 +179,8 @@ namespace {
 const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",       "DVANET_CONV3D",
                                      "DVANET_WINOGRAD_M",   "DVANET_CONV2D",       "DVANET_CONV3D_TILE",
                                      "DVANET_CONV2D_VEC",   "DVANET_DEVICE_MEM_LIMIT", "DVANET_CL_DEFER_RELEASE",
-                                     "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME"};
+                                     "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME",
+                                     "DVANET_PRECISION"};
 struct ClearedEnvironment {
   std::vector<std::pair<std::string, std::string>> saved;
   ClearedEnvironment() {
@@ -402,4 +403,30 @@ TEST_CASE("every cl_mem the library creates is released: the live count returns 
   CHECK(dvanet::rt::live_mem_objects() == base + 1);
   delete kept;
   CHECK(dvanet::rt::live_mem_objects() == base);
+}
+
+TEST_CASE("settings_for: ModelOptions::precision, DVANET_PRECISION, and fp16 with the CLBlast conv3d path refused") {
+  namespace rt = dvanet::rt;
+  using dvanet::ModelOptions;
+  using dvanet::Precision;
+  ClearedEnvironment env;
+  ModelOptions o;
+  CHECK(rt::settings_for(o).precision == Precision::FP32);  // the default
+  o.precision = Precision::FP16;
+  CHECK(rt::settings_for(o).precision == Precision::FP16);
+  set("DVANET_PRECISION", "");
+  CHECK(rt::settings_for(o).precision == Precision::FP16);  // empty = unset
+  set("DVANET_PRECISION", "fp32");
+  CHECK(rt::settings_for(o).precision == Precision::FP32);  // the variable wins
+  set("DVANET_PRECISION", "fp16");
+  CHECK(rt::settings_for(ModelOptions{}).precision == Precision::FP16);
+  set("DVANET_CONV3D", "clblast");
+  check_refused(ModelOptions{}, "precision fp16", "fp16", "conv3d path clblast");
+  unsetenv("DVANET_CONV3D");
+  set("DVANET_PRECISION", "FP16");
+  check_refused(ModelOptions{}, "DVANET_PRECISION", "FP16", "expected fp32 or fp16");
+  unsetenv("DVANET_PRECISION");
+  ModelOptions bad;
+  bad.precision = static_cast<Precision>(7);
+  check_refused(bad, "ModelOptions::precision", "7", "FP32 or FP16");
 }

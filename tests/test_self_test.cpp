@@ -81,7 +81,8 @@ TEST_CASE("self-test fixture parsed as hostile input: every defect is an InputEr
 
 TEST_CASE("self_test(): every path the device supports passes; a path made wrong by the test hook fails") {
   const auto rep = dvanet::self_test(options());
-  REQUIRE(rep.paths.size() == 6);
+  REQUIRE(rep.paths.size() == 7);
+  CHECK(rep.paths[6].name == "fp16 storage");
   CHECK(rep.paths[0].is_default);
   CHECK(rep.default_pass);
   CHECK(rep.device.index == dvt::test_device_index());
@@ -114,7 +115,7 @@ TEST_CASE("dvanet_cl --self-test: one line per path, device and driver, exit 0; 
   const std::string ok = dvt::slurp(d / "ok.log");
   INFO(ok);
   CHECK(ok.find("default (conv3d auto, winograd F(2), conv2d direct)") != std::string::npos);
-  for (const char* p : {"conv3d direct", "conv3d winograd F(4)", "conv3d clblast", "conv2d clblast"})
+  for (const char* p : {"conv3d direct", "conv3d winograd F(4)", "conv3d clblast", "conv2d clblast", "fp16 storage"})
     CHECK(ok.find(p) != std::string::npos);
   CHECK(ok.find("driver ") != std::string::npos);
   CHECK(ok.find("self-test PASSED") != std::string::npos);

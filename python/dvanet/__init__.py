@@ -125,15 +125,18 @@ class Model:
     scale: run the network at this fraction of the input size (0 < scale <= 1; maxdisp stays in
     full-size pixels) and return the disparity at the input size (README, "Confidence, left-right
     check and scale").
+    precision: "fp32" (default) or "fp16": half storage of the cost volumes and 3D weights, about
+    half the device memory, float arithmetic (README, "Precision"); DVANET_PRECISION overrides it.
     """
 
     def __init__(self, weights: Optional[Union[str, _os.PathLike]] = None, device: int = 0,
                  maxdisp: Optional[int] = None, *, cache_dir: Optional[str] = None,
-                 tuning_file: Optional[str] = None, profiling: bool = False, scale: float = 1.0):
+                 tuning_file: Optional[str] = None, profiling: bool = False, scale: float = 1.0,
+                 precision: str = "fp32"):
         w = bundled_model() if weights is None else _os.fspath(weights)
         self.weights = w
         self._m = _dvanet.Model(w, int(device), 0 if maxdisp is None else int(maxdisp), cache_dir or "",
-                                tuning_file or "", bool(profiling), float(scale))
+                                tuning_file or "", bool(profiling), float(scale), str(precision))
 
     def run(self, left: Any, right: Any, bgr: bool = False, *, channel_attention: bool = False,
             probability: bool = False, confidence: bool = False, min_confidence: float = 0.0,

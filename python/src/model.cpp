@@ -16,6 +16,7 @@
 #include <nanobind/stl/vector.h>
 
 #include "bind.hpp"
+#include "runtime/settings.hpp"
 #include "dvanet/dvanet.hpp"
 
 namespace dvpy {
@@ -217,8 +218,9 @@ void bind_model(nb::module_& m) {
   nb::class_<PyModel>(m, "Model")
       .def("__init__",
            [](PyModel* self, const std::string& weights, int device, int maxdisp, const std::string& cache_dir,
-              const std::string& tuning_file, bool profiling, double scale) {
+              const std::string& tuning_file, bool profiling, double scale, const std::string& precision) {
              dvanet::ModelOptions o;
+             o.precision = dvanet::rt::parse_precision(precision, "precision");  // InputError: fp32 or fp16
              o.weights = weights;
              o.device = device;
              o.maxdisp = maxdisp;
@@ -243,7 +245,7 @@ void bind_model(nb::module_& m) {
              self->model = std::move(model);
            },
            nb::arg("weights"), nb::arg("device"), nb::arg("maxdisp"), nb::arg("cache_dir"), nb::arg("tuning_file"),
-           nb::arg("profiling"), nb::arg("scale") = 1.0)
+           nb::arg("profiling"), nb::arg("scale") = 1.0, nb::arg("precision") = "fp32")
       .def("run",
            [](PyModel& self, const AnyArray& left, const AnyArray& right, bool bgr, const nb::dict& kw) {
              const dvanet::RunOptions ro = run_options(kw);

@@ -36,6 +36,7 @@ struct PathSpec {
   bool is_default;
   void (*set)(rt::OpSettings&);
   Bar bar;
+  Precision precision = Precision::FP32;  // FP16: this path runs with half storage (else the default's)
 };
 const PathSpec kPaths[] = {
     // Limits: twice the larger of PoCL's and Intel's measured mean / max (2026-12-18, stage-4 model).
@@ -53,6 +54,9 @@ const PathSpec kPaths[] = {
     {"conv3d clblast", false, [](rt::OpSettings& o) { o.conv3d_path = Conv3dPath::CLBlast; }, {8.7e-6, 1.7e-4}},
     // PoCL 4.27e-6 / 7.94e-5, Intel 4.29e-6 / 7.94e-5
     {"conv2d clblast", false, [](rt::OpSettings& o) { o.conv2d_path = Conv2dPath::CLBlast; }, {8.6e-6, 1.6e-4}},
+    // fp16 storage of the volumes and 3D weights (README "Precision"), its default kernels:
+    // PoCL 2.47e-4 / 1.40e-3, Intel 2.47e-4 / 1.40e-3
+    {"fp16 storage", false, [](rt::OpSettings&) {}, {5e-4, 2.8e-3}, Precision::FP16},
 };
 
 std::string describe(const rt::OpSettings& o) {
@@ -157,6 +161,7 @@ SelfTestReport run(const SelfTestOptions& opt, const Perturb& perturb) {
     SelfTestPath r;
     rt::Settings s = base;
     spec.set(s.ops);
+    if (spec.precision == Precision::FP16) s.precision = Precision::FP16;
     r.name = spec.is_default ? std::string("default (") + describe(s.ops) + ")" : spec.name;
     r.is_default = spec.is_default;
     r.mean_bar = spec.bar.mean;
