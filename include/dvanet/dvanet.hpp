@@ -82,13 +82,15 @@ struct ModelOptions {
   // falls back to 2 where the F(4) block does not fit the local memory). (DVANET_WINOGRAD_M)
   int winograd_m = 2;
   Conv2dPath conv2d_path = Conv2dPath::Direct;  // (DVANET_CONV2D)
-  Precision precision = Precision::FP32;        // (DVANET_PRECISION=fp32|fp16)
   // Speed/memory trade-off (no environment variable), 0 < scale <= 1: the network runs on both views
   // area-down-sampled to round(scale * size) (at least 32 a side) with maxdisp ceil(maxdisp * scale / 64) * 64
   // (network_maxdisp()); disparity, confidence and depth_norm come back at the input size
   // (bilinear), the disparity divided by the scale in effect (scaled width / input width), so
   // maxdisp and every output stay in full-resolution pixels. docs/stereo_options.md, "Scale".
   double scale = 1.0;
+  // Storage of the 3D part: FP32, or FP16 (half volumes and 3D weights, float arithmetic; README
+  // "Precision"). Last, so that the earlier fields keep their offsets. (DVANET_PRECISION=fp32|fp16)
+  Precision precision = Precision::FP32;
 };
 
 struct RunOptions {
@@ -161,7 +163,7 @@ class DVANET_API Model {
 // Runs a small fixture (a 128x96 crop of the bundled example and its float64 disparity from the
 // PyTorch reference, models/dvanet_synth.selftest.bin) through the bundled model on every kernel
 // path: the default one first, then each alternative (conv3d direct, Winograd F(2) everywhere,
-// Winograd F(4), CLBlast; conv2d CLBlast), and compares each disparity with the float64 answer.
+// Winograd F(4), CLBlast; conv2d CLBlast; fp16 storage), and compares each disparity with the float64 answer.
 struct SelfTestOptions {
   int device = 0;
   std::string weights;  // the weights file, required (the bundled model: dvanet_cl finds it; Python ships it)
