@@ -298,7 +298,8 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool hal
       SLOT(disp, SHAPE(H, W), P), SLOT(depth, SHAPE(H, W), P), SLOT(conf, SHAPE(H, W), P),
   };
   {
-    // The packed input of the largest 1x1 convolution (as scratch_bytes below counts it).
+    // The 1x1 convolutions' packed input on CPUs (src/ops/conv2d.cpp): at most the largest 1x1 input,
+    // {768, H/4 * W/4} or {32, H/2 * W/2}, pixels rounded up to a tile of at most 64.
     const uint64_t px4 = (uint64_t(H / 4) * (W / 4) + 63) / 64 * 64, px2 = (uint64_t(H / 2) * (W / 2) + 63) / 64 * 64;
     p.push_back(768 * px4 >= 32 * px2 ? SLOT(pack, SHAPE(768, int(px4)), F) : SLOT(pack, SHAPE(32, int(px2)), F));
   }
