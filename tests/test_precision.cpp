@@ -164,7 +164,10 @@ TEST_CASE("fp16 conv3d Winograd F(2), F(4) and F(2) chunked vs the reference") {
       std::vector<double> ref;
       const auto got = conv3d_half(c, seed += 10, &ref);
       INFO(name << " " << c.cin << "->" << c.cout << ": " << hctx().last_launch());
-      CHECK(hctx().last_launch().find(name) != std::string::npos);
+      // F(4) falls back to F(2) where its block does not fit the local memory (Intel's 256 KB at 64 -> 64).
+      const std::string& launch = hctx().last_launch();
+      CHECK((launch.find(name) != std::string::npos ||
+             (variant == 1 && launch.find("winograd F(2)") != std::string::npos && c.cin == 64)));
       // U stays float32 (cl/conv3d_winograd.cl): float rounding of the transforms only. Measured
       // 3.3e-6 F(2), 3.3e-5 F(4) (its larger transform factors), 1.3e-6 chunked.
       const double bar = variant == 0 ? 7e-6 : variant == 1 ? 7e-5 : 3e-6;

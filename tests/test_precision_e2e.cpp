@@ -62,24 +62,26 @@ TEST_CASE("fp16 network: the official fixture and the padded crop, default and d
   {
     auto m16 = make(ckpt, 64, dvanet::Precision::FP16);
     // The original weights drive the cost logits to about 120 (mean 28), where half's step is 0.06:
-    // the rounding of some 40 layers adds up (traced logits below). measured: official vs fp64 mean
-    // 0.0750, max 2.858; vs fp32 0.0749 / 2.853; crop_100x150 0.0799 / 1.163, vs fp32 0.0799 / 1.168.
-    check_case(m16, m32, "e2e/official/", {0.15, 5.8, 0.15, 5.8});
-    check_case(m16, m32, "e2e/crop_100x150/", {0.16, 2.4, 0.16, 2.4});
+    // the rounding of some 40 layers adds up (traced logits below). measured (PoCL; Intel): official
+    // vs fp64 mean 0.0750, max 2.858; 0.0797 / 4.209; vs fp32 0.0749 / 2.853; 0.0796 / 4.203;
+    // crop_100x150 0.0799 / 1.163; 0.0775 / 1.358, vs fp32 0.0799 / 1.168; 0.0774 / 1.365.
+    check_case(m16, m32, "e2e/official/", {0.16, 8.4, 0.16, 8.4});
+    check_case(m16, m32, "e2e/crop_100x150/", {0.16, 2.7, 0.16, 2.7});
   }
   {
     auto d16 = make(ckpt, 64, dvanet::Precision::FP16, dvanet::Conv3dPath::Direct);
-    // measured: vs fp64 mean 0.0848, max 3.079; vs fp32 0.0847 / 3.067
-    check_case(d16, m32, "e2e/official/", {0.17, 6.2, 0.17, 6.2});
+    // measured (PoCL; Intel): vs fp64 mean 0.0848, max 3.079; 0.0935 / 3.215; vs fp32 0.0847 / 3.067;
+    // 0.0934 / 3.202
+    check_case(d16, m32, "e2e/official/", {0.19, 6.5, 0.19, 6.5});
   }
 }
 
 TEST_CASE("fp16 network: the bundled model on its fixtures") {
   auto m32 = make(kModel, 128, dvanet::Precision::FP32);
   auto m16 = make(kModel, 128, dvanet::Precision::FP16);
-  // measured: crop_128x96 vs fp64 mean 2.47e-4, max 1.40e-3; vs fp32 2.47e-4 / 1.40e-3;
-  //           pad_100x80 3.89e-4 / 2.88e-3, vs fp32 3.89e-4 / 2.87e-3
-  check_case(m16, m32, "bundled/crop_128x96/", {5e-4, 2.8e-3, 5e-4, 2.8e-3});
+  // measured (PoCL; Intel): crop_128x96 vs fp64 mean 2.47e-4, max 1.40e-3; 2.55e-4 / 1.40e-3; vs
+  // fp32 the same; pad_100x80 3.89e-4 / 2.88e-3; 3.78e-4 / 2.88e-3, vs fp32 3.89e-4 / 2.87e-3
+  check_case(m16, m32, "bundled/crop_128x96/", {5.1e-4, 2.8e-3, 5.1e-4, 2.8e-3});
   check_case(m16, m32, "bundled/pad_100x80/", {7.8e-4, 5.8e-3, 7.8e-4, 5.8e-3});
 }
 
@@ -108,14 +110,15 @@ TEST_CASE("fp16 network: a traced half volume downloads as float and matches the
   std::map<std::string, std::vector<float>> traced;
   net::forward(*ctx, w, ws, 64, false, nullptr,
                [&](const std::string& name, const rt::Tensor& t) { traced[name] = ctx->to_host(t, name); });
-  // Deeper intermediates: the error grows along the 3D part (measured max / mean: attention block
-  // 4.98e-3 / 7.29e-4, classif_att_dis 0.0339 / 3.68e-3, classif0 0.420 / 0.0377).
+  // Deeper intermediates: the error grows along the 3D part (measured max / mean, PoCL; Intel:
+  // attention block 4.98e-3 / 7.29e-4; 4.52e-3 / 7.23e-4, classif_att_dis 0.0339 / 3.68e-3; 0.0310 /
+  // 3.68e-3, classif0 0.420 / 0.0377; 0.452 / 0.0390).
   struct Inter {
     std::string name;
     double max, mean;
   };
   for (const Inter& in : {Inter{"volume_agg_4_attention_block", 0.01, 1.5e-3}, Inter{"classif_att_dis", 0.068, 7.4e-3},
-                          Inter{"classif0", 0.84, 0.075}}) {
+                          Inter{"classif0", 0.91, 0.078}}) {
     REQUIRE(traced.count(in.name) == 1);
     auto rr = dvt::allclose(traced[in.name], io::read_npy(dvt::data_path(dir + in.name + ".npy")).data, in.max, 0.0);
     MESSAGE(in.name << " fp16: max |diff| " << rr.max_abs << " (bar " << in.max << "), mean " << rr.mean_abs << " (bar "

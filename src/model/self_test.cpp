@@ -55,8 +55,8 @@ const PathSpec kPaths[] = {
     // PoCL 4.27e-6 / 7.94e-5, Intel 4.29e-6 / 7.94e-5
     {"conv2d clblast", false, [](rt::OpSettings& o) { o.conv2d_path = Conv2dPath::CLBlast; }, {8.6e-6, 1.6e-4}},
     // fp16 storage of the volumes and 3D weights (README "Precision"), its default kernels:
-    // PoCL 2.47e-4 / 1.40e-3, Intel 2.47e-4 / 1.40e-3
-    {"fp16 storage", false, [](rt::OpSettings&) {}, {5e-4, 2.8e-3}, Precision::FP16},
+    // PoCL 2.47e-4 / 1.40e-3, Intel 2.55e-4 / 1.40e-3
+    {"fp16 storage", false, [](rt::OpSettings&) {}, {5.1e-4, 2.8e-3}, Precision::FP16},
 };
 
 std::string describe(const rt::OpSettings& o) {

@@ -173,15 +173,16 @@ def test_self_test(dvanet):
 def test_precision_fp16(dvanet, bundled):
     """Model(precision="fp16"): half storage of the volumes (README "Precision") on the bundled
     crop_128x96 against float64 within the C++ bars of tests/test_precision_e2e.cpp (measured mean
-    2.47e-4, max 1.40e-3 px), less device memory than fp32, and a bad value refused by name."""
+    2.47e-4 PoCL, 2.55e-4 Intel, max 1.40e-3 px), less device memory than fp32, and a bad value
+    refused by name."""
     d = os.path.join(DATA, "bundled", "crop_128x96")
     m = dvanet.Model(device=DEVICE, precision="fp16")
     left, right = dvanet.read_image(os.path.join(d, "left.png")), dvanet.read_image(os.path.join(d, "right.png"))
     r = m.run(left, right)
     d64 = np.load(os.path.join(d, "disparity_fp64.npy")).reshape(r.disparity.shape)
     ok, mx, mean = allclose(r.disparity, d64, 2.8e-3)
-    print(f"fp16 crop_128x96: mean {mean:.3g} (bar 5e-4), max {mx:.3g} (bar 2.8e-3)")
-    assert ok and mean <= 5e-4
+    print(f"fp16 crop_128x96: mean {mean:.3g} (bar 5.1e-4), max {mx:.3g} (bar 2.8e-3)")
+    assert ok and mean <= 5.1e-4
     assert not np.array_equal(r.disparity, bundled.run(left, right).disparity)  # the fp16 path did run
     assert m.memory_needed(1248, 384) < bundled.memory_needed(1248, 384)  # (the 55 % bar: the C++ test)
     with pytest.raises(dvanet.InputError, match="precision='fp8'"):
