@@ -26,8 +26,9 @@ namespace {
 
 constexpr double kRtol = 1e-3;  // the output's rounding to half: 2^-11 = 4.9e-4 relative, x2
 
+std::unique_ptr<rt::Context> g_hctx;  // released by the last test case (see there)
 rt::Context& hctx() {
-  static std::unique_ptr<rt::Context> c;
+  auto& c = g_hctx;
   if (!c) {
     auto s = dvt::settings();
     s.precision = dvanet::Precision::FP16;
@@ -164,10 +165,13 @@ TEST_CASE("fp16 conv3d Winograd F(2), F(4) and F(2) chunked vs the reference") {
       std::vector<double> ref;
       const auto got = conv3d_half(c, seed += 10, &ref);
       INFO(name << " " << c.cin << "->" << c.cout << ": " << hctx().last_launch());
-      // F(4) falls back to F(2) where its block does not fit the local memory (Intel's 256 KB at 64 -> 64).
+      // F(4) falls back to F(2) where its block does not fit the local memory (Intel's 256 KB at
+      // 64 -> 64, oclgrind's 32 KB everywhere); with 512 KB (PoCL) every case runs F(4).
       const std::string& launch = hctx().last_launch();
-      CHECK((launch.find(name) != std::string::npos ||
-             (variant == 1 && launch.find("winograd F(2)") != std::string::npos && c.cin == 64)));
+      if (variant == 1 && hctx().limits().local_mem < 512 * 1024)
+        CHECK(launch.find("winograd F(") != std::string::npos);
+      else
+        CHECK(launch.find(name) != std::string::npos);
       // U stays float32 (cl/conv3d_winograd.cl): float rounding of the transforms only. Measured
       // 3.3e-6 F(2), 3.3e-5 F(4) (its larger transform factors), 1.3e-6 chunked.
       const double bar = variant == 0 ? 7e-6 : variant == 1 ? 7e-5 : 3e-6;
@@ -293,4 +297,14 @@ TEST_CASE("fp16: a layer refuses tensors of the other precision, and the CLBlast
   auto h16 = dvt::ctx().tensor({4, 3, 3, 3}, "h16", rt::DType::F16);
   auto o32 = dvt::ctx().tensor({4, 3, 3, 3}, "o32");
   CHECK_THROWS_AS(ops::conv3d(dvt::ctx(), h16, o32, cw32, Act::None), dvanet::InputError);
+}
+
+// Last in this file (doctest runs the cases in file order): the fp16 context goes before the
+// process exits. Left to the static destructors with the suite's float32 context, oclgrind
+// 21.10's exit-time teardown reported "free(): corrupted unsorted chunks" after every case passed.
+TEST_CASE("fp16: the half context is released before exit, with its buffers") {
+  const long before = rt::live_mem_objects();
+  hctx();
+  g_hctx.reset();
+  CHECK(rt::live_mem_objects() <= before);
 }
