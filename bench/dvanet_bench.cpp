@@ -3,6 +3,7 @@
 //
 //   dvanet_bench --weights W [--device N] [--runs 5] [--size HxW:maxdisp ...] [--image pair.png]
 //                [--profile] [--json out.json] [--ceiling GFLOPS | --sgemm-json sgemm.json]
+//                [--precision fp32|fp16]
 // The input is the bundled example pair resized to each size. With --profile the per-layer table is a
 // roofline (include/dvanet/roofline.hpp): FLOPs, bytes, time, GFLOP/s and % of the SGEMM ceiling
 // (--ceiling, or the "gflops" of tools/bench/sgemm_ceiling.py's JSON line), per layer and per class.
@@ -48,13 +49,14 @@ double model_gmac(int H, int W, int maxdisp) {
 
 const char* const kUsage =
     "usage: dvanet_bench --weights W [--device N] [--runs N] [--size HxW:maxdisp]... [--image F] [--profile]\n"
-    "                    [--json F] [--ceiling GFLOPS | --sgemm-json F]\n"
+    "                    [--json F] [--ceiling GFLOPS | --sgemm-json F] [--precision fp32|fp16]\n"
     "  --size HxW:maxdisp   a size to time (repeatable; default 256x512:192)\n"
     "  --runs N             timed runs after one warm-up (median; default 5)\n"
     "  --profile            per-layer kernel times: the roofline table (FLOPs nominal and Winograd GEMM, bytes\n"
     "                       read / written, ms, GFLOP/s, % of the SGEMM ceiling) per layer and per layer class\n"
     "  --ceiling GFLOPS     the SGEMM ceiling for the % column\n"
     "  --sgemm-json F       ... or the \"gflops\" of tools/bench/sgemm_ceiling.py's output F\n"
+    "  --precision P        fp32 (default) or fp16: storage of the cost volumes and 3D weights\n"
     "  --json F             everything (with --profile: \"roofline\" per size) as JSON\n";
 
 // The "gflops" value of tools/bench/sgemm_ceiling.py's one-line JSON.
@@ -77,6 +79,7 @@ int main(int argc, char** argv) {
   double ceiling = 0;
   int device = 0, runs = 5;
   bool profile = false;
+  dvanet::Precision precision = dvanet::Precision::FP32;
   std::vector<std::string> sizes;
   try {
     for (int i = 1; i < argc; ++i) {
@@ -92,6 +95,7 @@ int main(int argc, char** argv) {
       else if (a == "--image") image = next();
       else if (a == "--json") json = next();
       else if (a == "--profile") profile = true;
+      else if (a == "--precision") precision = dvanet::cli::parse_precision(a, next());
       else if (a == "--ceiling") ceiling = dvanet::cli::parse_double(a, next());
       else if (a == "--sgemm-json") sgemm_json = next();
       else if (a == "--help" || a == "-h") {
@@ -120,7 +124,11 @@ int main(int argc, char** argv) {
       if (std::sscanf(sizes[si].c_str(), "%dx%d:%d", &H, &W, &maxdisp) != 3)
         throw dvanet::InputError("bad --size " + sizes[si] + " (want HxW:maxdisp)");
       const auto t_load0 = Clock::now();
-      if (!models[maxdisp]) models[maxdisp] = std::make_unique<dvanet::Model>(dvanet::ModelOptions{device, weights, maxdisp, profile});
+      if (!models[maxdisp]) {
+        dvanet::ModelOptions mo{device, weights, maxdisp, profile};
+        mo.precision = precision;
+        models[maxdisp] = std::make_unique<dvanet::Model>(mo);
+      }
       const double load_ms = ms(t_load0, Clock::now());
       auto& m = *models[maxdisp];
       cv::Mat l, r;

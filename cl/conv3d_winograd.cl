@@ -19,7 +19,8 @@
 // position t = (a * alpha + b) * alpha + c for (z, y, x) = (a, b, c).
 //
 // Options: -DWM=2|4 -DCOB=4|8|16 -DLWS=<work-group size>, -DCH_OUT=1 / -DIN4=1 (CPU layouts, below); NT is 4 (the transforms' vector lanes);
-// conv3d_wino_chunked (below, for small local memories) also -DCC=<n> -DKC=<n>.
+// conv3d_wino_chunked (below, for small local memories) also -DCC=<n> -DKC=<n>. -DDV_HALF=1: input,
+// residual and output stored as half (common.cl); U, V and M stay float.
 // Global range: {ceil(ntx/NT) * LWS, nty, ntz}, local {LWS, 1, 1}; ntx = ceil(W/m) etc.
 // Local memory: alpha^3 * NT * (Cin + Cout/COB*COB) floats, passed by the host (clSetKernelArg NULL).
 
@@ -53,6 +54,8 @@
 #define OVEC float8
 #define OVLOAD vload8
 #define OVSTORE vstore8
+#define OVLOADG DV_LDU8
+#define OVSTOREG DV_STU8
 #elif WM == 4
 #define ALPHA 6
 #define DEF_WINO_BT(name, T)                      \
@@ -75,6 +78,8 @@
 #define OVEC float16
 #define OVLOAD vload16
 #define OVSTORE vstore16
+#define OVLOADG DV_LDU16
+#define OVSTOREG DV_STU16
 #else
 #error "WM must be 2 or 4"
 #endif
@@ -99,6 +104,9 @@ DEF_WINO_AT(wino_at, float4)
 #if COB == 1
 #error "COB must be 4, 8 or 16"
 #endif
+// The transformed weights U stay float32 with DV_HALF (rounding U to half cost F(4) up to 6 % of the
+// output's rms in the fp16 test, F(2) 0.1 %: the transforms' factors amplify it).
+#define DV_WEIGHTS_FLOAT 1
 #include "common.cl"
 #include "conv3d_common.cl"
 
@@ -108,16 +116,17 @@ inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
 // One input row segment of the group (SEG floats from xs; zeros outside the volume) split into the
 // alpha x components of the 4 tiles: v[k], lane j = column xs + WM * j + k. Inside, two vector loads
 // and swizzles; at the borders, element by element.
-inline __attribute__((always_inline)) void wino_row(__global const float* row, bool rin, bool xin, int xs, int W, float4* v) {
+inline __attribute__((always_inline)) void wino_row(__global const DV_T* row, bool rin, bool xin, int xs, int W,
+                                                    float4* v) {
   if (rin && xin) {
 #if WM == 2
-    const float8 lo = vload8(0, row), hi = vload8(0, row + 2);
+    const float8 lo = DV_LDU8(0, row), hi = DV_LDU8(0, row + 2);  // element-aligned only
     v[0] = lo.even;
     v[1] = lo.odd;
     v[2] = hi.even;
     v[3] = hi.odd;
 #else
-    const float16 lo = vload16(0, row), hi = vload16(0, row + 4);
+    const float16 lo = DV_LDU16(0, row), hi = DV_LDU16(0, row + 4);
     v[0] = lo.s048c;
     v[1] = lo.s159d;
     v[2] = lo.s26ae;
@@ -129,7 +138,7 @@ inline __attribute__((always_inline)) void wino_row(__global const float* row, b
   }
   float d[SEG];
 #pragma unroll
-  for (int i = 0; i < SEG; ++i) d[i] = rin && xs + i >= 0 && xs + i < W ? row[i] : 0.0f;
+  for (int i = 0; i < SEG; ++i) d[i] = rin && xs + i >= 0 && xs + i < W ? DV_LD(row, i) : 0.0f;
 #pragma unroll
   for (int k = 0; k < ALPHA; ++k) v[k] = (float4)(d[k], d[WM + k], d[2 * WM + k], d[3 * WM + k]);
 }
@@ -138,7 +147,7 @@ inline __attribute__((always_inline)) void wino_row(__global const float* row, b
 // tiles: each input row segment (SEG floats) is read once, the x pass splits it into the alpha x
 // components, the y and z passes work on whole vectors. Position q * ALPHA + c of the channel goes to
 // Vc + (q * ALPHA + c) * vstride (4 floats: one per tile).
-inline void wino_input_channel(__global const float* src, int D, int H, int W, int z0, int y0, int xs,
+inline void wino_input_channel(__global const DV_T* src, int D, int H, int W, int z0, int y0, int xs,
                                bool xin, __local float* Vc, int vstride) {
   const int plane = H * W;
   float4 R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
@@ -185,7 +194,7 @@ DEF_WINO_BT(wino_bt16, float16)
 // Phase 1 for the 4 input channels from `src` (channel stride cs): as wino_input_channel, with lanes
 // (channel, tile), so position q * ALPHA + c of the 4 channels goes to Vc + (q * ALPHA + c) * vstride
 // as 16 consecutive floats.
-inline void wino_input_4ch(__global const float* src, size_t cs, int D, int H, int W, int z0, int y0, int xs,
+inline void wino_input_4ch(__global const DV_T* src, size_t cs, int D, int H, int W, int z0, int y0, int xs,
                            bool xin, __local float* Vc, int vstride) {
   const int plane = H * W;
   float16 R[ALPHA][ALPHA * ALPHA];
@@ -196,7 +205,7 @@ inline void wino_input_4ch(__global const float* src, size_t cs, int D, int H, i
     for (int b = 0; b < ALPHA; ++b) {
       const int y = y0 + b;
       const bool rin = z >= 0 && z < D && y >= 0 && y < H;
-      __global const float* row = src + (size_t)z * plane + y * W + xs;
+      __global const DV_T* row = src + (size_t)z * plane + y * W + xs;
       float4 v0[ALPHA], v1[ALPHA], v2[ALPHA], v3[ALPHA];
       wino_row(row, rin, xin, xs, W, v0);
       wino_row(row + cs, rin, xin, xs, W, v1);
@@ -241,7 +250,7 @@ inline void wino_input_4ch(__global const float* src, size_t cs, int D, int H, i
 // consecutive outputs, with bias, residual and activation. The channel's products of position t are
 // at mp + t * ts (4 floats).
 inline void wino_output_channel(__local const float* mp, int ts, int co, __global const float* restrict bias,
-                                __global const float* res, __global float* out, int D, int H, int W, int tz,
+                                __global const DV_T* res, __global DV_T* out, int D, int H, int W, int tz,
                                 int ty, int tx0, int act, int has_res) {
   const int plane = H * W;
   float4 U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
@@ -288,16 +297,16 @@ inline void wino_output_channel(__local const float* mp, int ts, int co, __globa
 #pragma unroll
       for (int j = 0; j < NT; ++j) ov[WM * j + k] = l[j] + bv;
     }
-    __global float* dst = out + obase + (size_t)z * plane + y * W + x0;
+    __global DV_T* dst = out + obase + (size_t)z * plane + y * W + x0;
     if (x0 + WM * NT <= W) {
       OVEC o = OVLOAD(0, ov);
-      if (has_res) o += OVLOAD(0, res + (dst - out));
-      OVSTORE(wino_actv(o, act), 0, dst);
+      if (has_res) o += OVLOADG(0, res + (dst - out));
+      OVSTOREG(wino_actv(o, act), 0, dst);
     } else {
       for (int i = 0; i < WM * NT && x0 + i < W; ++i) {
         float v = ov[i];
-        if (has_res) v += res[(dst - out) + i];
-        dst[i] = apply_act(v, act);
+        if (has_res) v += DV_LD(res, (dst - out) + i);
+        DV_ST(dst, i, apply_act(v, act));
       }
     }
   }
@@ -309,7 +318,7 @@ DEF_WINO_AT(wino_atc, VEC)
 // the products of position t at mb + t * ts (COB floats each). The m^3 outputs are written channel by
 // channel, m consecutive x at a time, with bias, residual and activation.
 inline void wino_output_block(__local const float* mb, int ts, int cb, int j, __global const float* restrict bias,
-                              __global const float* res, __global float* out, int D, int H, int W, int Cout,
+                              __global const DV_T* res, __global DV_T* out, int D, int H, int W, int Cout,
                               int tz, int ty, int tx0, int act, int has_res) {
   const int plane = H * W;
   VEC U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
@@ -364,8 +373,8 @@ inline void wino_output_block(__local const float* mb, int ts, int cb, int j, __
       for (int k = 0; k < WM; ++k) {
         if (k < nx) {
           float v = ov[k * COB + c] + bv[c];
-          if (has_res) v += res[o + k];
-          out[o + k] = apply_act(v, act);
+          if (has_res) v += DV_LD(res, o + k);
+          DV_ST(out, o + k, apply_act(v, act));
         }
       }
     }
@@ -374,9 +383,9 @@ inline void wino_output_block(__local const float* mb, int ts, int cb, int j, __
 #endif
 
 // The whole block in local memory: V holds every input channel, M every output channel.
-__kernel void conv3d_wino(__global const float* restrict in, __global const float* restrict u,
-                          __global const float* restrict bias, __global const float* res,
-                          __global float* out, __local float* V, __local float* M, int Cin, int D,
+__kernel void conv3d_wino(__global const DV_T* restrict in, __global const float* restrict u,
+                          __global const float* restrict bias, __global const DV_T* res,
+                          __global DV_T* out, __local float* V, __local float* M, int Cin, int D,
                           int H, int W, int Cout, int act, int has_res) {
   const int lid = get_local_id(0);
   const int tx0 = get_group_id(0) * NT;
@@ -412,7 +421,7 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
 #pragma unroll
     for (int j = 0; j < NT; ++j) acc[j] = (VEC)(0.0f);
     for (int ci = 0; ci < Cin; ++ci) {
-      const VEC w = VLOAD(ci, ut);
+      const VEC w = WVLOAD(ci, ut);
 #pragma unroll
       for (int j = 0; j < NT; ++j) acc[j] = fma((VEC)(vt[ci * NT + j]), w, acc[j]);
     }
@@ -455,9 +464,9 @@ __kernel void conv3d_wino(__global const float* restrict in, __global const floa
 #endif
 #define KCB (KC / COB)
 #define ITEMS ((NPOS * KCB + LWS - 1) / LWS)
-__kernel void conv3d_wino_chunked(__global const float* restrict in, __global const float* restrict u,
-                                  __global const float* restrict bias, __global const float* res,
-                                  __global float* out, __local float* V, __local float* M, int Cin,
+__kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global const float* restrict u,
+                                  __global const float* restrict bias, __global const DV_T* res,
+                                  __global DV_T* out, __local float* V, __local float* M, int Cin,
                                   int D, int H, int W, int Cout, int act, int has_res) {
   const int lid = get_local_id(0);
   const int tx0 = get_group_id(0) * NT;
@@ -489,7 +498,7 @@ __kernel void conv3d_wino_chunked(__global const float* restrict in, __global co
           __global const float* ut = u + ((size_t)(t * ncb + cb) * Cin + ci0) * COB;
           __local const float* vt = V + t * CC * NT;
           for (int c = 0; c < cn; ++c) {
-            const VEC w = VLOAD(c, ut);
+            const VEC w = WVLOAD(c, ut);
 #pragma unroll
             for (int j = 0; j < NT; ++j) acc[k][j] = fma((VEC)(vt[c * NT + j]), w, acc[k][j]);
           }

@@ -59,6 +59,12 @@ enum class Conv3dPath { Auto, Direct, Winograd, CLBlast };
 // built-in table of its device type; direct for a layer in neither), or forced everywhere: the direct
 // kernels or im2col + CLBlast SGEMM (depthwise layers stay direct).
 enum class Conv2dPath { Direct, CLBlast, Auto };
+// Storage precision of the 3D part (the cost volumes and every 3D layer's weights). FP32: float32
+// everywhere (the default). FP16: the volumes and the 3D weights are stored as IEEE half and converted
+// to float at every load, all arithmetic in float: about half the device memory of the volumes, a
+// small disparity difference (README "Precision"). Not with Conv3dPath::CLBlast (InputError). The
+// 2D feature extraction stays float32 in both.
+enum class Precision { FP32, FP16 };
 
 // Model settings. Every field after `profiling` but `scale` can also be set by an environment variable,
 // which then overrides the field (README, section "Settings", has the table of all variables).
@@ -84,6 +90,9 @@ struct ModelOptions {
   // (bilinear), the disparity divided by the scale in effect (scaled width / input width), so
   // maxdisp and every output stay in full-resolution pixels. docs/stereo_options.md, "Scale".
   double scale = 1.0;
+  // Storage of the 3D part: FP32, or FP16 (half volumes and 3D weights, float arithmetic; README
+  // "Precision"). Last, so that the earlier fields keep their offsets. (DVANET_PRECISION=fp32|fp16)
+  Precision precision = Precision::FP32;
 };
 
 struct RunOptions {
@@ -167,7 +176,7 @@ class DVANET_API Model {
 // Runs a small fixture (a 128x96 crop of the bundled example and its float64 disparity from the
 // PyTorch reference, models/dvanet_synth.selftest.bin) through the bundled model on every kernel
 // path: the default one first, then each alternative (conv3d direct, Winograd F(2) everywhere,
-// Winograd F(4), CLBlast; conv2d CLBlast), and compares each disparity with the float64 answer.
+// Winograd F(4), CLBlast; conv2d CLBlast; fp16 storage), and compares each disparity with the float64 answer.
 struct SelfTestOptions {
   int device = 0;
   std::string weights;  // the weights file, required (the bundled model: dvanet_cl finds it; Python ships it)

@@ -287,10 +287,10 @@ NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::s
   return l.network();
 }
 
-Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
+Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool half) {
   const int h = H / 4, w = W / 4, D = maxdisp / 4;
   const Phase P = Phase::Persistent, F = Phase::Features, V = Phase::Volumes;
-#define SLOT(field, shape, phase) Slot{#field, shape, phase, &Activations::field}
+#define SLOT(field, shape, phase) Slot{#field, shape, phase, &Activations::field, rt::DType::F32, 0}
 #define SHAPE(...) std::vector<int>{__VA_ARGS__}
   Plan p = {
       SLOT(left, SHAPE(3, H, W), P), SLOT(right, SHAPE(3, H, W), P),
@@ -313,15 +313,33 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace) {
       SLOT(att, SHAPE(1, D, h, w), V), SLOT(logits, SHAPE(1, D, h, w), V),
       SLOT(disp, SHAPE(H, W), P), SLOT(depth, SHAPE(H, W), P), SLOT(conf, SHAPE(H, W), P),
   };
+  {
+    // The 1x1 convolutions' packed input on CPUs (src/ops/conv2d.cpp): at most the largest 1x1 input,
+    // {768, H/4 * W/4} or {32, H/2 * W/2}, pixels rounded up to a tile of at most 64.
+    const uint64_t px4 = (uint64_t(H / 4) * (W / 4) + 63) / 64 * 64, px2 = (uint64_t(H / 2) * (W / 2) + 63) / 64 * 64;
+    p.push_back(768 * px4 >= 32 * px2 ? SLOT(pack, SHAPE(768, int(px4)), F) : SLOT(pack, SHAPE(32, int(px2)), F));
+  }
   if (want_probability) p.push_back(SLOT(prob, SHAPE(maxdisp, H, W), P));
   if (trace) p.push_back(SLOT(trace_volume_diff, SHAPE(32, D, h, w), P));
 #undef SHAPE
 #undef SLOT
+  // Overlays of the feature scratch (Slot::overlay): in the order of Fwd::features / depth_branch,
+  // at most one slot of each group is live at a time.
+  for (Slot& s : p) {
+    if (s.name == "full_a" || s.name == "half_e192" || s.name == "q_e192" || s.name == "q_e384" || s.name == "q_e768")
+      s.overlay = 1;
+    if (s.name == "full_b" || s.name == "half_dw" || s.name == "q_dw192" || s.name == "q_dw384" || s.name == "q_dw768")
+      s.overlay = 2;
+    // l1.0's output until l2.0, l3.0's output (l3, l4), then depth_l1.0's and depth_l2.0's.
+    if (s.name == "half_a" || s.name == "q_a" || s.name == "d_a" || s.name == "d_c") s.overlay = 3;
+    if (s.name == "half_b" || s.name == "q_b" || s.name == "d_b" || s.name == "d_d") s.overlay = 4;
+    if (half && (s.phase == V || s.name == "trace_volume_diff")) s.dtype = rt::DType::F16;
+  }
   return p;
 }
 
 uint64_t Slot::bytes() const {
-  uint64_t n = 4;
+  uint64_t n = rt::elem_size(dtype);
   for (int d : shape) n *= uint64_t(d);
   return n;
 }
@@ -333,9 +351,18 @@ std::vector<Placement> pack(const Plan& p, uint64_t align) {
   std::vector<std::pair<int, uint64_t>> hosts;  // (slot index, bytes used)
   for (size_t i = 0; i < p.size(); ++i)
     if (p[i].phase == Phase::Volumes) hosts.push_back({int(i), 0});
+  // The feature slots, an overlay group as one item of its largest member's size (the leader).
   std::vector<size_t> feats;
-  for (size_t i = 0; i < p.size(); ++i)
-    if (p[i].phase == Phase::Features) feats.push_back(i);
+  std::map<int, size_t> leader;
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (p[i].phase != Phase::Features) continue;
+    if (p[i].overlay == 0) {
+      feats.push_back(i);
+    } else if (!leader.count(p[i].overlay) || p[i].bytes() > p[leader[p[i].overlay]].bytes()) {
+      leader[p[i].overlay] = i;
+    }
+  }
+  for (const auto& g : leader) feats.push_back(g.second);
   std::stable_sort(feats.begin(), feats.end(), [&](size_t a, size_t b) { return p[a].bytes() > p[b].bytes(); });
   for (size_t i : feats) {
     for (auto& h : hosts) {
@@ -347,17 +374,22 @@ std::vector<Placement> pack(const Plan& p, uint64_t align) {
       }
     }
   }
+  // The other members of a group: the leader's region (inside a volume, or the leader's own buffer).
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (p[i].phase != Phase::Features || p[i].overlay == 0) continue;
+    const size_t l = leader[p[i].overlay];
+    if (i == l) continue;
+    out[i] = out[l].parent >= 0 ? out[l] : Placement{int(l), 0};
+  }
   return out;
 }
 
-uint64_t scratch_bytes(int H, int W, int maxdisp) {
+uint64_t scratch_bytes(int H, int W, int maxdisp, bool half) {
   // Attention input {128, D/4, h/4, w/4} with h/4, w/4 padded to multiples of 4 (cl/attention.cl).
   const uint64_t d = maxdisp / 16, hh = H / 16, ww = W / 16, hp = (hh + 3) / 4 * 4, wp = (ww + 3) / 4 * 4;
-  // The 1x1 convs' packed input on CPUs (src/ops/conv2d.cpp): at most the largest 1x1 input,
-  // {768, H/4, W/4} (pixels rounded up to a tile of at most 64), or {32, H/2, W/2} at half resolution.
-  const uint64_t px4 = (uint64_t(H / 4) * (W / 4) + 63) / 64 * 64, px2 = (uint64_t(H / 2) * (W / 2) + 63) / 64 * 64;
-  const uint64_t packed = std::max(768 * px4, 32 * px2);
-  return 4 * (3 * 128 * d * hp * wp + 128 * d * hh * ww + packed);
+  // The 1x1 convs' packed input on CPUs (src/ops/conv2d.cpp) is the workspace slot `pack` (lent to
+  // the context as that scratch), not counted here.
+  return (half ? 2 : 4) * (3 * 128 * d * hp * wp + 128 * d * hh * ww);
 }
 
 uint64_t plan_bytes(const Plan& p, uint64_t align) {
@@ -373,23 +405,34 @@ void Workspace::prepare(int height, int width, int maxdisp, bool want_probabilit
                           (want_probability ? "p" : "") + (trace ? "t" : "");
   if (key == key_) return;
   clear();
-  Plan p = plan(height, width, maxdisp, want_probability, trace);
+  Plan p = plan(height, width, maxdisp, want_probability, trace, ctx_.settings().precision == Precision::FP16);
   const auto place = pack(p, ctx_.limits().base_align);
   // The buffers of their own first, then the regions inside them.
   for (size_t i = 0; i < p.size(); ++i)
-    if (place[i].parent < 0) acts_.*p[i].field = ctx_.tensor(p[i].shape, "workspace '" + p[i].name + "'");
+    if (place[i].parent < 0) acts_.*p[i].field = ctx_.tensor(p[i].shape, "workspace '" + p[i].name + "'", p[i].dtype);
   for (size_t i = 0; i < p.size(); ++i) {
     if (place[i].parent < 0) continue;
     rt::Tensor& t = acts_.*p[i].field;
     t.shape = p[i].shape;
+    t.dtype = p[i].dtype;
     t.buf = ctx_.sub_buffer((acts_.*p[place[i].parent].field).buf, place[i].offset, p[i].bytes(),
                             "workspace '" + p[i].name + "'");
+  }
+  // The packed-input scratch of the 1x1 convolutions, lent to the context (a region of the root buffer:
+  // OpenCL has no sub-buffers of sub-buffers).
+  for (size_t i = 0; i < p.size(); ++i) {
+    if (p[i].field != &Activations::pack) continue;
+    const bool own = place[i].parent < 0;
+    const rt::Buffer& root = own ? acts_.pack.buf : (acts_.*p[place[i].parent].field).buf;
+    ctx_.lend_scratch("conv2d.packed_input", ctx_.sub_buffer(root, own ? 0 : place[i].offset, p[i].bytes(),
+                                                             "workspace 'pack' (lent)"));
   }
   plan_ = std::move(p);
   key_ = key;
 }
 
 void Workspace::clear() {
+  ctx_.lend_scratch("conv2d.packed_input", rt::Buffer());
   acts_ = Activations{};
   plan_.clear();
   key_.clear();
