@@ -8,7 +8,7 @@
 //   device_check bench --weights W --size HxW           median time after warm-up, peak memory
 // Common options: --device N, --json FILE (else stdout), --label TEXT (copied into the JSON);
 // path options (parity, bench): --conv3d auto|direct|winograd|clblast, --winograd-m 2|4,
-// --conv2d direct|clblast (the ModelOptions fields; DVANET_CONV3D_MAP picks the direct kernel's
+// --conv2d auto|direct|clblast, --precision fp32|fp16 (the ModelOptions fields; DVANET_CONV3D_MAP picks the direct kernel's
 // mapping, README "Settings"). Exit codes: 0 ok, 1 a parity check outside its limits, 2 usage or
 // input error, 3 device or runtime error.
 #include <algorithm>
@@ -96,7 +96,8 @@ struct Args {
   bool profile = false, maxdisp_set = false;
   dvanet::Conv3dPath conv3d = dvanet::Conv3dPath::Auto;
   int winograd_m = 2;
-  dvanet::Conv2dPath conv2d = dvanet::Conv2dPath::Direct;
+  dvanet::Conv2dPath conv2d = dvanet::Conv2dPath::Auto;
+  dvanet::Precision precision = dvanet::Precision::FP32;
   double mean_limit = 2e-3, max_limit = 0.1;  // issue 3: vs float64, px
 };
 
@@ -169,7 +170,13 @@ Args parse(int argc, char** argv) {
       const std::string v = next();
       if (v == "direct") a.conv2d = dvanet::Conv2dPath::Direct;
       else if (v == "clblast") a.conv2d = dvanet::Conv2dPath::CLBlast;
-      else throw Usage("--conv2d '" + v + "': expected direct or clblast");
+      else if (v == "auto") a.conv2d = dvanet::Conv2dPath::Auto;
+      else throw Usage("--conv2d '" + v + "': expected auto, direct or clblast");
+    } else if (o == "--precision") {
+      const std::string v = next();
+      if (v == "fp32") a.precision = dvanet::Precision::FP32;
+      else if (v == "fp16") a.precision = dvanet::Precision::FP16;
+      else throw Usage("--precision '" + v + "': expected fp32 or fp16");
     } else throw Usage("unknown option '" + o + "'");
   }
   if ((a.cmd == "self-test" || a.cmd == "bench") && a.weights.empty()) throw Usage(a.cmd + " needs --weights FILE");
@@ -188,12 +195,14 @@ dvanet::ModelOptions model_options(const Args& a, const std::string& weights, in
   o.conv3d_path = a.conv3d;
   o.winograd_m = a.winograd_m;
   o.conv2d_path = a.conv2d;
+  o.precision = a.precision;
   return o;
 }
 std::string path_json(const Args& a) {
   static const char* c3[] = {"auto", "direct", "winograd", "clblast"};
   return "{\"conv3d\":" + jstr(c3[int(a.conv3d)]) + ",\"winograd_m\":" + std::to_string(a.winograd_m) +
-         ",\"conv2d\":" + jstr(a.conv2d == dvanet::Conv2dPath::Direct ? "direct" : "clblast") + "}";
+         ",\"conv2d\":" + jstr(a.conv2d == dvanet::Conv2dPath::Direct ? "direct" : a.conv2d == dvanet::Conv2dPath::CLBlast ? "clblast" : "auto") +
+         ",\"precision\":" + jstr(a.precision == dvanet::Precision::FP16 ? "fp16" : "fp32") + "}";
 }
 std::string head(const Args& a) { return "{\"command\":" + jstr(a.cmd) + ",\"label\":" + jstr(a.label); }
 
@@ -349,7 +358,7 @@ const char* kHelp =
     "         [--mean-limit 2e-3] [--max-limit 0.1]  (px; exit code 1 when outside)\n"
     "  bench --weights W --size HxW [--maxdisp 192] [--warmup 1] [--reps 5] [--profile]\n"
     "Options: --device N (default 0), --json FILE (default stdout), --label TEXT,\n"
-    "  --conv3d auto|direct|winograd|clblast, --winograd-m 2|4, --conv2d direct|clblast\n"
+    "  --conv3d auto|direct|winograd|clblast, --winograd-m 2|4, --conv2d auto|direct|clblast, --precision fp32|fp16\n"
     "  (parity: --maxdisp defaults to the fixture's 64). DVANET_CONV3D_MAP=rows|linear picks the\n"
     "  direct 3D kernel's mapping. Exit: 0 ok, 1 parity outside its limits, 2 usage/input, 3 device.\n";
 

@@ -176,12 +176,15 @@ run_step() {
 D="$B/data"
 PATHS=("auto||" "direct-rows|rows|--conv3d direct" "direct-linear|linear|--conv3d direct"
        "winograd2|linear|--conv3d winograd --winograd-m 2" "winograd4|linear|--winograd-m 4"
-       "clblast3d|linear|--conv3d clblast" "clblast2d|linear|--conv2d clblast")
+       "clblast3d|linear|--conv3d clblast" "clblast2d|linear|--conv2d clblast" "fp16||--precision fp16")
 run_step list 30 "" list
 for p in "${PATHS[@]}"; do
   IFS='|' read -r pname map args <<< "$p"
   # shellcheck disable=SC2086
-  run_step "parity-$pname" 60 "$map" parity --dir "$D/official" $args
+  # fp16 storage has its own limits: measured on the official fixture's weights (logits up to ~120)
+  # mean 0.075 / max 2.86 px on PoCL, 0.080 / 4.21 on Intel's CPU runtime (README "Precision").
+  lim=""; [ "$pname" = fp16 ] && lim="--mean-limit 0.16 --max-limit 8.5"
+  run_step "parity-$pname" 60 "$map" parity --dir "$D/official" $args $lim
 done
 run_step self-test-linear 180 linear self-test --weights "$D/dvanet_synth.safetensors"
 run_step self-test-rows 180 rows self-test --weights "$D/dvanet_synth.safetensors"

@@ -139,7 +139,7 @@ TEST_CASE("device_check self-test: every path of the self-test fixture, as dvane
   CHECK(jtrue(r.out, "all_ran_pass"));
   size_t n = 0;
   for (size_t p = 0; (p = r.out.find("\"is_default\":", p)) != std::string::npos; ++p) ++n;
-  CHECK(n == 6);  // default, conv3d direct, Winograd F(2), F(4), conv3d CLBlast, conv2d CLBlast
+  CHECK(n == 7);  // default, conv3d direct, Winograd F(2), F(4), conv3d CLBlast, conv2d CLBlast, fp16 storage
 }
 
 TEST_CASE("device_check bad input: exit code 2, one line naming the option or file") {

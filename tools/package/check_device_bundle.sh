@@ -42,12 +42,12 @@ bad = []
 s = j["summary"]
 if not s["complete"]: bad.append("summary.complete is false")
 names = [t["name"] for t in j["steps"]]
-want = ["list"] + ["parity-" + p for p in ("auto", "direct-rows", "direct-linear", "winograd2", "winograd4", "clblast3d", "clblast2d")] \
+want = ["list"] + ["parity-" + p for p in ("auto", "direct-rows", "direct-linear", "winograd2", "winograd4", "clblast3d", "clblast2d", "fp16")] \
      + ["self-test-linear", "self-test-rows"]
 for n in want:
     if n not in names: bad.append("step %s missing" % n)
 benches = [t for t in j["steps"] if t["name"].startswith("bench-")]
-if len(benches) != 7: bad.append("%d benchmark steps, expected 7" % len(benches))
+if len(benches) != 8: bad.append("%d benchmark steps, expected 8" % len(benches))
 for t in j["steps"]:
     r = t.get("result")
     if t.get("rc") != 0 or r is None: bad.append("%s: rc %s, result %s" % (t["name"], t.get("rc"), "present" if r else "none")); continue
