@@ -62,7 +62,7 @@ for f in "$R"/bin/* "${extra[@]}"; do copy_closure "$f"; done
 for f in "${extra[@]}"; do cp -L "$f" "$R/lib/"; done
 chmod 644 "$R"/lib/*
 chmod 755 "$R/lib/ld-linux-x86-64.so.2"
-strip --strip-unneeded "$R/lib/libdvanet.so.0"
+strip --strip-unneeded "$R"/lib/libdvanet.so.[0-9]*
 
 # The fixtures: the self-test one next to its weights (dvanet::self_test finds it there), the
 # official one as the parity step reads it.
