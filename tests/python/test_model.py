@@ -161,7 +161,7 @@ def test_self_test(dvanet):
     assert r["default_pass"] is True
     assert r["width"] == 128 and r["height"] == 96 and r["fixture"].endswith("dvanet_synth.selftest.bin")
     names = [p["name"] for p in r["paths"]]
-    assert r["paths"][0]["is_default"] and len(names) == 6 and "conv3d direct" in names
+    assert r["paths"][0]["is_default"] and len(names) == 7 and "conv3d direct" in names and "fp16 storage" in names
     for p in r["paths"]:
         if p["ran"]:
             assert p["pass"] and p["mean_abs"] <= p["mean_bar"] and p["max_abs"] <= p["max_bar"], p
@@ -184,6 +184,13 @@ def test_precision_fp16(dvanet, bundled):
     print(f"fp16 crop_128x96: mean {mean:.3g} (bar 5.1e-4), max {mx:.3g} (bar 2.8e-3)")
     assert ok and mean <= 5.1e-4
     assert not np.array_equal(r.disparity, bundled.run(left, right).disparity)  # the fp16 path did run
-    assert m.memory_needed(1248, 384) < bundled.memory_needed(1248, 384)  # (the 55 % bar: the C++ test)
+    # Memory at 384x1248 with maxdisp 192 (the README's figure; the C++ test holds the 55 % bar): the
+    # official weights' model planned in fp16 needs less than in fp32 (measured 460.5 vs 841.3 MiB).
+    # (At the bundled model's maxdisp 128 the float32 2D feature scratch sets the peak and fp16 saves
+    # nothing: 599.3 vs 592.4 MiB, README "Precision".)
+    w = os.path.join(DATA, "e2e", "official", "weights.ckpt")
+    m32 = dvanet.Model(device=DEVICE, weights=w, maxdisp=192)
+    m16 = dvanet.Model(device=DEVICE, weights=w, maxdisp=192, precision="fp16")
+    assert m16.memory_needed(1248, 384) < 0.6 * m32.memory_needed(1248, 384)
     with pytest.raises(dvanet.InputError, match="precision='fp8'"):
         dvanet.Model(device=DEVICE, precision="fp8")
