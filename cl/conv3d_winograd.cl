@@ -143,6 +143,25 @@ inline __attribute__((always_inline)) void wino_row(__global const DV_T* row, bo
   for (int k = 0; k < ALPHA; ++k) v[k] = (float4)(d[k], d[WM + k], d[2 * WM + k], d[3 * WM + k]);
 }
 
+// The y and z passes of phase 1, in place, on the ALPHA x ALPHA vectors (type T) of one x component:
+// r[a * ALPHA + b] is the vector of z offset a and y offset b; BT is the B^T transform on T. One body
+// for the one-channel (float4: lanes = tiles) and four-channel (float16: lanes = channel, tile) inputs.
+#define DEF_WINO_YZ(name, T, BT)                                                          \
+  inline __attribute__((always_inline)) void name(T* r) {                                 \
+    T i4[ALPHA], o4[ALPHA];                                                               \
+    _Pragma("unroll") for (int a = 0; a < ALPHA; ++a) { /* y pass */                      \
+      _Pragma("unroll") for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];         \
+      BT(i4, o4);                                                                         \
+      _Pragma("unroll") for (int b = 0; b < ALPHA; ++b) r[a * ALPHA + b] = o4[b];         \
+    }                                                                                     \
+    _Pragma("unroll") for (int b = 0; b < ALPHA; ++b) { /* z pass */                      \
+      _Pragma("unroll") for (int a = 0; a < ALPHA; ++a) i4[a] = r[a * ALPHA + b];         \
+      BT(i4, o4);                                                                         \
+      _Pragma("unroll") for (int a = 0; a < ALPHA; ++a) r[a * ALPHA + b] = o4[a];         \
+    }                                                                                     \
+  }
+DEF_WINO_YZ(wino_yz, float4, wino_bt)
+
 // Phase 1 for one input channel `src` (all NT = 4 tiles), in float4 vectors whose lanes are the 4
 // tiles: each input row segment (SEG floats) is read once, the x pass splits it into the alpha x
 // components, the y and z passes work on whole vectors. Position q * ALPHA + c of the channel goes to
@@ -166,31 +185,15 @@ inline void wino_input_channel(__global const DV_T* src, int D, int H, int W, in
   }
 #pragma unroll
   for (int c = 0; c < ALPHA; ++c) {
-    float4* r = R[c];
-    float4 i4[ALPHA], o4[ALPHA];
+    wino_yz(R[c]);
 #pragma unroll
-    for (int a = 0; a < ALPHA; ++a) {  // y pass
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];
-      wino_bt(i4, o4);
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) r[a * ALPHA + b] = o4[b];
-    }
-#pragma unroll
-    for (int b = 0; b < ALPHA; ++b) {  // z pass
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) i4[a] = r[a * ALPHA + b];
-      wino_bt(i4, o4);
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) r[a * ALPHA + b] = o4[a];
-    }
-#pragma unroll
-    for (int q = 0; q < ALPHA * ALPHA; ++q) vstore4(r[q], 0, Vc + (q * ALPHA + c) * vstride);
+    for (int q = 0; q < ALPHA * ALPHA; ++q) vstore4(R[c][q], 0, Vc + (q * ALPHA + c) * vstride);
   }
 }
 
 #if IN4
 DEF_WINO_BT(wino_bt16, float16)
+DEF_WINO_YZ(wino_yz16, float16, wino_bt16)
 // Phase 1 for the 4 input channels from `src` (channel stride cs): as wino_input_channel, with lanes
 // (channel, tile), so position q * ALPHA + c of the 4 channels goes to Vc + (q * ALPHA + c) * vstride
 // as 16 consecutive floats.
@@ -221,26 +224,9 @@ inline void wino_input_4ch(__global const DV_T* src, size_t cs, int D, int H, in
   }
 #pragma unroll
   for (int c = 0; c < ALPHA; ++c) {
-    float16* r = R[c];
-    float16 i4[ALPHA], o4[ALPHA];
+    wino_yz16(R[c]);
 #pragma unroll
-    for (int a = 0; a < ALPHA; ++a) {  // y pass
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];
-      wino_bt16(i4, o4);
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) r[a * ALPHA + b] = o4[b];
-    }
-#pragma unroll
-    for (int b = 0; b < ALPHA; ++b) {  // z pass
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) i4[a] = r[a * ALPHA + b];
-      wino_bt16(i4, o4);
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) r[a * ALPHA + b] = o4[a];
-    }
-#pragma unroll
-    for (int q = 0; q < ALPHA * ALPHA; ++q) vstore16(r[q], 0, Vc + (q * ALPHA + c) * vstride);
+    for (int q = 0; q < ALPHA * ALPHA; ++q) vstore16(R[c][q], 0, Vc + (q * ALPHA + c) * vstride);
   }
 }
 #endif

@@ -2,7 +2,6 @@
 // (float32: bit-identical weights and a bit-identical network output; --fp16: every float value the
 // round-to-nearest half of the original, and a network output within a measured bar), and its
 // error cases (exit 2, the file named, no output left behind).
-#include <sys/wait.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -24,27 +23,11 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct Tmp {
-  fs::path dir = fs::temp_directory_path() / ("dvanet_test_convert_" + std::to_string(::getpid()));
-  Tmp() {
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Tmp() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-};
-
-int run(const std::string& args, std::string* err = nullptr, const fs::path& errfile = "") {
-  std::string cmd = std::string("'") + DVANET_CONVERT_EXE + "' " + args;
-  if (!errfile.empty()) cmd += " 2>'" + errfile.string() + "'";
-  const int st = std::system(cmd.c_str());
-  if (err && !errfile.empty()) {
-    std::ifstream f(errfile);
-    *err = std::string(std::istreambuf_iterator<char>(f), {});
-  }
-  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+// dvanet_convert run with `args`, its output captured in t: its exit code, its stderr into *err.
+int run(const dvt::TempDir& t, const std::vector<std::string>& args, std::string* err = nullptr) {
+  const auto r = dvt::run_process(DVANET_CONVERT_EXE, args, t.path.string());
+  if (err) *err = r.err;
+  return r.rc;
 }
 
 // IEEE half round-to-nearest-even of a float, back as float (normal range; the weights have no
@@ -69,11 +52,11 @@ dvanet::Outputs run_model(const std::string& weights) {
 }  // namespace
 
 TEST_CASE("dvanet_convert: ckpt -> safetensors (float32 and --fp16), weights and outputs") {
-  Tmp t;
+  dvt::TempDir t("dvanet_test_convert");
   const std::string ckpt = dvt::data_path("e2e/official/weights.ckpt");
-  const fs::path f32 = t.dir / "w32.safetensors", f16 = t.dir / "w16.safetensors";
-  REQUIRE(run("'" + ckpt + "' '" + f32.string() + "'") == 0);
-  REQUIRE(run("'" + ckpt + "' '" + f16.string() + "' --fp16") == 0);
+  const fs::path f32 = t.path / "w32.safetensors", f16 = t.path / "w16.safetensors";
+  REQUIRE(run(t, {ckpt, f32.string()}) == 0);
+  REQUIRE(run(t, {ckpt, f16.string(), "--fp16"}) == 0);
   const auto w = dvanet::load_weights(ckpt), a = dvanet::load_weights(f32.string()),
              b = dvanet::load_weights(f16.string());
   REQUIRE(w.size() == 513);
@@ -118,34 +101,34 @@ TEST_CASE("dvanet_convert: ckpt -> safetensors (float32 and --fp16), weights and
 }
 
 TEST_CASE("dvanet_convert: errors exit 2 naming the file, and leave no output") {
-  Tmp t;
+  dvt::TempDir t("dvanet_test_convert");
   std::string err;
-  const fs::path out = t.dir / "out.safetensors";
-  CHECK(run("'" + (t.dir / "missing.ckpt").string() + "' '" + out.string() + "'", &err, t.dir / "e1") == 2);
+  const fs::path out = t.path / "out.safetensors";
+  CHECK(run(t, {(t.path / "missing.ckpt").string(), out.string()}, &err) == 2);
   CHECK(err.find("missing.ckpt") != std::string::npos);
   CHECK_FALSE(fs::exists(out));
   {
-    std::ofstream f(t.dir / "junk.ckpt", std::ios::binary);
+    std::ofstream f(t.path / "junk.ckpt", std::ios::binary);
     f << "PK\x03\x04 this is not a checkpoint";
   }
-  CHECK(run("'" + (t.dir / "junk.ckpt").string() + "' '" + out.string() + "'", &err, t.dir / "e2") == 2);
+  CHECK(run(t, {(t.path / "junk.ckpt").string(), out.string()}, &err) == 2);
   CHECK(err.find("junk.ckpt") != std::string::npos);
   CHECK_FALSE(fs::exists(out));
-  CHECK(run("only_one_argument", &err, t.dir / "e3") == 2);
+  CHECK(run(t, {"only_one_argument"}, &err) == 2);
   CHECK(err.find("expected IN and OUT") != std::string::npos);
-  CHECK(run("a b --bogus", &err, t.dir / "e4") == 2);
+  CHECK(run(t, {"a", "b", "--bogus"}, &err) == 2);
   CHECK(err.find("unknown option") != std::string::npos);
-  for (const auto& e : fs::directory_iterator(t.dir)) CHECK(e.path().extension() != ".safetensors");
+  for (const auto& e : fs::directory_iterator(t.path)) CHECK(e.path().extension() != ".safetensors");
 }
 
 TEST_CASE("weights metadata: written, read back, and the model's own maxdisp used when none is asked for") {
-  Tmp t;
+  dvt::TempDir t("dvanet_test_convert");
   const std::string ckpt = dvt::data_path("e2e/official/weights.ckpt");
   dvanet::WeightMetadata none;
   const auto w = dvanet::load_weights(ckpt, &none);
   CHECK(none.empty());  // a checkpoint carries none
   CHECK(dvanet::model_maxdisp(none, ckpt) == 192);
-  const fs::path p = (t.dir / "meta.safetensors");
+  const fs::path p = (t.path / "meta.safetensors");
   const dvanet::WeightMetadata meta = {{"maxdisp", "128"}, {"trained_on", "synthetic \"scenes\" \\ tabs\t"},
                                        {"input", "rgb, normalised (x/255-0.5)/0.5"}, {"note", "caf\xc3\xa9"}};
   dvanet::save_safetensors(p.string(), w, false, meta);
@@ -180,22 +163,22 @@ TEST_CASE("weights metadata: written, read back, and the model's own maxdisp use
 }
 
 TEST_CASE("dvanet_convert --maxdisp / --note write the metadata, carried over by a second conversion") {
-  Tmp t;
+  dvt::TempDir t("dvanet_test_convert");
   const std::string ckpt = dvt::data_path("e2e/official/weights.ckpt");
-  const fs::path a = t.dir / "a.safetensors", b = t.dir / "b.safetensors";
-  REQUIRE(run("'" + ckpt + "' '" + a.string() + "' --maxdisp 128 --note 'sceneflow, converted'") == 0);
+  const fs::path a = t.path / "a.safetensors", b = t.path / "b.safetensors";
+  REQUIRE(run(t, {ckpt, a.string(), "--maxdisp", "128", "--note", "sceneflow, converted"}) == 0);
   dvanet::WeightMetadata m;
   dvanet::load_weights(a.string(), &m);
   CHECK(m.at("maxdisp") == "128");
   CHECK(m.at("note") == "sceneflow, converted");
-  REQUIRE(run("'" + a.string() + "' '" + b.string() + "' --fp16") == 0);
+  REQUIRE(run(t, {a.string(), b.string(), "--fp16"}) == 0);
   dvanet::WeightMetadata mb;
   dvanet::load_weights(b.string(), &mb);
   CHECK(mb == m);  // carried over
   std::string err;
-  CHECK(run("'" + ckpt + "' '" + (t.dir / "c.safetensors").string() + "' --maxdisp 100", &err, t.dir / "e") == 2);
+  CHECK(run(t, {ckpt, (t.path / "c.safetensors").string(), "--maxdisp", "100"}, &err) == 2);
   CHECK(err.find("--maxdisp 100") != std::string::npos);
-  CHECK_FALSE(fs::exists(t.dir / "c.safetensors"));
-  CHECK(run("'" + ckpt + "' '" + (t.dir / "c.safetensors").string() + "' --note", &err, t.dir / "e") == 2);
+  CHECK_FALSE(fs::exists(t.path / "c.safetensors"));
+  CHECK(run(t, {ckpt, (t.path / "c.safetensors").string(), "--note"}, &err) == 2);
   CHECK(err.find("--note needs a value") != std::string::npos);
 }

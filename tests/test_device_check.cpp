@@ -3,8 +3,6 @@
 // the fixture's PNG pair (its .npy inputs round-trip to the same bytes), a limit below the measured
 // error fails with exit code 1, the benchmark counts the network's known multiply-accumulates, and
 // bad input exits with 2 and one line naming the option or file.
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -22,18 +20,6 @@
 namespace fs = std::filesystem;
 
 namespace {
-
-struct Tmp {
-  fs::path dir = fs::temp_directory_path() / ("dvanet_test_device_check_" + std::to_string(::getpid()));
-  Tmp() {
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Tmp() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-};
 
 dvt::ProcessResult check(const std::vector<std::string>& args, const fs::path& scratch) {
   std::vector<std::string> a = args;
@@ -59,14 +45,14 @@ int lines(const std::string& s) {
 }  // namespace
 
 TEST_CASE("device_check parity: the official fixture's .npy inputs give the PNG pair's disparity, against float64") {
-  Tmp t;
+  dvt::TempDir t("dvanet_test_device_check");
   const std::string dir = fs::path(dvt::data_path("e2e/official/case.txt")).parent_path().string();
-  const auto r = check({"parity", "--dir", dir, "--json", (t.dir / "p.json").string()}, t.dir);
+  const auto r = check({"parity", "--dir", dir, "--json", (t.path / "p.json").string()}, t.path);
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
-  const std::string j = dvt::slurp((t.dir / "p.json").string());
+  const std::string j = dvt::slurp((t.path / "p.json").string());
   CHECK(lines(j) == 1);
-  CHECK(dvt::files_in(t.dir).size() == 1);  // the JSON, renamed into place: no temporary left
+  CHECK(dvt::files_in(t.path).size() == 1);  // the JSON, renamed into place: no temporary left
   CHECK(jtrue(j, "pass"));
   CHECK(jnum(j, "maxdisp") == 64);
   CHECK(jnum(j, "non_finite") == 0);
@@ -98,17 +84,17 @@ TEST_CASE("device_check parity: the official fixture's .npy inputs give the PNG 
   CHECK(mx <= 0.046);
 
   // A limit below the measured error: exit code 1, "pass":false, still a complete JSON.
-  const auto tight = check({"parity", "--dir", dir, "--max-limit", "0.001"}, t.dir);
+  const auto tight = check({"parity", "--dir", dir, "--max-limit", "0.001"}, t.path);
   CHECK(tight.rc == 1);
   CHECK(tight.out.find("\"pass\":false") != std::string::npos);
   CHECK(jnum(tight.out, "max_limit") == 0.001);
 }
 
 TEST_CASE("device_check bench and list: the network's multiply-accumulates, memory, devices") {
-  Tmp t;
+  dvt::TempDir t("dvanet_test_device_check");
   const auto r = check({"bench", "--weights", dvt::data_path("../../models/dvanet_synth.safetensors"), "--size", "64x128",
                         "--maxdisp", "64", "--warmup", "0", "--reps", "2"},
-                       t.dir);
+                       t.path);
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
   // MACs from the shapes (docs/design.md, "Cost"): 270.6 kMAC per input pixel + 521.7 kMAC per volume
@@ -123,7 +109,7 @@ TEST_CASE("device_check bench and list: the network's multiply-accumulates, memo
   CHECK(jnum(r.out, "peak_device_bytes") >= jnum(r.out, "memory_needed_bytes"));
   CHECK(jnum(r.out, "memory_needed_bytes") > 0);
 
-  const auto l = check({"list"}, t.dir);
+  const auto l = check({"list"}, t.path);
   REQUIRE(l.rc == 0);
   size_t n = 0;
   for (size_t p = 0; (p = l.out.find("\"index\":", p)) != std::string::npos; ++p) ++n;
@@ -131,8 +117,8 @@ TEST_CASE("device_check bench and list: the network's multiply-accumulates, memo
 }
 
 TEST_CASE("device_check self-test: every path of the self-test fixture, as dvanet::self_test") {
-  Tmp t;
-  const auto r = check({"self-test", "--weights", dvt::data_path("../../models/dvanet_synth.safetensors")}, t.dir);
+  dvt::TempDir t("dvanet_test_device_check");
+  const auto r = check({"self-test", "--weights", dvt::data_path("../../models/dvanet_synth.safetensors")}, t.path);
   INFO("stderr: " << r.err);
   REQUIRE(r.rc == 0);
   CHECK(jtrue(r.out, "default_pass"));
@@ -143,7 +129,7 @@ TEST_CASE("device_check self-test: every path of the self-test fixture, as dvane
 }
 
 TEST_CASE("device_check bad input: exit code 2, one line naming the option or file") {
-  Tmp t;
+  dvt::TempDir t("dvanet_test_device_check");
   struct Case {
     std::vector<std::string> args;
     const char* names;
@@ -157,7 +143,7 @@ TEST_CASE("device_check bad input: exit code 2, one line naming the option or fi
       {{"list", "--json", "/nonexistent/dir/x.json"}, "--json /nonexistent/dir/x.json"},
   };
   for (const auto& c : cases) {
-    const auto r = check(c.args, t.dir);
+    const auto r = check(c.args, t.path);
     CAPTURE(c.names);
     CAPTURE(r.err);
     CHECK(r.rc == 2);
