@@ -1,8 +1,12 @@
 // Microbenchmark of the conv3d paths on one layer shape: median kernel time of N runs after a
 // warm-up, per path (direct, winograd, clblast), with GFLOP/s over the direct multiply-adds.
 //
-//   op_conv3d [--device N] [--runs 7] [--shape CIN:COUT:D:H:W] [--paths direct,winograd,clblast]
-// Default shape: the network's full-resolution 3D layer at 256x512 / maxdisp 192 (32:32:48:64:128).
+//   op_conv3d [--device N] [--runs 7] [--shape CIN:COUT:D:H:W] [--k 1|3] [--stride 1|2]
+//             [--paths direct,winograd,clblast]
+// Default shape: the network's full-resolution 3D layer at 256x512 / maxdisp 192 (32:32:48:64:128),
+// k 3, stride 1 (the Winograd path only runs k 3 stride 1; elsewhere it falls back to direct). The
+// direct kernel's mapping, tile and work-group come from the settings (DVANET_CONV3D_MAP,
+// DVANET_CONV3D_TILE, DVANET_CONV3D_LOCAL, DVANET_CONV3D_STAGE).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -17,7 +21,7 @@
 #include "ops/ops.hpp"
 
 int main(int argc, char** argv) {
-  int device = 0, runs = 7, cin = 32, cout = 32, D = 48, H = 64, W = 128;
+  int device = 0, runs = 7, cin = 32, cout = 32, D = 48, H = 64, W = 128, k = 3, stride = 1;
   std::string paths = "direct,winograd,clblast";
   try {
     for (int i = 1; i < argc; ++i) {
@@ -28,6 +32,12 @@ int main(int argc, char** argv) {
         device = dvanet::cli::parse_int(a, v);
       } else if (a == "--runs") {
         runs = std::max(1, dvanet::cli::parse_int(a, v));
+      } else if (a == "--k") {
+        k = dvanet::cli::parse_int(a, v);
+        if (k != 1 && k != 3) throw dvanet::cli::UsageError("--k " + v + ": expected 1 or 3");
+      } else if (a == "--stride") {
+        stride = dvanet::cli::parse_int(a, v);
+        if (stride != 1 && stride != 2) throw dvanet::cli::UsageError("--stride " + v + ": expected 1 or 2");
       } else if (a == "--paths") {
         paths = v;
       } else if (a == "--shape") {
@@ -45,15 +55,18 @@ int main(int argc, char** argv) {
     dvanet::rt::Context ctx(device, dvanet::cli::device_settings(device));
     std::mt19937 g(1);
     std::normal_distribution<float> n(0.0f, 1.0f);
-    std::vector<float> x(size_t(cin) * D * H * W), w(size_t(cout) * cin * 27), b(static_cast<size_t>(cout));
+    const int kkk = k * k * k;
+    const int Do = dvanet::ops::conv_out(D, k, stride), Ho = dvanet::ops::conv_out(H, k, stride),
+              Wo = dvanet::ops::conv_out(W, k, stride);
+    std::vector<float> x(size_t(cin) * D * H * W), w(size_t(cout) * cin * kkk), b(static_cast<size_t>(cout));
     for (auto& v : x) v = n(g);
     for (auto& v : w) v = 0.1f * n(g);
     for (auto& v : b) v = n(g);
     auto tin = ctx.from_host(x, {cin, D, H, W}, "in");
-    auto tout = ctx.tensor({cout, D, H, W}, "out");
-    const double gflop = 2.0 * 27 * cin * cout * double(D) * H * W * 1e-9;
-    std::printf("device: %s\nshape: cin %d cout %d D %d H %d W %d (%.2f GFLOP direct)\n", ctx.info().name.c_str(), cin,
-                cout, D, H, W, gflop);
+    auto tout = ctx.tensor({cout, Do, Ho, Wo}, "out");
+    const double gflop = 2.0 * kkk * cin * cout * double(Do) * Ho * Wo * 1e-9;
+    std::printf("device: %s\nshape: cin %d cout %d D %d H %d W %d k %d stride %d (%.2f GFLOP direct)\n",
+                ctx.info().name.c_str(), cin, cout, D, H, W, k, stride, gflop);
     std::stringstream ss(paths);
     std::string p;
     std::vector<float> ref;
@@ -62,7 +75,7 @@ int main(int argc, char** argv) {
       ops.conv3d_path = dvanet::rt::parse_conv3d_path(p, "--paths");
       ctx.set_op_settings(ops);
       // Uploaded per path: only the CLBlast path's weights carry the copy its GEMM reads.
-      const auto cw = dvanet::ops::conv3d_weights(ctx, w, b, cout, cin, 3, 1, "bench");
+      const auto cw = dvanet::ops::conv3d_weights(ctx, w, b, cout, cin, k, stride, "bench");
       std::vector<double> t;
       for (int r = 0; r <= runs; ++r) {
         ctx.finish("bench");
@@ -77,8 +90,8 @@ int main(int argc, char** argv) {
       if (ref.empty()) ref = out;
       for (size_t i = 0; i < out.size(); ++i) maxd = std::max(maxd, double(std::fabs(out[i] - ref[i])));
       const double m = dvanet::cli::median(t);
-      std::printf("%-9s median %9.2f ms  %7.2f GFLOP/s (direct-equivalent)  max |diff| vs first path %.2e\n",
-                  p.c_str(), m, gflop / (m * 1e-3), maxd);
+      std::printf("%-9s median %9.2f ms  %7.2f GFLOP/s (direct-equivalent)  max |diff| vs first path %.2e  [%s]\n",
+                  p.c_str(), m, gflop / (m * 1e-3), maxd, ctx.last_launch().c_str());
     }
   } catch (const std::exception& e) {
     return dvanet::cli::error_exit("op_conv3d", e.what(), 3);

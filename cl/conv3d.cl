@@ -18,6 +18,20 @@
 // 1-2 s of CPU, so variants are kept to what changes the inner loop.
 // Global range: {ceil(Wo/XB), cout/COB, Do*Ho} (LINEAR: {Do*Ho*ceil(Wo/XB), cout/COB, 1}); every
 // work-item outside the output returns.
+//
+// -DXINTERLEAVE=1 (the coalesced GPU mapping, issue 21 point 2; needs -DLW=<work-group width along x>
+// and -DLC=<work-group extent along the channel blocks>, fixed by reqd_work_group_size): a work-group
+// owns XT = LW*XB consecutive output x positions of one output row and LC channel blocks; work-item
+// l (local id 0) holds positions x0g + l + xx*LW (xx < XB), so neighbouring work-items read and write
+// neighbouring addresses (SIMD lanes on Intel's CPU runtime, a warp's coalesced sector on a GPU).
+// Global range {Do*Ho*ceil(Wo/XT)*LW, cout/COB (a multiple of LC), 1}: no work-item lies outside
+// a row, so every work-item of a group runs the same loop trip counts (the barriers of -DLSTAGE are
+// reached by all); positions past Wo are masked at the store only.
+// -DLSTAGE=1 (with XINTERLEAVE, for devices with real local memory): the group stages the K*K input
+// row segments (SEG columns each, zeros outside the volume) of CIC input channels at a time in local
+// memory, so each input value is read from global memory once per group instead of K*XB*LC times.
+// Weights (float storage) come through aligned vector loads: a tap's COB channels start at a
+// multiple of COB floats in the packed layout, so the (VEC*) cast is aligned.
 
 #ifndef K
 #define K 3
@@ -84,6 +98,154 @@
 #define LOAD_MASKED(v, row) \
   _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = xm[i] ? DV_LD(row, xo[i]) : 0.0f;
 
+#ifndef XINTERLEAVE
+#define XINTERLEAVE 0
+#endif
+#if XINTERLEAVE
+#ifndef LW
+#error "-DXINTERLEAVE=1 needs -DLW"
+#endif
+#ifndef LC
+#define LC 1
+#endif
+#ifndef LSTAGE
+#define LSTAGE 0
+#endif
+#ifndef CIC
+#define CIC 4
+#endif
+#define XT (LW * XB)                  // output x positions of one work-group
+#define SEG ((XT - 1) * STRIDE + K)  // the input columns they read, per input row
+#if DV_HALF || COB == 1
+#define WVLOAD_A(i, p) WVLOAD(i, p)
+#else
+#define WVLOAD_A(i, p) (((__global const VEC*)(p))[i])  // aligned: p is a multiple of COB floats
+#endif
+
+// Accumulates the K taps along x of one (kz, ky) for the XB interleaved positions; LDX(xx, kx) is the
+// input value of tap kx of position xx.
+#define ACCUM_IL(LDX, wr)                                             \
+  _Pragma("unroll") for (int kx = 0; kx < K; ++kx) {                  \
+    const VEC wv = WVLOAD_A(kx, (wr));                                \
+    _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) {               \
+      acc[xx] = fma((VEC)(LDX(xx, kx)), wv, acc[xx]);                 \
+    }                                                                 \
+  }
+
+__kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
+    __global const DV_T* restrict in, __global const DV_T* restrict w, __global const float* restrict bias,
+    __global const DV_T* res, __global DV_T* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho, int Wo,
+    int act, int has_res) {
+  const int nst = (Wo + XT - 1) / XT;
+  const int l = get_local_id(0);
+  const int grp = get_group_id(0);
+  const int oyz = grp / nst;
+  const int xs = grp - oyz * nst;
+  const int cb = get_global_id(1);
+  const int oz = oyz / Ho;
+  const int oy = oyz - oz * Ho;
+  const int x0g = xs * XT;
+  const int ixg = x0g * STRIDE - PAD;  // column of segment index 0
+  const int iy0 = oy * STRIDE - PAD;
+  const int iz0 = oz * STRIDE - PAD;
+  const int plane = H * W;
+  __global const DV_T* wb = w + cb * (Cin * KKK * COB);
+
+  VEC acc[XB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) acc[xx] = (VEC)(0.0f);
+
+#if LSTAGE
+  __local float st[CIC * K * K * SEG];
+  const int lid = get_local_id(1) * LW + l;
+  for (int ci0 = 0; ci0 < Cin; ci0 += CIC) {
+    barrier(CLK_LOCAL_MEM_FENCE);  // the previous chunk's reads are done
+    for (int i = lid; i < CIC * K * K * SEG; i += LW * LC) {
+      const int c = i / (K * K * SEG);
+      const int r = i - c * (K * K * SEG);
+      const int kzy = r / SEG;
+      const int col = r - kzy * SEG;
+      const int kz = kzy / K;
+      const int iz = iz0 + kz, iy = iy0 + (kzy - kz * K), ix = ixg + col, ci = ci0 + c;
+      float v = 0.0f;
+      if (ci < Cin && iz >= 0 && iz < D && iy >= 0 && iy < H && ix >= 0 && ix < W)
+        v = DV_LD(in, ci * (D * plane) + iz * plane + iy * W + ix);
+      st[i] = v;
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    const int nc = min(CIC, Cin - ci0);
+    for (int c = 0; c < nc; ++c) {
+      __global const DV_T* wc = wb + (ci0 + c) * (KKK * COB);
+      _Pragma("unroll 1") for (int kzy = 0; kzy < K * K; ++kzy) {
+        __local const float* row = st + (c * (K * K) + kzy) * SEG + l * STRIDE;
+#define LDX_LOCAL(xx, kx) row[(xx) * LW * STRIDE + (kx)]
+        ACCUM_IL(LDX_LOCAL, wc + kzy * (K * COB))
+#undef LDX_LOCAL
+      }
+    }
+  }
+#else
+  // The input row of (ci, iz, iy) starts at the uniform rb; this work-item's columns are rb + xl + j.
+  // A group whose SEG columns lie inside the row (uniform across the group) reads them without masks;
+  // the groups at a row's ends read through per-column masks, computed once, with the load itself
+  // conditional (not clamped): either way the addresses stay linear in the local id, so a
+  // SIMD-across-work-items compiler (Intel's CPU runtime) emits vector (masked) loads, not gathers.
+  const int xl = l * STRIDE;
+  bool xm[XB * K];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) {
+#pragma unroll
+    for (int kx = 0; kx < K; ++kx) {
+      const int ix = ixg + xl + xx * LW * STRIDE + kx;
+      xm[xx * K + kx] = ix >= 0 && ix < W;
+    }
+  }
+#define IL_WINDOW(LDX)                                                    \
+  for (int ci = 0; ci < Cin; ++ci) {                                      \
+    __global const DV_T* wc = wb + ci * (KKK * COB);                      \
+    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {                  \
+      const int iz = iz0 + kz;                                            \
+      if (iz < 0 || iz >= D) continue; /* uniform across the group */     \
+      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {                \
+        const int iy = iy0 + ky;                                          \
+        if (iy < 0 || iy >= H) continue;                                  \
+        const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl; \
+        ACCUM_IL(LDX, wc + (kz * K + ky) * (K * COB))                     \
+      }                                                                   \
+    }                                                                     \
+  }
+#define LDX_IN(xx, kx) DV_LD(in, rb + (xx) * LW * STRIDE + (kx))
+#define LDX_MASKED(xx, kx) (xm[(xx) * K + (kx)] ? DV_LD(in, rb + (xx) * LW * STRIDE + (kx)) : 0.0f)
+  if (ixg >= 0 && ixg + SEG <= W) {
+    IL_WINDOW(LDX_IN)
+  } else {
+    IL_WINDOW(LDX_MASKED)
+  }
+#endif
+
+  // Store: out = act(acc + bias [+ res]) for the channels below Cout and the positions below Wo.
+  const int oplane = Ho * Wo;
+  const int obase = oz * oplane + oy * Wo + x0g + l;
+  float a[XB * COB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
+  for (int c = 0; c < COB; ++c) {
+    const int co = cb * COB + c;
+    if (co >= Cout) break;
+    const float b = bias[co];
+    const int o = co * (Do * oplane) + obase;
+#pragma unroll
+    for (int xx = 0; xx < XB; ++xx) {
+      if (x0g + l + xx * LW < Wo) {
+        float r = a[xx * COB + c] + b;
+        if (has_res) r += DV_LD(res, o + xx * LW);
+        DV_ST(out, o + xx * LW, apply_act(r, act));
+      }
+    }
+  }
+}
+#else   // !XINTERLEAVE
+
 __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* restrict w,
                      __global const float* restrict bias, __global const DV_T* res,
                      __global DV_T* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho,
@@ -122,6 +284,7 @@ __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* rest
 
   store_tile(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);
 }
+#endif  // XINTERLEAVE
 
 // ---- im2col3d + CLBlast SGEMM path (src/ops/conv3d.cpp, DVANET_CONV3D=clblast) ----
 // im2col for the n output pixels q0..q0+n-1 (flattened (oz*Ho + oy)*Wo + ox):

@@ -236,7 +236,70 @@ TEST_CASE("conv3d direct kernel, linear mapping (the GPU default): odd shapes, b
     CHECK(run(2) == rows);
   }
   rt::OpSettings bad = ctx.settings().ops;
-  bad.conv3d_map = 3;
+  bad.conv3d_map = 4;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+}
+
+// The interleaved mapping (cl/conv3d.cl XINTERLEAVE; issue 21 point 2), forced on this device with
+// and without the local-memory staging and with several work-groups {LW, LC}: odd shapes, every k and
+// stride, border widths (a group's XT = LW*XB positions wider than the row, rows of 1 to 4, a partial
+// last group), partial channel blocks, residual; at the tolerance of the file and bit-identical to
+// the row mapping (each output's products are added in the same order: ci, kz, ky, kx; staged zeros
+// outside the volume add exact zeros).
+TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-groups, bit-identical to rows") {
+  auto& ctx = dvt::ctx();
+  struct Plan {
+    int stage, lw, lc;
+  };
+  for (const Plan p : {Plan{1, 0, 0}, Plan{2, 0, 0}, Plan{2, 4, 2}, Plan{1, 3, 1}}) {
+    INFO("stage " << p.stage << " local " << p.lw << "x" << p.lc);
+    dvt::ScopedOps direct([p](rt::OpSettings& o) {
+      o.conv3d_path = rt::Conv3dPath::Direct;
+      o.conv3d_map = 3;
+      o.conv3d_stage = p.stage;
+      o.conv3d_lw = p.lw;
+      o.conv3d_lc = p.lc;
+    });
+    unsigned seed = 3300;
+    for (int s : {1, 2}) {
+      run_case({5, 7, 5, 7, 13, 3, s, Act::LeakyReLU, s == 1}, seed += 10);
+      run_case({5, 7, 5, 7, 13, 1, s, Act::SiLU, false}, seed += 10);
+      for (int W : {1, 2, 4, 17, 40}) run_case({3, 5, 3, 3, W, 3, s, Act::None, false}, seed += 10);
+    }
+    run_case({32, 32, 4, 6, 10, 3, 1, Act::ReLU, true}, 3400);
+    run_case({32, 64, 4, 6, 10, 3, 2, Act::ReLU, true}, 3401);
+    run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 3402);
+    run_case({9, 1, 4, 6, 37, 3, 1, Act::None, false}, 3403);  // classifier-like, Cin not a multiple of CIC
+    CHECK(ctx.last_launch().find(" interleaved") != std::string::npos);
+  }
+
+  const int cin = 6, cout = 9, D = 3, H = 5, W = 23;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 3500);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 3501, 0.2f);
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  for (int s : {1, 2}) {
+    auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
+    const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
+    auto run = [&](int map, int stage) {
+      dvt::ScopedOps m([map, stage](rt::OpSettings& o) {
+        o.conv3d_path = rt::Conv3dPath::Direct;
+        o.conv3d_map = map;
+        o.conv3d_stage = stage;
+      });
+      auto tout = ctx.tensor(shape, "out");
+      ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);
+      return ctx.to_host(tout);
+    };
+    const auto rows = run(1, 0);
+    CHECK(run(3, 1) == rows);
+    CHECK(run(3, 2) == rows);
+  }
+  rt::OpSettings bad = ctx.settings().ops;
+  bad.conv3d_lw = 0;
+  bad.conv3d_lc = 3;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+  bad.conv3d_lc = 0;
+  bad.conv3d_stage = 3;
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }
 

@@ -274,6 +274,25 @@ TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles;
   }
 }
 
+// The interleaved mapping (cl/conv3d.cl XINTERLEAVE), staging in local memory off and on: under
+// oclgrind this checks the staged segment's bounds and its barriers (GPU-shaped runs: the limits'
+// work-group sizes), a group wider than the row and a partial last group.
+TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 1 / 2, borders, residual") {
+  for (int stage : {1, 2}) {
+    dvt::ScopedOps e(C(), [stage](dvanet::rt::OpSettings& o) {
+      o.conv3d_path = dvanet::rt::Conv3dPath::Direct;
+      o.conv3d_map = 3;
+      o.conv3d_stage = stage;
+    });
+    unsigned seed = 340;
+    for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},
+                               Conv3dCase{5, 1, 3, 3, 41, 3, 1, Act::None, false}, Conv3dCase{8, 16, 2, 2, 3, 1, 1, Act::None, true},
+                               Conv3dCase{2, 4, 5, 3, 37, 3, 2, Act::ReLU, false}})
+      run_conv3d(c, seed += 10);
+    CHECK(C().last_launch().find(" interleaved") != std::string::npos);
+  }
+}
+
 TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), forced 4-wide blocks, borders") {
   run_conv3d(Conv3dCase{3, 16, 3, 3, 11, 3, 1, Act::ReLU, true}, 360);  // W 11: a partial 8-wide row store
   dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) { o.conv3d_path = dvanet::rt::Conv3dPath::Winograd; });

@@ -164,6 +164,50 @@ static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::strin
   return std::max<size_t>(1, l);
 }
 
+static size_t kernel_wg(const rt::Context& ctx, cl_kernel k, const std::string& where) {
+  size_t kwg = 0;
+  rt::check(clGetKernelWorkGroupInfo(k, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof kwg, &kwg, nullptr),
+            "clGetKernelWorkGroupInfo", where);
+  return kwg;
+}
+
+// The interleaved mapping's work-group and staging (cl/conv3d.cl, XINTERLEAVE): LW work-items along
+// x (a GPU warp: 32; a CPU runtime's SIMD width: 8), LC channel blocks (all of them where LW*LC fits
+// 256 work-items and the device, else the largest divisor of ncb that fits), and the input rows
+// staged in local memory where it is the device's own (CL_LOCAL) and CIC channels' rows fit.
+struct Conv3dIlPlan {
+  int lw = 8, lc = 1;
+  int cic = 0;  // input channels staged per barrier pair; 0 = no staging
+};
+static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int stride, int xb) {
+  const auto& ops = ctx.settings().ops;
+  Conv3dIlPlan p;
+  size_t cap = 256;
+  if (ctx.limits().max_work_group) cap = std::min(cap, ctx.limits().max_work_group);
+  const auto& mwi = ctx.limits().max_work_item_sizes;
+  const size_t cap0 = mwi.size() > 0 ? std::min(cap, mwi[0]) : cap;
+  const size_t cap1 = mwi.size() > 1 ? std::min(cap, mwi[1]) : cap;
+  p.lw = ops.conv3d_lw ? ops.conv3d_lw : ctx.limits().is_cpu ? 8 : 32;
+  p.lw = int(std::max<size_t>(1, std::min<size_t>(size_t(p.lw), cap0)));
+  int want = ops.conv3d_lc ? ops.conv3d_lc : ctx.limits().is_cpu ? 1 : ncb;
+  p.lc = 1;
+  for (int d = 1; d <= std::min(want, ncb); ++d)
+    if (ncb % d == 0 && size_t(p.lw) * d <= cap && size_t(d) <= cap1) p.lc = d;
+  const bool stage = ops.conv3d_stage ? ops.conv3d_stage == 2 : ctx.limits().local_mem_dedicated;
+  if (stage) {
+    uint64_t lm = ctx.limits().local_mem;
+    if (ops.local_mem_limit) lm = std::min<uint64_t>(lm, ops.local_mem_limit);
+    const uint64_t avail = lm > 1024 ? lm - 1024 : 0;
+    const uint64_t seg = uint64_t((p.lw * xb - 1) * stride + k);
+    for (int c : {4, 2, 1})
+      if (uint64_t(c) * k * k * seg * sizeof(float) <= avail) {
+        p.cic = c;
+        break;
+      }
+  }
+  return p;
+}
+
 // Launches cl/conv3d.cl. The output plane may be larger than the input's (k == 1 only): positions
 // outside the input read as zeros.
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
@@ -179,6 +223,38 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
     throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
                      std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
   const int map = ctx.settings().ops.conv3d_map;
+  const size_t rows = size_t(Do) * size_t(Ho);
+  if (map == 3) {
+    Conv3dIlPlan p = conv3d_il_plan(ctx, ncb, k, stride, t.xb);
+    for (;;) {
+      std::ostringstream opt;
+      opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb
+          << " -DXINTERLEAVE=1 -DLW=" << p.lw << " -DLC=" << p.lc << " -DLSTAGE=" << (p.cic ? 1 : 0);
+      if (p.cic) opt << " -DCIC=" << p.cic;
+      opt << half_opt(half);
+      cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
+      const size_t kwg = kernel_wg(ctx, kern, where);
+      if (kwg && size_t(p.lw) * p.lc > kwg) {
+        // The compiled kernel cannot run that many work-items (registers): fewer channel blocks, then
+        // a narrower group.
+        if (p.lc > 1) {
+          int d = p.lc - 1;
+          while (d > 1 && ncb % d) --d;
+          p.lc = d;
+        } else if (p.lw > 1) {
+          p.lw /= 2;
+        }
+        continue;
+      }
+      rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
+                   act_code(act), residual ? 1 : 0);
+      const size_t xt = size_t(p.lw) * size_t(t.xb);
+      const size_t nst = (size_t(Wo) + xt - 1) / xt;
+      ctx.launch(kern, {rows * nst * size_t(p.lw), size_t(ncb), 1}, {size_t(p.lw), size_t(p.lc), 1},
+                 where + " interleaved");
+      return;
+    }
+  }
   const bool linear = map == 2 || (map == 0 && !ctx.limits().is_cpu);
   std::ostringstream opt;
   opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb << " -DLINEAR=" << (linear ? 1 : 0)
@@ -187,11 +263,26 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
                act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((Wo + t.xb - 1) / t.xb);
-  const size_t rows = size_t(Do) * size_t(Ho);
-  if (linear)
+  const auto& ops = ctx.settings().ops;
+  if (ops.conv3d_lw) {
+    // The settings' (or the tuner's) work-group {lw, lc, 1}: lw along the x tiles (linear: along
+    // (row, x tile)), lc along the channel blocks; capped by the kernel and the device.
+    size_t lw = size_t(ops.conv3d_lw), lc = std::min<size_t>(size_t(ops.conv3d_lc), size_t(ncb));
+    const auto& mwi = ctx.limits().max_work_item_sizes;
+    if (mwi.size() > 1) lw = std::min(lw, mwi[0]), lc = std::min(lc, mwi[1]);
+    size_t cap = kernel_wg(ctx, kern, where);
+    if (ctx.limits().max_work_group) cap = cap ? std::min(cap, ctx.limits().max_work_group) : ctx.limits().max_work_group;
+    while (cap && lw * lc > cap && lc > 1) --lc;
+    while (cap && lw * lc > cap && lw > 1) lw /= 2;
+    if (linear)
+      ctx.launch(kern, {nxt * rows, size_t(ncb), 1}, {lw, lc, 1}, where + " linear");
+    else
+      ctx.launch(kern, {nxt, size_t(ncb), rows}, {lw, lc, 1}, where);
+  } else if (linear) {
     ctx.launch(kern, {nxt * rows, size_t(ncb), 1}, {linear_local(ctx, kern, where), 1, 1}, where + " linear");
-  else
+  } else {
     ctx.launch(kern, {nxt, size_t(ncb), rows}, conv3d_local(ctx, nxt, rows), where);
+  }
 }
 
 }  // namespace detail3d

@@ -46,6 +46,7 @@ Context::Context(int device_index, const Settings& settings, ContextOptions opts
   limits_.max_alloc = info_.max_alloc;
   limits_.global_mem = info_.global_mem;
   limits_.local_mem = device_val<cl_ulong>(device_, CL_DEVICE_LOCAL_MEM_SIZE);
+  limits_.local_mem_dedicated = device_val<cl_device_local_mem_type>(device_, CL_DEVICE_LOCAL_MEM_TYPE) == CL_LOCAL;
   limits_.max_work_group = device_val<size_t>(device_, CL_DEVICE_MAX_WORK_GROUP_SIZE);
   limits_.compute_units = info_.compute_units;
   limits_.is_cpu = info_.type == "CPU";

@@ -86,6 +86,7 @@ struct DeviceLimits {
   uint64_t max_alloc = 0;       // CL_DEVICE_MAX_MEM_ALLOC_SIZE
   uint64_t global_mem = 0;      // CL_DEVICE_GLOBAL_MEM_SIZE
   uint64_t local_mem = 0;       // CL_DEVICE_LOCAL_MEM_SIZE
+  bool local_mem_dedicated = false;  // CL_DEVICE_LOCAL_MEM_TYPE == CL_LOCAL (not main memory, as on Mali)
   size_t max_work_group = 0;    // CL_DEVICE_MAX_WORK_GROUP_SIZE
   std::vector<size_t> max_work_item_sizes;
   cl_uint compute_units = 0;

@@ -173,8 +173,14 @@ void validate(const OpSettings& o) {
   if (o.winograd_layout < 0 || o.winograd_layout > 2)
     throw InputError("Winograd layout " + std::to_string(o.winograd_layout) +
                      ": expected 0 (device default), 1 (cpu) or 2 (gpu)");
-  if (o.conv3d_map < 0 || o.conv3d_map > 2)
-    throw InputError("conv3d map " + std::to_string(o.conv3d_map) + ": expected 0 (device default), 1 (rows) or 2 (linear)");
+  if (o.conv3d_map < 0 || o.conv3d_map > 3)
+    throw InputError("conv3d map " + std::to_string(o.conv3d_map) +
+                     ": expected 0 (device default), 1 (rows), 2 (linear) or 3 (interleaved)");
+  if ((o.conv3d_lw || o.conv3d_lc) && (o.conv3d_lw < 1 || o.conv3d_lw > 256 || o.conv3d_lc < 1 || o.conv3d_lc > 64))
+    throw InputError("conv3d local size " + std::to_string(o.conv3d_lw) + "x" + std::to_string(o.conv3d_lc) +
+                     ": expected lw 1..256 and lc 1..64 (or 0x0 for the default)");
+  if (o.conv3d_stage < 0 || o.conv3d_stage > 2)
+    throw InputError("conv3d stage " + std::to_string(o.conv3d_stage) + ": expected 0 (device default), 1 (off) or 2 (on)");
   const bool tile3 = o.conv3d_cob || o.conv3d_xb;
   if (tile3 && (!(o.conv3d_cob == 1 || o.conv3d_cob == 4 || o.conv3d_cob == 8 || o.conv3d_cob == 16) ||
                 o.conv3d_xb < 1 || o.conv3d_xb > 32))
@@ -218,8 +224,23 @@ Settings settings_for(const ModelOptions& o) {
   }
   if (const char* e = set("DVANET_CONV3D_MAP")) {
     const std::string v = e;
-    if (v != "rows" && v != "linear") throw InputError("DVANET_CONV3D_MAP='" + v + "': expected rows or linear");
-    s.ops.conv3d_map = v == "rows" ? 1 : 2;
+    if (v != "rows" && v != "linear" && v != "interleaved")
+      throw InputError("DVANET_CONV3D_MAP='" + v + "': expected rows, linear or interleaved");
+    s.ops.conv3d_map = v == "rows" ? 1 : v == "linear" ? 2 : 3;
+  }
+  if (const char* e = set("DVANET_CONV3D_LOCAL")) {
+    const std::string v = e;
+    const auto x = v.find('x');
+    long a = 0, b = 0;
+    if (x == std::string::npos || !parse_int(v.substr(0, x), 1, 256, &a) || !parse_int(v.substr(x + 1), 1, 64, &b))
+      throw InputError("DVANET_CONV3D_LOCAL='" + v + "': expected <lw>x<lc> with lw 1..256 and lc 1..64 (e.g. 16x4)");
+    s.ops.conv3d_lw = int(a);
+    s.ops.conv3d_lc = int(b);
+  }
+  if (const char* e = set("DVANET_CONV3D_STAGE")) {
+    const std::string v = e;
+    if (v != "off" && v != "on") throw InputError("DVANET_CONV3D_STAGE='" + v + "': expected off or on");
+    s.ops.conv3d_stage = v == "off" ? 1 : 2;
   }
   if (const char* e = set("DVANET_CONV2D")) s.ops.conv2d_path = parse_conv2d_path(e, "DVANET_CONV2D");
   if (const char* e = set("DVANET_CONV3D_TILE")) parse_conv3d_tile(e, "DVANET_CONV3D_TILE", s.ops);

@@ -31,7 +31,14 @@ struct OpSettings {
   // Mapping of the direct conv3d kernel: 0 = the device's default (rows on CPUs, linear on GPUs),
   // 1 = rows (global {x tiles, channel blocks, rows}), 2 = linear ((row, x tile) in one dimension,
   // branch-free borders, work-group from the kernel's preferred multiple); cl/conv3d.cl, LINEAR.
+  // 3 = interleaved (-DXINTERLEAVE=1: a work-group of LW x LC work-items owns LW*XB positions of one
+  // row, work-item l the positions l + xx*LW, so neighbouring work-items touch neighbouring addresses).
   int conv3d_map = 0;
+  // Interleaved mapping only: the work-group {LW, LC} (LW work-items along x, LC channel blocks;
+  // 0, 0 = the launcher's choice; DVANET_CONV3D_LOCAL=<lw>x<lc>) and the local-memory staging of the
+  // input rows (0 = where the device's local memory is CL_LOCAL, 1 = off, 2 = on; DVANET_CONV3D_STAGE).
+  int conv3d_lw = 0, conv3d_lc = 0;
+  int conv3d_stage = 0;
   // Work-item layout of the whole-block Winograd kernel: 0 = the device's default (cpu on CPUs, gpu on
   // GPUs), 1 = cpu (channel-lane transforms, cl/conv3d_winograd.cl CH_OUT / IN4), 2 = gpu (one channel
   // per work-item in the transforms). Both give the same numbers.
