@@ -132,6 +132,11 @@
     }                                                                 \
   }
 
+// The input value of tap kx of position xx, the row's first column for this work-item at rb: plain,
+// or through the in-row mask xm (the load itself conditional, so its address stays linear in l).
+#define LDX_IN(xx, kx) DV_LD(in, rb + (xx) * LW * STRIDE + (kx))
+#define LDX_MASKED(xx, kx) (xm[(xx) * K + (kx)] ? DV_LD(in, rb + (xx) * LW * STRIDE + (kx)) : 0.0f)
+
 __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
     __global const DV_T* restrict in, __global const DV_T* restrict w, __global const float* restrict bias,
     __global const DV_T* res, __global DV_T* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho, int Wo,
@@ -214,8 +219,6 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
       }                                                                   \
     }                                                                     \
   }
-#define LDX_IN(xx, kx) DV_LD(in, rb + (xx) * LW * STRIDE + (kx))
-#define LDX_MASKED(xx, kx) (xm[(xx) * K + (kx)] ? DV_LD(in, rb + (xx) * LW * STRIDE + (kx)) : 0.0f)
   if (ixg >= 0 && ixg + SEG <= W) {
     IL_WINDOW(LDX_IN)
   } else {
@@ -244,6 +247,95 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
     }
   }
 }
+
+#if defined(HEAD) && HEAD
+// conv3d_head: the Cout == 1 layers (the 32 -> 1 classifier heads; issue 21 point 3) as a reduction
+// over Cin x KKK. Work-group {LW, LC}: LW work-items along x (interleaved positions, as above) times
+// LC (a power of two) slices of the input channels (slice cz takes channels cz, cz + LC, ...).
+// Each work-item sums its slice for its XB positions; the LC partial sums go to local memory and
+// are added by a fixed-order tree (no atomics: the result is the same at every run). Weights:
+// the plain [cin][KKK] layout (the packed one with COB 1). Global {Do*Ho*ceil(Wo/XT)*LW, LC, 1}.
+__kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d_head(
+    __global const DV_T* restrict in, __global const DV_T* restrict w, __global const float* restrict bias,
+    __global const DV_T* res, __global DV_T* out, int Cin, int D, int H, int W, int Do, int Ho, int Wo, int act,
+    int has_res) {
+  const int nst = (Wo + XT - 1) / XT;
+  const int l = get_local_id(0);
+  const int cz = get_local_id(1);
+  const int grp = get_group_id(0);
+  const int oyz = grp / nst;
+  const int xs = grp - oyz * nst;
+  const int oz = oyz / Ho;
+  const int oy = oyz - oz * Ho;
+  const int x0g = xs * XT;
+  const int ixg = x0g * STRIDE - PAD;
+  const int iy0 = oy * STRIDE - PAD;
+  const int iz0 = oz * STRIDE - PAD;
+  const int plane = H * W;
+  const int xl = l * STRIDE;
+  float acc[XB];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) acc[xx] = 0.0f;
+  bool xm[XB * K];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) {
+#pragma unroll
+    for (int kx = 0; kx < K; ++kx) {
+      const int ix = ixg + xl + xx * LW * STRIDE + kx;
+      xm[xx * K + kx] = ix >= 0 && ix < W;
+    }
+  }
+#define HEAD_WINDOW(LDX)                                                    \
+  for (int ci = cz; ci < Cin; ci += LC) {                                   \
+    __global const DV_T* wc = w + ci * KKK;                                 \
+    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {                    \
+      const int iz = iz0 + kz;                                              \
+      if (iz < 0 || iz >= D) continue;                                      \
+      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {                  \
+        const int iy = iy0 + ky;                                            \
+        if (iy < 0 || iy >= H) continue;                                    \
+        const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl;   \
+        __global const DV_T* wr = wc + (kz * K + ky) * K;                   \
+        _Pragma("unroll") for (int kx = 0; kx < K; ++kx) {                  \
+          const float wv = DV_LD(wr, kx);                                   \
+          _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) acc[xx] = fma(LDX(xx, kx), wv, acc[xx]); \
+        }                                                                   \
+      }                                                                     \
+    }                                                                       \
+  }
+  if (ixg >= 0 && ixg + SEG <= W) {
+    HEAD_WINDOW(LDX_IN)
+  } else {
+    HEAD_WINDOW(LDX_MASKED)
+  }
+#if LC > 1
+  __local float red[LC * XT];
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) red[cz * XT + xx * LW + l] = acc[xx];
+  for (int s = LC / 2; s > 0; s >>= 1) {
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (cz < s) {
+#pragma unroll
+      for (int xx = 0; xx < XB; ++xx) red[cz * XT + xx * LW + l] += red[(cz + s) * XT + xx * LW + l];
+    }
+  }
+  if (cz != 0) return;
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) acc[xx] = red[xx * LW + l];
+#endif
+  const float b = bias[0];
+  const int o = oz * (Ho * Wo) + oy * Wo + x0g + l;
+#pragma unroll
+  for (int xx = 0; xx < XB; ++xx) {
+    if (x0g + l + xx * LW < Wo) {
+      float r = acc[xx] + b;
+      if (has_res) r += DV_LD(res, o + xx * LW);
+      DV_ST(out, o + xx * LW, apply_act(r, act));
+    }
+  }
+}
+#endif  // HEAD
+
 #else   // !XINTERLEAVE
 
 __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* restrict w,

@@ -256,6 +256,7 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
     dvt::ScopedOps direct([p](rt::OpSettings& o) {
       o.conv3d_path = rt::Conv3dPath::Direct;
       o.conv3d_map = 3;
+      o.conv3d_head = 1;  // the Cout 1 case below on this mapping too
       o.conv3d_stage = p.stage;
       o.conv3d_lw = p.lw;
       o.conv3d_lc = p.lc;
@@ -300,6 +301,59 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
   bad.conv3d_lc = 0;
   bad.conv3d_stage = 3;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+}
+
+// The dedicated Cout == 1 kernel (cl/conv3d.cl HEAD; issue 21 point 3): input channels split over
+// LC slices of the work-group and summed by a fixed-order tree in local memory. Odd channel counts
+// (slices of unequal length, Cin below LC), k 1 and 3, stride 1 and 2, borders, residual; at the
+// file's tolerance, and the same bits at every run (no atomics).
+TEST_CASE("conv3d 32 -> 1 head kernel: channel slices 1, 2, 4, 8, odd shapes, deterministic") {
+  auto& ctx = dvt::ctx();
+  struct Plan {
+    int lw, lc, xb;
+  };
+  for (const Plan p : {Plan{0, 0, 0}, Plan{8, 1, 4}, Plan{4, 2, 3}, Plan{8, 4, 8}, Plan{3, 8, 2}}) {
+    INFO("local " << p.lw << "x" << p.lc << " xb " << p.xb);
+    dvt::ScopedOps head([p](rt::OpSettings& o) {
+      o.conv3d_path = rt::Conv3dPath::Direct;
+      o.conv3d_head = 2;
+      o.conv3d_lw = p.lw;
+      o.conv3d_lc = p.lc;
+      if (p.xb) {
+        o.conv3d_cob = 1;
+        o.conv3d_xb = p.xb;
+      }
+    });
+    unsigned seed = 3600;
+    for (int s : {1, 2}) {
+      run_case({32, 1, 4, 6, 37, 3, s, Act::None, false}, seed += 10);
+      run_case({5, 1, 3, 5, 13, 3, s, Act::LeakyReLU, true}, seed += 10);
+      run_case({7, 1, 3, 4, 9, 1, s, Act::Sigmoid, false}, seed += 10);
+      for (int W : {1, 2, 17}) run_case({3, 1, 3, 3, W, 3, s, Act::None, false}, seed += 10);
+    }
+    CHECK(ctx.last_launch().find(" head") != std::string::npos);
+  }
+  dvt::ScopedOps head([](rt::OpSettings& o) {
+    o.conv3d_path = rt::Conv3dPath::Direct;
+    o.conv3d_head = 2;
+    o.conv3d_lw = 8;
+    o.conv3d_lc = 4;
+  });
+  const int cin = 32, D = 4, H = 5, W = 41;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 3700);
+  const auto w = dvt::randn(size_t(cin) * 27, 3701, 0.2f);
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  auto cw = ops::conv3d_weights(ctx, w, {}, 1, cin, 3, 1, "head");
+  auto run = [&] {
+    auto tout = ctx.tensor({1, D, H, W}, "out");
+    ops::conv3d(ctx, tin, tout, cw, Act::None, nullptr);
+    return ctx.to_host(tout);
+  };
+  const auto first = run();
+  CHECK(run() == first);
+  rt::OpSettings bad = ctx.settings().ops;
+  bad.conv3d_head = 3;
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }
 

@@ -282,6 +282,7 @@ TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 
     dvt::ScopedOps e(C(), [stage](dvanet::rt::OpSettings& o) {
       o.conv3d_path = dvanet::rt::Conv3dPath::Direct;
       o.conv3d_map = 3;
+      o.conv3d_head = 1;
       o.conv3d_stage = stage;
     });
     unsigned seed = 340;
@@ -291,6 +292,22 @@ TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 
       run_conv3d(c, seed += 10);
     CHECK(C().last_launch().find(" interleaved") != std::string::npos);
   }
+}
+
+// The Cout == 1 head kernel (cl/conv3d.cl HEAD) with 4 channel slices: its local-memory tree and
+// barriers under oclgrind.
+TEST_CASE("small: conv3d head kernel (Cout 1), 4 channel slices: k3 / k1, stride 1 / 2, borders, residual") {
+  dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) {
+    o.conv3d_path = dvanet::rt::Conv3dPath::Direct;
+    o.conv3d_head = 2;
+    o.conv3d_lw = 8;
+    o.conv3d_lc = 4;
+  });
+  unsigned seed = 350;
+  for (const Conv3dCase c : {Conv3dCase{7, 1, 3, 4, 19, 3, 1, Act::None, true}, Conv3dCase{5, 1, 3, 3, 9, 3, 2, Act::ReLU, false},
+                             Conv3dCase{3, 1, 2, 3, 5, 1, 1, Act::Sigmoid, false}})
+    run_conv3d(c, seed += 10);
+  CHECK(C().last_launch().find(" head") != std::string::npos);
 }
 
 TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), forced 4-wide blocks, borders") {

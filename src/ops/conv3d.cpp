@@ -208,6 +208,14 @@ static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int s
   return p;
 }
 
+// Whether the Cout == 1 layers take conv3d_head by default on this device: GPUs (lanes along x,
+// coalesced, Cin split over the work-group's second axis), and Intel's CPU runtime, which maps
+// neighbouring work-items onto SIMD lanes (measured 2.4x faster there than the row mapping's 1x8
+// tile; on PoCL 2-3x slower, bench/RESULTS.md).
+static bool head_default(const rt::Context& ctx) {
+  return !ctx.limits().is_cpu || ctx.info().platform.find("Intel") != std::string::npos;
+}
+
 // Launches cl/conv3d.cl. The output plane may be larger than the input's (k == 1 only): positions
 // outside the input read as zeros.
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
@@ -224,6 +232,42 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
                      std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
   const int map = ctx.settings().ops.conv3d_map;
   const size_t rows = size_t(Do) * size_t(Ho);
+  const int head = ctx.settings().ops.conv3d_head;
+  if (cout == 1 && t.cob == 1 && (head == 2 || (head == 0 && head_default(ctx)))) {
+    // conv3d_head (cl/conv3d.cl HEAD): LW along x, LC input-channel slices (a power of two),
+    // XB positions per work-item (the settings' tile, else 4).
+    const auto& ops = ctx.settings().ops;
+    const bool cpu = ctx.limits().is_cpu;
+    int lw = ops.conv3d_lw ? ops.conv3d_lw : cpu ? 8 : 32;
+    int lc = ops.conv3d_lw ? ops.conv3d_lc : cpu ? 1 : 8;
+    const int xb = ops.conv3d_cob ? t.xb : 4;
+    const auto& mwi = ctx.limits().max_work_item_sizes;
+    if (mwi.size() > 1) lw = int(std::min<size_t>(size_t(lw), mwi[0])), lc = int(std::min<size_t>(size_t(lc), mwi[1]));
+    int p2 = 1;
+    while (p2 * 2 <= lc) p2 *= 2;
+    lc = p2;
+    for (;;) {
+      std::ostringstream opt;
+      opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=1 -DXB=" << xb << " -DXINTERLEAVE=1 -DHEAD=1 -DLW=" << lw
+          << " -DLC=" << lc << half_opt(half);
+      cl_kernel kern = ctx.kernel("conv3d", "conv3d_head", opt.str());
+      size_t cap = kernel_wg(ctx, kern, where);
+      if (ctx.limits().max_work_group) cap = cap ? std::min(cap, ctx.limits().max_work_group) : ctx.limits().max_work_group;
+      if (cap && size_t(lw) * lc > cap && (lc > 1 || lw > 1)) {
+        if (lc > 1)
+          lc /= 2;
+        else
+          lw /= 2;
+        continue;
+      }
+      rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, Do, Ho, Wo,
+                   act_code(act), residual ? 1 : 0);
+      const size_t xt = size_t(lw) * size_t(xb);
+      const size_t nst = (size_t(Wo) + xt - 1) / xt;
+      ctx.launch(kern, {rows * nst * size_t(lw), size_t(lc), 1}, {size_t(lw), size_t(lc), 1}, where + " head");
+      return;
+    }
+  }
   if (map == 3) {
     Conv3dIlPlan p = conv3d_il_plan(ctx, ncb, k, stride, t.xb);
     for (;;) {

@@ -179,6 +179,8 @@ void validate(const OpSettings& o) {
   if ((o.conv3d_lw || o.conv3d_lc) && (o.conv3d_lw < 1 || o.conv3d_lw > 256 || o.conv3d_lc < 1 || o.conv3d_lc > 64))
     throw InputError("conv3d local size " + std::to_string(o.conv3d_lw) + "x" + std::to_string(o.conv3d_lc) +
                      ": expected lw 1..256 and lc 1..64 (or 0x0 for the default)");
+  if (o.conv3d_head < 0 || o.conv3d_head > 2)
+    throw InputError("conv3d head " + std::to_string(o.conv3d_head) + ": expected 0 (device default), 1 (off) or 2 (on)");
   if (o.conv3d_stage < 0 || o.conv3d_stage > 2)
     throw InputError("conv3d stage " + std::to_string(o.conv3d_stage) + ": expected 0 (device default), 1 (off) or 2 (on)");
   const bool tile3 = o.conv3d_cob || o.conv3d_xb;
@@ -236,6 +238,11 @@ Settings settings_for(const ModelOptions& o) {
       throw InputError("DVANET_CONV3D_LOCAL='" + v + "': expected <lw>x<lc> with lw 1..256 and lc 1..64 (e.g. 16x4)");
     s.ops.conv3d_lw = int(a);
     s.ops.conv3d_lc = int(b);
+  }
+  if (const char* e = set("DVANET_CONV3D_HEAD")) {
+    const std::string v = e;
+    if (v != "off" && v != "on") throw InputError("DVANET_CONV3D_HEAD='" + v + "': expected off or on");
+    s.ops.conv3d_head = v == "off" ? 1 : 2;
   }
   if (const char* e = set("DVANET_CONV3D_STAGE")) {
     const std::string v = e;

@@ -39,6 +39,9 @@ struct OpSettings {
   // input rows (0 = where the device's local memory is CL_LOCAL, 1 = off, 2 = on; DVANET_CONV3D_STAGE).
   int conv3d_lw = 0, conv3d_lc = 0;
   int conv3d_stage = 0;
+  // The Cout == 1 layers (the classifier heads): 0 = the device's default, 1 = the direct kernel's
+  // mapping as above, 2 = the dedicated reduction kernel (cl/conv3d.cl HEAD; DVANET_CONV3D_HEAD).
+  int conv3d_head = 0;
   // Work-item layout of the whole-block Winograd kernel: 0 = the device's default (cpu on CPUs, gpu on
   // GPUs), 1 = cpu (channel-lane transforms, cl/conv3d_winograd.cl CH_OUT / IN4), 2 = gpu (one channel
   // per work-item in the transforms). Both give the same numbers.
