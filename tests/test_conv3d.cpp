@@ -200,11 +200,12 @@ struct Conv3dPathGuard : dvt::ScopedOps {
 // branch-free x borders), forced on this device: the cases above (every k, stride, border width,
 // channel count) at the same tolerance, and bit-identical to the row mapping (the same arithmetic in
 // the same order; only the indexing and the border reads differ).
-TEST_CASE("conv3d direct kernel, linear mapping (the GPU default): odd shapes, borders, bit-identical to rows") {
+TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identical to rows") {
   auto& ctx = dvt::ctx();
   dvt::ScopedOps direct([](rt::OpSettings& o) {
     o.conv3d_path = rt::Conv3dPath::Direct;
     o.conv3d_map = 2;
+    o.conv3d_head = 1;  // the 32 -> 1 case below on this mapping too
   });
   unsigned seed = 3000;
   for (int s : {1, 2}) {
@@ -302,6 +303,33 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
   bad.conv3d_lc = 0;
   bad.conv3d_stage = 3;
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+}
+
+// An explicit work-group {LW, LC} (DVANET_CONV3D_LOCAL, or a tuning file's `layer` line) on the row
+// and linear mappings: any size gives the same values (the global range is rounded up to it and the
+// kernel guards), including one wider than the row and one with more channel blocks than the layer;
+// and the per-layer table's local size reaches the launch.
+TEST_CASE("conv3d direct kernel, row and linear mappings: explicit work-groups") {
+  auto& ctx = dvt::ctx();
+  for (int map : {1, 2})
+    for (const auto& l : {std::pair<int, int>{4, 2}, std::pair<int, int>{32, 1}, std::pair<int, int>{3, 5}}) {
+      INFO("map " << map << " local " << l.first << "x" << l.second);
+      dvt::ScopedOps o([&](rt::OpSettings& s) {
+        s.conv3d_path = rt::Conv3dPath::Direct;
+        s.conv3d_map = map;
+        s.conv3d_lw = l.first;
+        s.conv3d_lc = l.second;
+      });
+      run_case({5, 7, 5, 7, 13, 3, 1, Act::LeakyReLU, true}, 3800);
+      run_case({6, 17, 3, 5, 13, 3, 2, Act::None, false}, 3801);
+    }
+  const rt::Tuning saved = ctx.tuning();
+  rt::Tuning t = saved;
+  t.layers = {{rt::layer_key("conv3d", 5, 7, 3, 1), {rt::LayerPath::Direct, 4, 8, 2, 2}}};
+  ctx.set_tuning(t);
+  dvt::ScopedOps o([](rt::OpSettings& s) { s.conv3d_map = 3; });
+  run_case({5, 7, 5, 7, 13, 3, 1, Act::ReLU, false}, 3802);
+  ctx.set_tuning(saved);
 }
 
 // The dedicated Cout == 1 kernel (cl/conv3d.cl HEAD; issue 21 point 3): input channels split over

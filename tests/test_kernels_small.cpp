@@ -262,9 +262,12 @@ void run_conv3d(const Conv3dCase& c, unsigned seed) {
 }
 }  // namespace
 
-// Both mappings of the direct kernel (cl/conv3d.cl LINEAR: the device's default, then the other one).
+// The mappings of the direct kernel (cl/conv3d.cl LINEAR, XINTERLEAVE): the device's default (rows on
+// CPUs, interleaved on GPUs), then linear, and rows where it is not the default.
 TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles; row and linear mapping") {
-  for (int map : {0, C().limits().is_cpu ? 2 : 1}) {
+  std::vector<int> maps = {0, 2};
+  if (!C().limits().is_cpu) maps.push_back(1);
+  for (int map : maps) {
     dvt::ScopedOps e(C(), [map](dvanet::rt::OpSettings& o) { o.conv3d_map = map; });
     unsigned seed = 300;
     for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},

@@ -92,6 +92,24 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
     CHECK(u.layers.at(key).xb == c.xb);
   }
   CHECK(rt::format_tuning(u, "a comment\nover two lines") == text);
+  {
+    // A conv3d direct layer with a local size: written as version 3, read back; versions 1 and 2 stay
+    // readable (above and below).
+    rt::Tuning v = t;
+    v.layers[rt::layer_key("conv3d", 32, 32, 3, 1)] = {rt::LayerPath::Direct, 16, 4, 32, 2};
+    const std::string t3 = rt::format_tuning(v, "");
+    CHECK(t3.rfind("dvanet-cl tuning 3\n", 0) == 0);
+    CHECK(t3.find("layer conv3d 32 32 3 1 direct 16 4 32 2\n") != std::string::npos);
+    CHECK(t3.find("layer deconv3d 64 32 3 2 direct 8 2\n") != std::string::npos);
+    const rt::Tuning w = rt::parse_tuning(t3, "mem3");
+    const auto& c = w.layers.at(rt::layer_key("conv3d", 32, 32, 3, 1));
+    CHECK(c.cob == 16);
+    CHECK(c.xb == 4);
+    CHECK(c.lw == 32);
+    CHECK(c.lc == 2);
+    CHECK(w.layers.at(rt::layer_key("conv3d", 32, 1, 3, 1)).lw == 0);
+    CHECK(rt::format_tuning(w, "") == t3);
+  }
   // Lookup: the file's table when it has entries, else the built-in table of the device type (CPU:
   // measured, every 2D layer direct; GPU: none), or nothing where the tuner turns that off.
   {
@@ -113,10 +131,10 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
   // An empty tuning (all defaults) is valid too.
   CHECK(rt::parse_tuning(rt::format_tuning(rt::Tuning{}, ""), "mem").conv3d_cob == 0);
 
-  const std::string h = "dvanet-cl tuning 1\n", h2 = "dvanet-cl tuning 2\n";
+  const std::string h = "dvanet-cl tuning 1\n", h2 = "dvanet-cl tuning 2\n", h3 = "dvanet-cl tuning 3\n";
   const std::vector<std::pair<std::string, std::string>> bad = {
       {"", "empty"},
-      {"dvanet-cl tuning 3\n", "line 1"},
+      {"dvanet-cl tuning 4\n", "line 1"},
       {"conv3d_tile 16 4\n", "line 1: expected the header"},
       {h + "conv3d_tile 16\n", "line 2: conv3d_tile takes 2"},
       {h + "conv3d_tile 12 4\n", "COB must be 4, 8 or 16"},
@@ -161,6 +179,14 @@ TEST_CASE("tuning files: round trip and every kind of invalid file refused with 
       {h2 + "layer conv3d 32 32 3 1 clblast\nlayer conv3d 32 32 3 1 direct 16 4\n",
        "line 3: layer conv3d 32 32 3 1 appears twice"},
       {h2 + "layer conv3d +32 32 3 1 clblast\n", "not an integer"},
+      // Local sizes (version 3, conv3d direct only).
+      {h2 + "layer conv3d 32 32 3 1 direct 16 4 8 1\n", "line 2: layer local sizes LW LC need the header 'dvanet-cl tuning 3'"},
+      {h3 + "layer conv3d 32 32 3 1 direct 16 4 0 1\n", "line 2: layer LW: 0 is outside 1..256"},
+      {h3 + "layer conv3d 32 32 3 1 direct 16 4 8 65\n", "layer LC: 65 is outside 1..64"},
+      {h3 + "layer conv3d 32 32 3 1 direct 16 4 8\n", "direct takes the tile COB XB [and the local size LW LC]"},
+      {h3 + "layer conv3d 32 32 3 1 direct 16 4 8 1 1\n", "direct takes the tile COB XB [and the local size LW LC]"},
+      {h3 + "layer deconv3d 64 32 3 2 direct 16 4 8 1\n", "deconv3d direct takes the tile COB XB"},
+      {h3 + "layer conv3d 32 32 3 1 clblast 8 1\n", "clblast takes no tile"},
       {h2 + "layer conv3d 32 32 3 1 clblast\x7f\n", "layer path 'clblast\\x7f' is not"},
   };
   {
@@ -303,6 +329,8 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   // The per-layer part: a table row per measured class, the fixture check, the winners in the file.
   CHECK(log.find("per-layer paths at 64x128 / maxdisp 64") != std::string::npos);
   CHECK(log.find("conv3d 32 32 3 1") != std::string::npos);
+  // The dominant layer's work-group candidate (CPU: 4 x 1, GPU: 32 x 1).
+  CHECK((log.find(" L4x1 ") != std::string::npos || log.find(" L32x1 ") != std::string::npos));
   CHECK(log.find("per-layer table: self-test fixture") != std::string::npos);
   CHECK(log.find("-> passed") != std::string::npos);
   CHECK(t.layers.size() == 5);

@@ -1,7 +1,8 @@
 // dvanet_tune, per-layer paths (layers.hpp). Each convolution shape class of the network (op, cin,
 // cout, k, stride: the key of the tuning file's `layer` lines) is timed at the size the network gives
 // it for the chosen input, once per path it can take:
-//   conv3d k3 s1   winograd2, winograd4 (where its block fits), winograd2-chunked, direct (5 tiles), clblast
+//   conv3d k3 s1   winograd2, winograd4 (where its block fits), winograd2-chunked, direct (5 tiles; on the
+//                  dominant 32 -> 32 layer also 4 work-groups LW x LC with the default tile), clblast
 //   conv3d other   direct (5 tiles), clblast
 //   deconv3d       direct (5 tiles; its only kernel)
 //   conv2d dense   direct, clblast (k > 1 and the 1x1 layers; depthwise layers always run direct)
@@ -35,30 +36,18 @@ std::vector<float> randn(size_t n, unsigned seed, float scale) {
   return v;
 }
 
-double time_ms(rt::Context& ctx, int runs, const std::function<void()>& fn) {
-  fn();
-  ctx.finish("tune warm-up");
-  std::vector<double> t;
-  for (int r = 0; r < runs; ++r) {
-    const auto t0 = std::chrono::steady_clock::now();
-    fn();
-    ctx.finish("tune");
-    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-  }
-  return cli::median(t);
-}
-
 namespace {
 
-// time_ms, but a candidate whose first timed run takes more than `cap_ms` (twice the best so far) is
-// not run again: that run is its figure (printed with '>'; it cannot win); one whose warm-up takes
-// over cap_ms + 10 s (program builds included) is not timed at all: the warm-up is its figure.
-double time_capped(rt::Context& ctx, int runs, double cap_ms, bool& capped, const std::function<void()>& fn) {
+// The median of `runs` timed runs of fn after a warm-up (the one timing loop of the tuner). With a
+// finite cap_ms (the per-layer search: twice the best so far), a candidate whose first timed run
+// takes more than cap_ms is not run again: that run is its figure (printed with '>'; it cannot
+// win); one whose warm-up takes over cap_ms + 10 s (program builds included) is not timed at all:
+// the warm-up is its figure. `capped` says which.
+double time_runs(rt::Context& ctx, int runs, double cap_ms, bool& capped, const std::function<void()>& fn) {
   const auto w0 = std::chrono::steady_clock::now();
   fn();
   ctx.finish("tune warm-up");
   const double warm = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - w0).count();
-  // The warm-up alone (its program builds allowed 10 s) already over the cap: that is the figure.
   capped = warm > cap_ms + 10000;
   if (capped) return warm;
   std::vector<double> t;
@@ -74,6 +63,15 @@ double time_capped(rt::Context& ctx, int runs, double cap_ms, bool& capped, cons
   }
   return cli::median(t);
 }
+
+}  // namespace
+
+double time_ms(rt::Context& ctx, int runs, const std::function<void()>& fn) {
+  bool capped = false;
+  return time_runs(ctx, runs, HUGE_VAL, capped, fn);
+}
+
+namespace {
 
 using rt::LayerChoice;
 using rt::LayerPath;
@@ -139,6 +137,18 @@ std::vector<std::pair<int, int>> tiles(const rt::Context& ctx, int cout, bool ev
   return all;
 }
 
+// Work-groups {LW, LC} to try on the dominant layer (DVANET_CONV3D_LOCAL's meaning: LW along x,
+// LC along the channel blocks), besides the launcher's own.
+std::vector<std::pair<int, int>> locals(const rt::Context& ctx, bool quick) {
+  std::vector<std::pair<int, int>> l;
+  if (ctx.limits().is_cpu)
+    l = {{4, 1}, {16, 1}, {32, 1}, {8, 2}};
+  else
+    l = {{32, 1}, {32, 2}, {64, 1}, {16, 4}};
+  if (quick) l.resize(1);
+  return l;
+}
+
 std::vector<int> dims3d(const LayerOptions& o, int level) {
   std::vector<int> d = {o.maxdisp / 4, o.height / 4, o.width / 4};
   for (int l = 0; l < level; ++l)
@@ -177,8 +187,16 @@ std::map<std::string, LayerChoice> tune_layers(rt::Context& ctx, const LayerOpti
     }
     if (op != "conv2d") {
       ctx.set_tuning(base);
-      for (auto [cob, xb] : tiles(ctx, sp.cout, op == "deconv3d", o.quick))
+      const auto ts = tiles(ctx, sp.cout, op == "deconv3d", o.quick);
+      for (auto [cob, xb] : ts)
         cands.push_back({"direct " + std::to_string(cob) + "x" + std::to_string(xb), {LayerPath::Direct, cob, xb}, ""});
+      // The dominant layer (32 -> 32 at full resolution, 14 per pass): the default tile with other
+      // work-groups {LW, LC} too (recorded in the `layer` line, tuning file version 3).
+      if (si == 0)
+        for (auto [lw, lc] : locals(ctx, o.quick))
+          cands.push_back({"direct " + std::to_string(ts[0].first) + "x" + std::to_string(ts[0].second) + " L" +
+                               std::to_string(lw) + "x" + std::to_string(lc),
+                           {LayerPath::Direct, ts[0].first, ts[0].second, lw, lc}, ""});
     } else {
       cands.push_back({"direct", {LayerPath::Direct, 0, 0}, ""});
     }
@@ -228,7 +246,7 @@ std::map<std::string, LayerChoice> tune_layers(rt::Context& ctx, const LayerOpti
         cw = ops::conv2d_weights(ctx, wts, bias, sp.cout, sp.cin, sp.k, sp.s, 1, "tune." + key);
       std::string where;
       bool capped = false;
-      const double ms = time_capped(ctx, o.runs, 2 * best_ms, capped, [&] {
+      const double ms = time_runs(ctx, o.runs, 2 * best_ms, capped, [&] {
         if (op == "conv3d")
           ops::conv3d(ctx, tin, tout, cw, ops::Act::ReLU);
         else if (op == "deconv3d")
@@ -258,6 +276,7 @@ std::map<std::string, LayerChoice> tune_layers(rt::Context& ctx, const LayerOpti
     winners[key] = win;
     std::printf("  -> %s", rt::to_string(win.path));
     if (win.cob) std::printf(" %dx%d", win.cob, win.xb);
+    if (win.lw) std::printf(" L%dx%d", win.lw, win.lc);
     std::printf("\n");
   }
   ctx.set_tuning(base);

@@ -179,7 +179,7 @@ struct Conv3dIlPlan {
   int lw = 8, lc = 1;
   int cic = 0;  // input channels staged per barrier pair; 0 = no staging
 };
-static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int stride, int xb) {
+static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int stride, int xb, int lw, int lc) {
   const auto& ops = ctx.settings().ops;
   Conv3dIlPlan p;
   size_t cap = 256;
@@ -187,9 +187,9 @@ static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int s
   const auto& mwi = ctx.limits().max_work_item_sizes;
   const size_t cap0 = mwi.size() > 0 ? std::min(cap, mwi[0]) : cap;
   const size_t cap1 = mwi.size() > 1 ? std::min(cap, mwi[1]) : cap;
-  p.lw = ops.conv3d_lw ? ops.conv3d_lw : ctx.limits().is_cpu ? 8 : 32;
+  p.lw = lw ? lw : ctx.limits().is_cpu ? 8 : 32;
   p.lw = int(std::max<size_t>(1, std::min<size_t>(size_t(p.lw), cap0)));
-  int want = ops.conv3d_lc ? ops.conv3d_lc : ctx.limits().is_cpu ? 1 : ncb;
+  int want = lw ? lc : ctx.limits().is_cpu ? 1 : ncb;
   p.lc = 1;
   for (int d = 1; d <= std::min(want, ncb); ++d)
     if (ncb % d == 0 && size_t(p.lw) * d <= cap && size_t(d) <= cap1) p.lc = d;
@@ -232,14 +232,21 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
                      std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
   const int map = ctx.settings().ops.conv3d_map;
   const size_t rows = size_t(Do) * size_t(Ho);
+  // The work-group {lw, lc}: the settings' (DVANET_CONV3D_LOCAL), else the layer's entry of the
+  // per-layer table (tuning file version 3), else 0 = the launcher's choice per mapping.
+  int lw_set = ctx.settings().ops.conv3d_lw, lc_set = ctx.settings().ops.conv3d_lc;
+  if (!lw_set) {
+    const rt::LayerChoice* lc = layer_choice(ctx, true, key);
+    if (lc && lc->path == rt::LayerPath::Direct && lc->lw) lw_set = lc->lw, lc_set = lc->lc;
+  }
   const int head = ctx.settings().ops.conv3d_head;
   if (cout == 1 && t.cob == 1 && (head == 2 || (head == 0 && head_default(ctx)))) {
     // conv3d_head (cl/conv3d.cl HEAD): LW along x, LC input-channel slices (a power of two),
     // XB positions per work-item (the settings' tile, else 4).
     const auto& ops = ctx.settings().ops;
     const bool cpu = ctx.limits().is_cpu;
-    int lw = ops.conv3d_lw ? ops.conv3d_lw : cpu ? 8 : 32;
-    int lc = ops.conv3d_lw ? ops.conv3d_lc : cpu ? 1 : 8;
+    int lw = lw_set ? lw_set : cpu ? 8 : 32;
+    int lc = lw_set ? lc_set : cpu ? 1 : 8;
     const int xb = ops.conv3d_cob ? t.xb : 4;
     const auto& mwi = ctx.limits().max_work_item_sizes;
     if (mwi.size() > 1) lw = int(std::min<size_t>(size_t(lw), mwi[0])), lc = int(std::min<size_t>(size_t(lc), mwi[1]));
@@ -268,8 +275,11 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
       return;
     }
   }
-  if (map == 3) {
-    Conv3dIlPlan p = conv3d_il_plan(ctx, ncb, k, stride, t.xb);
+  // GPUs default to the interleaved mapping (coalesced loads and stores; measured on a CPU runtime
+  // only: on PoCL and Intel's CPU runtime the row mapping's adjacent positions, which share their
+  // input columns in registers, are faster, bench/RESULTS.md); CPUs to the row mapping.
+  if (map == 3 || (map == 0 && !ctx.limits().is_cpu)) {
+    Conv3dIlPlan p = conv3d_il_plan(ctx, ncb, k, stride, t.xb, lw_set, lc_set);
     for (;;) {
       std::ostringstream opt;
       opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb
@@ -299,7 +309,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
       return;
     }
   }
-  const bool linear = map == 2 || (map == 0 && !ctx.limits().is_cpu);
+  const bool linear = map == 2;
   std::ostringstream opt;
   opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb << " -DLINEAR=" << (linear ? 1 : 0)
       << half_opt(half);
@@ -307,11 +317,10 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
                act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((Wo + t.xb - 1) / t.xb);
-  const auto& ops = ctx.settings().ops;
-  if (ops.conv3d_lw) {
+  if (lw_set) {
     // The settings' (or the tuner's) work-group {lw, lc, 1}: lw along the x tiles (linear: along
     // (row, x tile)), lc along the channel blocks; capped by the kernel and the device.
-    size_t lw = size_t(ops.conv3d_lw), lc = std::min<size_t>(size_t(ops.conv3d_lc), size_t(ncb));
+    size_t lw = size_t(lw_set), lc = std::min<size_t>(size_t(lc_set), size_t(ncb));
     const auto& mwi = ctx.limits().max_work_item_sizes;
     if (mwi.size() > 1) lw = std::min(lw, mwi[0]), lc = std::min(lc, mwi[1]);
     size_t cap = kernel_wg(ctx, kern, where);

@@ -55,8 +55,8 @@ bool one_of(int v, std::initializer_list<int> set) {
 constexpr size_t kMaxLayers = 256;
 
 // `layer OP CIN COUT K S PATH [COB XB]` (tok[0] == "layer"); adds the entry to t.layers.
-void parse_layer(const std::vector<std::string>& tok, Tuning& t, const std::string& path, int line) {
-  if (tok.size() < 7) bad(path, line, "layer takes OP CIN COUT K S PATH [COB XB]");
+void parse_layer(const std::vector<std::string>& tok, Tuning& t, const std::string& path, int line, int version) {
+  if (tok.size() < 7) bad(path, line, "layer takes OP CIN COUT K S PATH [COB XB [LW LC]]");
   const std::string& op = tok[1];
   if (op != "conv3d" && op != "deconv3d" && op != "conv2d")
     bad(path, line, "layer op '" + printable(op) + "' is not conv3d, deconv3d or conv2d");
@@ -88,8 +88,16 @@ void parse_layer(const std::vector<std::string>& tok, Tuning& t, const std::stri
   if (wino && !(op == "conv3d" && k == 3 && s == 1)) bad(path, line, "layer " + p + " needs conv3d K 3 S 1");
   if (op == "deconv3d" && c.path != LayerPath::Direct) bad(path, line, "layer deconv3d has only the direct path");
   const bool tiled = op != "conv2d" && c.path == LayerPath::Direct;
-  if (tok.size() != (tiled ? 9u : 7u))
-    bad(path, line, tiled ? "layer " + op + " direct takes the tile COB XB" : "layer " + op + " " + p + " takes no tile");
+  const bool local = tiled && op == "conv3d" && tok.size() == 11;
+  if (local && version < 3) bad(path, line, "layer local sizes LW LC need the header 'dvanet-cl tuning 3'");
+  if (tok.size() != (local ? 11u : tiled ? 9u : 7u))
+    bad(path, line, tiled ? "layer " + op + (op == "conv3d" ? " direct takes the tile COB XB [and the local size LW LC]"
+                                                             : " direct takes the tile COB XB")
+                          : "layer " + op + " " + p + " takes no tile");
+  if (local) {
+    c.lw = parse_int(tok[9], 1, 256, path, line, "layer LW");
+    c.lc = parse_int(tok[10], 1, 64, path, line, "layer LC");
+  }
   if (tiled) {
     c.cob = parse_int(tok[7], 1, 16, path, line, "layer COB");
     c.xb = parse_int(tok[8], 1, 32, path, line, "layer XB");
@@ -147,8 +155,8 @@ Tuning parse_tuning(const std::string& text, const std::string& path) {
     for (std::string w; ls >> w;) tok.push_back(w);
     if (tok.empty()) continue;
     if (!header) {
-      if (tok.size() != 3 || tok[0] != "dvanet-cl" || tok[1] != "tuning" || (tok[2] != "1" && tok[2] != "2"))
-        bad(path, line, "expected the header 'dvanet-cl tuning 2' (or 1)");
+      if (tok.size() != 3 || tok[0] != "dvanet-cl" || tok[1] != "tuning" || (tok[2] != "1" && tok[2] != "2" && tok[2] != "3"))
+        bad(path, line, "expected the header 'dvanet-cl tuning 3' (or 2, 1)");
       header = true;
       version = tok[2][0] - '0';
       continue;
@@ -186,7 +194,7 @@ Tuning parse_tuning(const std::string& text, const std::string& path) {
       }
     } else if (key == "layer") {
       if (version < 2) bad(path, line, "layer lines need the header 'dvanet-cl tuning 2'");
-      parse_layer(tok, t, path, line);
+      parse_layer(tok, t, path, line, version);
     } else {
       bad(path, line, "unknown setting '" + printable(key) + "'");
     }
@@ -255,7 +263,9 @@ std::unordered_map<std::string, size_t> clblast_tuner_best(const std::string& te
 
 std::string format_tuning(const Tuning& t, const std::string& comment) {
   std::ostringstream o;
-  o << "dvanet-cl tuning 2\n";
+  bool local = false;  // version 3 only where a layer line carries a local size
+  for (const auto& kv : t.layers) local = local || kv.second.lw;
+  o << "dvanet-cl tuning " << (local ? 3 : 2) << "\n";
   std::istringstream c(comment);
   for (std::string l; std::getline(c, l);) o << "# " << l << "\n";
   if (t.conv3d_cob) o << "conv3d_tile " << t.conv3d_cob << " " << t.conv3d_xb << "\n";
@@ -270,7 +280,10 @@ std::string format_tuning(const Tuning& t, const std::string& comment) {
   }
   for (const auto& [key, c] : t.layers) {
     o << "layer " << key << " " << to_string(c.path);
-    if (c.path == LayerPath::Direct && key.rfind("conv2d ", 0) != 0) o << " " << c.cob << " " << c.xb;
+    if (c.path == LayerPath::Direct && key.rfind("conv2d ", 0) != 0) {
+      o << " " << c.cob << " " << c.xb;
+      if (c.lw && key.rfind("conv3d ", 0) == 0) o << " " << c.lw << " " << c.lc;
+    }
     o << "\n";
   }
   return o.str();

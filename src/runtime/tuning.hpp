@@ -6,16 +6,19 @@
 // (DVANET_TUNING=off) disables loading.
 //
 // File format (text, one setting per line, '#' comments):
-//   dvanet-cl tuning 2          (version 1 files, without `layer` lines, are still read)
+//   dvanet-cl tuning 3          (version 1 files, without `layer` lines, and version 2 files, without
+//                               local sizes, are still read; written as 2 when no layer has a local size)
 //   conv3d_tile COB XB          direct conv3d / deconv3d tile for layers with >= 16 output channels
 //   conv2d_dense VW XV          dense conv2d (k > 1): pixels per vector, vectors per work-item
 //   conv2d_pointwise VW XV      1x1 conv2d
 //   winograd_lws N              work-group size of the Winograd conv3d kernel
 //   clblast_xgemm KEY=V ...     CLBlast Xgemm parameters (installed with clblast::OverrideParameters)
-//   layer OP CIN COUT K S PATH [COB XB]
+//   layer OP CIN COUT K S PATH [COB XB [LW LC]]
 //                               per-layer path of one layer shape class (version 2 only; at most 256):
 //                               OP conv3d (K 1|3, S 1|2): PATH winograd2 | winograd4 | winograd2-chunked
 //                               (K 3, S 1 only) | direct COB XB (the direct kernel with that tile) | clblast;
+//                               conv3d direct may add LW LC (version 3): its work-group, LW 1..256 work-items
+//                               along x, LC 1..64 along the channel blocks (DVANET_CONV3D_LOCAL's meaning);
 //                               OP deconv3d (K 3, S 2): direct COB XB (its only kernel; XB even);
 //                               OP conv2d (dense, K odd 1..15, S 1|2): direct | clblast.
 //                               CIN, COUT 1..4096; a key (OP CIN COUT K S) appears at most once.
@@ -42,6 +45,7 @@ const char* to_string(LayerPath p);  // the file's spelling: direct, winograd2, 
 struct LayerChoice {
   LayerPath path = LayerPath::Direct;
   int cob = 0, xb = 0;  // direct conv3d / deconv3d: the tile (0, 0 = the device's default tile)
+  int lw = 0, lc = 0;   // direct conv3d: the work-group {LW, LC} (0, 0 = the launcher's; version 3)
 };
 
 // The table's key, e.g. "conv3d 32 64 3 2" (op conv3d | deconv3d | conv2d, cin, cout, k, stride).
