@@ -200,11 +200,12 @@ struct Conv3dPathGuard : dvt::ScopedOps {
 // branch-free x borders), forced on this device: the cases above (every k, stride, border width,
 // channel count) at the same tolerance, and bit-identical to the row mapping (the same arithmetic in
 // the same order; only the indexing and the border reads differ).
-TEST_CASE("conv3d direct kernel, linear mapping (the GPU default): odd shapes, borders, bit-identical to rows") {
+TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identical to rows") {
   auto& ctx = dvt::ctx();
   dvt::ScopedOps direct([](rt::OpSettings& o) {
     o.conv3d_path = rt::Conv3dPath::Direct;
     o.conv3d_map = 2;
+    o.conv3d_head = 1;  // the 32 -> 1 case below on this mapping too
   });
   unsigned seed = 3000;
   for (int s : {1, 2}) {
@@ -236,7 +237,151 @@ TEST_CASE("conv3d direct kernel, linear mapping (the GPU default): odd shapes, b
     CHECK(run(2) == rows);
   }
   rt::OpSettings bad = ctx.settings().ops;
-  bad.conv3d_map = 3;
+  bad.conv3d_map = 4;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+}
+
+// The interleaved mapping (cl/conv3d.cl XINTERLEAVE; issue 21 point 2), forced on this device with
+// and without the local-memory staging and with several work-groups {LW, LC}: odd shapes, every k and
+// stride, border widths (a group's XT = LW*XB positions wider than the row, rows of 1 to 4, a partial
+// last group), partial channel blocks, residual; at the tolerance of the file and bit-identical to
+// the row mapping (each output's products are added in the same order: ci, kz, ky, kx; staged zeros
+// outside the volume add exact zeros).
+TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-groups, bit-identical to rows") {
+  auto& ctx = dvt::ctx();
+  struct Plan {
+    int stage, lw, lc;
+  };
+  for (const Plan p : {Plan{1, 0, 0}, Plan{2, 0, 0}, Plan{2, 4, 2}, Plan{1, 3, 1}}) {
+    INFO("stage " << p.stage << " local " << p.lw << "x" << p.lc);
+    dvt::ScopedOps direct([p](rt::OpSettings& o) {
+      o.conv3d_path = rt::Conv3dPath::Direct;
+      o.conv3d_map = 3;
+      o.conv3d_head = 1;  // the Cout 1 case below on this mapping too
+      o.conv3d_stage = p.stage;
+      o.conv3d_lw = p.lw;
+      o.conv3d_lc = p.lc;
+    });
+    unsigned seed = 3300;
+    for (int s : {1, 2}) {
+      run_case({5, 7, 5, 7, 13, 3, s, Act::LeakyReLU, s == 1}, seed += 10);
+      run_case({5, 7, 5, 7, 13, 1, s, Act::SiLU, false}, seed += 10);
+      for (int W : {1, 2, 4, 17, 40}) run_case({3, 5, 3, 3, W, 3, s, Act::None, false}, seed += 10);
+    }
+    run_case({32, 32, 4, 6, 10, 3, 1, Act::ReLU, true}, 3400);
+    run_case({32, 64, 4, 6, 10, 3, 2, Act::ReLU, true}, 3401);
+    run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 3402);
+    run_case({9, 1, 4, 6, 37, 3, 1, Act::None, false}, 3403);  // classifier-like, Cin not a multiple of CIC
+    CHECK(ctx.last_launch().find(" interleaved") != std::string::npos);
+  }
+
+  const int cin = 6, cout = 9, D = 3, H = 5, W = 23;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 3500);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 3501, 0.2f);
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  for (int s : {1, 2}) {
+    auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
+    const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
+    auto run = [&](int map, int stage) {
+      dvt::ScopedOps m([map, stage](rt::OpSettings& o) {
+        o.conv3d_path = rt::Conv3dPath::Direct;
+        o.conv3d_map = map;
+        o.conv3d_stage = stage;
+      });
+      auto tout = ctx.tensor(shape, "out");
+      ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);
+      return ctx.to_host(tout);
+    };
+    const auto rows = run(1, 0);
+    CHECK(run(3, 1) == rows);
+    CHECK(run(3, 2) == rows);
+  }
+  rt::OpSettings bad = ctx.settings().ops;
+  bad.conv3d_lw = 0;
+  bad.conv3d_lc = 3;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+  bad.conv3d_lc = 0;
+  bad.conv3d_stage = 3;
+  CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+}
+
+// An explicit work-group {LW, LC} (DVANET_CONV3D_LOCAL, or a tuning file's `layer` line) on the row
+// and linear mappings: any size gives the same values (the global range is rounded up to it and the
+// kernel guards), including one wider than the row and one with more channel blocks than the layer;
+// and the per-layer table's local size reaches the launch.
+TEST_CASE("conv3d direct kernel, row and linear mappings: explicit work-groups") {
+  auto& ctx = dvt::ctx();
+  for (int map : {1, 2})
+    for (const auto& l : {std::pair<int, int>{4, 2}, std::pair<int, int>{32, 1}, std::pair<int, int>{3, 5}}) {
+      INFO("map " << map << " local " << l.first << "x" << l.second);
+      dvt::ScopedOps o([&](rt::OpSettings& s) {
+        s.conv3d_path = rt::Conv3dPath::Direct;
+        s.conv3d_map = map;
+        s.conv3d_lw = l.first;
+        s.conv3d_lc = l.second;
+      });
+      run_case({5, 7, 5, 7, 13, 3, 1, Act::LeakyReLU, true}, 3800);
+      run_case({6, 17, 3, 5, 13, 3, 2, Act::None, false}, 3801);
+    }
+  const rt::Tuning saved = ctx.tuning();
+  rt::Tuning t = saved;
+  t.layers = {{rt::layer_key("conv3d", 5, 7, 3, 1), {rt::LayerPath::Direct, 4, 8, 2, 2}}};
+  ctx.set_tuning(t);
+  dvt::ScopedOps o([](rt::OpSettings& s) { s.conv3d_map = 3; });
+  run_case({5, 7, 5, 7, 13, 3, 1, Act::ReLU, false}, 3802);
+  ctx.set_tuning(saved);
+}
+
+// The dedicated Cout == 1 kernel (cl/conv3d.cl HEAD; issue 21 point 3): input channels split over
+// LC slices of the work-group and summed by a fixed-order tree in local memory. Odd channel counts
+// (slices of unequal length, Cin below LC), k 1 and 3, stride 1 and 2, borders, residual; at the
+// file's tolerance, and the same bits at every run (no atomics).
+TEST_CASE("conv3d 32 -> 1 head kernel: channel slices 1, 2, 4, 8, odd shapes, deterministic") {
+  auto& ctx = dvt::ctx();
+  struct Plan {
+    int lw, lc, xb;
+  };
+  for (const Plan p : {Plan{0, 0, 0}, Plan{8, 1, 4}, Plan{4, 2, 3}, Plan{8, 4, 8}, Plan{3, 8, 2}}) {
+    INFO("local " << p.lw << "x" << p.lc << " xb " << p.xb);
+    dvt::ScopedOps head([p](rt::OpSettings& o) {
+      o.conv3d_path = rt::Conv3dPath::Direct;
+      o.conv3d_head = 2;
+      o.conv3d_lw = p.lw;
+      o.conv3d_lc = p.lc;
+      if (p.xb) {
+        o.conv3d_cob = 1;
+        o.conv3d_xb = p.xb;
+      }
+    });
+    unsigned seed = 3600;
+    for (int s : {1, 2}) {
+      run_case({32, 1, 4, 6, 37, 3, s, Act::None, false}, seed += 10);
+      run_case({5, 1, 3, 5, 13, 3, s, Act::LeakyReLU, true}, seed += 10);
+      run_case({7, 1, 3, 4, 9, 1, s, Act::Sigmoid, false}, seed += 10);
+      for (int W : {1, 2, 17}) run_case({3, 1, 3, 3, W, 3, s, Act::None, false}, seed += 10);
+    }
+    CHECK(ctx.last_launch().find(" head") != std::string::npos);
+  }
+  dvt::ScopedOps head([](rt::OpSettings& o) {
+    o.conv3d_path = rt::Conv3dPath::Direct;
+    o.conv3d_head = 2;
+    o.conv3d_lw = 8;
+    o.conv3d_lc = 4;
+  });
+  const int cin = 32, D = 4, H = 5, W = 41;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 3700);
+  const auto w = dvt::randn(size_t(cin) * 27, 3701, 0.2f);
+  auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
+  auto cw = ops::conv3d_weights(ctx, w, {}, 1, cin, 3, 1, "head");
+  auto run = [&] {
+    auto tout = ctx.tensor({1, D, H, W}, "out");
+    ops::conv3d(ctx, tin, tout, cw, Act::None, nullptr);
+    return ctx.to_host(tout);
+  };
+  const auto first = run();
+  CHECK(run() == first);
+  rt::OpSettings bad = ctx.settings().ops;
+  bad.conv3d_head = 3;
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }
 

@@ -262,9 +262,12 @@ void run_conv3d(const Conv3dCase& c, unsigned seed) {
 }
 }  // namespace
 
-// Both mappings of the direct kernel (cl/conv3d.cl LINEAR: the device's default, then the other one).
+// The mappings of the direct kernel (cl/conv3d.cl LINEAR, XINTERLEAVE): the device's default (rows on
+// CPUs, interleaved on GPUs), then linear, and rows where it is not the default.
 TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles; row and linear mapping") {
-  for (int map : {0, C().limits().is_cpu ? 2 : 1}) {
+  std::vector<int> maps = {0, 2};
+  if (!C().limits().is_cpu) maps.push_back(1);
+  for (int map : maps) {
     dvt::ScopedOps e(C(), [map](dvanet::rt::OpSettings& o) { o.conv3d_map = map; });
     unsigned seed = 300;
     for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},
@@ -272,6 +275,42 @@ TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles;
                                Conv3dCase{8, 16, 2, 2, 3, 1, 1, Act::None, true}, Conv3dCase{2, 4, 5, 3, 2, 3, 2, Act::ReLU, false}})
       run_conv3d(c, seed += 10);
   }
+}
+
+// The interleaved mapping (cl/conv3d.cl XINTERLEAVE), staging in local memory off and on: under
+// oclgrind this checks the staged segment's bounds and its barriers (GPU-shaped runs: the limits'
+// work-group sizes), a group wider than the row and a partial last group.
+TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 1 / 2, borders, residual") {
+  for (int stage : {1, 2}) {
+    dvt::ScopedOps e(C(), [stage](dvanet::rt::OpSettings& o) {
+      o.conv3d_path = dvanet::rt::Conv3dPath::Direct;
+      o.conv3d_map = 3;
+      o.conv3d_head = 1;
+      o.conv3d_stage = stage;
+    });
+    unsigned seed = 340;
+    for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},
+                               Conv3dCase{5, 1, 3, 3, 41, 3, 1, Act::None, false}, Conv3dCase{8, 16, 2, 2, 3, 1, 1, Act::None, true},
+                               Conv3dCase{2, 4, 5, 3, 37, 3, 2, Act::ReLU, false}})
+      run_conv3d(c, seed += 10);
+    CHECK(C().last_launch().find(" interleaved") != std::string::npos);
+  }
+}
+
+// The Cout == 1 head kernel (cl/conv3d.cl HEAD) with 4 channel slices: its local-memory tree and
+// barriers under oclgrind.
+TEST_CASE("small: conv3d head kernel (Cout 1), 4 channel slices: k3 / k1, stride 1 / 2, borders, residual") {
+  dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) {
+    o.conv3d_path = dvanet::rt::Conv3dPath::Direct;
+    o.conv3d_head = 2;
+    o.conv3d_lw = 8;
+    o.conv3d_lc = 4;
+  });
+  unsigned seed = 350;
+  for (const Conv3dCase c : {Conv3dCase{7, 1, 3, 4, 19, 3, 1, Act::None, true}, Conv3dCase{5, 1, 3, 3, 9, 3, 2, Act::ReLU, false},
+                             Conv3dCase{3, 1, 2, 3, 5, 1, 1, Act::Sigmoid, false}})
+    run_conv3d(c, seed += 10);
+  CHECK(C().last_launch().find(" head") != std::string::npos);
 }
 
 TEST_CASE("small: conv3d Winograd F(2x2x2,3x3x3): 16 channels (default path), forced 4-wide blocks, borders") {
