@@ -1,7 +1,9 @@
 // deconv3d (ConvTranspose3d k3 s2 p1 output_padding 1) vs dvt::deconv3d_ref (reference_ops.hpp), written as a
 // SCATTER (each input voxel adds its 27 taps at o = 2*i - 1 + t, the definition of a transposed
 // convolution), independent of the gather the kernel uses. Weights [cin][cout][3][3][3].
-// Tolerance: |gpu - ref| <= 2e-5 + 1e-4 * |ref|.
+// Tolerance: |gpu - ref| <= 2e-5 + 1e-4 * |ref| for the fixtures; run_case (random weights, outputs
+// O(1)) uses 5e-6 + 1e-6 * |ref|, about twice its largest error measured on PoCL 3.1 and Intel's CPU
+// runtime (AMD EPYC, 2026-12-22: max |diff| 2.6e-6 over every tile and shape below).
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -36,7 +38,7 @@ void run_case(int cin, int cout, int D, int H, int W, Act act, bool residual, un
   const auto got = ctx.to_host(tout);
   INFO("cin " << cin << " cout " << cout << " in " << D << "x" << H << "x" << W << " act " << int(act)
               << " residual " << residual);
-  DVT_CHECK_CLOSE(got, ref, 2e-5, 1e-4);
+  DVT_CHECK_CLOSE(got, ref, 5e-6, 1e-6);
 }
 
 }  // namespace
@@ -54,6 +56,26 @@ TEST_CASE("deconv3d with residual (the hourglass's ReLU(conv5(a) + redir2(c2)))"
   run_case(5, 7, 3, 5, 7, Act::ReLU, true, 200);
   run_case(16, 20, 2, 3, 5, Act::ReLU, true, 201);  // a full and a partial 16-channel block
   run_case(32, 16, 2, 3, 4, Act::LeakyReLU, true, 202);
+}
+
+// Every register tile (COB x XB, even XB) of the parity-class kernel (settings' override, the weights
+// packed for it): all 8 output parity classes with 1, 2 and 4 (z tap, y tap) pairs, the far border
+// where an odd row's t = 0 tap is left out (D, H >= 2 so both kinds of odd rows exist), the last x
+// tile of a row masked (W not a multiple of XB/2) and an x tile reaching past the row, channel
+// counts that do not fill the vector (cout 11 with COB 4 / 8 / 16, cout 3), and a single input column.
+TEST_CASE("deconv3d parity classes, every register tile, borders and partial channel blocks") {
+  const std::pair<int, int> tiles[] = {{4, 2}, {4, 8}, {8, 4}, {8, 8}, {8, 10}, {16, 4}, {16, 6}};
+  unsigned seed = 600;
+  for (const auto& t : tiles) {
+    dvt::ScopedOps o([&](dvanet::rt::OpSettings& s) {
+      s.conv3d_cob = t.first;
+      s.conv3d_xb = t.second;
+    });
+    INFO("tile " << t.first << "x" << t.second);
+    run_case(5, 11, 3, 4, 7, Act::LeakyReLU, true, seed += 10);
+    run_case(7, 3, 2, 3, 5, Act::None, false, seed += 10);
+    run_case(4, 9, 2, 2, 1, Act::ReLU, false, seed += 10);  // one input column: Wo = 2
+  }
 }
 
 TEST_CASE("deconv3d is deterministic and rejects bad shapes") {

@@ -326,23 +326,34 @@ TEST_CASE("small: deconv3d (ConvTranspose3d k3 s2 p1 op1), residual, partial cha
     Act act;
     bool residual;
   };
+  // The device's tile, then the other device type's (CPUs 8 x 8, GPUs 8 x 4) and an odd XB/2 (16 x 6):
+  // the parity-class kernel's copies for 1, 2 and 4 tap pairs, with and without the masked last tile.
+  const bool cpu = ctx.limits().is_cpu;
   unsigned seed = 400;
-  for (const Case c : {Case{4, 3, 2, 2, 3, Act::ReLU, true}, Case{8, 5, 1, 3, 2, Act::None, false},
-                       Case{3, 17, 2, 1, 3, Act::ReLU, true}}) {
-    seed += 10;
-    const Vf x = dvt::randn(size_t(c.cin) * c.D * c.H * c.W, seed);
-    const Vf w = dvt::randn(size_t(c.cin) * c.cout * 27, seed + 1, 0.2f);
-    const Vf b = dvt::randn(size_t(c.cout), seed + 2, 0.3f);
-    const Vf r = dvt::randn(size_t(c.cout) * 8 * c.D * c.H * c.W, seed + 3);
-    const auto cw = ops::deconv3d_weights(ctx, w, b, c.cin, c.cout, "dc3");
-    Tensor tin = ctx.from_host(x, {c.cin, c.D, c.H, c.W}, "in");
-    Tensor tres = ctx.from_host(r, {c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "res");
-    Tensor tout = ctx.tensor({c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "out");
-    ops::deconv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
-    INFO("deconv3d " << c.cin << "->" << c.cout << " " << c.D << "x" << c.H << "x" << c.W);
-    DVT_CHECK_CLOSE(ctx.to_host(tout),
-                    dvt::deconv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.act, c.residual ? &r : nullptr), 2e-5,
-                    1e-4);
+  for (const std::pair<int, int> tile : {std::make_pair(0, 0), cpu ? std::make_pair(8, 4) : std::make_pair(8, 8),
+                                         std::make_pair(16, 6)}) {
+    dvt::ScopedOps e(ctx, [&](dvanet::rt::OpSettings& o) {
+      o.conv3d_cob = tile.first;
+      o.conv3d_xb = tile.second;
+    });
+    INFO("deconv3d tile " << tile.first << "x" << tile.second << " (0x0: the device's)");
+    for (const Case c : {Case{4, 3, 2, 2, 3, Act::ReLU, true}, Case{8, 5, 1, 3, 2, Act::None, false},
+                         Case{3, 17, 2, 1, 3, Act::ReLU, true}, Case{5, 9, 2, 3, 5, Act::None, true}}) {
+      seed += 10;
+      const Vf x = dvt::randn(size_t(c.cin) * c.D * c.H * c.W, seed);
+      const Vf w = dvt::randn(size_t(c.cin) * c.cout * 27, seed + 1, 0.2f);
+      const Vf b = dvt::randn(size_t(c.cout), seed + 2, 0.3f);
+      const Vf r = dvt::randn(size_t(c.cout) * 8 * c.D * c.H * c.W, seed + 3);
+      const auto cw = ops::deconv3d_weights(ctx, w, b, c.cin, c.cout, "dc3");
+      Tensor tin = ctx.from_host(x, {c.cin, c.D, c.H, c.W}, "in");
+      Tensor tres = ctx.from_host(r, {c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "res");
+      Tensor tout = ctx.tensor({c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "out");
+      ops::deconv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
+      INFO("deconv3d " << c.cin << "->" << c.cout << " " << c.D << "x" << c.H << "x" << c.W);
+      DVT_CHECK_CLOSE(ctx.to_host(tout),
+                      dvt::deconv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.act, c.residual ? &r : nullptr), 2e-5,
+                      1e-4);
+    }
   }
 }
 

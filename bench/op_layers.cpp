@@ -1,0 +1,118 @@
+// Microbenchmark of one deconv3d or dense conv2d layer shape: median wall time of N runs after a
+// warm-up, and the process CPU seconds of those runs (getrusage: every runtime thread counts), with
+// GFLOP/s over the layer's useful multiply-adds (deconv3d: 3.375 taps per output on average).
+//
+//   op_layers [--device N] [--runs 7] --deconv3d CIN:COUT:D:H:W      (input shape; output 2D x 2H x 2W)
+//   op_layers [--device N] [--runs 7] --conv2d CIN:COUT:K:S:H:W      (dense, groups 1, SiLU)
+// Several --deconv3d / --conv2d options run one after the other. Defaults: the network's layers at
+// 256x512 / maxdisp 192: deconv3d 64:32:24:32:64 and 128:64:12:16:32, conv2d 32:32:7:1:256:512 and
+// 32:32:5:1:256:512 and 3:32:9:1:256:512.
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "cli_util.hpp"
+#include "ops/ops.hpp"
+
+namespace {
+
+double cpu_seconds() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return double(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) + 1e-6 * double(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+}
+
+std::vector<float> randn(size_t n, unsigned seed, float s) {
+  std::mt19937 g(seed);
+  std::normal_distribution<float> d(0.0f, s);
+  std::vector<float> v(n);
+  for (auto& x : v) x = d(g);
+  return v;
+}
+
+template <class F>
+void time_runs(const char* what, double gflop, int runs, dvanet::rt::Context& ctx, F&& f) {
+  std::vector<double> t;
+  f();  // warm-up (compiles)
+  ctx.finish("bench");
+  const double c0 = cpu_seconds();
+  for (int r = 0; r < runs; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    f();
+    ctx.finish("bench");
+    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  const double cpu = (cpu_seconds() - c0) / runs;
+  const double m = dvanet::cli::median(t);
+  std::printf("%-40s %7.2f GFLOP  median %8.2f ms  %7.1f GFLOP/s  cpu %7.3f s/run  %7.1f GFLOP/cpu-s\n", what, gflop,
+              m, gflop / (m * 1e-3), cpu, gflop / cpu);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int device = 0, runs = 7;
+  std::vector<std::string> dec, c2;
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      if (i + 1 >= argc) throw dvanet::cli::UsageError(a + " needs a value");
+      const std::string v = argv[++i];
+      if (a == "--device")
+        device = dvanet::cli::parse_int(a, v);
+      else if (a == "--runs")
+        runs = std::max(1, dvanet::cli::parse_int(a, v));
+      else if (a == "--deconv3d")
+        dec.push_back(v);
+      else if (a == "--conv2d")
+        c2.push_back(v);
+      else
+        throw dvanet::cli::UsageError("unknown option " + a);
+    }
+  } catch (const dvanet::cli::UsageError& e) {
+    return dvanet::cli::error_exit("op_layers", e.what(), 2);
+  }
+  if (dec.empty() && c2.empty()) {
+    dec = {"64:32:24:32:64", "128:64:12:16:32"};
+    c2 = {"32:32:7:1:256:512", "32:32:5:1:256:512", "3:32:9:1:256:512"};
+  }
+  try {
+    dvanet::rt::Context ctx(device, dvanet::cli::device_settings(device));
+    std::printf("device: %s\n", ctx.info().name.c_str());
+    for (const auto& s : dec) {
+      int cin, cout, D, H, W;
+      if (std::sscanf(s.c_str(), "%d:%d:%d:%d:%d", &cin, &cout, &D, &H, &W) != 5)
+        throw dvanet::cli::UsageError("--deconv3d '" + s + "': expected CIN:COUT:D:H:W");
+      const auto cw = dvanet::ops::deconv3d_weights(ctx, randn(size_t(cin) * cout * 27, 2, 0.1f),
+                                                    randn(size_t(cout), 3, 1.0f), cin, cout, "bench.deconv3d");
+      auto tin = ctx.from_host(randn(size_t(cin) * D * H * W, 1, 1.0f), {cin, D, H, W}, "in");
+      auto tout = ctx.tensor({cout, 2 * D, 2 * H, 2 * W}, "out");
+      auto tres = ctx.from_host(randn(size_t(cout) * 8 * D * H * W, 4, 1.0f), {cout, 2 * D, 2 * H, 2 * W}, "res");
+      const double gflop = 2.0 * 3.375 * cin * cout * 8.0 * D * H * W * 1e-9;
+      time_runs(("deconv3d " + s + " +res ReLU").c_str(), gflop, runs, ctx,
+                [&] { dvanet::ops::deconv3d(ctx, tin, tout, cw, dvanet::ops::Act::ReLU, &tres); });
+    }
+    for (const auto& s : c2) {
+      int cin, cout, k, st, H, W;
+      if (std::sscanf(s.c_str(), "%d:%d:%d:%d:%d:%d", &cin, &cout, &k, &st, &H, &W) != 6)
+        throw dvanet::cli::UsageError("--conv2d '" + s + "': expected CIN:COUT:K:S:H:W");
+      const auto cw = dvanet::ops::conv2d_weights(ctx, randn(size_t(cin) * cout * k * k, 2, 0.1f),
+                                                  randn(size_t(cout), 3, 1.0f), cout, cin, k, st, 1, "bench.conv2d");
+      const int Ho = dvanet::ops::conv_out(H, k, st), Wo = dvanet::ops::conv_out(W, k, st);
+      auto tin = ctx.from_host(randn(size_t(cin) * H * W, 1, 1.0f), {cin, H, W}, "in");
+      auto tout = ctx.tensor({cout, Ho, Wo}, "out");
+      const double gflop = 2.0 * cin * cout * k * k * double(Ho) * Wo * 1e-9;
+      time_runs(("conv2d " + s + " SiLU").c_str(), gflop, runs, ctx,
+                [&] { dvanet::ops::conv2d(ctx, tin, tout, cw, dvanet::ops::Act::SiLU); });
+    }
+  } catch (const std::exception& e) {
+    return dvanet::cli::error_exit("op_layers", e.what(), 3);
+  }
+  return 0;
+}
