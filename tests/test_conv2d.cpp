@@ -155,6 +155,26 @@ TEST_CASE("conv2d direct, other register tiles (VW=1: the GPU variant; VW=4)") {
   }
 }
 
+// Both variants of the dense kernel on every dense case (odd widths, all kernel sizes, strides 1 and 2,
+// residual + in_scale, a 1x1 image, 7 of 8 channels): the channel-vector one (-DCHV=1, the CPU
+// default) and the pixel-vector one with 8-wide vectors (the CPU kernel before it), scalar lanes
+// XV 4 (the GPU default: each input row read once into registers, shared by the K taps) and XV 3.
+TEST_CASE("conv2d dense, both kernel variants (channels, pixels) and the GPU tiles") {
+  PathScope p(rt::Conv2dPath::Direct);
+  unsigned seed = 3000;
+  {
+    dvt::ScopedOps m([](rt::OpSettings& o) { o.conv2d_dense_map = 2; });
+    INFO("dense map: channels");
+    for (const auto& c : dense_cases()) run_case(c, seed += 10);
+  }
+  dvt::ScopedOps m([](rt::OpSettings& o) { o.conv2d_dense_map = 1; });
+  for (const std::pair<int, int> v : {std::make_pair(8, 1), std::make_pair(1, 4), std::make_pair(1, 3)}) {
+    VecScope vs(v.first, v.second);
+    INFO("dense map: pixels");
+    for (const auto& c : dense_cases()) run_case(c, seed += 10);
+  }
+}
+
 TEST_CASE("conv2d im2col + CLBlast path") {
   PathScope p(rt::Conv2dPath::CLBlast);
   unsigned seed = 2000;
@@ -200,6 +220,9 @@ TEST_CASE("conv2d rejects bad shapes and options") {
     const rt::OpSettings before = ctx.settings().ops;
     rt::OpSettings bad = before;
     bad.conv2d_path = static_cast<rt::Conv2dPath>(7);
+    CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
+    bad = before;
+    bad.conv2d_dense_map = 3;
     CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
     bad = before;
     bad.conv2d_vw = 3;

@@ -106,6 +106,7 @@ const Conv2dCase kConv2dCases[] = {
     {2, 3, 6, 8, 7, 1, 1, Act::ReLU, false, true},
     {3, 8, 9, 10, 9, 1, 1, Act::SiLU, false, false},  // the first layer's geometry
     {3, 4, 7, 6, 9, 2, 1, Act::None, true, false},
+    {3, 5, 4, 21, 3, 1, 1, Act::SiLU, true, true},  // wide enough for interior 8- and 12-pixel tiles
     // depthwise k3..k9, stride 1 and 2
     {6, 6, 5, 9, 3, 1, 6, Act::SiLU, false, false},
     {5, 5, 8, 7, 5, 2, 5, Act::SiLU, false, true},
@@ -162,15 +163,21 @@ TEST_CASE("small: activation, every Act, out of place and in place") {
 TEST_CASE("small: conv2d dense, depthwise, pointwise, strided; both vector variants") {
   // The device's own variant, then the other family: scalar lanes (VW=1, the GPU tiles) on a CPU,
   // 8-wide vectors on anything else.
+  // Then the other variant of the dense kernel with the device's tiles (CPUs: pixel vectors, VW 8;
+  // elsewhere the channel-vector CPU kernel, -DCHV=1, so that oclgrind checks it too).
   const bool cpu = C().limits().is_cpu;
   const std::pair<int, int> other = cpu ? std::make_pair(1, 4) : std::make_pair(8, 1);
-  for (const std::pair<int, int> vec : {std::make_pair(0, 0), other}) {
-    dvt::ScopedOps e(C(), [&](dvanet::rt::OpSettings& o) {
+  const int other_dense = cpu ? 1 : 2;
+  for (const auto& [vec, dense] : {std::make_pair(std::make_pair(0, 0), 0), std::make_pair(other, 0),
+                                   std::make_pair(std::make_pair(0, 0), other_dense)}) {
+    dvt::ScopedOps e(C(), [&, vec = vec, dense = dense](dvanet::rt::OpSettings& o) {
       o.conv2d_vw = vec.first;
       o.conv2d_xv = vec.second;
+      o.conv2d_dense_map = dense;
     });
     INFO("conv2d tile " << (vec.first ? std::to_string(vec.first) + "," + std::to_string(vec.second)
-                                      : std::string("(device default)")));
+                                      : std::string("(device default)"))
+                        << " dense map " << dense);
     unsigned seed = 100;
     for (const auto& c : kConv2dCases) run_conv2d(c, seed += 10);
   }

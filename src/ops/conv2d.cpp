@@ -51,6 +51,25 @@ VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
   return t;
 }
 
+// The dense kernel's channel-vector variant (cl/conv2d.cl, -DCHV=1): OpSettings::conv2d_dense_map
+// (DVANET_CONV2D_DENSE), by default on CPUs unless the settings or a tuning file set the dense
+// kernel's (VW, XV), which select the pixel-vector variant.
+// kChvPixels output pixels per work-item: 8 accumulators (AVX2 has 16 registers; 12 pixels spill the
+// broadcast inputs the compiler keeps across taps: PoCL, AMD EPYC, 32->32 k7 36 vs 62 GFLOP/CPU-s).
+constexpr int kChvPixels = 8;
+bool dense_chv(const rt::Context& ctx) {
+  const int m = ctx.settings().ops.conv2d_dense_map;
+  if (m) return m == 2;
+  return ctx.limits().is_cpu && !ctx.tuning().conv2d_dense_vw && !ctx.settings().ops.conv2d_vw;
+}
+
+// Work-group of a launch: on CPUs the fixed shape `cpu` (see local_size); on GPUs `gpu`, fitted to the
+// device's limits (fit_local), with the x axis (adjacent pixels or pixel tiles) first, so that a warp
+// or wavefront reads neighbouring pixels of one row.
+std::vector<size_t> conv_local(const rt::Context& ctx, std::vector<size_t> cpu, std::vector<size_t> gpu) {
+  return ctx.limits().is_cpu ? local_size(ctx, std::move(cpu)) : fit_local(ctx, std::move(gpu));
+}
+
 // Measured on PoCL 3.1 (AMD EPYC Zen 1, 2 cores, shared), GFLOP per CPU-second, direct vs im2col +
 // CLBlast 1.5.3 (untuned for PoCL): 32->32 k7 at 128x256 31 vs 2.7; 128->768 1x1 at 32x64 32 vs 3.6;
 // 768->128 1x1 at 32x64 28 vs 3.9. Direct is the default everywhere (Conv2dPath's default); on GPUs
@@ -119,13 +138,13 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
     for (size_t q0 = 0; q0 < size_t(P); q0 += chunk) {
       const int n = int(std::min(chunk, size_t(P) - q0));
       rt::set_args(k, where.c_str(), in, in_scale ? in_scale->buf : w.bias, col, w.cin, H, W, Wo, int(q0), n);
-      ctx.launch(k, {size_t(n), size_t(rows)}, local_size(ctx, {16, 4}), where + " im2col");
+      ctx.launch(k, {size_t(n), size_t(rows)}, conv_local(ctx, {16, 4}, {64, 1}), where + " im2col");
       gemm(col.get(), 0, size_t(n), size_t(n), q0);
     }
   }
   cl_kernel k = ctx.kernel("conv2d", "bias_act", opts);
   rt::set_args(k, where.c_str(), out, w.bias, residual ? residual->buf : w.bias, P, w.cout);
-  ctx.launch(k, {size_t(P), size_t(w.cout)}, local_size(ctx, {16, 4}), where + " bias_act");
+  ctx.launch(k, {size_t(P), size_t(w.cout)}, conv_local(ctx, {16, 4}, {64, 1}), where + " bias_act");
 }
 
 }  // namespace
@@ -219,7 +238,8 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   if (dw) {
     cl_kernel k = ctx.kernel("conv2d", "conv2d_depthwise", opts);
     rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, Ho, Wo);
-    ctx.launch(k, {size_t(ceil_div(Wo, tile)), size_t(Ho), size_t(w.cout)}, local_size(ctx, {4, 4, 1}), where);
+    ctx.launch(k, {size_t(ceil_div(Wo, tile)), size_t(Ho), size_t(w.cout)}, conv_local(ctx, {4, 4, 1}, {32, 2, 1}),
+               where);
   } else if (pw) {
     // Vector (CPU) tiles read a repacked copy of the input (see cl/conv2d.cl); scalar (GPU) tiles
     // read the tensor directly.
@@ -233,20 +253,25 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
       pk = &ctx.scratch("conv2d.packed_input", ntiles * tile * w.cin * sizeof(float));
       cl_kernel kp = ctx.kernel("conv2d", "pack_pixels", opts);
       rt::set_args(kp, where.c_str(), in, scale_buf, *pk, w.cin, P);
-      ctx.launch(kp, {ntiles * tile, size_t(w.cin)}, local_size(ctx, {16, 4}), where + " pack");
+      ctx.launch(kp, {ntiles * tile, size_t(w.cin)}, conv_local(ctx, {16, 4}, {64, 1}), where + " pack");
     }
     cl_kernel k = ctx.kernel("conv2d", "conv2d_pointwise", opts);
     if (packed)
       rt::set_args(k, where.c_str(), *pk, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
     else
       rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
-    ctx.launch(k, {size_t(ceil_div(P, tile)), size_t(ceil_div(w.cout, kPointwiseCoutTile))}, local_size(ctx, {4, 4}),
-               where);
+    ctx.launch(k, {size_t(ceil_div(P, tile)), size_t(ceil_div(w.cout, kPointwiseCoutTile))},
+               conv_local(ctx, {4, 4}, {64, 1}), where);
   } else {
+    // CPUs: the channel-vector variant (its own tile; VW/XV unused). GPUs (VW 1): 4 adjacent pixels
+    // per work-item, 32 work-items along the row x 2 rows.
+    const bool chv = dense_chv(ctx);
+    const int px = chv ? kChvPixels : tile;
+    if (chv) opts += " -DCHV=1 -DXB=" + std::to_string(kChvPixels);
     cl_kernel k = ctx.kernel("conv2d", "conv2d_dense", opts);
     rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, w.cout, Ho, Wo);
-    ctx.launch(k, {size_t(ceil_div(Wo, tile)), size_t(Ho), size_t(ceil_div(w.cout, kDenseCoutTile))},
-               local_size(ctx, {4, 4, 1}), where);
+    ctx.launch(k, {size_t(ceil_div(Wo, px)), size_t(Ho), size_t(ceil_div(w.cout, kDenseCoutTile))},
+               conv_local(ctx, {4, 4, 1}, {32, 2, 1}), where);
   }
 }
 

@@ -175,6 +175,9 @@ void validate(const OpSettings& o) {
                      ": expected 0 (device default), 1 (cpu) or 2 (gpu)");
   if (o.conv3d_map < 0 || o.conv3d_map > 2)
     throw InputError("conv3d map " + std::to_string(o.conv3d_map) + ": expected 0 (device default), 1 (rows) or 2 (linear)");
+  if (o.conv2d_dense_map < 0 || o.conv2d_dense_map > 2)
+    throw InputError("conv2d dense map " + std::to_string(o.conv2d_dense_map) +
+                     ": expected 0 (device default), 1 (pixels) or 2 (channels)");
   const bool tile3 = o.conv3d_cob || o.conv3d_xb;
   if (tile3 && (!(o.conv3d_cob == 1 || o.conv3d_cob == 4 || o.conv3d_cob == 8 || o.conv3d_cob == 16) ||
                 o.conv3d_xb < 1 || o.conv3d_xb > 32))
@@ -220,6 +223,12 @@ Settings settings_for(const ModelOptions& o) {
     const std::string v = e;
     if (v != "rows" && v != "linear") throw InputError("DVANET_CONV3D_MAP='" + v + "': expected rows or linear");
     s.ops.conv3d_map = v == "rows" ? 1 : 2;
+  }
+  if (const char* e = set("DVANET_CONV2D_DENSE")) {
+    const std::string v = e;
+    if (v != "pixels" && v != "channels")
+      throw InputError("DVANET_CONV2D_DENSE='" + v + "': expected pixels or channels");
+    s.ops.conv2d_dense_map = v == "pixels" ? 1 : 2;
   }
   if (const char* e = set("DVANET_CONV2D")) s.ops.conv2d_path = parse_conv2d_path(e, "DVANET_CONV2D");
   if (const char* e = set("DVANET_CONV3D_TILE")) parse_conv3d_tile(e, "DVANET_CONV3D_TILE", s.ops);

@@ -25,6 +25,11 @@ using dvanet::Precision;
 struct OpSettings {
   Conv2dPath conv2d_path = Conv2dPath::Auto;  // Auto: the tuning's per-layer table, else direct
   int conv2d_vw = 0, conv2d_xv = 0;  // 0, 0: the device's default or tuned tile; else VW 1|4|8, XV 1..8
+  // Variant of the dense conv2d kernel (cl/conv2d.cl): 0 = the device's default (channels on CPUs
+  // unless a (VW, XV) is set above or tuned, pixels on GPUs), 1 = pixels (VW x XV pixels x 8 channels,
+  // the weights broadcast), 2 = channels (-DCHV=1: 8 channels in a vector x 8 pixels, the inputs
+  // broadcast). Both give the same numbers up to rounding.
+  int conv2d_dense_map = 0;
   Conv3dPath conv3d_path = Conv3dPath::Auto;
   int conv3d_cob = 0, conv3d_xb = 0;  // 0, 0: the device's default or tuned tile; else COB 1|4|8|16, XB 1..32
   int winograd_m = 2;                 // 2 or 4
