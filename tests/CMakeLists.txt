@@ -84,10 +84,11 @@ if(TARGET test_kernels_small)
         ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     endforeach()
     # A small GPU (work-groups of at most 32): the kernels with a fixed GPU work-group (softmax,
-    # regression, upsampling) fit it to the device instead of failing the launch.
+    # regression, upsampling, conv2d's 64-item groups, deconv3d) fit it to the device instead of
+    # failing the launch.
     add_test(NAME oclgrind_gpu_wg32
              COMMAND ${DVANET_OCLGRIND} --check-api --max-wgsize 32 $<TARGET_FILE:test_kernels_small>
-                     "--test-case=small: softmax*,small: trilinear*,small: bilinear*")
+                     "--test-case=small: softmax*,small: trilinear*,small: bilinear*,small: conv2d*,small: deconv*")
     set_tests_properties(oclgrind_gpu_wg32 PROPERTIES LABELS oclgrind TIMEOUT 600
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     # fp16 storage (test_precision: every op's half variant, -DDV_HALF=1): CPU-shaped and GPU-shaped
