@@ -221,6 +221,30 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
   const int iy0 = oy * STRIDE - PAD;
   const int ky0 = max(0, -iy0), ky1 = min(K, H - iy0);
   __global const float* wblk = wt + (size_t)cb * Cin * K * K * 8;
+  // The K taps along x of one input row r (at the tile's first input column) with the row's weights
+  // wrow, all inside the image.
+#define CHV_ROW(r, wrow)                                                                             \
+  _Pragma("unroll") for (int kx = 0; kx < K; ++kx) {                                                \
+    const float8 w = vload8(kx, (wrow)) * s;                                                        \
+    _Pragma("unroll") for (int x = 0; x < XB; ++x) acc[x] = fma((float8)((r)[x * STRIDE + kx]), w, acc[x]); \
+  }
+#if K <= 7
+  // The whole K x K window inside the image (most tiles): the rows unrolled too (PoCL, AMD EPYC:
+  // 32->32 k7 62 -> 73, k5 49 -> 64 GFLOP/CPU-s; k9, 81 taps, slows down 2.5x unrolled, so not there).
+  if (interior && ky0 == 0 && ky1 == K) {
+    for (int ci = 0; ci < Cin; ++ci) {
+#if HAS_SCALE
+      const float s = scale[ci];
+#else
+      const float s = 1.0f;
+#endif
+      __global const float* r0 = in + (ci * H + iy0) * W + ix0;
+      __global const float* wci = wblk + (size_t)ci * K * K * 8;
+#pragma unroll
+      for (int ky = 0; ky < K; ++ky) CHV_ROW(r0 + ky * W, wci + ky * K * 8)
+    }
+  } else
+#endif
   for (int ci = 0; ci < Cin; ++ci) {
 #if HAS_SCALE
     const float s = scale[ci];
@@ -232,13 +256,7 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
       __global const float* row = in + (ci * H + iy0 + ky) * W;
       __global const float* wrow = wci + ky * K * 8;
       if (interior) {
-        __global const float* r = row + ix0;
-#pragma unroll
-        for (int kx = 0; kx < K; ++kx) {
-          const float8 w = vload8(kx, wrow) * s;
-#pragma unroll
-          for (int x = 0; x < XB; ++x) acc[x] = fma((float8)(r[x * STRIDE + kx]), w, acc[x]);
-        }
+        CHV_ROW(row + ix0, wrow)
       } else {
         for (int kx = 0; kx < K; ++kx) {
           const float8 w = vload8(kx, wrow) * s;
