@@ -106,6 +106,7 @@ const Conv2dCase kConv2dCases[] = {
     {2, 3, 6, 8, 7, 1, 1, Act::ReLU, false, true},
     {3, 8, 9, 10, 9, 1, 1, Act::SiLU, false, false},  // the first layer's geometry
     {3, 4, 7, 6, 9, 2, 1, Act::None, true, false},
+    {3, 5, 4, 21, 3, 1, 1, Act::SiLU, true, true},  // wide enough for interior 8- and 12-pixel tiles
     // depthwise k3..k9, stride 1 and 2
     {6, 6, 5, 9, 3, 1, 6, Act::SiLU, false, false},
     {5, 5, 8, 7, 5, 2, 5, Act::SiLU, false, true},
@@ -162,15 +163,21 @@ TEST_CASE("small: activation, every Act, out of place and in place") {
 TEST_CASE("small: conv2d dense, depthwise, pointwise, strided; both vector variants") {
   // The device's own variant, then the other family: scalar lanes (VW=1, the GPU tiles) on a CPU,
   // 8-wide vectors on anything else.
+  // Then the other variant of the dense kernel with the device's tiles (CPUs: pixel vectors, VW 8;
+  // elsewhere the channel-vector CPU kernel, -DCHV=1, so that oclgrind checks it too).
   const bool cpu = C().limits().is_cpu;
   const std::pair<int, int> other = cpu ? std::make_pair(1, 4) : std::make_pair(8, 1);
-  for (const std::pair<int, int> vec : {std::make_pair(0, 0), other}) {
-    dvt::ScopedOps e(C(), [&](dvanet::rt::OpSettings& o) {
+  const int other_dense = cpu ? 1 : 2;
+  for (const auto& [vec, dense] : {std::make_pair(std::make_pair(0, 0), 0), std::make_pair(other, 0),
+                                   std::make_pair(std::make_pair(0, 0), other_dense)}) {
+    dvt::ScopedOps e(C(), [&, vec = vec, dense = dense](dvanet::rt::OpSettings& o) {
       o.conv2d_vw = vec.first;
       o.conv2d_xv = vec.second;
+      o.conv2d_dense_map = dense;
     });
     INFO("conv2d tile " << (vec.first ? std::to_string(vec.first) + "," + std::to_string(vec.second)
-                                      : std::string("(device default)")));
+                                      : std::string("(device default)"))
+                        << " dense map " << dense);
     unsigned seed = 100;
     for (const auto& c : kConv2dCases) run_conv2d(c, seed += 10);
   }
@@ -365,23 +372,34 @@ TEST_CASE("small: deconv3d (ConvTranspose3d k3 s2 p1 op1), residual, partial cha
     Act act;
     bool residual;
   };
+  // The device's tile, then the other device type's (CPUs 8 x 8, GPUs 8 x 4) and an odd XB/2 (16 x 6):
+  // the parity-class kernel's copies for 1, 2 and 4 tap pairs, with and without the masked last tile.
+  const bool cpu = ctx.limits().is_cpu;
   unsigned seed = 400;
-  for (const Case c : {Case{4, 3, 2, 2, 3, Act::ReLU, true}, Case{8, 5, 1, 3, 2, Act::None, false},
-                       Case{3, 17, 2, 1, 3, Act::ReLU, true}}) {
-    seed += 10;
-    const Vf x = dvt::randn(size_t(c.cin) * c.D * c.H * c.W, seed);
-    const Vf w = dvt::randn(size_t(c.cin) * c.cout * 27, seed + 1, 0.2f);
-    const Vf b = dvt::randn(size_t(c.cout), seed + 2, 0.3f);
-    const Vf r = dvt::randn(size_t(c.cout) * 8 * c.D * c.H * c.W, seed + 3);
-    const auto cw = ops::deconv3d_weights(ctx, w, b, c.cin, c.cout, "dc3");
-    Tensor tin = ctx.from_host(x, {c.cin, c.D, c.H, c.W}, "in");
-    Tensor tres = ctx.from_host(r, {c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "res");
-    Tensor tout = ctx.tensor({c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "out");
-    ops::deconv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
-    INFO("deconv3d " << c.cin << "->" << c.cout << " " << c.D << "x" << c.H << "x" << c.W);
-    DVT_CHECK_CLOSE(ctx.to_host(tout),
-                    dvt::deconv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.act, c.residual ? &r : nullptr), 2e-5,
-                    1e-4);
+  for (const std::pair<int, int> tile : {std::make_pair(0, 0), cpu ? std::make_pair(8, 4) : std::make_pair(8, 8),
+                                         std::make_pair(16, 6)}) {
+    dvt::ScopedOps e(ctx, [&](dvanet::rt::OpSettings& o) {
+      o.conv3d_cob = tile.first;
+      o.conv3d_xb = tile.second;
+    });
+    INFO("deconv3d tile " << tile.first << "x" << tile.second << " (0x0: the device's)");
+    for (const Case c : {Case{4, 3, 2, 2, 3, Act::ReLU, true}, Case{8, 5, 1, 3, 2, Act::None, false},
+                         Case{3, 17, 2, 1, 3, Act::ReLU, true}, Case{5, 9, 2, 3, 5, Act::None, true}}) {
+      seed += 10;
+      const Vf x = dvt::randn(size_t(c.cin) * c.D * c.H * c.W, seed);
+      const Vf w = dvt::randn(size_t(c.cin) * c.cout * 27, seed + 1, 0.2f);
+      const Vf b = dvt::randn(size_t(c.cout), seed + 2, 0.3f);
+      const Vf r = dvt::randn(size_t(c.cout) * 8 * c.D * c.H * c.W, seed + 3);
+      const auto cw = ops::deconv3d_weights(ctx, w, b, c.cin, c.cout, "dc3");
+      Tensor tin = ctx.from_host(x, {c.cin, c.D, c.H, c.W}, "in");
+      Tensor tres = ctx.from_host(r, {c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "res");
+      Tensor tout = ctx.tensor({c.cout, 2 * c.D, 2 * c.H, 2 * c.W}, "out");
+      ops::deconv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
+      INFO("deconv3d " << c.cin << "->" << c.cout << " " << c.D << "x" << c.H << "x" << c.W);
+      DVT_CHECK_CLOSE(ctx.to_host(tout),
+                      dvt::deconv3d_ref(x, c.cin, c.D, c.H, c.W, w, b, c.cout, c.act, c.residual ? &r : nullptr), 2e-5,
+                      1e-4);
+    }
   }
 }
 

@@ -183,6 +183,9 @@ void validate(const OpSettings& o) {
     throw InputError("conv3d head " + std::to_string(o.conv3d_head) + ": expected 0 (device default), 1 (off) or 2 (on)");
   if (o.conv3d_stage < 0 || o.conv3d_stage > 2)
     throw InputError("conv3d stage " + std::to_string(o.conv3d_stage) + ": expected 0 (device default), 1 (off) or 2 (on)");
+  if (o.conv2d_dense_map < 0 || o.conv2d_dense_map > 2)
+    throw InputError("conv2d dense map " + std::to_string(o.conv2d_dense_map) +
+                     ": expected 0 (device default), 1 (pixels) or 2 (channels)");
   const bool tile3 = o.conv3d_cob || o.conv3d_xb;
   if (tile3 && (!(o.conv3d_cob == 1 || o.conv3d_cob == 4 || o.conv3d_cob == 8 || o.conv3d_cob == 16) ||
                 o.conv3d_xb < 1 || o.conv3d_xb > 32))
@@ -248,6 +251,12 @@ Settings settings_for(const ModelOptions& o) {
     const std::string v = e;
     if (v != "off" && v != "on") throw InputError("DVANET_CONV3D_STAGE='" + v + "': expected off or on");
     s.ops.conv3d_stage = v == "off" ? 1 : 2;
+  }
+  if (const char* e = set("DVANET_CONV2D_DENSE")) {
+    const std::string v = e;
+    if (v != "pixels" && v != "channels")
+      throw InputError("DVANET_CONV2D_DENSE='" + v + "': expected pixels or channels");
+    s.ops.conv2d_dense_map = v == "pixels" ? 1 : 2;
   }
   if (const char* e = set("DVANET_CONV2D")) s.ops.conv2d_path = parse_conv2d_path(e, "DVANET_CONV2D");
   if (const char* e = set("DVANET_CONV3D_TILE")) parse_conv3d_tile(e, "DVANET_CONV3D_TILE", s.ops);
