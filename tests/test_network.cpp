@@ -27,7 +27,11 @@ namespace {
 // PoCL 3.1 (Debian), Intel Xeon (Sapphire Rapids class, AVX-512 + AMX), 2 cores, with this test's
 // own MESSAGE output; the bias bars also cover Intel's OpenCL CPU runtime 2026.2 on the same
 // machine (tools/intel_ocl.sh; there the 3D part runs the direct kernels), whose measured |bias|
-// was larger on three cases (official 1.18e-5, crop_100x150 2.09e-5, mask_both 2.05e-5). For comparison PyTorch's own float32 run of the original code on the official
+// was larger on three cases (official 1.18e-5, crop_100x150 2.09e-5, mask_both 2.05e-5). On
+// 2026-12-22 (AMD EPYC, AVX2, 2 cores, KVM; PoCL 3.1, Intel's runtime 2026.22) PoCL stayed inside every
+// bar (largest share of a bias bar: mask_both -2.90e-5) and Intel's runtime measured official bias
+// -2.72e-5 and md192_mask_both_90x84 bias 1.10e-4, above the Xeon's bars: those two bias bars are now
+// twice those figures. For comparison PyTorch's own float32 run of the original code on the official
 // case: mean 6.1e-4, max 0.029 px (tools/reference/check_official.py). `bias` bounds the signed mean
 // error (a systematic shift such as a wrong constant in the regression shows there first); its bar is
 // twice the measured |bias|, at least 1e-5 px.
@@ -37,13 +41,13 @@ struct Bar {
   const char* measured;  // mean / max / bias / depth max, as measured
 };
 constexpr Bar kBars[] = {
-    {"official", 1.3e-3, 0.046, 2.4e-5, 6.4e-5, "6.62e-4 / 0.0228 / -2.40e-6 / 3.20e-5"},
+    {"official", 1.3e-3, 0.046, 5.4e-5, 6.4e-5, "6.62e-4 / 0.0228 / -2.40e-6 / 3.20e-5"},
     {"crop_100x150", 1.6e-3, 0.032, 4.2e-5, 1.2e-4, "7.87e-4 / 0.0158 / -1.14e-5 / 6.02e-5"},
     {"mask_both_96x96", 9.2e-4, 0.015, 4.1e-5, 7.8e-5, "4.61e-4 / 0.00647 / -1.79e-5 / 3.88e-5"},
     {"mask_padb_96x128", 8.0e-4, 0.018, 2.6e-4, 5.4e-5, "4.01e-4 / 0.00908 / 1.30e-4 / 2.71e-5"},
     {"mask_padr_128x96", 1.0e-3, 0.017, 1.2e-4, 5.3e-5, "5.21e-4 / 0.00855 / 5.90e-5 / 2.64e-5"},
     {"md192_64x128", 4.7e-4, 0.0032, 4.4e-4, 4.8e-5, "2.33e-4 / 0.00157 / 2.17e-4 / 2.38e-5"},
-    {"md192_mask_both_90x84", 2.3e-4, 0.048, 8.8e-5, 5.7e-5, "1.15e-4 / 0.0241 / 4.39e-5 / 2.84e-5"},
+    {"md192_mask_both_90x84", 2.3e-4, 0.048, 2.2e-4, 5.7e-5, "1.15e-4 / 0.0241 / 4.39e-5 / 2.84e-5"},
 };
 const Bar& bar(const std::string& name) {
   for (const auto& b : kBars)
