@@ -137,12 +137,25 @@ TEST_CASE("fp16 conv3d direct: k 1 and 3, stride 1 and 2, activations, residual,
       {32, 32, 3, 5, 11, 3, 1, Act::None, true},  {32, 1, 4, 3, 7, 3, 1, Act::None, false},
       {64, 64, 3, 4, 9, 3, 2, Act::ReLU, false},
   };
-  unsigned seed = 5000;
-  for (const auto& c : cases) {
-    std::vector<double> ref;
-    const auto got = conv3d_half(c, seed += 10, &ref);
-    CHECK(hctx().last_launch().find("winograd") == std::string::npos);
-    check_half(got, ref, 2e-6, "conv3d direct " + std::to_string(c.cin) + "->" + std::to_string(c.cout));  // measured 1.1e-6
+  // The device's mapping, then the interleaved one (cl/conv3d.cl XINTERLEAVE) with staging off and the
+  // head kernel for the 32 -> 1 case, and with staging on and the head kernel off: half loads there too.
+  struct Variant {
+    int map, stage, head;
+  };
+  for (const Variant v : {Variant{0, 0, 0}, Variant{3, 1, 2}, Variant{3, 2, 1}}) {
+    INFO("map " << v.map << " stage " << v.stage << " head " << v.head);
+    dvt::ScopedOps m(hctx(), [v](rt::OpSettings& o) {
+      o.conv3d_map = v.map;
+      o.conv3d_stage = v.stage;
+      o.conv3d_head = v.head;
+    });
+    unsigned seed = 5000;
+    for (const auto& c : cases) {
+      std::vector<double> ref;
+      const auto got = conv3d_half(c, seed += 10, &ref);
+      CHECK(hctx().last_launch().find("winograd") == std::string::npos);
+      check_half(got, ref, 2e-6, "conv3d direct " + std::to_string(c.cin) + "->" + std::to_string(c.cout));  // measured 1.1e-6
+    }
   }
 }
 
