@@ -180,7 +180,8 @@ const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",    
                                      "DVANET_WINOGRAD_M",   "DVANET_CONV2D",       "DVANET_CONV3D_TILE",
                                      "DVANET_CONV2D_VEC",   "DVANET_DEVICE_MEM_LIMIT", "DVANET_CL_DEFER_RELEASE",
                                      "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME",
-                                     "DVANET_PRECISION"};
+                                     "DVANET_PRECISION",    "DVANET_CONV3D_MAP",   "DVANET_CONV3D_LOCAL",
+                                     "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD"};
 struct ClearedEnvironment {
   std::vector<std::pair<std::string, std::string>> saved;
   ClearedEnvironment() {
@@ -303,6 +304,21 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   CHECK(rt::settings_for(o).fault_at == 0);
   set("DVANET_CL_DEFER_RELEASE", "0");
   CHECK(!rt::settings_for(o).defer_release);
+  // The direct conv3d's mapping, work-group, staging and head kernel (issue 21).
+  set("DVANET_CONV3D_MAP", "interleaved");
+  set("DVANET_CONV3D_LOCAL", "32x4");
+  set("DVANET_CONV3D_STAGE", "on");
+  set("DVANET_CONV3D_HEAD", "off");
+  s = rt::settings_for(o);
+  CHECK(s.ops.conv3d_map == 3);
+  CHECK((s.ops.conv3d_lw == 32 && s.ops.conv3d_lc == 4));
+  CHECK(s.ops.conv3d_stage == 2);
+  CHECK(s.ops.conv3d_head == 1);
+  set("DVANET_CONV3D_STAGE", "off");
+  set("DVANET_CONV3D_HEAD", "on");
+  s = rt::settings_for(o);
+  CHECK((s.ops.conv3d_stage == 1 && s.ops.conv3d_head == 2));
+  for (const char* n : {"DVANET_CONV3D_MAP", "DVANET_CONV3D_LOCAL", "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD"}) unsetenv(n);
   set("DVANET_DEVICE_MEM_LIMIT", "999999999999999");
   s = rt::settings_for(o);
   CHECK(s.mem_limit_global == 999999999999999ull);
@@ -336,6 +352,10 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
       {"DVANET_DEVICE_MEM_LIMIT", {"lots", "12Q", "-5", "0", "1G:", ":1M", "99999999999999999999999"},
        "expected GLOBAL[:MAX_ALLOC] in bytes"},
       {"DVANET_CL_DEFER_RELEASE", {"yes", "2"}, "expected 0 or 1"},
+      {"DVANET_CONV3D_MAP", {"row", "Interleaved", "3"}, "expected rows, linear or interleaved"},
+      {"DVANET_CONV3D_LOCAL", {"32", "0x1", "32x0", "257x1", "8x65", "8x1x"}, "expected <lw>x<lc> with lw 1..256 and lc 1..64"},
+      {"DVANET_CONV3D_STAGE", {"1", "yes"}, "expected off or on"},
+      {"DVANET_CONV3D_HEAD", {"1", "auto"}, "expected off or on"},
       {"DVANET_FAULT_INJECT", {"abc", "3:NOPE", "3:5", "-1", "2:"}, "expected N[:STATUS]"},
   };
   for (const auto& b : bad)
