@@ -30,6 +30,8 @@
 // -DLSTAGE=1 (with XINTERLEAVE, for devices with real local memory): the group stages the K*K input
 // row segments (SEG columns each, zeros outside the volume) of CIC input channels at a time in local
 // memory, so each input value is read from global memory once per group instead of K*XB*LC times.
+// At stride 2 a staged row holds its even columns, then its odd ones (even/odd split): tap kx of
+// position p reads column 2p + kx, i.e. index p + kx/2 of one half, consecutive across work-items.
 // Weights (float storage) come through aligned vector loads: a tap's COB channels start at a
 // multiple of COB floats in the packed layout, so the (VEC*) cast is aligned.
 
@@ -116,6 +118,7 @@
 #endif
 #define XT (LW * XB)                  // output x positions of one work-group
 #define SEG ((XT - 1) * STRIDE + K)  // the input columns they read, per input row
+#define SEGE ((SEG + 1) / 2)           // stride 2, staged: the even columns of a row come first
 #if DV_HALF || COB == 1
 #define WVLOAD_A(i, p) WVLOAD(i, p)
 #else
@@ -175,15 +178,26 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
       float v = 0.0f;
       if (ci < Cin && iz >= 0 && iz < D && iy >= 0 && iy < H && ix >= 0 && ix < W)
         v = DV_LD(in, ci * (D * plane) + iz * plane + iy * W + ix);
+#if STRIDE == 2
+      // Even/odd split: the row's even columns first, then its odd ones, so that work-item l reads
+      // local index l + ... for every tap (consecutive across the work-items: no bank conflicts).
+      st[i - col + ((col & 1) ? SEGE + (col >> 1) : (col >> 1))] = v;
+#else
       st[i] = v;
+#endif
     }
     barrier(CLK_LOCAL_MEM_FENCE);
     const int nc = min(CIC, Cin - ci0);
     for (int c = 0; c < nc; ++c) {
       __global const DV_T* wc = wb + (ci0 + c) * (KKK * COB);
       _Pragma("unroll 1") for (int kzy = 0; kzy < K * K; ++kzy) {
+#if STRIDE == 2
+        __local const float* row = st + (c * (K * K) + kzy) * SEG + l;
+#define LDX_LOCAL(xx, kx) row[((kx) & 1) * SEGE + (xx) * LW + ((kx) >> 1)]
+#else
         __local const float* row = st + (c * (K * K) + kzy) * SEG + l * STRIDE;
 #define LDX_LOCAL(xx, kx) row[(xx) * LW * STRIDE + (kx)]
+#endif
         ACCUM_IL(LDX_LOCAL, wc + kzy * (K * COB))
 #undef LDX_LOCAL
       }
