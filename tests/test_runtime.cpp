@@ -181,7 +181,7 @@ const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",    
                                      "DVANET_CONV2D_VEC",   "DVANET_DEVICE_MEM_LIMIT", "DVANET_CL_DEFER_RELEASE",
                                      "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME",
                                      "DVANET_PRECISION",    "DVANET_CONV3D_MAP",   "DVANET_CONV3D_LOCAL",
-                                     "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD"};
+                                     "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD",  "DVANET_CONV2D_DENSE"};
 struct ClearedEnvironment {
   std::vector<std::pair<std::string, std::string>> saved;
   ClearedEnvironment() {
@@ -319,6 +319,13 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   s = rt::settings_for(o);
   CHECK((s.ops.conv3d_stage == 1 && s.ops.conv3d_head == 2));
   for (const char* n : {"DVANET_CONV3D_MAP", "DVANET_CONV3D_LOCAL", "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD"}) unsetenv(n);
+  // The dense conv2d's variant (pixel lanes / channel vectors).
+  CHECK(rt::settings_for(o).ops.conv2d_dense_map == 0);  // the device's default
+  set("DVANET_CONV2D_DENSE", "pixels");
+  CHECK(rt::settings_for(o).ops.conv2d_dense_map == 1);
+  set("DVANET_CONV2D_DENSE", "channels");
+  CHECK(rt::settings_for(o).ops.conv2d_dense_map == 2);
+  unsetenv("DVANET_CONV2D_DENSE");
   set("DVANET_DEVICE_MEM_LIMIT", "999999999999999");
   s = rt::settings_for(o);
   CHECK(s.mem_limit_global == 999999999999999ull);
@@ -356,6 +363,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
       {"DVANET_CONV3D_LOCAL", {"32", "0x1", "32x0", "257x1", "8x65", "8x1x"}, "expected <lw>x<lc> with lw 1..256 and lc 1..64"},
       {"DVANET_CONV3D_STAGE", {"1", "yes"}, "expected off or on"},
       {"DVANET_CONV3D_HEAD", {"1", "auto"}, "expected off or on"},
+      {"DVANET_CONV2D_DENSE", {"pixel", "Channels", "2"}, "expected pixels or channels"},
       {"DVANET_FAULT_INJECT", {"abc", "3:NOPE", "3:5", "-1", "2:"}, "expected N[:STATUS]"},
   };
   for (const auto& b : bad)
