@@ -240,26 +240,7 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
   }
 #endif
 
-  // Store: out = act(acc + bias [+ res]) for the channels below Cout and the positions below Wo.
-  const int oplane = Ho * Wo;
-  const int obase = oz * oplane + oy * Wo + x0g + l;
-  float a[XB * COB];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
-  for (int c = 0; c < COB; ++c) {
-    const int co = cb * COB + c;
-    if (co >= Cout) break;
-    const float b = bias[co];
-    const int o = co * (Do * oplane) + obase;
-#pragma unroll
-    for (int xx = 0; xx < XB; ++xx) {
-      if (x0g + l + xx * LW < Wo) {
-        float r = a[xx * COB + c] + b;
-        if (has_res) r += DV_LD(res, o + xx * LW);
-        DV_ST(out, o + xx * LW, apply_act(r, act));
-      }
-    }
-  }
+  store_tile_strided(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0g + l, LW, act, has_res);
 }
 
 #if defined(HEAD) && HEAD

@@ -60,19 +60,21 @@ inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int*
   return true;
 }
 
-// The store step of conv3d and deconv3d: out = act(acc + bias [+ res]) for the COB output channels
-// from cb * COB (those below Cout) and the min(XB, Wo - x0) x positions from x0 of output row
-// (oz, oy); acc[xx] holds the COB channels of position x0 + xx. Always inlined: as a call (PoCL's
-// choice for this size) acc goes through memory and the direct kernels slow down. No restrict on the
+// The store step of the direct 3D kernels: out = act(acc + bias [+ res]) for the COB output channels
+// from cb * COB (those below Cout) and the x positions x0, x0 + xs, ..., x0 + (XB - 1) * xs of output
+// row (oz, oy) that lie below Wo; acc[xx] holds the COB channels of position x0 + xx * xs (xs = 1: a
+// contiguous tile, store_tile; xs = the work-group width: the interleaved mapping's positions).
+// Always inlined: as a call (PoCL's choice for this size) acc goes through memory and the direct
+// kernels slow down, and inlined the constant xs of store_tile folds away. No restrict on the
 // pointers (the kernels' own apply): inlined restrict parameters become llvm.experimental.noalias.scope.decl,
 // which oclgrind cannot run.
-inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global const float* bias,
-                                                      __global const DV_T* res, __global DV_T* out, int cb,
-                                                      int Cout, int Do, int Ho, int Wo, int oz, int oy, int x0,
-                                                      int act, int has_res) {
+inline __attribute__((always_inline)) void store_tile_strided(const VEC* acc, __global const float* bias,
+                                                              __global const DV_T* res, __global DV_T* out, int cb,
+                                                              int Cout, int Do, int Ho, int Wo, int oz, int oy,
+                                                              int x0, int xs, int act, int has_res) {
   const int oplane = Ho * Wo;
   const int obase = oz * oplane + oy * Wo + x0;
-  const int nx = min(XB, Wo - x0);
+  const int nx = min(XB, (Wo - x0 + xs - 1) / xs);  // positions x0 + xx * xs < Wo
   float a[XB * COB];
 #pragma unroll
   for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
@@ -85,10 +87,16 @@ inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global c
     for (int xx = 0; xx < XB; ++xx) {
       if (xx < nx) {
         float r = a[xx * COB + c] + b;
-        if (has_res) r += DV_LD(res, o + xx);
-        DV_ST(out, o + xx, apply_act(r, act));
+        if (has_res) r += DV_LD(res, o + xx * xs);
+        DV_ST(out, o + xx * xs, apply_act(r, act));
       }
     }
   }
+}
+inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global const float* bias,
+                                                      __global const DV_T* res, __global DV_T* out, int cb,
+                                                      int Cout, int Do, int Ho, int Wo, int oz, int oy, int x0,
+                                                      int act, int has_res) {
+  store_tile_strided(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, 1, act, has_res);
 }
 #endif
