@@ -5,7 +5,10 @@
 # Selectable (environment):
 #   SIZES="256x512:192 384x1248:192"   sizes HxW:maxdisp (H, W multiples of 32)
 #   PEERS="openvino-f32 openvino onnxruntime torch-pypi torch-debian"   peers to run (any subset, or "")
-#   EXTRAS="sgemm profile clblast tune start variants"   the side measurements (any subset)
+#   EXTRAS="sgemm profile clblast tune start variants intel"   the side measurements (any subset); intel:
+#     dvanet-cl on Intel's OpenCL CPU runtime too (tools/intel_ocl.sh installs it into INTEL_OCL_DIR,
+#     default $BUILD/intel-ocl),
+#     built-in defaults and the direct 3D path forced, at every size: rows of the same table
 #   RUNS=5 (or the 2nd argument), THREADS=2 (every peer's thread count), DEVICE=0 (OpenCL device)
 #   WEIGHTS=tests/data/e2e/official/weights.ckpt, FIXTURE=tests/data/e2e/official (accuracy vs float64)
 #   BENCH_VENVS=$BUILD/bench-venvs (one venv per peer, created on demand from PyPI; pip logs there)
@@ -24,15 +27,15 @@ WEIGHTS=${WEIGHTS:-tests/data/e2e/official/weights.ckpt}
 FIXTURE=${FIXTURE:-tests/data/e2e/official}
 SIZES=${SIZES:-"256x512:192 384x1248:192"}
 PEERS=${PEERS-"openvino-f32 openvino onnxruntime torch-pypi torch-debian"}
-EXTRAS=${EXTRAS-"sgemm profile clblast tune start variants"}
+EXTRAS=${EXTRAS-"sgemm profile clblast tune start variants intel"}
 BENCH_VENVS=${BENCH_VENVS:-$BUILD/bench-venvs}
 PEER_TIMEOUT=${PEER_TIMEOUT:-1800}
 OUT=${OUT:-$BUILD/bench-out}
 has() { case " $1 " in *" $2 "*) return 0 ;; *) return 1 ;; esac; }
 for p in $PEERS; do has "openvino-f32 openvino onnxruntime torch-pypi torch-debian" "$p" \
   || { echo "run_bench: PEERS: unknown peer '$p' (openvino-f32 openvino onnxruntime torch-pypi torch-debian)" >&2; exit 2; }; done
-for x in $EXTRAS; do has "sgemm profile clblast tune start variants" "$x" \
-  || { echo "run_bench: EXTRAS: unknown part '$x' (sgemm profile clblast tune start variants)" >&2; exit 2; }; done
+for x in $EXTRAS; do has "sgemm profile clblast tune start variants intel" "$x" \
+  || { echo "run_bench: EXTRAS: unknown part '$x' (sgemm profile clblast tune start variants intel)" >&2; exit 2; }; done
 for s in $SIZES; do [[ $s =~ ^[0-9]+x[0-9]+:[0-9]+$ ]] || { echo "run_bench: SIZES: bad size '$s' (want HxW:maxdisp)" >&2; exit 2; }; done
 [ -n "$SIZES" ] || { echo "run_bench: SIZES is empty" >&2; exit 2; }
 START_S=$(date +%s)
@@ -40,7 +43,7 @@ LOAD_START=$(cut -d' ' -f1-3 /proc/loadavg)
 mkdir -p "$OUT" "$BENCH_VENVS"
 rm -f "$OUT"/peers.jsonl "$OUT"/exports.jsonl "$OUT"/profile.json "$OUT"/sgemm.json "$OUT"/dvanet_acc.json \
       "$OUT"/clblast.txt "$OUT"/tune.txt "$OUT"/start.json "$OUT"/dvanet_default.json "$OUT"/dvanet_direct.json \
-      "$OUT"/dvanet_f4.json
+      "$OUT"/dvanet_f4.json "$OUT"/dvanet_intel.json "$OUT"/dvanet_intel_direct.json
 log() { echo "== $*"; }
 export OMP_NUM_THREADS=$THREADS
 SYSPY=/usr/bin/python3  # Debian's: numpy + cv2 for the inputs and the summary
@@ -142,6 +145,22 @@ if has "$EXTRAS" variants; then
   for v in "default DVANET_TUNING=off" "direct DVANET_CONV3D=direct" "f4 DVANET_WINOGRAD_M=4"; do
     env "${v#* }" "$BUILD/dvanet_bench" --device "$DEVICE" --weights "$WEIGHTS" --runs 3 --size "$FIRST" --json "$OUT/dvanet_${v%% *}.json" >"$OUT/dvanet_${v%% *}.txt" || true
   done
+fi
+if has "$EXTRAS" intel; then
+  # A second OpenCL implementation on the same CPU, same sizes and runs; its own tuning file is not
+  # used (DVANET_TUNING=off), so both rows are built-in defaults.
+  log "dvanet_bench on Intel's OpenCL CPU runtime ($SIZES): built-in defaults, and DVANET_CONV3D=direct"
+  if intel_env=$(tools/intel_ocl.sh "${INTEL_OCL_DIR:-$BUILD/intel-ocl}" 2>"$OUT/intel_ocl.log"); then
+    (
+      eval "$intel_env"
+      idev=$("$BUILD/dvanet_cl" --list-devices 2>/dev/null | sed -n 's/^[* ]*\([0-9][0-9]*\)[]:) ].*Intel(R) OpenCL.*/\1/p' | head -1)
+      [ -n "$idev" ] || { echo "run_bench: Intel's OpenCL platform not visible after tools/intel_ocl.sh"; exit 0; }
+      for v in "intel DVANET_TUNING=off" "intel_direct DVANET_TUNING=off DVANET_CONV3D=direct"; do
+        env ${v#* } "$BUILD/dvanet_bench" --device "$idev" --weights "$WEIGHTS" --runs "$RUNS" "${size_args[@]}" \
+          --json "$OUT/dvanet_${v%% *}.json" >"$OUT/dvanet_${v%% *}.txt" 2>&1 || echo "run_bench: dvanet_bench (${v%% *}) failed"
+      done
+    )
+  else echo "run_bench: tools/intel_ocl.sh failed (see $OUT/intel_ocl.log)"; fi
 fi
 log "dvanet-cl on the fixture ($FIX_SIZE) vs float64"
 rm -rf "$OUT/fixture_out"

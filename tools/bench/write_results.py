@@ -9,7 +9,7 @@ bench/RESULTS.md and the peer table of README.md (between `<!-- peer-table:begin
 
 Files read from OUT (each optional except dvanet.json): dvanet.json, profile.json, peers.jsonl,
 dvanet_acc.json, sgemm.json, exports.jsonl, clblast.txt, tune.txt, start.json,
-dvanet_{default,direct,f4}.json.
+dvanet_{default,direct,f4}.json, dvanet_{intel,intel_direct}.json (Intel's runtime rows).
 """
 import argparse
 import datetime
@@ -82,8 +82,18 @@ PEER_NAMES = {"openvino-f32": "OpenVINO CPU, f32 (INFERENCE_PRECISION_HINT=f32)"
               "torch-pypi": "PyTorch (PyPI)", "torch-debian": "PyTorch (Debian python3-torch)"}
 
 
-def peer_table(dv, peers, acc, sizes, short=False):
-    """Markdown rows: dvanet-cl first, then every peer in PEERS order (failed ones say why)."""
+EXTRA_RUNS = (("intel", "**dvanet-cl**, Intel's OpenCL CPU runtime", ""),
+              ("intel_direct", "dvanet-cl, Intel's runtime, direct 3D path (DVANET_CONV3D=direct)", ""))
+
+
+def extra_runs(out):
+    """dvanet_bench runs on other devices / paths (run_bench.sh's `intel` extra): [(label, json)]."""
+    return [(label, d) for name, label, _ in EXTRA_RUNS if (d := load(out, f"dvanet_{name}.json"))]
+
+
+def peer_table(dv, peers, acc, sizes, short=False, extra=()):
+    """Markdown rows: dvanet-cl first (then its runs on other devices), then every peer in PEERS order
+    (failed ones say why)."""
     base = {size_key(d): d["median_ms"] for d in dv["sizes"]}
     head = "| peer | version / precision | " + " | ".join(f"{s.replace(':', ' / ')}" for s in sizes) + \
            " | vs float64 (fixture): mean / max px |"
@@ -91,6 +101,10 @@ def peer_table(dv, peers, acc, sizes, short=False):
     cell = [f"{fmt_ms(base[s])} (1.00)" if s in base else "–" for s in sizes]
     a = f"{fmt_px(acc.get('acc_mean_px'))} / {fmt_px(acc.get('acc_max_px'))}" if acc else "–"
     lines.append(f"| **dvanet-cl** | {dv['device']} | " + " | ".join(cell) + f" | {a} |")
+    for label, d in extra:
+        t = {size_key(x): x["median_ms"] for x in d["sizes"]}
+        cells = [f"{fmt_ms(t[s])} ({t[s] / base[s]:.2f})" if s in t and s in base else "–" for s in sizes]
+        lines.append(f"| {label} | {d['device']} | " + " | ".join(cells) + " | – |")
     order = []
     for r in peers:
         if r["peer"] not in order:
@@ -113,6 +127,22 @@ def peer_table(dv, peers, acc, sizes, short=False):
                 accs = f"{fmt_px(r['acc_mean_px'])} / {fmt_px(r['acc_max_px'])}"
         lines.append(f"| {PEER_NAMES.get(p, p)} | {ver} | " + " | ".join(cells) + f" | {accs} |")
     return lines
+
+
+def versus_lines(dv, extra, peers, sizes, ref="openvino-f32"):
+    """One line: every dvanet-cl run's time over the reference peer's (below 1 = dvanet-cl is faster)."""
+    rt = {r["size"]: r["median_ms"] for r in peers if r["peer"] == ref and "median_ms" in r}
+    if not rt:
+        return []
+    parts = []
+    for label, d in [("dvanet-cl, " + dv["device"], dv)] + list(extra):
+        t = {size_key(x): x["median_ms"] for x in d["sizes"]}
+        cells = [f"{s.replace(':', '/')} {t[s] / rt[s]:.2f}" for s in sizes if s in t and s in rt]
+        if cells:
+            parts.append(f"{label.replace('**', '')}: " + ", ".join(cells))
+    return [f"Time over {PEER_NAMES.get(ref, ref)}'s time (below 1 = dvanet-cl is faster; the issue-17 target "
+            "is 0.83 (1 / 1.2) or less on PoCL and below 1 on Intel's runtime; issue 21's: 1.15 or less for Intel's "
+            "runtime with the direct 3D path): " + "; ".join(parts) + ".", ""]
 
 
 def roofline_lines(prof, first_only_layers=True):
@@ -186,8 +216,10 @@ def report(a):
         L += ["", "Conditions: " + (f"load average (1 / 5 / 15 min) at the start / the end {a.load}. " if a.load else "")
               + a.note]
     L.append("")
-    L += peer_table(dv, peers, acc, sizes)
+    extra = extra_runs(out)
+    L += peer_table(dv, peers, acc, sizes, extra=extra)
     L.append("")
+    L += versus_lines(dv, extra, peers, sizes)
     if sg:
         blas = sg.get("blas") or [{}]
         arch = ", ".join(f"{b.get('internal_api')} {b.get('version')} {b.get('architecture')}" for b in blas if b) or "?"
@@ -236,7 +268,7 @@ def report(a):
         body = [f"Measured by `bench/run_bench.sh` on {today[:10]}, {cpu} ({os.cpu_count()} cores), {a.threads} threads "
                 f"for every peer, median of {a.runs} runs (per pair; in brackets peer / dvanet-cl); accuracy against "
                 "the float64 answer of the official fixture." + (f" {a.note}" if a.note else ""), ""]
-        body += peer_table(dv, peers, acc, sizes, short=True)
+        body += peer_table(dv, peers, acc, sizes, short=True, extra=extra)
         text = open(a.readme).read()
         new = replace_between(text, "<!-- peer-table:begin -->", "<!-- peer-table:end -->", "\n".join(body))
         if new is None:
