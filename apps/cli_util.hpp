@@ -1,7 +1,10 @@
 // Helpers shared by the command-line tools of apps/ and bench/: one behaviour for error lines,
-// number parsing, the settings of a tool's context, medians and the bundled model's lookup.
+// number parsing, the settings of a tool's context, medians, test data and CPU time for the
+// measuring tools (dvanet_tune, bench/), and the bundled model's lookup.
 // Header-only (each tool is one .cpp).
 #pragma once
+#include <sys/resource.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <climits>
@@ -9,6 +12,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <random>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -112,6 +116,22 @@ inline double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// n values drawn from Normal(0, scale) by a generator seeded with `seed` (the same at every run).
+inline std::vector<float> randn(size_t n, unsigned seed, float scale) {
+  std::mt19937 g(seed);
+  std::normal_distribution<float> d(0.0f, scale);
+  std::vector<float> v(n);
+  for (auto& x : v) x = d(g);
+  return v;
+}
+
+// User + system CPU seconds of this process so far (every thread, the OpenCL runtime's included).
+inline double cpu_seconds() {
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  return double(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) + 1e-6 * double(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
 }
 
 // The real path of the running executable (/proc/self/exe resolved), "" when unknown.

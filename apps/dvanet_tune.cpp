@@ -60,7 +60,7 @@ using dvanet::rt::Tensor;
 using dvanet::rt::Tuning;
 namespace ops = dvanet::ops;
 
-using dvanet::tune::randn;
+using dvanet::cli::randn;
 using dvanet::tune::time_ms;
 
 // The candidates of a two-parameter knob: {0, 0} (the built-in defaults) first, then with --quick

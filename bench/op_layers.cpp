@@ -7,13 +7,10 @@
 // Several --deconv3d / --conv2d options run one after the other. Defaults: the network's layers at
 // 256x512 / maxdisp 192: deconv3d 64:32:24:32:64 and 128:64:12:16:32, conv2d 32:32:7:1:256:512 and
 // 32:32:5:1:256:512 and 3:32:9:1:256:512.
-#include <sys/resource.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <random>
 #include <string>
 #include <vector>
 
@@ -22,19 +19,8 @@
 
 namespace {
 
-double cpu_seconds() {
-  rusage ru{};
-  getrusage(RUSAGE_SELF, &ru);
-  return double(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) + 1e-6 * double(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
-}
-
-std::vector<float> randn(size_t n, unsigned seed, float s) {
-  std::mt19937 g(seed);
-  std::normal_distribution<float> d(0.0f, s);
-  std::vector<float> v(n);
-  for (auto& x : v) x = d(g);
-  return v;
-}
+using dvanet::cli::cpu_seconds;
+using dvanet::cli::randn;
 
 template <class F>
 void time_runs(const char* what, double gflop, int runs, dvanet::rt::Context& ctx, F&& f) {

@@ -53,6 +53,13 @@
 #error "STRIDE must be 1 or 2"
 #endif
 
+// The dense kernels' parameters (both variants below; global {tiles along x, Ho, channel blocks}).
+#define CONV2D_DENSE_PARAMS                                                                     \
+  __global const float* restrict in, __global const float* restrict wt,                         \
+      __global const float* restrict bias, __global const float* restrict res,                  \
+      __global const float* restrict scale, __global float* restrict out, int Cin, int H, int W, \
+      int Cout, int Ho, int Wo
+
 #if VW == 1
 typedef float vec_t;
 #define VLOAD(p) (*(p))
@@ -204,10 +211,7 @@ inline void epilogue(vec_t* acc, float b, __global const float* res, __global fl
 #endif
 inline float8 act8(float8 v) { ACT_SWITCH(float8, v, ACT) }
 
-__kernel void conv2d_dense(__global const float* restrict in, __global const float* restrict wt,
-                           __global const float* restrict bias, __global const float* restrict res,
-                           __global const float* restrict scale, __global float* restrict out, int Cin,
-                           int H, int W, int Cout, int Ho, int Wo) {
+__kernel void conv2d_dense(CONV2D_DENSE_PARAMS) {
   const int gx = get_global_id(0), oy = get_global_id(1), cb = get_global_id(2);
   const int x0 = gx * XB;
   if (x0 >= Wo || oy >= Ho || cb * 8 >= Cout) return;
@@ -306,10 +310,7 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
 // into registers and shared by the K taps along x (adjacent work-items read adjacent pixels); with
 // vectors (VW 4/8) each tap kx reloads its (unaligned, L1-resident) vectors instead, cheaper on CPUs
 // than shifting vectors across lanes.
-__kernel void conv2d_dense(__global const float* restrict in, __global const float* restrict wt,
-                           __global const float* restrict bias, __global const float* restrict res,
-                           __global const float* restrict scale, __global float* restrict out, int Cin,
-                           int H, int W, int Cout, int Ho, int Wo) {
+__kernel void conv2d_dense(CONV2D_DENSE_PARAMS) {
   const int gx = get_global_id(0), oy = get_global_id(1), cb = get_global_id(2);
   const int x0 = gx * TILE;
   if (x0 >= Wo || oy >= Ho || cb * COUT_T >= Cout) return;

@@ -140,23 +140,62 @@
 #define LDX_IN(xx, kx) DV_LD(in, rb + (xx) * LW * STRIDE + (kx))
 #define LDX_MASKED(xx, kx) (xm[(xx) * K + (kx)] ? DV_LD(in, rb + (xx) * LW * STRIDE + (kx)) : 0.0f)
 
+// The work-group's place (interleaved mapping; conv3d and conv3d_head): output row (oz, oy), its
+// XT positions from x0g, input column ixg of segment index 0, first input row / plane iy0 / iz0.
+#define IL_TILE()                          \
+  const int nst = (Wo + XT - 1) / XT;      \
+  const int l = get_local_id(0);           \
+  const int grp = get_group_id(0);         \
+  const int oyz = grp / nst;               \
+  const int xs = grp - oyz * nst;          \
+  const int oz = oyz / Ho;                 \
+  const int oy = oyz - oz * Ho;            \
+  const int x0g = xs * XT;                 \
+  const int ixg = x0g * STRIDE - PAD;      \
+  const int iy0 = oy * STRIDE - PAD;       \
+  const int iz0 = oz * STRIDE - PAD;       \
+  const int plane = H * W;
+// The in-row masks of the XB x K columns this work-item reads (column ixg + xl + xx*LW*STRIDE + kx),
+// computed once before the window loop (conv3d and conv3d_head).
+#define IL_MASKS()                                                  \
+  bool xm[XB * K];                                                  \
+  _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) {               \
+    _Pragma("unroll") for (int kx = 0; kx < K; ++kx) {              \
+      const int ix = ixg + xl + xx * LW * STRIDE + kx;              \
+      xm[xx * K + kx] = ix >= 0 && ix < W;                          \
+    }                                                               \
+  }
+// The window of the interleaved positions, input channels ci0, ci0 + cstep, ... (conv3d: all of them;
+// conv3d_head: one slice); the input row of (ci, iz, iy) starts at rb (uniform across the group),
+// the weights of channel ci at wb + ci * KKK * COB. Rows outside the volume are skipped (uniform).
+#define IL_WINDOW(LDX, ci0, cstep)                                        \
+  for (int ci = (ci0); ci < Cin; ci += (cstep)) {                         \
+    __global const DV_T* wc = wb + ci * (KKK * COB);                      \
+    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {                  \
+      const int iz = iz0 + kz;                                            \
+      if (iz < 0 || iz >= D) continue;                                    \
+      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {                \
+        const int iy = iy0 + ky;                                          \
+        if (iy < 0 || iy >= H) continue;                                  \
+        const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl; \
+        ACCUM_IL(LDX, wc + (kz * K + ky) * (K * COB))                     \
+      }                                                                   \
+    }                                                                     \
+  }
+// A group whose SEG columns lie inside the row reads them without masks, the others through xm.
+#define IL_WINDOW_ANY(ci0, cstep)             \
+  if (ixg >= 0 && ixg + SEG <= W) {           \
+    IL_WINDOW(LDX_IN, ci0, cstep)             \
+  } else {                                    \
+    IL_WINDOW(LDX_MASKED, ci0, cstep)         \
+  }
+
 __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
     __global const DV_T* restrict in, __global const DV_T* restrict w, __global const float* restrict bias,
     __global const DV_T* res, __global DV_T* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho, int Wo,
     int act, int has_res) {
-  const int nst = (Wo + XT - 1) / XT;
-  const int l = get_local_id(0);
-  const int grp = get_group_id(0);
-  const int oyz = grp / nst;
-  const int xs = grp - oyz * nst;
+  IL_TILE()
   const int cb = get_global_id(1);
-  const int oz = oyz / Ho;
-  const int oy = oyz - oz * Ho;
-  const int x0g = xs * XT;
-  const int ixg = x0g * STRIDE - PAD;  // column of segment index 0
-  const int iy0 = oy * STRIDE - PAD;
-  const int iz0 = oz * STRIDE - PAD;
-  const int plane = H * W;
   __global const DV_T* wb = w + cb * (Cin * KKK * COB);
 
   VEC acc[XB];
@@ -210,34 +249,8 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
   // conditional (not clamped): either way the addresses stay linear in the local id, so a
   // SIMD-across-work-items compiler (Intel's CPU runtime) emits vector (masked) loads, not gathers.
   const int xl = l * STRIDE;
-  bool xm[XB * K];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) {
-#pragma unroll
-    for (int kx = 0; kx < K; ++kx) {
-      const int ix = ixg + xl + xx * LW * STRIDE + kx;
-      xm[xx * K + kx] = ix >= 0 && ix < W;
-    }
-  }
-#define IL_WINDOW(LDX)                                                    \
-  for (int ci = 0; ci < Cin; ++ci) {                                      \
-    __global const DV_T* wc = wb + ci * (KKK * COB);                      \
-    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {                  \
-      const int iz = iz0 + kz;                                            \
-      if (iz < 0 || iz >= D) continue; /* uniform across the group */     \
-      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {                \
-        const int iy = iy0 + ky;                                          \
-        if (iy < 0 || iy >= H) continue;                                  \
-        const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl; \
-        ACCUM_IL(LDX, wc + (kz * K + ky) * (K * COB))                     \
-      }                                                                   \
-    }                                                                     \
-  }
-  if (ixg >= 0 && ixg + SEG <= W) {
-    IL_WINDOW(LDX_IN)
-  } else {
-    IL_WINDOW(LDX_MASKED)
-  }
+  IL_MASKS()
+  IL_WINDOW_ANY(0, 1)
 #endif
 
   store_tile_strided(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0g + l, LW, act, has_res);
@@ -254,55 +267,15 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d_head(
     __global const DV_T* restrict in, __global const DV_T* restrict w, __global const float* restrict bias,
     __global const DV_T* res, __global DV_T* out, int Cin, int D, int H, int W, int Do, int Ho, int Wo, int act,
     int has_res) {
-  const int nst = (Wo + XT - 1) / XT;
-  const int l = get_local_id(0);
+  IL_TILE()
   const int cz = get_local_id(1);
-  const int grp = get_group_id(0);
-  const int oyz = grp / nst;
-  const int xs = grp - oyz * nst;
-  const int oz = oyz / Ho;
-  const int oy = oyz - oz * Ho;
-  const int x0g = xs * XT;
-  const int ixg = x0g * STRIDE - PAD;
-  const int iy0 = oy * STRIDE - PAD;
-  const int iz0 = oz * STRIDE - PAD;
-  const int plane = H * W;
   const int xl = l * STRIDE;
-  float acc[XB];
+  __global const DV_T* wb = w;  // COB 1: the packed layout is the plain [cin][KKK] one
+  VEC acc[XB];  // float (COB 1)
 #pragma unroll
   for (int xx = 0; xx < XB; ++xx) acc[xx] = 0.0f;
-  bool xm[XB * K];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) {
-#pragma unroll
-    for (int kx = 0; kx < K; ++kx) {
-      const int ix = ixg + xl + xx * LW * STRIDE + kx;
-      xm[xx * K + kx] = ix >= 0 && ix < W;
-    }
-  }
-#define HEAD_WINDOW(LDX)                                                    \
-  for (int ci = cz; ci < Cin; ci += LC) {                                   \
-    __global const DV_T* wc = w + ci * KKK;                                 \
-    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {                    \
-      const int iz = iz0 + kz;                                              \
-      if (iz < 0 || iz >= D) continue;                                      \
-      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {                  \
-        const int iy = iy0 + ky;                                            \
-        if (iy < 0 || iy >= H) continue;                                    \
-        const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl;   \
-        __global const DV_T* wr = wc + (kz * K + ky) * K;                   \
-        _Pragma("unroll") for (int kx = 0; kx < K; ++kx) {                  \
-          const float wv = DV_LD(wr, kx);                                   \
-          _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) acc[xx] = fma(LDX(xx, kx), wv, acc[xx]); \
-        }                                                                   \
-      }                                                                     \
-    }                                                                       \
-  }
-  if (ixg >= 0 && ixg + SEG <= W) {
-    HEAD_WINDOW(LDX_IN)
-  } else {
-    HEAD_WINDOW(LDX_MASKED)
-  }
+  IL_MASKS()
+  IL_WINDOW_ANY(cz, LC)
 #if LC > 1
   __local float red[LC * XT];
 #pragma unroll

@@ -63,35 +63,42 @@ inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int*
 // The store step of the direct 3D kernels: out = act(acc + bias [+ res]) for the COB output channels
 // from cb * COB (those below Cout) and the x positions x0, x0 + xs, ..., x0 + (XB - 1) * xs of output
 // row (oz, oy) that lie below Wo; acc[xx] holds the COB channels of position x0 + xx * xs (xs = 1: a
-// contiguous tile, store_tile; xs = the work-group width: the interleaved mapping's positions).
+// contiguous tile, store_tile; xs = the work-group width: the interleaved mapping's positions;
+// store_tile_full: a whole contiguous tile in float4 chunks).
 // Always inlined: as a call (PoCL's choice for this size) acc goes through memory and the direct
 // kernels slow down, and inlined the constant xs of store_tile folds away. No restrict on the
 // pointers (the kernels' own apply): inlined restrict parameters become llvm.experimental.noalias.scope.decl,
 // which oclgrind cannot run.
+// The shared head of the store steps: acc spilled into a[XB * COB] (position-major), then for each
+// output channel co below Cout its bias b and the output index o of position x0; BODY() stores it
+// (a function-like macro's name, expanded here, as ACCUM_WINDOW's LOAD_ROW in conv3d.cl).
+#define STORE_TILE_CHANNELS(BODY)                       \
+  const int oplane = Ho * Wo;                           \
+  const int obase = oz * oplane + oy * Wo + x0;         \
+  float a[XB * COB];                                    \
+  _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a); \
+  for (int c = 0; c < COB; ++c) {                       \
+    const int co = cb * COB + c;                        \
+    if (co >= Cout) break;                              \
+    const float b = bias[co];                           \
+    const int o = co * (Do * oplane) + obase;           \
+    BODY()                                              \
+  }
 inline __attribute__((always_inline)) void store_tile_strided(const VEC* acc, __global const float* bias,
                                                               __global const DV_T* res, __global DV_T* out, int cb,
                                                               int Cout, int Do, int Ho, int Wo, int oz, int oy,
                                                               int x0, int xs, int act, int has_res) {
-  const int oplane = Ho * Wo;
-  const int obase = oz * oplane + oy * Wo + x0;
   const int nx = min(XB, (Wo - x0 + xs - 1) / xs);  // positions x0 + xx * xs < Wo
-  float a[XB * COB];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
-  for (int c = 0; c < COB; ++c) {
-    const int co = cb * COB + c;
-    if (co >= Cout) break;
-    const float b = bias[co];
-    const int o = co * (Do * oplane) + obase;
-#pragma unroll
-    for (int xx = 0; xx < XB; ++xx) {
-      if (xx < nx) {
-        float r = a[xx * COB + c] + b;
-        if (has_res) r += DV_LD(res, o + xx * xs);
-        DV_ST(out, o + xx * xs, apply_act(r, act));
-      }
-    }
+#define STORE_STRIDED()                                \
+  _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) {  \
+    if (xx < nx) {                                     \
+      float r = a[xx * COB + c] + b;                   \
+      if (has_res) r += DV_LD(res, o + xx * xs);       \
+      DV_ST(out, o + xx * xs, apply_act(r, act));      \
+    }                                                  \
   }
+  STORE_TILE_CHANNELS(STORE_STRIDED)
+#undef STORE_STRIDED
 }
 inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global const float* bias,
                                                       __global const DV_T* res, __global DV_T* out, int cb,
@@ -99,4 +106,24 @@ inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global c
                                                       int act, int has_res) {
   store_tile_strided(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, 1, act, has_res);
 }
+#if XB % 4 == 0
+inline float4 act4(float4 v, int act) { ACT_SWITCH(float4, v, act) }
+// A whole contiguous tile (x0 + XB <= Wo; deconv3d): per output channel in float4 chunks of adjacent
+// positions, so the bias, the residual and the activation work on vectors and the residual and the
+// output move one vector per 4 outputs instead of one scalar each.
+inline __attribute__((always_inline)) void store_tile_full(const VEC* acc, __global const float* bias,
+                                                           __global const DV_T* res, __global DV_T* out, int cb,
+                                                           int Cout, int Do, int Ho, int Wo, int oz, int oy,
+                                                           int x0, int act, int has_res) {
+#define STORE_FULL()                                                                        \
+  _Pragma("unroll") for (int q = 0; q < XB / 4; ++q) {                                      \
+    float4 v = (float4)(a[(4 * q) * COB + c], a[(4 * q + 1) * COB + c], a[(4 * q + 2) * COB + c], \
+                        a[(4 * q + 3) * COB + c]) + b;                                      \
+    if (has_res) v += DV_LDU4(0, res + o + 4 * q);                                          \
+    DV_STU4(act4(v, act), 0, out + o + 4 * q);                                              \
+  }
+  STORE_TILE_CHANNELS(STORE_FULL)
+#undef STORE_FULL
+}
+#endif
 #endif

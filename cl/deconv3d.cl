@@ -95,38 +95,6 @@ inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __global const
   }
 }
 
-#if XB % 4 == 0
-inline float4 act4(float4 v, int act) { ACT_SWITCH(float4, v, act) }
-
-// The store step of a whole tile (all XB positions inside the row): store_tile's arithmetic
-// (conv3d_common.cl), but per output channel in float4 chunks of adjacent positions, so the bias,
-// the residual and the activation work on vectors and the residual and the output move one vector per
-// 4 outputs instead of one scalar each.
-inline __attribute__((always_inline)) void store_tile_full(const VEC* acc, __global const float* bias,
-                                                           __global const DV_T* res, __global DV_T* out, int cb,
-                                                           int Cout, int Do, int Ho, int Wo, int oz, int oy,
-                                                           int x0, int act, int has_res) {
-  const int oplane = Ho * Wo;
-  const int obase = oz * oplane + oy * Wo + x0;
-  float a[XB * COB];
-#pragma unroll
-  for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a);
-  for (int c = 0; c < COB; ++c) {
-    const int co = cb * COB + c;
-    if (co >= Cout) break;
-    const float b = bias[co];
-    const int o = co * (Do * oplane) + obase;
-#pragma unroll
-    for (int q = 0; q < XB / 4; ++q) {
-      float4 v = (float4)(a[(4 * q) * COB + c], a[(4 * q + 1) * COB + c], a[(4 * q + 2) * COB + c],
-                          a[(4 * q + 3) * COB + c]) + b;
-      if (has_res) v += DV_LDU4(0, res + o + 4 * q);
-      DV_STU4(act4(v, act), 0, out + o + 4 * q);
-    }
-  }
-}
-#endif
-
 __kernel void deconv3d(__global const DV_T* restrict in, __global const DV_T* restrict w,
                        __global const float* restrict bias, __global const DV_T* res, __global DV_T* out,
                        int Cin, int D, int H, int W, int Cout, int act, int has_res) {

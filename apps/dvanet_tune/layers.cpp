@@ -19,7 +19,6 @@
 #include <cstdio>
 #include <fstream>
 #include <iterator>
-#include <random>
 
 #include "cli_util.hpp"
 #include "model/model_access.hpp"
@@ -28,13 +27,7 @@
 
 namespace dvanet::tune {
 
-std::vector<float> randn(size_t n, unsigned seed, float scale) {
-  std::mt19937 g(seed);
-  std::normal_distribution<float> d(0.0f, scale);
-  std::vector<float> v(n);
-  for (auto& x : v) x = d(g);
-  return v;
-}
+using cli::randn;
 
 namespace {
 

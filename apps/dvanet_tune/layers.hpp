@@ -11,8 +11,6 @@
 
 namespace dvanet::tune {
 
-// Normal(0, scale) values from `seed`.
-std::vector<float> randn(size_t n, unsigned seed, float scale);
 // Median wall time (ms) of `fn` (enqueue + finish) over `runs` runs after one warm-up run.
 double time_ms(rt::Context& ctx, int runs, const std::function<void()>& fn);
 
