@@ -67,14 +67,19 @@
 // Accumulates the window of one output row segment: for every input channel and (kz, ky) inside the
 // input, the row segment is loaded into v[SPAN] by LOAD_ROW(v, row), `row` pointing at column `col0`
 // of input row (iz, iy), then ACCUM_ROW. Written once for the two ways of loading below.
+// The K x K (kz, ky) loops are unrolled whole (the rows outside the volume become branches around
+// their copy): the compiler then schedules the K*K*K taps of one input channel as one block. On the
+// 2-core AMD EPYC (2026-12-23, 32 -> 32 full resolution) that took the row kernel from 80-86 to
+// 114-136 GFLOP/s on PoCL and from 78 to 121-128 on Intel's runtime, stride 2 by 40-50 %
+// (bench/RESULTS.md); IL_WINDOW below does the same.
 #define ACCUM_WINDOW(col0, LOAD_ROW)                               \
   for (int ci = 0; ci < Cin; ++ci) {                               \
     __global const DV_T* inc = in + ci * (D * plane) + (col0);     \
     __global const DV_T* wc = wb + ci * (KKK * COB);               \
-    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {           \
+    _Pragma("unroll") for (int kz = 0; kz < K; ++kz) {           \
       const int iz = iz0 + kz;                                     \
       if (iz < 0 || iz >= D) continue;                             \
-      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {         \
+      _Pragma("unroll") for (int ky = 0; ky < K; ++ky) {         \
         const int iy = iy0 + ky;                                   \
         if (iy < 0 || iy >= H) continue;                           \
         __global const DV_T* row = inc + iz * plane + iy * W;      \
@@ -171,10 +176,10 @@
 #define IL_WINDOW(LDX, ci0, cstep)                                        \
   for (int ci = (ci0); ci < Cin; ci += (cstep)) {                         \
     __global const DV_T* wc = wb + ci * (KKK * COB);                      \
-    _Pragma("unroll 1") for (int kz = 0; kz < K; ++kz) {                  \
+    _Pragma("unroll") for (int kz = 0; kz < K; ++kz) {                  \
       const int iz = iz0 + kz;                                            \
       if (iz < 0 || iz >= D) continue;                                    \
-      _Pragma("unroll 1") for (int ky = 0; ky < K; ++ky) {                \
+      _Pragma("unroll") for (int ky = 0; ky < K; ++ky) {                \
         const int iy = iy0 + ky;                                          \
         if (iy < 0 || iy >= H) continue;                                  \
         const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl; \
