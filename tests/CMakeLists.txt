@@ -47,13 +47,15 @@ endif()
 # interpreter of the OpenCL standard; its reports (out-of-bounds accesses, data races, divergent
 # barriers, API misuse, uninitialized values) go to stderr and fail the test through
 # FAIL_REGULAR_EXPRESSION on their markers, and the values must still meet the PoCL tolerances.
-# Two runs (label `oclgrind`; part of the plain ctest run whenever oclgrind is installed):
-#   oclgrind_kernels         --check-api --data-races on the kernels as compiled normally (-O2);
-#   oclgrind_kernels_uninit  + --uninitialized, kernels built with -cl-opt-disable: oclgrind 21.10's
+# CPU-shaped, one run (label `oclgrind`; part of the plain ctest run whenever oclgrind is installed):
+#   oclgrind_kernels_uninit  --check-api --data-races --uninitialized, kernels built with -cl-opt-disable: oclgrind 21.10's
 #     uninitialized-value plugin aborts a work-item on the `freeze` instruction that LLVM's optimizer
 #     emits (seen in attn_window and pack_pixels), so that check needs unoptimized code; and with
 #     DVANET_CL_DEFER_RELEASE=1, because the same plugin loses track of a buffer slot that is freed
 #     and reused for a larger buffer (then reports every read of it; see runtime/settings.hpp).
+#   A second run of the same kernels compiled normally (-O2) with only --check-api --data-races was
+#   dropped on 2026-12-23 for CI time (114 s of a 2-core CI): its checks are a subset of this run's,
+#   on the same source; the optimizer does not add out-of-bounds accesses or races to correct code.
 # The on-disk program cache is off: every program is compiled by oclgrind's own compiler.
 # DVANET_TEST_DEVICE=oclgrind: the tests select the device by platform name and fail when no
 # platform matches, so these runs prove that they ran on oclgrind's platform.
@@ -61,10 +63,6 @@ find_program(DVANET_OCLGRIND oclgrind)
 if(TARGET test_kernels_small)
   if(DVANET_OCLGRIND)
     set(_og_fail "Invalid (read|write)|data race|[Uu]ninitiali[sz]ed|divergence|OpenCL runtime error|Kernel: |Entity: |OCLGRIND FATAL")
-    add_test(NAME oclgrind_kernels
-             COMMAND ${DVANET_OCLGRIND} --check-api --data-races $<TARGET_FILE:test_kernels_small>)
-    set_tests_properties(oclgrind_kernels PROPERTIES LABELS oclgrind TIMEOUT 900
-      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     add_test(NAME oclgrind_kernels_uninit
              COMMAND ${DVANET_OCLGRIND} --check-api --data-races --uninitialized --build-options -cl-opt-disable
                      $<TARGET_FILE:test_kernels_small>)
@@ -91,29 +89,23 @@ if(TARGET test_kernels_small)
                      "--test-case=small: softmax*,small: trilinear*,small: bilinear*,small: conv2d*,small: deconv*")
     set_tests_properties(oclgrind_gpu_wg32 PROPERTIES LABELS oclgrind TIMEOUT 600
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
-    # fp16 storage (test_precision: every op's half variant, -DDV_HALF=1): CPU-shaped and GPU-shaped
-    # (32 KB / 256: the chunked Winograd kernel and the GPU mappings with half loads and stores).
+    # fp16 storage (test_precision: every op's half variant, -DDV_HALF=1), GPU-shaped (32 KB / 256:
+    # the chunked Winograd kernel and the GPU mappings with half loads and stores). The CPU-shaped run
+    # of the same binary was dropped on 2026-12-23 for CI time (520 s of a 2-core CI): a half variant
+    # differs from its float one only in common.cl's DV_LD / DV_ST, whose index arithmetic the CPU
+    # shapes check in float (oclgrind_kernels_uninit) and whose half forms this run checks.
     # After every case has passed with no oclgrind report, the process aborts AT EXIT with glibc's
     # "free(): corrupted unsorted chunks" when several cases ran in one process (oclgrind 21.10,
-    # 2026-12-18; each case alone exits cleanly; cause not found yet). So these two pass on doctest's
+    # 2026-12-18; each case alone exits cleanly; cause not found yet). So this run passes on doctest's
     # summary lines (PASS_REGULAR_EXPRESSION; the run goes through sh with `|| true`, since CTest
     # fails an aborted process whatever its output) and fail on any oclgrind report
     # (FAIL_REGULAR_EXPRESSION) or failed assertion.
     if(TARGET test_precision)
-      foreach(_gpu "cpu" "32768;256")
-        if(_gpu STREQUAL "cpu")
-          set(_og_name oclgrind_fp16)
-          set(_og_args "")
-        else()
-          set(_og_name oclgrind_fp16_gpu)
-          set(_og_args "--local-mem-size 32768 --max-wgsize 256")
-        endif()
-        add_test(NAME ${_og_name}
-                 COMMAND /bin/sh -c "${DVANET_OCLGRIND} --check-api --data-races ${_og_args} $<TARGET_FILE:test_precision> 2>&1 || true")
-        set_tests_properties(${_og_name} PROPERTIES LABELS oclgrind TIMEOUT 1800
-          ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}"
-          PASS_REGULAR_EXPRESSION "test cases: +9 \\| +9 passed \\| 0 failed[^\n]*\n[^\n]*assertions: +[0-9]+ \\| +[0-9]+ passed \\| 0 failed")
-      endforeach()
+      add_test(NAME oclgrind_fp16_gpu
+               COMMAND /bin/sh -c "${DVANET_OCLGRIND} --check-api --data-races --local-mem-size 32768 --max-wgsize 256 $<TARGET_FILE:test_precision> 2>&1 || true")
+      set_tests_properties(oclgrind_fp16_gpu PROPERTIES LABELS oclgrind TIMEOUT 1800
+        ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}"
+        PASS_REGULAR_EXPRESSION "test cases: +9 \\| +9 passed \\| 0 failed[^\n]*\n[^\n]*assertions: +[0-9]+ \\| +[0-9]+ passed \\| 0 failed")
     endif()
     # The canary: the skipped doctest case with a deliberate out-of-bounds read, run alone under
     # oclgrind. It passes only when the output holds oclgrind's report of that read
