@@ -1,9 +1,15 @@
 // conv2d (direct kernels and im2col + CLBlast) and fold_batchnorm against naive CPU references.
 //
 // Tolerance: outputs are O(1) (weights scaled by 1/sqrt(fan-in)); float32 accumulation of n products
-// has a random-walk error of about sqrt(n) * 6e-8 per unit of magnitude, so |a-b| <= atol + rtol*|b|
-// with atol = 1e-5 * max(1, sqrt(n/64)) and rtol = 1e-4 (n = cin/groups*k*k) leaves a >10x margin
-// while a wrong tap, channel, bias, activation or offset gives errors of order 0.1 to 1.
+// has a random-walk error growing like sqrt(n), so |a-b| <= atol + rtol*|b| with
+// atol = kAtol * max(1, sqrt(n/64)) and rtol = kRtol (n = cin/groups*k*k), against the double CPU
+// reference. Measured (DVANET_TEST_TOL_REPORT=1, every check of this file, PoCL 3.1 and Intel's CPU
+// runtime 2026.2 on an AMD EPYC, 2026-12-23): the worst check used 5.9 % of the former bars
+// (1e-5 / 1e-4), i.e. an error of 0.059 * (1e-5 + 1e-4 |b|); the bars below are 0.12x those, so the
+// worst check uses ~49 % of them (about twice the measured error). The PyTorch-fixture checks (against
+// PyTorch's float32 outputs, atol scaled by the output's magnitude) used 0.77 % of the same former
+// bars: theirs are 0.015x, ~51 % used. A wrong tap, channel, bias, activation or offset gives
+// errors of order 0.1 to 1.
 #include <sys/resource.h>
 
 #include <chrono>
@@ -20,6 +26,10 @@ using dvt::act_name;
 namespace ops = dvanet::ops;
 
 namespace {
+
+// The bars of the header comment (measured 2026-12-23; ~2x the worst measured error).
+constexpr double kAtol = 1.2e-6, kRtol = 1.2e-5;        // vs the double CPU reference
+constexpr double kFixAtol = 1.5e-7, kFixRtol = 1.5e-6;  // vs the PyTorch fixtures' float32 outputs
 
 namespace rt = dvanet::rt;
 
@@ -64,7 +74,7 @@ void run_case(const Case& c, unsigned seed) {
   auto got = ctx.to_host(tout);
   auto ref = dvt::conv2d_ref(in, c.cin, c.H, c.W, w, b, c.cout, c.k, c.s, c.groups, c.act, c.residual ? &res : nullptr,
                       c.scale ? &sc : nullptr);
-  const double atol = 1e-5 * std::max(1.0, std::sqrt(n_acc / 64.0)), rtol = 1e-4;
+  const double atol = kAtol * std::max(1.0, std::sqrt(n_acc / 64.0)), rtol = kRtol;
   INFO("case cin " << c.cin << " cout " << c.cout << " " << c.H << "x" << c.W << " k" << c.k << " s" << c.s << " g"
                    << c.groups << " act " << act_name(c.act) << " residual " << c.residual << " scale " << c.scale
                    << " path " << rt::to_string(ctx.settings().ops.conv2d_path) << " vec "
@@ -319,7 +329,7 @@ TEST_CASE("conv2d + folded BatchNorm against the PyTorch fixtures") {
     double scale = 1;
     for (double v : expect.data) scale = std::max(scale, std::fabs(v));
     const int n_acc = cin / groups * k * k;
-    DVT_CHECK_CLOSE(ctx.to_host(tout), expect.data, 1e-5 * scale * std::max(1.0, std::sqrt(n_acc / 64.0)), 1e-4);
+    DVT_CHECK_CLOSE(ctx.to_host(tout), expect.data, kFixAtol * scale * std::max(1.0, std::sqrt(n_acc / 64.0)), kFixRtol);
   }
 }
 

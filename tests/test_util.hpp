@@ -160,6 +160,7 @@ struct CloseResult {
   bool ok = true;
   size_t bad = 0;
   double max_abs = 0, mean_abs = 0;
+  double max_used = 0;  // max over the elements of |a - b| / (atol + rtol * |b|): the tolerance used
   std::string first;
 };
 
@@ -184,7 +185,9 @@ CloseResult allclose(const std::vector<A>& a, const std::vector<B>& b, double at
       good = nan_equal && xn && yn;
       d = good ? 0 : INFINITY;
     } else {
-      good = d <= atol + rtol * std::fabs(y);
+      const double tol = atol + rtol * std::fabs(y);
+      good = d <= tol;
+      if (tol > 0 && d / tol > r.max_used) r.max_used = d / tol;
     }
     if (!good) {
       if (r.bad == 0) {
@@ -208,6 +211,8 @@ CloseResult allclose(const std::vector<A>& a, const std::vector<B>& b, double at
     auto _r = ::dvt::allclose((a), (b), (atol), (rtol));                                         \
     INFO("max |diff| " << _r.max_abs << ", mean " << _r.mean_abs << ", " << _r.bad << " bad; " \
                        << _r.first);                                                             \
+    if (std::getenv("DVANET_TEST_TOL_REPORT"))                                                   \
+      MESSAGE("tolerance used: " << _r.max_used << " (max |diff| " << _r.max_abs << ")");        \
     CHECK(_r.ok);                                                                                \
   } while (0)
 
