@@ -72,23 +72,29 @@
 // 2-core AMD EPYC (2026-12-23, 32 -> 32 full resolution) that took the row kernel from 80-86 to
 // 114-136 GFLOP/s on PoCL and from 78 to 121-128 on Intel's runtime, stride 2 by 40-50 %
 // (bench/RESULTS.md); IL_WINDOW below does the same.
-#define ACCUM_WINDOW(col0, LOAD_ROW)                               \
-  for (int ci = 0; ci < Cin; ++ci) {                               \
-    __global const DV_T* inc = in + ci * (D * plane) + (col0);     \
-    __global const DV_T* wc = wb + ci * (KKK * COB);               \
-    _Pragma("unroll") for (int kz = 0; kz < K; ++kz) {           \
-      const int iz = iz0 + kz;                                     \
-      if (iz < 0 || iz >= D) continue;                             \
-      _Pragma("unroll") for (int ky = 0; ky < K; ++ky) {         \
-        const int iy = iy0 + ky;                                   \
-        if (iy < 0 || iy >= H) continue;                           \
-        __global const DV_T* row = inc + iz * plane + iy * W;      \
-        float v[SPAN];                                             \
-        LOAD_ROW(v, row)                                           \
-        __global const DV_T* wr = wc + (kz * K + ky) * (K * COB);  \
-        ACCUM_ROW(v, wr)                                           \
-      }                                                            \
-    }                                                              \
+#define ACCUM_WINDOW(col0, LOAD_ROW)                           \
+  for (int ci = 0; ci < Cin; ++ci) {                           \
+    __global const DV_T* inc = in + ci * (D * plane) + (col0); \
+    __global const DV_T* wc = wb + ci * (KKK * COB);           \
+    FOR_ROWS_IN(ROW_STEP, LOAD_ROW)                            \
+  }
+#define ROW_STEP(LOAD_ROW)                                  \
+  __global const DV_T* row = inc + iz * plane + iy * W;     \
+  float v[SPAN];                                            \
+  LOAD_ROW(v, row)                                          \
+  __global const DV_T* wr = wc + (kz * K + ky) * (K * COB); \
+  ACCUM_ROW(v, wr)
+// Every (kz, ky) of the window whose input row (iz = iz0 + kz, iy = iy0 + ky) lies inside the volume:
+// STEP(ARG) (both kernels' window loops; STEP and ARG are macro names, expanded here).
+#define FOR_ROWS_IN(STEP, ARG)                         \
+  _Pragma("unroll") for (int kz = 0; kz < K; ++kz) {   \
+    const int iz = iz0 + kz;                           \
+    if (iz < 0 || iz >= D) continue;                   \
+    _Pragma("unroll") for (int ky = 0; ky < K; ++ky) { \
+      const int iy = iy0 + ky;                         \
+      if (iy < 0 || iy >= H) continue;                 \
+      STEP(ARG)                                        \
+    }                                                  \
   }
 // The segment lies inside the row (row points at column ix0): SPAN plain reads.
 #define LOAD_INSIDE(v, row) _Pragma("unroll") for (int i = 0; i < SPAN; ++i) v[i] = DV_LD(row, i);
@@ -173,20 +179,14 @@
 // The window of the interleaved positions, input channels ci0, ci0 + cstep, ... (conv3d: all of them;
 // conv3d_head: one slice); the input row of (ci, iz, iy) starts at rb (uniform across the group),
 // the weights of channel ci at wb + ci * KKK * COB. Rows outside the volume are skipped (uniform).
-#define IL_WINDOW(LDX, ci0, cstep)                                        \
-  for (int ci = (ci0); ci < Cin; ci += (cstep)) {                         \
-    __global const DV_T* wc = wb + ci * (KKK * COB);                      \
-    _Pragma("unroll") for (int kz = 0; kz < K; ++kz) {                  \
-      const int iz = iz0 + kz;                                            \
-      if (iz < 0 || iz >= D) continue;                                    \
-      _Pragma("unroll") for (int ky = 0; ky < K; ++ky) {                \
-        const int iy = iy0 + ky;                                          \
-        if (iy < 0 || iy >= H) continue;                                  \
-        const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl; \
-        ACCUM_IL(LDX, wc + (kz * K + ky) * (K * COB))                     \
-      }                                                                   \
-    }                                                                     \
+#define IL_WINDOW(LDX, ci0, cstep)                   \
+  for (int ci = (ci0); ci < Cin; ci += (cstep)) {    \
+    __global const DV_T* wc = wb + ci * (KKK * COB); \
+    FOR_ROWS_IN(IL_STEP, LDX)                        \
   }
+#define IL_STEP(LDX)                                                  \
+  const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl; \
+  ACCUM_IL(LDX, wc + (kz * K + ky) * (K * COB))
 // A group whose SEG columns lie inside the row reads them without masks, the others through xm.
 #define IL_WINDOW_ANY(ci0, cstep)             \
   if (ixg >= 0 && ixg + SEG <= W) {           \
