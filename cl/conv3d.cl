@@ -67,16 +67,16 @@
 // Accumulates the window of one output row segment: for every input channel and (kz, ky) inside the
 // input, the row segment is loaded into v[SPAN] by LOAD_ROW(v, row), `row` pointing at column `col0`
 // of input row (iz, iy), then ACCUM_ROW. Written once for the two ways of loading below.
-// The K x K (kz, ky) loops are unrolled whole for the tiles inside the row (the rows outside the
-// volume become branches around their copy; the border tiles' copy stays a loop): the compiler then schedules the K*K*K taps of one input channel as one block. On the
+// The K x K (kz, ky) loops are unrolled whole (the rows outside the volume become branches around
+// their copy): the compiler then schedules the K*K*K taps of one input channel as one block. On the
 // 2-core AMD EPYC (2026-12-23, 32 -> 32 full resolution) that took the row kernel from 80-86 to
 // 114-136 GFLOP/s on PoCL and from 78 to 121-128 on Intel's runtime, stride 2 by 40-50 %
 // (bench/RESULTS.md); IL_WINDOW below does the same.
-#define ACCUM_WINDOW(col0, LOAD_ROW, UNROLL)                   \
+#define ACCUM_WINDOW(col0, LOAD_ROW)                           \
   for (int ci = 0; ci < Cin; ++ci) {                           \
     __global const DV_T* inc = in + ci * (D * plane) + (col0); \
     __global const DV_T* wc = wb + ci * (KKK * COB);           \
-    FOR_ROWS_IN(ROW_STEP, LOAD_ROW, UNROLL)                    \
+    FOR_ROWS_IN(ROW_STEP, LOAD_ROW)                            \
   }
 #define ROW_STEP(LOAD_ROW)                                  \
   __global const DV_T* row = inc + iz * plane + iy * W;     \
@@ -86,15 +86,11 @@
   ACCUM_ROW(v, wr)
 // Every (kz, ky) of the window whose input row (iz = iz0 + kz, iy = iy0 + ky) lies inside the volume:
 // STEP(ARG) (both kernels' window loops; STEP and ARG are macro names, expanded here).
-// UNROLL is UNROLL_ALL (the tiles inside the row: nearly all) or UNROLL_NONE (the border tiles:
-// their copy stays a loop, which keeps the program's compile time down).
-#define UNROLL_ALL() _Pragma("unroll")
-#define UNROLL_NONE() _Pragma("unroll 1")
-#define FOR_ROWS_IN(STEP, ARG, UNROLL)                 \
-  UNROLL() for (int kz = 0; kz < K; ++kz) {            \
+#define FOR_ROWS_IN(STEP, ARG)                         \
+  _Pragma("unroll") for (int kz = 0; kz < K; ++kz) {   \
     const int iz = iz0 + kz;                           \
     if (iz < 0 || iz >= D) continue;                   \
-    UNROLL() for (int ky = 0; ky < K; ++ky) {          \
+    _Pragma("unroll") for (int ky = 0; ky < K; ++ky) { \
       const int iy = iy0 + ky;                         \
       if (iy < 0 || iy >= H) continue;                 \
       STEP(ARG)                                        \
@@ -183,10 +179,10 @@
 // The window of the interleaved positions, input channels ci0, ci0 + cstep, ... (conv3d: all of them;
 // conv3d_head: one slice); the input row of (ci, iz, iy) starts at rb (uniform across the group),
 // the weights of channel ci at wb + ci * KKK * COB. Rows outside the volume are skipped (uniform).
-#define IL_WINDOW(LDX, ci0, cstep, UNROLL)           \
+#define IL_WINDOW(LDX, ci0, cstep)                   \
   for (int ci = (ci0); ci < Cin; ci += (cstep)) {    \
     __global const DV_T* wc = wb + ci * (KKK * COB); \
-    FOR_ROWS_IN(IL_STEP, LDX, UNROLL)                \
+    FOR_ROWS_IN(IL_STEP, LDX)                        \
   }
 #define IL_STEP(LDX)                                                  \
   const int rb = ci * (D * plane) + iz * plane + iy * W + ixg + xl; \
@@ -194,9 +190,9 @@
 // A group whose SEG columns lie inside the row reads them without masks, the others through xm.
 #define IL_WINDOW_ANY(ci0, cstep)             \
   if (ixg >= 0 && ixg + SEG <= W) {           \
-    IL_WINDOW(LDX_IN, ci0, cstep, UNROLL_ALL) \
+    IL_WINDOW(LDX_IN, ci0, cstep)             \
   } else {                                    \
-    IL_WINDOW(LDX_MASKED, ci0, cstep, UNROLL_NONE) \
+    IL_WINDOW(LDX_MASKED, ci0, cstep)         \
   }
 
 __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
@@ -342,12 +338,12 @@ __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* rest
     xo[i] = clamp(ix0 + i, 0, W - 1);
     xm[i] = ix0 + i >= 0 && ix0 + i < W;
   }
-  ACCUM_WINDOW(0, LOAD_MASKED, UNROLL_ALL)
+  ACCUM_WINDOW(0, LOAD_MASKED)
 #else
   if (x_inside) {
-    ACCUM_WINDOW(ix0, LOAD_INSIDE, UNROLL_ALL)
+    ACCUM_WINDOW(ix0, LOAD_INSIDE)
   } else {
-    ACCUM_WINDOW(0, LOAD_BORDER, UNROLL_NONE)
+    ACCUM_WINDOW(0, LOAD_BORDER)
   }
 #endif
 
