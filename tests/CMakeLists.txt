@@ -119,7 +119,7 @@ if(TARGET test_kernels_small)
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind"
       PASS_REGULAR_EXPRESSION "Invalid read of size 4 at global memory address[^\n]*\n[ \t]*Kernel: canary")
   else()
-    message(STATUS "oclgrind not found: the oclgrind_kernels tests (label oclgrind) are not registered")
+    message(STATUS "oclgrind not found: the oclgrind tests (label oclgrind) are not registered")
   endif()
 endif()
 

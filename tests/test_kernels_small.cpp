@@ -4,7 +4,7 @@
 //
 // Two roles:
 //   - a unit test on the default device (PoCL), like every tests/test_*.cpp;
-//   - the `oclgrind_kernels` CTest test (label `oclgrind`, tests/CMakeLists.txt) runs this same
+//   - the `oclgrind_kernels_uninit` and `oclgrind_gpu_*` CTest tests (label `oclgrind`, tests/CMakeLists.txt) run this same
 //     executable under `oclgrind --check-api --data-races --uninitialized`, a strict interpreter of
 //     the OpenCL standard: out-of-bounds accesses, uninitialized reads, data races, divergent
 //     barriers and API misuse fail that test, and the values must still meet the tolerances below,
