@@ -12,6 +12,7 @@
 #   in INTEL_OCL_DIR, default $BUILD/intel-ocl). Every variant runs with DVANET_TUNING=off.
 set -uo pipefail
 cd "$(dirname "$0")/.."
+source bench/intel_device.sh
 BUILD=${1:-build}
 SIZE=${SIZE:-256x512:192}
 PEER=${PEER:-openvino-f32}
@@ -33,7 +34,7 @@ intel_dev=""
 if [[ " $VARIANTS " == *":intel"* ]]; then
   env_txt=$(tools/intel_ocl.sh "${INTEL_OCL_DIR:-$BUILD/intel-ocl}" 2>/dev/null) || { echo "alternate.sh: tools/intel_ocl.sh failed" >&2; exit 2; }
   eval "$env_txt"
-  intel_dev=$("$BUILD/dvanet_cl" --list-devices 2>/dev/null | sed -n 's/^[* ]*\([0-9][0-9]*\)[]:) ].*Intel(R) OpenCL.*/\1/p' | head -1)
+  intel_dev=$(intel_device_index "$BUILD/dvanet_cl")
   [ -n "$intel_dev" ] || { echo "alternate.sh: Intel's OpenCL platform is not visible" >&2; exit 2; }
 fi
 echo "alternate.sh: $(date -u '+%Y-%m-%d %H:%M UTC'), $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, size $SIZE, peer $PEER, $ROUNDS rounds x $RUNS runs, load $(cut -d' ' -f1-3 /proc/loadavg)"

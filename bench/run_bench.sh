@@ -19,6 +19,7 @@
 # Raw outputs stay in $OUT (default $BUILD/bench-out). Nothing here is needed by the tests or CI.
 set -uo pipefail
 cd "$(dirname "$0")/.."
+source bench/intel_device.sh
 BUILD=${1:-${BUILD:-build}}
 RUNS=${2:-${RUNS:-5}}
 DEVICE=${DEVICE:-0}
@@ -153,7 +154,7 @@ if has "$EXTRAS" intel; then
   if intel_env=$(tools/intel_ocl.sh "${INTEL_OCL_DIR:-$BUILD/intel-ocl}" 2>"$OUT/intel_ocl.log"); then
     (
       eval "$intel_env"
-      idev=$("$BUILD/dvanet_cl" --list-devices 2>/dev/null | sed -n 's/^[* ]*\([0-9][0-9]*\)[]:) ].*Intel(R) OpenCL.*/\1/p' | head -1)
+      idev=$(intel_device_index "$BUILD/dvanet_cl")
       [ -n "$idev" ] || { echo "run_bench: Intel's OpenCL platform not visible after tools/intel_ocl.sh"; exit 0; }
       for v in "intel DVANET_TUNING=off" "intel_direct DVANET_TUNING=off DVANET_CONV3D=direct"; do
         env ${v#* } "$BUILD/dvanet_bench" --device "$idev" --weights "$WEIGHTS" --runs "$RUNS" "${size_args[@]}" \
