@@ -16,6 +16,9 @@
 // input, weights, residual and output stored as half, common.cl; im2col3d / conv3d_bias_act are float only). The activation and the residual
 // are runtime arguments (one uniform branch per output value): each program build costs PoCL about
 // 1-2 s of CPU, so variants are kept to what changes the inner loop.
+// One program holds one kind of kernel, so a build compiles only what its launch uses: -DIM2COL=1
+// builds the CLBlast path's im2col3d and conv3d_bias_act only; -DHEAD=1 (with XINTERLEAVE) the
+// 32 -> 1 head kernel only; otherwise the conv3d kernel of the chosen mapping.
 // Global range: {ceil(Wo/XB), cout/COB, Do*Ho} (LINEAR: {Do*Ho*ceil(Wo/XB), cout/COB, 1}); every
 // work-item outside the output returns.
 //
@@ -114,7 +117,15 @@
 #ifndef XINTERLEAVE
 #define XINTERLEAVE 0
 #endif
-#if XINTERLEAVE
+#ifndef HEAD
+#define HEAD 0
+#endif
+#ifndef IM2COL
+#define IM2COL 0
+#endif
+#if IM2COL
+// (the CLBlast path's kernels, at the end of the file)
+#elif XINTERLEAVE
 #ifndef LW
 #error "-DXINTERLEAVE=1 needs -DLW"
 #endif
@@ -195,6 +206,7 @@
     IL_WINDOW(LDX_MASKED, ci0, cstep)         \
   }
 
+#if !HEAD
 __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
     __global const DV_T* restrict in, __global const DV_T* restrict w, __global const float* restrict bias,
     __global const DV_T* res, __global DV_T* out, int Cin, int D, int H, int W, int Cout, int Do, int Ho, int Wo,
@@ -261,7 +273,7 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
   store_tile_strided(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0g + l, LW, act, has_res);
 }
 
-#if defined(HEAD) && HEAD
+#else  // HEAD
 // conv3d_head: the Cout == 1 layers (the 32 -> 1 classifier heads; issue 21 point 3) as a reduction
 // over Cin x KKK. Work-group {LW, LC}: LW work-items along x (interleaved positions, as above) times
 // LC (a power of two) slices of the input channels (slice cz takes channels cz, cz + LC, ...).
@@ -309,7 +321,7 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d_head(
 }
 #endif  // HEAD
 
-#else   // !XINTERLEAVE
+#else   // !XINTERLEAVE, !IM2COL
 
 __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* restrict w,
                      __global const float* restrict bias, __global const DV_T* res,
@@ -349,8 +361,9 @@ __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* rest
 
   store_tile(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);
 }
-#endif  // XINTERLEAVE
+#endif  // IM2COL / XINTERLEAVE
 
+#if IM2COL
 // ---- im2col3d + CLBlast SGEMM path (src/ops/conv3d.cpp, DVANET_CONV3D=clblast) ----
 // im2col for the n output pixels q0..q0+n-1 (flattened (oz*Ho + oy)*Wo + ox):
 // col[ci*KKK + (kz*K + ky)*K + kx][q - q0] = in(ci, oz*S + kz - PAD, oy*S + ky - PAD, ox*S + kx - PAD),
@@ -380,3 +393,4 @@ __kernel void conv3d_bias_act(__global float* out, __global const float* restric
   if (has_res) v += res[i];
   out[i] = apply_act(v, act);
 }
+#endif  // IM2COL

@@ -53,6 +53,10 @@ endif()
 #     emits (seen in attn_window and pack_pixels), so that check needs unoptimized code; and with
 #     DVANET_CL_DEFER_RELEASE=1, because the same plugin loses track of a buffer slot that is freed
 #     and reused for a larger buffer (then reports every read of it; see runtime/settings.hpp).
+#     Without the head-dim-8 attention case: under this plugin at -O0 its 128 -> 384 qkv projection
+#     took 440 of the run's 715 s (2026-12-23, 2-core AMD EPYC); the attention kernel's code is the
+#     same at head dim 2 (-DHD sets trip counts), which this run checks masked and unmasked, and the
+#     1x1 conv3d kernel is checked on its own cases; the two GPU-shaped runs below keep the case.
 #   A second run of the same kernels compiled normally (-O2) with only --check-api --data-races was
 #   dropped on 2026-12-23 for CI time (114 s of a 2-core CI): its checks are a subset of this run's,
 #   on the same source; the optimizer does not add out-of-bounds accesses or races to correct code.
@@ -65,7 +69,7 @@ if(TARGET test_kernels_small)
     set(_og_fail "Invalid (read|write)|data race|[Uu]ninitiali[sz]ed|divergence|OpenCL runtime error|Kernel: |Entity: |OCLGRIND FATAL")
     add_test(NAME oclgrind_kernels_uninit
              COMMAND ${DVANET_OCLGRIND} --check-api --data-races --uninitialized --build-options -cl-opt-disable
-                     $<TARGET_FILE:test_kernels_small>)
+                     $<TARGET_FILE:test_kernels_small> "--test-case-exclude=small: windowed attention at head dim 8*")
     set_tests_properties(oclgrind_kernels_uninit PROPERTIES LABELS oclgrind TIMEOUT 900
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind;DVANET_CL_DEFER_RELEASE=1"
       FAIL_REGULAR_EXPRESSION "${_og_fail}")
@@ -94,6 +98,12 @@ if(TARGET test_kernels_small)
     # of the same binary was dropped on 2026-12-23 for CI time (520 s of a 2-core CI): a half variant
     # differs from its float one only in common.cl's DV_LD / DV_ST, whose index arithmetic the CPU
     # shapes check in float (oclgrind_kernels_uninit) and whose half forms this run checks.
+    # The "device default mapping" conv3d case is left out: on oclgrind (a GPU-type device with dedicated
+    # local memory) it resolves to the interleaved mapping, staged, with the head kernel, i.e. the
+    # variants of the "interleaved mapping" case that follows it (76 of this run's 678 s). So is the
+    # attention block at head dim 8: its 128 -> 384 qkv projection is a half 1x1 conv3d that the conv3d
+    # cases check, and the attention kernel's half loads and stores are the same code at head dim 2,
+    # which this run checks (mask on and off).
     # After every case has passed with no oclgrind report, the process aborts AT EXIT with glibc's
     # "free(): corrupted unsorted chunks" when several cases ran in one process (oclgrind 21.10,
     # 2026-12-18; each case alone exits cleanly; cause not found yet). So this run passes on doctest's
@@ -102,7 +112,7 @@ if(TARGET test_kernels_small)
     # (FAIL_REGULAR_EXPRESSION) or failed assertion.
     if(TARGET test_precision)
       add_test(NAME oclgrind_fp16_gpu
-               COMMAND /bin/sh -c "${DVANET_OCLGRIND} --check-api --data-races --local-mem-size 32768 --max-wgsize 256 $<TARGET_FILE:test_precision> 2>&1 || true")
+               COMMAND /bin/sh -c "${DVANET_OCLGRIND} --check-api --data-races --local-mem-size 32768 --max-wgsize 256 $<TARGET_FILE:test_precision> '--test-case-exclude=fp16 conv3d direct on the device default mapping*,fp16 attention block at head dim 8*' 2>&1 || true")
       set_tests_properties(oclgrind_fp16_gpu PROPERTIES LABELS oclgrind TIMEOUT 1800
         ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}"
         PASS_REGULAR_EXPRESSION "test cases: +9 \\| +9 passed \\| 0 failed[^\n]*\n[^\n]*assertions: +[0-9]+ \\| +[0-9]+ passed \\| 0 failed")

@@ -17,6 +17,7 @@
 // fill a register tile, widths that are not a multiple of the pixel tile, planes smaller than the
 // work-group, a single window, a 1-plane upsampling. Tolerances are the op tests' parity tolerances.
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdlib>
 #include <memory>
@@ -403,26 +404,35 @@ TEST_CASE("small: deconv3d (ConvTranspose3d k3 s2 p1 op1), residual, partial cha
   }
 }
 
-TEST_CASE("small: windowed attention, masked and unmasked windows") {
+// The attention block (qkv 1x1 conv3d, cl/attention.cl's windows, final 1x1) on the shapes of `cases`.
+static void attention_cases(std::initializer_list<std::array<int, 4>> cases) {
   auto& ctx = C();
-  struct Case {
-    int c, D, H, W;
-  };
-  // C 128 (head dim 8, the network's) on one window with both pads (mask on); C 32 (head dim 2) on
-  // two windows with a right pad only (mask off) and on an unpadded window.
-  for (const Case cs : {Case{128, 4, 3, 2}, Case{32, 4, 4, 6}, Case{32, 4, 4, 4}}) {
-    const int Cc = cs.c;
-    const Vf x = dvt::randn(size_t(Cc) * cs.D * cs.H * cs.W, 61 + cs.W);
+  for (const auto& cs : cases) {
+    const int Cc = cs[0], D = cs[1], H = cs[2], W = cs[3];
+    const Vf x = dvt::randn(size_t(Cc) * D * H * W, 61 + W);
     const Vf qw = dvt::randn(size_t(3) * Cc * Cc, 62, 0.12f), qb = dvt::randn(size_t(3) * Cc, 63, 0.3f);
     const Vf fw = dvt::randn(size_t(Cc) * Cc, 64, 0.09f), fb = dvt::randn(size_t(Cc), 65, 0.2f);
     const auto aw = ops::attention_weights(ctx, qw, qb, fw, fb, Cc, "att");
-    Tensor tin = ctx.from_host(x, {Cc, cs.D, cs.H, cs.W}, "in");
-    Tensor tout = ctx.tensor({Cc, cs.D, cs.H, cs.W}, "out");
+    Tensor tin = ctx.from_host(x, {Cc, D, H, W}, "in");
+    Tensor tout = ctx.tensor({Cc, D, H, W}, "out");
     ops::attention_block(ctx, tin, tout, aw);
-    INFO("attention C " << Cc << " " << cs.D << "x" << cs.H << "x" << cs.W);
-    DVT_CHECK_CLOSE(ctx.to_host(tout), dvt::attention_ref(x, Cc, cs.D, cs.H, cs.W, qw, qb, fw, fb), 2e-5, 1e-4);
+    INFO("attention C " << Cc << " " << D << "x" << H << "x" << W);
+    DVT_CHECK_CLOSE(ctx.to_host(tout), dvt::attention_ref(x, Cc, D, H, W, qw, qb, fw, fb), 2e-5, 1e-4);
   }
 }
+
+// Two cases, so that the uninitialized-value run under oclgrind (tests/CMakeLists.txt) can leave out
+// the second: its qkv projection (128 -> 384 channels over a padded window) is ~3/4 of that run's
+// work, and head dim 8 runs the same kernel code as head dim 2 with longer loops (the -DHD option
+// sets only trip counts); the bounds and race runs under oclgrind keep both.
+// C 32 (head dim 2) on one window with both pads (mask on), on two windows with a right pad only
+// (mask off) and on an unpadded window.
+TEST_CASE("small: windowed attention at head dim 2: masked and unmasked windows") {
+  attention_cases({{32, 4, 3, 2}, {32, 4, 4, 6}, {32, 4, 4, 4}});
+}
+
+// C 128 (head dim 8, the network's) on one window with both pads (mask on).
+TEST_CASE("small: windowed attention at head dim 8: a masked window") { attention_cases({{128, 4, 3, 2}}); }
 
 TEST_CASE("small: softmax over disparity times the volume") {
   auto& ctx = C();

@@ -129,34 +129,45 @@ TEST_CASE("fp16: half tensors hold two bytes an element and convert on upload an
   CHECK(f.buf.bytes() == 28);
 }
 
-TEST_CASE("fp16 conv3d direct: k 1 and 3, stride 1 and 2, activations, residual, odd shapes") {
-  dvt::ScopedOps direct(hctx(), [](rt::OpSettings& o) { o.conv3d_path = dvanet::Conv3dPath::Direct; });
-  const Conv cases[] = {
-      {5, 7, 5, 7, 13, 3, 1, Act::ReLU, false},   {5, 7, 5, 7, 13, 3, 2, Act::LeakyReLU, true},
-      {5, 7, 5, 7, 13, 1, 1, Act::SiLU, true},    {7, 5, 3, 5, 9, 1, 2, Act::Sigmoid, false},
-      {32, 32, 3, 5, 11, 3, 1, Act::None, true},  {32, 1, 4, 3, 7, 3, 1, Act::None, false},
-      {64, 64, 3, 4, 9, 3, 2, Act::ReLU, false},
-  };
-  // The device's mapping, then the interleaved one (cl/conv3d.cl XINTERLEAVE) with staging off and the
-  // head kernel for the 32 -> 1 case, and with staging on and the head kernel off: half loads there too.
-  struct Variant {
-    int map, stage, head;
-  };
-  for (const Variant v : {Variant{0, 0, 0}, Variant{3, 1, 2}, Variant{3, 2, 1}}) {
-    INFO("map " << v.map << " stage " << v.stage << " head " << v.head);
-    dvt::ScopedOps m(hctx(), [v](rt::OpSettings& o) {
-      o.conv3d_map = v.map;
-      o.conv3d_stage = v.stage;
-      o.conv3d_head = v.head;
-    });
-    unsigned seed = 5000;
-    for (const auto& c : cases) {
-      std::vector<double> ref;
-      const auto got = conv3d_half(c, seed += 10, &ref);
-      CHECK(hctx().last_launch().find("winograd") == std::string::npos);
-      check_half(got, ref, 2e-6, "conv3d direct " + std::to_string(c.cin) + "->" + std::to_string(c.cout));  // measured 1.1e-6
-    }
+namespace {
+const Conv kDirectCases[] = {
+    {5, 7, 5, 7, 13, 3, 1, Act::ReLU, false},   {5, 7, 5, 7, 13, 3, 2, Act::LeakyReLU, true},
+    {5, 7, 5, 7, 13, 1, 1, Act::SiLU, true},    {7, 5, 3, 5, 9, 1, 2, Act::Sigmoid, false},
+    {32, 32, 3, 5, 11, 3, 1, Act::None, true},  {32, 1, 4, 3, 7, 3, 1, Act::None, false},
+    {64, 64, 3, 4, 9, 3, 2, Act::ReLU, false},
+};
+
+// kDirectCases on the direct path with the mapping {map, stage, head} (OpSettings::conv3d_*).
+void direct_half_cases(int map, int stage, int head) {
+  INFO("map " << map << " stage " << stage << " head " << head);
+  dvt::ScopedOps direct(hctx(), [=](rt::OpSettings& o) {
+    o.conv3d_path = dvanet::Conv3dPath::Direct;
+    o.conv3d_map = map;
+    o.conv3d_stage = stage;
+    o.conv3d_head = head;
+  });
+  unsigned seed = 5000;
+  for (const auto& c : kDirectCases) {
+    std::vector<double> ref;
+    const auto got = conv3d_half(c, seed += 10, &ref);
+    CHECK(hctx().last_launch().find("winograd") == std::string::npos);
+    check_half(got, ref, 2e-6, "conv3d direct " + std::to_string(c.cin) + "->" + std::to_string(c.cout));  // measured 1.1e-6
   }
+}
+}  // namespace
+
+// The device's own choices (row mapping on CPUs; on GPUs the interleaved one, staged where local
+// memory is dedicated, the head kernel for 32 -> 1). The GPU-shaped oclgrind run leaves this case
+// out (tests/CMakeLists.txt): on that GPU-type device these choices are the next case's two variants.
+TEST_CASE("fp16 conv3d direct on the device default mapping: k 1 and 3, stride 1 and 2, activations, residual, odd shapes") {
+  direct_half_cases(0, 0, 0);
+}
+
+// The interleaved mapping (cl/conv3d.cl XINTERLEAVE) with staging off and the head kernel for the
+// 32 -> 1 case, and with staging on and the head kernel off: half loads there too.
+TEST_CASE("fp16 conv3d direct on the interleaved mapping: staging off + head kernel, staging on") {
+  direct_half_cases(3, 1, 2);
+  direct_half_cases(3, 2, 1);
 }
 
 TEST_CASE("fp16 conv3d Winograd F(2), F(4) and F(2) chunked vs the reference") {
@@ -220,14 +231,16 @@ TEST_CASE("fp16 deconv3d vs the reference (odd shapes, residual, in-place residu
   }
 }
 
-TEST_CASE("fp16 attention block vs the reference (mask on and off)") {
+namespace {
+// The attention block in fp16 at C channels (head dim C / 16) on two windows each: along W with no
+// pad (mask off), along D with both pads (mask on); |got - ref| <= atol + kRtol * |ref|.
+void half_attention_cases(int C, double atol) {
   auto& ctx = hctx();
-  const int C = 128;
   struct A3 {
     int D, H, W;
   };
-  unsigned seed = 7500;
-  for (const A3& a : {A3{4, 4, 8}, A3{4, 5, 6}, A3{8, 3, 5}}) {
+  unsigned seed = 7500 + C;
+  for (const A3& a : {A3{4, 4, 8}, A3{8, 3, 2}}) {
     seed += 10;
     const auto in = dvt::round_half(dvt::randn(size_t(C) * a.D * a.H * a.W, seed));
     const auto qw = dvt::round_half(dvt::randn(size_t(3) * C * C, seed + 1, 0.12f));
@@ -240,10 +253,21 @@ TEST_CASE("fp16 attention block vs the reference (mask on and off)") {
     auto tin = ctx.from_host(in, {C, a.D, a.H, a.W}, "in", rt::DType::F16);
     auto tout = ctx.tensor({C, a.D, a.H, a.W}, "out", rt::DType::F16);
     ops::attention_block(ctx, tin, tout, aw);
-    // qkv and the heads' outputs are stored in half as well: measured 1.7e-3.
-    check_half(ctx.to_host(tout), ref, 3.5e-3, "attention " + std::to_string(a.H) + "x" + std::to_string(a.W));
+    check_half(ctx.to_host(tout), ref, atol,
+               "attention C " + std::to_string(C) + " " + std::to_string(a.D) + "x" + std::to_string(a.H) + "x" + std::to_string(a.W));
   }
 }
+}  // namespace
+
+// qkv and the heads' outputs are stored in half as well: measured 1.7e-3 (C 128).
+TEST_CASE("fp16 attention block at head dim 8 (the network's) vs the reference: mask on and off") {
+  half_attention_cases(128, 3.5e-3);
+}
+
+// The same kernels at C 32 (head dim 2; -DHD sets only trip counts): the GPU-shaped oclgrind run
+// checks this case and leaves out the one above (its 128 -> 384 qkv projection is most of that run).
+// Measured 1.1e-4 (PoCL and Intel's runtime).
+TEST_CASE("fp16 attention block at head dim 2 vs the reference: mask on and off") { half_attention_cases(32, 2.5e-4); }
 
 TEST_CASE("fp16 difference volume, softmax_d_multiply, regression and trilinear upsampling") {
   auto& ctx = hctx();

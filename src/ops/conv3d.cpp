@@ -364,7 +364,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
     throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
                      std::to_string((a_off + size_t(w.cout) * rows) * sizeof(float)) +
                      " (the CLBlast path needs weights uploaded by conv3d_weights while it is selected)");
-  const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride);
+  const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) + " -DIM2COL=1";
 
   auto gemm = [&](cl_mem b, size_t n, size_t c_off) {
     cl_event ev = nullptr;
