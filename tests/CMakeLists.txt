@@ -76,12 +76,16 @@ if(TARGET test_kernels_small)
     # GPU-shaped: the device limits of typical GPUs (48 KB local memory, work-groups up to 1024; and
     # 32 KB / 256), so that the launchers choose what such a GPU would (the chunked Winograd kernel,
     # GPU work-group sizes) and oclgrind checks those paths for races and out-of-bounds accesses.
-    foreach(_gpu "49152;1024" "32768;256")
+    # The attention kernel's work-group (64) and local memory (4.3 KB) are the same under both
+    # limits, so the head-dim-8 attention case (its 128 -> 384 qkv projection is the costliest case)
+    # runs in the first only.
+    foreach(_gpu "49152;1024;" "32768;256;--test-case-exclude=small: windowed attention at head dim 8*")
       list(GET _gpu 0 _lm)
       list(GET _gpu 1 _wg)
+      list(GET _gpu 2 _og_filter)
       add_test(NAME oclgrind_gpu_${_lm}_${_wg}
                COMMAND ${DVANET_OCLGRIND} --check-api --data-races --local-mem-size ${_lm} --max-wgsize ${_wg}
-                       $<TARGET_FILE:test_kernels_small>)
+                       $<TARGET_FILE:test_kernels_small> ${_og_filter})
       set_tests_properties(oclgrind_gpu_${_lm}_${_wg} PROPERTIES LABELS oclgrind TIMEOUT 900
         ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     endforeach()

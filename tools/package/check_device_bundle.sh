@@ -7,10 +7,14 @@
 # - `env -i`: the archive is unpacked into a fresh folder and device_check.sh runs with an empty
 #   environment but PATH=/usr/bin:/bin (PoCL itself executes the system linker `ld`), with
 #   --icd libpocl.so.2 instead of the NVIDIA search, at 64x128 / maxdisp 64, one run per path.
-# - `--chroot` (root only): the same inside an empty chroot holding only the unpacked bundle, PoCL
+# - `--chroot` (root only): instead, the same inside an empty chroot holding only the unpacked bundle, PoCL
 #   with its own libraries, data files and `ld`, and no glibc but the bundle's (the chroot's
 #   /lib64/ld-linux-x86-64.so.2 and libc.so.6 are links into the bundle's lib/), with fresh /proc
-#   and /sys mounts (PoCL's hwloc needs them; unmounted before the folder is removed).
+#   and /sys mounts (PoCL's hwloc needs them; unmounted before the folder is removed). The chroot
+#   run has the env -i run's empty environment too, so the env -i run is skipped then (CI time: on a
+#   clean clone the first of the two compiled every program, 181 s of CI's 2 cores, and the second
+#   reused them); the chroot run starts from BUILD_DIR/device-check-cache, empty in CI, so PoCL
+#   compiles every program inside the chroot.
 # Then the JSON is checked: complete, every step exit code 0, every parity and self-test passed,
 # every benchmark with a median time and a peak device memory. Exit code 0 when all holds.
 # The compiled programs are kept in BUILD_DIR/device-check-cache between runs (cold: about 4 min
@@ -66,7 +70,8 @@ if bad:
 EOF
 }
 
-# ---- env -i
+# ---- env -i (without --chroot)
+if [ $CHROOT = 0 ]; then
 mkdir -p "$WORK/envi"
 tar -C "$WORK/envi" -xzf "$WORK/made/dvanet-device-check.tar.gz"
 t0=$(date +%s)
@@ -74,8 +79,8 @@ env -i PATH=/usr/bin:/bin "$WORK/envi/dvanet-device-check/device_check.sh" --icd
   --cache "$CACHE" --out "$WORK/envi/out" > "$WORK/envi.log" 2>&1 || true
 echo "env -i run: $(( $(date +%s) - t0 )) s"
 check_json "$WORK/envi/out/device_check.json" || { tail -30 "$WORK/envi.log"; exit 1; }
-
-[ $CHROOT = 1 ] || exit 0
+exit 0
+fi
 # ---- empty chroot: the bundle, PoCL (+ its libraries, data files and ld), nothing else
 [ "$(id -u)" = 0 ] || { echo "check_device_bundle.sh: --chroot needs root" >&2; exit 2; }
 R="$WORK/root" L=usr/lib/x86_64-linux-gnu
@@ -111,4 +116,5 @@ env -i PATH=/usr/bin "$(command -v chroot)" "$R" /dvanet-device-check/lib/ld-lin
   /dvanet-device-check/bin/bash /dvanet-device-check/device_check.sh --icd /$L/libpocl.so.2 --quick --cache /cache \
   --out /out > "$WORK/chroot.log" 2>&1 || true
 echo "chroot run: $(( $(date +%s) - t0 )) s"
+cp -a "$R/cache/." "$CACHE/" 2>/dev/null || true  # the programs it compiled, for the next run
 check_json "$R/out/device_check.json" || { tail -30 "$WORK/chroot.log"; exit 1; }
