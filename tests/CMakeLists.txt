@@ -76,19 +76,24 @@ if(TARGET test_kernels_small)
     # GPU-shaped: the device limits of typical GPUs (48 KB local memory, work-groups up to 1024; and
     # 32 KB / 256), so that the launchers choose what such a GPU would (the chunked Winograd kernel,
     # GPU work-group sizes) and oclgrind checks those paths for races and out-of-bounds accesses.
-    # The attention kernel's work-group (64) and local memory (4.3 KB) are the same under both
-    # limits, so the head-dim-8 attention case (its 128 -> 384 qkv projection is the costliest case)
-    # runs in the first only.
-    foreach(_gpu "49152;1024;" "32768;256;--test-case-exclude=small: windowed attention at head dim 8*")
+    # Both without the head-dim-8 attention case, whose 128 -> 384 qkv projection made it ~100 s of
+    # each run under --data-races (2-core AMD EPYC, 2026-12-23): the attention kernel runs the same code
+    # at head dim 2 (masked and unmasked) in both, and oclgrind_attention_hd8 below runs the case
+    # alone with the bounds and API checks (28 s).
+    foreach(_gpu "49152;1024" "32768;256")
       list(GET _gpu 0 _lm)
       list(GET _gpu 1 _wg)
-      list(GET _gpu 2 _og_filter)
       add_test(NAME oclgrind_gpu_${_lm}_${_wg}
                COMMAND ${DVANET_OCLGRIND} --check-api --data-races --local-mem-size ${_lm} --max-wgsize ${_wg}
-                       $<TARGET_FILE:test_kernels_small> ${_og_filter})
+                       $<TARGET_FILE:test_kernels_small> "--test-case-exclude=small: windowed attention at head dim 8*")
       set_tests_properties(oclgrind_gpu_${_lm}_${_wg} PROPERTIES LABELS oclgrind TIMEOUT 900
         ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     endforeach()
+    add_test(NAME oclgrind_attention_hd8
+             COMMAND ${DVANET_OCLGRIND} --check-api --local-mem-size 32768 --max-wgsize 256 $<TARGET_FILE:test_kernels_small>
+                     "--test-case=small: windowed attention at head dim 8*")
+    set_tests_properties(oclgrind_attention_hd8 PROPERTIES LABELS oclgrind TIMEOUT 600
+      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     # A small GPU (work-groups of at most 32): the kernels with a fixed GPU work-group (softmax,
     # regression, upsampling, conv2d's 64-item groups, deconv3d) fit it to the device instead of
     # failing the launch.

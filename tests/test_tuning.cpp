@@ -314,8 +314,10 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   const dvt::TempDir tmp("dvanet_tuning");
   const std::string dir = tmp.path.string();
   const std::string out = dir + "/tune.txt";
-  const std::string cmd = std::string("DVANET_CL_CACHE_DIR=") + dir + " " + DVANET_TUNE_EXE + " --quick --runs 1 --out " +
-                          out + " > " + dir + "/log.txt 2>&1";
+  // The environment's program cache (the suite's): the tuner's network programs are the ones the
+  // other tests build (CI time; a cached binary is verified against its key, so it cannot change
+  // what is measured or written).
+  const std::string cmd = std::string(DVANET_TUNE_EXE) + " --quick --runs 1 --out " + out + " > " + dir + "/log.txt 2>&1";
   const int rc = std::system(cmd.c_str());
   const std::string log = dvt::slurp(dir + "/log.txt");
   INFO("dvanet_tune output:\n" << log);

@@ -2,29 +2,37 @@
 # Builds the GPU check bundle (bench/make_device_bundle.sh) and runs a reduced check with it on PoCL,
 # in a clean environment, as the NVIDIA machine will run the full one:
 #
-#   tools/package/check_device_bundle.sh [BUILD_DIR] [--chroot]
+#   tools/package/check_device_bundle.sh [BUILD_DIR] [--chroot] [--seed-cache DIR]
 #
 # - `env -i`: the archive is unpacked into a fresh folder and device_check.sh runs with an empty
 #   environment but PATH=/usr/bin:/bin (PoCL itself executes the system linker `ld`), with
 #   --icd libpocl.so.2 instead of the NVIDIA search, at 64x128 / maxdisp 64, one run per path.
-# - `--chroot` (root only): instead, the same inside an empty chroot holding only the unpacked bundle, PoCL
+# - `--chroot` (root only): the same inside an empty chroot holding only the unpacked bundle, PoCL
 #   with its own libraries, data files and `ld`, and no glibc but the bundle's (the chroot's
 #   /lib64/ld-linux-x86-64.so.2 and libc.so.6 are links into the bundle's lib/), with fresh /proc
-#   and /sys mounts (PoCL's hwloc needs them; unmounted before the folder is removed). The chroot
-#   run has the env -i run's empty environment too, so the env -i run is skipped then (CI time: on a
-#   clean clone the first of the two compiled every program, 181 s of CI's 2 cores, and the second
-#   reused them); the chroot run starts from BUILD_DIR/device-check-cache, empty in CI, so PoCL
-#   compiles every program inside the chroot.
+#   and /sys mounts (PoCL's hwloc needs them; unmounted before the folder is removed). It reuses the
+#   env -i run's caches (ours and PoCL's kernel cache): PoCL cannot link a kernel inside the chroot,
+#   which holds `ld` but no libc or libgcc to link against ("Final linking of kernel ... failed").
+# - `--seed-cache DIR`: the program binaries (*.bin) of DIR, e.g. the test suite's program cache,
+#   are copied into the cache first, so the env -i run skips the OpenCL C front end for the programs
+#   the suite built (PoCL still generates and links their work-group functions). CI passes stage 1's.
 # Then the JSON is checked: complete, every step exit code 0, every parity and self-test passed,
 # every benchmark with a median time and a peak device memory. Exit code 0 when all holds.
 # The compiled programs are kept in BUILD_DIR/device-check-cache between runs (cold: about 4 min
 # on 2 cores; warm: about 1 min).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-BUILD=build CHROOT=0
-for a in "$@"; do
-  case "$a" in --chroot) CHROOT=1 ;; -*) echo "check_device_bundle.sh: unknown option $a" >&2; exit 2 ;; *) BUILD=$a ;; esac
+BUILD=build CHROOT=0 SEED=
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --chroot) CHROOT=1 ;;
+    --seed-cache) [ $# -ge 2 ] || { echo "check_device_bundle.sh: --seed-cache needs a folder" >&2; exit 2; }; SEED=$2; shift ;;
+    -*) echo "check_device_bundle.sh: unknown option $1" >&2; exit 2 ;;
+    *) BUILD=$1 ;;
+  esac
+  shift
 done
+[ -z "$SEED" ] || [ -d "$SEED" ] || { echo "check_device_bundle.sh: --seed-cache $SEED is not a folder" >&2; exit 2; }
 POCL=$(readlink -f /usr/lib/x86_64-linux-gnu/libpocl.so.2)
 [ -f "$POCL" ] || { echo "check_device_bundle.sh: PoCL (libpocl.so.2) is not installed" >&2; exit 2; }
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/dvanet-bundle-check.XXXXXX")
@@ -37,6 +45,10 @@ cleanup() {  # the chroot's kernel file systems are unmounted before anything is
 trap cleanup EXIT
 bench/make_device_bundle.sh "$WORK/made" "$BUILD"
 CACHE=$(mkdir -p "$BUILD/device-check-cache" && cd "$BUILD/device-check-cache" && pwd)
+if [ -n "$SEED" ]; then
+  find "$SEED" -maxdepth 1 -name '*.bin' -type f -exec cp -n {} "$CACHE/" \;
+  echo "seeded the program cache with the $(find "$SEED" -maxdepth 1 -name '*.bin' -type f | wc -l) binaries of $SEED"
+fi
 
 check_json() {  # check_json FILE: the JSON is complete and every step passed
   /usr/bin/python3 - "$1" <<'EOF'
@@ -70,8 +82,7 @@ if bad:
 EOF
 }
 
-# ---- env -i (without --chroot)
-if [ $CHROOT = 0 ]; then
+# ---- env -i
 mkdir -p "$WORK/envi"
 tar -C "$WORK/envi" -xzf "$WORK/made/dvanet-device-check.tar.gz"
 t0=$(date +%s)
@@ -79,8 +90,8 @@ env -i PATH=/usr/bin:/bin "$WORK/envi/dvanet-device-check/device_check.sh" --icd
   --cache "$CACHE" --out "$WORK/envi/out" > "$WORK/envi.log" 2>&1 || true
 echo "env -i run: $(( $(date +%s) - t0 )) s"
 check_json "$WORK/envi/out/device_check.json" || { tail -30 "$WORK/envi.log"; exit 1; }
-exit 0
-fi
+
+[ $CHROOT = 1 ] || exit 0
 # ---- empty chroot: the bundle, PoCL (+ its libraries, data files and ld), nothing else
 [ "$(id -u)" = 0 ] || { echo "check_device_bundle.sh: --chroot needs root" >&2; exit 2; }
 R="$WORK/root" L=usr/lib/x86_64-linux-gnu
@@ -116,5 +127,4 @@ env -i PATH=/usr/bin "$(command -v chroot)" "$R" /dvanet-device-check/lib/ld-lin
   /dvanet-device-check/bin/bash /dvanet-device-check/device_check.sh --icd /$L/libpocl.so.2 --quick --cache /cache \
   --out /out > "$WORK/chroot.log" 2>&1 || true
 echo "chroot run: $(( $(date +%s) - t0 )) s"
-cp -a "$R/cache/." "$CACHE/" 2>/dev/null || true  # the programs it compiled, for the next run
 check_json "$R/out/device_check.json" || { tail -30 "$WORK/chroot.log"; exit 1; }
