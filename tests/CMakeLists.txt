@@ -48,19 +48,17 @@ endif()
 # on PoCL through every path: kernel time, 180 s of that stage's 311 test-seconds on the 2-core AMD
 # EPYC, 2026-12-23): the public API's extra outputs, the profiling tables and the weight list; the
 # self-test fixture's parser on hostile files.
-if(TARGET test_network)
-  add_test(NAME asan_network_api COMMAND test_network
-           "--test-case=public API on the official pair*,profiling outputs*,the network's weight list*")
-  # (the pass pattern: exactly those 3 cases ran, so a renamed case cannot make the filter match nothing)
-  set_tests_properties(asan_network_api PROPERTIES TIMEOUT 900 LABELS asan_subset ENVIRONMENT "DVANET_TUNING=off"
-    PASS_REGULAR_EXPRESSION "test cases: +3 \\| +3 passed \\| 0 failed")
-endif()
-if(TARGET test_self_test)
-  add_test(NAME asan_self_test_fixture COMMAND test_self_test
-           "--test-case=the self-test fixture holds*,self-test fixture parsed*")
-  set_tests_properties(asan_self_test_fixture PROPERTIES TIMEOUT 900 LABELS asan_subset ENVIRONMENT "DVANET_TUNING=off"
-    PASS_REGULAR_EXPRESSION "test cases: +2 \\| +2 passed \\| 0 failed")
-endif()
+# (the pass pattern: exactly NCASES cases ran, so a renamed case cannot make the filter match nothing)
+function(dvanet_asan_subset name binary filter ncases)
+  if(TARGET ${binary})
+    add_test(NAME ${name} COMMAND ${binary} "--test-case=${filter}")
+    set_tests_properties(${name} PROPERTIES TIMEOUT 900 LABELS asan_subset ENVIRONMENT "DVANET_TUNING=off"
+      PASS_REGULAR_EXPRESSION "test cases: +${ncases} \\| +${ncases} passed \\| 0 failed")
+  endif()
+endfunction()
+dvanet_asan_subset(asan_network_api test_network
+                   "public API on the official pair*,profiling outputs*,the network's weight list*" 3)
+dvanet_asan_subset(asan_self_test_fixture test_self_test "the self-test fixture holds*,self-test fixture parsed*" 2)
 
 # test_kernels_small (every kernel on tiny shapes vs CPU references) also runs under oclgrind, a strict
 # interpreter of the OpenCL standard; its reports (out-of-bounds accesses, data races, divergent
