@@ -71,9 +71,10 @@ dvanet_asan_subset(asan_self_test_fixture test_self_test "the self-test fixture 
 #     DVANET_CL_DEFER_RELEASE=1, because the same plugin loses track of a buffer slot that is freed
 #     and reused for a larger buffer (then reports every read of it; see runtime/settings.hpp).
 #     Without the head-dim-8 attention case: under this plugin at -O0 its 128 -> 384 qkv projection
-#     took 440 of the run's 715 s (2026-12-23, 2-core AMD EPYC); the attention kernel's code is the
-#     same at head dim 2 (-DHD sets trip counts), which this run checks masked and unmasked, and the
-#     1x1 conv3d kernel is checked on its own cases; the two GPU-shaped runs below keep the case.
+#     made the case 512 s alone (2026-12-23, 2-core AMD EPYC; the run without it: 94 s); the attention
+#     kernel's code is the same at head dim 2 (-DHD sets trip counts), which this run checks masked and
+#     unmasked, and the 1x1 conv3d kernel is checked on its own cases; oclgrind_attention_hd8 below
+#     runs the case alone with the bounds and API checks.
 #   A second run of the same kernels compiled normally (-O2) with only --check-api --data-races was
 #   dropped on 2026-12-23 for CI time (114 s of a 2-core CI): its checks are a subset of this run's,
 #   on the same source; the optimizer does not add out-of-bounds accesses or races to correct code.
@@ -83,10 +84,11 @@ dvanet_asan_subset(asan_self_test_fixture test_self_test "the self-test fixture 
 find_program(DVANET_OCLGRIND oclgrind)
 if(TARGET test_kernels_small)
   if(DVANET_OCLGRIND)
+    set(_og_hd8 "small: windowed attention at head dim 8*")  # the case the costly runs leave out
     set(_og_fail "Invalid (read|write)|data race|[Uu]ninitiali[sz]ed|divergence|OpenCL runtime error|Kernel: |Entity: |OCLGRIND FATAL")
     add_test(NAME oclgrind_kernels_uninit
              COMMAND ${DVANET_OCLGRIND} --check-api --data-races --uninitialized --build-options -cl-opt-disable
-                     $<TARGET_FILE:test_kernels_small> "--test-case-exclude=small: windowed attention at head dim 8*")
+                     $<TARGET_FILE:test_kernels_small> "--test-case-exclude=${_og_hd8}")
     set_tests_properties(oclgrind_kernels_uninit PROPERTIES LABELS oclgrind TIMEOUT 900
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind;DVANET_CL_DEFER_RELEASE=1"
       FAIL_REGULAR_EXPRESSION "${_og_fail}")
@@ -96,21 +98,23 @@ if(TARGET test_kernels_small)
     # Both without the head-dim-8 attention case, whose 128 -> 384 qkv projection made it ~100 s of
     # each run under --data-races (2-core AMD EPYC, 2026-12-23): the attention kernel runs the same code
     # at head dim 2 (masked and unmasked) in both, and oclgrind_attention_hd8 below runs the case
-    # alone with the bounds and API checks (28 s).
+    # alone with the bounds and API checks (36 s).
     foreach(_gpu "49152;1024" "32768;256")
       list(GET _gpu 0 _lm)
       list(GET _gpu 1 _wg)
       add_test(NAME oclgrind_gpu_${_lm}_${_wg}
                COMMAND ${DVANET_OCLGRIND} --check-api --data-races --local-mem-size ${_lm} --max-wgsize ${_wg}
-                       $<TARGET_FILE:test_kernels_small> "--test-case-exclude=small: windowed attention at head dim 8*")
+                       $<TARGET_FILE:test_kernels_small> "--test-case-exclude=${_og_hd8}")
       set_tests_properties(oclgrind_gpu_${_lm}_${_wg} PROPERTIES LABELS oclgrind TIMEOUT 900
         ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     endforeach()
     add_test(NAME oclgrind_attention_hd8
              COMMAND ${DVANET_OCLGRIND} --check-api --local-mem-size 32768 --max-wgsize 256 $<TARGET_FILE:test_kernels_small>
-                     "--test-case=small: windowed attention at head dim 8*")
+                     "--test-case=${_og_hd8}")
+    # (passes only when that one case ran: a renamed case cannot make the filter match nothing)
     set_tests_properties(oclgrind_attention_hd8 PROPERTIES LABELS oclgrind TIMEOUT 600
-      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
+      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}"
+      PASS_REGULAR_EXPRESSION "test cases: +1 \\| +1 passed \\| 0 failed")
     # A small GPU (work-groups of at most 32): the kernels with a fixed GPU work-group (softmax,
     # regression, upsampling, conv2d's 64-item groups, deconv3d) fit it to the device instead of
     # failing the launch.

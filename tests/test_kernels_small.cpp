@@ -421,10 +421,10 @@ static void attention_cases(std::initializer_list<std::array<int, 4>> cases) {
   }
 }
 
-// Two cases, so that the uninitialized-value run under oclgrind (tests/CMakeLists.txt) can leave out
-// the second: its qkv projection (128 -> 384 channels over a padded window) is ~3/4 of that run's
-// work, and head dim 8 runs the same kernel code as head dim 2 with longer loops (the -DHD option
-// sets only trip counts); the bounds and race runs under oclgrind keep both.
+// Two cases, so that the costly oclgrind runs (uninitialized values, races; tests/CMakeLists.txt) can
+// leave out the second: its qkv projection (128 -> 384 channels over a padded window) made it most of
+// their work, and head dim 8 runs the same kernel code as head dim 2 with longer loops (the -DHD
+// option sets only trip counts); oclgrind_attention_hd8 runs it alone with the bounds checks.
 // C 32 (head dim 2) on one window with both pads (mask on), on two windows with a right pad only
 // (mask off) and on an unpadded window.
 TEST_CASE("small: windowed attention at head dim 2: masked and unmasked windows") {

@@ -259,7 +259,7 @@ void half_attention_cases(int C, double atol) {
 }
 }  // namespace
 
-// qkv and the heads' outputs are stored in half as well: measured 1.7e-3 (C 128).
+// qkv and the heads' outputs are stored in half as well: measured 1.55e-3 (C 128, these shapes).
 TEST_CASE("fp16 attention block at head dim 8 (the network's) vs the reference: mask on and off") {
   half_attention_cases(128, 3.5e-3);
 }
