@@ -5,7 +5,9 @@
 #define LS 64  // work-group size of se_mean (power of two)
 #endif
 #ifndef CONTIG
-#define CONTIG 1  // 1: each work-item sums a contiguous chunk (CPUs); 0: strided (GPUs, coalesced)
+// 0: work-item l sums elements l, l + LS, ... (GPUs: coalesced); 1: each work-item sums a contiguous
+// chunk; 2: the same in float8 vectors, the tail of HW % 8 elements by work-item 0 (CPUs).
+#define CONTIG 1
 #endif
 #ifndef SQ
 #define SQ 8  // squeezed channels (fc1 outputs)
@@ -19,7 +21,17 @@ __kernel void se_mean(__global const float* restrict in, __global float* restric
   float s = 0.0f;
   if (c < C) {
     __global const float* p = in + (size_t)c * HW;
-#if CONTIG
+#if CONTIG == 2
+    const int nv = HW / 8, chunk = (nv + LS - 1) / LS;
+    const int v0 = lid * chunk, v1 = min(nv, v0 + chunk);
+    float8 s8 = (float8)(0.0f);
+    for (int v = v0; v < v1; ++v) s8 += vload8(v, p);
+    const float4 s4 = s8.lo + s8.hi;
+    const float2 s2 = s4.lo + s4.hi;
+    s = s2.lo + s2.hi;
+    if (lid == 0)
+      for (int i = nv * 8; i < HW; ++i) s += p[i];
+#elif CONTIG
     const int chunk = (HW + LS - 1) / LS;
     const int i0 = lid * chunk, i1 = min(HW, i0 + chunk);
     for (int i = i0; i < i1; ++i) s += p[i];

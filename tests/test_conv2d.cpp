@@ -147,7 +147,7 @@ TEST_CASE("conv2d depthwise, direct") {
   for (const auto& c : depthwise_cases()) run_case(c, seed += 10);
 }
 
-TEST_CASE("conv2d direct, other register tiles (VW=1: the GPU variant; VW=4)") {
+TEST_CASE("conv2d direct, other register tiles (VW=1: the GPU variant; VW=4; depthwise 8x4)") {
   PathScope p(rt::Conv2dPath::Direct);
   unsigned seed = 1300;
   {
@@ -162,6 +162,11 @@ TEST_CASE("conv2d direct, other register tiles (VW=1: the GPU variant; VW=4)") {
     const Case cs[] = {{5, 7, 13, 27, 3, 2, 1, Act::ReLU, false, false},
                        {5, 7, 14, 28, 3, 2, 1, Act::ReLU, false, false}};
     for (const auto& c : cs) run_case(c, seed += 10);
+  }
+  {
+    VecScope v(8, 4);  // depthwise on Intel's CPU runtime: 32-pixel tiles, partial at widths 27, 45, 14
+    const auto dw = depthwise_cases();
+    for (const size_t i : {0, 1, 3, 4}) run_case(dw[i], seed += 10);
   }
 }
 

@@ -55,6 +55,38 @@ TEST_CASE("buffers round-trip and live bytes are tracked") {
   CHECK(c.live_bytes() == before);
 }
 
+// Settings::huge_pages: on a CPU device a buffer of 4 MiB or more is a CL_MEM_USE_HOST_PTR buffer over
+// 2 MiB-aligned host memory (memory.cpp); smaller ones, other devices and huge_pages off get the
+// runtime's own memory. Data round-trip either way, and the handles are released.
+TEST_CASE("huge-page buffers: host-backed on CPU devices from 4 MiB, round-trip, released") {
+  const long live0 = dvanet::rt::live_mem_objects();
+  for (const bool huge : {true, false}) {
+    auto s = dvt::settings();
+    s.huge_pages = huge;
+    dvanet::rt::Context c(dvt::test_device_index(), s);
+    const bool cpu = c.limits().is_cpu;
+    for (const size_t n : {size_t(1) << 20, (size_t(5) << 20) / 4 + 3}) {  // 4 MiB and 5 MiB + 12 bytes
+      CAPTURE(huge);
+      CAPTURE(n);
+      auto v = dvt::randn(n, 7);
+      auto t = c.from_host(v, {int(n)}, "huge-page test");
+      cl_mem_flags flags = 0;
+      void* host = nullptr;
+      REQUIRE(clGetMemObjectInfo(t.mem(), CL_MEM_FLAGS, sizeof flags, &flags, nullptr) == CL_SUCCESS);
+      REQUIRE(clGetMemObjectInfo(t.mem(), CL_MEM_HOST_PTR, sizeof host, &host, nullptr) == CL_SUCCESS);
+      const bool backed = (flags & CL_MEM_USE_HOST_PTR) != 0;
+      CHECK(backed == (huge && cpu && n * 4 >= (size_t(4) << 20)));
+      if (backed) CHECK(reinterpret_cast<uintptr_t>(host) % (uintptr_t(2) << 20) == 0);
+      CHECK(c.to_host(t) == v);
+    }
+    auto small = c.from_host(dvt::randn(1000, 3), {1000}, "small");
+    cl_mem_flags flags = 0;
+    REQUIRE(clGetMemObjectInfo(small.mem(), CL_MEM_FLAGS, sizeof flags, &flags, nullptr) == CL_SUCCESS);
+    CHECK((flags & CL_MEM_USE_HOST_PTR) == 0);
+  }
+  CHECK(dvanet::rt::live_mem_objects() == live0);
+}
+
 TEST_CASE("allocations above CL_DEVICE_MAX_MEM_ALLOC_SIZE are refused with numbers") {
   auto& c = dvt::ctx();
   const size_t too_big = size_t(c.limits().max_alloc) + 1;
@@ -181,7 +213,8 @@ const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",    
                                      "DVANET_CONV2D_VEC",   "DVANET_DEVICE_MEM_LIMIT", "DVANET_CL_DEFER_RELEASE",
                                      "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME",
                                      "DVANET_PRECISION",    "DVANET_CONV3D_MAP",   "DVANET_CONV3D_LOCAL",
-                                     "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD",  "DVANET_CONV2D_DENSE"};
+                                     "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD",  "DVANET_CONV2D_DENSE",
+                                     "DVANET_HUGE_PAGES"};
 struct ClearedEnvironment {
   std::vector<std::pair<std::string, std::string>> saved;
   ClearedEnvironment() {
@@ -230,6 +263,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   CHECK(s.ops.winograd_m == 2);
   CHECK((s.ops.conv3d_cob == 0 && s.ops.conv3d_xb == 0 && s.ops.conv2d_vw == 0 && s.ops.conv2d_xv == 0));
   CHECK((s.mem_limit_global == 0 && s.mem_limit_alloc == 0 && !s.defer_release && s.fault_at == 0));
+  CHECK(s.huge_pages);
   unsetenv("XDG_CACHE_HOME");
   CHECK(rt::settings_for(def).cache_dir == "/tmp/home/.cache/dvanet-cl");
   unsetenv("HOME");
@@ -304,6 +338,10 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   CHECK(rt::settings_for(o).fault_at == 0);
   set("DVANET_CL_DEFER_RELEASE", "0");
   CHECK(!rt::settings_for(o).defer_release);
+  set("DVANET_HUGE_PAGES", "0");
+  CHECK(!rt::settings_for(o).huge_pages);
+  set("DVANET_HUGE_PAGES", "1");
+  CHECK(rt::settings_for(o).huge_pages);
   // The direct conv3d's mapping, work-group, staging and head kernel (issue 21).
   set("DVANET_CONV3D_MAP", "interleaved");
   set("DVANET_CONV3D_LOCAL", "32x4");
@@ -359,6 +397,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
       {"DVANET_DEVICE_MEM_LIMIT", {"lots", "12Q", "-5", "0", "1G:", ":1M", "99999999999999999999999"},
        "expected GLOBAL[:MAX_ALLOC] in bytes"},
       {"DVANET_CL_DEFER_RELEASE", {"yes", "2"}, "expected 0 or 1"},
+      {"DVANET_HUGE_PAGES", {"on", "2", " 1"}, "expected 0 or 1"},
       {"DVANET_CONV3D_MAP", {"row", "Interleaved", "3"}, "expected rows, linear or interleaved"},
       {"DVANET_CONV3D_LOCAL", {"32", "0x1", "32x0", "257x1", "8x65", "8x1x"}, "expected <lw>x<lc> with lw 1..256 and lc 1..64"},
       {"DVANET_CONV3D_STAGE", {"1", "yes"}, "expected off or on"},

@@ -34,12 +34,15 @@ struct VecTile {
   int vw, xv;
 };
 
-// Pixels per vector (VW) and vectors per work-item (XV). CPUs (PoCL): explicit 8-wide vectors;
-// GPUs: scalar lanes, several pixels per work-item.
+// Pixels per vector (VW) and vectors per work-item (XV). CPUs: explicit 8-wide vectors; GPUs: scalar
+// lanes, several pixels per work-item. Depthwise on Intel's CPU runtime: 4 vectors per work-item
+// (op_layers --conv2d 768:768:3:1:64:128:768, AMD EPYC, 2 cores, 3 alternated rounds: 5.2-9.8 ms
+// against 9.8-13.8 with one; 192:192:3:2:128:256:192 2.7-3.5 vs 4.3-6.7); PoCL keeps one (8.1-12.7 vs
+// 9.0-15.8 ms with 4, within its drift).
 VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
   VecTile t;
   if (ctx.limits().is_cpu)
-    t = depthwise ? VecTile{8, 1} : pointwise ? VecTile{8, 2} : VecTile{8, 1};
+    t = depthwise ? VecTile{8, intel_cpu_runtime(ctx) ? 4 : 1} : pointwise ? VecTile{8, 2} : VecTile{8, 1};
   else
     t = VecTile{1, 4};
   // Autotuned for this device (apps/dvanet_tune); depthwise keeps its default.

@@ -83,8 +83,7 @@ static bool wino_cpu_layout(const rt::Context& ctx, int m) {
   const int l = ctx.settings().ops.winograd_layout;
   if (l != 0) return l == 1;
   if (!ctx.limits().is_cpu) return false;
-  const bool simd_work_items = ctx.info().platform.find("Intel") != std::string::npos;
-  return !simd_work_items || m == 4;
+  return !intel_cpu_runtime(ctx) || m == 4;
 }
 
 int wino_cob(const rt::Context& ctx, int cout) {

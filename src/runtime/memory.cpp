@@ -1,6 +1,10 @@
 // Device memory: Buffer, tensors, Context::alloc with its checks against the device's (possibly
 // capped, Settings::mem_limit_*) limits, sub-buffers, scratch buffers and host transfers.
 #include <atomic>
+#include <cstdlib>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "runtime/context.hpp"
 
@@ -25,6 +29,26 @@ cl_mem checked_mem(cl_mem m, cl_int st, const char* call, const std::string& whe
   }
   return m;
 }
+
+// Host memory behind a CPU device's large buffers (Settings::huge_pages): 2 MiB-aligned, rounded up to
+// whole 2 MiB pages, and marked for transparent huge pages. The convolutions walk volumes whose
+// channels lie megabytes apart, so each work-item touches hundreds of distinct 4 KiB pages; with
+// 2 MiB pages the TLB covers them (Intel's CPU runtime, AMD EPYC, 32 -> 32 direct conv3d at full
+// resolution: 5-9 % faster, the network 3.5 %; bench/RESULTS.md). Linux only: elsewhere, and where
+// the kernel's THP mode is "never", the memory is plain aligned memory.
+constexpr size_t kHugePage = size_t(2) << 20;
+constexpr size_t kHugeMinBytes = size_t(4) << 20;  // smaller buffers keep the runtime's own memory
+
+void* huge_host_alloc(size_t bytes) {
+  const size_t n = (bytes + kHugePage - 1) / kHugePage * kHugePage;
+  void* p = std::aligned_alloc(kHugePage, n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  if (p) madvise(p, n, MADV_HUGEPAGE);  // advice only: a refusal leaves ordinary pages
+#endif
+  return p;
+}
+// The runtime calls this once the buffer is really gone (after the commands that used it).
+void CL_CALLBACK free_host(cl_mem, void* p) { std::free(p); }
 
 // A host transfer (`op` "upload" into / "download" from the device buffer `b`) must fit the buffer.
 void check_fits(const char* op, const char* dir, size_t bytes, const Buffer& b, const std::string& what) {
@@ -98,7 +122,24 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
                            std::to_string(live_bytes_ + bytes) + " bytes, above CL_DEVICE_GLOBAL_MEM_SIZE of " +
                            std::to_string(limits_.global_mem) + " bytes on " + info_.name);
   cl_int st = CL_SUCCESS;
-  cl_mem m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, bytes, nullptr, &st);
+  cl_mem m = nullptr;
+  if (limits_.is_cpu && settings_.huge_pages && bytes >= kHugeMinBytes) {
+    // The host memory is freed by the destructor callback; calls outside check() so that the
+    // fault-injection count (Settings::fault_at) is the same with and without huge pages.
+    if (void* host = huge_host_alloc(bytes)) {
+      m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR, bytes, host, &st);
+      if (st != CL_SUCCESS || !m || clSetMemObjectDestructorCallback(m, free_host, host) != CL_SUCCESS) {
+        if (m) {
+          clReleaseMemObject(m);
+          clFinish(queue_);  // nothing can use it; the memory is returned below
+        }
+        std::free(host);
+        m = nullptr;
+        st = CL_SUCCESS;
+      }
+    }
+  }
+  if (!m) m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE, bytes, nullptr, &st);
   if (st == CL_SUCCESS && m == nullptr) st = CL_MEM_OBJECT_ALLOCATION_FAILURE;
   Buffer b(checked_mem(m, st, "clCreateBuffer", what + " (" + std::to_string(bytes) + " bytes)"), bytes, this);
   live_bytes_ += bytes;
