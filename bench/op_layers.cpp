@@ -1,5 +1,5 @@
-// Microbenchmark of one deconv3d or dense conv2d layer shape: median wall time of N runs after a
-// warm-up, and the process CPU seconds of those runs (getrusage: every runtime thread counts), with
+// Microbenchmark of one deconv3d, conv2d or squeeze-excitation layer shape: median and minimum wall
+// time of N runs after a warm-up (the minimum is the steadier figure on a machine whose speed drifts), and the process CPU seconds of those runs (getrusage: every runtime thread counts), with
 // GFLOP/s over the layer's useful multiply-adds (deconv3d: 3.375 taps per output on average).
 //
 //   op_layers [--device N] [--runs 7] --deconv3d CIN:COUT:D:H:W      (input shape; output 2D x 2H x 2W)
@@ -37,8 +37,8 @@ void time_runs(const char* what, double gflop, int runs, dvanet::rt::Context& ct
   }
   const double cpu = (cpu_seconds() - c0) / runs;
   const double m = dvanet::cli::median(t);
-  std::printf("%-40s %7.2f GFLOP  median %8.2f ms  %7.1f GFLOP/s  cpu %7.3f s/run  %7.1f GFLOP/cpu-s\n", what, gflop,
-              m, gflop / (m * 1e-3), cpu, gflop / cpu);
+  std::printf("%-40s %7.2f GFLOP  median %8.2f ms  %7.1f GFLOP/s  min %8.2f ms  cpu %7.3f s/run  %7.1f GFLOP/cpu-s\n",
+              what, gflop, m, gflop / (m * 1e-3), *std::min_element(t.begin(), t.end()), cpu, gflop / cpu);
 }
 
 }  // namespace
