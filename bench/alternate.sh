@@ -10,6 +10,8 @@
 #   VARIANTS="pocl:0 pocl-direct:0:DVANET_CONV3D=direct intel:intel intel-direct:intel:DVANET_CONV3D=direct"
 #   (NAME:DEVICE[:ENV=VALUE,...]; DEVICE "intel" = Intel's runtime, made visible by tools/intel_ocl.sh
 #   in INTEL_OCL_DIR, default $BUILD/intel-ocl). Every variant runs with DVANET_TUNING=off.
+#   BASE=<another build dir>: every variant also runs from that build (as NAME@base, just before
+#   NAME in each round), for before / after comparisons of two commits on the same drifting machine.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 source bench/intel_device.sh
@@ -21,6 +23,14 @@ RUNS=${RUNS:-3}
 THREADS=${THREADS:-2}
 OUT=${OUT:-$BUILD/bench-out}
 VARIANTS=${VARIANTS:-"pocl:0 pocl-direct:0:DVANET_CONV3D=direct intel:intel intel-direct:intel:DVANET_CONV3D=direct"}
+BASE=${BASE:-}
+if [ -n "$BASE" ]; then
+  [ -x "$BASE/dvanet_bench" ] || { echo "alternate.sh: $BASE/dvanet_bench missing" >&2; exit 2; }
+  runs_of() { for v in $VARIANTS; do IFS=: read -r n d e <<<"$v"; echo "$n@base:$d:$e:$BASE" "$n:$d:$e:$BUILD"; done; }
+else
+  runs_of() { for v in $VARIANTS; do IFS=: read -r n d e <<<"$v"; echo "$n:$d:$e:$BUILD"; done; }
+fi
+ALL=$(runs_of | tr '\n' ' ')
 WEIGHTS=${WEIGHTS:-tests/data/e2e/official/weights.ckpt}
 inp="$OUT/in_${SIZE/:/_}.npz"
 onnx="$OUT/onnx/dvanet_${SIZE/:/_}.onnx"
@@ -42,11 +52,11 @@ declare -A ratios=()
 for r in $(seq "$ROUNDS"); do
   line="round $r:"
   declare -A t=()
-  for v in $VARIANTS; do
-    IFS=: read -r name dev envs <<<"$v"
+  for v in $ALL; do
+    IFS=: read -r name dev envs bdir <<<"$v"
     [ "$dev" = intel ] && dev=$intel_dev
     IFS=, read -ra ev <<<"${envs:-}"
-    ms=$(env DVANET_TUNING=off "${ev[@]}" "$BUILD/dvanet_bench" --device "$dev" --weights "$WEIGHTS" --runs "$RUNS" --size "$SIZE" 2>&1 \
+    ms=$(env DVANET_TUNING=off "${ev[@]}" "$bdir/dvanet_bench" --device "$dev" --weights "$WEIGHTS" --runs "$RUNS" --size "$SIZE" 2>&1 \
          | sed -n 's/.*median \([0-9.]*\) ms.*/\1/p' | head -1)
     t[$name]=${ms:-nan}
     line="$line $name ${ms:-failed} ms,"
@@ -54,13 +64,13 @@ for r in $(seq "$ROUNDS"); do
   pms=$("$py" tools/bench/bench_peer.py --peer "$PEER" --inputs "$inp" --size "$SIZE" --runs "$RUNS" --threads "$THREADS" --onnx "$onnx" 2>/dev/null \
         | tail -1 | /usr/bin/python3 -c 'import json,sys; print(json.loads(sys.stdin.read()).get("median_ms","nan"))' 2>/dev/null)
   echo "$line $PEER ${pms:-failed} ms"
-  for v in $VARIANTS; do
+  for v in $ALL; do
     name=${v%%:*}
     ratios[$name]="${ratios[$name]:-} $(/usr/bin/python3 -c "import sys; a,b=float(sys.argv[1]),float(sys.argv[2]); print(f'{a/b:.3f}')" "${t[$name]}" "${pms:-nan}" 2>/dev/null || echo nan)"
   done
   unset t
 done
-for v in $VARIANTS; do
+for v in $ALL; do
   name=${v%%:*}
   /usr/bin/python3 -c "import statistics,sys; r=[float(x) for x in sys.argv[2:]]; print(f'{sys.argv[1]} / $PEER: median {statistics.median(r):.2f} (rounds: {\" \".join(sys.argv[2:])})')" "$name" ${ratios[$name]}
 done

@@ -124,6 +124,17 @@ TEST_CASE("disparity_regression and upsample_trilinear reject bad shapes") {
 
 TEST_CASE("softmax_d_multiply") {
   auto& ctx = dvt::ctx();
+  {
+    // 35 channels: on CPUs a work-item takes 32 channels, so a second group of 3 (its remainder).
+    const int C = 35, D = 5, H = 3, W = 11;
+    const auto in = dvt::randn(size_t(C) * D * H * W, 42);
+    const auto att = dvt::randn(size_t(D) * H * W, 43, 4.0f);
+    auto ti = ctx.from_host(in, {C, D, H, W}, "in");
+    auto ta = ctx.from_host(att, {1, D, H, W}, "att");
+    auto to = ctx.tensor({C, D, H, W}, "out");
+    ops::softmax_d_multiply(ctx, ti, ta, to, "test.softmax_d.35");
+    DVT_CHECK_CLOSE(ctx.to_host(to), dvt::softmax_d_multiply_ref(in, att, C, D, H, W), 1e-6, 1e-5);
+  }
   const int C = 3, D = 7, H = 5, W = 9;
   const auto in = dvt::randn(size_t(C) * D * H * W, 40);
   const auto att = dvt::randn(size_t(D) * H * W, 41, 4.0f);

@@ -4,6 +4,9 @@
 #include "ops/op_util.hpp"
 
 namespace dvanet::ops {
+namespace {
+constexpr int kCpuChannels = 32;  // channels per work-item on CPUs (the network's C_agg has 32)
+}
 namespace detail3d {
 void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.cpp
 }
@@ -20,13 +23,17 @@ void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor
   if (att.mem() == out.mem()) throw InputError(where + ": output cannot alias att");  // (it may alias in)
   detail3d::check_int_range(in, where);
   check_precision(where, in.half(), {&att, &out});
-  // CPU: 8 pixels per work-item as vector lanes; GPU: one pixel per work-item.
-  const int xv = ctx.limits().is_cpu ? 8 : 1;
-  cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply", "-DXV=" + std::to_string(xv) + half_opt(in.half()));
+  // CPU: 8 pixels per work-item as vector lanes, all channels of them in one work-item (the softmax
+  // statistics computed once per pixel, not once per channel); GPU: one pixel and one channel per
+  // work-item. CG is a build option, fixed per device type (C = 32 in the network); the kernel takes
+  // the last group's remainder at run time.
+  const bool cpu = ctx.limits().is_cpu;
+  const int xv = cpu ? 8 : 1, cg = cpu ? kCpuChannels : 1;
+  cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply",
+                           "-DXV=" + std::to_string(xv) + " -DCG=" + std::to_string(cg) + half_opt(in.half()));
   rt::set_args(k, where.c_str(), in, att, out, C, D, H, W);
-  const std::vector<size_t> local =
-      ctx.limits().is_cpu ? std::vector<size_t>{4, 1, 1} : fit_local(ctx, {32, 4, 1});
-  ctx.launch(k, {size_t((W + xv - 1) / xv), size_t(H), size_t(C)}, local, where);
+  const std::vector<size_t> local = cpu ? std::vector<size_t>{4, 1, 1} : fit_local(ctx, {32, 4, 1});
+  ctx.launch(k, {size_t((W + xv - 1) / xv), size_t(H), size_t((C + cg - 1) / cg)}, local, where);
 }
 
 }  // namespace dvanet::ops
