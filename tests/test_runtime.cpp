@@ -55,18 +55,19 @@ TEST_CASE("buffers round-trip and live bytes are tracked") {
   CHECK(c.live_bytes() == before);
 }
 
-// Settings::huge_pages: on a CPU device a buffer of 4 MiB or more is a CL_MEM_USE_HOST_PTR buffer over
-// 2 MiB-aligned host memory (memory.cpp); smaller ones, other devices and huge_pages off get the
-// runtime's own memory. Data round-trip either way, and the handles are released.
+// Settings::huge_pages: a buffer of 4 MiB or more is a CL_MEM_USE_HOST_PTR buffer over 2 MiB-aligned
+// host memory (memory.cpp) on every CPU device with 1, on Intel's CPU runtime with auto (-1); smaller
+// ones, GPUs and 0 get the runtime's own memory. Data round-trip either way, the handles are released.
 TEST_CASE("huge-page buffers: host-backed on CPU devices from 4 MiB, round-trip, released") {
   const long live0 = dvanet::rt::live_mem_objects();
-  for (const bool huge : {true, false}) {
+  for (const int mode : {1, 0, -1}) {
     auto s = dvt::settings();
-    s.huge_pages = huge;
+    s.huge_pages = mode;
     dvanet::rt::Context c(dvt::test_device_index(), s);
-    const bool cpu = c.limits().is_cpu;
+    const bool cpu = c.limits().is_cpu, intel = c.info().platform.find("Intel") != std::string::npos;
+    const bool huge = mode > 0 || (mode < 0 && intel);
     for (const size_t n : {size_t(1) << 20, (size_t(5) << 20) / 4 + 3}) {  // 4 MiB and 5 MiB + 12 bytes
-      CAPTURE(huge);
+      CAPTURE(mode);
       CAPTURE(n);
       auto v = dvt::randn(n, 7);
       auto t = c.from_host(v, {int(n)}, "huge-page test");
@@ -263,7 +264,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   CHECK(s.ops.winograd_m == 2);
   CHECK((s.ops.conv3d_cob == 0 && s.ops.conv3d_xb == 0 && s.ops.conv2d_vw == 0 && s.ops.conv2d_xv == 0));
   CHECK((s.mem_limit_global == 0 && s.mem_limit_alloc == 0 && !s.defer_release && s.fault_at == 0));
-  CHECK(s.huge_pages);
+  CHECK(s.huge_pages == -1);
   unsetenv("XDG_CACHE_HOME");
   CHECK(rt::settings_for(def).cache_dir == "/tmp/home/.cache/dvanet-cl");
   unsetenv("HOME");
@@ -339,9 +340,11 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   set("DVANET_CL_DEFER_RELEASE", "0");
   CHECK(!rt::settings_for(o).defer_release);
   set("DVANET_HUGE_PAGES", "0");
-  CHECK(!rt::settings_for(o).huge_pages);
+  CHECK(rt::settings_for(o).huge_pages == 0);
   set("DVANET_HUGE_PAGES", "1");
-  CHECK(rt::settings_for(o).huge_pages);
+  CHECK(rt::settings_for(o).huge_pages == 1);
+  set("DVANET_HUGE_PAGES", "auto");
+  CHECK(rt::settings_for(o).huge_pages == -1);
   // The direct conv3d's mapping, work-group, staging and head kernel (issue 21).
   set("DVANET_CONV3D_MAP", "interleaved");
   set("DVANET_CONV3D_LOCAL", "32x4");
@@ -397,7 +400,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
       {"DVANET_DEVICE_MEM_LIMIT", {"lots", "12Q", "-5", "0", "1G:", ":1M", "99999999999999999999999"},
        "expected GLOBAL[:MAX_ALLOC] in bytes"},
       {"DVANET_CL_DEFER_RELEASE", {"yes", "2"}, "expected 0 or 1"},
-      {"DVANET_HUGE_PAGES", {"on", "2", " 1"}, "expected 0 or 1"},
+      {"DVANET_HUGE_PAGES", {"on", "2", " 1", "Auto"}, "expected auto, 0 or 1"},
       {"DVANET_CONV3D_MAP", {"row", "Interleaved", "3"}, "expected rows, linear or interleaved"},
       {"DVANET_CONV3D_LOCAL", {"32", "0x1", "32x0", "257x1", "8x65", "8x1x"}, "expected <lw>x<lc> with lw 1..256 and lc 1..64"},
       {"DVANET_CONV3D_STAGE", {"1", "yes"}, "expected off or on"},

@@ -33,9 +33,11 @@ cl_mem checked_mem(cl_mem m, cl_int st, const char* call, const std::string& whe
 // Host memory behind a CPU device's large buffers (Settings::huge_pages): 2 MiB-aligned, rounded up to
 // whole 2 MiB pages, and marked for transparent huge pages. The convolutions walk volumes whose
 // channels lie megabytes apart, so each work-item touches hundreds of distinct 4 KiB pages; with
-// 2 MiB pages the TLB covers them (Intel's CPU runtime, AMD EPYC, 32 -> 32 direct conv3d at full
-// resolution: 5-9 % faster, the network 3.5 %; bench/RESULTS.md). Linux only: elsewhere, and where
-// the kernel's THP mode is "never", the memory is plain aligned memory.
+// 2 MiB pages the TLB covers them (Intel's CPU runtime, AMD EPYC, 2 cores: the direct-path network
+// 1.5-12 % faster in 3 alternated rounds; bench/RESULTS.md). By default on Intel's CPU runtime only:
+// on PoCL 3.1 its difference-volume kernel ran 2.2x and its 1x1x1 convolutions 1.2-1.4x slower over
+// such buffers (host-pointer buffers are handled differently there), the network no faster. Linux
+// only: elsewhere, and where the kernel's THP mode is "never", the memory is plain aligned memory.
 constexpr size_t kHugePage = size_t(2) << 20;
 constexpr size_t kHugeMinBytes = size_t(4) << 20;  // smaller buffers keep the runtime's own memory
 
@@ -123,7 +125,9 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
                            std::to_string(limits_.global_mem) + " bytes on " + info_.name);
   cl_int st = CL_SUCCESS;
   cl_mem m = nullptr;
-  if (limits_.is_cpu && settings_.huge_pages && bytes >= kHugeMinBytes) {
+  const bool intel_cpu = limits_.is_cpu && info_.platform.find("Intel") != std::string::npos;
+  const bool huge = settings_.huge_pages < 0 ? intel_cpu : settings_.huge_pages > 0 && limits_.is_cpu;
+  if (huge && bytes >= kHugeMinBytes) {
     // The host memory is freed by the destructor callback; calls outside check() so that the
     // fault-injection count (Settings::fault_at) is the same with and without huge pages.
     if (void* host = huge_host_alloc(bytes)) {

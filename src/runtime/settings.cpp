@@ -275,7 +275,11 @@ Settings settings_for(const ModelOptions& o) {
     }
   };
   flag("DVANET_CL_DEFER_RELEASE", s.defer_release);
-  flag("DVANET_HUGE_PAGES", s.huge_pages);
+  if (const char* e = set("DVANET_HUGE_PAGES")) {
+    const std::string v = e;
+    if (v != "auto" && v != "0" && v != "1") throw InputError("DVANET_HUGE_PAGES='" + v + "': expected auto, 0 or 1");
+    s.huge_pages = v == "auto" ? -1 : v == "1" ? 1 : 0;
+  }
   if (const char* e = set("DVANET_FAULT_INJECT")) parse_fault(e, "DVANET_FAULT_INJECT", s);
   if (const char* e = set("DVANET_PRECISION")) s.precision = parse_precision(e, "DVANET_PRECISION");
   // The CLBlast conv3d path multiplies float32 matrices: it cannot read half volumes.

@@ -66,9 +66,11 @@ struct Settings {
   // Keep released buffers until the Context is destroyed (oclgrind 21.10's --uninitialized check
   // loses track of a buffer slot that is freed and reused for a larger buffer).
   bool defer_release = false;
-  // CPU devices: buffers of 4 MiB and more live in 2 MiB-aligned host memory advised for transparent
-  // huge pages (memory.cpp, huge_host_alloc). DVANET_HUGE_PAGES=0 turns it off.
-  bool huge_pages = true;
+  // Buffers of 4 MiB and more in 2 MiB-aligned host memory advised for transparent huge pages
+  // (memory.cpp, huge_host_alloc): -1 = auto (Intel's CPU runtime, where it was measured faster; on
+  // PoCL memory-bound kernels ran slower with it), 1 = on every CPU device, 0 = off. GPUs never.
+  // DVANET_HUGE_PAGES=auto|0|1.
+  int huge_pages = -1;
   // When fault_at > 0, the Context's constructor arms set_fault_injection(fault_at, fault_status):
   // the fault_at-th checked OpenCL call from then on (its own calls included) reports fault_status.
   long fault_at = 0;
