@@ -55,8 +55,9 @@ TEST_CASE("buffers round-trip and live bytes are tracked") {
   CHECK(c.live_bytes() == before);
 }
 
-// Settings::huge_pages: a buffer of 4 MiB or more is a CL_MEM_USE_HOST_PTR buffer over 2 MiB-aligned
-// host memory (memory.cpp) on every CPU device with 1, on Intel's CPU runtime with auto (-1); smaller
+// Settings::huge_pages: a buffer of 4 MiB or more is a CL_MEM_USE_HOST_PTR buffer inside 2 MiB-aligned
+// host memory (memory.cpp; its start skewed by a few odd multiples of the base alignment, never
+// more than 16 * 9 units) on every CPU device with 1, on Intel's CPU runtime with auto (-1); smaller
 // ones, GPUs and 0 get the runtime's own memory. Data round-trip either way, the handles are released.
 TEST_CASE("huge-page buffers: host-backed on CPU devices from 4 MiB, round-trip, released") {
   const long live0 = dvanet::rt::live_mem_objects();
@@ -77,7 +78,12 @@ TEST_CASE("huge-page buffers: host-backed on CPU devices from 4 MiB, round-trip,
       REQUIRE(clGetMemObjectInfo(t.mem(), CL_MEM_HOST_PTR, sizeof host, &host, nullptr) == CL_SUCCESS);
       const bool backed = (flags & CL_MEM_USE_HOST_PTR) != 0;
       CHECK(backed == (huge && cpu && n * 4 >= (size_t(4) << 20)));
-      if (backed) CHECK(reinterpret_cast<uintptr_t>(host) % (uintptr_t(2) << 20) == 0);
+      if (backed) {
+        const uintptr_t unit = std::max<uintptr_t>(128, c.limits().base_align);
+        const uintptr_t a = reinterpret_cast<uintptr_t>(host);
+        CHECK(a % unit == 0);
+        CHECK(a % (uintptr_t(2) << 20) < 16 * 9 * unit);  // the skew inside the 2 MiB-aligned block
+      }
       CHECK(c.to_host(t) == v);
     }
     auto small = c.from_host(dvt::randn(1000, 3), {1000}, "small");

@@ -213,6 +213,7 @@ class Context {
   std::map<std::string, Buffer> lent_;  // lend_scratch
   uint64_t live_bytes_ = 0;
   uint64_t peak_bytes_ = 0;
+  unsigned huge_buffers_ = 0;  // huge-page buffers made so far (their start offsets, memory.cpp)
   int programs_compiled_ = 0;
   std::string tag_;
   std::map<std::string, double> kernel_ms_;

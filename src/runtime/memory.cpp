@@ -1,5 +1,6 @@
 // Device memory: Buffer, tensors, Context::alloc with its checks against the device's (possibly
 // capped, Settings::mem_limit_*) limits, sub-buffers, scratch buffers and host transfers.
+#include <algorithm>
 #include <atomic>
 #include <cstdlib>
 #if defined(__linux__)
@@ -33,13 +34,21 @@ cl_mem checked_mem(cl_mem m, cl_int st, const char* call, const std::string& whe
 // Host memory behind a CPU device's large buffers (Settings::huge_pages): 2 MiB-aligned, rounded up to
 // whole 2 MiB pages, and marked for transparent huge pages. The convolutions walk volumes whose
 // channels lie megabytes apart, so each work-item touches hundreds of distinct 4 KiB pages; with
-// 2 MiB pages the TLB covers them (Intel's CPU runtime, AMD EPYC, 2 cores: the direct-path network
-// 1.5-12 % faster in 3 alternated rounds; bench/RESULTS.md). By default on Intel's CPU runtime only:
-// on PoCL 3.1 its difference-volume kernel ran 2.2x and its 1x1x1 convolutions 1.2-1.4x slower over
-// such buffers (host-pointer buffers are handled differently there), the network no faster. Linux
-// only: elsewhere, and where the kernel's THP mode is "never", the memory is plain aligned memory.
+// 2 MiB pages the TLB covers them (Intel's CPU runtime, AMD EPYC, 2 cores, the direct-path network's
+// per-layer sum: 9-14 % less time, every layer class faster; bench/RESULTS.md). By default on Intel's
+// CPU runtime only: on PoCL 3.1 the network ran no faster (0-2 %). Linux only: elsewhere, and where
+// the kernel's THP mode is "never", the memory is plain aligned memory.
 constexpr size_t kHugePage = size_t(2) << 20;
 constexpr size_t kHugeMinBytes = size_t(4) << 20;  // smaller buffers keep the runtime's own memory
+
+// Each such buffer starts `skew` bytes into its 2 MiB-aligned memory, a different small multiple of
+// an odd number of alignment units per buffer: with every buffer at a 2 MiB boundary, the tensors a
+// kernel reads and writes at equal offsets fall into the same cache sets (measured on PoCL 3.1,
+// AMD EPYC: the difference volume 2.4x slower, 85 vs 35 ms, the 1x1x1 convolutions 1.1-1.3x; with
+// the skew as fast as without huge pages).
+size_t huge_skew(unsigned seq, uint64_t base_align) {
+  return size_t(seq % 16) * 9 * size_t(std::max<uint64_t>(128, base_align));
+}
 
 void* huge_host_alloc(size_t bytes) {
   const size_t n = (bytes + kHugePage - 1) / kHugePage * kHugePage;
@@ -130,8 +139,9 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   if (huge && bytes >= kHugeMinBytes) {
     // The host memory is freed by the destructor callback; calls outside check() so that the
     // fault-injection count (Settings::fault_at) is the same with and without huge pages.
-    if (void* host = huge_host_alloc(bytes)) {
-      m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR, bytes, host, &st);
+    const size_t skew = huge_skew(huge_buffers_++, limits_.base_align);
+    if (void* host = huge_host_alloc(bytes + skew)) {
+      m = clCreateBuffer(ctx_, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR, bytes, static_cast<char*>(host) + skew, &st);
       if (st != CL_SUCCESS || !m || clSetMemObjectDestructorCallback(m, free_host, host) != CL_SUCCESS) {
         if (m) {
           clReleaseMemObject(m);

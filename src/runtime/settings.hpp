@@ -68,7 +68,7 @@ struct Settings {
   bool defer_release = false;
   // Buffers of 4 MiB and more in 2 MiB-aligned host memory advised for transparent huge pages
   // (memory.cpp, huge_host_alloc): -1 = auto (Intel's CPU runtime, where it was measured faster; on
-  // PoCL memory-bound kernels ran slower with it), 1 = on every CPU device, 0 = off. GPUs never.
+  // PoCL the network ran no faster), 1 = on every CPU device, 0 = off. GPUs never.
   // DVANET_HUGE_PAGES=auto|0|1.
   int huge_pages = -1;
   // When fault_at > 0, the Context's constructor arms set_fault_injection(fault_at, fault_status):
