@@ -157,7 +157,9 @@ int main(int argc, char** argv) {
       const auto roof = dvanet::roofline(layer_med, costs, ceiling);
       if (profile) std::fputs(dvanet::roofline_text(roof).c_str(), stdout);
       js << (si ? ", " : "") << "{\"height\": " << H << ", \"width\": " << W << ", \"maxdisp\": " << maxdisp
-         << ", \"median_ms\": " << med << ", \"first_ms\": " << first_ms << ", \"load_ms\": " << load_ms
+         << ", \"median_ms\": " << med << ", \"runs_ms\": [";
+      for (size_t k = 0; k < times.size(); ++k) js << (k ? ", " : "") << times[k];
+      js << "], \"first_ms\": " << first_ms << ", \"load_ms\": " << load_ms
          << ", \"gmac\": " << gmac << ", \"peak_bytes\": " << m.peak_device_bytes() << ", \"stages\": {";
       bool c = false;
       for (auto& kv : stage) { js << (c ? ", " : "") << "\"" << kv.first << "\": " << median(kv.second); c = true; }

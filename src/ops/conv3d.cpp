@@ -32,7 +32,7 @@ const rt::LayerChoice* layer_choice(const rt::Context& ctx, bool auto_path, cons
 
 // The tile used for a layer with `cout` output channels (and table key `key`) on this device.
 // `even_xb` for deconv3d.
-Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std::string& key) {
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std::string& key, bool k3s1) {
   Conv3dTile t;
   const auto& ops = ctx.settings().ops;
   // The table's tile applies whatever the global path (it tunes the direct kernel of that layer).
@@ -47,11 +47,16 @@ Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std
     t.cob = ctx.tuning().conv3d_cob;  // autotuned for this device (apps/dvanet_tune)
     t.xb = ctx.tuning().conv3d_xb;
   } else if (ctx.limits().is_cpu) {
-    // AVX2 has 16 vector registers: 16 channels x 4 x = 8 ymm accumulators measured best. Below
-    // 16 channels (never in the network but its 1-channel classifiers) a narrower tile; the 8-wide
-    // one is left out on CPUs to keep the number of programs (builds) down.
+    // AVX2 has 16 vector registers: 16 channels x 4 x = 8 ymm accumulators measured best, and at
+    // 3x3x3 stride 1 x 5 (10 accumulators, one weight vector and one broadcast input at a time: the
+    // weights of a tap serve 5 positions instead of 4; op_conv3d, AMD EPYC, 2 cores, 3 alternated
+    // rounds: 32 -> 32 at 48x64x128 202-236 vs 244-249 ms on Intel's runtime, 187-223 vs 213-244 on
+    // PoCL; 64 -> 64 84-90 vs 92-101 and 85-100 vs 90-105). At stride 2 (7 more inputs per row
+    // segment) x 5 was slower on both (76-123 vs 61-76 ms). Below 16 channels (never in the network
+    // but its 1-channel classifiers) a narrower tile; the 8-wide one is left out on CPUs to keep the
+    // number of programs (builds) down.
     if (cout >= 16) {
-      t = {16, 4};
+      t = {16, k3s1 ? 5 : 4};
     } else if (cout >= 4) {
       t = {4, 8};
     } else {
@@ -221,7 +226,7 @@ static bool head_default(const rt::Context& ctx) {
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
                 const std::string& where, const std::string& key, bool half) {
-  const Conv3dTile t = conv3d_tile(ctx, cout, false, key);
+  const Conv3dTile t = conv3d_tile(ctx, cout, false, key, k == 3 && stride == 1);
   const int ncb = (cout + t.cob - 1) / t.cob;
   const size_t es = half ? 2 : sizeof(float);
   const size_t expect = size_t(ncb) * t.cob * cin * k * k * k * es;

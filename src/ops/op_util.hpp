@@ -82,7 +82,8 @@ struct Conv3dTile {
 // The direct kernel's tile of a layer with `cout` output channels: the settings' override, else the
 // tile of the layer's entry in the per-layer table (`key` = rt::layer_key(); "" = none: the
 // attention block's 1x1 convolutions), else the tuning file's global tile, else the device default.
-Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std::string& key = "");
+// k3s1: the layer is a 3x3x3 stride-1 convolution (the CPU default is 5 x positions wide there).
+Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std::string& key = "", bool k3s1 = false);
 // The per-layer table's entry for `key` (rt::find_layer on the context's tuning and device type);
 // nullptr when the global path setting is not Auto (it forces its path) or the table has none.
 const rt::LayerChoice* layer_choice(const rt::Context& ctx, bool auto_path, const std::string& key);
