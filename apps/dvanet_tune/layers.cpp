@@ -109,16 +109,17 @@ bool ran_as(const std::string& where, const Candidate& c) {
          where.find("im2col") == std::string::npos;
 }
 
-// Direct tiles to try: the device's default for the layer first, then the others of the device type.
-std::vector<std::pair<int, int>> tiles(const rt::Context& ctx, int cout, bool even, bool quick) {
+// Direct tiles to try: the device's default for the layer first (k3s1: a 3x3x3 stride-1 conv3d, whose
+// CPU default is 16x5), then the others of the device type, the nearest widths first.
+std::vector<std::pair<int, int>> tiles(const rt::Context& ctx, int cout, bool even, bool quick, bool k3s1) {
   std::vector<std::pair<int, int>> all;
-  const auto d = ops::detail3d::conv3d_tile(ctx, cout, even);
+  const auto d = ops::detail3d::conv3d_tile(ctx, cout, even, "", k3s1);
   all.push_back({d.cob, d.xb});
   std::vector<std::pair<int, int>> more;
   if (cout < 4)
     more = {{1, 4}, {1, 16}, {4, 8}, {4, 4}};
   else if (ctx.limits().is_cpu)
-    more = {{16, 2}, {8, 4}, {8, 8}, {16, 6}, {4, 8}};
+    more = {{16, 4}, {16, 5}, {8, 8}, {16, 2}, {8, 4}, {16, 6}, {4, 8}};
   else
     more = {{8, 2}, {4, 4}, {4, 8}, {16, 4}, {8, 8}};
   for (auto t : more) {
@@ -180,7 +181,7 @@ std::map<std::string, LayerChoice> tune_layers(rt::Context& ctx, const LayerOpti
     }
     if (op != "conv2d") {
       ctx.set_tuning(base);
-      const auto ts = tiles(ctx, sp.cout, op == "deconv3d", o.quick);
+      const auto ts = tiles(ctx, sp.cout, op == "deconv3d", o.quick, op == "conv3d" && sp.k == 3 && sp.s == 1);
       for (auto [cob, xb] : ts)
         cands.push_back({"direct " + std::to_string(cob) + "x" + std::to_string(xb), {LayerPath::Direct, cob, xb}, ""});
       // The dominant layer (32 -> 32 at full resolution, 14 per pass): the default tile with other
