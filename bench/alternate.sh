@@ -24,13 +24,13 @@ THREADS=${THREADS:-2}
 OUT=${OUT:-$BUILD/bench-out}
 VARIANTS=${VARIANTS:-"pocl:0 pocl-direct:0:DVANET_CONV3D=direct intel:intel intel-direct:intel:DVANET_CONV3D=direct"}
 BASE=${BASE:-}
-if [ -n "$BASE" ]; then
-  [ -x "$BASE/dvanet_bench" ] || { echo "alternate.sh: $BASE/dvanet_bench missing" >&2; exit 2; }
-  runs_of() { for v in $VARIANTS; do IFS=: read -r n d e <<<"$v"; echo "$n@base:$d:$e:$BASE" "$n:$d:$e:$BUILD"; done; }
-else
-  runs_of() { for v in $VARIANTS; do IFS=: read -r n d e <<<"$v"; echo "$n:$d:$e:$BUILD"; done; }
-fi
-ALL=$(runs_of | tr '\n' ' ')
+[ -z "$BASE" ] || [ -x "$BASE/dvanet_bench" ] || { echo "alternate.sh: $BASE/dvanet_bench missing" >&2; exit 2; }
+# Every run of a round as NAME:DEVICE:ENVS:BUILD_DIR (NAME@base first where BASE is set).
+ALL=$(for v in $VARIANTS; do
+  IFS=: read -r n d e <<<"$v"
+  [ -n "$BASE" ] && echo "$n@base:$d:$e:$BASE"
+  echo "$n:$d:$e:$BUILD"
+done | tr '\n' ' ')
 WEIGHTS=${WEIGHTS:-tests/data/e2e/official/weights.ckpt}
 inp="$OUT/in_${SIZE/:/_}.npz"
 onnx="$OUT/onnx/dvanet_${SIZE/:/_}.onnx"

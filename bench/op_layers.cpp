@@ -1,11 +1,12 @@
 // Microbenchmark of one deconv3d, conv2d or squeeze-excitation layer shape: median and minimum wall
-// time of N runs after a warm-up (the minimum is the steadier figure on a machine whose speed drifts), and the process CPU seconds of those runs (getrusage: every runtime thread counts), with
+// time of N runs after a warm-up (the minimum is the steadier figure on a machine whose speed
+// drifts), and the process CPU seconds of those runs (getrusage: every runtime thread counts), with
 // GFLOP/s over the layer's useful multiply-adds (deconv3d: 3.375 taps per output on average).
 //
 //   op_layers [--device N] [--runs 7] --deconv3d CIN:COUT:D:H:W      (input shape; output 2D x 2H x 2W)
 //   op_layers [--device N] [--runs 7] --conv2d CIN:COUT:K:S:H:W[:G]  (groups G, default 1; SiLU)
 //   op_layers [--device N] [--runs 7] --se C:H:W[:SQ]                 (squeeze-excitation, SQ default C/24)
-// Several --deconv3d / --conv2d options run one after the other. Defaults: the network's layers at
+// Several --deconv3d / --conv2d / --se options run one after the other. Defaults: the network's layers at
 // 256x512 / maxdisp 192: deconv3d 64:32:24:32:64 and 128:64:12:16:32, conv2d 32:32:7:1:256:512 and
 // 32:32:5:1:256:512 and 3:32:9:1:256:512.
 #include <algorithm>

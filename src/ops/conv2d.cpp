@@ -42,7 +42,7 @@ struct VecTile {
 VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
   VecTile t;
   if (ctx.limits().is_cpu)
-    t = depthwise ? VecTile{8, intel_cpu_runtime(ctx) ? 4 : 1} : pointwise ? VecTile{8, 2} : VecTile{8, 1};
+    t = depthwise ? VecTile{8, ctx.limits().intel_cpu ? 4 : 1} : pointwise ? VecTile{8, 2} : VecTile{8, 1};
   else
     t = VecTile{1, 4};
   // Autotuned for this device (apps/dvanet_tune); depthwise keeps its default.

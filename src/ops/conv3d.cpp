@@ -218,7 +218,7 @@ static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int s
 // neighbouring work-items onto SIMD lanes (measured 2.4x faster there than the row mapping's 1x8
 // tile; on PoCL 2-3x slower, bench/RESULTS.md).
 static bool head_default(const rt::Context& ctx) {
-  return !ctx.limits().is_cpu || intel_cpu_runtime(ctx);
+  return !ctx.limits().is_cpu || ctx.limits().intel_cpu;
 }
 
 // Launches cl/conv3d.cl. The output plane may be larger than the input's (k == 1 only): positions

@@ -83,7 +83,7 @@ static bool wino_cpu_layout(const rt::Context& ctx, int m) {
   const int l = ctx.settings().ops.winograd_layout;
   if (l != 0) return l == 1;
   if (!ctx.limits().is_cpu) return false;
-  return !intel_cpu_runtime(ctx) || m == 4;
+  return !ctx.limits().intel_cpu || m == 4;
 }
 
 int wino_cob(const rt::Context& ctx, int cout) {

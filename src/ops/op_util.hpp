@@ -25,13 +25,6 @@ inline std::vector<size_t> fit_local(const rt::Context& ctx, std::vector<size_t>
   return want;
 }
 
-// Intel's OpenCL CPU runtime (the second CPU implementation beside PoCL), where some kernels have other
-// measured defaults: it vectorizes scalar kernels across neighbouring work-items (as a GPU does) and
-// pays more per work-item than PoCL, so short work-items lose there (bench/RESULTS.md).
-inline bool intel_cpu_runtime(const rt::Context& ctx) {
-  return ctx.limits().is_cpu && ctx.info().platform.find("Intel") != std::string::npos;
-}
-
 // Work-group size: on CPUs a fixed small shape (PoCL compiles one work-group function per local
 // size, so a size chosen per global shape would recompile for every layer shape), clipped to the
 // device limits; on GPUs the driver chooses (empty).

@@ -50,6 +50,7 @@ Context::Context(int device_index, const Settings& settings, ContextOptions opts
   limits_.max_work_group = device_val<size_t>(device_, CL_DEVICE_MAX_WORK_GROUP_SIZE);
   limits_.compute_units = info_.compute_units;
   limits_.is_cpu = info_.type == "CPU";
+  limits_.intel_cpu = limits_.is_cpu && info_.platform.find("Intel") != std::string::npos;
   limits_.base_align = std::max<uint64_t>(1, device_val<cl_uint>(device_, CL_DEVICE_MEM_BASE_ADDR_ALIGN) / 8);
   {
     cl_uint dims = device_val<cl_uint>(device_, CL_DEVICE_MAX_WORK_ITEM_DIMENSIONS);

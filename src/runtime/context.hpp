@@ -92,6 +92,10 @@ struct DeviceLimits {
   cl_uint compute_units = 0;
   uint64_t base_align = 128;    // CL_DEVICE_MEM_BASE_ADDR_ALIGN, in bytes (sub-buffer origins)
   bool is_cpu = false;
+  // Intel's OpenCL CPU runtime (the second CPU implementation beside PoCL), where some kernels and the
+  // huge-page buffers have other measured defaults: it vectorizes scalar kernels across neighbouring
+  // work-items (as a GPU does) and pays more per work-item than PoCL (bench/RESULTS.md).
+  bool intel_cpu = false;
 };
 
 struct ContextOptions {

@@ -134,8 +134,7 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
                            std::to_string(limits_.global_mem) + " bytes on " + info_.name);
   cl_int st = CL_SUCCESS;
   cl_mem m = nullptr;
-  const bool intel_cpu = limits_.is_cpu && info_.platform.find("Intel") != std::string::npos;
-  const bool huge = settings_.huge_pages < 0 ? intel_cpu : settings_.huge_pages > 0 && limits_.is_cpu;
+  const bool huge = settings_.huge_pages < 0 ? limits_.intel_cpu : settings_.huge_pages > 0 && limits_.is_cpu;
   if (huge && bytes >= kHugeMinBytes) {
     // The host memory is freed by the destructor callback; calls outside check() so that the
     // fault-injection count (Settings::fault_at) is the same with and without huge pages.

@@ -266,15 +266,11 @@ Settings settings_for(const ModelOptions& o) {
       throw InputError(std::string("DVANET_LOCAL_MEM_LIMIT='") + e + "': expected a positive size in bytes (suffix K, M or G)");
   }
   if (const char* e = set("DVANET_DEVICE_MEM_LIMIT")) parse_mem_limit(e, "DVANET_DEVICE_MEM_LIMIT", s);
-  // A 0 / 1 switch.
-  auto flag = [&](const char* name, bool& field) {
-    if (const char* e = set(name)) {
-      const std::string v = e;
-      if (v != "0" && v != "1") throw InputError(std::string(name) + "='" + v + "': expected 0 or 1");
-      field = v == "1";
-    }
-  };
-  flag("DVANET_CL_DEFER_RELEASE", s.defer_release);
+  if (const char* e = set("DVANET_CL_DEFER_RELEASE")) {
+    const std::string v = e;
+    if (v != "0" && v != "1") throw InputError("DVANET_CL_DEFER_RELEASE='" + v + "': expected 0 or 1");
+    s.defer_release = v == "1";
+  }
   if (const char* e = set("DVANET_HUGE_PAGES")) {
     const std::string v = e;
     if (v != "auto" && v != "0" && v != "1") throw InputError("DVANET_HUGE_PAGES='" + v + "': expected auto, 0 or 1");
