@@ -25,7 +25,6 @@ endif()
 find_package(OpenCL REQUIRED)
 find_package(CLBlast REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d videoio)
-find_package(Eigen3 REQUIRED NO_MODULE)
 include(GNUInstallDirs)
 
 # --- OpenCL kernels, embedded as raw strings (rebuilt when any cl/*.cl changes) ---

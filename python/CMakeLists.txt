@@ -28,7 +28,7 @@ target_compile_definitions(dvanet_pylib
   PUBLIC CL_TARGET_OPENCL_VERSION=120 CL_USE_DEPRECATED_OPENCL_1_2_APIS
   PRIVATE DVANET_VERSION="${PROJECT_VERSION}")
 target_compile_options(dvanet_pylib PRIVATE -Wall -Wextra)
-target_link_libraries(dvanet_pylib PUBLIC OpenCL::OpenCL clblast ${OpenCV_LIBS} Eigen3::Eigen)
+target_link_libraries(dvanet_pylib PUBLIC OpenCL::OpenCL clblast ${OpenCV_LIBS})
 target_include_directories(dvanet_pylib SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 file(GLOB _py_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)

@@ -38,7 +38,8 @@ endif()
 # The whole network as a GPU with 32 KB of local memory runs it (DVANET_LOCAL_MEM_LIMIT: the chunked
 # Winograd kernel, direct kernels where no chunk fits), held to the same parity bars as the default run.
 if(TARGET test_network)
-  add_test(NAME network_gpu_local_32k COMMAND test_network "--test-case=official fixture*,end-to-end cases*")
+  add_test(NAME network_gpu_local_32k COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 2 one $<TARGET_FILE:test_network>
+           ::: "--test-case=official fixture*,end-to-end cases*")
   set_tests_properties(network_gpu_local_32k PROPERTIES TIMEOUT 900 LABELS unit
     ENVIRONMENT "DVANET_TUNING=off;DVANET_LOCAL_MEM_LIMIT=32768")
 endif()
@@ -48,12 +49,13 @@ endif()
 # on PoCL through every path: kernel time, 180 s of that stage's 311 test-seconds on the 2-core AMD
 # EPYC, 2026-12-23): the public API's extra outputs, the profiling tables and the weight list; the
 # self-test fixture's parser on hostile files.
-# (the pass pattern: exactly NCASES cases ran, so a renamed case cannot make the filter match nothing)
+# (tests/run_doctest.sh: exactly NCASES cases ran and passed, so a renamed case cannot make the filter
+# match nothing, and the process exited 0, so a sanitizer report after doctest's summary fails)
 function(dvanet_asan_subset name binary filter ncases)
   if(TARGET ${binary})
-    add_test(NAME ${name} COMMAND ${binary} "--test-case=${filter}")
-    set_tests_properties(${name} PROPERTIES TIMEOUT 900 LABELS asan_subset ENVIRONMENT "DVANET_TUNING=off"
-      PASS_REGULAR_EXPRESSION "test cases: +${ncases} \\| +${ncases} passed \\| 0 failed")
+    add_test(NAME ${name} COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh ${ncases} one $<TARGET_FILE:${binary}>
+             ::: "--test-case=${filter}")
+    set_tests_properties(${name} PROPERTIES TIMEOUT 900 LABELS asan_subset ENVIRONMENT "DVANET_TUNING=off")
   endif()
 endfunction()
 dvanet_asan_subset(asan_network_api test_network
@@ -108,19 +110,19 @@ if(TARGET test_kernels_small)
       set_tests_properties(oclgrind_gpu_${_lm}_${_wg} PROPERTIES LABELS oclgrind TIMEOUT 900
         ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     endforeach()
+    # (run_doctest.sh: passes only when that one case ran and the process exited 0)
     add_test(NAME oclgrind_attention_hd8
-             COMMAND ${DVANET_OCLGRIND} --check-api --local-mem-size 32768 --max-wgsize 256 $<TARGET_FILE:test_kernels_small>
-                     "--test-case=${_og_hd8}")
-    # (passes only when that one case ran: a renamed case cannot make the filter match nothing)
+             COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 1 one $<TARGET_FILE:test_kernels_small>
+                     ${DVANET_OCLGRIND} --check-api --local-mem-size 32768 --max-wgsize 256 ::: "--test-case=${_og_hd8}")
     set_tests_properties(oclgrind_attention_hd8 PROPERTIES LABELS oclgrind TIMEOUT 600
-      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}"
-      PASS_REGULAR_EXPRESSION "test cases: +1 \\| +1 passed \\| 0 failed")
+      ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     # A small GPU (work-groups of at most 32): the kernels with a fixed GPU work-group (softmax,
     # regression, upsampling, conv2d's 64-item groups, deconv3d) fit it to the device instead of
     # failing the launch.
     add_test(NAME oclgrind_gpu_wg32
-             COMMAND ${DVANET_OCLGRIND} --check-api --max-wgsize 32 $<TARGET_FILE:test_kernels_small>
-                     "--test-case=small: softmax*,small: trilinear*,small: bilinear*,small: conv2d*,small: deconv*")
+             COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 5 one $<TARGET_FILE:test_kernels_small>
+                     ${DVANET_OCLGRIND} --check-api --max-wgsize 32
+                     ::: "--test-case=small: softmax*,small: trilinear*,small: bilinear*,small: conv2d*,small: deconv*")
     set_tests_properties(oclgrind_gpu_wg32 PROPERTIES LABELS oclgrind TIMEOUT 600
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     # fp16 storage (test_precision: every op's half variant, -DDV_HALF=1), GPU-shaped (32 KB / 256:
@@ -134,18 +136,18 @@ if(TARGET test_kernels_small)
     # attention block at head dim 8: its 128 -> 384 qkv projection is a half 1x1 conv3d that the conv3d
     # cases check, and the attention kernel's half loads and stores are the same code at head dim 2,
     # which this run checks (mask on and off).
-    # After every case has passed with no oclgrind report, the process aborts AT EXIT with glibc's
-    # "free(): corrupted unsorted chunks" when several cases ran in one process (oclgrind 21.10,
-    # 2026-12-18; each case alone exits cleanly; cause not found yet). So this run passes on doctest's
-    # summary lines (PASS_REGULAR_EXPRESSION; the run goes through sh with `|| true`, since CTest
-    # fails an aborted process whatever its output) and fail on any oclgrind report
-    # (FAIL_REGULAR_EXPRESSION) or failed assertion.
+    # A process that ran several cases under oclgrind 21.10 aborts AT EXIT with glibc's
+    # "free(): corrupted unsorted chunks" after every case passed with no report (2026-12-18; each
+    # case alone exits cleanly; cause not found yet). So each case runs in a process of its own
+    # (run_doctest.sh each: the 9 cases listed, each exiting 0 with its case passed), and any
+    # oclgrind report fails the run (FAIL_REGULAR_EXPRESSION).
     if(TARGET test_precision)
       add_test(NAME oclgrind_fp16_gpu
-               COMMAND /bin/sh -c "${DVANET_OCLGRIND} --check-api --data-races --local-mem-size 32768 --max-wgsize 256 $<TARGET_FILE:test_precision> '--test-case-exclude=fp16 conv3d direct on the device default mapping*,fp16 attention block at head dim 8*' 2>&1 || true")
+               COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 9 each $<TARGET_FILE:test_precision>
+                       ${DVANET_OCLGRIND} --check-api --data-races --local-mem-size 32768 --max-wgsize 256
+                       ::: "--test-case-exclude=fp16 conv3d direct on the device default mapping*,fp16 attention block at head dim 8*")
       set_tests_properties(oclgrind_fp16_gpu PROPERTIES LABELS oclgrind TIMEOUT 1800
-        ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}"
-        PASS_REGULAR_EXPRESSION "test cases: +9 \\| +9 passed \\| 0 failed[^\n]*\n[^\n]*assertions: +[0-9]+ \\| +[0-9]+ passed \\| 0 failed")
+        ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
     endif()
     # The canary: the skipped doctest case with a deliberate out-of-bounds read, run alone under
     # oclgrind. It passes only when the output holds oclgrind's report of that read
@@ -184,6 +186,15 @@ foreach(pt synth metrics reference)
   add_test(NAME python_${pt} COMMAND ${CMAKE_SOURCE_DIR}/tools/run_python_tests.sh ${pt})
   set_tests_properties(python_${pt} PROPERTIES LABELS python TIMEOUT 600 SKIP_RETURN_CODE 77)
 endforeach()
+# The generator's tests make their own photographs; with the photograph folder pointing nowhere, a
+# test that read Debian's python3-skimage (installed by neither the README nor .ci/run) would fail
+# here on every machine, not only on a fresh one.
+set_tests_properties(python_synth PROPERTIES ENVIRONMENT "DVANET_SYNTH_PHOTOS=${CMAKE_BINARY_DIR}/no-photographs")
+# Every module / data file the suite's Python code needs comes from a package .ci/run installs
+# (tools/ci/check_deps.py; --selftest first shows the check can fail).
+add_test(NAME ci_dependencies COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/tools/ci/check_deps.py
+         --root ${CMAKE_SOURCE_DIR} --selftest)
+set_tests_properties(ci_dependencies PROPERTIES LABELS python TIMEOUT 120)
 
 # libdvanet.so exports only the public API, namespace dvanet:: (label `package`; the install tree and
 # the .deb are checked by tools/package/check_install.sh and check_deb.sh, a CI stage). Not in the

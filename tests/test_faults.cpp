@@ -127,14 +127,15 @@ TEST_CASE("device memory: a plan above the device's global memory is refused bef
     Model m(options(1024));
     const uint64_t global = m.device().global_mem;
     int side = 0;
-    for (int s : {1024, 2048, 3072, 4096, 6144, 8192})
+    for (int s : {1024, 2048, 3072, 4096, 6144, 8192, 16384})
       if (m.memory_needed(s, s) > global) {
         side = s;
         break;
       }
-    if (side == 0) {
-      MESSAGE("device has " << global << " bytes: even 8192x8192 at maxdisp 1024 fits; real-limit case skipped");
-    } else {
+    // 16384 x 16384 at maxdisp 1024 needs over 600 GiB: every device has a side that exceeds it.
+    INFO("device global memory " << global << " bytes");
+    REQUIRE(side != 0);
+    {
       const ImageRGB8 big = textured(side, side, 0);
       const long c0 = rt::checked_calls();
       try {
@@ -167,7 +168,8 @@ TEST_CASE("device memory: a plan above the device's global memory is refused bef
     CHECK(has(msg, "has 96 MiB"));
   }
   // The refusal leaves the model usable for a size that fits.
-  if (m.memory_needed(kSize, kSize) < (uint64_t(80) << 20)) {
+  REQUIRE(m.memory_needed(kSize, kSize) < (uint64_t(80) << 20));
+  {
     const Outputs o = m.run(textured(kSize, kSize, 0), textured(kSize, kSize, 5));
     CHECK(o.disparity.size() == size_t(kSize) * kSize);
   }

@@ -221,7 +221,7 @@ const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",    
                                      "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME",
                                      "DVANET_PRECISION",    "DVANET_CONV3D_MAP",   "DVANET_CONV3D_LOCAL",
                                      "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD",  "DVANET_CONV2D_DENSE",
-                                     "DVANET_HUGE_PAGES"};
+                                     "DVANET_HUGE_PAGES",   "DVANET_WINOGRAD_LAYOUT", "DVANET_LOCAL_MEM_LIMIT"};
 struct ClearedEnvironment {
   std::vector<std::pair<std::string, std::string>> saved;
   ClearedEnvironment() {
@@ -373,6 +373,21 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   set("DVANET_CONV2D_DENSE", "channels");
   CHECK(rt::settings_for(o).ops.conv2d_dense_map == 2);
   unsetenv("DVANET_CONV2D_DENSE");
+  // The Winograd weight layout and the local-memory cap (a test aid: a GPU's limit on any device).
+  CHECK(rt::settings_for(o).ops.winograd_layout == 0);  // the device's default
+  set("DVANET_WINOGRAD_LAYOUT", "cpu");
+  CHECK(rt::settings_for(o).ops.winograd_layout == 1);
+  set("DVANET_WINOGRAD_LAYOUT", "gpu");
+  CHECK(rt::settings_for(o).ops.winograd_layout == 2);
+  unsetenv("DVANET_WINOGRAD_LAYOUT");
+  CHECK(rt::settings_for(o).ops.local_mem_limit == 0);  // the device's own
+  set("DVANET_LOCAL_MEM_LIMIT", "32768");
+  CHECK(rt::settings_for(o).ops.local_mem_limit == 32768);
+  set("DVANET_LOCAL_MEM_LIMIT", "48K");
+  CHECK(rt::settings_for(o).ops.local_mem_limit == 48u * 1024);
+  set("DVANET_LOCAL_MEM_LIMIT", "1M");
+  CHECK(rt::settings_for(o).ops.local_mem_limit == 1u << 20);
+  unsetenv("DVANET_LOCAL_MEM_LIMIT");
   set("DVANET_DEVICE_MEM_LIMIT", "999999999999999");
   s = rt::settings_for(o);
   CHECK(s.mem_limit_global == 999999999999999ull);
@@ -413,6 +428,9 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
       {"DVANET_CONV3D_HEAD", {"1", "auto"}, "expected off or on"},
       {"DVANET_CONV2D_DENSE", {"pixel", "Channels", "2"}, "expected pixels or channels"},
       {"DVANET_FAULT_INJECT", {"abc", "3:NOPE", "3:5", "-1", "2:"}, "expected N[:STATUS]"},
+      {"DVANET_WINOGRAD_LAYOUT", {"CPU", "gpus", "1"}, "expected cpu or gpu"},
+      {"DVANET_LOCAL_MEM_LIMIT", {"0", "lots", "-1", "32Q", "99999999999999999999999"},
+       "expected a positive size in bytes (suffix K, M or G)"},
   };
   for (const auto& b : bad)
     for (const char* v : b.values) {

@@ -301,9 +301,13 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
     } catch (const dvanet::Error& e) {
       what = e.what();
     }
-    // CLBlast either rejects the unknown name or accepts it (it ignores extra keys in some
-    // versions); either way the Context stays usable.
-    if (!what.empty()) CHECK(what.find("OverrideParameters") != std::string::npos);
+    // CLBlast checks the given names against the kernel's parameter list: a set that lacks the
+    // real parameters is refused (measured: CLBlast 1.5.3), named as the call, and the Context
+    // stays usable with its previous parameters.
+    INFO("what(): " << what);
+    REQUIRE_FALSE(what.empty());
+    CHECK(what.find("OverrideParameters") != std::string::npos);
+    CHECK(what.find("Xgemm parameters of test") != std::string::npos);
     check_conv3d_stride2(ctx);
   }
   std::remove(path.c_str());

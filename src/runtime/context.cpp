@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <fstream>
 
+#include "runtime/device_profiles.hpp"
 #include "runtime/devices.hpp"
 #include "runtime/program_cache.hpp"
 
@@ -58,6 +59,8 @@ Context::Context(int device_index, const Settings& settings, ContextOptions opts
     if (dims) clGetDeviceInfo(device_, CL_DEVICE_MAX_WORK_ITEM_SIZES, sizeof(size_t) * dims,
                               limits_.max_work_item_sizes.data(), nullptr);
   }
+  if (!settings_.device_profile.empty())
+    apply_device_profile(find_device_profile(settings_.device_profile, "device profile"), limits_);
   cl_int st = CL_SUCCESS;
   const std::string where = "device " + std::to_string(device_index) + " (" + info_.name + ")";
   ctx_ = clCreateContext(nullptr, 1, &device_, nullptr, nullptr, &st);
@@ -117,6 +120,13 @@ void Context::set_op_settings(const OpSettings& ops) {
 }
 
 Context::~Context() {
+  if (!settings_.dump_programs.empty()) {
+    try {
+      write_program_dump();
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "dvanet-cl: warning: program dump not written: %s\n", e.what());
+    }
+  }
   // CLBlast caches the programs and kernels it builds per (context, device) in process-wide maps;
   // release them while our context is alive (else they outlive it, and a later context at the
   // same address could even be handed them; under oclgrind the exit-time release corrupted the
@@ -157,6 +167,14 @@ void Context::launch(cl_kernel k, const std::vector<size_t>& global, const std::
   if (!local.empty() && wg > limits_.max_work_group)
     throw DeviceLimitError("work-group of " + std::to_string(wg) + " items exceeds CL_DEVICE_MAX_WORK_GROUP_SIZE " +
                            std::to_string(limits_.max_work_group) + " on " + info_.name + " in " + where);
+  if (!settings_.dump_programs.empty() && !local.empty()) {
+    auto it = kernel_key_.find(k);
+    if (it != kernel_key_.end()) {
+      std::string ls;
+      for (size_t i = 0; i < local.size(); ++i) ls += (i ? "x" : "") + std::to_string(local[i]);
+      uses_[it->second].local_sizes.insert(ls);
+    }
+  }
   cl_event ev = nullptr;
   if (launches_since_sync_++ == 0) first_since_sync_ = where;
   last_since_sync_ = where;

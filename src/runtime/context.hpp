@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -96,6 +97,9 @@ struct DeviceLimits {
   // huge-page buffers have other measured defaults: it vectorizes scalar kernels across neighbouring
   // work-items (as a GPU does) and pays more per work-item than PoCL (bench/RESULTS.md).
   bool intel_cpu = false;
+  // The device profile these limits were planned with (Settings::device_profile; "" = the device's
+  // own, device_profiles.hpp).
+  std::string profile;
 };
 
 struct ContextOptions {
@@ -187,6 +191,18 @@ class Context {
   std::string tuning_path() const;  // "" without a cache directory
   // Number of programs compiled from source (not loaded from the cache) by this context.
   int programs_compiled() const { return programs_compiled_; }
+  // Settings::dump_programs: every (program, options) this context built, with the kernels created
+  // from it, the layers (tags) that used each and the work-groups launched; written at destruction
+  // (program_dump.cpp) as DIR/<program>-<hash>.cl (the exact source the driver was given) and
+  // DIR/plan.json. Empty unless dumping.
+  struct KernelUse {
+    std::string program, options, kernel;
+    std::set<std::string> layers, local_sizes;
+  };
+  const std::map<std::string, KernelUse>& kernel_uses() const { return uses_; }
+  // Writes the dump now (also done by the destructor); returns the number of program files, and
+  // throws DeviceError naming the file it could not write.
+  int write_program_dump() const;
 
  private:
   friend class Buffer;
@@ -221,6 +237,8 @@ class Context {
   int programs_compiled_ = 0;
   std::string tag_;
   std::map<std::string, double> kernel_ms_;
+  std::map<std::string, KernelUse> uses_;        // key: as kernels_ (dump_programs only)
+  std::map<cl_kernel, std::string> kernel_key_;  // kernel -> its key in uses_ (dump_programs only)
 };
 
 // A __local kernel argument of `bytes` bytes (clSetKernelArg with a NULL value).

@@ -33,8 +33,6 @@ std::string hex(uint64_t v) {
   return b;
 }
 
-namespace {
-
 bool mkdirs(const std::string& dir) {
   if (dir.empty()) return false;
   std::string cur;
@@ -48,6 +46,8 @@ bool mkdirs(const std::string& dir) {
   }
   return true;
 }
+
+namespace {
 
 // A cache directory that cannot be written (read-only, full, not a directory) means "no cache": the
 // builds go on from source, with one warning per process however many entries fail.
@@ -208,6 +208,11 @@ cl_program Context::build_program(const std::string& program, const std::string&
 cl_kernel Context::kernel(const std::string& program, const std::string& name, const std::string& options) {
   const std::string pkey = program + "\n" + options;
   const std::string kkey = pkey + "\n" + name;
+  if (!settings_.dump_programs.empty()) {
+    KernelUse& u = uses_[kkey];
+    if (u.kernel.empty()) u.program = program, u.options = options, u.kernel = name;
+    u.layers.insert(tag_.empty() ? "untagged" : tag_);
+  }
   if (auto it = kernels_.find(kkey); it != kernels_.end()) return it->second;
   cl_program p;
   if (auto it = programs_.find(pkey); it != programs_.end()) {
@@ -220,6 +225,7 @@ cl_kernel Context::kernel(const std::string& program, const std::string& name, c
   cl_kernel k = clCreateKernel(p, name.c_str(), &st);
   check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
   kernels_[kkey] = k;
+  if (!settings_.dump_programs.empty()) kernel_key_[k] = kkey;
   return k;
 }
 

@@ -8,6 +8,7 @@ namespace dvanet::rt {
 
 uint64_t fnv1a(const std::string& s, uint64_t h = 1469598103934665603ull);
 std::string hex(uint64_t v);  // 16 lower-case hex digits
+bool mkdirs(const std::string& dir);  // mkdir -p; false when a part cannot be made
 
 // Cache file: magic, u64 key length, key, u64 binary length, binary, u64 fnv1a(binary). read_cache
 // returns false (and the caller rebuilds, then rewrites the entry) for a missing, foreign, truncated or

@@ -2,6 +2,8 @@
 // one of the library (and of apps/ and bench/) that reads the environment.
 #include "runtime/settings.hpp"
 
+#include "runtime/device_profiles.hpp"
+
 #define CL_TARGET_OPENCL_VERSION 120
 #include <CL/cl.h>
 #include <CL/cl_ext.h>
@@ -276,6 +278,8 @@ Settings settings_for(const ModelOptions& o) {
     if (v != "auto" && v != "0" && v != "1") throw InputError("DVANET_HUGE_PAGES='" + v + "': expected auto, 0 or 1");
     s.huge_pages = v == "auto" ? -1 : v == "1" ? 1 : 0;
   }
+  if (const char* e = set("DVANET_DEVICE_PROFILE")) s.device_profile = find_device_profile(e, "DVANET_DEVICE_PROFILE").name;
+  if (const char* e = set("DVANET_DUMP_PROGRAMS")) s.dump_programs = e;
   if (const char* e = set("DVANET_FAULT_INJECT")) parse_fault(e, "DVANET_FAULT_INJECT", s);
   if (const char* e = set("DVANET_PRECISION")) s.precision = parse_precision(e, "DVANET_PRECISION");
   // The CLBlast conv3d path multiplies float32 matrices: it cannot read half volumes.

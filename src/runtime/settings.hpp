@@ -71,6 +71,11 @@ struct Settings {
   // PoCL the network ran no faster), 1 = on every CPU device, 0 = off. GPUs never.
   // DVANET_HUGE_PAGES=auto|0|1.
   int huge_pages = -1;
+  // Plan as this device would (device_profiles.hpp; DVANET_DEVICE_PROFILE=NAME; "" = the device's own).
+  std::string device_profile;
+  // Write the programs this Context builds, as the driver got them, and their uses to this folder at
+  // destruction (DVANET_DUMP_PROGRAMS=DIR, `dvanet_cl --dump-programs DIR`; "" = off).
+  std::string dump_programs;
   // When fault_at > 0, the Context's constructor arms set_fault_injection(fault_at, fault_status):
   // the fault_at-th checked OpenCL call from then on (its own calls included) reports fault_status.
   long fault_at = 0;

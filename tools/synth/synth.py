@@ -85,17 +85,31 @@ def _resize(img: np.ndarray, w: int, h: int) -> np.ndarray:
     return np.stack(chans, -1).astype(np.float32)
 
 
-def load_photos(data_dir: str = SKIMAGE_DATA) -> List[np.ndarray]:
-    """float32 RGB images in [0, 255]; grayscale images are kept single-channel-replicated."""
+def photo_dir() -> str:
+    """Where the photographs are read from: $DVANET_SYNTH_PHOTOS, else Debian's python3-skimage."""
+    return os.environ.get("DVANET_SYNTH_PHOTOS") or SKIMAGE_DATA
+
+
+def load_photos(data_dir: Optional[str] = None) -> List[np.ndarray]:
+    """float32 RGB images in [0, 255] (grayscale replicated to 3 channels), every file of
+    PHOTO_FILES from `data_dir` (default photo_dir()). A missing folder or file is an error, never
+    a silent change of the generated scenes: the same seed must render the same data on every
+    machine. Procedural textures only is an explicit choice: pass photos=[] to the generator."""
     from PIL import Image
+    data_dir = photo_dir() if data_dir is None else data_dir
+    names = [n for n in PHOTO_FILES if not any(e in n for e in EXCLUDED)]
+    if not os.path.isdir(data_dir):
+        raise FileNotFoundError(
+            f"synth: photograph folder {data_dir} not found (Debian's python3-skimage installs it: "
+            f"apt-get install python3-skimage; or set DVANET_SYNTH_PHOTOS, or pass photos=[] for "
+            f"procedural textures only)")
+    missing = [n for n in names if not os.path.isfile(os.path.join(data_dir, n))]
+    if missing:
+        raise FileNotFoundError(f"synth: {len(missing)} of {len(names)} photographs missing in "
+                                f"{data_dir}: {', '.join(missing)}")
     out = []
-    for name in PHOTO_FILES:
-        if any(e in name for e in EXCLUDED):
-            continue
-        p = os.path.join(data_dir, name)
-        if not os.path.exists(p):
-            continue
-        im = Image.open(p)
+    for name in names:
+        im = Image.open(os.path.join(data_dir, name))
         if im.mode == "RGBA":
             bg = Image.new("RGB", im.size, (128, 128, 128))
             bg.paste(im, mask=im.split()[3])
@@ -109,7 +123,15 @@ class TextureBank:
     """Generates (H, Wt, 3) float32 textures in [0, 255] (may exceed before clipping)."""
 
     def __init__(self, photos: Optional[List[np.ndarray]] = None):
-        self.photos = load_photos() if photos is None else photos
+        """photos None: every photograph of load_photos() (an error when one is missing);
+        a list (possibly empty): exactly those images. `source` says which, for logs."""
+        if photos is None:
+            self.photos = load_photos()
+            self.source = f"{len(self.photos)} photographs from {photo_dir()}"
+        else:
+            self.photos = list(photos)
+            self.source = (f"{len(self.photos)} photographs given by the caller" if self.photos
+                           else "no photographs (procedural textures only, chosen by the caller)")
 
     # -- procedural ------------------------------------------------------------------------------
     @staticmethod

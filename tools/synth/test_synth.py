@@ -10,13 +10,17 @@ What is checked (photometric effects OFF, float colours before 8-bit quantizatio
    x - d) reproduces the left view on non-occluded pixels whose two interpolation taps lie on the
    same surface, max |diff| <= 0.5 grey levels (the residual is the interpolation error of a
    smooth signal, not a geometric error).
-3. full generator (all textures, slants): same comparison, mean |diff| <= 2.0 levels and
-   median <= 0.75 levels on non-occluded interior pixels (high-frequency textures are resampled
-   twice, so single pixels may differ more); the geometry is exact: the right-view disparity
+3. full generator (all textures, slants; photographs made by this test, so that no installed
+   package changes the scenes): same comparison, over 20 scenes the median of the per-scene mean
+   |diff| <= 1.6 levels and the median of the per-scene medians <= 1.0 level on non-occluded
+   interior pixels (high-frequency textures are resampled twice, so single pixels and single
+   scenes may differ more); the geometry is exact: the right-view disparity
    map, interpolated at x_r = x - d, equals d to 1e-4 px on the same pixels.
 4. occlusion mask: every pixel marked occluded either leaves the right frame or is covered in
    the right view by a surface with a larger disparity; depth target == 1/max(d, 1).
 5. determinism: the held-out set is identical for the same seed.
+6. photographs: load_photos reads every listed file of a folder, and a missing folder or file is
+   an error naming it (never a silent change of the generated data); photos=[] is procedural only.
 """
 import os
 import sys
@@ -28,7 +32,30 @@ import synth  # noqa: E402
 from synth import Layer, SceneGenerator, Everything, Ellipse, Polygon, Blob  # noqa: E402
 
 H, W, MAXD = 96, 192, 64
-GEN = SceneGenerator(MAXD)
+
+
+def synthetic_photos(seed=11, n=4):
+    """Photograph-like images made here (smooth shading, sharp-edged regions, fine grain), so that
+    the generator's photo-texture path is exercised with the same pixels on every machine, whatever
+    is installed (the training itself reads Debian's python3-skimage photographs: load_photos)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        h, w = int(rng.integers(150, 260)), int(rng.integers(200, 340))
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        img = np.empty((h, w, 3), np.float32)
+        img[:] = rng.uniform(40, 200, 3)
+        img += (rng.uniform(-0.3, 0.3) * xx + rng.uniform(-0.3, 0.3) * yy)[..., None]
+        for _ in range(int(rng.integers(4, 12))):
+            cx, cy, r = rng.uniform(0, w), rng.uniform(0, h), rng.uniform(8, 60)
+            m = (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
+            img[m] = rng.uniform(0, 255, 3)
+        img += rng.normal(0, rng.uniform(1, 12), (h, w, 1)).astype(np.float32)
+        out.append(np.clip(img, 0, 255).astype(np.float32))
+    return out
+
+
+GEN = SceneGenerator(MAXD, photos=synthetic_photos())
 
 
 def warp_right_to_left(right, disp):
@@ -123,8 +150,15 @@ def test_random_scenes():
         assert gerr.size == 0 or gerr.max() <= 1e-4, (trial, gerr.max())
         assert np.all(s["depth"] == (1.0 / np.maximum(d, 1.0)).astype(np.float32))
     st = np.array(stats)
-    assert st[:, 0].mean() <= 2.0, st[:, 0].mean()
-    assert np.median(st[:, 1]) <= 0.75, np.median(st[:, 1])
+    # Per-trial means are heavy-tailed (0.2 to 14 levels: one high-frequency texture resampled
+    # twice dominates a trial), so both bounds are on medians over the 20 trials. Measured over
+    # seeds 0-29 of this test (synthetic photos): median of per-trial means 0.48-1.38 (this seed
+    # 0.59), median of per-trial medians 0.20-0.86 (this seed 0.20). The bounds sit above every
+    # seed's value and below what a geometric error gives: warping by d + 0.5 px here yields
+    # 2.19 / 1.45, by d + 0.25 px 1.22 / 0.82 (the median of medians bound catches neither alone
+    # at 0.25; the exact-geometry check above does).
+    assert np.median(st[:, 0]) <= 1.6, np.median(st[:, 0])
+    assert np.median(st[:, 1]) <= 1.0, np.median(st[:, 1])
     return st
 
 
@@ -163,16 +197,57 @@ def test_fixed_set_deterministic():
         assert x["left"].dtype == np.uint8 and x["left"].shape == (64, 128, 3)
 
 
+def test_photo_loading():
+    import tempfile
+    from PIL import Image
+    names = [n for n in synth.PHOTO_FILES if not any(e in n for e in synth.EXCLUDED)]
+    with tempfile.TemporaryDirectory() as tmp:
+        missing_dir = os.path.join(tmp, "nowhere")
+        for bad, want in ((missing_dir, "nowhere"),):
+            try:
+                synth.load_photos(bad)
+            except FileNotFoundError as e:
+                assert want in str(e) and "python3-skimage" in str(e), str(e)
+            else:
+                raise AssertionError("load_photos accepted a missing folder")
+        rng = np.random.default_rng(5)
+        for i, n in enumerate(names):
+            a = rng.integers(0, 256, (8 + i, 12, 3), dtype=np.uint8)
+            im = Image.fromarray(a) if i % 3 else Image.fromarray(a[..., 0])   # grey ones too
+            im.save(os.path.join(tmp, n), quality=95) if n.endswith(".jpg") else \
+                im.save(os.path.join(tmp, n))
+        photos = synth.load_photos(tmp)
+        assert len(photos) == len(names)
+        assert all(p.dtype == np.float32 and p.ndim == 3 and p.shape[2] == 3 for p in photos)
+        assert [p.shape[0] for p in photos] == [8 + i for i in range(len(names))]
+        os.environ["DVANET_SYNTH_PHOTOS"] = tmp
+        try:
+            bank = synth.TextureBank()
+            assert len(bank.photos) == len(names) and tmp in bank.source, bank.source
+        finally:
+            del os.environ["DVANET_SYNTH_PHOTOS"]
+        os.remove(os.path.join(tmp, names[-1]))
+        try:
+            synth.load_photos(tmp)
+        except FileNotFoundError as e:
+            assert names[-1] in str(e) and "1 of" in str(e), str(e)
+        else:
+            raise AssertionError("load_photos accepted a folder with a photograph missing")
+    assert synth.TextureBank([]).photos == [] and "procedural" in synth.TextureBank([]).source
+
+
 if __name__ == "__main__":
     test_integer_disparity_exact()
     print("integer disparities: exact (max err <= 1e-3)")
     w = test_slanted_smooth_textures()
     print(f"slanted planes, smooth textures: max err {w:.3f} levels (tol 0.5)")
     st = test_random_scenes()
-    print(f"random scenes: mean err {st[:, 0].mean():.3f} (tol 2.0), median of medians "
-          f"{np.median(st[:, 1]):.3f} (tol 0.75); geometry exact to 1e-4 px")
+    print(f"random scenes: median of mean errors {np.median(st[:, 0]):.3f} (tol 1.6), median of "
+          f"medians {np.median(st[:, 1]):.3f} (tol 1.0); geometry exact to 1e-4 px")
     test_occlusion_semantics()
     print("occlusion mask semantics: OK")
     test_fixed_set_deterministic()
     print("fixed set deterministic: OK")
+    test_photo_loading()
+    print("photographs: loaded from a folder, missing folder / file rejected by name: OK")
     print("ALL PASSED")

@@ -259,6 +259,7 @@ def main(argv=None):
     log(f"torch {torch.__version__}, threads {torch.get_num_threads()}")
 
     gen = synth.SceneGenerator(args.maxdisp, variant=args.synth)
+    log(f"textures: {gen.bank.source}")
     hh, hw_ = hw(args.heldout_crop)
     # the held-out set always comes from the v1 generator (comparable across stages)
     heldout = synth.make_fixed_set(args.heldout_n, hh, hw_, args.maxdisp, seed=HELDOUT_SEED,

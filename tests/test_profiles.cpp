@@ -1,0 +1,155 @@
+// Device profiles (src/runtime/device_profiles.hpp) and the program dump (program_dump.cpp):
+//  * every built-in profile is a sane record; an unknown name is refused naming the known ones;
+//  * a Context with a profile plans as that device (GPU type, its local-memory kind) with every
+//    size capped by the real device's, and its launchers choose the GPU kernels: a 3x3x3 conv3d
+//    takes the interleaved mapping instead of PoCL's row mapping, with results equal to the CPU
+//    reference within the conv3d bars;
+//  * DVANET_DUMP_PROGRAMS writes each program as the exact source its driver got and plan.json
+//    naming the options, kernels, layers and work-groups; nothing is left half-written.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <set>
+#include <string>
+#include <unistd.h>
+
+#include "ops/ops.hpp"
+#include "reference_ops.hpp"
+#include "runtime/device_profiles.hpp"
+#include "runtime/embedded.hpp"
+#include "test_util.hpp"
+
+namespace rt = dvanet::rt;
+namespace ops = dvanet::ops;
+namespace fs = std::filesystem;
+
+TEST_CASE("device profiles: every built-in record is complete and an unknown name is refused") {
+  const auto& all = rt::device_profiles();
+  std::set<std::string> names;
+  for (const auto& p : all) {
+    INFO(p.name);
+    CHECK(names.insert(p.name).second);  // unique
+    CHECK(p.local_mem >= 16 * 1024);
+    CHECK(p.max_work_group >= 64);
+    CHECK(p.max_work_item[0] >= 64);
+    CHECK(p.preferred_multiple >= 1);
+    CHECK(p.compute_units >= 1);
+    CHECK(p.max_alloc <= p.global_mem);
+    CHECK(p.max_alloc >= (uint64_t(1) << 30));
+    CHECK(&rt::find_device_profile(p.name, "x") == &p);
+  }
+  for (const char* want : {"nvidia-h100", "nvidia-rtx4090", "amd-mi250", "amd-rx7900", "intel-arc-a770",
+                           "arm-mali-g710", "pocl-cpu"})
+    CHECK(names.count(want) == 1);
+  const std::string e = dvt::error_of([] { rt::find_device_profile("nvidia-h1000", "DVANET_DEVICE_PROFILE"); });
+  CHECK(e.find("DVANET_DEVICE_PROFILE='nvidia-h1000': unknown device profile (known: nvidia-h100,") == 0);
+  CHECK(e.find("arm-mali-g710") != std::string::npos);
+}
+
+TEST_CASE("device profiles: a Context plans as the profile's device, capped by the real one") {
+  const auto real = dvt::make_context()->limits();
+  for (const auto& p : rt::device_profiles()) {
+    INFO(p.name);
+    auto s = dvt::settings();
+    s.device_profile = p.name;
+    auto c = dvt::make_context(s);
+    const auto& l = c->limits();
+    CHECK(l.profile == p.name);
+    CHECK(l.is_cpu == p.is_cpu);
+    CHECK(l.intel_cpu == p.intel_cpu);
+    CHECK(l.local_mem_dedicated == p.local_mem_dedicated);
+    CHECK(l.local_mem == std::min<uint64_t>(real.local_mem, p.local_mem));
+    CHECK(l.max_work_group == std::min(real.max_work_group, p.max_work_group));
+    CHECK(l.global_mem == std::min(real.global_mem, p.global_mem));
+    CHECK(l.max_alloc <= std::min(real.max_alloc, p.max_alloc));
+    CHECK(l.compute_units == std::min<cl_uint>(real.compute_units, p.compute_units));
+    REQUIRE(l.max_work_item_sizes.size() == real.max_work_item_sizes.size());
+    for (size_t i = 0; i < l.max_work_item_sizes.size() && i < 3; ++i)
+      CHECK(l.max_work_item_sizes[i] == std::min(real.max_work_item_sizes[i], p.max_work_item[i]));
+  }
+  // The environment variable reaches the settings.
+  setenv("DVANET_DEVICE_PROFILE", "amd-mi250", 1);
+  CHECK(dvt::settings().device_profile == "amd-mi250");
+  setenv("DVANET_DEVICE_PROFILE", "gpu", 1);
+  CHECK(dvt::error_of([] { dvt::settings(); }).find("DVANET_DEVICE_PROFILE='gpu': unknown device profile") == 0);
+  unsetenv("DVANET_DEVICE_PROFILE");
+  CHECK(dvt::settings().device_profile.empty());
+}
+
+namespace {
+// One 3x3x3 stride-1 conv3d (16 -> 24 channels, an odd volume) on a context with `s`; returns the
+// launch description and checks the result against the CPU reference (test_conv3d's bars).
+std::string conv3d_on(const rt::Settings& s) {
+  auto c = dvt::make_context(s);
+  const int cin = 16, cout = 24, D = 3, H = 5, W = 37;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 7);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 8, 0.2f);
+  const auto b = dvt::randn(size_t(cout), 9, 0.5f);
+  int Do, Ho, Wo;
+  const auto ref = dvt::conv3d_ref(in, cin, D, H, W, w, b, cout, 3, 1, ops::Act::LeakyReLU, nullptr, Do, Ho, Wo);
+  auto cw = ops::conv3d_weights(*c, w, b, cout, cin, 3, 1, "profile.conv3d");
+  auto tin = c->from_host(in, {cin, D, H, W}, "in");
+  auto tout = c->tensor({cout, Do, Ho, Wo}, "out");
+  ops::conv3d(*c, tin, tout, cw, ops::Act::LeakyReLU, nullptr);
+  DVT_CHECK_CLOSE(c->to_host(tout), ref, 2e-5, 1e-4);
+  return c->last_launch();
+}
+}  // namespace
+
+TEST_CASE("device profiles: a GPU profile's plan runs the GPU kernels on this device, with the same results") {
+  auto s = dvt::settings();
+  s.ops.conv3d_path = rt::Conv3dPath::Direct;
+  const std::string own = conv3d_on(s);
+  s.device_profile = "nvidia-h100";
+  const std::string gpu = conv3d_on(s);
+  INFO("own: " << own << " | nvidia-h100: " << gpu);
+  CHECK(gpu.find("interleaved") != std::string::npos);  // GPUs: the interleaved mapping
+  if (dvt::make_context()->limits().is_cpu) CHECK(own.find("interleaved") == std::string::npos);
+}
+
+TEST_CASE("program dump: every program as its driver got it, and plan.json naming options, kernels, layers") {
+  const fs::path dir = fs::temp_directory_path() / ("dvanet_dump_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  auto s = dvt::settings();
+  s.device_profile = "amd-rx7900";
+  s.dump_programs = (dir / "sub").string();  // created on demand
+  s.ops.conv3d_path = rt::Conv3dPath::Direct;
+  conv3d_on(s);  // the Context writes the dump when it is destroyed
+  const auto files = dvt::files_in(dir / "sub");
+  REQUIRE(std::count(files.begin(), files.end(), "plan.json") == 1);
+  const std::string plan = dvt::slurp((dir / "sub" / "plan.json").string());
+  INFO(plan);
+  CHECK(plan.find("\"profile\": \"amd-rx7900\"") != std::string::npos);
+  CHECK(plan.find("\"max_work_group\": ") != std::string::npos);
+  CHECK(plan.find("\"layers\": [\"profile.conv3d\"]") != std::string::npos);
+  CHECK(plan.find("\"name\": \"conv3d\"") != std::string::npos);
+  CHECK(plan.find("-DXINTERLEAVE=1") != std::string::npos);
+  CHECK(plan.find("\"local_sizes\": [\"") != std::string::npos);
+  int cl_files = 0;
+  for (const auto& f : files) {
+    CHECK(f.find(".tmp") == std::string::npos);  // nothing half-written
+    if (f.size() < 3 || f.substr(f.size() - 3) != ".cl") continue;
+    ++cl_files;
+    CHECK(plan.find("\"file\": \"" + f + "\"") != std::string::npos);
+    const std::string program = f.substr(0, f.rfind('-'));
+    const auto it = rt::embedded_sources().find(program);
+    REQUIRE(it != rt::embedded_sources().end());
+    CHECK(dvt::slurp((dir / "sub" / f).string()) == it->second);
+  }
+  CHECK(cl_files >= 1);
+  // A folder that cannot be made: a clear error from write_program_dump (the destructor warns).
+  dvt::write_file((dir / "file").string(), "x");
+  auto s2 = dvt::settings();
+  s2.dump_programs = (dir / "file" / "sub").string();
+  auto c = dvt::make_context(s2);
+  std::string what;
+  try {
+    c->write_program_dump();
+  } catch (const dvanet::DeviceError& e) {
+    what = e.what();
+  }
+  CHECK(what.find("program dump: cannot create the folder") != std::string::npos);
+  c.reset();  // its destructor only warns
+  fs::remove_all(dir);
+}

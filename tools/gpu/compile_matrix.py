@@ -1,0 +1,368 @@
+#!/usr/bin/python3
+"""Compile every program a GPU profile's plan uses with the GPU vendors' compilers, no GPU needed.
+
+Input: program dumps (DVANET_DUMP_PROGRAMS=DIR with DVANET_DEVICE_PROFILE=NAME: DIR/plan.json and
+the exact sources; tools/gpu/run_matrix.sh makes them). Each distinct (source, options) is compiled
+once per target and every kernel of it is reported:
+
+  target       compiler                                              per kernel
+  nvidia-sm80  clang-15 (nvptx64, libclc) -> PTX -> ptxas -arch=sm_80  registers, stack, spill bytes,
+  nvidia-sm90  same PTX -> ptxas -arch=sm_90                          shared memory, occupancy
+  amd-gfx90a   clang-15 amdgcn + libclc (-Rpass-analysis=             VGPRs, AGPRs, scratch, spills,
+  amd-gfx1100    kernel-resource-usage)                               LDS, waves per SIMD
+  intel-dg2    ocloc (Debian's intel-opencl-icd) + ocloc disasm       SIMD width, GRF, scratch, SLM
+  intel-pvc    same, -device pvc
+
+NVIDIA occupancy is computed here at the work-group the plan launched (the largest of its local
+sizes) with the published per-SM limits (65,536 registers, 2,048 threads, 32 blocks; 228 KiB shared
+memory on sm_90, 164 KiB on sm_80; registers allocated per warp in units of 256); AMD's is the
+compiler's own figure (waves per SIMD); Intel's the SIMD width the compiler chose.
+
+Checks (exit status 1 on a failure, each printed):
+  * every program compiles for every target;
+  * no kernel of a hot op (the 3D convolutions and deconvolutions, attention, regression, 2D
+    convolutions) spills or uses scratch on any target, nor falls back to SIMD8 on Intel, except
+    the kernels in KNOWN_SPILLS (the debt being worked on; each with its reason). A kernel listed
+    there that no longer spills is reported, so the list only shrinks.
+
+Output: --json FILE (every row), --markdown FILE (the table docs/gpu.md embeds; --docs FILE
+replaces the text between its `<!-- compile-matrix:begin -->` and `<!-- compile-matrix:end -->`).
+Tools: clang-15 and /usr/lib/clc (Debian clang-15, libclc-15), ocloc (intel-opencl-icd), ptxas
+($PTXAS, else found under --ptxas-root; tools/gpu/run_matrix.sh unpacks PyPI's
+nvidia-cuda-nvcc-cu12 wheel there). A missing tool fails the run, naming it, unless --targets
+leaves its targets out.
+"""
+import argparse
+import concurrent.futures
+import glob
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+
+TARGETS = ["nvidia-sm80", "nvidia-sm90", "amd-gfx90a", "amd-gfx1100", "intel-dg2", "intel-pvc"]
+CLC = "/usr/lib/clc"
+# Kernels of the ops whose spills matter (the network's time is in them).
+HOT = re.compile(r"^(conv3d|conv3d_head|conv3d_wino\w*|deconv3d\w*|attn\w*|regression\w*|conv2d\w*|softmax_d\w*)$")
+# Known spills: (kernel, target prefix) -> reason. Shrinks only (a listed kernel that compiles
+# clean is reported as a failure until it is removed from here).
+KNOWN_SPILLS = {
+    ("conv3d_wino_chunked", "nvidia"): "chunked Winograd: 16 output channels x 64 products per work-item "
+                                       "do not fit 255 registers (docs/gpu.md, the rebuild is open)",
+    ("conv3d_wino_chunked", "amd"): "same kernel: 256 VGPRs then scratch",
+    ("conv3d_wino_chunked", "intel"): "same kernel: spills at SIMD8",
+    ("conv3d_wino", "nvidia"): "whole-block Winograd: same register block",
+    ("conv3d_wino", "amd"): "whole-block Winograd: same register block",
+    ("conv3d_wino", "intel"): "whole-block Winograd: same register block",
+}
+# Intel's old patch-token binaries (ocloc disasm PTM.txt): token numbers and field positions.
+TOK_ALLOCATE_LOCAL_SURFACE = 15      # payload word 1: SLM bytes
+TOK_MEDIA_VFE_STATE = 18             # payload word 1: per-thread scratch bytes
+TOK_EXECUTION_ENVIRONMENT = 23       # payload word 3: largest compiled SIMD size
+
+
+def sh(cmd, **kw):
+    return subprocess.run(cmd, capture_output=True, text=True, **kw)
+
+
+def find_ptxas(root):
+    if os.environ.get("PTXAS"):
+        return os.environ["PTXAS"]
+    hits = glob.glob(os.path.join(root, "**", "bin", "ptxas"), recursive=True)
+    return hits[0] if hits else shutil.which("ptxas")
+
+
+def options_list(opts):
+    return [o for o in opts.split() if o]
+
+
+def clang_base(target, mcpu, lib, opts):
+    return ["clang-15", "-x", "cl", "-cl-std=CL1.2", "-target", target, f"-march={mcpu}" if "nvptx" in target
+            else f"-mcpu={mcpu}", "-O3", "-Xclang", "-finclude-default-header", "-Xclang",
+            "-mlink-builtin-bitcode", "-Xclang", os.path.join(CLC, lib), "-Wno-linker-warnings"] + \
+        (["-nogpulib"] if "amdgcn" in target else []) + options_list(opts)
+
+
+def nv_occupancy(regs, smem, threads, sm):
+    """Resident warps / 64 on one SM at a work-group of `threads` (CUDA occupancy rules)."""
+    if threads <= 0:
+        return None
+    warps = (threads + 31) // 32
+    per_warp = max(1, (regs * 32 + 255) // 256) * 256 if regs else 0
+    by_regs = 65536 // (per_warp * warps) if per_warp else 32
+    by_threads = 2048 // (warps * 32)
+    smem_sm = (228 if sm == 90 else 164) * 1024
+    by_smem = smem_sm // (smem + 1024) if smem else 32
+    blocks = min(32, by_regs, by_threads, by_smem)
+    return round(blocks * warps / 64.0, 3), blocks
+
+
+def compile_nvidia(src, opts, work, ptxas, sms):
+    ptx = os.path.join(work, "k.ptx")
+    r = sh(clang_base("nvptx64-unknown-nvidiacl", "sm_80", "nvptx64--nvidiacl.bc", opts) + ["-S", "-o", ptx, src])
+    if r.returncode != 0:
+        return {f"nvidia-sm{sm}": {"error": r.stderr.strip()[-2000:]} for sm in sms}
+    out = {}
+    for sm in sms:
+        r = sh([ptxas, f"-arch=sm_{sm}", "-v", ptx, "-o", os.devnull])
+        key = f"nvidia-sm{sm}"
+        if r.returncode != 0:
+            out[key] = {"error": (r.stderr + r.stdout).strip()[-2000:]}
+            continue
+        kernels, cur = {}, None
+        for line in (r.stderr + r.stdout).splitlines():
+            m = re.search(r"Compiling entry function '(\w+)'", line) or re.search(r"Function properties for (\w+)", line)
+            if m:
+                cur = kernels.setdefault(m.group(1), {})
+                continue
+            if cur is None:
+                continue
+            m = re.search(r"(\d+) bytes stack frame, (\d+) bytes spill stores, (\d+) bytes spill loads", line)
+            if m:
+                cur.update(stack=int(m.group(1)), spill_stores=int(m.group(2)), spill_loads=int(m.group(3)))
+            m = re.search(r"Used (\d+) registers", line)
+            if m:
+                cur["registers"] = int(m.group(1))
+                m2 = re.search(r"(\d+) bytes smem", line)
+                cur["smem"] = int(m2.group(1)) if m2 else 0
+        out[key] = {"kernels": kernels}
+    return out
+
+
+def compile_amd(src, opts, work, cpu):
+    obj = os.path.join(work, f"k_{cpu}.o")
+    r = sh(clang_base("amdgcn-amd-amdhsa", cpu, "amdgcn--amdhsa.bc", opts) +
+           ["-c", "-o", obj, src, "-Rpass-analysis=kernel-resource-usage"])
+    if r.returncode != 0:
+        return {"error": r.stderr.strip()[-2000:]}
+    kernels, cur = {}, None
+    fields = {"VGPRs": "vgprs", "AGPRs": "agprs", "SGPRs": "sgprs", "ScratchSize [bytes/lane]": "scratch",
+              "Occupancy [waves/SIMD]": "waves_per_simd", "VGPRs Spill": "vgpr_spill", "SGPRs Spill": "sgpr_spill",
+              "LDS Size [bytes/block]": "lds"}
+    for line in r.stderr.splitlines():
+        m = re.search(r"remark: (?:.*: )?Function Name: (\w+)", line)
+        if m:
+            cur = kernels.setdefault(m.group(1), {})
+            continue
+        m = re.search(r"remark: (?:[^:]*:\d+:\d+: )?\s*([A-Za-z][A-Za-z /\[\]]*?): (\d+) \[", line)
+        if m and cur is not None and m.group(1).strip() in fields:
+            cur[fields[m.group(1).strip()]] = int(m.group(2))
+    return {"kernels": kernels}
+
+
+def compile_intel(src, opts, work, device):
+    out_bin = os.path.join(work, f"k_{device}")
+    r = sh(["ocloc", "compile", "-q", "-file", src, "-device", device, "-options",
+            " ".join(["-cl-std=CL1.2"] + options_list(opts)), "-output_no_suffix", "-output", out_bin])
+    if r.returncode != 0 or not os.path.exists(out_bin):
+        return {"error": (r.stdout + r.stderr).strip()[-2000:]}
+    dis = os.path.join(work, f"dis_{device}")
+    os.makedirs(dis, exist_ok=True)
+    sh(["ocloc", "disasm", "-file", out_bin, "-device", device, "-dump", dis])
+    ptm = os.path.join(dis, "PTM.txt")
+    if not os.path.exists(ptm):
+        return {"error": "ocloc disasm wrote no PTM.txt"}
+    kernels, cur, tok = {}, None, None
+    for line in open(ptm):
+        m = re.match(r"\s*KernelName (\w+)", line)
+        if m:
+            cur = kernels.setdefault(m.group(1), {"scratch": 0, "slm": 0})
+            continue
+        m = re.match(r"\s*4 Token (\d+)", line)
+        if m:
+            tok = int(m.group(1))
+            continue
+        m = re.match(r"\s*Hex ([0-9a-f ]+)", line)
+        if m and cur is not None and tok is not None:
+            b = [int(x, 16) for x in m.group(1).split()]
+            words = [b[i] | b[i + 1] << 8 | b[i + 2] << 16 | b[i + 3] << 24 for i in range(0, len(b) - 3, 4)]
+            if tok == TOK_EXECUTION_ENVIRONMENT and len(words) > 3:
+                cur["simd"] = words[3]
+            elif tok == TOK_MEDIA_VFE_STATE and len(words) > 1:
+                cur["scratch"] = max(cur["scratch"], words[1])
+            elif tok == TOK_ALLOCATE_LOCAL_SURFACE and len(words) > 1:
+                cur["slm"] += words[1]
+            tok = None
+    # The kernels of a program appear in one PTM in order; a kernel's own tokens follow its name.
+    warn = re.findall(r"spill\w*", r.stdout + r.stderr)
+    for k in kernels.values():
+        k["spill_warning"] = bool(warn)
+    return {"kernels": kernels}
+
+
+def spills(target, k):
+    if "error" in k:
+        return False
+    if target.startswith("nvidia"):
+        return k.get("spill_stores", 0) > 0 or k.get("stack", 0) > 0
+    if target.startswith("amd"):
+        return k.get("scratch", 0) > 0 or k.get("vgpr_spill", 0) > 0
+    return k.get("scratch", 0) > 0 or k.get("simd", 32) < 16
+
+
+def compile_program(job):
+    src, opts, targets, ptxas = job
+    work = tempfile.mkdtemp(prefix="dvanet_cm_")
+    try:
+        res = {}
+        sms = [int(t[len("nvidia-sm"):]) for t in targets if t.startswith("nvidia-sm")]
+        if sms:
+            res.update(compile_nvidia(src, opts, work, ptxas, sms))
+        for t in targets:
+            if t.startswith("amd-"):
+                res[t] = compile_amd(src, opts, work, t[len("amd-"):])
+            elif t.startswith("intel-"):
+                res[t] = compile_intel(src, opts, work, t[len("intel-"):])
+        return res
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def main(argv):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("dumps", nargs="+", help="program dump folders (plan.json inside)")
+    ap.add_argument("--targets", default=",".join(TARGETS))
+    ap.add_argument("--ptxas-root", default="build/gpu-tools")
+    ap.add_argument("--json")
+    ap.add_argument("--markdown")
+    ap.add_argument("--docs")
+    ap.add_argument("-j", "--jobs", type=int, default=2)
+    a = ap.parse_args(argv)
+    targets = [t for t in a.targets.split(",") if t]
+    bad = [t for t in targets if t not in TARGETS]
+    if bad:
+        print(f"compile_matrix: unknown target(s) {bad}; known: {TARGETS}", file=sys.stderr)
+        return 2
+    need = {"clang-15": any(t.startswith(("nvidia", "amd")) for t in targets),
+            "ocloc": any(t.startswith("intel") for t in targets)}
+    for tool, needed in need.items():
+        if needed and not shutil.which(tool):
+            print(f"compile_matrix: {tool} not found (see the docstring: which package installs it)", file=sys.stderr)
+            return 1
+    ptxas = find_ptxas(a.ptxas_root) if any(t.startswith("nvidia") for t in targets) else None
+    if any(t.startswith("nvidia") for t in targets) and not ptxas:
+        print(f"compile_matrix: ptxas not found ($PTXAS, under {a.ptxas_root}, or on PATH)", file=sys.stderr)
+        return 1
+    # distinct (source text, options) over every dump; which profiles, kernels, layers, local sizes use it
+    progs = {}
+    for d in a.dumps:
+        plan = json.load(open(os.path.join(d, "plan.json")))
+        prof = plan.get("profile") or plan.get("device")
+        for p in plan["programs"]:
+            path = os.path.join(d, p["file"])
+            text = open(path).read()
+            key = (text, p["options"])
+            e = progs.setdefault(key, {"program": p["program"], "options": p["options"], "path": path,
+                                       "profiles": set(), "kernels": {}})
+            e["profiles"].add(f"{prof}/{plan.get('precision', 'fp32')}")
+            for k in p["kernels"]:
+                ke = e["kernels"].setdefault(k["name"], {"layers": set(), "local": set()})
+                ke["layers"].update(k["layers"])
+                ke["local"].update(k["local_sizes"])
+    jobs = [(e["path"], e["options"], targets, ptxas) for e in progs.values()]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, a.jobs)) as ex:
+        results = list(ex.map(compile_program, jobs))
+    rows, failures, known_hit = [], [], set()
+    for e, res in zip(progs.values(), results):
+        for kname, ke in sorted(e["kernels"].items()):
+            wg = max((eval_wg(s) for s in ke["local"]), default=0)
+            row = {"program": e["program"], "options": e["options"], "kernel": kname, "profiles": sorted(e["profiles"]),
+                   "layers": len(ke["layers"]), "work_group": wg, "targets": {}}
+            for t in targets:
+                r = res.get(t, {"error": "not compiled"})
+                if "error" in r:
+                    row["targets"][t] = {"error": r["error"]}
+                    failures.append(f"{e['program']} [{e['options']}] does not compile for {t}: {r['error'][-400:]}")
+                    continue
+                k = dict(r["kernels"].get(kname, {"error": "kernel not in the compiler's report"}))
+                if t.startswith("nvidia") and "registers" in k:
+                    occ = nv_occupancy(k["registers"], k.get("smem", 0), wg, int(t[len("nvidia-sm"):]))
+                    if occ:
+                        k["occupancy"], k["blocks_per_sm"] = occ
+                row["targets"][t] = k
+                if HOT.match(kname) and spills(t, k):
+                    vendor = t.split("-")[0]
+                    if (kname, vendor) in KNOWN_SPILLS:
+                        known_hit.add((kname, vendor))
+                    else:
+                        failures.append(f"{kname} ({e['program']} [{e['options']}]) spills / uses scratch / "
+                                        f"SIMD8 on {t}: {k}")
+            rows.append(row)
+    present = {(r["kernel"], t.split("-")[0]) for r in rows for t in r["targets"]}
+    for key, why in KNOWN_SPILLS.items():
+        if key in present and key not in known_hit and any(t.startswith(key[1]) for t in targets):
+            failures.append(f"{key[0]} on {key[1]} no longer spills: remove it from KNOWN_SPILLS ({why})")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"targets": targets, "rows": rows, "known_spills": {f"{k[0]}@{k[1]}": v
+                       for k, v in KNOWN_SPILLS.items()}}, f, indent=1)
+    md = markdown(rows, targets)
+    if a.markdown:
+        open(a.markdown, "w").write(md)
+    if a.docs:
+        text = open(a.docs).read()
+        b, e_ = "<!-- compile-matrix:begin -->", "<!-- compile-matrix:end -->"
+        if b not in text or e_ not in text:
+            failures.append(f"{a.docs} has no {b} ... {e_} section")
+        else:
+            text = text[:text.index(b) + len(b)] + "\n" + md + text[text.index(e_):]
+            open(a.docs, "w").write(text)
+    for f in failures:
+        print("compile_matrix: FAIL:", f)
+    n_k = len(rows)
+    print(f"compile_matrix: {len(progs)} programs, {n_k} kernels, {len(targets)} targets; "
+          f"{len(known_hit)} known spill(s) still there; {len(failures)} failure(s)")
+    return 1 if failures else 0
+
+
+def eval_wg(s):
+    n = 1
+    for x in s.split("x"):
+        n *= int(x)
+    return n
+
+
+def cell(t, k):
+    if "error" in k:
+        return "**error**"
+    if t.startswith("nvidia"):
+        s = f"{k.get('registers', '?')} r"
+        if k.get("spill_stores") or k.get("stack"):
+            s += f", **{k.get('spill_stores', 0)} B spill, {k.get('stack', 0)} B stack**"
+        if "occupancy" in k:
+            s += f", occ {k['occupancy']:.2f}"
+        return s
+    if t.startswith("amd"):
+        s = f"{k.get('vgprs', '?')}+{k.get('agprs', 0)} v"
+        if k.get("scratch") or k.get("vgpr_spill"):
+            s += f", **{k.get('scratch', 0)} B scratch**"
+        if "waves_per_simd" in k:
+            s += f", {k['waves_per_simd']} w"
+        return s
+    s = f"SIMD{k.get('simd', '?')}"
+    if k.get("simd", 32) < 16:
+        s = f"**{s}**"
+    if k.get("scratch"):
+        s += f", **{k['scratch']} B scratch**"
+    return s
+
+
+def markdown(rows, targets):
+    head = "| kernel | options | WG | " + " | ".join(targets) + " |\n|---|---|---|" + "---|" * len(targets) + "\n"
+    body = ""
+    for r in sorted(rows, key=lambda r: (r["program"], r["kernel"], r["options"])):
+        opts = " ".join(o for o in r["options"].split() if not o.startswith("-cl-"))
+        body += f"| `{r['kernel']}` | `{opts}` | {r['work_group'] or '-'} | " + \
+            " | ".join(cell(t, r["targets"].get(t, {"error": 1})) for t in targets) + " |\n"
+    legend = ("\nNVIDIA: registers per work-item (r), spill and stack bytes, occupancy (resident warps / 64 at "
+              "the planned work-group). AMD: VGPRs + AGPRs (v), scratch bytes per lane, waves per SIMD "
+              "(compiler's figure). Intel: the SIMD width the compiler chose, scratch per thread. Bold: a "
+              "spill, scratch or SIMD8.\n")
+    return head + body + legend
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
