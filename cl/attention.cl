@@ -10,12 +10,14 @@
 // the logit of each (query, key) pair whose flags differ. The host passes mask_on = 1 only when
 // both pad_b > 0 and pad_r > 0 (the original code's behaviour).
 //
-// Keys are processed 8 at a time as float8 lanes (keys 8i..8i+7 are two rows of 4 tokens), so the
-// logits, the exponentials and the weighted sums vectorize on CPUs.
 // USE_LOCAL=1 (GPUs): the work-group stages k and v (transposed) and the padded flags in local
-// memory behind one barrier. USE_LOCAL=0 (CPUs): no barrier; each work-item reads the window's k
-// and v rows straight from qkv (they stay in cache across the work-group), because PoCL turns
-// values live across a barrier into per-work-item memory arrays, which is several times slower.
+// memory behind one barrier; each work-item then takes the keys one at a time in two passes (max,
+// then exponentials and sums), holding only scalars (GPU compilers put the float8 logit array of
+// the CPU form in scratch memory: tools/gpu/compile_matrix.py). USE_LOCAL=0 (CPUs): no barrier;
+// each work-item reads the window's k and v rows straight from qkv (they stay in cache across the
+// work-group), because PoCL turns values live across a barrier into per-work-item memory arrays,
+// which is several times slower; keys are processed 8 at a time as float8 lanes (keys 8i..8i+7 are
+// two rows of 4 tokens), so the logits, the exponentials and the weighted sums vectorize.
 // Options: -DHD=<head_dim> (8) -DUSE_LOCAL=0|1 -DDV_HALF=0|1 (qkv and out stored as half, common.cl)
 
 #include "common.cl"
@@ -53,6 +55,7 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
   __local float vt[HD * WT];
   __local float pf[WT];       // padded flag of token s (0 or 1)
   if (valid) {
+#pragma unroll
     for (int j = 0; j < HD; ++j) {
       const int ch = head * HD + j;
       q[j] = DV_LD(qkv, ch * plane + off);
@@ -63,9 +66,39 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
   pf[t] = mine;
   barrier(CLK_LOCAL_MEM_FENCE);
   if (!valid) return;
-#define KEYS8(j, s8) vload8((s8), kt + (j) * WT)
-#define VALS8(j, s8) vload8((s8), vt + (j) * WT)
-#define FLAGS8(s8) vload8((s8), pf)
+  // One key at a time, two passes (the maximum logit, then the exponentials and the weighted sum),
+  // the logits recomputed in the second pass (HD fmas each) instead of kept: the work-item holds
+  // q, acc and two scalars in registers (no private array indexed by a loop variable, which GPU
+  // compilers place in scratch / local memory). Every work-item of the group reads the same key
+  // at the same time: one local-memory broadcast per load.
+  const float mask_scale = mask_on ? -1000.0f : 0.0f;
+  float m = -INFINITY;
+  for (int s = 0; s < WT; ++s) {
+    float dot = 0.0f;
+#pragma unroll
+    for (int j = 0; j < HD; ++j) dot = fma(q[j], kt[j * WT + s], dot);
+    m = fmax(m, dot * scale + mask_scale * fabs(pf[s] - mine));
+  }
+  float sum = 0.0f;
+  float acc[HD];
+#pragma unroll
+  for (int j = 0; j < HD; ++j) acc[j] = 0.0f;
+  for (int s = 0; s < WT; ++s) {
+    float dot = 0.0f;
+#pragma unroll
+    for (int j = 0; j < HD; ++j) dot = fma(q[j], kt[j * WT + s], dot);
+    const float e = exp(dot * scale + mask_scale * fabs(pf[s] - mine) - m);
+    sum += e;
+#pragma unroll
+    for (int j = 0; j < HD; ++j) acc[j] = fma(e, vt[j * WT + s], acc[j]);
+  }
+  if (y < H && x < W) {
+    const float inv = 1.0f / sum;
+    const int oplane = D * H * W;
+    const int o = (z * H + y) * W + x;
+#pragma unroll
+    for (int j = 0; j < HD; ++j) DV_ST(out, (head * HD + j) * oplane + o, acc[j] * inv);
+  }
 #else
   if (!valid) return;
   for (int j = 0; j < HD; ++j) q[j] = DV_LD(qkv, (head * HD + j) * plane + off);
@@ -81,7 +114,6 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
 #define FLAGS8(s8)                                                                                   \
   (float8)(fmax(xpad, (float4)((wy * 4 + ((2 * (s8)) & 3)) >= H ? 1.0f : 0.0f)),                  \
            fmax(xpad, (float4)((wy * 4 + ((2 * (s8)) & 3) + 1) >= H ? 1.0f : 0.0f)))
-#endif
 
   // -1000 where the flags differ (|flag_s - flag_t| is exactly 0 or 1).
   const float mask_scale = mask_on ? -1000.0f : 0.0f;
@@ -121,4 +153,5 @@ __kernel __attribute__((reqd_work_group_size(WT, 1, 1))) void attn_window(
       DV_ST(out, (head * HD + j) * oplane + o, (a2.lo + a2.hi) * inv);
     }
   }
+#endif
 }

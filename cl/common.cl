@@ -23,7 +23,7 @@
       return (v);                                        \
   }
 
-inline float apply_act(float v, int act) { ACT_SWITCH(float, v, act) }
+static inline float apply_act(float v, int act) { ACT_SWITCH(float, v, act) }
 
 // Storage precision of the 3D part (ModelOptions::precision; docs/design.md, "Precision"). With
 // -DDV_HALF=1 the volumes and the 3D weights are stored as half and converted to float at every
@@ -49,24 +49,24 @@ inline float apply_act(float v, int act) { ACT_SWITCH(float, v, act) }
 #define DV_ST4(v, i, p) vstore_half4_rte((v), (i), (p))
 #define DV_ST8(v, i, p) vstore_half8_rte((v), (i), (p))
 #define DV_ST16(v, i, p) vstore_half16_rte((v), (i), (p))
-inline float4 dv_ldu4(size_t i, __global const half* p) {
+static inline float4 dv_ldu4(size_t i, __global const half* p) {
   p += 4 * i;
   return (float4)(vload_half(0, p), vload_half(1, p), vload_half(2, p), vload_half(3, p));
 }
-inline float8 dv_ldu8(size_t i, __global const half* p) { return (float8)(dv_ldu4(2 * i, p), dv_ldu4(2 * i + 1, p)); }
-inline float16 dv_ldu16(size_t i, __global const half* p) { return (float16)(dv_ldu8(2 * i, p), dv_ldu8(2 * i + 1, p)); }
-inline void dv_stu4(float4 v, size_t i, __global half* p) {
+static inline float8 dv_ldu8(size_t i, __global const half* p) { return (float8)(dv_ldu4(2 * i, p), dv_ldu4(2 * i + 1, p)); }
+static inline float16 dv_ldu16(size_t i, __global const half* p) { return (float16)(dv_ldu8(2 * i, p), dv_ldu8(2 * i + 1, p)); }
+static inline void dv_stu4(float4 v, size_t i, __global half* p) {
   p += 4 * i;
   vstore_half_rte(v.s0, 0, p);
   vstore_half_rte(v.s1, 1, p);
   vstore_half_rte(v.s2, 2, p);
   vstore_half_rte(v.s3, 3, p);
 }
-inline void dv_stu8(float8 v, size_t i, __global half* p) {
+static inline void dv_stu8(float8 v, size_t i, __global half* p) {
   dv_stu4(v.lo, 2 * i, p);
   dv_stu4(v.hi, 2 * i + 1, p);
 }
-inline void dv_stu16(float16 v, size_t i, __global half* p) {
+static inline void dv_stu16(float16 v, size_t i, __global half* p) {
   dv_stu8(v.lo, 2 * i, p);
   dv_stu8(v.hi, 2 * i + 1, p);
 }

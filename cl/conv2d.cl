@@ -90,7 +90,7 @@ typedef float8 vec_t;
 // ---- activations (common.cl; ACT is a build option, so the switch folds away) ----
 #include "common.cl"
 
-inline vec_t actv(vec_t v) { ACT_SWITCH(vec_t, v, ACT) }
+static inline vec_t actv(vec_t v) { ACT_SWITCH(vec_t, v, ACT) }
 
 // VW pixels of one input row, starting at input column ix (step STRIDE), zero outside [0, W).
 // `row` points at column 0 of that row; `off` is the element offset of column ix from the start of
@@ -98,7 +98,7 @@ inline vec_t actv(vec_t v) { ACT_SWITCH(vec_t, v, ACT) }
 // first and last rows of the tensor can fail this), it is one vector load whose lanes outside the
 // row are zeroed with a select; otherwise the lanes are read one by one.
 #if VW == 1
-inline float load_masked(__global const float* row, int ix, int W, int off, int total) {
+static inline float load_masked(__global const float* row, int ix, int W, int off, int total) {
   return (ix >= 0 && ix < W) ? row[ix] : 0.0f;
 }
 #else
@@ -109,7 +109,7 @@ typedef int4 ivec_t;
 typedef int8 ivec_t;
 #define IOTA ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
 #endif
-inline vec_t load_masked(__global const float* row, int ix, int W, int off, int total) {
+static inline vec_t load_masked(__global const float* row, int ix, int W, int off, int total) {
   const ivec_t col = (ivec_t)(ix) + IOTA * STRIDE;
   const ivec_t inside = (col >= (ivec_t)(0)) & (col < (ivec_t)(W));
   if (off >= 0 && off + VW * STRIDE <= total) return select((vec_t)(0.0f), VLOADS(row + ix), inside);
@@ -128,7 +128,7 @@ inline vec_t load_masked(__global const float* row, int ix, int W, int off, int 
 #endif
 
 // VW values at p[0..VW-1], only those with index < n (others 0).
-inline vec_t load_tail(__global const float* p, int n) {
+static inline vec_t load_tail(__global const float* p, int n) {
   float t[VW];
 #pragma unroll
   for (int j = 0; j < VW; ++j) t[j] = j < n ? p[j] : 0.0f;
@@ -141,7 +141,7 @@ inline vec_t load_tail(__global const float* p, int n) {
 #endif
 }
 
-inline void store_tail(vec_t v, __global float* p, int n) {
+static inline void store_tail(vec_t v, __global float* p, int n) {
   float t[VW];
 #if VW == 1
   t[0] = v;
@@ -157,7 +157,7 @@ inline void store_tail(vec_t v, __global float* p, int n) {
 
 // Adds bias (+ residual), applies the activation and stores XV vectors of one output row at x0.
 // `n` = number of valid pixels from x0 (>= TILE on the fast path).
-inline void epilogue(vec_t* acc, float b, __global const float* res, __global float* out, int n) {
+static inline void epilogue(vec_t* acc, float b, __global const float* res, __global float* out, int n) {
 #pragma unroll
   for (int j = 0; j < XV; ++j) {
     vec_t v = acc[j] + b;
@@ -209,7 +209,7 @@ inline void epilogue(vec_t* acc, float b, __global const float* res, __global fl
 #ifndef XB
 #define XB 8
 #endif
-inline float8 act8(float8 v) { ACT_SWITCH(float8, v, ACT) }
+static inline float8 act8(float8 v) { ACT_SWITCH(float8, v, ACT) }
 
 __kernel void conv2d_dense(CONV2D_DENSE_PARAMS) {
   const int gx = get_global_id(0), oy = get_global_id(1), cb = get_global_id(2);

@@ -42,7 +42,7 @@
 #ifndef LINEAR
 #define LINEAR 0
 #endif
-inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int* oz, int* oy) {
+static inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int* oz, int* oy) {
 #if LINEAR
   const int nxt = (Wo + XB - 1) / XB;
   const int g = get_global_id(0);
@@ -71,20 +71,24 @@ inline bool output_tile(int Cout, int Do, int Ho, int Wo, int* x0, int* cb, int*
 // which oclgrind cannot run.
 // The shared head of the store steps: acc spilled into a[XB * COB] (position-major), then for each
 // output channel co below Cout its bias b and the output index o of position x0; BODY() stores it
-// (a function-like macro's name, expanded here, as ACCUM_WINDOW's LOAD_ROW in conv3d.cl).
+// (a function-like macro's name, expanded here, as ACCUM_WINDOW's LOAD_ROW in conv3d.cl). Both loops
+// unrolled, so that every index into a is a constant and a stays in registers: with a runtime
+// index (a channel loop the compiler did not unroll, as ptxas got it for the half stores) a is a
+// private array in memory (a stack frame on NVIDIA, scratch on AMD; tools/gpu/compile_matrix.py).
 #define STORE_TILE_CHANNELS(BODY)                       \
   const int oplane = Ho * Wo;                           \
   const int obase = oz * oplane + oy * Wo + x0;         \
   float a[XB * COB];                                    \
   _Pragma("unroll") for (int xx = 0; xx < XB; ++xx) VSTORE(acc[xx], xx, a); \
-  for (int c = 0; c < COB; ++c) {                       \
+  _Pragma("unroll") for (int c = 0; c < COB; ++c) {     \
     const int co = cb * COB + c;                        \
-    if (co >= Cout) break;                              \
-    const float b = bias[co];                           \
-    const int o = co * (Do * oplane) + obase;           \
-    BODY()                                              \
+    if (co < Cout) {                                    \
+      const float b = bias[co];                         \
+      const int o = co * (Do * oplane) + obase;         \
+      BODY()                                            \
+    }                                                   \
   }
-inline __attribute__((always_inline)) void store_tile_strided(const VEC* acc, __global const float* bias,
+static inline __attribute__((always_inline)) void store_tile_strided(const VEC* acc, __global const float* bias,
                                                               __global const DV_T* res, __global DV_T* out, int cb,
                                                               int Cout, int Do, int Ho, int Wo, int oz, int oy,
                                                               int x0, int xs, int act, int has_res) {
@@ -100,18 +104,18 @@ inline __attribute__((always_inline)) void store_tile_strided(const VEC* acc, __
   STORE_TILE_CHANNELS(STORE_STRIDED)
 #undef STORE_STRIDED
 }
-inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global const float* bias,
+static inline __attribute__((always_inline)) void store_tile(const VEC* acc, __global const float* bias,
                                                       __global const DV_T* res, __global DV_T* out, int cb,
                                                       int Cout, int Do, int Ho, int Wo, int oz, int oy, int x0,
                                                       int act, int has_res) {
   store_tile_strided(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, 1, act, has_res);
 }
 #if XB % 4 == 0
-inline float4 act4(float4 v, int act) { ACT_SWITCH(float4, v, act) }
+static inline float4 act4(float4 v, int act) { ACT_SWITCH(float4, v, act) }
 // A whole contiguous tile (x0 + XB <= Wo; deconv3d): per output channel in float4 chunks of adjacent
 // positions, so the bias, the residual and the activation work on vectors and the residual and the
 // output move one vector per 4 outputs instead of one scalar each.
-inline __attribute__((always_inline)) void store_tile_full(const VEC* acc, __global const float* bias,
+static inline __attribute__((always_inline)) void store_tile_full(const VEC* acc, __global const float* bias,
                                                            __global const DV_T* res, __global DV_T* out, int cb,
                                                            int Cout, int Do, int Ho, int Wo, int oz, int oy,
                                                            int x0, int act, int has_res) {

@@ -40,14 +40,14 @@
 #if WM == 2
 #define ALPHA 4
 #define DEF_WINO_BT(name, T)           \
-  inline void name(const T* d, T* e) { \
+  static inline void name(const T* d, T* e) { \
     e[0] = d[0] - d[2];                \
     e[1] = d[1] + d[2];                \
     e[2] = d[2] - d[1];                \
     e[3] = d[1] - d[3];                \
   }
 #define DEF_WINO_AT(name, T)           \
-  inline void name(const T* m, T* y) { \
+  static inline void name(const T* m, T* y) { \
     y[0] = m[0] + m[1] + m[2];         \
     y[1] = m[1] - m[2] - m[3];         \
   }
@@ -59,7 +59,7 @@
 #elif WM == 4
 #define ALPHA 6
 #define DEF_WINO_BT(name, T)                      \
-  inline void name(const T* d, T* e) {            \
+  static inline void name(const T* d, T* e) {            \
     e[0] = 4.0f * d[0] - 5.0f * d[2] + d[4];      \
     e[1] = d[3] + d[4] - 4.0f * (d[1] + d[2]);    \
     e[2] = 4.0f * (d[1] - d[2]) + d[4] - d[3];    \
@@ -68,7 +68,7 @@
     e[5] = 4.0f * d[1] - 5.0f * d[3] + d[5];      \
   }
 #define DEF_WINO_AT(name, T)                                                            \
-  inline void name(const T* m, T* y) {                                                 \
+  static inline void name(const T* m, T* y) {                                                 \
     const T p12 = m[1] + m[2], d12 = m[1] - m[2], p34 = m[3] + m[4], d34 = m[3] - m[4]; \
     y[0] = m[0] + p12 + p34;                                                           \
     y[1] = d12 + 2.0f * d34;                                                           \
@@ -111,12 +111,12 @@ DEF_WINO_AT(wino_at, float4)
 #include "conv3d_common.cl"
 
 // The activation (common.cl) on the OVEC of a row segment.
-inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
+static inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
 
 // One input row segment of the group (SEG floats from xs; zeros outside the volume) split into the
 // alpha x components of the 4 tiles: v[k], lane j = column xs + WM * j + k. Inside, two vector loads
 // and swizzles; at the borders, element by element.
-inline __attribute__((always_inline)) void wino_row(__global const DV_T* row, bool rin, bool xin, int xs, int W,
+static inline __attribute__((always_inline)) void wino_row(__global const DV_T* row, bool rin, bool xin, int xs, int W,
                                                     float4* v) {
   if (rin && xin) {
 #if WM == 2
@@ -147,7 +147,7 @@ inline __attribute__((always_inline)) void wino_row(__global const DV_T* row, bo
 // r[a * ALPHA + b] is the vector of z offset a and y offset b; BT is the B^T transform on T. One body
 // for the one-channel (float4: lanes = tiles) and four-channel (float16: lanes = channel, tile) inputs.
 #define DEF_WINO_YZ(name, T, BT)                                                          \
-  inline __attribute__((always_inline)) void name(T* r) {                                 \
+  static inline __attribute__((always_inline)) void name(T* r) {                                 \
     T i4[ALPHA], o4[ALPHA];                                                               \
     _Pragma("unroll") for (int a = 0; a < ALPHA; ++a) { /* y pass */                      \
       _Pragma("unroll") for (int b = 0; b < ALPHA; ++b) i4[b] = r[a * ALPHA + b];         \
@@ -166,7 +166,7 @@ DEF_WINO_YZ(wino_yz, float4, wino_bt)
 // tiles: each input row segment (SEG floats) is read once, the x pass splits it into the alpha x
 // components, the y and z passes work on whole vectors. Position q * ALPHA + c of the channel goes to
 // Vc + (q * ALPHA + c) * vstride (4 floats: one per tile).
-inline void wino_input_channel(__global const DV_T* src, int D, int H, int W, int z0, int y0, int xs,
+static inline void wino_input_channel(__global const DV_T* src, int D, int H, int W, int z0, int y0, int xs,
                                bool xin, __local float* Vc, int vstride) {
   const int plane = H * W;
   float4 R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
@@ -197,7 +197,7 @@ DEF_WINO_YZ(wino_yz16, float16, wino_bt16)
 // Phase 1 for the 4 input channels from `src` (channel stride cs): as wino_input_channel, with lanes
 // (channel, tile), so position q * ALPHA + c of the 4 channels goes to Vc + (q * ALPHA + c) * vstride
 // as 16 consecutive floats.
-inline void wino_input_4ch(__global const DV_T* src, size_t cs, int D, int H, int W, int z0, int y0, int xs,
+static inline void wino_input_4ch(__global const DV_T* src, size_t cs, int D, int H, int W, int z0, int y0, int xs,
                            bool xin, __local float* Vc, int vstride) {
   const int plane = H * W;
   float16 R[ALPHA][ALPHA * ALPHA];
@@ -235,7 +235,7 @@ inline void wino_input_4ch(__global const DV_T* src, size_t cs, int D, int H, in
 // then the x pass gives the m output columns of every tile, interleaved into the row's WM * NT
 // consecutive outputs, with bias, residual and activation. The channel's products of position t are
 // at mp + t * ts (4 floats).
-inline void wino_output_channel(__local const float* mp, int ts, int co, __global const float* restrict bias,
+static inline void wino_output_channel(__local const float* mp, int ts, int co, __global const float* bias,
                                 __global const DV_T* res, __global DV_T* out, int D, int H, int W, int tz,
                                 int ty, int tx0, int act, int has_res) {
   const int plane = H * W;
@@ -303,7 +303,7 @@ DEF_WINO_AT(wino_atc, VEC)
 // Phase 3 with lanes = the COB output channels from cb * COB, for tile j of the group (-DCH_OUT=1):
 // the products of position t at mb + t * ts (COB floats each). The m^3 outputs are written channel by
 // channel, m consecutive x at a time, with bias, residual and activation.
-inline void wino_output_block(__local const float* mb, int ts, int cb, int j, __global const float* restrict bias,
+static inline void wino_output_block(__local const float* mb, int ts, int cb, int j, __global const float* bias,
                               __global const DV_T* res, __global DV_T* out, int D, int H, int W, int Cout,
                               int tz, int ty, int tx0, int act, int has_res) {
   const int plane = H * W;

@@ -45,7 +45,7 @@
 
 // The taps of output coordinate o along an axis of input size n: count (1 or 2), and for each its tap
 // index t and input coordinate i. The t = 0 tap of the last odd output reads i = n: left out.
-inline int axis_taps(int o, int n, int* t0, int* i0, int* t1, int* i1) {
+static inline int axis_taps(int o, int n, int* t0, int* i0, int* t1, int* i1) {
   *i0 = o >> 1;
   *i1 = *i0 + 1;
   *t1 = 0;
@@ -61,7 +61,7 @@ inline int axis_taps(int o, int n, int* t0, int* i0, int* t1, int* i1) {
 // position m0 of channel 0; ioff[p] / woff[p]: the pair's input row and weight offsets. INSIDE: all
 // XH + 1 input positions exist (else those from W - m0 on read as zero). Always inlined with constant
 // NP and INSIDE, so every copy is fully unrolled. No restrict (see store_tile in conv3d_common.cl).
-inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __global const DV_T* in0, __global const DV_T* w0p,
+static inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __global const DV_T* in0, __global const DV_T* w0p,
                                                         const int* ioff, const int* woff, int Cin, int cstride,
                                                         int nvalid, const int NP, const bool INSIDE) {
   for (int ci = 0; ci < Cin; ++ci) {

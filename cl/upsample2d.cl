@@ -8,7 +8,7 @@ typedef struct {
   float l0, l1;
 } Tap;
 
-inline Tap tap(int o, float scale, int n_in) {
+static inline Tap tap(int o, float scale, int n_in) {
   Tap t;
   const float s = scale * (float)o;
   t.i0 = min((int)s, n_in - 1);
@@ -18,7 +18,7 @@ inline Tap tap(int o, float scale, int n_in) {
   return t;
 }
 
-inline float sample(__global const float* p, int w, Tap ty, Tap tx) {
+static inline float sample(__global const float* p, int w, Tap ty, Tap tx) {
   __global const float* r0 = p + (size_t)ty.i0 * w;
   __global const float* r1 = p + (size_t)ty.i1 * w;
   return ty.l0 * (tx.l0 * r0[tx.i0] + tx.l1 * r0[tx.i1]) + ty.l1 * (tx.l0 * r1[tx.i0] + tx.l1 * r1[tx.i1]);

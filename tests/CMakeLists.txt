@@ -195,6 +195,10 @@ set_tests_properties(python_synth PROPERTIES ENVIRONMENT "DVANET_SYNTH_PHOTOS=${
 add_test(NAME ci_dependencies COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/tools/ci/check_deps.py
          --root ${CMAKE_SOURCE_DIR} --selftest)
 set_tests_properties(ci_dependencies PROPERTIES LABELS python TIMEOUT 120)
+# The kernel files' helpers are `static inline` and take no restrict parameters (tools/ci/check_cl.py:
+# what ptxas and oclgrind refuse otherwise; --selftest first shows the check can fail).
+add_test(NAME cl_sources COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/tools/ci/check_cl.py --selftest)
+set_tests_properties(cl_sources PROPERTIES LABELS python TIMEOUT 60)
 
 # libdvanet.so exports only the public API, namespace dvanet:: (label `package`; the install tree and
 # the .deb are checked by tools/package/check_install.sh and check_deb.sh, a CI stage). Not in the

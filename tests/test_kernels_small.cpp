@@ -36,35 +36,19 @@ using Vf = std::vector<float>;
 
 namespace {
 
-// This file's own context (not dvt::ctx()), released when the test run ends, before main()
-// returns: under oclgrind an OpenCL call from a static destructor crashes, because oclgrind's
-// runtime keeps per-thread state that exit() destroys before static objects
-// ("corrupted double-linked list" at exit otherwise).
+// This file's own context (not dvt::ctx()), released when the test run ends (dvt::at_run_end).
 std::unique_ptr<dvanet::rt::Context>& context_holder() {
   static std::unique_ptr<dvanet::rt::Context> c;
   return c;
 }
 dvanet::rt::Context& C() {
   auto& c = context_holder();
-  if (!c) c = dvt::make_context();
+  if (!c) {
+    c = dvt::make_context();
+    dvt::at_run_end([] { context_holder().reset(); });
+  }
   return *c;
 }
-struct ReleaseContextAtEnd : doctest::IReporter {
-  explicit ReleaseContextAtEnd(const doctest::ContextOptions&) {}
-  void report_query(const doctest::QueryData&) override {}
-  void test_run_start() override {}
-  void test_run_end(const doctest::TestRunStats&) override { context_holder().reset(); }
-  void test_case_start(const doctest::TestCaseData&) override {}
-  void test_case_reenter(const doctest::TestCaseData&) override {}
-  void test_case_end(const doctest::CurrentTestCaseStats&) override {}
-  void test_case_exception(const doctest::TestCaseException&) override {}
-  void subcase_start(const doctest::SubcaseSignature&) override {}
-  void subcase_end() override {}
-  void log_assert(const doctest::AssertData&) override {}
-  void log_message(const doctest::MessageData&) override {}
-  void test_case_skipped(const doctest::TestCaseData&) override {}
-};
-DOCTEST_REGISTER_LISTENER("release_cl_context", 1, ReleaseContextAtEnd);
 
 using dvt::act_name;
 using dvt::act_ref;

@@ -26,7 +26,7 @@ namespace {
 
 constexpr double kRtol = 1e-3;  // the output's rounding to half: 2^-11 = 4.9e-4 relative, x2
 
-std::unique_ptr<rt::Context> g_hctx;  // released by the last test case (see there)
+std::unique_ptr<rt::Context> g_hctx;  // released at the end of the run (dvt::at_run_end)
 rt::Context& hctx() {
   auto& c = g_hctx;
   if (!c) {
@@ -34,6 +34,7 @@ rt::Context& hctx() {
     s.precision = dvanet::Precision::FP16;
     s.ops.conv3d_path = dvanet::Conv3dPath::Auto;
     c = dvt::make_context(s);
+    dvt::at_run_end([] { g_hctx.reset(); });
   }
   return *c;
 }
@@ -336,9 +337,7 @@ TEST_CASE("fp16: a layer refuses tensors of the other precision, and the CLBlast
   CHECK_THROWS_AS(ops::conv3d(dvt::ctx(), h16, o32, cw32, Act::None), dvanet::InputError);
 }
 
-// Last in this file (doctest runs the cases in file order): the fp16 context goes before the
-// process exits. Left to the static destructors with the suite's float32 context, oclgrind
-// 21.10's exit-time teardown reported "free(): corrupted unsorted chunks" after every case passed.
+// Releasing the fp16 context releases its buffers (the run's end does this too: dvt::at_run_end).
 TEST_CASE("fp16: the half context is released before exit, with its buffers") {
   const long before = rt::live_mem_objects();
   hctx();

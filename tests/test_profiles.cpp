@@ -9,6 +9,7 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <array>
 #include <filesystem>
 #include <set>
 #include <string>
@@ -106,6 +107,38 @@ TEST_CASE("device profiles: a GPU profile's plan runs the GPU kernels on this de
   INFO("own: " << own << " | nvidia-h100: " << gpu);
   CHECK(gpu.find("interleaved") != std::string::npos);  // GPUs: the interleaved mapping
   if (dvt::make_context()->limits().is_cpu) CHECK(own.find("interleaved") == std::string::npos);
+}
+
+// The attention block under a GPU profile: its windows take the local-memory, one-key-at-a-time form
+// (cl/attention.cl USE_LOCAL=1) on this device, held to test_kernels_small's attention bars; head
+// dim 8 (the network's) masked and head dim 2 unmasked over two windows.
+TEST_CASE("device profiles: the attention block's GPU form equals the CPU reference") {
+  auto s = dvt::settings();
+  s.device_profile = "amd-rx7900";
+  const fs::path dump = fs::temp_directory_path() / ("dvanet_profile_attn_" + std::to_string(getpid()));
+  s.dump_programs = dump.string();  // records the programs' options (kernel_uses)
+  auto c = dvt::make_context(s);
+  for (const std::array<int, 4> cs : {std::array<int, 4>{128, 4, 3, 2}, std::array<int, 4>{32, 4, 4, 6}}) {
+    const int Cc = cs[0], D = cs[1], H = cs[2], W = cs[3];
+    const auto x = dvt::randn(size_t(Cc) * D * H * W, 61 + W);
+    const auto qw = dvt::randn(size_t(3) * Cc * Cc, 62, 0.12f), qb = dvt::randn(size_t(3) * Cc, 63, 0.3f);
+    const auto fw = dvt::randn(size_t(Cc) * Cc, 64, 0.09f), fb = dvt::randn(size_t(Cc), 65, 0.2f);
+    const auto aw = ops::attention_weights(*c, qw, qb, fw, fb, Cc, "att");
+    auto tin = c->from_host(x, {Cc, D, H, W}, "in");
+    auto tout = c->tensor({Cc, D, H, W}, "out");
+    ops::attention_block(*c, tin, tout, aw);
+    INFO("attention C " << Cc << " " << D << "x" << H << "x" << W);
+    DVT_CHECK_CLOSE(c->to_host(tout), dvt::attention_ref(x, Cc, D, H, W, qw, qb, fw, fb), 2e-5, 1e-4);
+  }
+  int attention_programs = 0;
+  for (const auto& kv : c->kernel_uses()) {
+    if (kv.second.program != "attention") continue;
+    ++attention_programs;
+    CHECK(kv.second.options.find("-DUSE_LOCAL=1") != std::string::npos);
+  }
+  CHECK(attention_programs == 2);  // head dims 8 and 2
+  c.reset();
+  fs::remove_all(dump);
 }
 
 TEST_CASE("program dump: every program as its driver got it, and plan.json naming options, kernels, layers") {

@@ -221,7 +221,8 @@ const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",    
                                      "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME",
                                      "DVANET_PRECISION",    "DVANET_CONV3D_MAP",   "DVANET_CONV3D_LOCAL",
                                      "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD",  "DVANET_CONV2D_DENSE",
-                                     "DVANET_HUGE_PAGES",   "DVANET_WINOGRAD_LAYOUT", "DVANET_LOCAL_MEM_LIMIT"};
+                                     "DVANET_HUGE_PAGES",   "DVANET_WINOGRAD_LAYOUT", "DVANET_LOCAL_MEM_LIMIT",
+                                     "DVANET_DEVICE_PROFILE", "DVANET_DUMP_PROGRAMS"};
 struct ClearedEnvironment {
   std::vector<std::pair<std::string, std::string>> saved;
   ClearedEnvironment() {

@@ -105,10 +105,18 @@ inline std::unique_ptr<dvanet::rt::Context> make_context(const dvanet::rt::Setti
   return c;
 }
 
-// One OpenCL context per test process (make_context()).
+// Runs f when the doctest run ends, before main() returns (tests/doctest_main.cpp: no test process
+// leaves an OpenCL context to the static destructors, which crash under oclgrind); the last
+// registered runs first.
+void at_run_end(std::function<void()> f);
+
+// One OpenCL context per test process (make_context()), released at the end of the run.
 inline dvanet::rt::Context& ctx() {
   static std::unique_ptr<dvanet::rt::Context> c;
-  if (!c) c = make_context();
+  if (!c) {
+    c = make_context();
+    at_run_end([] { c.reset(); });
+  }
   return *c;
 }
 

@@ -5,24 +5,29 @@ Input: program dumps (DVANET_DUMP_PROGRAMS=DIR with DVANET_DEVICE_PROFILE=NAME: 
 the exact sources; tools/gpu/run_matrix.sh makes them). Each distinct (source, options) is compiled
 once per target and every kernel of it is reported:
 
-  target       compiler                                              per kernel
-  nvidia-sm80  clang-15 (nvptx64, libclc) -> PTX -> ptxas -arch=sm_80  registers, stack, spill bytes,
-  nvidia-sm90  same PTX -> ptxas -arch=sm_90                          shared memory, occupancy
-  amd-gfx90a   clang-15 amdgcn + libclc (-Rpass-analysis=             VGPRs, AGPRs, scratch, spills,
-  amd-gfx1100    kernel-resource-usage)                               LDS, waves per SIMD
-  intel-dg2    ocloc (Debian's intel-opencl-icd) + ocloc disasm       SIMD width, GRF, scratch, SLM
-  intel-pvc    same, -device pvc
+  target       profile         compiler                                   per kernel
+  nvidia-sm90  nvidia-h100     clang-15 (nvptx64, libclc) -> PTX -> ptxas   registers, stack, spill
+  nvidia-sm89  nvidia-rtx4090    -arch=sm_90 / sm_89                        bytes, shared memory, occupancy
+  amd-gfx90a   amd-mi250       clang-15 amdgcn + libclc (-Rpass-analysis=   VGPRs, AGPRs, scratch, spills,
+  amd-gfx1100  amd-rx7900        kernel-resource-usage)                     LDS, waves per SIMD
+  intel-dg2    intel-arc-a770  ocloc (Debian's intel-opencl-icd) + disasm   SIMD width, scratch, SLM
+
+A program is compiled for the targets of the profiles whose plan uses it (a program with an H100's
+-D options is judged by ptxas, not by AMD's compiler). arm-mali-g710's programs have no offline
+compiler here (Arm's is not in Debian or PyPI): they are listed, not compiled.
 
 NVIDIA occupancy is computed here at the work-group the plan launched (the largest of its local
-sizes) with the published per-SM limits (65,536 registers, 2,048 threads, 32 blocks; 228 KiB shared
-memory on sm_90, 164 KiB on sm_80; registers allocated per warp in units of 256); AMD's is the
-compiler's own figure (waves per SIMD); Intel's the SIMD width the compiler chose.
+sizes) with the published per-SM limits (65,536 registers, 32 blocks; 2,048 threads and 228 KiB
+shared memory on sm_90, 1,536 threads and 100 KiB on sm_89; registers allocated per warp in units of
+256); AMD's is the compiler's own figure (waves per SIMD); Intel's the SIMD width the compiler chose
+(reported, not judged: SIMD8 on DG2 is IGC's answer to register pressure, and DG2's vector units are
+8 lanes wide).
 
 Checks (exit status 1 on a failure, each printed):
   * every program compiles for every target;
   * no kernel of a hot op (the 3D convolutions and deconvolutions, attention, regression, 2D
-    convolutions) spills or uses scratch on any target, nor falls back to SIMD8 on Intel, except
-    the kernels in KNOWN_SPILLS (the debt being worked on; each with its reason). A kernel listed
+    convolutions) spills or uses scratch memory on any target (a stack frame on NVIDIA: private
+    arrays placed in local memory), except the kernels in KNOWN_SPILLS (the debt being worked on; each with its reason). A kernel listed
     there that no longer spills is reported, so the list only shrinks.
 
 Output: --json FILE (every row), --markdown FILE (the table docs/gpu.md embeds; --docs FILE
@@ -43,7 +48,9 @@ import subprocess
 import sys
 import tempfile
 
-TARGETS = ["nvidia-sm80", "nvidia-sm90", "amd-gfx90a", "amd-gfx1100", "intel-dg2", "intel-pvc"]
+TARGETS = ["nvidia-sm90", "nvidia-sm89", "amd-gfx90a", "amd-gfx1100", "intel-dg2"]
+PROFILE_TARGETS = {"nvidia-h100": ["nvidia-sm90"], "nvidia-rtx4090": ["nvidia-sm89"], "amd-mi250": ["amd-gfx90a"],
+                   "amd-rx7900": ["amd-gfx1100"], "intel-arc-a770": ["intel-dg2"], "arm-mali-g710": []}
 CLC = "/usr/lib/clc"
 # Kernels of the ops whose spills matter (the network's time is in them).
 HOT = re.compile(r"^(conv3d|conv3d_head|conv3d_wino\w*|deconv3d\w*|attn\w*|regression\w*|conv2d\w*|softmax_d\w*)$")
@@ -57,6 +64,8 @@ KNOWN_SPILLS = {
     ("conv3d_wino", "nvidia"): "whole-block Winograd: same register block",
     ("conv3d_wino", "amd"): "whole-block Winograd: same register block",
     ("conv3d_wino", "intel"): "whole-block Winograd: same register block",
+    ("deconv3d", "nvidia"): "fp16 only: the 4 (z, y) tap offsets ioff/woff (32 B) in a stack frame, read by the "
+                            "tap loop that stays rolled (unrolled it spills on AVX2); cached loads, 2 per tap",
 }
 # Intel's old patch-token binaries (ocloc disasm PTM.txt): token numbers and field positions.
 TOK_ALLOCATE_LOCAL_SURFACE = 15      # payload word 1: SLM bytes
@@ -93,8 +102,8 @@ def nv_occupancy(regs, smem, threads, sm):
     warps = (threads + 31) // 32
     per_warp = max(1, (regs * 32 + 255) // 256) * 256 if regs else 0
     by_regs = 65536 // (per_warp * warps) if per_warp else 32
-    by_threads = 2048 // (warps * 32)
-    smem_sm = (228 if sm == 90 else 164) * 1024
+    by_threads = (2048 if sm == 90 else 1536) // (warps * 32)
+    smem_sm = (228 if sm == 90 else 100) * 1024
     by_smem = smem_sm // (smem + 1024) if smem else 32
     blocks = min(32, by_regs, by_threads, by_smem)
     return round(blocks * warps / 64.0, 3), blocks
@@ -200,7 +209,7 @@ def spills(target, k):
         return k.get("spill_stores", 0) > 0 or k.get("stack", 0) > 0
     if target.startswith("amd"):
         return k.get("scratch", 0) > 0 or k.get("vgpr_spill", 0) > 0
-    return k.get("scratch", 0) > 0 or k.get("simd", 32) < 16
+    return k.get("scratch", 0) > 0
 
 
 def compile_program(job):
@@ -251,6 +260,10 @@ def main(argv):
     for d in a.dumps:
         plan = json.load(open(os.path.join(d, "plan.json")))
         prof = plan.get("profile") or plan.get("device")
+        if prof not in PROFILE_TARGETS:
+            print(f"compile_matrix: {d}: profile '{prof}' has no target here (known: {sorted(PROFILE_TARGETS)})",
+                  file=sys.stderr)
+            return 2
         for p in plan["programs"]:
             path = os.path.join(d, p["file"])
             text = open(path).read()
@@ -258,11 +271,12 @@ def main(argv):
             e = progs.setdefault(key, {"program": p["program"], "options": p["options"], "path": path,
                                        "profiles": set(), "kernels": {}})
             e["profiles"].add(f"{prof}/{plan.get('precision', 'fp32')}")
+            e.setdefault("targets", set()).update(t for t in PROFILE_TARGETS[prof] if t in targets)
             for k in p["kernels"]:
                 ke = e["kernels"].setdefault(k["name"], {"layers": set(), "local": set()})
                 ke["layers"].update(k["layers"])
                 ke["local"].update(k["local_sizes"])
-    jobs = [(e["path"], e["options"], targets, ptxas) for e in progs.values()]
+    jobs = [(e["path"], e["options"], sorted(e["targets"]), ptxas) for e in progs.values()]
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, a.jobs)) as ex:
         results = list(ex.map(compile_program, jobs))
     rows, failures, known_hit = [], [], set()
@@ -271,7 +285,7 @@ def main(argv):
             wg = max((eval_wg(s) for s in ke["local"]), default=0)
             row = {"program": e["program"], "options": e["options"], "kernel": kname, "profiles": sorted(e["profiles"]),
                    "layers": len(ke["layers"]), "work_group": wg, "targets": {}}
-            for t in targets:
+            for t in sorted(e["targets"]):
                 r = res.get(t, {"error": "not compiled"})
                 if "error" in r:
                     row["targets"][t] = {"error": r["error"]}
@@ -291,7 +305,7 @@ def main(argv):
                         failures.append(f"{kname} ({e['program']} [{e['options']}]) spills / uses scratch / "
                                         f"SIMD8 on {t}: {k}")
             rows.append(row)
-    present = {(r["kernel"], t.split("-")[0]) for r in rows for t in r["targets"]}
+    present = {(r["kernel"], t.split("-")[0]) for r in rows for t, k in r["targets"].items() if "error" not in k}
     for key, why in KNOWN_SPILLS.items():
         if key in present and key not in known_hit and any(t.startswith(key[1]) for t in targets):
             failures.append(f"{key[0]} on {key[1]} no longer spills: remove it from KNOWN_SPILLS ({why})")
@@ -343,8 +357,6 @@ def cell(t, k):
             s += f", {k['waves_per_simd']} w"
         return s
     s = f"SIMD{k.get('simd', '?')}"
-    if k.get("simd", 32) < 16:
-        s = f"**{s}**"
     if k.get("scratch"):
         s += f", **{k['scratch']} B scratch**"
     return s
@@ -356,11 +368,11 @@ def markdown(rows, targets):
     for r in sorted(rows, key=lambda r: (r["program"], r["kernel"], r["options"])):
         opts = " ".join(o for o in r["options"].split() if not o.startswith("-cl-"))
         body += f"| `{r['kernel']}` | `{opts}` | {r['work_group'] or '-'} | " + \
-            " | ".join(cell(t, r["targets"].get(t, {"error": 1})) for t in targets) + " |\n"
+            " | ".join(cell(t, r["targets"][t]) if t in r["targets"] else "·" for t in targets) + " |\n"
     legend = ("\nNVIDIA: registers per work-item (r), spill and stack bytes, occupancy (resident warps / 64 at "
               "the planned work-group). AMD: VGPRs + AGPRs (v), scratch bytes per lane, waves per SIMD "
               "(compiler's figure). Intel: the SIMD width the compiler chose, scratch per thread. Bold: a "
-              "spill, scratch or SIMD8.\n")
+              "spill or scratch memory. ·: no profile of that target uses the program.\n")
     return head + body + legend
 
 

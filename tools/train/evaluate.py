@@ -27,7 +27,9 @@ REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tools", "reference"))
 sys.path.insert(0, os.path.join(REPO, "tools", "synth"))
 
-SKDATA = "/usr/lib/python3/dist-packages/skimage/data"
+# The same folder as the training photographs (synth.photo_dir(): $DVANET_SYNTH_PHOTOS, else
+# Debian's python3-skimage data); evaluation only, never a texture (synth.EXCLUDED).
+SKDATA = os.environ.get("DVANET_SYNTH_PHOTOS") or "/usr/lib/python3/dist-packages/skimage/data"
 MOTO_SIZE = (370, 250)  # (W, H)
 
 SGBM_PARAMS = dict(minDisparity=0, numDisparities=64, blockSize=5, P1=8 * 3 * 5 * 5,
