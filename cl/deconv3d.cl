@@ -57,12 +57,17 @@ static inline int axis_taps(int o, int n, int* t0, int* i0, int* t1, int* i1) {
   return (*i1 < n) ? 2 : 1;
 }
 
+// Lane p (0..3) of v, by selects (no memory).
+static inline int pick4(const int4 v, int p) { return select(select(v.s0, v.s1, p == 1), select(v.s2, v.s3, p == 3), p >= 2); }
+
 // acc += the contributions of the NP (z tap, y tap) pairs over all Cin input channels. in0: input
-// position m0 of channel 0; ioff[p] / woff[p]: the pair's input row and weight offsets. INSIDE: all
+// position m0 of channel 0; lane p of ioff / woff: the pair's input row and weight offsets (picked
+// by pick4 with selects: an array indexed by the rolled loop's p is placed in memory by GPU compilers,
+// a 16-32 B stack frame on NVIDIA and Intel, tools/gpu/compile_matrix.py). INSIDE: all
 // XH + 1 input positions exist (else those from W - m0 on read as zero). Always inlined with constant
 // NP and INSIDE, so every copy is fully unrolled. No restrict (see store_tile in conv3d_common.cl).
 static inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __global const DV_T* in0, __global const DV_T* w0p,
-                                                        const int* ioff, const int* woff, int Cin, int cstride,
+                                                        const int4 ioff, const int4 woff, int Cin, int cstride,
                                                         int nvalid, const int NP, const bool INSIDE) {
   for (int ci = 0; ci < Cin; ++ci) {
     __global const DV_T* inc = in0 + ci * cstride;
@@ -70,7 +75,7 @@ static inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __globa
     // Not unrolled: four unrolled pairs interleave and spill the accumulators on AVX2.
 #pragma unroll 1
     for (int p = 0; p < NP; ++p) {
-      __global const DV_T* row = inc + ioff[p];
+      __global const DV_T* row = inc + pick4(ioff, p);
       float v[XH + 1];
 #pragma unroll
       for (int i = 0; i <= XH; ++i) {
@@ -81,7 +86,7 @@ static inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __globa
           v[i] = (i < nvalid) ? t : 0.0f;
         }
       }
-      __global const DV_T* wr = wc + woff[p];
+      __global const DV_T* wr = wc + pick4(woff, p);
       const VEC w1 = WVLOAD(1, wr);
 #pragma unroll
       for (int j = 0; j < XH; ++j) acc[2 * j] = fma((VEC)(v[j]), w1, acc[2 * j]);
@@ -113,22 +118,17 @@ __kernel void deconv3d(__global const DV_T* restrict in, __global const DV_T* re
 #pragma unroll
   for (int xx = 0; xx < XB; ++xx) acc[xx] = (VEC)(0.0f);
 
-  int tz[2], iz[2], ty[2], iy[2];
+  int tz[2] = {0, 0}, iz[2] = {0, 0}, ty[2] = {0, 0}, iy[2] = {0, 0};
   const int nz = axis_taps(oz, D, &tz[0], &iz[0], &tz[1], &iz[1]);
   const int ny = axis_taps(oy, H, &ty[0], &iy[0], &ty[1], &iy[1]);
-  // The pairs, z tap outer: p = a * ny + b.
-  int ioff[4], woff[4];
+  // The pairs, z tap outer: p = a * ny + b (lanes past nz * ny unused).
   const int wpair = Cin * 3 * COB;  // one (tz, ty) block of the weights
-#pragma unroll
-  for (int a = 0; a < 2; ++a)
-#pragma unroll
-    for (int b = 0; b < 2; ++b) {
-      const int p = a * ny + b;
-      if (a < nz && b < ny) {
-        ioff[p] = (iz[a] * H + iy[b]) * W;
-        woff[p] = (tz[a] * 3 + ty[b]) * wpair;
-      }
-    }
+#define PAIR_IN(a, b) ((iz[a] * H + iy[b]) * W)
+#define PAIR_W(a, b) ((tz[a] * 3 + ty[b]) * wpair)
+  const int4 ioff = (int4)(PAIR_IN(0, 0), ny == 2 ? PAIR_IN(0, 1) : PAIR_IN(1, 0), PAIR_IN(1, 0), PAIR_IN(1, 1));
+  const int4 woff = (int4)(PAIR_W(0, 0), ny == 2 ? PAIR_W(0, 1) : PAIR_W(1, 0), PAIR_W(1, 0), PAIR_W(1, 1));
+#undef PAIR_IN
+#undef PAIR_W
   const int np = nz * ny;
   const int nvalid = W - m0;  // input positions of this tile that exist (>= 1)
   __global const DV_T* in0 = in + m0;

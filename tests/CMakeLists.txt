@@ -38,7 +38,7 @@ endif()
 # The whole network as a GPU with 32 KB of local memory runs it (DVANET_LOCAL_MEM_LIMIT: the chunked
 # Winograd kernel, direct kernels where no chunk fits), held to the same parity bars as the default run.
 if(TARGET test_network)
-  add_test(NAME network_gpu_local_32k COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 2 one $<TARGET_FILE:test_network>
+  add_test(NAME network_gpu_local_32k COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 2 $<TARGET_FILE:test_network>
            ::: "--test-case=official fixture*,end-to-end cases*")
   set_tests_properties(network_gpu_local_32k PROPERTIES TIMEOUT 900 LABELS unit
     ENVIRONMENT "DVANET_TUNING=off;DVANET_LOCAL_MEM_LIMIT=32768")
@@ -53,7 +53,7 @@ endif()
 # match nothing, and the process exited 0, so a sanitizer report after doctest's summary fails)
 function(dvanet_asan_subset name binary filter ncases)
   if(TARGET ${binary})
-    add_test(NAME ${name} COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh ${ncases} one $<TARGET_FILE:${binary}>
+    add_test(NAME ${name} COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh ${ncases} $<TARGET_FILE:${binary}>
              ::: "--test-case=${filter}")
     set_tests_properties(${name} PROPERTIES TIMEOUT 900 LABELS asan_subset ENVIRONMENT "DVANET_TUNING=off")
   endif()
@@ -112,7 +112,7 @@ if(TARGET test_kernels_small)
     endforeach()
     # (run_doctest.sh: passes only when that one case ran and the process exited 0)
     add_test(NAME oclgrind_attention_hd8
-             COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 1 one $<TARGET_FILE:test_kernels_small>
+             COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 1 $<TARGET_FILE:test_kernels_small>
                      ${DVANET_OCLGRIND} --check-api --local-mem-size 32768 --max-wgsize 256 ::: "--test-case=${_og_hd8}")
     set_tests_properties(oclgrind_attention_hd8 PROPERTIES LABELS oclgrind TIMEOUT 600
       ENVIRONMENT "DVANET_CL_CACHE_DIR=off;DVANET_TEST_DEVICE=oclgrind" FAIL_REGULAR_EXPRESSION "${_og_fail}")
@@ -120,7 +120,7 @@ if(TARGET test_kernels_small)
     # regression, upsampling, conv2d's 64-item groups, deconv3d) fit it to the device instead of
     # failing the launch.
     add_test(NAME oclgrind_gpu_wg32
-             COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 5 one $<TARGET_FILE:test_kernels_small>
+             COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 5 $<TARGET_FILE:test_kernels_small>
                      ${DVANET_OCLGRIND} --check-api --max-wgsize 32
                      ::: "--test-case=small: softmax*,small: trilinear*,small: bilinear*,small: conv2d*,small: deconv*")
     set_tests_properties(oclgrind_gpu_wg32 PROPERTIES LABELS oclgrind TIMEOUT 600
@@ -136,14 +136,14 @@ if(TARGET test_kernels_small)
     # attention block at head dim 8: its 128 -> 384 qkv projection is a half 1x1 conv3d that the conv3d
     # cases check, and the attention kernel's half loads and stores are the same code at head dim 2,
     # which this run checks (mask on and off).
-    # A process that ran several cases under oclgrind 21.10 aborts AT EXIT with glibc's
-    # "free(): corrupted unsorted chunks" after every case passed with no report (2026-12-18; each
-    # case alone exits cleanly; cause not found yet). So each case runs in a process of its own
-    # (run_doctest.sh each: the 9 cases listed, each exiting 0 with its case passed), and any
-    # oclgrind report fails the run (FAIL_REGULAR_EXPRESSION).
+    # run_doctest.sh: the 9 cases ran and passed and the process exited 0 (no `|| true`). The abort at
+    # exit once seen here ("corrupted double-linked list" in clReleaseProgram -> LLVM's Module
+    # destructor, under oclgrind 21.10) came from OpenCL contexts left to the static destructors;
+    # every test process now releases them when the doctest run ends (dvt::at_run_end), and the 9
+    # cases run in one process again (115 s instead of 209 s one process per case, AMD EPYC 2026-12-24).
     if(TARGET test_precision)
       add_test(NAME oclgrind_fp16_gpu
-               COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 9 each $<TARGET_FILE:test_precision>
+               COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 9 $<TARGET_FILE:test_precision>
                        ${DVANET_OCLGRIND} --check-api --data-races --local-mem-size 32768 --max-wgsize 256
                        ::: "--test-case-exclude=fp16 conv3d direct on the device default mapping*,fp16 attention block at head dim 8*")
       set_tests_properties(oclgrind_fp16_gpu PROPERTIES LABELS oclgrind TIMEOUT 1800

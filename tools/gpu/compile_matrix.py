@@ -25,8 +25,7 @@ shared memory on sm_90, 1,536 threads and 100 KiB on sm_89; registers allocated 
 
 Checks (exit status 1 on a failure, each printed):
   * every program compiles for every target;
-  * no kernel of a hot op (the 3D convolutions and deconvolutions, attention, regression, 2D
-    convolutions) spills or uses scratch memory on any target (a stack frame on NVIDIA: private
+  * no kernel spills or uses scratch memory on any target (a stack frame on NVIDIA: private
     arrays placed in local memory), except the kernels in KNOWN_SPILLS (the debt being worked on; each with its reason). A kernel listed
     there that no longer spills is reported, so the list only shrinks.
 
@@ -52,8 +51,6 @@ TARGETS = ["nvidia-sm90", "nvidia-sm89", "amd-gfx90a", "amd-gfx1100", "intel-dg2
 PROFILE_TARGETS = {"nvidia-h100": ["nvidia-sm90"], "nvidia-rtx4090": ["nvidia-sm89"], "amd-mi250": ["amd-gfx90a"],
                    "amd-rx7900": ["amd-gfx1100"], "intel-arc-a770": ["intel-dg2"], "arm-mali-g710": []}
 CLC = "/usr/lib/clc"
-# Kernels of the ops whose spills matter (the network's time is in them).
-HOT = re.compile(r"^(conv3d|conv3d_head|conv3d_wino\w*|deconv3d\w*|attn\w*|regression\w*|conv2d\w*|softmax_d\w*)$")
 # Known spills: (kernel, target prefix) -> reason. Shrinks only (a listed kernel that compiles
 # clean is reported as a failure until it is removed from here).
 KNOWN_SPILLS = {
@@ -64,13 +61,15 @@ KNOWN_SPILLS = {
     ("conv3d_wino", "nvidia"): "whole-block Winograd: same register block",
     ("conv3d_wino", "amd"): "whole-block Winograd: same register block",
     ("conv3d_wino", "intel"): "whole-block Winograd: same register block",
-    ("deconv3d", "nvidia"): "fp16 only: the 4 (z, y) tap offsets ioff/woff (32 B) in a stack frame, read by the "
-                            "tap loop that stays rolled (unrolled it spills on AVX2); cached loads, 2 per tap",
+    ("disparity_regression", "nvidia"): "the DL low-resolution plane values of the pixel (192 B at DL 48) in a stack "
+                                        "frame: the trilinear upsampling indexes them by a computed z0",
+    ("disparity_regression", "amd"): "same array in scratch (196 B per lane)",
 }
 # Intel's old patch-token binaries (ocloc disasm PTM.txt): token numbers and field positions.
 TOK_ALLOCATE_LOCAL_SURFACE = 15      # payload word 1: SLM bytes
 TOK_MEDIA_VFE_STATE = 18             # payload word 1: per-thread scratch bytes
 TOK_EXECUTION_ENVIRONMENT = 23       # payload word 3: largest compiled SIMD size
+TOK_STATELESS_PRIVATE_MEMORY = 38    # payload word 3: private memory bytes per work-item (arrays in memory)
 
 
 def sh(cmd, **kw):
@@ -178,7 +177,7 @@ def compile_intel(src, opts, work, device):
     for line in open(ptm):
         m = re.match(r"\s*KernelName (\w+)", line)
         if m:
-            cur = kernels.setdefault(m.group(1), {"scratch": 0, "slm": 0})
+            cur = kernels.setdefault(m.group(1), {"scratch": 0, "slm": 0, "private": 0})
             continue
         m = re.match(r"\s*4 Token (\d+)", line)
         if m:
@@ -192,6 +191,8 @@ def compile_intel(src, opts, work, device):
                 cur["simd"] = words[3]
             elif tok == TOK_MEDIA_VFE_STATE and len(words) > 1:
                 cur["scratch"] = max(cur["scratch"], words[1])
+            elif tok == TOK_STATELESS_PRIVATE_MEMORY and len(words) > 3:
+                cur["private"] = max(cur["private"], words[3])
             elif tok == TOK_ALLOCATE_LOCAL_SURFACE and len(words) > 1:
                 cur["slm"] += words[1]
             tok = None
@@ -209,7 +210,7 @@ def spills(target, k):
         return k.get("spill_stores", 0) > 0 or k.get("stack", 0) > 0
     if target.startswith("amd"):
         return k.get("scratch", 0) > 0 or k.get("vgpr_spill", 0) > 0
-    return k.get("scratch", 0) > 0
+    return k.get("scratch", 0) > 0 or k.get("private", 0) > 0
 
 
 def compile_program(job):
@@ -230,9 +231,44 @@ def compile_program(job):
         shutil.rmtree(work, ignore_errors=True)
 
 
+SELFTEST_CLEAN = "__kernel void k(__global float* a) { a[get_global_id(0)] *= 2.0f; }\n"
+# A private array indexed by a runtime value: a stack frame on NVIDIA, scratch on AMD and Intel.
+SELFTEST_SPILL = ("__kernel void k(__global float* a, int n) {\n  float t[1024];\n"
+                  "  for (int i = 0; i < 1024; ++i) t[i] = a[i * n];\n  a[get_global_id(0)] = t[n & 1023];\n}\n")
+
+
+def selftest(targets, ptxas):
+    """The compilers and this script's readings of them: a plain kernel is clean on every target,
+    a kernel with a runtime-indexed private array is reported as spilling on every target."""
+    work = tempfile.mkdtemp(prefix="dvanet_cm_selftest_")
+    ok = True
+    try:
+        for name, text, want in (("clean", SELFTEST_CLEAN, False), ("spill", SELFTEST_SPILL, True)):
+            src = os.path.join(work, name + ".cl")
+            open(src, "w").write(text)
+            res = compile_program((src, "", targets, ptxas))
+            for t in targets:
+                r = res.get(t, {"error": "not compiled"})
+                k = r.get("kernels", {}).get("k") if "error" not in r else None
+                if k is None:
+                    print(f"compile_matrix --selftest: {name} kernel not compiled for {t}: {r.get('error', r)}",
+                          file=sys.stderr)
+                    ok = False
+                elif spills(t, k) != want:
+                    print(f"compile_matrix --selftest: {name} kernel on {t}: spills={spills(t, k)}, expected {want}: {k}",
+                          file=sys.stderr)
+                    ok = False
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    print("compile_matrix --selftest:", "OK" if ok else "FAILED")
+    return ok
+
+
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("dumps", nargs="+", help="program dump folders (plan.json inside)")
+    ap.add_argument("dumps", nargs="*", help="program dump folders (plan.json inside)")
+    ap.add_argument("--selftest", action="store_true",
+                    help="first check, on two planted kernels, that a clean one passes and a spilling one is caught")
     ap.add_argument("--targets", default=",".join(TARGETS))
     ap.add_argument("--ptxas-root", default="build/gpu-tools")
     ap.add_argument("--json")
@@ -255,6 +291,10 @@ def main(argv):
     if any(t.startswith("nvidia") for t in targets) and not ptxas:
         print(f"compile_matrix: ptxas not found ($PTXAS, under {a.ptxas_root}, or on PATH)", file=sys.stderr)
         return 1
+    if a.selftest and not selftest(targets, ptxas):
+        return 1
+    if not a.dumps:
+        return 0
     # distinct (source text, options) over every dump; which profiles, kernels, layers, local sizes use it
     progs = {}
     for d in a.dumps:
@@ -297,7 +337,7 @@ def main(argv):
                     if occ:
                         k["occupancy"], k["blocks_per_sm"] = occ
                 row["targets"][t] = k
-                if HOT.match(kname) and spills(t, k):
+                if spills(t, k):
                     vendor = t.split("-")[0]
                     if (kname, vendor) in KNOWN_SPILLS:
                         known_hit.add((kname, vendor))
@@ -359,20 +399,33 @@ def cell(t, k):
     s = f"SIMD{k.get('simd', '?')}"
     if k.get("scratch"):
         s += f", **{k['scratch']} B scratch**"
+    if k.get("private"):
+        s += f", **{k['private']} B private**"
     return s
 
 
+SHORT = {"nvidia-h100": "H100", "nvidia-rtx4090": "4090", "amd-mi250": "MI250", "amd-rx7900": "7900",
+         "intel-arc-a770": "A770", "arm-mali-g710": "Mali"}
+
+
+def profiles_cell(profiles):
+    names = sorted({p.split("/")[0] for p in profiles}, key=list(SHORT).index)
+    return "all" if len(names) == len(SHORT) else ", ".join(SHORT[n] for n in names)
+
+
 def markdown(rows, targets):
-    head = "| kernel | options | WG | " + " | ".join(targets) + " |\n|---|---|---|" + "---|" * len(targets) + "\n"
+    head = "| kernel | options | profiles | WG | " + " | ".join(targets) + " |\n|---|---|---|---|" + "---|" * len(targets) + "\n"
     body = ""
     for r in sorted(rows, key=lambda r: (r["program"], r["kernel"], r["options"])):
         opts = " ".join(o for o in r["options"].split() if not o.startswith("-cl-"))
-        body += f"| `{r['kernel']}` | `{opts}` | {r['work_group'] or '-'} | " + \
+        body += f"| `{r['kernel']}` | `{opts}` | {profiles_cell(r['profiles'])} | {r['work_group'] or '-'} | " + \
             " | ".join(cell(t, r["targets"][t]) if t in r["targets"] else "·" for t in targets) + " |\n"
     legend = ("\nNVIDIA: registers per work-item (r), spill and stack bytes, occupancy (resident warps / 64 at "
               "the planned work-group). AMD: VGPRs + AGPRs (v), scratch bytes per lane, waves per SIMD "
-              "(compiler's figure). Intel: the SIMD width the compiler chose, scratch per thread. Bold: a "
-              "spill or scratch memory. ·: no profile of that target uses the program.\n")
+              "(compiler's figure). Intel: the SIMD width the compiler chose, scratch per thread, private memory per "
+              "work-item (arrays the compiler placed in memory). Bold: a "
+              "spill or scratch memory. ·: no profile of that target uses the program (Mali's have no compiler here). "
+              "Profiles: the GPU profiles whose plan builds the program (all: every one).\n")
     return head + body + legend
 
 

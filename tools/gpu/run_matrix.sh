@@ -45,9 +45,11 @@ EOF
 fi
 export PATH="$PATH:$(cd "$tools/bin" && pwd)"
 
-# One run per GPU profile and precision; a quarter-size pair at maxdisp 192 (the official model's
-# range) takes every layer class the full size takes (the plan depends on the device, the precision
-# and the layer's shape class, not on the image size; tests/test_profiles.cpp).
+# One run per GPU profile and precision of the example pair (256x128 a view) at maxdisp 192 (the
+# official model's range), at full scale: the -D options depend on the device, the precision, the
+# layer's shape (channels, kernel, stride) and the disparity range at each scale, not on the image
+# size, so it builds what a large pair would (a --scale run would not: the regression's plane count
+# follows maxdisp x scale).
 rm -rf "$out/dumps"
 mkdir -p "$out/dumps"
 dumps=()
@@ -56,7 +58,7 @@ for prof in nvidia-h100 nvidia-rtx4090 amd-mi250 amd-rx7900 intel-arc-a770 arm-m
     d="$out/dumps/$prof-$prec"
     t0=$SECONDS
     DVANET_DEVICE_PROFILE=$prof DVANET_DUMP_PROGRAMS="$d" "$build/dvanet_cl" -q --device 0 --maxdisp 192 \
-      --precision "$prec" --scale 0.25 --no-color -o "$out/run" examples/motorcycle_pair.png ||
+      --precision "$prec" --no-color -o "$out/run" examples/motorcycle_pair.png ||
       { echo "run_matrix: the $prof $prec run failed" >&2; exit 1; }
     [ -f "$d/plan.json" ] || { echo "run_matrix: the $prof $prec run wrote no $d/plan.json" >&2; exit 1; }
     echo "run_matrix: $prof $prec: $(ls "$d" | grep -c '\.cl$') programs dumped ($((SECONDS - t0)) s)"
