@@ -32,7 +32,14 @@ __kernel void upsample_trilinear(__global const DV_T* restrict in, __global floa
 // write_prob; conf {H,W} when write_conf: the probability mass of the integer planes d with
 // |d - disp| <= 2 (at most 5 planes, recomputed from the interpolated logits of the pixel's lane). Each work-item computes XV consecutive pixels of a row as the lanes of one vector
 // (the disparity interpolation is the same for all of them, so the exponentials vectorize).
-// Global range {ceil(W/XV), H}. Options: -DDL=<low-res planes> -DXV=1|4|8.
+// Global range {ceil(W/XV), H}. Options: -DDL=<low-res planes> -DXV=1|4|8, -DSTREAM=1 (GPUs, XV 1:
+// the planes recomputed per pass instead of kept in a per-pixel array; below).
+#ifndef STREAM
+#define STREAM 0
+#endif
+#if STREAM && XV != 1
+#error "STREAM needs XV 1"
+#endif
 #ifndef DL
 #define DL 48
 #endif
@@ -66,6 +73,37 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
   const int y0 = (int)fy;
   const int y1 = y0 + (y0 < h - 1 ? 1 : 0);
   const float ly1 = fy - (float)y0, ly0 = 1.0f - ly1;
+#if STREAM
+  // GPUs (XV 1): no per-pixel array of the DL plane values (indexed by the computed plane z0, GPU
+  // compilers put it in a stack frame or scratch: tools/gpu/compile_matrix.py). Each pass walks the
+  // disparities in order and keeps the two planes d falls between, recomputing a plane's bilinear
+  // value from the logits when d moves past it (each plane once per pass; every work-item of a
+  // launch is at the same d, so the refill branch does not diverge).
+  const float fx = sx * (float)xb;
+  const int x0 = (int)fx;
+  const int x1 = x0 + (x0 < w - 1 ? 1 : 0);
+  const float lx1 = fx - (float)x0, lx0 = 1.0f - lx1;
+  const int hw = h * w, o00 = y0 * w + x0, o01 = y0 * w + x1, o10 = y1 * w + x0, o11 = y1 * w + x1;
+#define BVAL(k, i)                                                                                   \
+  (ly0 * (lx0 * DV_LD(logits + (k) * hw, o00) + lx1 * DV_LD(logits + (k) * hw, o01)) +               \
+   ly1 * (lx0 * DV_LD(logits + (k) * hw, o10) + lx1 * DV_LD(logits + (k) * hw, o11)))
+#define PASS_BEGIN \
+  int zc = -2;     \
+  float v0 = 0.0f, v1 = 0.0f;
+#define VAL(dd, out_v)                                   \
+  {                                                      \
+    const float fz = sz * (float)(dd);                   \
+    const int z0 = (int)fz;                              \
+    const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);           \
+    const float lz1 = fz - (float)z0;                    \
+    if (z0 != zc) {                                      \
+      v0 = z0 == zc + 1 ? v1 : BVAL(z0, 0);              \
+      v1 = BVAL(z1, 0);                                  \
+      zc = z0;                                           \
+    }                                                    \
+    out_v = (1.0f - lz1) * v0 + lz1 * v1;                \
+  }
+#else
   // Bilinear value of every low-resolution plane at the XV pixels: b[k*XV + lane].
   float b[DL * XV];
   for (int i = 0; i < XV; ++i) {
@@ -80,6 +118,8 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
                       ly1 * (lx0 * DV_LD(p, y1 * w + x0) + lx1 * DV_LD(p, y1 * w + x1));
     }
   }
+#define BVAL(k, i) b[(k) * XV + (i)]
+#define PASS_BEGIN
 #define VAL(dd, out_v)                                                  \
   {                                                                     \
     const float fz = sz * (float)(dd);                                  \
@@ -88,19 +128,26 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
     const float lz1 = fz - (float)z0;                                   \
     out_v = (1.0f - lz1) * RLOAD(z0, b) + lz1 * RLOAD(z1, b);           \
   }
+#endif
   RVEC m = (RVEC)(-INFINITY);
-  for (int d = 0; d < maxdisp; ++d) {
-    RVEC v;
-    VAL(d, v)
-    m = fmax(m, v);
+  {
+    PASS_BEGIN
+    for (int d = 0; d < maxdisp; ++d) {
+      RVEC v;
+      VAL(d, v)
+      m = fmax(m, v);
+    }
   }
   RVEC sum = (RVEC)(0.0f), wsum = (RVEC)(0.0f);
-  for (int d = 0; d < maxdisp; ++d) {
-    RVEC v;
-    VAL(d, v)
-    const RVEC e = exp(v - m);
-    sum += e;
-    wsum = fma((RVEC)((float)d), e, wsum);
+  {
+    PASS_BEGIN
+    for (int d = 0; d < maxdisp; ++d) {
+      RVEC v;
+      VAL(d, v)
+      const RVEC e = exp(v - m);
+      sum += e;
+      wsum = fma((RVEC)((float)d), e, wsum);
+    }
   }
   const int n = min(XV, W - xb);
   float r[XV];
@@ -119,7 +166,7 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
         const int z0 = (int)fz;
         const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);
         const float lz1 = fz - (float)z0;
-        const float v = (1.0f - lz1) * b[z0 * XV + i] + lz1 * b[z1 * XV + i];
+        const float v = (1.0f - lz1) * BVAL(z0, i) + lz1 * BVAL(z1, i);
         mass += exp(v - ms[i]);
       }
       conf[y * W + xb + i] = min(1.0f, mass / ss[i]);
@@ -127,6 +174,7 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
   }
   if (!write_prob) return;
   const int plane = H * W;
+  PASS_BEGIN
   for (int d = 0; d < maxdisp; ++d) {
     RVEC v;
     VAL(d, v)

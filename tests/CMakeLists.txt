@@ -42,6 +42,13 @@ if(TARGET test_network)
            ::: "--test-case=official fixture*,end-to-end cases*")
   set_tests_properties(network_gpu_local_32k PROPERTIES TIMEOUT 900 LABELS unit
     ENVIRONMENT "DVANET_TUNING=off;DVANET_LOCAL_MEM_LIMIT=32768")
+  # The whole network as an H100's plan builds it (DVANET_DEVICE_PROFILE: every op's GPU form, the
+  # interleaved conv3d mapping, the chunked Winograd kernel at 48 KB, the streamed regression, the
+  # attention's local-memory form), run on this device, held to the same parity bars.
+  add_test(NAME network_gpu_profile_h100 COMMAND ${CMAKE_SOURCE_DIR}/tests/run_doctest.sh 2 $<TARGET_FILE:test_network>
+           ::: "--test-case=official fixture*,end-to-end cases*")
+  set_tests_properties(network_gpu_profile_h100 PROPERTIES TIMEOUT 900 LABELS unit
+    ENVIRONMENT "DVANET_TUNING=off;DVANET_DEVICE_PROFILE=nvidia-h100")
 endif()
 
 # The host-side cases of test_network and test_self_test on their own (label asan_subset), for CI's

@@ -5,6 +5,9 @@
 // confidence 5e-7 + 5e-6*|ref|.
 #include <doctest/doctest.h>
 
+#include <filesystem>
+#include <unistd.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -18,8 +21,8 @@ namespace ops = dvanet::ops;
 
 namespace {
 
-void check_regression(int d, int h, int w, int maxdisp, int H, int W, float scale, unsigned seed) {
-  auto& ctx = dvt::ctx();
+void check_regression(dvanet::rt::Context& ctx, int d, int h, int w, int maxdisp, int H, int W, float scale,
+                      unsigned seed) {
   const auto logits = dvt::randn(size_t(d) * h * w, seed, scale);
   std::vector<double> rdisp, rprob;
   dvt::disparity_regression_ref(logits, d, h, w, maxdisp, H, W, rdisp, rprob);
@@ -65,11 +68,34 @@ TEST_CASE("upsample_trilinear align_corners on odd sizes") {
   }
 }
 
-TEST_CASE("disparity_regression: fused trilinear + softmax + soft-argmin") {
-  check_regression(5, 7, 13, 20, 28, 52, 1.0f, 1);   // the network's geometry (x4 in every axis)
-  check_regression(5, 7, 13, 20, 25, 49, 3.0f, 2);   // not a multiple of 4, peaked distributions
-  check_regression(5, 3, 4, 5, 3, 4, 2.0f, 3);       // identity upsampling: plain soft-argmin
-  check_regression(5, 2, 3, 64, 8, 12, 30.0f, 4);    // very peaked: max subtraction matters
+void regression_cases(dvanet::rt::Context& ctx) {
+  check_regression(ctx, 5, 7, 13, 20, 28, 52, 1.0f, 1);   // the network's geometry (x4 in every axis)
+  check_regression(ctx, 5, 7, 13, 20, 25, 49, 3.0f, 2);   // not a multiple of 4, peaked distributions
+  check_regression(ctx, 5, 3, 4, 5, 3, 4, 2.0f, 3);       // identity upsampling: plain soft-argmin
+  check_regression(ctx, 5, 2, 3, 64, 8, 12, 30.0f, 4);    // very peaked: max subtraction matters
+  check_regression(ctx, 12, 5, 9, 48, 20, 36, 2.0f, 5);   // the network's 4x in disparity, 12 planes
+}
+
+TEST_CASE("disparity_regression: fused trilinear + softmax + soft-argmin") { regression_cases(dvt::ctx()); }
+
+// The GPU form (one pixel per work-item, the planes streamed per pass: -DSTREAM=1) on this device
+// under a GPU profile, held to the same bars; plan.json's options show which form ran.
+TEST_CASE("disparity_regression: the GPU form (streamed planes) under a GPU profile") {
+  auto s = dvt::settings();
+  s.device_profile = "amd-mi250";
+  const std::string dump = (std::filesystem::temp_directory_path() / ("dvanet_reg_" + std::to_string(getpid()))).string();
+  s.dump_programs = dump;
+  auto c = dvt::make_context(s);
+  regression_cases(*c);
+  int streamed = 0;
+  for (const auto& kv : c->kernel_uses())
+    if (kv.second.kernel == "disparity_regression") {
+      CHECK(kv.second.options.find("-DXV=1 -DSTREAM=1") != std::string::npos);
+      ++streamed;
+    }
+  CHECK(streamed == 2);  // DL 5 and 12
+  c.reset();
+  std::filesystem::remove_all(dump);
 }
 
 TEST_CASE("disparity_regression confidence: known answers") {

@@ -58,7 +58,8 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
   std::ostringstream opt;
   // CPU: 8 pixels per work-item as vector lanes (vectorized exp); GPU: one pixel per work-item.
   const int xv = ctx.limits().is_cpu ? 8 : 1;
-  opt << "-DDL=" << DL << " -DXV=" << xv << half_opt(logits.half());
+  // GPUs: one pixel per work-item, the planes streamed per pass (no per-pixel array: cl/regression.cl).
+  opt << "-DDL=" << DL << " -DXV=" << xv << (xv == 1 ? " -DSTREAM=1" : "") << half_opt(logits.half());
   cl_kernel k = ctx.kernel("regression", "disparity_regression", opt.str());
   rt::set_args(k, where.c_str(), logits, disp, prob ? prob->mem() : disp.mem(), h, w, maxdisp, H, W,
                ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0, conf ? conf->mem() : disp.mem(),

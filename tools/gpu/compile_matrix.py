@@ -61,9 +61,6 @@ KNOWN_SPILLS = {
     ("conv3d_wino", "nvidia"): "whole-block Winograd: same register block",
     ("conv3d_wino", "amd"): "whole-block Winograd: same register block",
     ("conv3d_wino", "intel"): "whole-block Winograd: same register block",
-    ("disparity_regression", "nvidia"): "the DL low-resolution plane values of the pixel (192 B at DL 48) in a stack "
-                                        "frame: the trilinear upsampling indexes them by a computed z0",
-    ("disparity_regression", "amd"): "same array in scratch (196 B per lane)",
 }
 # Intel's old patch-token binaries (ocloc disasm PTM.txt): token numbers and field positions.
 TOK_ALLOCATE_LOCAL_SURFACE = 15      # payload word 1: SLM bytes

@@ -67,5 +67,5 @@ for prof in nvidia-h100 nvidia-rtx4090 amd-mi250 amd-rx7900 intel-arc-a770 arm-m
 done
 rm -rf "$out/run"
 # shellcheck disable=SC2086
-/usr/bin/python3 tools/gpu/compile_matrix.py "${dumps[@]}" --ptxas-root "$tools" \
+/usr/bin/python3 tools/gpu/compile_matrix.py --selftest "${dumps[@]}" --ptxas-root "$tools" \
   --json "$out/matrix.json" --markdown "$out/matrix.md" $docs
