@@ -191,6 +191,43 @@ static inline void wino_input_channel(__global const DV_T* src, int D, int H, in
   }
 }
 
+#if WM == 2
+DEF_WINO_BT(wino_bt1, float)
+DEF_WINO_YZ(wino_yz1, float, wino_bt1)
+// Phase 1 for tile j of the group alone, one input channel, F(2): wino_input_channel's arithmetic on
+// lane j only (each value computed with the same operations in the same order), so that the chunked
+// kernel's work-items each take one (channel, tile) pair: 64 floats live instead of 256 (the float4
+// lanes of wino_input_channel, which spilled on every vendor's compiler: tools/gpu/compile_matrix.py),
+// and CC x NT work-items busy instead of CC. The tile's input columns are x0 .. x0 + ALPHA - 1.
+static inline void wino_input_tile(__global const DV_T* src, int D, int H, int W, int z0, int y0, int x0,
+                                   __local float* Vc, int vstride) {
+  const int plane = H * W;
+  float R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
+#pragma unroll
+  for (int a = 0; a < ALPHA; ++a) {
+    const int z = z0 + a;
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {
+      const int y = y0 + b;
+      const bool rin = z >= 0 && z < D && y >= 0 && y < H;
+      __global const DV_T* row = src + (size_t)z * plane + y * W;
+      float v[ALPHA], e[ALPHA];
+#pragma unroll
+      for (int k = 0; k < ALPHA; ++k) v[k] = rin && x0 + k >= 0 && x0 + k < W ? DV_LD(row, x0 + k) : 0.0f;
+      wino_bt1(v, e);
+#pragma unroll
+      for (int c = 0; c < ALPHA; ++c) R[c][a * ALPHA + b] = e[c];
+    }
+  }
+#pragma unroll
+  for (int c = 0; c < ALPHA; ++c) {
+    wino_yz1(R[c]);
+#pragma unroll
+    for (int q = 0; q < ALPHA * ALPHA; ++q) Vc[(q * ALPHA + c) * vstride] = R[c][q];
+  }
+}
+#endif
+
 #if IN4
 DEF_WINO_BT(wino_bt16, float16)
 DEF_WINO_YZ(wino_yz16, float16, wino_bt16)
@@ -297,6 +334,66 @@ static inline void wino_output_channel(__local const float* mp, int ts, int co, 
     }
   }
 }
+
+#if WM == 2
+DEF_WINO_AT(wino_at1, float)
+// Phase 3 for output channel `co`, tile j of the group alone, F(2): wino_output_channel's
+// arithmetic on lane j only (each value computed with the same operations in the same order), so
+// that the chunked kernel's work-items each take one (channel, tile) pair: 64 + 16 floats live
+// instead of 4 x that (wino_output_channel's float4 lanes, which spilled on every vendor's
+// compiler), and all LWS work-items busy instead of KC.
+static inline void wino_output_tile(__local const float* mp, int ts, int co, int j, __global const float* bias,
+                                    __global const DV_T* res, __global DV_T* out, int D, int H, int W, int tz,
+                                    int ty, int tx0, int act, int has_res) {
+  const int plane = H * W;
+  float U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
+#pragma unroll
+  for (int c = 0; c < ALPHA; ++c) {
+    float q[ALPHA * ALPHA];
+#pragma unroll
+    for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = mp[(r * ALPHA + c) * ts + j];
+    float s[WM * ALPHA];  // [a' * ALPHA + b]
+    float i4[ALPHA], o4[WM];
+#pragma unroll
+    for (int b = 0; b < ALPHA; ++b) {  // z pass
+#pragma unroll
+      for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
+      wino_at1(i4, o4);
+#pragma unroll
+      for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
+    }
+#pragma unroll
+    for (int a = 0; a < WM; ++a) {  // y pass
+#pragma unroll
+      for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
+      wino_at1(i4, o4);
+#pragma unroll
+      for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
+    }
+  }
+  const float bv = bias[co];
+  const int x = WM * (tx0 + j);  // the tile's first output column
+  const size_t obase = (size_t)co * D * plane;
+#pragma unroll
+  for (int r = 0; r < WM * WM; ++r) {
+    const int z = WM * tz + r / WM, y = WM * ty + r % WM;
+    if (z >= D || y >= H) continue;
+    float i4[ALPHA], o4[WM];
+#pragma unroll
+    for (int c = 0; c < ALPHA; ++c) i4[c] = U[c][r];
+    wino_at1(i4, o4);  // o4[k]: output column x + k
+    const size_t o = obase + (size_t)z * plane + y * W + x;
+#pragma unroll
+    for (int k = 0; k < WM; ++k) {
+      if (x + k < W) {
+        float v = o4[k] + bv;
+        if (has_res) v += DV_LD(res, o + k);
+        DV_ST(out, o + k, apply_act(v, act));
+      }
+    }
+  }
+}
+#endif
 
 #if CH_OUT
 DEF_WINO_AT(wino_atc, VEC)
@@ -472,8 +569,10 @@ __kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global con
       for (int j = 0; j < NT; ++j) acc[k][j] = (VEC)(0.0f);
     for (int ci0 = 0; ci0 < Cin; ci0 += CC) {
       const int cn = min(CC, Cin - ci0);
-      for (int c = lid; c < cn; c += LWS)
-        wino_input_channel(in + (size_t)(ci0 + c) * D * plane, D, H, W, z0, y0, xs, xin, V + c * NT, CC * NT);
+      for (int p = lid; p < cn * NT; p += LWS) {  // (channel, tile) pairs
+        const int c = p / NT, j = p - c * NT;
+        wino_input_tile(in + (size_t)(ci0 + c) * D * plane, D, H, W, z0, y0, xs + WM * j, V + c * NT + j, CC * NT);
+      }
       barrier(CLK_LOCAL_MEM_FENCE);
 #pragma unroll
       for (int k = 0; k < ITEMS; ++k) {
@@ -509,8 +608,11 @@ __kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global con
       }
     }
     barrier(CLK_LOCAL_MEM_FENCE);
-    for (int c = lid; c < KC && co0 + c < Cout; c += LWS)
-      wino_output_channel(M + c * NT, KC * NT, co0 + c, bias, res, out, D, H, W, tz, ty, tx0, act, has_res);
+    for (int p = lid; p < KC * NT; p += LWS) {  // (channel, tile) pairs
+      const int c = p / NT;
+      if (co0 + c < Cout)
+        wino_output_tile(M + c * NT, KC * NT, co0 + c, p - c * NT, bias, res, out, D, H, W, tz, ty, tx0, act, has_res);
+    }
     barrier(CLK_LOCAL_MEM_FENCE);  // M (and V) are reused by the next output chunk
   }
 }

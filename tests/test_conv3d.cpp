@@ -565,7 +565,7 @@ TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial ch
     REQUIRE(ctx.last_launch().find("winograd F(2)") != std::string::npos);
     // Where the whole block (64 x 4 x (cin + cout padded) floats) fits the device's local memory less
     // 1 KB (PoCL: always; Intel's 256 KB: not at 128 -> 128, where even the uncapped run is chunked),
-    // the whole-block kernel runs, and the chunks must equal it bit for bit.
+    // the whole-block kernel runs, and the chunks must equal it (below).
     const int cob = cw.wino_cob, coutp = (c.cout + cob - 1) / cob * cob;
     const uint64_t lm = ctx.limits().local_mem;
     const bool whole_fits = uint64_t(64) * 4 * uint64_t(c.cin + coutp) * 4 + 1024 <= lm;
@@ -577,7 +577,13 @@ TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial ch
       const auto got = run();
       CHECK(ctx.last_launch().find("winograd F(2) chunked") != std::string::npos);
       DVT_CHECK_CLOSE(got, ref, 2e-5, 1e-4);
-      if (whole_ran) CHECK(got == whole);
+      // The chunked kernel's transforms work on one tile per work-item (scalars) where the whole
+      // block's work on 4-tile vectors: the same operations in the same order, so equal bit for bit,
+      // but for SiLU and sigmoid, whose exp differs per element and per vector in the last bits
+      // (measured on PoCL, AMD EPYC 2026-12-24: max |diff| 3.0e-8 SiLU, 1.2e-7 sigmoid, 3 and 13 of
+      // the outputs; bar 2.5e-7).
+      if (whole_ran && (c.act == Act::SiLU || c.act == Act::Sigmoid)) DVT_CHECK_CLOSE(got, whole, 2.5e-7, 0.0);
+      else if (whole_ran) CHECK(got == whole);
       DVT_CHECK_CLOSE(whole, ref, 2e-5, 1e-4);
     }
   }

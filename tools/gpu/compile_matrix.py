@@ -54,10 +54,9 @@ CLC = "/usr/lib/clc"
 # Known spills: (kernel, target prefix) -> reason. Shrinks only (a listed kernel that compiles
 # clean is reported as a failure until it is removed from here).
 KNOWN_SPILLS = {
-    ("conv3d_wino_chunked", "nvidia"): "chunked Winograd: 16 output channels x 64 products per work-item "
-                                       "do not fit 255 registers (docs/gpu.md, the rebuild is open)",
-    ("conv3d_wino_chunked", "amd"): "same kernel: 256 VGPRs then scratch",
-    ("conv3d_wino_chunked", "intel"): "same kernel: spills at SIMD8",
+    ("conv3d_wino_chunked", "amd"): "the products' accumulators (2 items x 4 tiles x 8 channels) live across the "
+                                    "input transform: 256 VGPRs + AGPRs on gfx90a, scratch on gfx1100",
+    ("conv3d_wino_chunked", "intel"): "same: private memory at SIMD16",
     ("conv3d_wino", "nvidia"): "whole-block Winograd: same register block",
     ("conv3d_wino", "amd"): "whole-block Winograd: same register block",
     ("conv3d_wino", "intel"): "whole-block Winograd: same register block",
