@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs dvanet_bench and its peers on this machine and writes a new section of bench/RESULTS.md (and the
+# Runs dvanet_bench and its peers on this machine and writes a new section of bench/RESULTS_ARCHIVE.md (and the
 # peer table of README.md, between its peer-table markers).
 #   bench/run_bench.sh [BUILD_DIR] [RUNS]
 # Selectable (environment):
@@ -14,7 +14,7 @@
 #   BENCH_VENVS=$BUILD/bench-venvs (one venv per peer, created on demand from PyPI; pip logs there)
 #   TORCH_PYPI_PY (default /work/torchenv/bin/python when it has torch, else a venv "torch" here)
 #   NOTE="..." a sentence written beside the figures (e.g. how loaded the machine was)
-#   PEER_TIMEOUT=1800 seconds per peer and size; RESULTS=bench/RESULTS.md; UPDATE_README=1 (0: not README.md)
+#   PEER_TIMEOUT=1800 seconds per peer and size; RESULTS=bench/RESULTS_ARCHIVE.md; UPDATE_README=1 (0: not README.md)
 # A peer that fails to install or to run is a "failed" row of the table; it never stops the others.
 # Raw outputs stay in $OUT (default $BUILD/bench-out). Nothing here is needed by the tests or CI.
 set -uo pipefail
@@ -234,4 +234,4 @@ done
 ELAPSED=$(( $(date +%s) - START_S ))
 cmd="SIZES=\"$SIZES\" PEERS=\"$PEERS\" EXTRAS=\"$EXTRAS\" RUNS=$RUNS THREADS=$THREADS bench/run_bench.sh $BUILD"
 $SYSPY tools/bench/write_results.py --out "$OUT" --command "$cmd" --elapsed "$ELAPSED" --load "$LOAD_START / $(cut -d' ' -f1-3 /proc/loadavg)" --runs "$RUNS" --threads "$THREADS" \
-  --note "${NOTE:-}" --results "${RESULTS:-bench/RESULTS.md}" $( [ "${UPDATE_README:-1}" = 1 ] && echo --readme README.md )
+  --note "${NOTE:-}" --results "${RESULTS:-bench/RESULTS_ARCHIVE.md}" $( [ "${UPDATE_README:-1}" = 1 ] && echo --readme README.md )

@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """Report of bench/run_bench.sh: reads its raw outputs ($OUT) and writes a new section at the top of
-bench/RESULTS.md and the peer table of README.md (between `<!-- peer-table:begin -->` and
+bench/RESULTS_ARCHIVE.md (the dated runs; bench/RESULTS.md is the hand-kept summary) and the peer table of README.md (between `<!-- peer-table:begin -->` and
 `<!-- peer-table:end -->`).
 
   python write_results.py --out OUT --command CMD --elapsed S --runs R --threads T [--note N] \
-      --results bench/RESULTS.md [--readme README.md]
+      --results bench/RESULTS_ARCHIVE.md [--readme README.md]
   python write_results.py --accuracy DISP.pfm FIXTURE_DIR     -> {"acc_mean_px": .., "acc_max_px": ..}
 
 Files read from OUT (each optional except dvanet.json): dvanet.json, profile.json, peers.jsonl,
@@ -287,7 +287,7 @@ def main():
     ap.add_argument("--threads", default="?")
     ap.add_argument("--note", default="")
     ap.add_argument("--load", default="", help="load averages (1/5/15 min) at the start / the end")
-    ap.add_argument("--results", default="bench/RESULTS.md")
+    ap.add_argument("--results", default="bench/RESULTS_ARCHIVE.md")
     ap.add_argument("--readme", default="")
     a = ap.parse_args()
     if a.accuracy:
