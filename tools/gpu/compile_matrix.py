@@ -193,9 +193,6 @@ def compile_intel(src, opts, work, device):
                 cur["slm"] += words[1]
             tok = None
     # The kernels of a program appear in one PTM in order; a kernel's own tokens follow its name.
-    warn = re.findall(r"spill\w*", r.stdout + r.stderr)
-    for k in kernels.values():
-        k["spill_warning"] = bool(warn)
     return {"kernels": kernels}
 
 
@@ -338,8 +335,8 @@ def main(argv):
                     if (kname, vendor) in KNOWN_SPILLS:
                         known_hit.add((kname, vendor))
                     else:
-                        failures.append(f"{kname} ({e['program']} [{e['options']}]) spills / uses scratch / "
-                                        f"SIMD8 on {t}: {k}")
+                        failures.append(f"{kname} ({e['program']} [{e['options']}]) spills or keeps arrays in memory "
+                                        f"(stack / scratch / private) on {t}: {k}")
             rows.append(row)
     present = {(r["kernel"], t.split("-")[0]) for r in rows for t, k in r["targets"].items() if "error" not in k}
     for key, why in KNOWN_SPILLS.items():
