@@ -191,43 +191,6 @@ static inline void wino_input_channel(__global const DV_T* src, int D, int H, in
   }
 }
 
-#if WM == 2
-DEF_WINO_BT(wino_bt1, float)
-DEF_WINO_YZ(wino_yz1, float, wino_bt1)
-// Phase 1 for tile j of the group alone, one input channel, F(2): wino_input_channel's arithmetic on
-// lane j only (each value computed with the same operations in the same order), so that the chunked
-// kernel's work-items each take one (channel, tile) pair: 64 floats live instead of 256 (the float4
-// lanes of wino_input_channel, which spilled on every vendor's compiler: tools/gpu/compile_matrix.py),
-// and CC x NT work-items busy instead of CC. The tile's input columns are x0 .. x0 + ALPHA - 1.
-static inline void wino_input_tile(__global const DV_T* src, int D, int H, int W, int z0, int y0, int x0,
-                                   __local float* Vc, int vstride) {
-  const int plane = H * W;
-  float R[ALPHA][ALPHA * ALPHA];  // [x component c][a * ALPHA + b]
-#pragma unroll
-  for (int a = 0; a < ALPHA; ++a) {
-    const int z = z0 + a;
-#pragma unroll
-    for (int b = 0; b < ALPHA; ++b) {
-      const int y = y0 + b;
-      const bool rin = z >= 0 && z < D && y >= 0 && y < H;
-      __global const DV_T* row = src + (size_t)z * plane + y * W;
-      float v[ALPHA], e[ALPHA];
-#pragma unroll
-      for (int k = 0; k < ALPHA; ++k) v[k] = rin && x0 + k >= 0 && x0 + k < W ? DV_LD(row, x0 + k) : 0.0f;
-      wino_bt1(v, e);
-#pragma unroll
-      for (int c = 0; c < ALPHA; ++c) R[c][a * ALPHA + b] = e[c];
-    }
-  }
-#pragma unroll
-  for (int c = 0; c < ALPHA; ++c) {
-    wino_yz1(R[c]);
-#pragma unroll
-    for (int q = 0; q < ALPHA * ALPHA; ++q) Vc[(q * ALPHA + c) * vstride] = R[c][q];
-  }
-}
-#endif
-
 #if IN4
 DEF_WINO_BT(wino_bt16, float16)
 DEF_WINO_YZ(wino_yz16, float16, wino_bt16)
@@ -336,61 +299,96 @@ static inline void wino_output_channel(__local const float* mp, int ts, int co, 
 }
 
 #if WM == 2
-DEF_WINO_AT(wino_at1, float)
-// Phase 3 for output channel `co`, tile j of the group alone, F(2): wino_output_channel's
-// arithmetic on lane j only (each value computed with the same operations in the same order), so
-// that the chunked kernel's work-items each take one (channel, tile) pair: 64 + 16 floats live
-// instead of 4 x that (wino_output_channel's float4 lanes, which spilled on every vendor's
-// compiler), and all LWS work-items busy instead of KC.
-static inline void wino_output_tile(__local const float* mp, int ts, int co, int j, __global const float* bias,
-                                    __global const DV_T* res, __global DV_T* out, int D, int H, int W, int tz,
-                                    int ty, int tx0, int act, int has_res) {
-  const int plane = H * W;
-  float U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
-#pragma unroll
-  for (int c = 0; c < ALPHA; ++c) {
-    float q[ALPHA * ALPHA];
-#pragma unroll
-    for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = mp[(r * ALPHA + c) * ts + j];
-    float s[WM * ALPHA];  // [a' * ALPHA + b]
-    float i4[ALPHA], o4[WM];
-#pragma unroll
-    for (int b = 0; b < ALPHA; ++b) {  // z pass
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
-      wino_at1(i4, o4);
-#pragma unroll
-      for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
-    }
-#pragma unroll
-    for (int a = 0; a < WM; ++a) {  // y pass
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
-      wino_at1(i4, o4);
-#pragma unroll
-      for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
-    }
-  }
+// The chunked kernel's phases, F(2), one small piece of work per work-item, so that each holds a few
+// values in registers (its first form held a tile's 4^3 patch and then its products: with loads and
+// addresses hoisted, every register and then scratch memory on AMD's and Intel's compilers):
+//   1a wino_input_slice: the x and y passes of one z slice of one (channel, tile): 16 values;
+//   1b wino_z_pass: the z pass of one (b, c) column of V, in place;
+//   3a wino_output_zy: the z and y passes of one x component c of one (channel, tile), in place in M;
+//   3b wino_output_x: the x pass of one output row pair, with bias, residual and activation.
+// Every value is computed with the same operations in the same order as wino_input_channel and
+// wino_output_channel (so the chunked kernel equals the whole-block one bit for bit); the transforms
+// work on float4 values rather than arrays, which Intel's compiler keeps in memory at SIMD16.
+static inline float4 wino_bt4(float4 d) { return (float4)(d.s0 - d.s2, d.s1 + d.s2, d.s2 - d.s1, d.s1 - d.s3); }
+static inline float2 wino_at4(float4 m) { return (float2)(m.s0 + m.s1 + m.s2, m.s1 - m.s2 - m.s3); }
+
+// The 4 input columns x0 .. x0 + 3 of a row (zeros outside the volume: rin false, or x outside 0..W-1).
+static inline float4 wino_ld4(__global const DV_T* row, bool rin, int x0, int W) {
+  if (rin && x0 >= 0 && x0 + 3 < W) return DV_LDU4(0, row + x0);
+  return (float4)(rin && x0 >= 0 && x0 < W ? DV_LD(row, x0) : 0.0f,
+                  rin && x0 + 1 >= 0 && x0 + 1 < W ? DV_LD(row, x0 + 1) : 0.0f,
+                  rin && x0 + 2 >= 0 && x0 + 2 < W ? DV_LD(row, x0 + 2) : 0.0f,
+                  rin && x0 + 3 >= 0 && x0 + 3 < W ? DV_LD(row, x0 + 3) : 0.0f);
+}
+
+// 1a. Slice a (input plane z0 + a) of the tile whose input columns start at x0: position
+// (a * ALPHA + b) * ALPHA + c of Vc (stride vstride) gets x component c, y component b, still
+// untransformed along z.
+static inline void wino_input_slice(__global const DV_T* src, int D, int H, int W, int z0, int y0, int x0, int a,
+                                    __local float* Vc, int vstride) {
+  const int z = z0 + a;
+  const bool zin = z >= 0 && z < D;
+  __global const DV_T* plane = src + (size_t)z * H * W;
+  const float4 e0 = wino_bt4(wino_ld4(plane + y0 * W, zin && y0 >= 0 && y0 < H, x0, W));  // x pass, row b
+  const float4 e1 = wino_bt4(wino_ld4(plane + (y0 + 1) * W, zin && y0 + 1 >= 0 && y0 + 1 < H, x0, W));
+  const float4 e2 = wino_bt4(wino_ld4(plane + (y0 + 2) * W, zin && y0 + 2 >= 0 && y0 + 2 < H, x0, W));
+  const float4 e3 = wino_bt4(wino_ld4(plane + (y0 + 3) * W, zin && y0 + 3 >= 0 && y0 + 3 < H, x0, W));
+  __local float* v = Vc + a * ALPHA * ALPHA * vstride;
+  const int s = ALPHA * vstride;  // y component stride
+  float4 o = wino_bt4((float4)(e0.s0, e1.s0, e2.s0, e3.s0));  // y pass, x component 0
+  v[0] = o.s0, v[s] = o.s1, v[2 * s] = o.s2, v[3 * s] = o.s3;
+  o = wino_bt4((float4)(e0.s1, e1.s1, e2.s1, e3.s1));
+  v += vstride;
+  v[0] = o.s0, v[s] = o.s1, v[2 * s] = o.s2, v[3 * s] = o.s3;
+  o = wino_bt4((float4)(e0.s2, e1.s2, e2.s2, e3.s2));
+  v += vstride;
+  v[0] = o.s0, v[s] = o.s1, v[2 * s] = o.s2, v[3 * s] = o.s3;
+  o = wino_bt4((float4)(e0.s3, e1.s3, e2.s3, e3.s3));
+  v += vstride;
+  v[0] = o.s0, v[s] = o.s1, v[2 * s] = o.s2, v[3 * s] = o.s3;
+}
+
+// 1b. The z pass of one (b, c) column: ALPHA values at stride ALPHA^2 * vstride, in place.
+static inline void wino_z_pass(__local float* v, int vstride) {
+  const int s = ALPHA * ALPHA * vstride;
+  const float4 e = wino_bt4((float4)(v[0], v[s], v[2 * s], v[3 * s]));
+  v[0] = e.s0, v[s] = e.s1, v[2 * s] = e.s2, v[3 * s] = e.s3;
+}
+
+// 3a. x component c of one (channel, tile): the products of position t at mp[t * ts]; the z pass per
+// y component b, then the y pass, written back in place at positions (a' * ALPHA + b') * ALPHA + c,
+// a', b' < WM (the others are no longer needed).
+static inline void wino_output_zy(__local float* mp, int ts, int c) {
+  __local float* q = mp + c * ts;
+  const int za = ALPHA * ALPHA * ts, yb = ALPHA * ts;  // position strides of z and y
+  const float2 s0 = wino_at4((float4)(q[0], q[za], q[2 * za], q[3 * za]));  // z pass, b = 0
+  const float2 s1 = wino_at4((float4)(q[yb], q[za + yb], q[2 * za + yb], q[3 * za + yb]));
+  const float2 s2 = wino_at4((float4)(q[2 * yb], q[za + 2 * yb], q[2 * za + 2 * yb], q[3 * za + 2 * yb]));
+  const float2 s3 = wino_at4((float4)(q[3 * yb], q[za + 3 * yb], q[2 * za + 3 * yb], q[3 * za + 3 * yb]));
+  const float2 u0 = wino_at4((float4)(s0.s0, s1.s0, s2.s0, s3.s0));  // y pass, a' = 0
+  const float2 u1 = wino_at4((float4)(s0.s1, s1.s1, s2.s1, s3.s1));  // a' = 1
+  q[0] = u0.s0, q[yb] = u0.s1, q[za] = u1.s0, q[za + yb] = u1.s1;
+}
+
+// 3b. Output rows z = WM * tz + r / WM, y = WM * ty + r % WM of channel co, tile tx (output columns
+// WM * tx, WM * tx + 1): the x pass of what 3a left at positions (a' * ALPHA + b') * ALPHA + c, with
+// bias, residual and activation.
+static inline void wino_output_x(__local const float* mp, int ts, int r, int co, __global const float* bias,
+                                 __global const DV_T* res, __global DV_T* out, int D, int H, int W, int tz, int ty,
+                                 int tx, int act, int has_res) {
+  const int z = WM * tz + r / WM, y = WM * ty + r % WM, x = WM * tx;
+  if (z >= D || y >= H || x >= W) return;
+  __local const float* q = mp + ((r / WM) * ALPHA + r % WM) * ALPHA * ts;
+  const float2 o = wino_at4((float4)(q[0], q[ts], q[2 * ts], q[3 * ts]));
   const float bv = bias[co];
-  const int x = WM * (tx0 + j);  // the tile's first output column
-  const size_t obase = (size_t)co * D * plane;
-#pragma unroll
-  for (int r = 0; r < WM * WM; ++r) {
-    const int z = WM * tz + r / WM, y = WM * ty + r % WM;
-    if (z >= D || y >= H) continue;
-    float i4[ALPHA], o4[WM];
-#pragma unroll
-    for (int c = 0; c < ALPHA; ++c) i4[c] = U[c][r];
-    wino_at1(i4, o4);  // o4[k]: output column x + k
-    const size_t o = obase + (size_t)z * plane + y * W + x;
-#pragma unroll
-    for (int k = 0; k < WM; ++k) {
-      if (x + k < W) {
-        float v = o4[k] + bv;
-        if (has_res) v += DV_LD(res, o + k);
-        DV_ST(out, o + k, apply_act(v, act));
-      }
-    }
+  const size_t i = ((size_t)co * D + z) * H * W + (size_t)y * W + x;
+  float v = o.s0 + bv;
+  if (has_res) v += DV_LD(res, i);
+  DV_ST(out, i, apply_act(v, act));
+  if (x + 1 < W) {
+    v = o.s1 + bv;
+    if (has_res) v += DV_LD(res, i + 1);
+    DV_ST(out, i + 1, apply_act(v, act));
   }
 }
 #endif
@@ -535,18 +533,24 @@ __kernel void conv3d_wino(__global const DV_T* restrict in, __global const float
 #endif
 }
 
-// The same convolution for small local memories (GPUs: 32-48 KB), F(2) only: input channels in
+// The same convolution for small local memories (GPUs: 32-64 KB), F(2) only: input channels in
 // chunks of CC, output channels in chunks of KC (a multiple of COB). For each output chunk, every
-// input chunk is transformed into V (CC channels) and multiplied into accumulators held in registers
-// (ITEMS (t, channel block) pairs per work-item); the chunk's products then go to M (KC channels)
-// and are transformed back. Local memory: NPOS * NT * (CC + KC) floats; the input transform is
-// repeated once per output chunk. Options as above plus -DCC=<n> -DKC=<n>.
+// input chunk is transformed into V (CC channels, in two halves: wino_input_slice, wino_z_pass) and
+// multiplied into the chunk's products M (KC channels), which accumulate there across the input
+// chunks; M is then transformed back. Each phase keeps only its own values in registers (a slice, one
+// item's NT x COB accumulators, one output tile): the compilers of tools/gpu/compile_matrix.py give
+// it 61 registers on sm_90, 5 and 12 waves per SIMD on gfx90a and gfx1100, SIMD16 on dg2 (with
+// -DREQD_SG=16), no spill anywhere. Local memory:
+// NPOS * NT * (CC + KC) floats; the input transform is repeated once per output chunk. Options as
+// above plus -DCC=<n> -DKC=<n>, and -DREQD_SG=<n> for a required sub-group size (Intel GPUs).
 #ifdef KC
 #if KC % COB != 0
 #error "KC must be a multiple of COB"
 #endif
 #define KCB (KC / COB)
-#define ITEMS ((NPOS * KCB + LWS - 1) / LWS)
+#ifdef REQD_SG
+__attribute__((intel_reqd_sub_group_size(REQD_SG)))  // Intel GPUs: SIMD16, not IGC's SIMD8
+#endif
 __kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global const float* restrict u,
                                   __global const float* restrict bias, __global const DV_T* res,
                                   __global DV_T* out, __local float* V, __local float* M, int Cin,
@@ -562,56 +566,57 @@ __kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global con
   const bool xin = xs >= 0 && xs + SEG <= W;
 
   for (int co0 = 0; co0 < Cout; co0 += KC) {  // uniform across the work-group: the barriers below
-    VEC acc[ITEMS][NT];
-#pragma unroll
-    for (int k = 0; k < ITEMS; ++k)
-#pragma unroll
-      for (int j = 0; j < NT; ++j) acc[k][j] = (VEC)(0.0f);
     for (int ci0 = 0; ci0 < Cin; ci0 += CC) {
       const int cn = min(CC, Cin - ci0);
-      for (int p = lid; p < cn * NT; p += LWS) {  // (channel, tile) pairs
-        const int c = p / NT, j = p - c * NT;
-        wino_input_tile(in + (size_t)(ci0 + c) * D * plane, D, H, W, z0, y0, xs + WM * j, V + c * NT + j, CC * NT);
+      // 1. The chunk's input transform: x and y passes per (slice, channel, tile), then z per column.
+      for (int p = lid; p < cn * NT * ALPHA; p += LWS) {
+        const int a = p / (cn * NT), q = p - a * (cn * NT), c = q / NT, j = q - c * NT;
+        wino_input_slice(in + (size_t)(ci0 + c) * D * plane, D, H, W, z0, y0, xs + WM * j, a, V + q, CC * NT);
       }
       barrier(CLK_LOCAL_MEM_FENCE);
-#pragma unroll
-      for (int k = 0; k < ITEMS; ++k) {
-        const int p = lid + k * LWS;
+      for (int p = lid; p < cn * NT * ALPHA * ALPHA; p += LWS) {
+        const int bc = p / (cn * NT);
+        wino_z_pass(V + bc * CC * NT + (p - bc * (cn * NT)), CC * NT);
+      }
+      barrier(CLK_LOCAL_MEM_FENCE);
+      // 2. Products: item p = (position t, channel block p % KCB of the chunk) accumulates in
+      // M[p][tile][COB] across the input chunks, so that no accumulator is live during phase 1.
+      for (int p = lid; p < NPOS * KCB; p += LWS) {
         const int t = p / KCB;
         const int cb = co0 / COB + (p - t * KCB);
-        if (p < NPOS * KCB && cb < ncb) {
+        __local float* mp = M + p * NT * COB;
+        VEC a0 = (VEC)(0.0f), a1 = (VEC)(0.0f), a2 = (VEC)(0.0f), a3 = (VEC)(0.0f);  // NT = 4 tiles
+        if (ci0) a0 = VLOAD(0, mp), a1 = VLOAD(1, mp), a2 = VLOAD(2, mp), a3 = VLOAD(3, mp);
+        if (cb < ncb) {
           __global const float* ut = u + ((size_t)(t * ncb + cb) * Cin + ci0) * COB;
           __local const float* vt = V + t * CC * NT;
           for (int c = 0; c < cn; ++c) {
             const VEC w = WVLOAD(c, ut);
-#pragma unroll
-            for (int j = 0; j < NT; ++j) acc[k][j] = fma((VEC)(vt[c * NT + j]), w, acc[k][j]);
+            a0 = fma((VEC)(vt[c * NT]), w, a0);
+            a1 = fma((VEC)(vt[c * NT + 1]), w, a1);
+            a2 = fma((VEC)(vt[c * NT + 2]), w, a2);
+            a3 = fma((VEC)(vt[c * NT + 3]), w, a3);
           }
         }
+        VSTORE(a0, 0, mp);
+        VSTORE(a1, 1, mp);
+        VSTORE(a2, 2, mp);
+        VSTORE(a3, 3, mp);
       }
-      barrier(CLK_LOCAL_MEM_FENCE);  // V is overwritten by the next chunk
+      barrier(CLK_LOCAL_MEM_FENCE);  // V is overwritten by the next chunk; M is complete after the last
     }
-#pragma unroll
-    for (int k = 0; k < ITEMS; ++k) {
-      const int p = lid + k * LWS;
-      const int t = p / KCB;
-      const int cbl = p - t * KCB;
-      if (p < NPOS * KCB) {
-        __local float* mt = M + (t * KC + cbl * COB) * NT;
-#pragma unroll
-        for (int j = 0; j < NT; ++j) {
-          float a[COB];
-          VSTORE(acc[k][j], 0, a);
-#pragma unroll
-          for (int c = 0; c < COB; ++c) mt[c * NT + j] = a[c];
-        }
-      }
+    // 3. Output transform: z and y passes per (channel, x component, tile), then x per output row pair.
+    // Channel c of the chunk, tile j: the products of position t at M[t * KC * NT + base(c, j)].
+    for (int p = lid; p < KC * ALPHA * NT; p += LWS) {
+      const int j = p % NT, c = p / (ALPHA * NT), cx = (p / NT) % ALPHA;
+      wino_output_zy(M + ((c / COB) * NT + j) * COB + c % COB, KC * NT, cx);
     }
     barrier(CLK_LOCAL_MEM_FENCE);
-    for (int p = lid; p < KC * NT; p += LWS) {  // (channel, tile) pairs
-      const int c = p / NT;
+    for (int p = lid; p < KC * WM * WM * NT; p += LWS) {
+      const int j = p % NT, c = p / (WM * WM * NT), r = (p / NT) % (WM * WM);
       if (co0 + c < Cout)
-        wino_output_tile(M + c * NT, KC * NT, co0 + c, p - c * NT, bias, res, out, D, H, W, tz, ty, tx0, act, has_res);
+        wino_output_x(M + ((c / COB) * NT + j) * COB + c % COB, KC * NT, r, co0 + c, bias, res, out, D, H, W, tz, ty,
+                      tx0 + j, act, has_res);
     }
     barrier(CLK_LOCAL_MEM_FENCE);  // M (and V) are reused by the next output chunk
   }

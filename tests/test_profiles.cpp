@@ -5,12 +5,14 @@
 //    takes the interleaved mapping instead of PoCL's row mapping, with results equal to the CPU
 //    reference within the conv3d bars;
 //  * DVANET_DUMP_PROGRAMS writes each program as the exact source its driver got and plan.json
-//    naming the options, kernels, layers and work-groups; nothing is left half-written.
+//    naming the options, kernels, layers and work-groups; nothing is left half-written;
+//  * the chunked Winograd kernel asks for sub-group size 16 under the Intel GPU profile only.
 #include <doctest/doctest.h>
 
 #include <algorithm>
 #include <array>
 #include <filesystem>
+#include <map>
 #include <set>
 #include <string>
 #include <unistd.h>
@@ -60,6 +62,7 @@ TEST_CASE("device profiles: a Context plans as the profile's device, capped by t
     CHECK(l.is_cpu == p.is_cpu);
     CHECK(l.intel_cpu == p.intel_cpu);
     CHECK(l.local_mem_dedicated == p.local_mem_dedicated);
+    CHECK(l.sub_group == p.sub_group);
     CHECK(l.local_mem == std::min<uint64_t>(real.local_mem, p.local_mem));
     CHECK(l.max_work_group == std::min(real.max_work_group, p.max_work_group));
     CHECK(l.global_mem == std::min(real.global_mem, p.global_mem));
@@ -107,6 +110,45 @@ TEST_CASE("device profiles: a GPU profile's plan runs the GPU kernels on this de
   INFO("own: " << own << " | nvidia-h100: " << gpu);
   CHECK(gpu.find("interleaved") != std::string::npos);  // GPUs: the interleaved mapping
   if (dvt::make_context()->limits().is_cpu) CHECK(own.find("interleaved") == std::string::npos);
+}
+
+// The chunked Winograd kernel (32 -> 32 channels: its whole-block form needs 64 KB of local memory)
+// under the NVIDIA and Intel GPU profiles: Intel's plan asks for sub-group size 16 (-DREQD_SG=16:
+// IGC's own choice, SIMD8, is half as wide; tools/gpu/compile_matrix.py), NVIDIA's does not; the
+// attribute changes nothing in the arithmetic, so both give the same bits, within the conv3d bars.
+TEST_CASE("device profiles: the chunked Winograd kernel asks Intel GPUs for sub-group 16, with the same bits") {
+  const int cin = 32, cout = 32, D = 3, H = 5, W = 37;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, 17);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, 18, 0.2f);
+  const auto b = dvt::randn(size_t(cout), 19, 0.5f);
+  int Do, Ho, Wo;
+  const auto ref = dvt::conv3d_ref(in, cin, D, H, W, w, b, cout, 3, 1, ops::Act::ReLU, nullptr, Do, Ho, Wo);
+  std::map<std::string, std::vector<float>> got;
+  for (const char* prof : {"nvidia-h100", "intel-arc-a770"}) {
+    INFO(prof);
+    const fs::path dir = fs::temp_directory_path() / ("dvanet_sg_" + std::to_string(::getpid()) + "_" + prof);
+    fs::remove_all(dir);
+    auto s = dvt::settings();
+    s.device_profile = prof;
+    s.dump_programs = dir.string();
+    s.ops.conv3d_path = rt::Conv3dPath::Winograd;
+    {
+      auto c = dvt::make_context(s);
+      CHECK(c->limits().sub_group == (std::string(prof) == "intel-arc-a770" ? 16u : 0u));
+      auto cw = ops::conv3d_weights(*c, w, b, cout, cin, 3, 1, "profile.wino");
+      auto tin = c->from_host(in, {cin, D, H, W}, "in");
+      auto tout = c->tensor({cout, Do, Ho, Wo}, "out");
+      ops::conv3d(*c, tin, tout, cw, ops::Act::ReLU, nullptr);
+      CHECK(c->last_launch().find("winograd F(2) chunked") != std::string::npos);
+      got[prof] = c->to_host(tout);
+      DVT_CHECK_CLOSE(got[prof], ref, 2e-5, 1e-4);
+    }  // the dump is written when the Context goes
+    const std::string plan = dvt::slurp((dir / "plan.json").string());
+    CHECK(plan.find("conv3d_wino_chunked") != std::string::npos);
+    CHECK((plan.find("-DREQD_SG=16") != std::string::npos) == (std::string(prof) == "intel-arc-a770"));
+    fs::remove_all(dir);
+  }
+  CHECK(got["nvidia-h100"] == got["intel-arc-a770"]);
 }
 
 // The attention block under a GPU profile: its windows take the local-memory, one-key-at-a-time form

@@ -167,6 +167,7 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   const bool cpu_layout = whole && wino_cpu_layout(ctx, m);
   if (cpu_layout) opt << " -DCH_OUT=1 -DIN4=1";
   if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
+  if (!whole && ctx.limits().sub_group) opt << " -DREQD_SG=" << ctx.limits().sub_group;
   cl_kernel kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
   size_t kwg = 0;
   rt::check(clGetKernelWorkGroupInfo(kern, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof(kwg), &kwg, nullptr),

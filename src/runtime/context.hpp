@@ -97,6 +97,9 @@ struct DeviceLimits {
   // huge-page buffers have other measured defaults: it vectorizes scalar kernels across neighbouring
   // work-items (as a GPU does) and pays more per work-item than PoCL (bench/RESULTS.md).
   bool intel_cpu = false;
+  // The sub-group size register-heavy kernels request (-DREQD_SG, intel_reqd_sub_group_size): 16 on
+  // GPUs with cl_intel_required_subgroup_size, else 0 (DeviceProfile::sub_group under a profile).
+  unsigned sub_group = 0;
   // The device profile these limits were planned with (Settings::device_profile; "" = the device's
   // own, device_profiles.hpp).
   std::string profile;

@@ -37,6 +37,10 @@ struct DeviceProfile {
   uint64_t global_mem;       // CL_DEVICE_GLOBAL_MEM_SIZE
   uint64_t max_alloc;        // CL_DEVICE_MAX_MEM_ALLOC_SIZE
   bool fp16;                 // cl_khr_fp16 reported
+  // The sub-group size the register-heavy kernels ask for (intel_reqd_sub_group_size) where the
+  // compiler's own choice is narrower: Intel GPUs 16 (IGC picks SIMD8 for the chunked Winograd kernel,
+  // which fits SIMD16 without a spill: tools/gpu/compile_matrix.py); 0 = the compiler's choice.
+  unsigned sub_group;
 };
 
 // Every built-in profile, in the order `dvanet_cl --list-profiles` prints them.

@@ -54,9 +54,6 @@ CLC = "/usr/lib/clc"
 # Known spills: (kernel, target prefix) -> reason. Shrinks only (a listed kernel that compiles
 # clean is reported as a failure until it is removed from here).
 KNOWN_SPILLS = {
-    ("conv3d_wino_chunked", "amd"): "the products' accumulators (2 items x 4 tiles x 8 channels) live across the "
-                                    "input transform: 256 VGPRs + AGPRs on gfx90a, scratch on gfx1100",
-    ("conv3d_wino_chunked", "intel"): "same: private memory at SIMD16",
     ("conv3d_wino", "nvidia"): "whole-block Winograd: same register block",
     ("conv3d_wino", "amd"): "whole-block Winograd: same register block",
     ("conv3d_wino", "intel"): "whole-block Winograd: same register block",
