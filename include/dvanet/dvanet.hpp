@@ -66,8 +66,9 @@ enum class Conv2dPath { Direct, CLBlast, Auto };
 // 2D feature extraction stays float32 in both.
 enum class Precision { FP32, FP16 };
 
-// Model settings. Every field after `profiling` but `scale` can also be set by an environment variable,
-// which then overrides the field (README, section "Settings", has the table of all variables).
+// Model settings. Every field after `profiling` but `scale` and `max_device_memory` can also be set by
+// an environment variable, which then overrides the field (README, section "Settings", has the table
+// of all variables).
 struct ModelOptions {
   int device = 0;
   std::string weights;      // .ckpt of the original code or .safetensors
@@ -93,6 +94,13 @@ struct ModelOptions {
   // Storage of the 3D part: FP32, or FP16 (half volumes and 3D weights, float arithmetic; README
   // "Precision"). Last, so that the earlier fields keep their offsets. (DVANET_PRECISION=fp32|fp16)
   Precision precision = Precision::FP32;
+  // Device memory budget in bytes (no environment variable). 0 = the device's own limits: a pair that
+  // does not fit is refused with DeviceLimitError, as before. > 0: a pair whose planned memory
+  // (weights included, memory_needed()) exceeds min(budget, the device's memory), or one of whose
+  // buffers exceeds CL_DEVICE_MAX_MEM_ALLOC_SIZE, runs as overlapping tiles, each planned within the
+  // budget, blended in the overlaps (README "Tiles"; tile_plan() says how); DeviceLimitError only when
+  // even the smallest tile does not fit. Last, so that the earlier fields keep their offsets.
+  uint64_t max_device_memory = 0;
 };
 
 struct RunOptions {
@@ -141,6 +149,22 @@ struct Outputs {
   double total_ms = 0;
 };
 
+// How a pair runs under ModelOptions::max_device_memory (Model::tile_plan). Sizes are the network's:
+// the input after ModelOptions::scale, padded to a multiple of 32. Tiles overlap; each one's network
+// input is its output region widened by `context` pixels on every inner side and by maxdisp more on
+// the left (the whole disparity search range of its right view), and neighbours blend their
+// outputs with linear weights across the overlap of the regions they keep (README "Tiles").
+struct TilePlan {
+  int tiles_x = 1, tiles_y = 1;         // 1 x 1: the pair runs whole
+  int tile_width = 0, tile_height = 0;  // one tile's network input (all tiles have this size)
+  int net_width = 0, net_height = 0;    // the whole padded pair at the network's size
+  int context = 0;                      // pixels of context kept beyond each inner edge of a tile's output
+  uint64_t budget = 0;                  // the budget in effect: min(max_device_memory, device memory); 0 = none
+  uint64_t tile_bytes = 0;              // planned device memory of one tile's run, weights included
+  uint64_t untiled_bytes = 0;           // planned device memory of the pair run whole (memory_needed)
+  bool tiled() const { return tiles_x * tiles_y > 1; }
+};
+
 class DVANET_API Model {
  public:
   explicit Model(const ModelOptions& options);
@@ -154,6 +178,10 @@ class DVANET_API Model {
 
   // Device bytes (weights and buffers) a pair of this size needs (checked before any kernel runs).
   uint64_t memory_needed(int width, int height) const;
+  // How run() will run a pair of this size with these options under ModelOptions::max_device_memory
+  // (untiled when it fits or when there is no budget). Throws DeviceLimitError, naming the budget and
+  // the smallest tile's need, when even the smallest tile does not fit the budget.
+  TilePlan tile_plan(int width, int height, const RunOptions& options = {}) const;
   int maxdisp() const;  // the disparity range in use (ModelOptions::maxdisp or the model's own)
   int network_maxdisp() const;  // the range the network runs at: maxdisp() when scale is 1
   double scale() const;         // ModelOptions::scale

@@ -1,6 +1,9 @@
 // dvanet::Model: weights loading, input padding and normalization, the forward pass, output crop.
 #include <chrono>
+#include <algorithm>
 #include <cmath>
+#include <limits>
+#include <string>
 #include <utility>
 
 #include "dvanet/dvanet.hpp"
@@ -8,6 +11,7 @@
 #include "model/model_access.hpp"
 #include "model/network.hpp"
 #include "model/stereo_post.hpp"
+#include "model/tiling.hpp"
 #include "runtime/context.hpp"
 
 namespace dvanet {
@@ -21,11 +25,14 @@ struct Model::Impl {
   net::NetWeights weights;
   net::Workspace ws;
   uint64_t weights_bytes;  // device memory of the weights (allocated at load)
+  uint64_t max_device_memory;  // ModelOptions::max_device_memory (0 = none)
+  tiling::Params tile_params;  // the tiles' context and blend (tiling.hpp; ModelAccess may change them)
+  std::string prepared;        // the padded size the workspace was last prepared for (under a budget)
   bool half() const { return ctx.settings().precision == Precision::FP16; }
   Impl(const ModelOptions& o, const rt::Settings& s, const WeightMap& w, const WeightMetadata& meta, int md)
       : maxdisp(o.scale == 1.0 ? md : std::max(64, int(std::ceil(md * o.scale / 64.0)) * 64)),
         full_maxdisp(md), scale(o.scale), metadata(meta), ctx(o.device, s, rt::ContextOptions{o.profiling}), weights(net::load_network(ctx, w, o.weights)),
-        ws(ctx), weights_bytes(ctx.live_bytes()) {}
+        ws(ctx), weights_bytes(ctx.live_bytes()), max_device_memory(o.max_device_memory) {}
 };
 
 namespace {
@@ -96,6 +103,16 @@ std::unique_ptr<Model::Impl> make_impl(const ModelOptions& o, const rt::Settings
 Model::Model(const ModelOptions& o) : impl_(make_impl(o, rt::settings_for(o))) {}
 Model::Model(std::unique_ptr<Impl> impl) noexcept : impl_(std::move(impl)) {}
 Model ModelAccess::make(const ModelOptions& o, const rt::Settings& s) { return Model(make_impl(o, s)); }
+void ModelAccess::set_tile_params(Model& model, int context, int blend) {
+  if (context < 0 || context % 4 != 0 || blend < 0)
+    throw InputError("tile context " + std::to_string(context) + " / blend " + std::to_string(blend) +
+                     ": the context must be a non-negative multiple of 4, the blend non-negative");
+  model.impl_->tile_params = {context, blend};
+}
+void ModelAccess::tile_params(const Model& model, int* context, int* blend) {
+  *context = model.impl_->tile_params.context;
+  *blend = model.impl_->tile_params.blend;
+}
 Model::~Model() = default;
 Model::Model(Model&&) noexcept = default;
 Model& Model::operator=(Model&&) noexcept = default;
@@ -107,15 +124,94 @@ const std::map<std::string, std::string>& Model::metadata() const { return impl_
 const DeviceInfo& Model::device() const { return impl_->ctx.info(); }
 uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
 
+namespace {
+// Planned device bytes of one run at padded size Hp x Wp, weights included.
+uint64_t planned_bytes(const Model::Impl& m, int Hp, int Wp, bool want_prob) {
+  return m.weights_bytes +
+         net::plan_bytes(net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half()), m.ctx.limits().base_align) +
+         net::scratch_bytes(Hp, Wp, m.maxdisp, m.half());
+}
+
+// The largest planned buffer of a run at padded size Hp x Wp, and its name.
+std::pair<uint64_t, std::string> largest_buffer(const Model::Impl& m, int Hp, int Wp, bool want_prob) {
+  std::pair<uint64_t, std::string> big{0, ""};
+  for (const auto& s : net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half()))
+    if (s.bytes() > big.first) big = {s.bytes(), s.name};
+  return big;
+}
+
+// The budget in effect: min(max_device_memory, the device's global memory); 0 = no budget.
+uint64_t budget_of(const Model::Impl& m) {
+  return m.max_device_memory == 0 ? 0 : std::min(m.max_device_memory, m.ctx.limits().global_mem);
+}
+
+// How a padded Hp x Wp pair runs (one tile when it fits or when there is no budget); `info` gets the
+// public description. Throws DeviceLimitError when even the smallest tile exceeds the budget.
+tiling::Layout layout_for(const Model::Impl& m, int W, int H, int Hp, int Wp, bool want_prob, TilePlan* info) {
+  const uint64_t budget = budget_of(m), whole = planned_bytes(m, Hp, Wp, want_prob);
+  const uint64_t max_alloc = m.ctx.limits().max_alloc;
+  tiling::Layout l;
+  const bool fits = whole <= budget && largest_buffer(m, Hp, Wp, want_prob).first <= max_alloc;
+  if (budget == 0 || fits) {
+    tiling::make_axis(Wp, Wp, m.maxdisp, m.tile_params, &l.x);
+    tiling::make_axis(Hp, Hp, 0, m.tile_params, &l.y);
+    l.tile_bytes = whole;
+  } else {
+    const tiling::NeedFn need = [&](int h, int w) {
+      return largest_buffer(m, h, w, want_prob).first > max_alloc ? std::numeric_limits<uint64_t>::max()
+                                                                  : planned_bytes(m, h, w, want_prob);
+    };
+    tiling::Layout least;
+    if (!tiling::plan(Hp, Wp, m.maxdisp, budget, need, m.tile_params, &l, &least)) {
+      std::string smallest = "no tile layout exists";
+      if (least.tile_bytes != 0) {
+        smallest = "its smallest tile (" + std::to_string(least.x.tile) + "x" + std::to_string(least.y.tile) + ") needs " +
+                   (least.tile_bytes == std::numeric_limits<uint64_t>::max()
+                        ? "a buffer above the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE of " + mib(max_alloc)
+                        : mib(least.tile_bytes));
+      }
+      throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
+                             std::to_string(m.maxdisp) + " needs " + mib(whole) + " of device memory whole and " +
+                             smallest + " (weights " + mib(m.weights_bytes) + " included), above the memory budget of " +
+                             mib(budget) + " (--max-memory, ModelOptions::max_device_memory" +
+                             (budget < m.max_device_memory ? ", capped by the device's memory" : "") +
+                             "); raise the budget, or use a smaller --maxdisp, --scale or --precision fp16");
+    }
+  }
+  if (info) {
+    info->tiles_x = l.x.count();
+    info->tiles_y = l.y.count();
+    info->tile_width = l.x.tile;
+    info->tile_height = l.y.tile;
+    info->net_width = Wp;
+    info->net_height = Hp;
+    info->context = l.tiles() > 1 ? l.context : 0;
+    info->budget = budget;
+    info->tile_bytes = l.tile_bytes;
+    info->untiled_bytes = whole;
+  }
+  return l;
+}
+}  // namespace
+
 uint64_t Model::memory_needed(int width, int height) const {
   const int Hp = pad32(post::scaled_size(height, impl_->scale)), Wp = pad32(post::scaled_size(width, impl_->scale));
-  return impl_->weights_bytes +
-         net::plan_bytes(net::plan(Hp, Wp, impl_->maxdisp, false, false, impl_->half()), impl_->ctx.limits().base_align) +
-         net::scratch_bytes(Hp, Wp, impl_->maxdisp, impl_->half());
+  return planned_bytes(*impl_, Hp, Wp, false);
+}
+
+TilePlan Model::tile_plan(int width, int height, const RunOptions& ro) const {
+  if (width < 32 || height < 32 || width > 16384 || height > 16384)
+    throw InputError("tile_plan: a " + std::to_string(width) + "x" + std::to_string(height) +
+                     " pair: images must be at least 32x32 and at most 16384 pixels a side");
+  const int Ws = post::scaled_size(width, impl_->scale), Hs = post::scaled_size(height, impl_->scale);
+  TilePlan t;
+  layout_for(*impl_, Ws, Hs, pad32(Hs), pad32(Ws), ro.probability, &t);
+  return t;
 }
 
 namespace {
-// One forward pass of the network on a pair of the network's size: upload, forward, crop, download.
+// One forward pass of the network on a pair of the network's size: upload, forward, crop, download;
+// in tiles (tiling.hpp) when the pair exceeds ModelOptions::max_device_memory.
 Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& right, bool want_prob, bool want_att,
                     bool want_conf);
 }  // namespace
@@ -176,51 +272,90 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
 }
 
 namespace {
-Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& right, bool want_prob, bool want_att,
-                    bool want_conf) {
-  const int H = left.height, W = left.width, Hp = pad32(H), Wp = pad32(W);
+// The network on normalized padded inputs {3,Hp,Wp} (the whole pair, or one tile): the memory checks,
+// upload, forward, download, uncropped. Times, MACs and costs add up in `out` over tiles.
+tiling::Maps forward_padded(Model::Impl& m, const std::vector<float>& l, const std::vector<float>& r, int Hp, int Wp,
+                            int W, int H, bool want_prob, bool want_att, bool want_conf, Outputs& out) {
   rt::Context& ctx = m.ctx;
 
   // Device memory is checked before anything is allocated or any kernel runs.
   const auto p = net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half());
   const uint64_t need = net::plan_bytes(p, ctx.limits().base_align) + net::scratch_bytes(Hp, Wp, m.maxdisp, m.half());
   const uint64_t weights_bytes = m.weights_bytes;
+  const std::string what = Hp == pad32(H) && Wp == pad32(W)
+                               ? "a " + std::to_string(W) + "x" + std::to_string(H) + " pair"
+                               : "a " + std::to_string(Wp) + "x" + std::to_string(Hp) + " tile of a " + std::to_string(W) +
+                                     "x" + std::to_string(H) + " pair";
   if (need + weights_bytes > ctx.limits().global_mem)
-    throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
-                           std::to_string(m.maxdisp) + " needs " + mib(need + weights_bytes) +
+    throw DeviceLimitError(what + " at maxdisp " + std::to_string(m.maxdisp) + " needs " + mib(need + weights_bytes) +
                            " of device memory but " + ctx.info().name + " has " + mib(ctx.limits().global_mem) +
-                           "; use a smaller --maxdisp or a smaller image");
+                           "; use a smaller --maxdisp or a smaller image, or a memory budget (--max-memory) to run "
+                           "it in tiles");
   for (const auto& s : p) {
     const uint64_t b = s.bytes();
     if (b > ctx.limits().max_alloc)
-      throw DeviceLimitError("a " + std::to_string(W) + "x" + std::to_string(H) + " pair at maxdisp " +
-                             std::to_string(m.maxdisp) + " needs a " + mib(b) + " buffer ('" + s.name +
-                             "') but the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE is " + mib(ctx.limits().max_alloc) +
-                             "; use a smaller --maxdisp or a smaller image");
+      throw DeviceLimitError(what + " at maxdisp " + std::to_string(m.maxdisp) + " needs a " + mib(b) + " buffer ('" +
+                             s.name + "') but the device's CL_DEVICE_MAX_MEM_ALLOC_SIZE is " +
+                             mib(ctx.limits().max_alloc) +
+                             "; use a smaller --maxdisp or a smaller image, or a memory budget (--max-memory) to "
+                             "run it in tiles");
+  }
+  if (m.max_device_memory != 0) {
+    // Under a budget a new size frees the old buffers and the ops' scratch first, so the peak is the
+    // plan of the new size alone.
+    const std::string key = std::to_string(Hp) + "x" + std::to_string(Wp) + (want_prob ? "p" : "");
+    if (key != m.prepared) {
+      m.ws.clear();
+      ctx.release_scratch();
+      m.prepared = key;
+    }
   }
   m.ws.prepare(Hp, Wp, m.maxdisp, want_prob, false);
 
-  Outputs out;
-  out.width = W;
-  out.height = H;
-  const auto l = normalize_padded(left, Hp, Wp);
-  const auto r = normalize_padded(right, Hp, Wp);
   ctx.upload(m.ws.acts().left.buf, l.data(), l.size() * 4, "left image");
   ctx.upload(m.ws.acts().right.buf, r.data(), r.size() * 4, "right image");
   ctx.clear_profile();
   net::ForwardOutputs fo = net::forward(ctx, m.weights, m.ws, m.maxdisp, want_prob, &out.stage_ms, nullptr,
                                         &out.layer_macs, want_conf, ctx.profiling() ? &out.layer_cost : nullptr);
-  out.disparity = crop(ctx.to_host(*fo.disparity, "disparity"), 1, Hp, Wp, H, W);
-  out.depth_norm = crop(ctx.to_host(*fo.depth_norm, "depth_norm"), 1, Hp, Wp, H, W);
-  if (want_conf) out.confidence = crop(ctx.to_host(*fo.confidence, "confidence"), 1, Hp, Wp, H, W);
+  tiling::Maps maps;
+  maps.disp = ctx.to_host(*fo.disparity, "disparity");
+  maps.depth = ctx.to_host(*fo.depth_norm, "depth_norm");
+  if (want_conf) maps.conf = ctx.to_host(*fo.confidence, "confidence");
+  if (want_att) maps.chatt = ctx.to_host(*fo.channel_attention, "channel_attention");
+  if (want_prob) maps.prob = ctx.to_host(*fo.probability, "probability");
+  ctx.finish("outputs");
+  if (ctx.profiling())
+    for (const auto& [k, v] : ctx.kernel_ms()) out.layer_ms[k] += v;
+  return maps;
+}
+
+Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& right, bool want_prob, bool want_att,
+                    bool want_conf) {
+  const int H = left.height, W = left.width, Hp = pad32(H), Wp = pad32(W);
+  const tiling::Layout layout = layout_for(m, W, H, Hp, Wp, want_prob, nullptr);
+  Outputs out;
+  out.width = W;
+  out.height = H;
+  const auto l = normalize_padded(left, Hp, Wp);
+  const auto r = normalize_padded(right, Hp, Wp);
+  tiling::Maps maps;
+  if (layout.tiles() == 1) {
+    maps = forward_padded(m, l, r, Hp, Wp, W, H, want_prob, want_att, want_conf, out);
+  } else {
+    maps = tiling::run_tiles(layout, l, r, want_conf, want_prob ? m.maxdisp : 0, want_att,
+                             [&](const std::vector<float>& tl, const std::vector<float>& tr, int th, int tw) {
+                               return forward_padded(m, tl, tr, th, tw, W, H, want_prob, want_att, want_conf, out);
+                             });
+  }
+  out.disparity = crop(maps.disp, 1, Hp, Wp, H, W);
+  out.depth_norm = crop(maps.depth, 1, Hp, Wp, H, W);
+  if (want_conf) out.confidence = crop(maps.conf, 1, Hp, Wp, H, W);
   if (want_att) {
-    out.channel_attention = ctx.to_host(*fo.channel_attention, "channel_attention");
+    out.channel_attention = std::move(maps.chatt);
     out.att_height = Hp / 4;
     out.att_width = Wp / 4;
   }
-  if (want_prob) out.probability = crop(ctx.to_host(*fo.probability, "probability"), m.maxdisp, Hp, Wp, H, W);
-  ctx.finish("outputs");
-  if (ctx.profiling()) out.layer_ms = ctx.kernel_ms();
+  if (want_prob) out.probability = crop(maps.prob, m.maxdisp, Hp, Wp, H, W);
   return out;
 }
 }  // namespace

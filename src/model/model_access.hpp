@@ -11,6 +11,10 @@ namespace dvanet {
 struct ModelAccess {
   // `settings` used as given; device, weights, maxdisp and profiling still come from `options`.
   static Model make(const ModelOptions& options, const rt::Settings& settings);
+  // The tiles' context and blend widths (src/model/tiling.hpp) of `model`, for the overlap
+  // measurement (bench/tiles_measure.cpp) and the tests that show a narrower overlap is worse.
+  static void set_tile_params(Model& model, int context, int blend);
+  static void tile_params(const Model& model, int* context, int* blend);
 };
 
 }  // namespace dvanet

@@ -138,6 +138,10 @@ class Context {
   // loan (the lender must end it before its memory goes). The model lends the 1x1 convolutions'
   // packed input this way, so that it lives inside the 3D volumes' memory (net::plan).
   void lend_scratch(const std::string& key, Buffer region);
+  // Frees every scratch buffer the context owns (not the lent ones); the next scratch() allocates
+  // again. A model under a memory budget calls it when the input size changes, so a larger scratch
+  // of an earlier size never counts together with the buffers of the new one.
+  void release_scratch() { scratch_.clear(); }
   void upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what);
   void download(const Buffer& src, void* dst, size_t bytes, const std::string& what);
   // Host floats in and out; a half tensor converts on the way (round to nearest even going in).
