@@ -91,6 +91,9 @@ options:
                         return the disparity at full size; --maxdisp stays in full-size pixels
       --precision P     fp32 (default) or fp16: store the cost volumes and 3D weights as half
                         (about half the device memory, float arithmetic; README "Precision")
+      --max-memory SIZE device memory budget (bytes, or K/M/G/T, powers of 1024: 512M, 1.5G): a
+                        pair whose plan exceeds it runs as overlapping tiles, blended, each within
+                        it (README "Tiles"); refused only when the smallest tile does not fit
       --skip-existing   folder mode: skip pairs whose outputs all exist (resume a killed run)
       --fail-fast       folder mode: stop at the first failing pair (default: go on, exit 3)
   -q, --quiet           print errors only
@@ -187,6 +190,7 @@ Args parse_args(int argc, char** argv) {
     }
     else if (parse_stereo_option(a, opt, value, flag)) continue;
     else if (parse_precision_option(a, opt, value)) continue;
+    else if (parse_tiles_option(a, opt, value)) continue;
     else throw UsageError("unknown option " + opt);
   }
   return a;

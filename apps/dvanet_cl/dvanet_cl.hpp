@@ -40,6 +40,7 @@ struct Args {
   bool frames = false;                         // --frames: per-frame disparity PFMs of a video
   int every = 1;                               // --every N: every N-th video frame
   Precision precision = Precision::FP32;       // --precision fp32|fp16 (precision.cpp)
+  uint64_t max_memory = 0;                     // --max-memory SIZE, bytes (tiles.cpp); 0 = none
 };
 
 Args parse_args(int argc, char** argv);
@@ -103,6 +104,10 @@ bool parse_stereo_option(Args& a, const std::string& opt, const std::function<st
                          const std::function<void(bool&)>& flag);
 ModelOptions model_options(const Args& a, const std::string& weights);  // device, weights, maxdisp, profile, scale
 RunOptions run_options(const Args& a);
+// tiles.cpp: --max-memory SIZE (returns false for another option); the line saying how a pair of this
+// size runs under it ("" without a budget).
+bool parse_tiles_option(Args& a, const std::string& opt, const std::function<std::string()>& value);
+std::string tile_plan_line(const Model& model, int width, int height, const RunOptions& ro);
 // precision.cpp: --precision (returns false for another option).
 bool parse_precision_option(Args& a, const std::string& opt, const std::function<std::string()>& value);
 std::vector<std::string> stereo_output_names(const Args& a, const std::string& stem);

@@ -153,6 +153,14 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
   Metric metric = o.metric;
   Loaded rectified;  // --rectify: the views and the camera of the rectified frame
   const Loaded& im = o.rectify ? (rectified = rectify_pair(*o.rectify, input, &metric)) : input;
+  // --max-memory: how the pair runs (tiles.cpp), once per image size; a budget below the smallest
+  // tile's need is refused here, before any kernel.
+  const std::string tiles = tile_plan_line(model, im.left.width, im.left.height, run_options(o.args));
+  static std::pair<int, int> told{0, 0};
+  if (!tiles.empty() && (!o.args.quiet || o.args.profile) && told != std::make_pair(im.left.width, im.left.height)) {
+    std::printf("%s: %s\n", p.stem.c_str(), tiles.c_str());
+    told = {im.left.width, im.left.height};
+  }
   const Outputs out = model.run(im.left, im.right, run_options(o.args));
   const int W = out.width, H = out.height;
   if (out.disparity.size() != size_t(W) * H || out.depth_norm.size() != size_t(W) * H)

@@ -48,6 +48,7 @@ ModelOptions model_options(const Args& a, const std::string& weights) {
   ModelOptions mo{a.device, weights, a.maxdisp, a.profile};
   mo.scale = a.scale;
   mo.precision = a.precision;  // --precision (precision.cpp)
+  mo.max_device_memory = a.max_memory;  // --max-memory (tiles.cpp)
   return mo;
 }
 

@@ -264,6 +264,10 @@ int video_mode(const Options& o, const std::string& weights) {
   if (stem.empty()) throw InputError(src.stem_path() + ": no file name to name the outputs after");
   if (o.rectify) prepare_rectifier(*o.rectify, src.width(), src.height());
   Model model(model_options(a, weights));
+  if (!a.quiet) {  // --max-memory: how every frame runs (refused here, before any frame, when no tile fits)
+    const std::string tiles = tile_plan_line(model, src.width(), src.height(), run_options(a));
+    if (!tiles.empty()) std::printf("%s: %s\n", stem.c_str(), tiles.c_str());
+  }
 
   const double fps_in = std::isfinite(src.fps()) && src.fps() > 0 && src.fps() <= 1000 ? src.fps() : 25.0;
   const size_t total = src.count() > 0 ? size_t((src.count() + a.every - 1) / a.every) : 0;

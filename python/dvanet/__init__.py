@@ -107,6 +107,17 @@ class Result:
         return f"Result({self.width}x{self.height}, total_ms={self.total_ms:.1f})"
 
 
+def _memory_size(v: Optional[Union[int, str]]) -> str:
+    """max_memory as the string the library parses: None -> "" (no budget), an int -> its bytes."""
+    if v is None:
+        return ""
+    if isinstance(v, bool) or not isinstance(v, (int, str)):
+        raise InputError(f"max_memory {v!r}: expected bytes (int) or a size string such as '512M' or '1.5G'")
+    if isinstance(v, int) and v <= 0:
+        raise InputError(f"max_memory {v}: the size must be at least 1 byte")
+    return str(v)
+
+
 def _image_array(a: Any, which: str) -> _np.ndarray:
     a = _np.asarray(a)
     if a.dtype not in (_np.uint8, _np.uint16):
@@ -127,16 +138,21 @@ class Model:
     check and scale").
     precision: "fp32" (default) or "fp16": half storage of the cost volumes and 3D weights, about
     half the device memory, float arithmetic (README, "Precision"); DVANET_PRECISION overrides it.
+    max_memory: device memory budget, bytes (int) or a size string ("512M", "1.5G"; powers of 1024);
+    None = the device's own limits. A pair whose planned memory exceeds it runs as overlapping tiles,
+    blended, each planned within it (README, "Tiles"; tile_plan() says how); DeviceLimitError only
+    when even the smallest tile does not fit.
     """
 
     def __init__(self, weights: Optional[Union[str, _os.PathLike]] = None, device: int = 0,
                  maxdisp: Optional[int] = None, *, cache_dir: Optional[str] = None,
                  tuning_file: Optional[str] = None, profiling: bool = False, scale: float = 1.0,
-                 precision: str = "fp32"):
+                 precision: str = "fp32", max_memory: Optional[Union[int, str]] = None):
         w = bundled_model() if weights is None else _os.fspath(weights)
         self.weights = w
         self._m = _dvanet.Model(w, int(device), 0 if maxdisp is None else int(maxdisp), cache_dir or "",
-                                tuning_file or "", bool(profiling), float(scale), str(precision))
+                                tuning_file or "", bool(profiling), float(scale), str(precision),
+                                _memory_size(max_memory))
 
     def run(self, left: Any, right: Any, bgr: bool = False, *, channel_attention: bool = False,
             probability: bool = False, confidence: bool = False, min_confidence: float = 0.0,
@@ -192,6 +208,12 @@ class Model:
     def memory_needed(self, width: int, height: int) -> int:
         """Device bytes a pair of this size needs."""
         return self._m.memory_needed(int(width), int(height))
+
+    def tile_plan(self, width: int, height: int, probability: bool = False) -> Dict[str, Any]:
+        """How run() runs a pair of this size under max_memory: tiles_x, tiles_y, tile_width,
+        tile_height, net_width, net_height, context, budget, tile_bytes, untiled_bytes, tiled.
+        Raises DeviceLimitError when even the smallest tile does not fit the budget."""
+        return self._m.tile_plan(int(width), int(height), bool(probability))
 
     def __repr__(self) -> str:
         return f"Model({self.weights!r}, device={self.device.index}, maxdisp={self.maxdisp})"

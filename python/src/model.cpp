@@ -16,6 +16,7 @@
 #include <nanobind/stl/vector.h>
 
 #include "bind.hpp"
+#include "runtime/memory_size.hpp"
 #include "runtime/settings.hpp"
 #include "dvanet/dvanet.hpp"
 
@@ -218,7 +219,8 @@ void bind_model(nb::module_& m) {
   nb::class_<PyModel>(m, "Model")
       .def("__init__",
            [](PyModel* self, const std::string& weights, int device, int maxdisp, const std::string& cache_dir,
-              const std::string& tuning_file, bool profiling, double scale, const std::string& precision) {
+              const std::string& tuning_file, bool profiling, double scale, const std::string& precision,
+              const std::string& max_memory) {
              dvanet::ModelOptions o;
              o.precision = dvanet::rt::parse_precision(precision, "precision");  // InputError: fp32 or fp16
              o.weights = weights;
@@ -228,6 +230,8 @@ void bind_model(nb::module_& m) {
              o.tuning_file = tuning_file;
              o.profiling = profiling;
              o.scale = scale;
+             // "" = no budget; else bytes or a size with a unit (runtime/memory_size.hpp), InputError naming it
+             if (!max_memory.empty()) o.max_device_memory = dvanet::rt::parse_memory_size(max_memory, "max_memory");
              std::unique_ptr<dvanet::Model> model;
              {
                nb::gil_scoped_release nogil;  // loading and compiling take a while
@@ -245,7 +249,7 @@ void bind_model(nb::module_& m) {
              self->model = std::move(model);
            },
            nb::arg("weights"), nb::arg("device"), nb::arg("maxdisp"), nb::arg("cache_dir"), nb::arg("tuning_file"),
-           nb::arg("profiling"), nb::arg("scale") = 1.0, nb::arg("precision") = "fp32")
+           nb::arg("profiling"), nb::arg("scale") = 1.0, nb::arg("precision") = "fp32", nb::arg("max_memory") = "")
       .def("run",
            [](PyModel& self, const AnyArray& left, const AnyArray& right, bool bgr, const nb::dict& kw) {
              const dvanet::RunOptions ro = run_options(kw);
@@ -267,7 +271,27 @@ void bind_model(nb::module_& m) {
       .def_prop_ro("metadata", [](const PyModel& s) { return s.model->metadata(); })
       .def_prop_ro("device", [](const PyModel& s) { return s.model->device(); })
       .def_prop_ro("peak_device_bytes", [](const PyModel& s) { return s.model->peak_device_bytes(); })
-      .def("memory_needed", [](const PyModel& s, int w, int h) { return s.model->memory_needed(w, h); });
+      .def("memory_needed", [](const PyModel& s, int w, int h) { return s.model->memory_needed(w, h); })
+      .def("tile_plan",
+           [](const PyModel& s, int w, int h, bool probability) {
+             dvanet::RunOptions ro;
+             ro.probability = probability;
+             const dvanet::TilePlan t = s.model->tile_plan(w, h, ro);
+             nb::dict d;
+             d["tiles_x"] = t.tiles_x;
+             d["tiles_y"] = t.tiles_y;
+             d["tile_width"] = t.tile_width;
+             d["tile_height"] = t.tile_height;
+             d["net_width"] = t.net_width;
+             d["net_height"] = t.net_height;
+             d["context"] = t.context;
+             d["budget"] = t.budget;
+             d["tile_bytes"] = t.tile_bytes;
+             d["untiled_bytes"] = t.untiled_bytes;
+             d["tiled"] = t.tiled();
+             return d;
+           },
+           nb::arg("width"), nb::arg("height"), nb::arg("probability") = false);
 }
 
 }  // namespace dvpy

@@ -109,6 +109,7 @@ void ModelAccess::set_tile_params(Model& model, int context, int blend) {
                      ": the context must be a non-negative multiple of 4, the blend non-negative");
   model.impl_->tile_params = {context, blend};
 }
+void ModelAccess::set_max_device_memory(Model& model, uint64_t bytes) { model.impl_->max_device_memory = bytes; }
 void ModelAccess::tile_params(const Model& model, int* context, int* blend) {
   *context = model.impl_->tile_params.context;
   *blend = model.impl_->tile_params.blend;

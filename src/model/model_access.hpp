@@ -15,6 +15,8 @@ struct ModelAccess {
   // measurement (bench/tiles_measure.cpp) and the tests that show a narrower overlap is worse.
   static void set_tile_params(Model& model, int context, int blend);
   static void tile_params(const Model& model, int* context, int* blend);
+  // ModelOptions::max_device_memory of a built model (the sweep tries many budgets on one model).
+  static void set_max_device_memory(Model& model, uint64_t bytes);
 };
 
 }  // namespace dvanet
