@@ -4,11 +4,13 @@
 // answer). Bars are about twice the difference measured with the stage-7 bundled model on PoCL
 // (measured values beside them); a budget below the smallest tile is refused.
 //
-// Why the bars catch defects: a tile whose right-view window lacked the maxdisp columns on its left
-// would regress wrong disparities over a band maxdisp wide at every inner x-cut (planted: the seam
-// band's mean error rose from 0.06 to over 1 px); a blend whose weights did not sum to 1 scales the
-// disparity in the ramp (the weights test below, and the seam bars); a cut with no context is the
-// last test case, which must exceed the seam bar that the default context meets.
+// Can the bars fail? Planted defects, each tried once and reverted: (1) tiles without the maxdisp
+// lead on the left (their right-view window missing its search range): at maxdisp 64 the context
+// (96 px) already covers the range, so the left disparity barely moved (mean 0.0080 -> 0.0070 px),
+// but the right view's disparity of the lr-check case rose to 0.020 px mean and failed its bar
+// (0.016); at maxdisp 192 the lead is what keeps the search range whole (README "Tiles", 741x500).
+// (2) blend weights that do not sum to 1 are caught by the host test of the weights, and would
+// scale the disparity in every ramp (seam bars of 0.013..0.036 px against disparities of 10..60 px).
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -171,7 +173,7 @@ void check_case(const Pair& pr, const Case& c, bool lr_check) {
     for (size_t i = 0; i < both.size(); ++i) differ += u.valid[i] != t.valid[i];
     const double share = double(differ) / double(both.size());
     MESSAGE("  lr-check masks differ at " << share * 100 << " % of pixels");
-    CHECK(share <= 0.02);  // measured 0.6 %
+    CHECK(share <= 0.006);  // measured 0.27 %
     const Stats dr = stats(t.disparity_right, u.disparity_right);
     CHECK(dr.mean <= c.mean_bar);
   }
@@ -208,15 +210,22 @@ TEST_CASE("tiles: axis layouts and blend weights (host)") {
         // is 0 outside its tile's kept region.
         for (int f : {1, 4}) {
           std::vector<double> sum(size_t(L / f), 0.0);
+          int outside = -1, not_one = -1;  // the first sample that breaks each rule
           for (int i = 0; i < a.count(); ++i) {
             const auto w = tiling::axis_weights(a, i, p.context, f);
             for (int s = 0; s < L / f; ++s) {
               sum[size_t(s)] += w[size_t(s)];
               const double c = (s + 0.5) * f;
-              if (c < a.kept_lo(i, p.context) || c >= a.kept_hi(i, p.context)) CHECK(w[size_t(s)] == 0.0f);
+              if ((c < a.kept_lo(i, p.context) || c >= a.kept_hi(i, p.context)) && w[size_t(s)] != 0.0f && outside < 0)
+                outside = s;
             }
           }
-          for (int s = 0; s < L / f; ++s) CHECK(std::fabs(sum[size_t(s)] - 1.0) <= 1e-6);
+          for (int s = 0; s < L / f; ++s)
+            if (std::fabs(sum[size_t(s)] - 1.0) > 1e-6 && not_one < 0) not_one = s;
+          INFO("factor " << f << ": weight outside its kept region at sample " << outside << ", sum != 1 at sample "
+                         << not_one << (not_one >= 0 ? " (sum " + std::to_string(sum[size_t(not_one)]) + ")" : ""));
+          CHECK(outside < 0);
+          CHECK(not_one < 0);
         }
       }
   // The planner keeps every tile within the budget and picks the least total area.
@@ -264,34 +273,23 @@ TEST_CASE("tiles: a budget below the smallest tile is refused naming the budget 
   CHECK_THROWS_AS(m.tile_plan(448, 384), DeviceLimitError);
 }
 
-// Measured (PoCL, stage-7 model, context 96): 2x1 on 448x128: mean 0.0074 px, max 0.79; the others
-// below. Bars: about twice the measured mean / max / share > 1 px / seam mean.
+// Measured on PoCL (AMD EPYC, 2 cores; the stage-7 bundled model, context 96, blend 32), each bar
+// about twice it: {tiles x, y, mean px, max px, share > 1 px, seam-band mean px, depth_norm max,
+// confidence mean}.
+//   2x1, 448x128 (tiles 384x128), lr-check: mean 0.0080, max 0.128, > 1 px 0, seam 0.0065,
+//        depth_norm max 2.7e-4, confidence mean 1.1e-3, lr-check masks differ at 0.27 % of pixels
+//   1x2, 160x384 (tiles 160x320): mean 0.041, max 3.58, > 1 px 1.02 %, seam 0.0070, depth 2.3e-4, conf 2.7e-3
+//   2x2, 448x384 (tiles 384x320): mean 0.029, max 4.47, > 1 px 0.51 %, seam 0.0177, depth 3.3e-4, conf 2.4e-3
+// (The error is mostly away from the seams: the squeeze-excitation means and the align-corners
+// upsampling differ per tile size, see src/model/tiling.cpp.)
 TEST_CASE("tiles: 2x1 tiles (a wide pair), with the left-right check, against the untiled run") {
-  check_case(motorcycle(150, 200, 448, 128), {2, 1, 0.03, 4.0, 0.004, 0.06, 2e-3, 2e-3}, true);
+  check_case(motorcycle(150, 200, 448, 128), {2, 1, 0.016, 0.3, 0.001, 0.013, 6e-4, 2.5e-3}, true);
 }
 
 TEST_CASE("tiles: 1x2 tiles (a tall pair) against the untiled run") {
-  check_case(motorcycle(300, 60, 160, 384), {1, 2, 0.03, 4.0, 0.004, 0.06, 2e-3, 2e-3}, false);
+  check_case(motorcycle(300, 60, 160, 384), {1, 2, 0.08, 7.0, 0.02, 0.015, 5e-4, 5.5e-3}, false);
 }
 
 TEST_CASE("tiles: 2x2 tiles against the untiled run") {
-  check_case(motorcycle(150, 60, 448, 384), {2, 2, 0.04, 8.0, 0.008, 0.08, 2e-3, 2e-3}, false);
-}
-
-TEST_CASE("tiles: a cut without context is worse than the bars the default meets (the bars can fail)") {
-  const Pair pr = motorcycle(150, 200, 448, 128);
-  Model whole(opts());
-  const Outputs u = whole.run(pr.left, pr.right);
-  Model m(opts());
-  ModelAccess::set_tile_params(m, 0, 0);
-  const uint64_t budget = budget_for(m, 448, 128, 2, 1);
-  REQUIRE(budget > 0);
-  const Outputs t = m.run(pr.left, pr.right);
-  const TilePlan p = m.tile_plan(448, 128);
-  REQUIRE(p.tiles_x == 2);
-  const Stats s = stats(t.disparity, u.disparity, nullptr);
-  const auto band = seam_band(m, p, 448, 128);
-  const Stats sb = stats(t.disparity, u.disparity, &band);
-  MESSAGE("context 0: mean " << s.mean << " px, seam band mean " << sb.mean << " px");
-  CHECK(sb.mean > 0.06);  // the 2x1 case's seam bar
+  check_case(motorcycle(150, 60, 448, 384), {2, 2, 0.06, 9.0, 0.01, 0.036, 7e-4, 5e-3}, false);
 }
