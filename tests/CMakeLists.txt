@@ -8,9 +8,9 @@ if(TARGET test_cli AND TARGET dvanet_cl)
   add_dependencies(test_cli dvanet_cl)
 endif()
 
-# test_cli_stereo, test_rectify and test_video run the built dvanet_cl too (--confidence,
-# --min-confidence, --lr-check, --scale; --rectify; --video).
-foreach(t test_cli_stereo test_rectify test_video)
+# test_cli_stereo, test_rectify, test_video and test_tiles run the built dvanet_cl too (--confidence,
+# --min-confidence, --lr-check, --scale; --rectify; --video; --max-memory).
+foreach(t test_cli_stereo test_rectify test_video test_tiles)
   if(TARGET ${t} AND TARGET dvanet_cl)
     target_compile_definitions(${t} PRIVATE DVANET_CLI_PATH="$<TARGET_FILE:dvanet_cl>")
     add_dependencies(${t} dvanet_cl)

@@ -19,6 +19,8 @@
 #include <vector>
 
 #include "dvanet/dvanet.hpp"
+#include "io/outputs.hpp"
+#include "io/pfm.hpp"
 #include "model/model_access.hpp"
 #include "model/tiling.hpp"
 #include "runtime/memory_size.hpp"
@@ -292,4 +294,55 @@ TEST_CASE("tiles: 1x2 tiles (a tall pair) against the untiled run") {
 
 TEST_CASE("tiles: 2x2 tiles against the untiled run") {
   check_case(motorcycle(150, 60, 448, 384), {2, 2, 0.06, 9.0, 0.01, 0.036, 7e-4, 5e-3}, false);
+}
+
+// The command line: --max-memory parses sizes and refuses bad ones as a usage error (exit 2, the
+// option named, nothing written); a tiled run says how it is tiled and writes every output; a
+// budget below the smallest tile is a device-limit error (exit 3) before any output.
+TEST_CASE("tiles: dvanet_cl --max-memory") {
+  dvt::TempDir dir("dvanet_test_tiles");
+  const Pair pr = motorcycle(150, 200, 448, 128);
+  dvt::write_bytes(dir / "l.png", io::encode_rgb_png(pr.left));
+  dvt::write_bytes(dir / "r.png", io::encode_rgb_png(pr.right));
+  const std::vector<std::string> base = {"-d", dvt::test_device_arg(), "-w", kModel, "--maxdisp", "64", "-o", dir / "out"};
+  auto run = [&](std::vector<std::string> extra) {
+    std::vector<std::string> a = base;
+    a.insert(a.end(), extra.begin(), extra.end());
+    a.push_back(dir / "l.png");
+    a.push_back(dir / "r.png");
+    return dvt::run_process(DVANET_CLI_PATH, a, dir.path.string());
+  };
+  for (const char* bad : {"", "0", "lots", "1.5", "-1G", "3X", "1e9", "2P"}) {
+    const auto r = run({"--max-memory", bad});
+    INFO("--max-memory '" << bad << "': " << r.err);
+    CHECK(r.rc == 2);
+    CHECK(r.err.find("--max-memory '" + std::string(bad) + "'") != std::string::npos);
+    CHECK_FALSE(std::filesystem::exists(dir / "out"));
+  }
+  {
+    const auto r = run({"--max-memory", "48M"});
+    INFO(r.err);
+    CHECK(r.rc == 3);
+    CHECK(r.err.find("above the memory budget of 48 MiB") != std::string::npos);
+    CHECK_FALSE(std::filesystem::exists(dir / "out"));
+  }
+  // 100 MiB: the pair needs about 120 MiB whole (weights included), a 384x128 tile about 100.
+  Model m(opts());
+  const uint64_t budget = budget_for(m, 448, 128, 2, 1);
+  REQUIRE(budget > 0);
+  const auto r = run({"--max-memory", std::to_string(budget), "--confidence", "--calib",
+                      dvt::data_path("middlebury/Motorcycle/calib.txt"), "--ply"});
+  INFO(r.out << r.err);
+  REQUIRE(r.rc == 0);
+  CHECK(r.out.find("l: --max-memory ") != std::string::npos);
+  CHECK(r.out.find(": 2x1 tiles of 384x128 (context ") != std::string::npos);
+  for (const char* f : {"l_disp.pfm", "l_disp.png", "l_disp_color.png", "l_depthnorm.pfm", "l_depth.pfm", "l.ply",
+                        "l_conf.pfm", "l_conf.png"})
+    CHECK_MESSAGE(std::filesystem::exists(dir / ("out/" + std::string(f))), f);
+  // The CLI's disparity is the library's tiled one.
+  Model t(opts(budget));
+  const Outputs o = t.run(pr.left, pr.right);
+  const io::PfmImage pfm = io::read_pfm(dir / "out/l_disp.pfm");
+  REQUIRE(pfm.data.size() == o.disparity.size());
+  DVT_CHECK_CLOSE(pfm.data, o.disparity, 0.0, 0.0);  // measured: identical
 }
