@@ -17,11 +17,11 @@
 // disparity and depth regressions maps pixel centres by (n/4 - 1)/(n - 1), which depends on the
 // run's size. Both leave a small difference far from any cut; the context only bounds the rest.
 //
-// The overlap. Measured with bench/tiles_measure.cpp (`--sweep`): the bundled model, 256x512 pairs (the
-// Motorcycle crop and a synthetic layered scene), maxdisp 64, 2x2 tiles, disparity of the tiled run
-// minus the untiled one, over all pixels (mean |diff| / share > 1 px):
-//   context   0: see README "Tiles" for the table; the chosen default (96 px) is where the mean stops
-//   falling faster than the tile area grows. The figures are in the README table.
+// The overlap. Params::context (96) comes from a sweep with bench/tiles_measure (--sweep): the
+// bundled model, a 512x256 Motorcycle crop, maxdisp 64, 2 tiles along x, tiled minus untiled
+// disparity over all pixels, mean / share > 1 px: context 0: 0.072 px / 0.98 %; 64: 0.039 / 0.58 %;
+// 96: 0.024 / 0.34 %; 128: 0.023 / 0.31 %. Beyond 96 the mean stays at the floor the two effects
+// above set, while each extra pixel of context widens every tile; README "Tiles" has the table.
 #include "model/tiling.hpp"
 
 #include <algorithm>
