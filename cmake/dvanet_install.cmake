@@ -29,8 +29,8 @@ else()
 endif()
 configure_package_config_file(${CMAKE_SOURCE_DIR}/cmake/dvanetConfig.cmake.in
   ${CMAKE_BINARY_DIR}/package/dvanetConfig.cmake INSTALL_DESTINATION ${DVANET_CMAKE_DIR})
-# The major version is the ABI (SONAME) version: any 0.x.y satisfies find_package(dvanet 0.2) when
-# x.y >= 1.0; a public-API break bumps the major and the SONAME (docs/architecture.md).
+# The major version is the ABI (SONAME) version: any 2.x.y satisfies find_package(dvanet 2.0); a
+# public-API break bumps the major and the SONAME (docs/architecture.md).
 write_basic_package_version_file(${CMAKE_BINARY_DIR}/package/dvanetConfigVersion.cmake
   VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion)
 install(FILES ${CMAKE_BINARY_DIR}/package/dvanetConfig.cmake ${CMAKE_BINARY_DIR}/package/dvanetConfigVersion.cmake

@@ -1,7 +1,7 @@
 // Tiled inference under ModelOptions::max_device_memory (src/model/tiling.cpp, README "Tiles"): the
 // planner and the blend weights on the host, then the bundled model on pairs that fit whole, run with
 // budgets that force 2x1, 1x2 and 2x2 tiles, against the untiled run of the same model (the known
-// answer). Bars are about twice the difference measured with the stage-7 bundled model on PoCL
+// answer). Bars are about twice the difference measured with the bundled model on PoCL
 // (measured values beside them); a budget below the smallest tile is refused.
 //
 // Can the bars fail? Planted defects, each tried once and reverted: (1) tiles without the maxdisp
@@ -277,7 +277,7 @@ TEST_CASE("tiles: a budget below the smallest tile is refused naming the budget 
   CHECK_THROWS_AS(m.tile_plan(448, 384), DeviceLimitError);
 }
 
-// Measured on PoCL (AMD EPYC, 2 cores; the stage-7 bundled model, context 96, blend 32), each bar
+// Measured on PoCL (AMD EPYC, 2 cores; the bundled model, context 96, blend 32), each bar
 // about twice it: {tiles x, y, mean px, max px, share > 1 px, seam-band mean px, depth_norm max,
 // confidence mean}.
 //   2x1, 448x128 (tiles 384x128), lr-check: mean 0.0080, max 0.128, > 1 px 0, seam 0.0065,

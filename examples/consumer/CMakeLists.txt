@@ -8,7 +8,7 @@ project(dvanet_consumer LANGUAGES CXX)
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 
-find_package(dvanet 1.0 REQUIRED)
+find_package(dvanet 2.0 REQUIRED)
 
 add_executable(dvanet_consumer main.cpp)
 target_link_libraries(dvanet_consumer PRIVATE dvanet::dvanet)
