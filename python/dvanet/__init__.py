@@ -115,6 +115,8 @@ def _memory_size(v: Optional[Union[int, str]]) -> str:
         raise InputError(f"max_memory {v!r}: expected bytes (int) or a size string such as '512M' or '1.5G'")
     if isinstance(v, int) and v <= 0:
         raise InputError(f"max_memory {v}: the size must be at least 1 byte")
+    if isinstance(v, str) and not v.strip():
+        raise InputError("max_memory '': expected bytes or a size such as '512M' (None: no budget)")
     return str(v)
 
 

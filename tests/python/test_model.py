@@ -146,6 +146,18 @@ def test_confidence_validity_and_scale(dvanet, bundled, small_pair):
     lr = bundled.run(*small_pair, lr_check=1.0)
     assert lr.disparity_right.shape == (64, 96)
     assert 0 < (lr.valid == 0).sum() < lr.valid.size
+    # ... exactly where the rule (README "Confidence, left-right check and scale"; src/model/stereo_post.cpp) says: valid iff
+    # d = disparity(x) is finite, xr = round(x - d) (halves away from zero) lies in the image and
+    # |d - disparity_right(xr)| <= 1; the left disparity is the plain run's, +inf where invalid.
+    dl = r.disparity.astype(np.float64)
+    xs = np.arange(96, dtype=np.float64)[None, :] - dl
+    xr = np.floor(xs + 0.5)
+    inside = np.isfinite(dl) & (xr >= 0) & (xr < 96)
+    xri = np.where(inside, xr, 0).astype(np.int64)
+    dr = np.take_along_axis(lr.disparity_right.astype(np.float64), xri, axis=1)
+    want_valid = inside & (np.abs(dl - dr) <= 1.0)
+    assert np.array_equal(lr.valid != 0, want_valid), f"{int((lr.valid != 0).sum())} valid vs {int(want_valid.sum())} by the rule"
+    assert np.array_equal(lr.disparity[want_valid], r.disparity[want_valid]) and np.isinf(lr.disparity[~want_valid]).all()
     # scale: the output keeps the input's size and the model its full-size maxdisp.
     half = dvanet.Model(device=DEVICE, scale=0.5)
     assert half.scale == 0.5 and half.maxdisp == 128
