@@ -45,17 +45,19 @@ def test_outputs_equal_the_cli_and_the_model(node, robot, pair, tmp_path):
     img = disp_msg.image
     assert (img.encoding, img.width, img.height, img.step, img.is_bigendian) == ("32FC1", w, h, 4 * w, 0)
     d = core.float_image_from_fields(img)
-    # The same library on the same device and input: measured max |d - pfm| = 0 (bitwise equal),
-    # 2026-12-24, PoCL; the bar allows float rounding only.
+    # The same library on the same device and input: measured max |d - PFM| = 0 and |d - Model| = 0
+    # (bitwise equal; 2026-12-24, PoCL 3.1 on the 2-core AMD EPYC); the bar allows float rounding only.
     ok, mx, _ = pyconf.allclose(d, pfm, atol=1e-5, rtol=1e-6)
+    ok2, mx2, _ = pyconf.allclose(d, ref.disparity, atol=1e-5, rtol=1e-6)
+    print(f"max |disparity - PFM| {mx:.3g} px, |disparity - Model| {mx2:.3g} px")
     assert ok, f"disparity vs dvanet_cl's PFM: max |diff| {mx}"
-    ok, mx, _ = pyconf.allclose(d, ref.disparity, atol=1e-5, rtol=1e-6)
-    assert ok, f"disparity vs dvanet.Model: max |diff| {mx}"
+    assert ok2, f"disparity vs dvanet.Model: max |diff| {mx2}"
     assert np.all(np.isfinite(d)) and d.min() >= 0.0
 
-    # confidence: 32FC1 in [0, 1], the CLI's / the model's (measured max |diff| 0)
+    # confidence: 32FC1 in [0, 1], the CLI's / the model's (measured max |diff| 0 against both)
     assert (conf_msg.encoding, conf_msg.width, conf_msg.height) == ("32FC1", w, h)
     c = core.float_image_from_fields(conf_msg)
+    print(f"max |confidence - PFM| {np.max(np.abs(c - conf_pfm)):.3g}, - Model {np.max(np.abs(c - ref.confidence)):.3g}")
     assert pyconf.allclose(c, conf_pfm, atol=1e-6)[0] and pyconf.allclose(c, ref.confidence, atol=1e-6)[0]
 
     # PointCloud2: layout, one point per pixel of positive disparity, z = f B / d, x, y, colour
@@ -69,8 +71,11 @@ def test_outputs_equal_the_cli_and_the_model(node, robot, pair, tmp_path):
     v = np.rint(pts["y"] * FX / z + (h - 1) / 2.0).astype(int)
     vv, uu = np.nonzero(keep)
     assert np.array_equal(u, uu) and np.array_equal(v, vv)   # row-major, invalid pixels dropped
-    # float32 z of f B / d computed in float64: measured max relative error 5.7e-8
-    ok, mx, _ = pyconf.allclose(z, FX * BASELINE / d[vv, uu].astype(np.float64), atol=0, rtol=2e-7)
+    # float32 z against f B / d in float64: measured max relative error 5.95e-8 (float32's rounding,
+    # 2^-24 = 5.96e-8, at most); bar 2x that
+    zf = FX * BASELINE / d[vv, uu].astype(np.float64)
+    print(f"max relative |z - f B / d| {np.max(np.abs(z - zf) / zf):.3g}")
+    ok, mx, _ = pyconf.allclose(z, zf, atol=0, rtol=1.2e-7)
     assert ok, f"z vs f B / d: max |diff| {mx} m"
     rgb = pts["rgb"]
     assert np.array_equal(np.stack([(rgb >> 16) & 255, (rgb >> 8) & 255, rgb & 255], -1), left[vv, uu])
