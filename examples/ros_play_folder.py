@@ -70,8 +70,6 @@ def main():
     if args.rate == 0 and not args.report:
         ap.error("--rate 0 needs --report (the next pair goes when the previous one is answered)")
 
-    import dvanet
-    from builtin_interfaces.msg import Time
     from sensor_msgs.msg import CameraInfo, Image
     from stereo_msgs.msg import DisparityImage
 
@@ -93,11 +91,36 @@ def main():
             cv.notify_all()
     if args.report:
         node.create_subscription(DisparityImage, "disparity", on_disp, 10)
-    spin = threading.Thread(target=rclpy.spin, args=(node,), daemon=True)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
     spin.start()
+    try:
+        lat = play(args, names, node, pubs, answered, cv)
+    except KeyboardInterrupt:
+        lat = []
+    finally:
+        ex.shutdown(timeout_sec=2)
+        spin.join(2)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if args.report and lat:
+        print(f"{len(lat)} pairs answered: latency mean {1e3 * np.mean(lat):.0f} ms, min {1e3 * min(lat):.0f}, "
+              f"max {1e3 * max(lat):.0f}")
+
+
+def play(args, names, node, pubs, answered, cv):
+    """Publishes the pairs; returns the latencies (s) of the answered ones (with --report)."""
+    import rclpy
+    import dvanet
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import CameraInfo, Image
 
     end = time.monotonic() + args.timeout
     while any(p.get_subscription_count() == 0 for p in pubs.values()):
+        if not rclpy.ok():
+            return []
         if time.monotonic() > end:
             raise SystemExit(f"no subscriber on {[p.topic_name for p in pubs.values()]} after {args.timeout:g} s: "
                              "is dvanet-ros running (same ROS_DOMAIN_ID)?")
@@ -136,39 +159,38 @@ def main():
         return m
 
     lat = []
-    try:
-        while True:
-            for name in names:
-                left = dvanet.read_image(os.path.join(args.left_dir, name))
-                right = dvanet.read_image(os.path.join(args.right_dir, name))
-                h, w = left.shape[:2]
-                ns = time.time_ns()
-                stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
-                t0 = time.monotonic()
-                pubs["l"].publish(image(stamp, left))
-                pubs["r"].publish(image(stamp, right))
-                pubs["li"].publish(info(stamp, w, h, False))
-                pubs["ri"].publish(info(stamp, w, h, True))
-                if args.report:
-                    key = (stamp.sec, stamp.nanosec)
-                    with cv:
-                        ok = cv.wait_for(lambda: key in answered, timeout=args.timeout if args.rate == 0 else 1 / args.rate)
-                    if ok:
-                        lat.append(answered[key] - t0)
-                        print(f"{name}: {w}x{h}, disparity after {1e3 * lat[-1]:.0f} ms", flush=True)
-                    else:
-                        print(f"{name}: {w}x{h}, no disparity (dropped, or the node is slower than --rate)", flush=True)
-                if args.rate > 0:
-                    time.sleep(max(0.0, 1.0 / args.rate - (time.monotonic() - t0)))
-            if not args.loop:
+    while rclpy.ok():
+        for name in names:
+            left = dvanet.read_image(os.path.join(args.left_dir, name))
+            right = dvanet.read_image(os.path.join(args.right_dir, name))
+            h, w = left.shape[:2]
+            ns = time.time_ns()
+            stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
+            t0 = time.monotonic()
+            pubs["l"].publish(image(stamp, left))
+            pubs["r"].publish(image(stamp, right))
+            pubs["li"].publish(info(stamp, w, h, False))
+            pubs["ri"].publish(info(stamp, w, h, True))
+            if args.report:
+                key = (stamp.sec, stamp.nanosec)
+                wait = args.timeout if args.rate == 0 else 1.0 / args.rate
+                deadline = time.monotonic() + wait
+                with cv:
+                    while key not in answered and rclpy.ok() and time.monotonic() < deadline:
+                        cv.wait(min(0.2, max(0.0, deadline - time.monotonic())))
+                    ok = key in answered
+                if ok:
+                    lat.append(answered[key] - t0)
+                    print(f"{name}: {w}x{h}, disparity after {1e3 * lat[-1]:.0f} ms", flush=True)
+                else:
+                    print(f"{name}: {w}x{h}, no disparity (dropped, or the node is slower than --rate)", flush=True)
+            if args.rate > 0:
+                time.sleep(max(0.0, 1.0 / args.rate - (time.monotonic() - t0)))
+            if not rclpy.ok():
                 break
-    except KeyboardInterrupt:
-        pass
-    if args.report and lat:
-        print(f"{len(lat)} pairs answered: latency mean {1e3 * np.mean(lat):.0f} ms, min {1e3 * min(lat):.0f}, "
-              f"max {1e3 * max(lat):.0f}")
-    node.destroy_node()
-    rclpy.try_shutdown()
+        if not args.loop:
+            break
+    return lat
 
 
 if __name__ == "__main__":

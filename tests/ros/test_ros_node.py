@@ -3,7 +3,7 @@ process) sends the bundled 128x96 pair and its camera_infos; the node's Disparit
 dvanet_cl's PFM of the same pair and dvanet.Model's result, its PointCloud2 has z = f B / d and the
 left view's colours, the confidence equals the model's; a burst gives the newest pair and a drop
 count; each bad message is one error naming the topic and field, and the next good pair is answered;
-SIGINT ends the node cleanly. Every wait has a timeout that fails the test."""
+examples/ros_play_folder.py's pairs come back; SIGINT ends the node cleanly. Every wait has a timeout that fails the test."""
 import os
 import signal
 import time
@@ -179,9 +179,29 @@ def test_bad_messages_are_one_error_each_and_the_node_goes_on(node, robot, pair)
         assert len(errors) == 1 and needle in errors[0], f"{name}: expected one error naming '{needle}', got:\n{log}"
 
 
+def test_example_folder_player(node, pair, tmp_path):
+    """examples/ros_play_folder.py (a separate plain rclpy process, as a camera driver) plays a
+    folder of two pairs; both come back (--report waits for each DisparityImage)."""
+    import shutil
+    import subprocess
+    import sys
+    for side, src in (("L", pair[2]), ("R", pair[3])):
+        (tmp_path / side).mkdir()
+        for name in ("a.png", "b.png"):
+            shutil.copy(src, tmp_path / side / name)
+    player = os.path.join(pyconf.REPO, "examples", "ros_play_folder.py")
+    r = subprocess.run([sys.executable, player, "--left-dir", str(tmp_path / "L"), "--right-dir", str(tmp_path / "R"),
+                        "--focal", str(FX), "--baseline", str(BASELINE), "--rate", "0", "--report", "--timeout", "60"],
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "a.png: 128x96, disparity after" in r.stdout and "b.png: 128x96, disparity after" in r.stdout, r.stdout
+    assert "2 pairs answered" in r.stdout, r.stdout
+
+
 def test_sigint_ends_the_node_cleanly(node):
     node.proc.send_signal(signal.SIGINT)
     rc = node.proc.wait(30)
     text = node.text()
     assert rc == 0, f"exit status {rc} after SIGINT:\n{text}"
     assert "shutting down" in text and "Traceback" not in text, text
+    assert "context is invalid" not in text, text   # the node logged and published before rclpy went down

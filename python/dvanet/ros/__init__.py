@@ -35,7 +35,11 @@ Parameters (read at start; a change at run time is refused):
     lr_check        0.0     left-right check tolerance in px (0 = off; about twice the time)
     queue_size      5       messages kept per input while pairing; depth of the topics' QoS
     slop            0.0     seconds: 0 = exact stamps, else approximate pairing within slop
-    reliability     best_effort   input QoS: best_effort (accepts every publisher) | reliable
+    reliability     reliable  input QoS: reliable | best_effort. A reliable subscription gets
+                            nothing from a best_effort (sensor-data QoS) publisher, and says so
+                            in the log (incompatible QoS): set best_effort for such a driver.
+                            best_effort loses large images on Fast DDS's default UDP buffers
+                            (measured here: 640x480 rgb8 pairs after the first never arrived)
 Behaviour: one Model for the node's life. A worker thread runs the network on the newest complete
 pair; a pair that arrives while it works waits in a single slot, and a newer one replaces it (the
 older is dropped, counted, logged at most every 5 s). A bad message (unsupported encoding, wrong

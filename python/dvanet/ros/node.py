@@ -3,6 +3,7 @@ rclpy and the message packages at module level: import it only where the [ros] e
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
 import time
@@ -13,6 +14,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from stereo_msgs.msg import DisparityImage
 
@@ -35,7 +37,7 @@ PARAMS = (  # name, default, description
     ("lr_check", 0.0, "left-right check tolerance in px, 0 = off"),
     ("queue_size", 5, "messages kept per input while pairing; QoS depth"),
     ("slop", 0.0, "seconds; 0 = exact stamp pairing"),
-    ("reliability", "best_effort", "input QoS reliability: best_effort | reliable"),
+    ("reliability", "reliable", "input QoS reliability: reliable | best_effort"),
 )
 DROP_LOG_PERIOD = 5.0
 ERROR_LOG_PERIOD = 5.0
@@ -140,7 +142,7 @@ class StereoNode(Node):
             self.queue_size = core.as_number("queue_size", g["queue_size"], int, lo=1)
             self.slop = core.as_number("slop", g["slop"], float, lo=0.0)
             if g["reliability"] not in ("best_effort", "reliable"):
-                raise ValueError(f"parameter reliability: {g['reliability']!r}; best_effort or reliable")
+                raise ValueError(f"parameter reliability: {g['reliability']!r}; reliable or best_effort")
             self.reliability = g["reliability"]
         except ValueError as e:
             raise StartupError(str(e), 2)
@@ -330,7 +332,14 @@ class StereoNode(Node):
 def main(argv: Optional[List[str]] = None) -> int:
     """Runs the node until SIGINT / SIGTERM; returns the exit status (argv: sys.argv's form)."""
     args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args)
+    # Our own SIGINT / SIGTERM handling (not rclpy's, which shuts the context down at once): the
+    # executor stops, the worker finishes the pair it is on, then the node and the context go.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+    old_handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
         try:
@@ -341,13 +350,17 @@ def main(argv: Optional[List[str]] = None) -> int:
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         try:
-            ex.spin()
+            while not stop.is_set() and rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         node.get_logger().info("shutting down")
+        ex.remove_node(node)
         return 0
     finally:
         if node is not None:
             node.close()
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
