@@ -81,9 +81,11 @@ def image_msg(stamp, array, encoding):
 class Robot:
     """The test's plain rclpy node: publishes the four inputs, collects the three outputs (by stamp)
     and the node's diagnostics."""
+    count = 0
 
     def __init__(self):
-        self.node = Node(f"dvanet_test_robot_{os.getpid()}")
+        Robot.count += 1
+        self.node = Node(f"dvanet_test_robot_{os.getpid()}_{Robot.count}")
         q = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.pub = {
             "left": self.node.create_publisher(Image, "left/image_rect", q),
@@ -241,10 +243,11 @@ def robot(ros):
 
 
 @pytest.fixture(scope="module")
-def node(tmp_path_factory, robot, pair):
+def node(request, tmp_path_factory, robot, pair):
     """The node, started and answering: pairs are sent until one comes back (discovery of the
-    outputs' subscriptions takes a moment; until then the node computes nothing)."""
-    p = NodeProcess(tmp_path_factory.mktemp("node"))
+    outputs' subscriptions takes a moment; until then the node computes nothing). A test module's
+    NODE_ARGS (a list of --ros-args arguments) are passed to it."""
+    p = NodeProcess(tmp_path_factory.mktemp("node"), getattr(request.module, "NODE_ARGS", ()))
     try:
         p.wait_log("ready:", START_TIMEOUT)
         left, right = pair[0], pair[1]
