@@ -61,3 +61,20 @@ def test_invalid_pixels_and_approximate_pairing(node, robot, pair):
         assert robot.ns(bad) not in robot.got["disparity"]
     log = node.log_since(mark)
     assert "/left/image_rect: header.stamp" in log and "no message on /right/image_rect within slop 0.02 s" in log, log
+
+
+def test_bad_parameters_exit_with_status_2(tmp_path):
+    """A bad parameter is one error line naming it, exit status 2, before any model is loaded."""
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, RCUTILS_COLORIZED_OUTPUT="0", ROS_LOG_DIR=str(tmp_path))
+    for args, needle in ((["-p", "maxdisp:=65"], "parameter maxdisp: 65 is not a multiple of 64"),
+                         (["-p", "device:=no-such-platform"], "parameter device 'no-such-platform'"),
+                         (["-p", "scale:=0"], "parameter scale: 0.0 must be > 0.0"),
+                         (["-p", "weights:=/nonexistent.safetensors"], "parameter weights: /nonexistent"),
+                         (["-p", "reliability:=sometimes"], "parameter reliability: 'sometimes'")):
+        r = subprocess.run([sys.executable, "-m", "dvanet.ros", "--ros-args", *args], capture_output=True,
+                           text=True, env=env, timeout=60)
+        out = r.stdout + r.stderr
+        assert r.returncode == 2 and needle in out and "Traceback" not in out, (args, r.returncode, out)
