@@ -42,7 +42,7 @@ def info(w=128, h=64, fx=400.0, fy=400.0, cx=63.5, cy=31.5, tx=0.0, binning=(0, 
 
 # ---- images -----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("enc,ch", [("mono8", 0), ("rgb8", 3), ("bgr8", 3), ("rgba8", 4), ("bgra8", 4)])
+@pytest.mark.parametrize("enc,ch", [("mono8", 0), ("rgb8", 3), ("bgr8", 3), ("rgba8", 4), ("bgra8", 4), ("8UC1", 0)])
 def test_8bit_encodings_with_padded_rows(enc, ch):
     rng = np.random.default_rng(1)
     a = rng.integers(0, 256, (40, 36) + ((ch,) if ch else ()), dtype=np.uint8)
@@ -56,11 +56,11 @@ def test_8bit_encodings_with_padded_rows(enc, ch):
     assert np.array_equal(rgb, want)
 
 
-@pytest.mark.parametrize("big", [False, True])
-def test_mono16_both_byte_orders(big):
+@pytest.mark.parametrize("big,enc", [(False, "mono16"), (True, "mono16"), (False, "16UC1")])
+def test_mono16_both_byte_orders(big, enc):
     a = np.arange(40 * 33, dtype=np.uint16).reshape(40, 33) * 49
     a[0, :4] = [65535, 257 * 7 + 128, 257 * 7 + 129, 0]
-    d = core.image_from_msg(img(a, "mono16", pad=2, big=big), TOPIC)
+    d = core.image_from_msg(img(a, enc, pad=2, big=big), TOPIC)
     assert d.array.dtype == np.uint16 and np.array_equal(d.array, a)
     rgb = core.to_rgb8(d)
     # round(v / 257), as the library converts 16-bit samples
@@ -69,7 +69,7 @@ def test_mono16_both_byte_orders(big):
 
 
 @pytest.mark.parametrize("change,field", [
-    ({"encoding": "yuv422"}, "encoding"), ({"encoding": "32FC1"}, "encoding"),
+    ({"encoding": "yuv422"}, "encoding"), ({"encoding": "32FC1"}, "encoding"), ({"encoding": "8UC3"}, "encoding"),
     ({"step": 3 * 36 - 1}, "step"), ({"data": bytes(10)}, "data"),
     ({"width": 16, "step": 48, "data": bytes(48 * 40)}, "width"), ({"height": 8, "data": bytes(108 * 8)}, "height")])
 def test_bad_image_names_topic_and_field(change, field):

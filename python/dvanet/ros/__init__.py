@@ -11,6 +11,7 @@ to the node's namespace (-r __ns:=/stereo), each remappable with -r.
 
 Subscribes (rectified views, as stereo_image_proc's disparity node):
     left/image_rect, right/image_rect     sensor_msgs/Image: mono8, mono16, rgb8, bgr8, rgba8, bgra8
+                                          (8UC1 / 16UC1 read as mono8 / mono16)
     left/camera_info, right/camera_info   sensor_msgs/CameraInfo of the rectified cameras (P used)
   The four are grouped by stamp: equal stamps (slop 0) or within `slop` seconds of the left
   image's stamp.

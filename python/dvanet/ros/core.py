@@ -6,8 +6,8 @@ Nothing here imports rclpy: every function reads messages by attribute (`msg.enc
 tests) are accepted alike. The node (dvanet/ros/node.py) is the thin rclpy layer around this.
 
 Conventions (ROS REP 104 / sensor_msgs, stereo_msgs):
-- images: `mono8`, `mono16`, `rgb8`, `bgr8`, `rgba8`, `bgra8`; `step` bytes a row, `data` exactly
-  `step * height` bytes; `is_bigendian` matters for `mono16` only.
+- images: `mono8`, `mono16`, `rgb8`, `bgr8`, `rgba8`, `bgra8` (and `8UC1` / `16UC1` as mono);
+  `step` bytes a row, `data` exactly `step * height` bytes; `is_bigendian` matters for 16-bit only.
 - projection matrix P (3x4, row-major, 12 numbers) of the rectified cameras: fx = P[0,0],
   fy = P[1,1], cx = P[0,2], cy = P[1,2]; the right camera's P[0,3] = -fx * B, so the baseline is
   T = -P[0,3] / P[0,0] in P's unit (metres in ROS). `binning_x/y` and `roi` of a camera_info are
@@ -33,6 +33,8 @@ ENCODINGS: Dict[str, Tuple[int, Any]] = {
     "bgr8": (3, np.uint8),
     "rgba8": (4, np.uint8),
     "bgra8": (4, np.uint8),
+    "8UC1": (1, np.uint8),    # single-channel OpenCV-type names, as some drivers label mono images
+    "16UC1": (1, np.uint16),
 }
 MIN_SIZE = 32  # the model's smallest input side
 
