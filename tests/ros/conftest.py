@@ -107,6 +107,7 @@ class Robot:
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
         self.stamp_sec = 1000
+        self.node_under_test = None
 
     def _spin(self):
         try:
@@ -121,8 +122,8 @@ class Robot:
             self.cv.notify_all()
 
     def _on_diag(self, m):
-        for s in m.status:
-            if s.name.startswith("dvanet_stereo"):
+        for s in m.status:   # only the node under test's (another run in the same domain has another name)
+            if s.name == f"{self.node_under_test}: stereo":
                 with self.cv:
                     self.diag.append((time.monotonic(), {kv.key: kv.value for kv in s.values}))
                     self.cv.notify_all()
@@ -182,13 +183,18 @@ class Robot:
 class NodeProcess:
     """`python -m dvanet.ros` with its log in a file; log_since() reads what it wrote after a mark."""
 
+    count = 0
+
     def __init__(self, tmp, args=()):
+        NodeProcess.count += 1
+        self.name = f"dvanet_stereo_test_{os.getpid()}_{NodeProcess.count}"
         self.log_path = os.path.join(str(tmp), "node.log")
         env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0",
                    RCUTILS_LOGGING_BUFFERED_STREAM="0", ROS_LOG_DIR=os.path.join(str(tmp), "roslog"))
         self.log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "dvanet.ros", "--ros-args", "-p", f"device:={DEVICE}", *args],
+            [sys.executable, "-m", "dvanet.ros", "--ros-args", "-r", f"__node:={self.name}", "-p", f"device:={DEVICE}",
+             *args],
             stdout=self.log, stderr=subprocess.STDOUT, env=env, cwd=str(tmp))
 
     def text(self):
@@ -248,10 +254,11 @@ def node(request, tmp_path_factory, robot, pair):
     outputs' subscriptions takes a moment; until then the node computes nothing). A test module's
     NODE_ARGS (a list of --ros-args arguments) are passed to it."""
     p = NodeProcess(tmp_path_factory.mktemp("node"), getattr(request.module, "NODE_ARGS", ()))
+    robot.node_under_test = p.name
     try:
         p.wait_log("ready:", START_TIMEOUT)
         left, right = pair[0], pair[1]
-        end = time.monotonic() + ANSWER_TIMEOUT
+        end = time.monotonic() + START_TIMEOUT   # the first pair may build kernels (a cold cache)
         while True:
             s = robot.next_stamp()
             robot.publish(s, left, right)
@@ -260,7 +267,7 @@ def node(request, tmp_path_factory, robot, pair):
                 break
             except AssertionError:
                 assert p.proc.poll() is None, f"the node exited ({p.proc.returncode}):\n{p.text()}"
-                assert time.monotonic() < end, f"no answer from the node in {ANSWER_TIMEOUT:.0f} s:\n{p.text()}"
+                assert time.monotonic() < end, f"no answer from the node in {START_TIMEOUT:.0f} s:\n{p.text()}"
         yield p
     finally:
         p.stop()
