@@ -308,7 +308,9 @@ class StereoNode(Node):
                   "mean_device_ms": round(s["mean_device_ms"], 3), "device": dev.name, "platform": dev.platform,
                   "device_index": dev.index, "maxdisp": self.model.maxdisp, "precision": self.precision,
                   "scale": self.scale}
-        if self.pub_diag is None:
+        if self.pub_diag is None:  # no diagnostic_msgs (not the [ros] extra): the figures go to the log
+            if self._errors.allow(("diagnostics", "log"))[0] and s["processed"]:
+                self.get_logger().info("; ".join(f"{k} {v}" for k, v in values.items()))
             return
         st = DiagnosticStatus()
         st.name = f"{self.get_name()}: stereo"
