@@ -64,7 +64,8 @@ def test_invalid_pixels_and_approximate_pairing(node, robot, pair):
 
 
 def test_bad_parameters_exit_with_status_2(tmp_path):
-    """A bad parameter is one error line naming it, exit status 2, before any model is loaded."""
+    """A bad parameter is one error line naming it, exit status 2, before any model is loaded (max_memory:
+    refused by dvanet.Model's parser, before the weights are read)."""
     import os
     import subprocess
     import sys
@@ -73,7 +74,8 @@ def test_bad_parameters_exit_with_status_2(tmp_path):
                          (["-p", "device:=no-such-platform"], "parameter device 'no-such-platform'"),
                          (["-p", "scale:=0"], "parameter scale: 0.0 must be > 0.0"),
                          (["-p", "weights:=/nonexistent.safetensors"], "parameter weights: /nonexistent"),
-                         (["-p", "reliability:=sometimes"], "parameter reliability: 'sometimes'")):
+                         (["-p", "reliability:=sometimes"], "parameter reliability: 'sometimes'"),
+                         (["-p", "max_memory:=12X"], "max_memory '12X': expected a memory size")):
         r = subprocess.run([sys.executable, "-m", "dvanet.ros", "--ros-args", *args], capture_output=True,
                            text=True, env=env, timeout=60)
         out = r.stdout + r.stderr

@@ -33,6 +33,7 @@ PARAMS = (  # name, default, description
     ("maxdisp", 0, "disparity range, a multiple of 64; 0 = the model's own"),
     ("precision", "fp32", "fp32 | fp16"),
     ("scale", 1.0, "network scale, 0 < scale <= 1"),
+    ("max_memory", "", "device memory budget (512M, 1G; bytes); larger pairs run in blended tiles; empty = none"),
     ("min_confidence", 0.0, "pixels of lower confidence are invalid"),
     ("lr_check", 0.0, "left-right check tolerance in px, 0 = off"),
     ("queue_size", 5, "messages kept per input while pairing; QoS depth"),
@@ -72,7 +73,8 @@ class StereoNode(Node):
         self.add_on_set_parameters_callback(self._refuse_changes)
         try:
             self.model = dvanet.Model(self.weights, device=self.device_index,
-                                      maxdisp=self.maxdisp or None, scale=self.scale, precision=self.precision)
+                                      maxdisp=self.maxdisp or None, scale=self.scale, precision=self.precision,
+                                      max_memory=self.max_memory)
         except dvanet.DeviceError as e:
             raise StartupError(f"the model could not be set up on device {self.device_index}: {e}", 3)
         except dvanet.Error as e:  # InputError, WeightsError: a parameter's fault
@@ -137,6 +139,10 @@ class StereoNode(Node):
                 raise ValueError(f"parameter precision: {g['precision']!r}; fp32 or fp16")
             self.precision = g["precision"]
             self.scale = core.as_number("scale", g["scale"], float, lo=0.0, hi=1.0, lo_open=True)
+            mm = g["max_memory"]
+            if isinstance(mm, bool) or not isinstance(mm, (int, str)):
+                raise ValueError(f"parameter max_memory: {mm!r}; a size such as 1G, or bytes")
+            self.max_memory = mm if mm not in ("", 0) else None  # parsed (and refused) by dvanet.Model
             self.min_confidence = core.as_number("min_confidence", g["min_confidence"], float, lo=0.0, hi=1.0)
             self.lr_check = core.as_number("lr_check", g["lr_check"], float, lo=0.0)
             self.queue_size = core.as_number("queue_size", g["queue_size"], int, lo=1)
