@@ -82,23 +82,30 @@ TEST_CASE("device profiles: a Context plans as the profile's device, capped by t
 }
 
 namespace {
-// One 3x3x3 stride-1 conv3d (16 -> 24 channels, an odd volume) on a context with `s`; returns the
-// launch description and checks the result against the CPU reference (test_conv3d's bars).
-std::string conv3d_on(const rt::Settings& s) {
+// One 3x3x3 stride-1 conv3d (cin -> cout channels, an odd volume) on a context with `s`, checked
+// against the CPU reference (test_conv3d's bars); the output and the launch description.
+struct Conv3dRun {
+  std::vector<float> out;
+  std::string launch;
+  unsigned sub_group = 0;  // the context's DeviceLimits::sub_group
+};
+Conv3dRun conv3d_run(const rt::Settings& s, int cin, int cout, ops::Act act, uint64_t seed) {
   auto c = dvt::make_context(s);
-  const int cin = 16, cout = 24, D = 3, H = 5, W = 37;
-  const auto in = dvt::randn(size_t(cin) * D * H * W, 7);
-  const auto w = dvt::randn(size_t(cout) * cin * 27, 8, 0.2f);
-  const auto b = dvt::randn(size_t(cout), 9, 0.5f);
+  const int D = 3, H = 5, W = 37;
+  const auto in = dvt::randn(size_t(cin) * D * H * W, seed);
+  const auto w = dvt::randn(size_t(cout) * cin * 27, seed + 1, 0.2f);
+  const auto b = dvt::randn(size_t(cout), seed + 2, 0.5f);
   int Do, Ho, Wo;
-  const auto ref = dvt::conv3d_ref(in, cin, D, H, W, w, b, cout, 3, 1, ops::Act::LeakyReLU, nullptr, Do, Ho, Wo);
+  const auto ref = dvt::conv3d_ref(in, cin, D, H, W, w, b, cout, 3, 1, act, nullptr, Do, Ho, Wo);
   auto cw = ops::conv3d_weights(*c, w, b, cout, cin, 3, 1, "profile.conv3d");
   auto tin = c->from_host(in, {cin, D, H, W}, "in");
   auto tout = c->tensor({cout, Do, Ho, Wo}, "out");
-  ops::conv3d(*c, tin, tout, cw, ops::Act::LeakyReLU, nullptr);
-  DVT_CHECK_CLOSE(c->to_host(tout), ref, 2e-5, 1e-4);
-  return c->last_launch();
+  ops::conv3d(*c, tin, tout, cw, act, nullptr);
+  Conv3dRun r{c->to_host(tout), c->last_launch(), c->limits().sub_group};
+  DVT_CHECK_CLOSE(r.out, ref, 2e-5, 1e-4);
+  return r;  // the Context writes its program dump (Settings::dump_programs) as it goes
 }
+std::string conv3d_on(const rt::Settings& s) { return conv3d_run(s, 16, 24, ops::Act::LeakyReLU, 7).launch; }
 }  // namespace
 
 TEST_CASE("device profiles: a GPU profile's plan runs the GPU kernels on this device, with the same results") {
@@ -117,35 +124,23 @@ TEST_CASE("device profiles: a GPU profile's plan runs the GPU kernels on this de
 // IGC's own choice, SIMD8, is half as wide; tools/gpu/compile_matrix.py), NVIDIA's does not; the
 // attribute changes nothing in the arithmetic, so both give the same bits, within the conv3d bars.
 TEST_CASE("device profiles: the chunked Winograd kernel asks Intel GPUs for sub-group 16, with the same bits") {
-  const int cin = 32, cout = 32, D = 3, H = 5, W = 37;
-  const auto in = dvt::randn(size_t(cin) * D * H * W, 17);
-  const auto w = dvt::randn(size_t(cout) * cin * 27, 18, 0.2f);
-  const auto b = dvt::randn(size_t(cout), 19, 0.5f);
-  int Do, Ho, Wo;
-  const auto ref = dvt::conv3d_ref(in, cin, D, H, W, w, b, cout, 3, 1, ops::Act::ReLU, nullptr, Do, Ho, Wo);
   std::map<std::string, std::vector<float>> got;
   for (const char* prof : {"nvidia-h100", "intel-arc-a770"}) {
     INFO(prof);
+    const bool intel = std::string(prof) == "intel-arc-a770";
     const fs::path dir = fs::temp_directory_path() / ("dvanet_sg_" + std::to_string(::getpid()) + "_" + prof);
     fs::remove_all(dir);
     auto s = dvt::settings();
     s.device_profile = prof;
     s.dump_programs = dir.string();
     s.ops.conv3d_path = rt::Conv3dPath::Winograd;
-    {
-      auto c = dvt::make_context(s);
-      CHECK(c->limits().sub_group == (std::string(prof) == "intel-arc-a770" ? 16u : 0u));
-      auto cw = ops::conv3d_weights(*c, w, b, cout, cin, 3, 1, "profile.wino");
-      auto tin = c->from_host(in, {cin, D, H, W}, "in");
-      auto tout = c->tensor({cout, Do, Ho, Wo}, "out");
-      ops::conv3d(*c, tin, tout, cw, ops::Act::ReLU, nullptr);
-      CHECK(c->last_launch().find("winograd F(2) chunked") != std::string::npos);
-      got[prof] = c->to_host(tout);
-      DVT_CHECK_CLOSE(got[prof], ref, 2e-5, 1e-4);
-    }  // the dump is written when the Context goes
+    const Conv3dRun r = conv3d_run(s, 32, 32, ops::Act::ReLU, 17);
+    CHECK(r.sub_group == (intel ? 16u : 0u));
+    CHECK(r.launch.find("winograd F(2) chunked") != std::string::npos);
+    got[prof] = r.out;
     const std::string plan = dvt::slurp((dir / "plan.json").string());
     CHECK(plan.find("conv3d_wino_chunked") != std::string::npos);
-    CHECK((plan.find("-DREQD_SG=16") != std::string::npos) == (std::string(prof) == "intel-arc-a770"));
+    CHECK((plan.find("-DREQD_SG=16") != std::string::npos) == intel);
     fs::remove_all(dir);
   }
   CHECK(got["nvidia-h100"] == got["intel-arc-a770"]);
