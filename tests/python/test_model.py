@@ -74,9 +74,13 @@ def test_optional_outputs(bundled, small_pair):
     assert r.probability.shape == (128, 64, 96)
     # the probabilities sum to 1 over the disparities, and their mean is the disparity
     s = r.probability.astype(np.float64).sum(axis=0)
-    assert allclose(s, np.ones_like(s), 1e-4)[0]  # measured 2.4e-7
+    # Bars about twice the largest error measured: sum 2.1e-6 / mean 6.7e-5 px on the AMD EPYC with
+    # AVX-512 (PoCL, 2026-12-24); 2.4e-7 / 3.1e-5 px on an earlier machine.
+    ok, worst, _ = allclose(s, np.ones_like(s), 5e-6)
+    assert ok, f"probability sum off by {worst:.3g}"
     mean_d = (r.probability.astype(np.float64) * np.arange(128)[:, None, None]).sum(axis=0)
-    assert allclose(mean_d, r.disparity, 2e-3)[0]  # measured 3.1e-5 px
+    ok, worst, _ = allclose(mean_d, r.disparity, 1.5e-4)
+    assert ok, f"probability-weighted mean off the disparity by {worst:.3g} px"
 
 
 def test_input_conventions_give_identical_outputs(bundled, small_pair):
@@ -127,13 +131,15 @@ def test_equals_dvanet_cl(dvanet, bundled, small_pair):
 
 def test_confidence_validity_and_scale(dvanet, bundled, small_pair):
     # Confidence: the probability mass of the integer disparities within +-2 px of the disparity,
-    # checked against the probability volume of the same run (float64 sum; measured 2e-7).
+    # checked against the probability volume of the same run (float64 sum; measured 1.4e-7 on the AMD
+    # EPYC with AVX-512, 2e-7 on an earlier machine: bar 4e-7).
     r = bundled.run(*small_pair, confidence=True, probability=True)
     assert r.confidence.shape == (64, 96) and r.confidence.dtype == np.float32
     d = np.arange(128, dtype=np.float64)[:, None, None]
     near = np.abs(d - r.disparity.astype(np.float64)[None]) <= 2.0
     want = (r.probability.astype(np.float64) * near).sum(axis=0)
-    assert allclose(r.confidence, want, 1e-5)[0]
+    ok, worst, _ = allclose(r.confidence, want, 4e-7)
+    assert ok, f"confidence off the probability mass by {worst:.3g}"
     assert r.valid is None and np.isfinite(r.disparity).all()
     # min_confidence: invalid exactly where the confidence is below the threshold, +inf there.
     c = float(np.median(r.confidence))
