@@ -180,9 +180,11 @@ def test_self_test(dvanet):
     assert r["width"] == 128 and r["height"] == 96 and r["fixture"].endswith("dvanet_synth.selftest.bin")
     names = [p["name"] for p in r["paths"]]
     assert r["paths"][0]["is_default"] and len(names) == 7 and "conv3d direct" in names and "fp16 storage" in names
+    # Every path runs on the test device (the fixture is 128x96: no device limit applies) and passes
+    # its bars; a path that did not run fails here instead of being left out.
     for p in r["paths"]:
-        if p["ran"]:
-            assert p["pass"] and p["mean_abs"] <= p["mean_bar"] and p["max_abs"] <= p["max_bar"], p
+        assert p["ran"], f"self-test path {p['name']!r} did not run: {p['note']}"
+        assert p["pass"] and p["mean_abs"] <= p["mean_bar"] and p["max_abs"] <= p["max_bar"], p
     with pytest.raises(dvanet.InputError):  # a fixture made for other weights
         dvanet.self_test(DEVICE, weights=os.path.join(DATA, "e2e", "official", "weights.ckpt"),
                          fixture=r["fixture"])
