@@ -563,7 +563,6 @@ __kernel void conv3d_wino_chunked(__global const DV_T* restrict in, __global con
   const int plane = H * W;
   const int z0 = WM * tz - 1, y0 = WM * ty - 1;
   const int xs = WM * tx0 - 1;
-  const bool xin = xs >= 0 && xs + SEG <= W;
 
   for (int co0 = 0; co0 < Cout; co0 += KC) {  // uniform across the work-group: the barriers below
     for (int ci0 = 0; ci0 < Cin; ci0 += CC) {

@@ -83,7 +83,7 @@ def options_list(opts):
 def clang_base(target, mcpu, lib, opts):
     return ["clang-15", "-x", "cl", "-cl-std=CL1.2", "-target", target, f"-march={mcpu}" if "nvptx" in target
             else f"-mcpu={mcpu}", "-O3", "-Xclang", "-finclude-default-header", "-Xclang",
-            "-mlink-builtin-bitcode", "-Xclang", os.path.join(CLC, lib), "-Wno-linker-warnings"] + \
+            "-mlink-builtin-bitcode", "-Xclang", os.path.join(CLC, lib), "-Wno-linker-warnings", "-Werror"] + \
         (["-nogpulib"] if "amdgcn" in target else []) + options_list(opts)
 
 
@@ -108,7 +108,7 @@ def compile_nvidia(src, opts, work, ptxas, sms):
         return {f"nvidia-sm{sm}": {"error": r.stderr.strip()[-2000:]} for sm in sms}
     out = {}
     for sm in sms:
-        r = sh([ptxas, f"-arch=sm_{sm}", "-v", ptx, "-o", os.devnull])
+        r = sh([ptxas, f"-arch=sm_{sm}", "-v", "--warning-as-error", ptx, "-o", os.devnull])
         key = f"nvidia-sm{sm}"
         if r.returncode != 0:
             out[key] = {"error": (r.stderr + r.stdout).strip()[-2000:]}
