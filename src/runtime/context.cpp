@@ -52,15 +52,9 @@ Context::Context(int device_index, const Settings& settings, ContextOptions opts
   limits_.compute_units = info_.compute_units;
   limits_.is_cpu = info_.type == "CPU";
   limits_.intel_cpu = limits_.is_cpu && info_.platform.find("Intel") != std::string::npos;
-  if (!limits_.is_cpu) {
-    size_t n = 0;
-    if (clGetDeviceInfo(device_, CL_DEVICE_EXTENSIONS, 0, nullptr, &n) == CL_SUCCESS && n) {
-      std::string ext(n, '\0');
-      if (clGetDeviceInfo(device_, CL_DEVICE_EXTENSIONS, n, &ext[0], nullptr) == CL_SUCCESS &&
-          ext.find("cl_intel_required_subgroup_size") != std::string::npos)
-        limits_.sub_group = 16;
-    }
-  }
+  if (!limits_.is_cpu &&
+      device_str(device_, CL_DEVICE_EXTENSIONS).find("cl_intel_required_subgroup_size") != std::string::npos)
+    limits_.sub_group = 16;
   limits_.base_align = std::max<uint64_t>(1, device_val<cl_uint>(device_, CL_DEVICE_MEM_BASE_ADDR_ALIGN) / 8);
   {
     cl_uint dims = device_val<cl_uint>(device_, CL_DEVICE_MAX_WORK_ITEM_DIMENSIONS);

@@ -17,8 +17,9 @@ std::string info_str(cl_int (*get)(Object, Param, size_t, void*, size_t*), Objec
   while (!s.empty() && s.back() == '\0') s.pop_back();
   return s;
 }
-std::string device_str(cl_device_id d, cl_device_info what) { return info_str(clGetDeviceInfo, d, what); }
 }  // namespace
+
+std::string device_str(cl_device_id d, cl_device_info what) { return info_str(clGetDeviceInfo, d, what); }
 
 std::string platform_str(cl_platform_id p, cl_platform_info what) { return info_str(clGetPlatformInfo, p, what); }
 

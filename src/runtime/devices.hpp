@@ -13,7 +13,9 @@ struct FlatDevice {
 // when there is no platform or no device.
 std::vector<FlatDevice> all_devices();
 DeviceInfo describe(int index, const FlatDevice& fd);
+// String properties ("" when the query fails).
 std::string platform_str(cl_platform_id p, cl_platform_info what);
+std::string device_str(cl_device_id d, cl_device_info what);
 
 template <class T>
 T device_val(cl_device_id d, cl_device_info what) {
