@@ -120,6 +120,18 @@ int run_cli(int argc, char** argv) {
     if (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()) throw UsageError("--self-test takes no input images");
     return self_test_cmd(a);
   }
+  if (a.list_profiles) {
+    if (!a.inputs.empty() || a.plan) throw UsageError("--list-profiles takes no arguments");
+    return list_profiles_cmd();
+  }
+  if (a.plan) {
+    if (!a.left_dir.empty() || !a.right_dir.empty() || video_requested(a))
+      throw UsageError("--plan takes no input images (its argument is a device profile; --size gives the size)");
+    return plan_cmd(a, resolve_weights(a));
+  }
+  if (!a.plan_json.empty() || !a.dump_programs.empty() || a.plan_height != Args{}.plan_height ||
+      a.plan_width != Args{}.plan_width)
+    throw UsageError("--size, --json and --dump-programs go with --plan");
   if (a.info && (!a.inputs.empty() || !a.left_dir.empty() || !a.right_dir.empty()))
     throw UsageError("--info takes no input images (it describes --weights FILE, default the bundled model)");
   if (a.info) return cli::print_weights_info(resolve_weights(a));

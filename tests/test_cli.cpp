@@ -695,3 +695,92 @@ TEST_CASE("dvanet_cl --precision fp16: the in-process fp16 answer; a bad value o
   check_fails({f.pair_png}, 2, "precision fp16 cannot run the conv3d path clblast",
               "DVANET_PRECISION=fp16 DVANET_CONV3D=clblast");
 }
+
+namespace {
+// The layer names of a --json plan, in order (each layer object starts with {"name": "...").
+std::vector<std::string> json_layers(const std::string& j) {
+  std::vector<std::string> v;
+  const std::string key = "{\"name\": \"";
+  for (size_t p = j.find(key); p != std::string::npos; p = j.find(key, p + 1)) {
+    const size_t b = p + key.size(), e = j.find('"', b);
+    v.push_back(j.substr(b, e - b));
+  }
+  return v;
+}
+}  // namespace
+
+TEST_CASE("dvanet_cl --plan: the layers a profiled run times, for this device and for a GPU profile with no OpenCL") {
+  auto& f = fx();
+  // This device: the planned layers are exactly those an in-process profiled run of the pair times.
+  ModelOptions mo;
+  mo.device = dvt::test_device_index();
+  mo.weights = f.weights;
+  mo.maxdisp = kMaxdisp;
+  mo.profiling = true;
+  Model m(mo);
+  const Outputs prof = m.run(f.left, f.right);
+  std::vector<std::string> timed;
+  for (const auto& [k, v] : prof.layer_ms) timed.push_back(k);
+  const fs::path j1 = f.root / "plan_here.json";
+  const Result r = f.run({"--plan", "-d", dvt::test_device_arg(), "--weights", f.weights, "--maxdisp",
+                          std::to_string(kMaxdisp), "--size", std::to_string(f.left.height) + "x" + std::to_string(f.left.width),
+                          "--json", j1.string()});
+  INFO("stderr: " << r.err);
+  REQUIRE(r.rc == 0);
+  auto planned = json_layers(slurp(j1));
+  const size_t n_planned = planned.size();
+  std::sort(planned.begin(), planned.end());
+  CHECK(std::unique(planned.begin(), planned.end()) == planned.end());  // each layer once
+  CHECK(planned == timed);
+  CHECK(r.out.find(std::to_string(n_planned) + " layers, ") != std::string::npos);
+
+  // A GPU profile with no OpenCL platform at all (ocl-icd finds no vendor file): the H100's plan of
+  // a KITTI-sized pair at maxdisp 192, its programs dumped; the same 97 layers as at 64x64 here
+  // (the network has no size-dependent layers; the GPU runs other kernels for them).
+  const fs::path j2 = f.root / "plan_h100.json", dump = f.root / "plan_h100_programs";
+  const fs::path novendors = f.root / "no_icd_vendors";
+  fs::create_directories(novendors);
+  const Result g = f.run({"--plan", "nvidia-h100", "--weights", f.weights, "--size", "384x1248", "--maxdisp", "192",
+                          "--json", j2.string(), "--dump-programs", dump.string()},
+                         "OCL_ICD_VENDORS=" + shell_quote(novendors.string()));
+  INFO("stderr: " << g.err);
+  REQUIRE(g.rc == 0);
+  const std::string j = slurp(j2);
+  CHECK(json_layers(j).size() == n_planned);
+  CHECK(n_planned == 97);
+  CHECK(j.find("\"profile\": \"nvidia-h100\"") != std::string::npos);
+  CHECK(j.find("\"program\": \"conv3d_winograd\", \"kernel\": \"conv3d_wino_chunked\"") != std::string::npos);
+  CHECK(j.find("-DXINTERLEAVE=1") != std::string::npos);  // the GPU mapping of the direct conv3d
+  CHECK(fs::is_regular_file(dump / "plan.json"));
+  int cl_files = 0;
+  for (const auto& e : fs::directory_iterator(dump)) cl_files += e.path().extension() == ".cl";
+  CHECK(g.out.find(std::to_string(cl_files) + " programs") != std::string::npos);
+  // The same command without the profile needs a device: with none it fails as a run would.
+  const Result nodev = f.run({"--plan", "--weights", f.weights, "--size", "64x64"},
+                             "OCL_ICD_VENDORS=" + shell_quote(novendors.string()));
+  CHECK(nodev.rc == 3);
+
+  // Errors: an unknown profile (exit 2, naming it and the known ones), plan options without --plan,
+  // a second argument, a bad size; an unwritable --json leaves nothing.
+  const Result bad = f.run({"--plan", "nvidia-h1000", "--weights", f.weights});
+  CHECK(bad.rc == 2);
+  CHECK(bad.err.find("nvidia-h1000") != std::string::npos);
+  CHECK(bad.err.find("amd-mi250") != std::string::npos);
+  check_fails({f.pair_png, "--json", "x.json"}, 2, "go with --plan");
+  const Result two = f.run({"--plan", "nvidia-h100", "amd-mi250"});
+  CHECK(two.rc == 2);
+  CHECK(two.err.find("at most one argument") != std::string::npos);
+  const Result sz = f.run({"--plan", "--size", "20x1248"});
+  CHECK(sz.rc == 2);
+  CHECK(sz.err.find("--size 20x1248") != std::string::npos);
+  const Result unw = f.run({"--plan", "nvidia-h100", "--weights", f.weights, "--size", "64x64", "--json",
+                            (f.root / "missing_dir" / "p.json").string()});
+  CHECK(unw.rc == 3);
+  CHECK_FALSE(fs::exists(f.root / "missing_dir"));
+
+  // --list-profiles: every profile, one a line.
+  const Result lp = f.run({"--list-profiles"});
+  CHECK(lp.rc == 0);
+  for (const auto& [name, desc] : list_device_profiles()) CHECK(lp.out.find(name + " ") != std::string::npos);
+  CHECK(size_t(std::count(lp.out.begin(), lp.out.end(), '\n')) == list_device_profiles().size());
+}

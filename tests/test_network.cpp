@@ -5,6 +5,7 @@
 //   of 32 and cropping inside the library), against the float64 answer of the PyTorch reference.
 
 #include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -104,6 +105,50 @@ void check_bars(const std::string& name, const Err& ed, const Err& ez, const Bar
 
 // The library's own image reader (what the CLI uses): 8-bit RGB.
 dvanet::ImageRGB8 load_rgb(const std::string& path) { return dvanet::io::load_image_rgb8(path); }
+
+std::string describe(const dvanet::PlannedLaunch& l) {
+  auto dims = [](const std::vector<size_t>& v) {
+    std::string s;
+    for (size_t x : v) s += (s.empty() ? "" : "x") + std::to_string(x);
+    return s.empty() ? std::string("-") : s;
+  };
+  return "[" + l.layer + "] " + l.program + "/" + l.kernel + " '" + l.options + "' global " + dims(l.global) +
+         " local " + dims(l.local) + " (" + l.where + ")";
+}
+
+// Model::plan (nothing built or run) lists exactly the launches a run enqueued, in order: layer,
+// program, kernel, build options, global and local sizes and the launcher's description. `what`
+// names the plan in the messages; the first difference is printed with its index.
+void check_plan_equals_run(const std::vector<dvanet::PlannedLaunch>& ran, const dvanet::RunPlan& plan,
+                           const std::string& what) {
+  CAPTURE(what);
+  REQUIRE(!ran.empty());
+  CHECK(ran.size() == plan.launches.size());
+  const size_t n = std::min(ran.size(), plan.launches.size());
+  for (size_t i = 0; i < n; ++i) {
+    const auto& a = ran[i];
+    const auto& b = plan.launches[i];
+    if (a.layer != b.layer || a.program != b.program || a.kernel != b.kernel || a.options != b.options ||
+        a.global != b.global || a.local != b.local || a.where != b.where) {
+      FAIL_CHECK("launch " << i << " of " << ran.size() << ": ran " << describe(a) << ", planned " << describe(b));
+      return;
+    }
+  }
+  if (ran.size() != plan.launches.size())
+    FAIL_CHECK("the first " << n << " launches agree; then " << (ran.size() > n ? "ran " + describe(ran[n])
+                                                                               : "planned " + describe(plan.launches[n])));
+}
+
+// The launches of one run of `m` on (l, r), recorded.
+std::vector<dvanet::PlannedLaunch> launches_of_run(dvanet::Model& m, const dvanet::ImageRGB8& l,
+                                                   const dvanet::ImageRGB8& r, dvanet::Outputs* out = nullptr) {
+  dvanet::ModelAccess::record_launches(m, true);
+  dvanet::Outputs o = m.run(l, r);
+  auto v = dvanet::ModelAccess::launches(m);
+  dvanet::ModelAccess::record_launches(m, false);
+  if (out) *out = std::move(o);
+  return v;
+}
 
 std::map<std::string, std::string> read_case(const std::string& path) {
   std::map<std::string, std::string> kv;
@@ -214,7 +259,21 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
     }
     auto left = load_rgb((d / "left.png").string());
     auto right = load_rgb((d / "right.png").string());
-    auto out = models[maxdisp]->run(left, right);
+    dvanet::Outputs out;
+    const auto ran = launches_of_run(*models[maxdisp], left, right, &out);
+    {
+      // The plan of this pair (made as Model(o) makes its settings: DVANET_DEVICE_PROFILE and the
+      // other overrides of the ctest variants apply) is what ran; under a device profile, the
+      // profile's own device (no OpenCL device, limits uncapped) plans the same launches here.
+      dvanet::ModelOptions o;
+      o.device = dvt::ctx().info().index;
+      o.weights = ckpt;
+      o.maxdisp = maxdisp;
+      check_plan_equals_run(ran, dvanet::Model::plan(o, left.width, left.height), name + " plan");
+      if (const char* prof = std::getenv("DVANET_DEVICE_PROFILE"))
+        check_plan_equals_run(ran, dvanet::Model::plan(o, left.width, left.height, {}, {prof, ""}),
+                              name + " plan of profile " + prof + " alone");
+    }
     auto d64 = dvanet::io::read_npy((d / "disparity_fp64.npy").string());
     auto z64 = dvanet::io::read_npy((d / "depth_norm_fp64.npy").string());
     REQUIRE(out.width == left.width);
@@ -330,31 +389,11 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
       {"Winograd F(4x4x4)", [](MO& o) { o.winograd_m = 4; }, {1.9e-3, 2.1e-3}, {0.056, 0.044}},  // 9.36e-4 / 0.0281, 1.05e-3 / 0.0220
   };
   const char* cases[2] = {"official", "crop_100x150"};
-  // A path proves that it ran by the work it enqueued or by its arithmetic: the number of OpenCL
-  // calls of a (warm) run, or the result, differs from the default path's. (Either alone would not
-  // do: the Winograd variants make the same calls, and on some devices the direct and CLBlast
-  // convolutions sum the same products in the same order and agree bit for bit.) Where a device's
-  // default already is one of these paths (Intel's CPU runtime takes the direct conv3d), that path's
-  // check fails by design until the library reports its per-layer path choice.
-  // The OpenCL calls of a warm run and its disparity.
-  auto calls_of_run = [](dvanet::Model& m, const dvanet::ImageRGB8& l, const dvanet::ImageRGB8& r) {
-    m.run(l, r);  // builds or loads the programs, plans the buffers
-    const long c0 = dvanet::rt::checked_calls();
-    auto disp = m.run(l, r).disparity;
-    return std::make_pair(dvanet::rt::checked_calls() - c0, std::move(disp));
-  };
+  // A path proves that it ran by the launches its run recorded (which are also its plan, launch by
+  // launch: Model::plan made with the same options): every 3D convolution on the direct kernels; CLBlast
+  // GEMMs in every 3D (resp. every non-depthwise 2D) layer; every Winograd launch with WM=4.
   const auto off_l = load_rgb(dvt::data_path("e2e/official/left.png")),
              off_r = load_rgb(dvt::data_path("e2e/official/right.png"));
-  long default_calls = 0;
-  std::vector<float> default_disp;
-  {
-    dvanet::ModelOptions o;
-    o.device = dvt::test_device_index();
-    o.weights = dvt::data_path("e2e/official/weights.ckpt");
-    o.maxdisp = 64;
-    dvanet::Model m(o);
-    std::tie(default_calls, default_disp) = calls_of_run(m, off_l, off_r);
-  }
   for (const auto& p : paths) {
     const std::string name = p.name;
     CAPTURE(name);
@@ -364,9 +403,21 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     o.maxdisp = 64;
     p.set(o);
     dvanet::Model m(o);
-    const auto [calls, disp] = calls_of_run(m, off_l, off_r);
-    MESSAGE(name << ": " << calls << " OpenCL calls per run (default path " << default_calls << ")");
-    CHECK((calls != default_calls || disp != default_disp));
+    const auto ran = launches_of_run(m, off_l, off_r);
+    check_plan_equals_run(ran, dvanet::Model::plan(o, off_l.width, off_l.height), name + " plan");
+    int wino = 0, wino4 = 0, gemm3 = 0, gemm2 = 0, direct3 = 0;
+    for (const auto& l : ran) {
+      const bool is3d = l.where.find("conv3d ") != std::string::npos;
+      if (l.program == "conv3d_winograd") ++wino, wino4 += l.options.find("-DWM=4") != std::string::npos;
+      if (l.program == "clblast") ++(is3d ? gemm3 : gemm2);
+      if (l.program == "conv3d" && l.kernel.rfind("conv3d", 0) == 0 && l.kernel != "conv3d_bias_act") ++direct3;
+    }
+    MESSAGE(name << ": " << ran.size() << " launches; Winograd " << wino << " (F(4) " << wino4 << "), CLBlast GEMMs "
+                 << gemm3 << " in 3D / " << gemm2 << " in 2D layers, direct conv3d " << direct3);
+    if (name == "direct conv3d") CHECK((wino == 0 && gemm3 == 0 && direct3 > 0));
+    if (name == "CLBlast conv3d") CHECK((wino == 0 && gemm3 > 0));
+    if (name == "CLBlast conv2d") CHECK(gemm2 > 0);
+    if (name == "Winograd F(4x4x4)") CHECK((wino > 0 && wino4 == wino));
     for (int c = 0; c < 2; ++c) {
       const std::string cname = cases[c], d = "e2e/" + cname + "/";
       const auto out = m.run(load_rgb(dvt::data_path(d + "left.png")), load_rgb(dvt::data_path(d + "right.png")));

@@ -52,6 +52,13 @@ const char* const kUsage =
        dvanet_cl --info [-w FILE]               what a weights file says about itself (metadata)
        dvanet_cl --self-test [-d N]             does device N compute DVANet correctly? (every
                                                 kernel path against a float64 answer; exit 0 = yes)
+       dvanet_cl --plan [PROFILE] [--size HxW] [--json FILE] [--dump-programs DIR]
+                                                every kernel launch a run would make (program, build
+                                                options, global / local sizes), per layer, and the
+                                                planned device memory, for device -d N or for a
+                                                device PROFILE (no OpenCL device needed); nothing is
+                                                built or run (README "Plan")
+       dvanet_cl --list-profiles                the device profiles --plan knows
 
 DVANet stereo matching through OpenCL. Images: any format OpenCV reads, 8- or 16-bit (16-bit
 samples become 8-bit by round(v/257)), gray, RGB or RGBA (alpha ignored), at least 32x32 and at
@@ -94,6 +101,10 @@ options:
       --max-memory SIZE device memory budget (bytes, or K/M/G/T, powers of 1024: 512M, 1.5G): a
                         pair whose plan exceeds it runs as overlapping tiles, blended, each within
                         it (README "Tiles"); refused only when the smallest tile does not fit
+      --size HxW        --plan: the pair's size (default 384x1248)
+      --json FILE       --plan: also write the plan as JSON (README "Plan")
+      --dump-programs DIR  --plan: write each distinct program, as the exact source its driver gets,
+                        and DIR/plan.json (options, kernels, layers per program file)
       --skip-existing   folder mode: skip pairs whose outputs all exist (resume a killed run)
       --fail-fast       folder mode: stop at the first failing pair (default: go on, exit 3)
   -q, --quiet           print errors only
@@ -191,6 +202,7 @@ Args parse_args(int argc, char** argv) {
     else if (parse_stereo_option(a, opt, value, flag)) continue;
     else if (parse_precision_option(a, opt, value)) continue;
     else if (parse_tiles_option(a, opt, value)) continue;
+    else if (parse_plan_option(a, opt, value, flag)) continue;
     else throw UsageError("unknown option " + opt);
   }
   return a;

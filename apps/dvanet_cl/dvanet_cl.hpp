@@ -41,6 +41,10 @@ struct Args {
   int every = 1;                               // --every N: every N-th video frame
   Precision precision = Precision::FP32;       // --precision fp32|fp16 (precision.cpp)
   uint64_t max_memory = 0;                     // --max-memory SIZE, bytes (tiles.cpp); 0 = none
+  // plan.cpp: --plan [PROFILE], --list-profiles, --size HxW, --json FILE, --dump-programs DIR
+  bool plan = false, list_profiles = false;
+  int plan_height = 384, plan_width = 1248;
+  std::string plan_json, dump_programs;
 };
 
 Args parse_args(int argc, char** argv);
@@ -119,6 +123,13 @@ void print_validity(const Args& a, const Outputs& out, const std::string& label)
 
 // --left-dir / --right-dir: every pair matched by file name. Returns the exit code.
 int dir_mode(const Options& o, const std::string& weights);
+
+// plan.cpp: --plan, --list-profiles, --size, --json, --dump-programs (returns false for another
+// option); the two commands. Return the exit code.
+bool parse_plan_option(Args& a, const std::string& opt, const std::function<std::string()>& value,
+                       const std::function<void(bool&)>& flag);
+int plan_cmd(const Args& a, const std::string& weights);
+int list_profiles_cmd();
 
 // --self-test: dvanet::self_test() on the device, one line per path. Returns the exit code.
 int self_test_cmd(const Args& a);

@@ -15,6 +15,7 @@
 #include <map>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "dvanet/errors.hpp"
@@ -165,6 +166,42 @@ struct TilePlan {
   bool tiled() const { return tiles_x * tiles_y > 1; }
 };
 
+// One kernel launch of a planned run (Model::plan), in the order the library enqueues them.
+struct PlannedLaunch {
+  std::string layer;    // the layer (weights' name, or the op's) it belongs to, as Outputs::layer_ms names it
+  std::string program;  // cl/<program>.cl; "clblast" for CLBlast's routines
+  std::string kernel;   // the kernel's name (CLBlast: the routine, "Gemm")
+  std::string options;  // the program's build options exactly as the driver gets them (CLBlast: "M=.. N=.. K=..")
+  std::string where;    // the launcher's description: layer, shapes, variant
+  std::vector<size_t> global, local;  // as enqueued (global rounded up to local); local empty: the driver's choice
+};
+
+// What a run would do on a device, decided by the same code that runs it, with nothing built,
+// allocated or enqueued (Model::plan).
+struct RunPlan {
+  DeviceInfo device;           // the device planned for (a profile's: index -1, platform "device profile NAME")
+  std::string profile;         // the device profile planned with ("" = the device's own limits)
+  int width = 0, height = 0;   // the pair's size
+  int maxdisp = 0;             // the network's disparity range
+  TilePlan tiles;              // under ModelOptions::max_device_memory
+  uint64_t device_bytes = 0;   // the run's peak device memory as planned, weights included
+  std::vector<PlannedLaunch> launches;
+  std::map<std::string, LayerCost> layer_cost;  // per layer, as Outputs::layer_cost
+};
+
+struct PlanOptions {
+  // A name of list_device_profiles(): plan for that device instead of ModelOptions::device, with its
+  // limits as the profile states them and without any OpenCL device present. "" = ModelOptions::device
+  // (DVANET_DEVICE_PROFILE then applies as in a run: the profile's limits capped by the device's).
+  std::string device_profile;
+  // A folder: write each distinct program of the plan as the exact source its driver would get
+  // (FOLDER/<program>-<hash>.cl) and FOLDER/plan.json (README "Plan"); "" = none.
+  std::string dump_programs;
+};
+
+// The built-in device profiles: name and description, in a fixed order.
+DVANET_API std::vector<std::pair<std::string, std::string>> list_device_profiles();
+
 class DVANET_API Model {
  public:
   explicit Model(const ModelOptions& options);
@@ -189,6 +226,13 @@ class DVANET_API Model {
   const std::map<std::string, std::string>& metadata() const;
   const DeviceInfo& device() const;
   uint64_t peak_device_bytes() const;
+
+  // The plan of a width x height pair with these options: every kernel launch (program, build
+  // options, work sizes), the layers' costs and the peak device memory, as run() would do it, with
+  // nothing built, allocated or run (PlanOptions: for which device, and the program dump). Throws as
+  // run() and the constructor would (InputError, DeviceLimitError).
+  static RunPlan plan(const ModelOptions& options, int width, int height, const RunOptions& run = {},
+                      const PlanOptions& plan = {});
 
   struct Impl;  // opaque (pimpl): the class's layout is one pointer, whatever the library version
 

@@ -13,6 +13,7 @@
 #include "model/stereo_post.hpp"
 #include "model/tiling.hpp"
 #include "runtime/context.hpp"
+#include "runtime/device_profiles.hpp"
 
 namespace dvanet {
 
@@ -114,6 +115,59 @@ void ModelAccess::tile_params(const Model& model, int* context, int* blend) {
   *context = model.impl_->tile_params.context;
   *blend = model.impl_->tile_params.blend;
 }
+namespace {
+std::vector<PlannedLaunch> planned(const rt::Context& ctx) {
+  std::vector<PlannedLaunch> v;
+  v.reserve(ctx.launches().size());
+  for (const auto& r : ctx.launches()) v.push_back({r.layer, r.program, r.kernel, r.options, r.where, r.global, r.local});
+  return v;
+}
+}  // namespace
+void ModelAccess::record_launches(Model& model, bool on) {
+  model.impl_->ctx.clear_launches();
+  model.impl_->ctx.record_launches(on);
+}
+std::vector<PlannedLaunch> ModelAccess::launches(const Model& model) { return planned(model.impl_->ctx); }
+
+RunPlan ModelAccess::plan(const ModelOptions& options, rt::Settings s, int width, int height, const RunOptions& ro) {
+  s.plan_only = true;
+  ModelOptions o = options;
+  o.profiling = true;  // the layers' costs
+  Model model(make_impl(o, s));
+  Model::Impl& m = *model.impl_;
+  RunPlan p;
+  p.device = m.ctx.info();
+  p.profile = m.ctx.limits().profile;
+  p.width = width;
+  p.height = height;
+  p.maxdisp = m.maxdisp;
+  p.tiles = model.tile_plan(width, height, ro);
+  m.ctx.clear_launches();  // the weights' uploads launch nothing, but a conversion kernel might
+  ImageRGB8 blank{width, height, std::vector<uint8_t>(size_t(std::max(width, 0)) * size_t(std::max(height, 0)) * 3, 128)};
+  const Outputs out = model.run(blank, blank, ro);
+  p.layer_cost = out.layer_cost;
+  p.device_bytes = m.ctx.peak_bytes();
+  p.launches = planned(m.ctx);
+  m.ctx.write_program_dump();  // here, so that a folder that cannot be written is an error
+  return p;
+}
+
+RunPlan Model::plan(const ModelOptions& options, int width, int height, const RunOptions& ro, const PlanOptions& po) {
+  rt::Settings s = rt::settings_for(options);
+  if (!po.dump_programs.empty()) s.dump_programs = po.dump_programs;
+  if (po.device_profile.empty()) return ModelAccess::plan(options, s, width, height, ro);
+  s.device_profile = rt::find_device_profile(po.device_profile, "device profile").name;
+  ModelOptions o = options;
+  o.device = -1;  // the profile's device alone (rt::Settings::plan_only)
+  return ModelAccess::plan(o, s, width, height, ro);
+}
+
+std::vector<std::pair<std::string, std::string>> list_device_profiles() {
+  std::vector<std::pair<std::string, std::string>> v;
+  for (const auto& p : rt::device_profiles()) v.emplace_back(p.name, p.description);
+  return v;
+}
+
 Model::~Model() = default;
 Model::Model(Model&&) noexcept = default;
 Model& Model::operator=(Model&&) noexcept = default;

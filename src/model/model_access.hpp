@@ -17,6 +17,12 @@ struct ModelAccess {
   static void tile_params(const Model& model, int* context, int* blend);
   // ModelOptions::max_device_memory of a built model (the sweep tries many budgets on one model).
   static void set_max_device_memory(Model& model, uint64_t bytes);
+  // Launch records of the model's runs from now on while `on` (rt::Context::record_launches; the
+  // records so far are dropped), and the records (the test that the plan equals what runs).
+  static void record_launches(Model& model, bool on);
+  static std::vector<PlannedLaunch> launches(const Model& model);
+  // Model::plan with explicit settings (plan_only is set here).
+  static RunPlan plan(const ModelOptions& options, rt::Settings settings, int width, int height, const RunOptions& run);
 };
 
 }  // namespace dvanet

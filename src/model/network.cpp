@@ -190,13 +190,10 @@ struct Fwd {
   }
   void conv3(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res = nullptr) {
     count(w.name, double(out.numel()) * w.cin * w.k * w.k * w.k);
-    // Winograd where the op would take it (src/ops/conv3d.cpp: weights transformed at upload, at
-    // least 16 output channels, default or forced Winograd path).
-    const auto path = ctx.settings().ops.conv3d_path;
-    const bool wino = w.wino_m > 0 && (path == Conv3dPath::Winograd || (path == Conv3dPath::Auto && w.cout >= 16));
+    // The cost of the path the op took (Winograd tile m, or 0), not a second guess of it.
+    const int m = ops::conv3d(ctx, in, out, w, act, res);
     tally(w.name, cost::conv3d(w.cin, w.cout, w.k, in.dim(1), in.dim(2), in.dim(3), out.dim(1), out.dim(2), out.dim(3),
-                               res, wino ? w.wino_m : 0, w.wino_cob));
-    ops::conv3d(ctx, in, out, w, act, res);
+                               res, m, w.wino_cob));
   }
   // ConvTranspose3d k3 s2: {cin,D,H,W} -> {cout,2D,2H,2W}; res may be `out` (accumulated in place).
   void deconv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res) {

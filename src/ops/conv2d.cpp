@@ -112,6 +112,8 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
                            " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) + " -DACT=" + std::to_string(act_code(act)) +
                            " -DHAS_RESIDUAL=" + std::to_string(residual ? 1 : 0);
   auto gemm = [&](cl_mem b, size_t b_off, size_t ldb, size_t n, size_t c_off) {
+    const std::string mnk = "M=" + std::to_string(w.cout) + " N=" + std::to_string(n) + " K=" + std::to_string(rows);
+    if (!ctx.external_launch("clblast", "Gemm", mnk, where + " gemm")) return;
     cl_event ev = nullptr;
     const auto st = clblast::Gemm<float>(clblast::Layout::kRowMajor, clblast::Transpose::kNo, clblast::Transpose::kNo,
                                          size_t(w.cout), n, size_t(rows), 1.0f, w.weight.get(), a_off, size_t(rows),

@@ -156,12 +156,7 @@ std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows
 // larger (SIMD width x a few on CPU runtimes that vectorize across work-items), within the kernel's
 // and the device's maximum.
 static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::string& where) {
-  size_t pref = 0, kwg = 0;
-  rt::check(clGetKernelWorkGroupInfo(k, ctx.device(), CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE, sizeof pref, &pref,
-                                     nullptr),
-            "clGetKernelWorkGroupInfo", where);
-  rt::check(clGetKernelWorkGroupInfo(k, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof kwg, &kwg, nullptr),
-            "clGetKernelWorkGroupInfo", where);
+  const size_t pref = ctx.kernel_preferred_multiple(k, where), kwg = ctx.kernel_work_group(k, where);
   size_t l = std::max<size_t>(64, pref);
   if (kwg) l = std::min(l, kwg);
   if (ctx.limits().max_work_group) l = std::min(l, ctx.limits().max_work_group);
@@ -170,10 +165,7 @@ static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::strin
 }
 
 static size_t kernel_wg(const rt::Context& ctx, cl_kernel k, const std::string& where) {
-  size_t kwg = 0;
-  rt::check(clGetKernelWorkGroupInfo(k, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof kwg, &kwg, nullptr),
-            "clGetKernelWorkGroupInfo", where);
-  return kwg;
+  return ctx.kernel_work_group(k, where);
 }
 
 // The interleaved mapping's work-group and staging (cl/conv3d.cl, XINTERLEAVE): LW work-items along
@@ -372,6 +364,8 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) + " -DIM2COL=1";
 
   auto gemm = [&](cl_mem b, size_t n, size_t c_off) {
+    const std::string mnk = "M=" + std::to_string(w.cout) + " N=" + std::to_string(n) + " K=" + std::to_string(rows);
+    if (!ctx.external_launch("clblast", "Gemm", mnk, where + " gemm")) return;
     cl_event ev = nullptr;
     const auto st = clblast::Gemm<float>(clblast::Layout::kRowMajor, clblast::Transpose::kNo, clblast::Transpose::kNo,
                                          size_t(w.cout), n, rows, 1.0f, w.weight.get(), a_off, rows, b, 0, n, 0.0f,
@@ -447,8 +441,8 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
   return detail3d::upload_weights(ctx, std::move(cw), dev, b, cin, cout, k, stride, name);
 }
 
-void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
-            const rt::Tensor* residual) {
+int conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+           const rt::Tensor* residual) {
   const std::string where = detail3d::begin_layer(ctx, in, out, w, "conv3d");
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
   const std::vector<int> oshape = {w.cout, conv_out(D, w.k, w.stride), conv_out(H, w.k, w.stride),
@@ -470,7 +464,7 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
     throw InputError(where + ": the conv3d path clblast cannot run precision fp16 (CLBlast SGEMM is float32 only)");
   if (clblast && !(residual && residual->mem() == out.mem())) {
     conv3d_clblast(ctx, in, out, w, act, residual, where);
-    return;
+    return 0;
   }
   // Without a table entry, Auto: Winograd for the layers that have its weights (k3 s1) with at least
   // 16 output channels (below that the padded channel block wastes most of the products; the
@@ -480,9 +474,10 @@ void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
                        : path == Conv3dPath::Winograd || (path == Conv3dPath::Auto && w.cout >= 16);
   if (wino && detail3d::conv3d_wino_run(ctx, in, out, w, act, residual, where,
                                         lc && lc->path == rt::LayerPath::Winograd2Chunked))
-    return;
+    return w.wino_m;
   detail3d::conv3d_run(ctx, in.mem(), w.cin, D, H, W, out.mem(), w.cout, oshape[1], oshape[2], oshape[3], w.weight,
                      w.bias, w.k, w.stride, act, residual ? residual->mem() : nullptr, where, key, w.half);
+  return 0;
 }
 
 }  // namespace dvanet::ops

@@ -169,9 +169,7 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
   if (!whole && ctx.limits().sub_group) opt << " -DREQD_SG=" << ctx.limits().sub_group;
   cl_kernel kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
-  size_t kwg = 0;
-  rt::check(clGetKernelWorkGroupInfo(kern, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof(kwg), &kwg, nullptr),
-            "clGetKernelWorkGroupInfo", where);
+  const size_t kwg = ctx.kernel_work_group(kern, where);
   if (kwg && kwg < size_t(lws)) return false;
   const size_t vbytes = npos * 4 * size_t(whole ? w.cin : ch.cc) * sizeof(float);
   const size_t mbytes = whole ? bytes - vbytes : npos * 4 * size_t(ch.kc) * sizeof(float);

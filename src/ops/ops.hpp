@@ -85,8 +85,9 @@ ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const 
 // Path, ctx.settings().ops.conv3d_path, Auto (default): Winograd F(m^3, 3^3) for k3 stride 1 where
 // the layer has Winograd weights and the device's local memory holds a tile block, else the
 // register-tiled direct kernel; Direct, Winograd (k3 s1 layers; others direct) or CLBlast (im2col3d +
-// CLBlast SGEMM; needs weights uploaded while it is selected) force a path.
-void conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
+// CLBlast SGEMM; needs weights uploaded while it is selected) force a path. Returns the Winograd
+// tile m the layer ran with, 0 for the direct and CLBlast paths (the cost report reads it).
+int conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr);
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
                              int cout, const std::string& name);

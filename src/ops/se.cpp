@@ -53,9 +53,7 @@ void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, c
   ctx.launch(km, {ls, size_t(w.c)}, {ls, 1}, where + " mean");
 
   cl_kernel kf = ctx.kernel("se", "se_fc", "-DSQ=" + std::to_string(w.sq));
-  size_t kwg = 0;
-  rt::check(clGetKernelWorkGroupInfo(kf, ctx.device(), CL_KERNEL_WORK_GROUP_SIZE, sizeof kwg, &kwg, nullptr),
-            "clGetKernelWorkGroupInfo", where);
+  const size_t kwg = ctx.kernel_work_group(kf, where);
   size_t L = std::min<size_t>({256, lim.max_work_group, kwg ? kwg : 1});
   if (!lim.max_work_item_sizes.empty()) L = std::min(L, lim.max_work_item_sizes[0]);
   L = std::max<size_t>(1, L);

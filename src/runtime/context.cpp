@@ -7,6 +7,7 @@
 #include <clblast.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cstdio>
 #include <fstream>
 
@@ -26,9 +27,43 @@ void apply_mem_limit(const Settings& s, DeviceInfo& info) {
 }
 }  // namespace
 
+namespace {
+// The reserved range of planned handles (planned_handle): bytes of a static array that is never read
+// or written (it stays untouched zero pages), handed out in turn.
+constexpr size_t kPlannedHandles = size_t(1) << 20;
+char planned_pool[kPlannedHandles];
+std::atomic<size_t> planned_next{0};
+}  // namespace
+
+void* planned_new_handle() noexcept { return planned_pool + planned_next.fetch_add(1) % kPlannedHandles; }
+
+bool planned_handle(const void* h) noexcept {
+  const char* c = static_cast<const char*>(h);
+  return c >= planned_pool && c < planned_pool + kPlannedHandles;
+}
+
 Context::Context(int device_index, const Settings& settings, ContextOptions opts)
     : opts_(opts), settings_(settings) {
   validate(settings_.ops);
+  record_ = settings_.plan_only;
+  if (device_index == -1 && settings_.plan_only && !settings_.device_profile.empty()) {
+    // The profile's device alone: its limits as the profile states them, no OpenCL call.
+    const DeviceProfile& p = find_device_profile(settings_.device_profile, "device profile");
+    info_.index = -1;
+    info_.platform = "device profile " + std::string(p.name);
+    info_.name = p.description;
+    info_.vendor = p.vendor;
+    info_.type = p.is_cpu ? "CPU" : "GPU";
+    info_.global_mem = p.global_mem;
+    info_.max_alloc = p.max_alloc;
+    info_.compute_units = p.compute_units;
+    limits_.max_alloc = limits_.global_mem = limits_.local_mem = UINT64_MAX;
+    limits_.max_work_item_sizes.assign(3, SIZE_MAX);
+    limits_.compute_units = UINT32_MAX;
+    apply_device_profile(p, limits_);
+    if (!settings_.tuning_file.empty() && settings_.tuning_file != "off") load_tuning();
+    return;
+  }
   if (settings_.fault_at > 0) set_fault_injection(settings_.fault_at, settings_.fault_status);
   const auto devs = all_devices();
   if (device_index < 0 || size_t(device_index) >= devs.size()) {
@@ -109,7 +144,7 @@ void Context::load_tuning() {
 }
 
 void Context::set_tuning(const Tuning& t) {
-  if (!t.clblast_xgemm.empty()) {
+  if (!t.clblast_xgemm.empty() && device_) {
     const auto st = clblast::OverrideParameters(device_, "Xgemm", clblast::Precision::kSingle, t.clblast_xgemm);
     if (st != clblast::StatusCode::kSuccess)
       throw ClError("clblast::OverrideParameters", int(st), "Xgemm parameters of " + t.source);
@@ -141,7 +176,8 @@ Context::~Context() {
     clReleaseMemObject(m);
     mem_released();
   }
-  for (auto& kv : kernels_) clReleaseKernel(kv.second);
+  for (auto& kv : kernels_)
+    if (!planned_handle(kv.second)) clReleaseKernel(kv.second);
   for (auto& kv : programs_) clReleaseProgram(kv.second);
   if (queue_) {
     clFinish(queue_);
@@ -170,6 +206,8 @@ void Context::launch(cl_kernel k, const std::vector<size_t>& global, const std::
   if (!local.empty() && wg > limits_.max_work_group)
     throw DeviceLimitError("work-group of " + std::to_string(wg) + " items exceeds CL_DEVICE_MAX_WORK_GROUP_SIZE " +
                            std::to_string(limits_.max_work_group) + " on " + info_.name + " in " + where);
+  if (record_) record(k, g, local, global.size(), where);
+  if (planned_handle(k)) return;  // plan only
   if (!settings_.dump_programs.empty() && !local.empty()) {
     auto it = kernel_key_.find(k);
     if (it != kernel_key_.end()) {
@@ -198,7 +236,63 @@ void Context::record_event(cl_event ev) {
   clReleaseEvent(ev);
 }
 
+void Context::record(cl_kernel k, const size_t* g, const std::vector<size_t>& local, size_t dims,
+                     const std::string& where) {
+  LaunchRecord r;
+  r.layer = tag_.empty() ? "untagged" : tag_;
+  r.where = where;
+  r.global.assign(g, g + dims);
+  r.local = local;
+  const auto it = kernel_key_.find(k);
+  if (it != kernel_key_.end()) {
+    // key: program '\n' options '\n' kernel name (Context::kernel)
+    const std::string& key = it->second;
+    const size_t a = key.find('\n'), b = key.rfind('\n');
+    r.program = key.substr(0, a);
+    r.options = key.substr(a + 1, b - a - 1);
+    r.kernel = key.substr(b + 1);
+  }
+  launches_.push_back(std::move(r));
+}
+
+bool Context::external_launch(const std::string& program, const std::string& routine, const std::string& args,
+                              const std::string& where) {
+  if (record_) {
+    LaunchRecord r;
+    r.layer = tag_.empty() ? "untagged" : tag_;
+    r.program = program;
+    r.kernel = routine;
+    r.options = args;
+    r.where = where;
+    launches_.push_back(std::move(r));
+  }
+  if (settings_.plan_only) return false;
+  if (launches_since_sync_++ == 0) first_since_sync_ = where;
+  last_since_sync_ = where;
+  return true;
+}
+
+size_t Context::kernel_work_group(cl_kernel k, const std::string& where) const {
+  if (planned_handle(k)) return limits_.max_work_group;
+  size_t v = 0;
+  check(clGetKernelWorkGroupInfo(k, device_, CL_KERNEL_WORK_GROUP_SIZE, sizeof v, &v, nullptr),
+        "clGetKernelWorkGroupInfo", where);
+  return v;
+}
+
+size_t Context::kernel_preferred_multiple(cl_kernel k, const std::string& where) const {
+  if (planned_handle(k)) return limits_.preferred_multiple;
+  size_t v = 0;
+  check(clGetKernelWorkGroupInfo(k, device_, CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE, sizeof v, &v, nullptr),
+        "clGetKernelWorkGroupInfo", where);
+  return v;
+}
+
 void Context::finish(const std::string& where) {
+  if (settings_.plan_only) {
+    launches_since_sync_ = 0;
+    return;
+  }
   const cl_int st = clFinish(queue_);
   const long n = launches_since_sync_;
   launches_since_sync_ = 0;

@@ -36,6 +36,23 @@ void mem_released() noexcept;
 
 class Context;
 
+// Planned handles: with Settings::plan_only a Context creates no OpenCL object; its buffers and kernels
+// are distinct stand-in handles from a reserved address range that no OpenCL call is ever given (the
+// context, set_args and Buffer recognise them), so the launchers take every decision they take in a
+// run (aliasing checks included) while nothing is built, allocated or enqueued.
+bool planned_handle(const void* h) noexcept;
+void* planned_new_handle() noexcept;  // the next one
+
+// One kernel launch as the context was asked for it (Context::record_launches, Settings::plan_only):
+// the layer it belongs to (the profiling tag), the program and kernel with the exact build options,
+// the launcher's description (`where`), and the global and local sizes as enqueued (global rounded
+// up to local; local empty = the driver's choice). CLBlast's GEMMs have program "clblast" and the
+// routine as kernel, with its M N K in `options`.
+struct LaunchRecord {
+  std::string layer, program, kernel, options, where;
+  std::vector<size_t> global, local;
+};
+
 // An owning device buffer (move-only). Its destructor releases the memory and never throws.
 class Buffer {
  public:
@@ -100,6 +117,8 @@ struct DeviceLimits {
   // The sub-group size register-heavy kernels request (-DREQD_SG, intel_reqd_sub_group_size): 16 on
   // GPUs with cl_intel_required_subgroup_size, else 0 (DeviceProfile::sub_group under a profile).
   unsigned sub_group = 0;
+  // CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE of the device profile (0 = none: the kernel's own)
+  size_t preferred_multiple = 0;
   // The device profile these limits were planned with (Settings::device_profile; "" = the device's
   // own, device_profiles.hpp).
   std::string profile;
@@ -174,6 +193,22 @@ class Context {
   void finish(const std::string& where);
   // The `where` of the latest launch() (tests: which kernel variant a launcher chose).
   const std::string& last_launch() const { return last_since_sync_; }
+  // Settings::plan_only: this context builds, allocates and enqueues nothing (see planned_handle).
+  bool plan_only() const { return settings_.plan_only; }
+  // Launch records (LaunchRecord): kept from now on while `on` (always under plan_only); cleared by
+  // clear_launches().
+  void record_launches(bool on) { record_ = on; }
+  const std::vector<LaunchRecord>& launches() const { return launches_; }
+  void clear_launches() { launches_.clear(); }
+  // A routine that enqueues its own kernels (CLBlast): recorded as a launch of program `program`,
+  // kernel `routine`, options `args`. Returns false under plan_only: the caller must not call it.
+  bool external_launch(const std::string& program, const std::string& routine, const std::string& args,
+                       const std::string& where);
+  // CL_KERNEL_WORK_GROUP_SIZE / CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE of a kernel of this
+  // context; under plan_only, where nothing is compiled, the device's maximum work-group and its
+  // profile's preferred multiple (0 when unknown).
+  size_t kernel_work_group(cl_kernel k, const std::string& where) const;
+  size_t kernel_preferred_multiple(cl_kernel k, const std::string& where) const;
 
   // Profiling: when enabled, launch() records the kernel time (ns) under the current tag.
   bool profiling() const { return opts_.profiling; }
@@ -215,6 +250,9 @@ class Context {
   friend class Buffer;
   void released(size_t bytes) noexcept { live_bytes_ -= bytes; }
   bool defer_release_ = false;
+  bool record_ = false;
+  std::vector<LaunchRecord> launches_;
+  void record(cl_kernel k, const size_t* g, const std::vector<size_t>& local, size_t dims, const std::string& where);
   std::vector<cl_mem> deferred_;     // Settings::defer_release: released at destruction
   std::string first_since_sync_;     // the first and last launch since the last finish()
   std::string last_since_sync_;
@@ -245,7 +283,7 @@ class Context {
   std::string tag_;
   std::map<std::string, double> kernel_ms_;
   std::map<std::string, KernelUse> uses_;        // key: as kernels_ (dump_programs only)
-  std::map<cl_kernel, std::string> kernel_key_;  // kernel -> its key in uses_ (dump_programs only)
+  std::map<cl_kernel, std::string> kernel_key_;  // kernel -> its key (program, options, name)
 };
 
 // A __local kernel argument of `bytes` bytes (clSetKernelArg with a NULL value).
@@ -275,6 +313,7 @@ inline void set_arg(cl_kernel k, cl_uint i, const T& v, const char* name) {
 
 template <class... Args>
 void set_args(cl_kernel k, const char* where, const Args&... args) {
+  if (planned_handle(k)) return;  // Settings::plan_only: nothing is enqueued
   cl_uint i = 0;
   (detail::set_arg(k, i++, args, where), ...);
 }

@@ -48,6 +48,7 @@ void apply_device_profile(const DeviceProfile& p, DeviceLimits& l) {
   l.is_cpu = p.is_cpu;
   l.intel_cpu = p.intel_cpu;
   l.sub_group = p.sub_group;
+  l.preferred_multiple = p.preferred_multiple;
   l.local_mem_dedicated = p.local_mem_dedicated;
   l.local_mem = std::min<uint64_t>(l.local_mem, p.local_mem);
   l.global_mem = std::min<uint64_t>(l.global_mem, p.global_mem);

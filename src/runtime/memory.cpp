@@ -103,7 +103,10 @@ Buffer& Buffer::operator=(Buffer&& o) noexcept {
 }
 Buffer::~Buffer() { reset(); }
 void Buffer::reset() noexcept {
-  if (mem_) {
+  if (mem_ && planned_handle(mem_)) {
+    mem_released();
+    if (owner_) owner_->released(bytes_);
+  } else if (mem_) {
     if (owner_ && owner_->defer_release_) {
       try {
         owner_->deferred_.push_back(mem_);  // released (and uncounted) when the context goes
@@ -132,6 +135,12 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
     throw DeviceLimitError("buffer '" + what + "' (" + std::to_string(bytes) + " bytes) would bring device memory in use to " +
                            std::to_string(live_bytes_ + bytes) + " bytes, above CL_DEVICE_GLOBAL_MEM_SIZE of " +
                            std::to_string(limits_.global_mem) + " bytes on " + info_.name);
+  if (settings_.plan_only) {
+    Buffer b(static_cast<cl_mem>(planned_new_handle()), bytes, this);
+    live_bytes_ += bytes;
+    if (live_bytes_ > peak_bytes_) peak_bytes_ = live_bytes_;
+    return b;
+  }
   cl_int st = CL_SUCCESS;
   cl_mem m = nullptr;
   const bool huge = settings_.huge_pages < 0 ? limits_.intel_cpu : settings_.huge_pages > 0 && limits_.is_cpu;
@@ -184,6 +193,7 @@ Buffer Context::sub_buffer(const Buffer& parent, size_t offset, size_t bytes, co
   if (offset % limits_.base_align != 0 || offset + bytes > parent.bytes() || bytes == 0)
     throw DeviceError("internal: sub-buffer " + what + " [" + std::to_string(offset) + ", +" + std::to_string(bytes) +
                       ") does not fit its " + std::to_string(parent.bytes()) + "-byte parent");
+  if (settings_.plan_only) return Buffer(static_cast<cl_mem>(planned_new_handle()), bytes, nullptr);
   cl_buffer_region region{offset, bytes};
   cl_int st = CL_SUCCESS;
   cl_mem m = clCreateSubBuffer(parent.get(), CL_MEM_READ_WRITE, CL_BUFFER_CREATE_TYPE_REGION, &region, &st);
@@ -214,7 +224,7 @@ Buffer Context::upload_values(const std::vector<float>& v, bool half, const std:
 
 void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std::string& what) {
   check_fits("upload", "into", bytes, dst, what);
-  if (bytes == 0) return;
+  if (bytes == 0 || settings_.plan_only) return;
   check(clEnqueueWriteBuffer(queue_, dst.get(), CL_TRUE, 0, bytes, src, 0, nullptr, nullptr), "clEnqueueWriteBuffer",
         what);
   launches_since_sync_ = 0;  // a blocking transfer on the in-order queue: every earlier kernel completed
@@ -222,7 +232,7 @@ void Context::upload(const Buffer& dst, const void* src, size_t bytes, const std
 
 void Context::download(const Buffer& src, void* dst, size_t bytes, const std::string& what) {
   check_fits("download", "from", bytes, src, what);
-  if (bytes == 0) return;
+  if (bytes == 0 || settings_.plan_only) return;  // plan only: dst is left as it is
   check(clEnqueueReadBuffer(queue_, src.get(), CL_TRUE, 0, bytes, dst, 0, nullptr, nullptr), "clEnqueueReadBuffer",
         what);
   launches_since_sync_ = 0;
@@ -258,6 +268,7 @@ std::vector<float> Context::to_host(const Tensor& t, const std::string& what) {
 void Context::fill_zero(const Buffer& b, const std::string& what) {
   // clEnqueueFillBuffer is OpenCL 1.2; a zero pattern of 4 bytes covers float buffers.
   const cl_uint zero = 0;
+  if (settings_.plan_only) return;
   check(clEnqueueFillBuffer(queue_, b.get(), &zero, sizeof zero, 0, b.bytes() / 4 * 4, 0, nullptr, nullptr),
         "clEnqueueFillBuffer", what);
 }

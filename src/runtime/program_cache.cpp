@@ -214,6 +214,13 @@ cl_kernel Context::kernel(const std::string& program, const std::string& name, c
     u.layers.insert(tag_.empty() ? "untagged" : tag_);
   }
   if (auto it = kernels_.find(kkey); it != kernels_.end()) return it->second;
+  if (settings_.plan_only) {
+    // Nothing is built: a planned handle stands for the kernel (planned_handle).
+    cl_kernel k = static_cast<cl_kernel>(planned_new_handle());
+    kernels_[kkey] = k;
+    kernel_key_[k] = kkey;
+    return k;
+  }
   cl_program p;
   if (auto it = programs_.find(pkey); it != programs_.end()) {
     p = it->second;
@@ -225,7 +232,7 @@ cl_kernel Context::kernel(const std::string& program, const std::string& name, c
   cl_kernel k = clCreateKernel(p, name.c_str(), &st);
   check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
   kernels_[kkey] = k;
-  if (!settings_.dump_programs.empty()) kernel_key_[k] = kkey;
+  kernel_key_[k] = kkey;  // launch records and the program dump
   return k;
 }
 

@@ -76,6 +76,12 @@ struct Settings {
   // Write the programs this Context builds, as the driver got them, and their uses to this folder at
   // destruction (DVANET_DUMP_PROGRAMS=DIR, `dvanet_cl --dump-programs DIR`; "" = off).
   std::string dump_programs;
+  // Plan only (Model::plan, `dvanet_cl --plan`): the Context builds, allocates, transfers and
+  // enqueues nothing; every launch is recorded (Context::launches) as the launchers decided it. With
+  // a device_profile and device index -1 the device is the profile's alone, its limits uncapped, and
+  // no OpenCL call is made at all (no OpenCL device is needed); tuning then comes only from an
+  // explicit tuning_file.
+  bool plan_only = false;
   // When fault_at > 0, the Context's constructor arms set_fault_injection(fault_at, fault_status):
   // the fault_at-th checked OpenCL call from then on (its own calls included) reports fault_status.
   long fault_at = 0;
