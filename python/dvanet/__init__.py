@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json as _json
 import os as _os
-from typing import Any, Dict, List, Optional, Sequence, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as _np
 
@@ -29,7 +29,7 @@ from . import _dvanet
 __version__: str = _dvanet.version()
 
 __all__ = [
-    "__version__", "list_devices", "self_test", "DeviceInfo", "Model", "Result", "bundled_model", "read_pfm", "write_pfm",
+    "__version__", "list_devices", "list_device_profiles", "plan", "self_test", "DeviceInfo", "Model", "Result", "bundled_model", "read_pfm", "write_pfm",
     "write_png16", "read_image", "metrics", "wrde", "Error", "InputError", "WeightsError", "DeviceError",
     "ClError", "BuildError", "DeviceLimitError", "DeviceIndexError", "OutputError", "BusyError",
 ]
@@ -125,6 +125,38 @@ def _image_array(a: Any, which: str) -> _np.ndarray:
     if a.dtype not in (_np.uint8, _np.uint16):
         raise InputError(f"{which} image: unsupported dtype {a.dtype}; uint8 or uint16 arrays are accepted")
     return a
+
+
+def list_device_profiles() -> List[Tuple[str, str]]:
+    """The built-in device profiles plan() knows: (name, description) pairs, as
+    `dvanet_cl --list-profiles` prints them."""
+    return [tuple(p) for p in _dvanet.list_device_profiles()]
+
+
+def plan(width: int, height: int, weights: Optional[Union[str, _os.PathLike]] = None, device: int = 0,
+         maxdisp: Optional[int] = None, *, profile: Optional[str] = None, scale: float = 1.0,
+         precision: str = "fp32", max_memory: Optional[Union[int, str]] = None, confidence: bool = False,
+         lr_check: float = 0.0, dump_programs: Optional[Union[str, _os.PathLike]] = None) -> Dict[str, Any]:
+    """Every kernel launch Model(...).run() would make on a width x height pair, decided by the same
+    code, with nothing built, allocated or run (README, "Plan"; `dvanet_cl --plan`).
+
+    profile: a name of list_device_profiles(): plan for that device (no OpenCL device needed);
+    None = the device `device`. dump_programs: a folder that receives each distinct program as its
+    driver would get it, and plan.json. The other arguments are those of Model and Model.run.
+    Returns a dict: device, platform, profile, width, height, maxdisp, device_bytes (planned peak),
+    tiles (tiles_x, tiles_y, tile_width, tile_height), launches (a list of dicts: layer, program,
+    kernel, options, where, global, local; in launch order) and layer_cost (per layer: kind, flops,
+    gemm_flops, bytes_read, bytes_written).
+    """
+    w = bundled_model() if weights is None else _os.fspath(weights)
+    opts = {}
+    if confidence:
+        opts["confidence"] = True
+    if lr_check:
+        opts["lr_check"] = float(lr_check)
+    return _dvanet.plan(w, int(device), 0 if maxdisp is None else int(maxdisp), float(scale), str(precision),
+                        _memory_size(max_memory), int(width), int(height), opts, profile or "",
+                        _os.fspath(dump_programs) if dump_programs else "")
 
 
 class Model:

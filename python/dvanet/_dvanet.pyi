@@ -1,6 +1,6 @@
 # Type stubs of the compiled module dvanet._dvanet (python/src/*.cpp). Use the `dvanet` package
 # (python/dvanet/__init__.py), which wraps these with defaults and numpy conversions.
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import numpy.typing as npt
@@ -30,6 +30,9 @@ class DeviceInfo:
     def compute_units(self) -> int: ...
 
 def list_devices() -> List[DeviceInfo]: ...
+def list_device_profiles() -> List[Tuple[str, str]]: ...
+def plan(weights: str, device: int, maxdisp: int, scale: float, precision: str, max_memory: str, width: int,
+         height: int, options: Dict[str, Any], profile: str, dump_programs: str) -> Dict[str, Any]: ...
 def self_test(device: int, weights: str, fixture: str) -> Dict[str, Any]: ...
 
 class Model:

@@ -12,6 +12,7 @@
 #include <utility>
 
 #include <nanobind/stl/map.h>
+#include <nanobind/stl/pair.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
@@ -215,6 +216,71 @@ void bind_model(nb::module_& m) {
     nb::gil_scoped_release nogil;
     return dvanet::list_devices();
   });
+
+  m.def("list_device_profiles", [] { return dvanet::list_device_profiles(); });
+
+  // dvanet::Model::plan as a dict (python/dvanet/__init__.py, plan()).
+  m.def(
+      "plan",
+      [](const std::string& weights, int device, int maxdisp, double scale, const std::string& precision,
+         const std::string& max_memory, int width, int height, const nb::dict& kw, const std::string& profile,
+         const std::string& dump_programs) {
+        dvanet::ModelOptions o;
+        o.precision = dvanet::rt::parse_precision(precision, "precision");
+        o.weights = weights;
+        o.device = device;
+        o.maxdisp = maxdisp;
+        o.scale = scale;
+        if (!max_memory.empty()) o.max_device_memory = dvanet::rt::parse_memory_size(max_memory, "max_memory");
+        const dvanet::RunOptions ro = run_options(kw);
+        dvanet::RunPlan p;
+        {
+          nb::gil_scoped_release nogil;
+          p = dvanet::Model::plan(o, width, height, ro, {profile, dump_programs});
+        }
+        nb::dict r;
+        r["device"] = p.device.name;
+        r["platform"] = p.device.platform;
+        r["profile"] = p.profile;
+        r["width"] = p.width;
+        r["height"] = p.height;
+        r["maxdisp"] = p.maxdisp;
+        r["device_bytes"] = p.device_bytes;
+        nb::dict t;
+        t["tiles_x"] = p.tiles.tiles_x;
+        t["tiles_y"] = p.tiles.tiles_y;
+        t["tile_width"] = p.tiles.tile_width;
+        t["tile_height"] = p.tiles.tile_height;
+        r["tiles"] = t;
+        nb::list launches;
+        for (const auto& l : p.launches) {
+          nb::dict d;
+          d["layer"] = l.layer;
+          d["program"] = l.program;
+          d["kernel"] = l.kernel;
+          d["options"] = l.options;
+          d["where"] = l.where;
+          d["global"] = l.global;
+          d["local"] = l.local;
+          launches.append(d);
+        }
+        r["launches"] = launches;
+        nb::dict costs;
+        for (const auto& [name, c] : p.layer_cost) {
+          nb::dict d;
+          d["kind"] = c.kind;
+          d["flops"] = c.flops;
+          d["gemm_flops"] = c.gemm_flops;
+          d["bytes_read"] = c.bytes_read;
+          d["bytes_written"] = c.bytes_written;
+          costs[nb::str(name.c_str())] = d;
+        }
+        r["layer_cost"] = costs;
+        return r;
+      },
+      nb::arg("weights"), nb::arg("device"), nb::arg("maxdisp"), nb::arg("scale"), nb::arg("precision"),
+      nb::arg("max_memory"), nb::arg("width"), nb::arg("height"), nb::arg("options"), nb::arg("profile"),
+      nb::arg("dump_programs"));
 
   nb::class_<PyModel>(m, "Model")
       .def("__init__",
