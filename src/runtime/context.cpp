@@ -207,7 +207,6 @@ void Context::launch(cl_kernel k, const std::vector<size_t>& global, const std::
     throw DeviceLimitError("work-group of " + std::to_string(wg) + " items exceeds CL_DEVICE_MAX_WORK_GROUP_SIZE " +
                            std::to_string(limits_.max_work_group) + " on " + info_.name + " in " + where);
   if (record_) record(k, g, local, global.size(), where);
-  if (planned_handle(k)) return;  // plan only
   if (!settings_.dump_programs.empty() && !local.empty()) {
     auto it = kernel_key_.find(k);
     if (it != kernel_key_.end()) {
@@ -216,6 +215,7 @@ void Context::launch(cl_kernel k, const std::vector<size_t>& global, const std::
       uses_[it->second].local_sizes.insert(ls);
     }
   }
+  if (planned_handle(k)) return;  // plan only
   cl_event ev = nullptr;
   if (launches_since_sync_++ == 0) first_since_sync_ = where;
   last_since_sync_ = where;

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# The GPU compiler matrix, no GPU needed: run the network once under every GPU device profile
-# (DVANET_DEVICE_PROFILE, src/runtime/device_profiles.cpp) at fp32 and fp16 on this machine's OpenCL
-# device with DVANET_DUMP_PROGRAMS, so that every program the plan would build for that GPU, with the
-# -D options it would build it with, is written out; then compile them all with NVIDIA's, AMD's and
-# Intel's compilers (tools/gpu/compile_matrix.py) and fail on an error or an unexpected spill.
+# The GPU compiler matrix, no GPU needed: plan the network under every GPU device profile
+# (`dvanet_cl --plan PROFILE --dump-programs DIR`, src/runtime/device_profiles.cpp) at fp32 and fp16,
+# so that every program that GPU's run would build, with the -D options it would build it with, is
+# written out (nothing is built or run here: the plan is made by the launchers themselves, and
+# tests/test_network.cpp checks that it equals, launch by launch, what a run under the profile
+# enqueues); then compile them all with NVIDIA's, AMD's and Intel's compilers
+# (tools/gpu/compile_matrix.py) and fail on an error or an unexpected spill.
 #
 #   tools/gpu/run_matrix.sh [BUILD_DIR] [--docs]      (default build; --docs rewrites docs/gpu.md's table)
 #
@@ -45,11 +47,11 @@ EOF
 fi
 export PATH="$PATH:$(cd "$tools/bin" && pwd)"
 
-# One run per GPU profile and precision of the example pair (256x128 a view) at maxdisp 192 (the
-# official model's range), at full scale: the -D options depend on the device, the precision, the
-# layer's shape (channels, kernel, stride) and the disparity range at each scale, not on the image
-# size, so it builds what a large pair would (a --scale run would not: the regression's plane count
-# follows maxdisp x scale).
+# One plan per GPU profile and precision of a pair of the example's size (128x256) at maxdisp 192
+# (the official model's range), at full scale: the -D options depend on the device, the precision,
+# the layer's shape (channels, kernel, stride) and the disparity range at each scale, not on the
+# image size, so it lists what a large pair would build (a --scale run would not: the regression's
+# plane count follows maxdisp x scale).
 rm -rf "$out/dumps"
 mkdir -p "$out/dumps"
 dumps=()
@@ -57,15 +59,13 @@ for prof in nvidia-h100 nvidia-rtx4090 amd-mi250 amd-rx7900 intel-arc-a770 arm-m
   for prec in fp32 fp16; do
     d="$out/dumps/$prof-$prec"
     t0=$SECONDS
-    DVANET_DEVICE_PROFILE=$prof DVANET_DUMP_PROGRAMS="$d" "$build/dvanet_cl" -q --device 0 --maxdisp 192 \
-      --precision "$prec" --no-color -o "$out/run" examples/motorcycle_pair.png ||
-      { echo "run_matrix: the $prof $prec run failed" >&2; exit 1; }
-    [ -f "$d/plan.json" ] || { echo "run_matrix: the $prof $prec run wrote no $d/plan.json" >&2; exit 1; }
+    "$build/dvanet_cl" -q --plan "$prof" --size 128x256 --maxdisp 192 --precision "$prec" --dump-programs "$d" ||
+      { echo "run_matrix: the $prof $prec plan failed" >&2; exit 1; }
+    [ -f "$d/plan.json" ] || { echo "run_matrix: the $prof $prec plan wrote no $d/plan.json" >&2; exit 1; }
     echo "run_matrix: $prof $prec: $(ls "$d" | grep -c '\.cl$') programs dumped ($((SECONDS - t0)) s)"
     dumps+=("$d")
   done
 done
-rm -rf "$out/run"
 # shellcheck disable=SC2086
 /usr/bin/python3 tools/gpu/compile_matrix.py --selftest "${dumps[@]}" --ptxas-root "$tools" \
   --json "$out/matrix.json" --markdown "$out/matrix.md" $docs
