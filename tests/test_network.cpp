@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
 #include <tuple>
 #include <utility>
 
@@ -137,6 +138,25 @@ void check_plan_equals_run(const std::vector<dvanet::PlannedLaunch>& ran, const 
   if (ran.size() != plan.launches.size())
     FAIL_CHECK("the first " << n << " launches agree; then " << (ran.size() > n ? "ran " + describe(ran[n])
                                                                                : "planned " + describe(plan.launches[n])));
+}
+
+// The cost report counts the path each 3D convolution took: a layer is costed as Winograd exactly
+// when its launches include the Winograd kernel. Returns the number of Winograd-costed layers.
+int check_costs_follow_launches(const dvanet::RunPlan& plan, const std::string& what) {
+  CAPTURE(what);
+  std::set<std::string> wino_layers;
+  for (const auto& l : plan.launches)
+    if (l.program == "conv3d_winograd") wino_layers.insert(l.layer);
+  int costed = 0;
+  for (const auto& [layer, c] : plan.layer_cost) {
+    const bool costed_wino = c.kind == "Winograd 3x3x3";
+    costed += costed_wino;
+    if (costed_wino != bool(wino_layers.count(layer)))
+      FAIL_CHECK(layer << ": costed as '" << c.kind << "' but its launches " << std::string(costed_wino ? "have no" : "have a")
+                       << " Winograd kernel");
+  }
+  CHECK(size_t(costed) == wino_layers.size());
+  return costed;
 }
 
 // The launches of one run of `m` on (l, r), recorded.
@@ -404,7 +424,9 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     p.set(o);
     dvanet::Model m(o);
     const auto ran = launches_of_run(m, off_l, off_r);
-    check_plan_equals_run(ran, dvanet::Model::plan(o, off_l.width, off_l.height), name + " plan");
+    const dvanet::RunPlan plan = dvanet::Model::plan(o, off_l.width, off_l.height);
+    check_plan_equals_run(ran, plan, name + " plan");
+    check_costs_follow_launches(plan, name + " plan");
     int wino = 0, wino4 = 0, gemm3 = 0, gemm2 = 0, direct3 = 0;
     for (const auto& l : ran) {
       const bool is3d = l.where.find("conv3d ") != std::string::npos;
@@ -466,8 +488,28 @@ TEST_CASE("a tuned per-layer table keeps parity through the whole network (offic
   const auto plain = dvanet::ModelAccess::make(o, s).run(l, r).disparity;
   s.tuning_file = table;
   dvanet::Model m = dvanet::ModelAccess::make(o, s);
-  const auto disp = m.run(l, r).disparity;
+  dvanet::Outputs tuned;
+  const auto ran = launches_of_run(m, l, r, &tuned);
+  const auto& disp = tuned.disparity;
   CHECK(disp != plain);  // the table changed the arithmetic (F(4) rounds differently)
+  // The table's paths are what ran and what the plan and the cost report say: the 32 -> 1 heads on
+  // Winograd F(2) (a layer the default leaves direct), F(4) and chunked F(2), CLBlast GEMMs.
+  const dvanet::RunPlan plan = dvanet::ModelAccess::plan(o, s, l.width, l.height, {});
+  check_plan_equals_run(ran, plan, "tuned table plan");
+  const int wino = check_costs_follow_launches(plan, "tuned table plan");
+  int heads_wino = 0, f4 = 0, chunked = 0, gemm = 0;
+  for (const auto& x : ran) {
+    heads_wino += x.program == "conv3d_winograd" && x.where.find(" -> 1x") != std::string::npos;
+    f4 += x.options.find("-DWM=4") != std::string::npos;
+    chunked += x.kernel == "conv3d_wino_chunked";
+    gemm += x.program == "clblast";
+  }
+  MESSAGE("tuned table: " << wino << " Winograd-costed layers, " << heads_wino << " Winograd 32->1 launches, " << f4
+                          << " F(4), " << chunked << " chunked, " << gemm << " CLBlast GEMMs");
+  CHECK(heads_wino > 0);
+  CHECK(f4 > 0);
+  CHECK(chunked > 0);
+  CHECK(gemm > 0);
   const char* cases[2] = {"official", "crop_100x150"};
   // measured mean / max, official: PoCL 8.61e-4 / 0.0284, Intel 8.41e-4 / 0.0226; crop_100x150: PoCL
   // 1.02e-3 / 0.0190, Intel 1.03e-3 / 0.0177 (the crop's mean bar is capped at the issue-3 limit)

@@ -16,10 +16,10 @@
 
 using dvanet::rt::Context;
 
-TEST_CASE("the library's version is the package's: 2.0.0") {
+TEST_CASE("the library's version is the package's: 2.1.0") {
   // One version everywhere (CMakeLists.txt project(), dvanet::version(), the CMake package version file,
   // the .deb; tools/package/check_install.sh and check_deb.sh check the last two against CMake's).
-  CHECK(std::string(dvanet::version()) == "2.0.0");
+  CHECK(std::string(dvanet::version()) == "2.1.0");
 }
 
 TEST_CASE("list_devices numbers every device and the test device exists") {
