@@ -10,6 +10,7 @@
 #include "cli_util.hpp"
 #include "dvanet_cl/dvanet_cl.hpp"
 #include "io/outputs.hpp"
+#include "runtime/json_text.hpp"
 
 namespace dvanet::cl_app {
 
@@ -53,22 +54,7 @@ std::string dims(const std::vector<size_t>& v) {
   return s;
 }
 
-std::string jstr(const std::string& s) {
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') {
-      o += '\\';
-      o += c;
-    } else if (static_cast<unsigned char>(c) < 0x20) {
-      char b[8];
-      std::snprintf(b, sizeof b, "\\u%04x", c);
-      o += b;
-    } else {
-      o += c;
-    }
-  }
-  return o + "\"";
-}
+std::string jstr(const std::string& s) { return rt::json_string(s); }
 
 std::string jdims(const std::vector<size_t>& v) {
   std::string s = "[";

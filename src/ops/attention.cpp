@@ -72,8 +72,8 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
                      nullptr, where + " qkv_3d", "", w.half);
 
   const rt::Buffer& att = ctx.scratch("attention.heads", size_t(C) * D * H * W * es);
-  // CPUs (PoCL): no local memory / barrier (see cl/attention.cl).
-  const std::string opt = "-DHD=" + std::to_string(hd) + " -DUSE_LOCAL=" + (ctx.limits().is_cpu ? "0" : "1") + half_opt(w.half);
+  // The window in local memory where the device class takes it (GPUs; CPUs: no barrier, cl/attention.cl).
+  const std::string opt = "-DHD=" + std::to_string(hd) + " -DUSE_LOCAL=" + (defaults(ctx).attention_local ? "1" : "0") + half_opt(w.half);
   cl_kernel k = ctx.kernel("attention", "attn_window", opt);
   const float scale = float(1.0 / std::sqrt(double(hd)));
   rt::set_args(k, where.c_str(), qkv, att, C, D, H, W, Hp, Wp, mask_on, scale);

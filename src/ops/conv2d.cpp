@@ -40,11 +40,8 @@ struct VecTile {
 // against 9.8-13.8 with one; 192:192:3:2:128:256:192 2.7-3.5 vs 4.3-6.7); PoCL keeps one (8.1-12.7 vs
 // 9.0-15.8 ms with 4, within its drift).
 VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
-  VecTile t;
-  if (ctx.limits().is_cpu)
-    t = depthwise ? VecTile{8, ctx.limits().intel_cpu ? 4 : 1} : pointwise ? VecTile{8, 2} : VecTile{8, 1};
-  else
-    t = VecTile{1, 4};
+  const rt::ClassDefaults& d = defaults(ctx);
+  VecTile t = depthwise ? VecTile{d.dw_vw, d.dw_xv} : pointwise ? VecTile{d.pw_vw, d.pw_xv} : VecTile{d.dense_vw, d.dense_xv};
   // Autotuned for this device (apps/dvanet_tune); depthwise keeps its default.
   const auto& tu = ctx.tuning();
   if (pointwise && tu.conv2d_pw_vw) t = {tu.conv2d_pw_vw, tu.conv2d_pw_xv};
@@ -63,14 +60,14 @@ constexpr int kChvPixels = 8;
 bool dense_chv(const rt::Context& ctx) {
   const int m = ctx.settings().ops.conv2d_dense_map;
   if (m) return m == 2;
-  return ctx.limits().is_cpu && !ctx.tuning().conv2d_dense_vw && !ctx.settings().ops.conv2d_vw;
+  return defaults(ctx).conv2d_dense_channels && !ctx.tuning().conv2d_dense_vw && !ctx.settings().ops.conv2d_vw;
 }
 
 // Work-group of a launch: on CPUs the fixed shape `cpu` (see local_size); on GPUs `gpu`, fitted to the
 // device's limits (fit_local), with the x axis (adjacent pixels or pixel tiles) first, so that a warp
 // or wavefront reads neighbouring pixels of one row.
 std::vector<size_t> conv_local(const rt::Context& ctx, std::vector<size_t> cpu, std::vector<size_t> gpu) {
-  return ctx.limits().is_cpu ? local_size(ctx, std::move(cpu)) : fit_local(ctx, std::move(gpu));
+  return class_local(ctx, std::move(cpu), std::move(gpu));
 }
 
 // Measured on PoCL 3.1 (AMD EPYC Zen 1, 2 cores, shared), GFLOP per CPU-second, direct vs im2col +
@@ -83,7 +80,7 @@ Conv2dPath conv_path(const rt::Context& ctx, const ConvWeights& w) {
   const Conv2dPath p = ctx.settings().ops.conv2d_path;
   if (p != Conv2dPath::Auto) return p;
   const rt::LayerChoice* c =
-      rt::find_layer(ctx.tuning(), ctx.limits().is_cpu, rt::layer_key("conv2d", w.cin, w.cout, w.k, w.stride));
+      rt::find_layer(ctx.tuning(), defaults(ctx).cpu_layer_table, rt::layer_key("conv2d", w.cin, w.cout, w.k, w.stride));
   return c && c->path == rt::LayerPath::CLBlast ? Conv2dPath::CLBlast : Conv2dPath::Direct;
 }
 

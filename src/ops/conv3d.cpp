@@ -27,7 +27,7 @@ namespace detail3d {
 
 const rt::LayerChoice* layer_choice(const rt::Context& ctx, bool auto_path, const std::string& key) {
   if (!auto_path || key.empty()) return nullptr;
-  return rt::find_layer(ctx.tuning(), ctx.limits().is_cpu, key);
+  return rt::find_layer(ctx.tuning(), defaults(ctx).cpu_layer_table, key);
 }
 
 // The tile used for a layer with `cout` output channels (and table key `key`) on this device.
@@ -46,30 +46,13 @@ Conv3dTile conv3d_tile(const rt::Context& ctx, int cout, bool even_xb, const std
   } else if (ctx.tuning().conv3d_cob && cout >= 16) {
     t.cob = ctx.tuning().conv3d_cob;  // autotuned for this device (apps/dvanet_tune)
     t.xb = ctx.tuning().conv3d_xb;
-  } else if (ctx.limits().is_cpu) {
-    // AVX2 has 16 vector registers: 16 channels x 4 x = 8 ymm accumulators measured best, and at
-    // 3x3x3 stride 1 x 5 (10 accumulators, one weight vector and one broadcast input at a time: the
-    // weights of a tap serve 5 positions instead of 4; op_conv3d, AMD EPYC, 2 cores, 3 alternated
-    // rounds: 32 -> 32 at 48x64x128 202-236 vs 244-249 ms on Intel's runtime, 187-223 vs 213-244 on
-    // PoCL; 64 -> 64 84-90 vs 92-101 and 85-100 vs 90-105). At stride 2 (7 more inputs per row
-    // segment) x 5 was slower on both (76-123 vs 61-76 ms). Below 16 channels (never in the network
-    // but its 1-channel classifiers) a narrower tile; the 8-wide one is left out on CPUs to keep the
-    // number of programs (builds) down.
-    if (cout >= 16) {
-      t = {16, k3s1 ? 5 : 4};
-    } else if (cout >= 4) {
-      t = {4, 8};
-    } else {
-      t = {1, 8};
-    }
   } else {
-    if (cout >= 8) {
-      t = {8, 4};
-    } else if (cout >= 4) {
-      t = {4, 4};
-    } else {
-      t = {1, 8};
-    }
+    // The device class's rule for this many channels (runtime/device_class.cpp says why).
+    for (const rt::ClassTile& r : defaults(ctx).conv3d_tiles)
+      if (cout >= r.min_cout) {
+        t = {r.cob, k3s1 ? r.xb_k3s1 : r.xb};
+        break;
+      }
   }
   if (even_xb) {
     if (t.cob == 1) t.cob = 4;  // deconv3d has no scalar variant
@@ -137,11 +120,11 @@ void check_int_range(const rt::Tensor& t, const std::string& where) {
 
 std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows) {
   const size_t maxwg = ctx.limits().max_work_group ? ctx.limits().max_work_group : 64;
-  if (ctx.limits().is_cpu) {
-    // PoCL runs a work-group as a loop over its work-items; 8 along x keeps the weights hot. Always
-    // the same size: PoCL generates code per (kernel, local size) at the first launch.
-    (void)nxt;
-    return {8, 1, 1};
+  const size_t* fixed = defaults(ctx).conv3d_rows_local;
+  if (fixed[0]) {
+    // CPUs: PoCL runs a work-group as a loop over its work-items; 8 along x keeps the weights hot.
+    // Always the same size: PoCL generates code per (kernel, local size) at the first launch.
+    return {fixed[0], fixed[1], fixed[2]};
   }
   size_t l0 = 1;
   while (l0 < nxt && l0 < 32) l0 *= 2;
@@ -184,9 +167,9 @@ static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int s
   const auto& mwi = ctx.limits().max_work_item_sizes;
   const size_t cap0 = mwi.size() > 0 ? std::min(cap, mwi[0]) : cap;
   const size_t cap1 = mwi.size() > 1 ? std::min(cap, mwi[1]) : cap;
-  p.lw = lw ? lw : ctx.limits().is_cpu ? 8 : 32;
+  p.lw = lw ? lw : defaults(ctx).interleaved_lw;
   p.lw = int(std::max<size_t>(1, std::min<size_t>(size_t(p.lw), cap0)));
-  int want = lw ? lc : ctx.limits().is_cpu ? 1 : ncb;
+  int want = lw ? lc : defaults(ctx).interleaved_all_blocks ? ncb : 1;
   p.lc = 1;
   for (int d = 1; d <= std::min(want, ncb); ++d)
     if (ncb % d == 0 && size_t(p.lw) * d <= cap && size_t(d) <= cap1) p.lc = d;
@@ -205,13 +188,6 @@ static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int s
   return p;
 }
 
-// Whether the Cout == 1 layers take conv3d_head by default on this device: GPUs (lanes along x,
-// coalesced, Cin split over the work-group's second axis), and Intel's CPU runtime, which maps
-// neighbouring work-items onto SIMD lanes (measured 2.4x faster there than the row mapping's 1x8
-// tile; on PoCL 2-3x slower, bench/RESULTS.md).
-static bool head_default(const rt::Context& ctx) {
-  return !ctx.limits().is_cpu || ctx.limits().intel_cpu;
-}
 
 // Launches cl/conv3d.cl. The output plane may be larger than the input's (k == 1 only): positions
 // outside the input read as zeros.
@@ -237,13 +213,15 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
     if (lc && lc->path == rt::LayerPath::Direct && lc->lw) lw_set = lc->lw, lc_set = lc->lc;
   }
   const int head = ctx.settings().ops.conv3d_head;
-  if (cout == 1 && t.cob == 1 && (head == 2 || (head == 0 && head_default(ctx)))) {
+  // The Cout == 1 layers take conv3d_head where the device class says so (GPUs: lanes along x,
+  // coalesced, Cin split over the work-group's second axis; Intel's CPU runtime, which maps
+  // neighbouring work-items onto SIMD lanes), or where the settings force it.
+  if (cout == 1 && t.cob == 1 && (head == 2 || (head == 0 && defaults(ctx).conv3d_head))) {
     // conv3d_head (cl/conv3d.cl HEAD): LW along x, LC input-channel slices (a power of two),
     // XB positions per work-item (the settings' tile, else 4).
     const auto& ops = ctx.settings().ops;
-    const bool cpu = ctx.limits().is_cpu;
-    int lw = lw_set ? lw_set : cpu ? 8 : 32;
-    int lc = lw_set ? lc_set : cpu ? 1 : 8;
+    int lw = lw_set ? lw_set : defaults(ctx).head_lw;
+    int lc = lw_set ? lc_set : defaults(ctx).head_lc;
     const int xb = ops.conv3d_cob ? t.xb : 4;
     const auto& mwi = ctx.limits().max_work_item_sizes;
     if (mwi.size() > 1) lw = int(std::min<size_t>(size_t(lw), mwi[0])), lc = int(std::min<size_t>(size_t(lc), mwi[1]));
@@ -272,10 +250,9 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
       return;
     }
   }
-  // GPUs default to the interleaved mapping (coalesced loads and stores; measured on a CPU runtime
-  // only: on PoCL and Intel's CPU runtime the row mapping's adjacent positions, which share their
-  // input columns in registers, are faster, bench/RESULTS.md); CPUs to the row mapping.
-  if (map == 3 || (map == 0 && !ctx.limits().is_cpu)) {
+  // The interleaved mapping where the device class takes it (GPUs: coalesced loads and stores) or the
+  // settings force it; else the row mapping (CPUs, runtime/device_class.cpp).
+  if (map == 3 || (map == 0 && defaults(ctx).conv3d_interleaved)) {
     Conv3dIlPlan p = conv3d_il_plan(ctx, ncb, k, stride, t.xb, lw_set, lc_set);
     for (;;) {
       std::ostringstream opt;

@@ -45,7 +45,7 @@ uint64_t local_avail(const rt::Context& ctx) {
 
 int lws_for(const rt::Context& ctx) {
   const auto& lim = ctx.limits();
-  int lws = ctx.tuning().winograd_lws ? ctx.tuning().winograd_lws : lim.is_cpu ? 128 : 64;
+  int lws = ctx.tuning().winograd_lws ? ctx.tuning().winograd_lws : defaults(ctx).wino_lws;
   if (lim.max_work_group && size_t(lws) > lim.max_work_group) lws = int(lim.max_work_group);
   if (!lim.max_work_item_sizes.empty() && size_t(lws) > lim.max_work_item_sizes[0])
     lws = int(lim.max_work_item_sizes[0]);
@@ -82,13 +82,12 @@ Chunks wino_chunks(int lws, int cob, int cin, int cout, uint64_t avail) {
 static bool wino_cpu_layout(const rt::Context& ctx, int m) {
   const int l = ctx.settings().ops.winograd_layout;
   if (l != 0) return l == 1;
-  if (!ctx.limits().is_cpu) return false;
-  return !ctx.limits().intel_cpu || m == 4;
+  return m == 4 ? defaults(ctx).wino_cpu_layout_f4 : defaults(ctx).wino_cpu_layout_f2;
 }
 
 int wino_cob(const rt::Context& ctx, int cout) {
-  if (ctx.limits().is_cpu) return cout >= 16 ? 16 : 4;
-  return cout >= 8 ? 8 : 4;
+  const int wide = defaults(ctx).wino_cob_wide;
+  return cout >= wide ? wide : 4;
 }
 
 int wino_m(const rt::Context& ctx, int cin, int cout, int cob, int want) {

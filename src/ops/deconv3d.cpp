@@ -34,8 +34,9 @@ detail3d::Conv3dTile deconv3d_tile(const rt::Context& ctx, int cin, int cout) {
   const std::string key = rt::layer_key("deconv3d", cin, cout, 3, 2);
   const rt::LayerChoice* lc = detail3d::layer_choice(ctx, true, key);
   const bool chosen = ctx.settings().ops.conv3d_cob || (lc && lc->path == rt::LayerPath::Direct && lc->cob);
-  if (chosen || !ctx.limits().is_cpu) return detail3d::conv3d_tile(ctx, cout, true, key);
-  return cout >= 8 ? detail3d::Conv3dTile{8, 8} : detail3d::Conv3dTile{4, 8};
+  const auto& own = defaults(ctx).deconv3d_tiles;
+  if (chosen || !own[0].cob) return detail3d::conv3d_tile(ctx, cout, true, key);
+  return cout >= own[0].min_cout ? detail3d::Conv3dTile{own[0].cob, own[0].xb} : detail3d::Conv3dTile{own[1].cob, own[1].xb};
 }
 }  // namespace
 

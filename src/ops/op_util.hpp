@@ -6,8 +6,13 @@
 #include <vector>
 
 #include "ops/ops.hpp"
+#include "runtime/device_class.hpp"
 
 namespace dvanet::ops {
+
+// The device-class defaults of ctx's device (runtime/device_class.hpp): every default a launcher
+// takes where the settings and the tuning leave it open.
+inline const rt::ClassDefaults& defaults(const rt::Context& ctx) { return rt::class_defaults(ctx.limits()); }
 
 // `want` fitted to the device: each dimension at most CL_DEVICE_MAX_WORK_ITEM_SIZES, and the largest
 // dimension halved until the product is at most CL_DEVICE_MAX_WORK_GROUP_SIZE (kernels guard their
@@ -25,12 +30,18 @@ inline std::vector<size_t> fit_local(const rt::Context& ctx, std::vector<size_t>
   return want;
 }
 
-// Work-group size: on CPUs a fixed small shape (PoCL compiles one work-group function per local
-// size, so a size chosen per global shape would recompile for every layer shape), clipped to the
-// device limits; on GPUs the driver chooses (empty).
+// Work-group size: where the device class takes fixed shapes (CPUs: PoCL compiles one work-group
+// function per local size, so a size chosen per global shape would recompile for every layer
+// shape), `want` clipped to the device limits; else the driver chooses (empty).
 inline std::vector<size_t> local_size(const rt::Context& ctx, std::vector<size_t> want) {
-  if (!ctx.limits().is_cpu) return {};
+  if (!defaults(ctx).fixed_local) return {};
   return fit_local(ctx, std::move(want));
+}
+// The work-group of a launch with a shape of its own per class: `fixed` where the class takes fixed
+// shapes (as local_size), else `fitted` fitted to the device (x axis first: a warp or wavefront reads
+// neighbouring pixels of one row).
+inline std::vector<size_t> class_local(const rt::Context& ctx, std::vector<size_t> fixed, std::vector<size_t> fitted) {
+  return defaults(ctx).fixed_local ? fit_local(ctx, std::move(fixed)) : fit_local(ctx, std::move(fitted));
 }
 
 // The activation's code in cl/common.cl (apply_act, ACT_SWITCH): the kernels' -DACT option or `act`

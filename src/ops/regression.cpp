@@ -14,8 +14,7 @@ namespace {
 float ac_scale(int in, int out) { return out > 1 ? float(in - 1) / float(out - 1) : 0.0f; }
 
 std::vector<size_t> local3d(const rt::Context& ctx) {
-  if (ctx.limits().is_cpu) return {16, 1, 1};  // constant: PoCL generates code per local size
-  return fit_local(ctx, {32, 4, 1});
+  return class_local(ctx, {16, 1, 1}, {32, 4, 1});  // fixed: PoCL generates code per local size
 }
 }  // namespace
 
@@ -56,8 +55,8 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
     throw InputError(where + ": confidence output " + conf->shape_str() + " must be " + rt::shape_str({H, W}));
   check_precision(where, false, {&disp, prob, conf});  // the logits may be half, the outputs are float32
   std::ostringstream opt;
-  // CPU: 8 pixels per work-item as vector lanes (vectorized exp); GPU: one pixel per work-item.
-  const int xv = ctx.limits().is_cpu ? 8 : 1;
+  // Pixels per work-item as vector lanes (CPUs 8: vectorized exp; GPUs one).
+  const int xv = defaults(ctx).regression_xv;
   // GPUs: one pixel per work-item, the planes streamed per pass (no per-pixel array: cl/regression.cl).
   opt << "-DDL=" << DL << " -DXV=" << xv << (xv == 1 ? " -DSTREAM=1" : "") << half_opt(logits.half());
   cl_kernel k = ctx.kernel("regression", "disparity_regression", opt.str());
@@ -65,7 +64,7 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
                ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0, conf ? conf->mem() : disp.mem(),
                conf ? 1 : 0);
   const size_t nx = size_t((W + xv - 1) / xv);
-  const std::vector<size_t> local = ctx.limits().is_cpu ? std::vector<size_t>{4, 1} : fit_local(ctx, {32, 4});
+  const std::vector<size_t> local = class_local(ctx, {4, 1}, {32, 4});
   ctx.launch(k, {nx, size_t(H)}, local, where);
 }
 

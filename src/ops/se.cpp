@@ -43,11 +43,11 @@ void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, c
   // GPUs: 64 work-items per channel, strided (coalesced). CPUs: 16, each summing a contiguous chunk in
   // float8 vectors (op_layers --se 768:64:128, AMD EPYC, 2 cores: PoCL 2.9-5.0 -> 0.8-1.4 ms, Intel's
   // runtime 6.4-6.6 -> 1.9-2.1 ms against the scalar chunks of 64 work-items; bench/RESULTS.md).
-  size_t cap = std::min<size_t>(lim.is_cpu ? 16 : 64, lim.max_work_group);
+  size_t cap = std::min<size_t>(size_t(defaults(ctx).se_lanes), lim.max_work_group);
   if (!lim.max_work_item_sizes.empty()) cap = std::min(cap, lim.max_work_item_sizes[0]);
   size_t ls = 1;
   while (ls * 2 <= cap) ls *= 2;
-  const std::string mopts = "-DLS=" + std::to_string(ls) + " -DCONTIG=" + std::to_string(lim.is_cpu ? 2 : 0);
+  const std::string mopts = "-DLS=" + std::to_string(ls) + " -DCONTIG=" + std::to_string(defaults(ctx).se_contig);
   cl_kernel km = ctx.kernel("se", "se_mean", mopts);
   rt::set_args(km, where.c_str(), in, scale, w.c, HW);
   ctx.launch(km, {ls, size_t(w.c)}, {ls, 1}, where + " mean");

@@ -5,7 +5,6 @@
 
 namespace dvanet::ops {
 namespace {
-constexpr int kCpuChannels = 32;  // channels per work-item on CPUs (the network's C_agg has 32)
 }
 namespace detail3d {
 void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.cpp
@@ -27,12 +26,11 @@ void softmax_d_multiply(rt::Context& ctx, const rt::Tensor& in, const rt::Tensor
   // statistics computed once per pixel, not once per channel); GPU: one pixel and one channel per
   // work-item. CG is a build option, fixed per device type (C = 32 in the network); the kernel takes
   // the last group's remainder at run time.
-  const bool cpu = ctx.limits().is_cpu;
-  const int xv = cpu ? 8 : 1, cg = cpu ? kCpuChannels : 1;
+  const int xv = defaults(ctx).softmax_xv, cg = defaults(ctx).softmax_cg;
   cl_kernel k = ctx.kernel("softmax_d", "softmax_d_multiply",
                            "-DXV=" + std::to_string(xv) + " -DCG=" + std::to_string(cg) + half_opt(in.half()));
   rt::set_args(k, where.c_str(), in, att, out, C, D, H, W);
-  const std::vector<size_t> local = cpu ? std::vector<size_t>{4, 1, 1} : fit_local(ctx, {32, 4, 1});
+  const std::vector<size_t> local = class_local(ctx, {4, 1, 1}, {32, 4, 1});
   ctx.launch(k, {size_t((W + xv - 1) / xv), size_t(H), size_t((C + cg - 1) / cg)}, local, where);
 }
 

@@ -272,20 +272,23 @@ bool Context::external_launch(const std::string& program, const std::string& rou
   return true;
 }
 
-size_t Context::kernel_work_group(cl_kernel k, const std::string& where) const {
-  if (planned_handle(k)) return limits_.max_work_group;
+namespace {
+// A size_t of clGetKernelWorkGroupInfo; `planned` for a planned kernel (nothing compiled).
+size_t kernel_size_info(cl_kernel k, cl_device_id dev, cl_kernel_work_group_info what, size_t planned,
+                        const std::string& where) {
+  if (planned_handle(k)) return planned;
   size_t v = 0;
-  check(clGetKernelWorkGroupInfo(k, device_, CL_KERNEL_WORK_GROUP_SIZE, sizeof v, &v, nullptr),
-        "clGetKernelWorkGroupInfo", where);
+  check(clGetKernelWorkGroupInfo(k, dev, what, sizeof v, &v, nullptr), "clGetKernelWorkGroupInfo", where);
   return v;
+}
+}  // namespace
+
+size_t Context::kernel_work_group(cl_kernel k, const std::string& where) const {
+  return kernel_size_info(k, device_, CL_KERNEL_WORK_GROUP_SIZE, limits_.max_work_group, where);
 }
 
 size_t Context::kernel_preferred_multiple(cl_kernel k, const std::string& where) const {
-  if (planned_handle(k)) return limits_.preferred_multiple;
-  size_t v = 0;
-  check(clGetKernelWorkGroupInfo(k, device_, CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE, sizeof v, &v, nullptr),
-        "clGetKernelWorkGroupInfo", where);
-  return v;
+  return kernel_size_info(k, device_, CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE, limits_.preferred_multiple, where);
 }
 
 void Context::finish(const std::string& where) {

@@ -14,27 +14,13 @@
 #include "runtime/context.hpp"
 #include "runtime/embedded.hpp"
 #include "runtime/program_cache.hpp"
+#include "runtime/json_text.hpp"
 
 namespace dvanet::rt {
 
 namespace {
 
-std::string jstr(const std::string& s) {
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') {
-      o += '\\';
-      o += c;
-    } else if (static_cast<unsigned char>(c) < 0x20) {
-      char b[8];
-      std::snprintf(b, sizeof b, "\\u%04x", c);
-      o += b;
-    } else {
-      o += c;
-    }
-  }
-  return o + "\"";
-}
+std::string jstr(const std::string& s) { return rt::json_string(s); }
 
 template <class C>
 std::string jlist(const C& items) {
