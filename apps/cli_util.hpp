@@ -24,6 +24,7 @@
 #include "dvanet/weights.hpp"
 #include "io/outputs.hpp"
 #include "runtime/settings.hpp"
+#include "runtime/memory_size.hpp"
 
 namespace dvanet::cli {
 
@@ -78,11 +79,8 @@ inline std::string first_line(const std::string& s) { return one_line(s.substr(0
 // The value `v` of option `opt` as an int (base 10, the whole text, within the int range), else
 // UsageError "OPT V: not an integer".
 inline int parse_int(const std::string& opt, const std::string& v) {
-  char* end = nullptr;
-  errno = 0;
-  const long x = std::strtol(v.c_str(), &end, 10);
-  if (v.empty() || *end != '\0' || errno == ERANGE || x < INT_MIN || x > INT_MAX)
-    throw UsageError(opt + " " + v + ": not an integer");
+  long x = 0;
+  if (!dvanet::rt::parse_integer(v, INT_MIN, INT_MAX, &x)) throw UsageError(opt + " " + v + ": not an integer");
   return int(x);
 }
 

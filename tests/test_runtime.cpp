@@ -7,6 +7,9 @@
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <set>
+#include <sstream>
+#include <fstream>
 #include <string>
 #include <utility>
 #include <vector>
@@ -214,25 +217,24 @@ TEST_CASE("Settings::fault_at arms fault injection when the Context is construct
 // ---------------------------------------------------------------- settings and the environment
 
 namespace {
-// The variables rt::settings_for reads, cleared for the scope of the test and restored at its end.
-const char* const kSettingsVars[] = {"DVANET_CL_CACHE_DIR", "DVANET_TUNING",       "DVANET_CONV3D",
-                                     "DVANET_WINOGRAD_M",   "DVANET_CONV2D",       "DVANET_CONV3D_TILE",
-                                     "DVANET_CONV2D_VEC",   "DVANET_DEVICE_MEM_LIMIT", "DVANET_CL_DEFER_RELEASE",
-                                     "DVANET_FAULT_INJECT", "XDG_CACHE_HOME",      "HOME",
-                                     "DVANET_PRECISION",    "DVANET_CONV3D_MAP",   "DVANET_CONV3D_LOCAL",
-                                     "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD",  "DVANET_CONV2D_DENSE",
-                                     "DVANET_HUGE_PAGES",   "DVANET_WINOGRAD_LAYOUT", "DVANET_LOCAL_MEM_LIMIT",
-                                     "DVANET_DEVICE_PROFILE", "DVANET_DUMP_PROGRAMS"};
+// The variables rt::settings_for reads (its table, and the cache directory's fallbacks), cleared for
+// the scope of the test and restored at its end.
+std::vector<std::string> settings_vars() {
+  std::vector<std::string> v = {"XDG_CACHE_HOME", "HOME"};
+  for (const auto& e : dvanet::rt::env_settings())
+    if (e.apply) v.push_back(e.name);
+  return v;
+}
 struct ClearedEnvironment {
   std::vector<std::pair<std::string, std::string>> saved;
   ClearedEnvironment() {
-    for (const char* n : kSettingsVars) {
-      if (const char* v = std::getenv(n)) saved.emplace_back(n, v);
-      unsetenv(n);
+    for (const auto& n : settings_vars()) {
+      if (const char* v = std::getenv(n.c_str())) saved.emplace_back(n, v);
+      unsetenv(n.c_str());
     }
   }
   ~ClearedEnvironment() {
-    for (const char* n : kSettingsVars) unsetenv(n);
+    for (const auto& n : settings_vars()) unsetenv(n.c_str());
     for (const auto& kv : saved) setenv(kv.first.c_str(), kv.second.c_str(), 1);
   }
 };
@@ -406,7 +408,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
     CHECK(c.info().max_alloc == 65536);
     CHECK(c.settings().defer_release == false);
   }
-  for (const char* n : kSettingsVars) unsetenv(n);
+  for (const auto& n : settings_vars()) unsetenv(n.c_str());
 
   // Invalid values: InputError naming the variable and the accepted values.
   const struct {
@@ -524,4 +526,47 @@ TEST_CASE("settings_for: ModelOptions::precision, DVANET_PRECISION, and fp16 wit
   ModelOptions bad;
   bad.precision = static_cast<Precision>(7);
   check_refused(bad, "ModelOptions::precision", "7", "FP32 or FP16");
+}
+
+TEST_CASE("the README's settings table is generated from the one settings table, whole and row for row") {
+  // README.md's table under "## Settings", from its header to the first blank line, equals
+  // rt::settings_markdown() (made from rt::env_settings(), which settings_for applies): a variable
+  // added, removed or documented differently in one place only fails here.
+  const std::string path = std::string(DVANET_TEST_DATA_DIR) + "/../../README.md";
+  std::ifstream f(path);
+  REQUIRE_MESSAGE(f, "cannot read " << path);
+  std::string line, table;
+  bool in = false;
+  while (std::getline(f, line)) {
+    if (!in && line.rfind("| Variable | Values | Default |", 0) == 0) in = true;
+    if (!in) continue;
+    if (line.empty()) break;
+    table += line + "\n";
+  }
+  const std::string want = dvanet::rt::settings_markdown();
+  // The first differing line, with its number.
+  std::istringstream a(table), b(want);
+  std::string la, lb;
+  int n = 0;
+  while (true) {
+    const bool ga = bool(std::getline(a, la)), gb = bool(std::getline(b, lb));
+    ++n;
+    if (!ga && !gb) break;
+    if (!ga || !gb || la != lb) {
+      FAIL_CHECK("table line " << n << ": README '" << (ga ? la : "<end>") << "' vs the settings table '"
+                               << (gb ? lb : "<end>") << "' (regenerate it: dvanet::rt::settings_markdown())");
+      break;
+    }
+  }
+  // Every variable a row, each name once, each with its five cells.
+  std::set<std::string> names;
+  for (const auto& e : dvanet::rt::env_settings()) {
+    CHECK(names.insert(e.name).second);
+    CHECK(std::string(e.name).rfind("DVANET_", 0) == 0);
+    CHECK(*e.values);
+    CHECK(*e.default_value);
+    CHECK(*e.doc);
+    CHECK(*e.field);
+  }
+  CHECK(names.size() >= 21);
 }

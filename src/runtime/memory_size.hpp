@@ -13,6 +13,23 @@
 
 namespace dvanet::rt {
 
+// A decimal integer in [lo, hi] filling the whole string (an optional '-', at most 18 digits; no
+// spaces, '+', hex or trailing bytes): the integer parser of the settings, the tuning file and the
+// command-line tools.
+inline bool parse_integer(const std::string& s, long lo, long hi, long* out) {
+  size_t i = s.size() && s[0] == '-' ? 1 : 0;
+  if (s.size() == i || s.size() - i > 18) return false;
+  long v = 0;
+  for (; i < s.size(); ++i) {
+    if (s[i] < '0' || s[i] > '9') return false;
+    v = v * 10 + (s[i] - '0');
+  }
+  if (s[0] == '-') v = -v;
+  if (v < lo || v > hi) return false;
+  *out = v;
+  return true;
+}
+
 // A whole number of bytes ("536870912", "512B"), or a decimal number with a unit K, M, G or T, powers
 // of 1024, also spelled KB / KiB ... ("512M", "1G", "1.5GiB"; case-insensitive). At least 1 byte and
 // at most 1 PiB; anything else is an InputError naming `what` (the option or argument) and the value.

@@ -9,6 +9,7 @@
 #pragma once
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "dvanet/dvanet.hpp"
 
@@ -95,6 +96,22 @@ struct Settings {
 // The settings of a Model made with `o`: its fields, then the DVANET_* environment overrides (the
 // table above). Throws InputError for an invalid field or variable value.
 Settings settings_for(const ModelOptions& o);
+
+// One environment variable: its README row (Variable, Values, Default, What it does, ModelOptions
+// field) and how it sets the Settings (`cache` collects DVANET_CL_CACHE_DIR; InputError naming the
+// variable and the accepted values); apply is null for a variable read outside the library.
+struct EnvSetting {
+  const char* name;
+  const char* values;
+  const char* default_value;
+  const char* doc;
+  const char* field;
+  void (*apply)(const std::string& value, Settings& s, std::string& cache);
+};
+// Every variable, in the README table's order: the one declaration of each (settings.cpp).
+const std::vector<EnvSetting>& env_settings();
+// The README "Settings" table (header, separator, one row a variable), generated from env_settings().
+std::string settings_markdown();
 
 // Throws InputError naming the field when a value is out of range (Context calls it).
 void validate(const OpSettings& ops);

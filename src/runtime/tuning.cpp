@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "dvanet/errors.hpp"
+#include "runtime/memory_size.hpp"
 
 namespace dvanet::rt {
 namespace {
@@ -37,12 +38,11 @@ std::string printable(const std::string& s) {
 int parse_int(const std::string& s, int lo, int hi, const std::string& path, int line, const std::string& key) {
   if (s.empty() || s.size() > 9)
     bad(path, line, key + ": '" + printable(s) + "' is not an integer in " + std::to_string(lo) + ".." + std::to_string(hi));
-  long v = 0;
-  for (char c : s) {
+  for (char c : s)
     if (c < '0' || c > '9') bad(path, line, key + ": '" + printable(s) + "' is not an integer");
-    v = v * 10 + (c - '0');
-  }
-  if (v < lo || v > hi) bad(path, line, key + ": " + s + " is outside " + std::to_string(lo) + ".." + std::to_string(hi));
+  long v = 0;
+  if (!parse_integer(s, lo, hi, &v))
+    bad(path, line, key + ": " + s + " is outside " + std::to_string(lo) + ".." + std::to_string(hi));
   return int(v);
 }
 
