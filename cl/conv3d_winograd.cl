@@ -100,7 +100,6 @@ DEF_WINO_AT(wino_at, float4)
 #define IN4 0
 #endif
 #define SEG (WM * NT + 2)  // input columns of a work-group's row
-
 #if COB == 1
 #error "COB must be 4, 8 or 16"
 #endif
@@ -110,8 +109,7 @@ DEF_WINO_AT(wino_at, float4)
 #include "common.cl"
 #include "conv3d_common.cl"
 
-// The activation (common.cl) on the OVEC of a row segment.
-static inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }
+static inline OVEC wino_actv(OVEC v, int act) { ACT_SWITCH(OVEC, v, act) }  // common.cl's, on a row segment
 
 // One input row segment of the group (SEG floats from xs; zeros outside the volume) split into the
 // alpha x components of the 4 tiles: v[k], lane j = column xs + WM * j + k. Inside, two vector loads
@@ -231,6 +229,29 @@ static inline void wino_input_4ch(__global const DV_T* src, size_t cs, int D, in
 }
 #endif
 
+// The z and y passes of phase 3, one body for lanes = tiles (float4) and lanes = channels (VEC): per
+// x component c, the ALPHA x ALPHA vectors at p + (r * ALPHA + c) * ts (r = z * ALPHA + y offset;
+// LOAD reads one as T) go through A^T (AT) along z, then along y, into U[c][a' * WM + b'].
+#define DEF_WINO_OUT_ZY(name, T, LOAD, AT)                                                          \
+  static inline __attribute__((always_inline)) void name(__local const float* p, int ts, T U[ALPHA][WM * WM]) { \
+    _Pragma("unroll") for (int c = 0; c < ALPHA; ++c) {                                           \
+      T q[ALPHA * ALPHA];                                                                          \
+      _Pragma("unroll") for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = LOAD(0, p + (r * ALPHA + c) * ts); \
+      T s[WM * ALPHA], i4[ALPHA], o4[WM]; /* s[a' * ALPHA + b] */                                   \
+      _Pragma("unroll") for (int b = 0; b < ALPHA; ++b) { /* z pass */                             \
+        _Pragma("unroll") for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];                \
+        AT(i4, o4);                                                                                \
+        _Pragma("unroll") for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];                   \
+      }                                                                                            \
+      _Pragma("unroll") for (int a = 0; a < WM; ++a) { /* y pass */                                \
+        _Pragma("unroll") for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];                \
+        AT(i4, o4);                                                                                \
+        _Pragma("unroll") for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];                   \
+      }                                                                                            \
+    }                                                                                              \
+  }
+DEF_WINO_OUT_ZY(wino_out_zy, float4, vload4, wino_at)
+
 // Phase 3 for output channel `co` (all 4 tiles), lanes = tiles: the z and y passes per x component,
 // then the x pass gives the m output columns of every tile, interleaved into the row's WM * NT
 // consecutive outputs, with bias, residual and activation. The channel's products of position t are
@@ -240,30 +261,7 @@ static inline void wino_output_channel(__local const float* mp, int ts, int co, 
                                 int ty, int tx0, int act, int has_res) {
   const int plane = H * W;
   float4 U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
-#pragma unroll
-  for (int c = 0; c < ALPHA; ++c) {
-    float4 q[ALPHA * ALPHA];
-#pragma unroll
-    for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = vload4(0, mp + (r * ALPHA + c) * ts);
-    float4 s[WM * ALPHA];  // [a' * ALPHA + b]
-    float4 i4[ALPHA], o4[WM];
-#pragma unroll
-    for (int b = 0; b < ALPHA; ++b) {  // z pass
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
-      wino_at(i4, o4);
-#pragma unroll
-      for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
-    }
-#pragma unroll
-    for (int a = 0; a < WM; ++a) {  // y pass
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
-      wino_at(i4, o4);
-#pragma unroll
-      for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
-    }
-  }
+  wino_out_zy(mp, ts, U);
   const float bv = bias[co];
   const int x0 = WM * tx0;
   const size_t obase = (size_t)co * D * plane;
@@ -395,6 +393,8 @@ static inline void wino_output_x(__local const float* mp, int ts, int r, int co,
 
 #if CH_OUT
 DEF_WINO_AT(wino_atc, VEC)
+static inline VEC wino_vld(int i, __local const float* p) { return VLOAD(i, p); }
+DEF_WINO_OUT_ZY(wino_out_zyc, VEC, wino_vld, wino_atc)
 // Phase 3 with lanes = the COB output channels from cb * COB, for tile j of the group (-DCH_OUT=1):
 // the products of position t at mb + t * ts (COB floats each). The m^3 outputs are written channel by
 // channel, m consecutive x at a time, with bias, residual and activation.
@@ -403,30 +403,7 @@ static inline void wino_output_block(__local const float* mb, int ts, int cb, in
                               int tz, int ty, int tx0, int act, int has_res) {
   const int plane = H * W;
   VEC U[ALPHA][WM * WM];  // [x component c][a' * WM + b']
-#pragma unroll
-  for (int c = 0; c < ALPHA; ++c) {
-    VEC q[ALPHA * ALPHA];
-#pragma unroll
-    for (int r = 0; r < ALPHA * ALPHA; ++r) q[r] = VLOAD(0, mb + (r * ALPHA + c) * ts);
-    VEC s[WM * ALPHA];
-    VEC i4[ALPHA], o4[WM];
-#pragma unroll
-    for (int b = 0; b < ALPHA; ++b) {  // z pass
-#pragma unroll
-      for (int a = 0; a < ALPHA; ++a) i4[a] = q[a * ALPHA + b];
-      wino_atc(i4, o4);
-#pragma unroll
-      for (int a = 0; a < WM; ++a) s[a * ALPHA + b] = o4[a];
-    }
-#pragma unroll
-    for (int a = 0; a < WM; ++a) {  // y pass
-#pragma unroll
-      for (int b = 0; b < ALPHA; ++b) i4[b] = s[a * ALPHA + b];
-      wino_atc(i4, o4);
-#pragma unroll
-      for (int b = 0; b < WM; ++b) U[c][a * WM + b] = o4[b];
-    }
-  }
+  wino_out_zyc(mb, ts, U);
   const int co0 = cb * COB;
   const int nco = min(COB, Cout - co0);
   const int x0 = WM * (tx0 + j);

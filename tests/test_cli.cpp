@@ -749,6 +749,7 @@ TEST_CASE("dvanet_cl --plan: the layers a profiled run times, for this device an
   CHECK(json_layers(j).size() == n_planned);
   CHECK(n_planned == 97);
   CHECK(j.find("\"profile\": \"nvidia-h100\"") != std::string::npos);
+  CHECK(j.find("\"device_class\": \"gpu\"") != std::string::npos);
   CHECK(j.find("\"program\": \"conv3d_winograd\", \"kernel\": \"conv3d_wino_chunked\"") != std::string::npos);
   CHECK(j.find("-DXINTERLEAVE=1") != std::string::npos);  // the GPU mapping of the direct conv3d
   CHECK(fs::is_regular_file(dump / "plan.json"));

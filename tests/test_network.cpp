@@ -427,6 +427,7 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     const dvanet::RunPlan plan = dvanet::Model::plan(o, off_l.width, off_l.height);
     check_plan_equals_run(ran, plan, name + " plan");
     check_costs_follow_launches(plan, name + " plan");
+    CHECK(m.peak_device_bytes() == plan.device_bytes);  // the same buffers, weights and scratch included
     int wino = 0, wino4 = 0, gemm3 = 0, gemm2 = 0, direct3 = 0;
     for (const auto& l : ran) {
       const bool is3d = l.where.find("conv3d ") != std::string::npos;

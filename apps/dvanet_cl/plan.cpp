@@ -79,7 +79,8 @@ std::vector<std::string> layer_order(const RunPlan& p) {
 
 std::string plan_json(const RunPlan& p) {
   std::string j = "{\n  \"device\": " + jstr(p.device.name) + ",\n  \"platform\": " + jstr(p.device.platform) +
-                  ",\n  \"profile\": " + jstr(p.profile) + ",\n  \"width\": " + std::to_string(p.width) +
+                  ",\n  \"profile\": " + jstr(p.profile) + ",\n  \"device_class\": " + jstr(p.device_class) +
+                  ",\n  \"width\": " + std::to_string(p.width) +
                   ",\n  \"height\": " + std::to_string(p.height) + ",\n  \"maxdisp\": " + std::to_string(p.maxdisp) +
                   ",\n  \"device_bytes\": " + std::to_string(p.device_bytes) + ",\n  \"tiles\": {\"x\": " +
                   std::to_string(p.tiles.tiles_x) + ", \"y\": " + std::to_string(p.tiles.tiles_y) +
@@ -127,8 +128,9 @@ int plan_cmd(const Args& a, const std::string& weights) {
   std::set<std::string> programs;
   for (const auto& l : p.launches) programs.insert(l.program + "\n" + l.options);
   if (!a.quiet) {
-    std::printf("plan of a %dx%d pair (HxW), maxdisp %d, on %s%s\n", p.height, p.width, p.maxdisp, p.device.name.c_str(),
-                p.profile.empty() ? "" : (" (profile " + p.profile + ")").c_str());
+    std::printf("plan of a %dx%d pair (HxW), maxdisp %d, on %s (%sdevice class %s)\n", p.height, p.width, p.maxdisp,
+                p.device.name.c_str(), p.profile.empty() ? "" : ("profile " + p.profile + ", ").c_str(),
+                p.device_class.c_str());
     std::printf("%zu layers, %zu launches, %zu programs, %s of device memory planned", order.size(), p.launches.size(),
                 programs.size(), mib(p.device_bytes).c_str());
     if (p.tiles.tiled())

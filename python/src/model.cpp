@@ -242,6 +242,7 @@ void bind_model(nb::module_& m) {
         r["device"] = p.device.name;
         r["platform"] = p.device.platform;
         r["profile"] = p.profile;
+        r["device_class"] = p.device_class;
         r["width"] = p.width;
         r["height"] = p.height;
         r["maxdisp"] = p.maxdisp;

@@ -13,6 +13,7 @@
 #include "model/stereo_post.hpp"
 #include "model/tiling.hpp"
 #include "runtime/context.hpp"
+#include "runtime/device_class.hpp"
 #include "runtime/device_profiles.hpp"
 
 namespace dvanet {
@@ -138,6 +139,7 @@ RunPlan ModelAccess::plan(const ModelOptions& options, rt::Settings s, int width
   RunPlan p;
   p.device = m.ctx.info();
   p.profile = m.ctx.limits().profile;
+  p.device_class = rt::class_defaults(m.ctx.limits()).name;
   p.width = width;
   p.height = height;
   p.maxdisp = m.maxdisp;

@@ -19,6 +19,8 @@ def test_plan_layers_are_the_timed_layers(dvanet):
     timed = set(dvanet.Model(device=DEVICE, maxdisp=64, profiling=True).run(l, r).layer_ms)
     p = dvanet.plan(96, 64, device=DEVICE, maxdisp=64)
     assert (p["width"], p["height"], p["maxdisp"], p["profile"]) == (96, 64, 64, "")
+    d = dvanet.list_devices()[DEVICE]
+    assert p["device_class"] == ("gpu" if d.type != "CPU" else "intel-cpu" if "Intel" in d.platform else "cpu")
     assert {x["layer"] for x in p["launches"]} == timed
     assert set(p["layer_cost"]) <= timed and p["device_bytes"] > 0
     for x in p["launches"]:
@@ -40,7 +42,7 @@ def test_plan_of_a_gpu_profile_without_opencl(dvanet, tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr
     p = json.loads(out.stdout)
-    assert p["profile"] == "nvidia-h100" and p["maxdisp"] == 192
+    assert p["profile"] == "nvidia-h100" and p["maxdisp"] == 192 and p["device_class"] == "gpu"
     assert len({x["layer"] for x in p["launches"]}) == 97
     assert any(x["kernel"] == "conv3d_wino_chunked" for x in p["launches"])
     assert not any(x["kernel"] == "conv3d_wino" for x in p["launches"])  # 48 KB: the whole block does not fit
