@@ -5,10 +5,11 @@
 // (measured values beside them); a budget below the smallest tile is refused.
 //
 // Can the bars fail? Planted defects, each tried once and reverted: (1) tiles without the maxdisp
-// lead on the left (their right-view window missing its search range): NOT caught at maxdisp 64,
+// lead on the left (their right-view window missing its search range): not caught at maxdisp 64,
 // where the context (96 px) alone already covers the search range (left disparity mean 0.0080 ->
-// 0.0070 px, right view 0.021 -> 0.020): the lead matters when maxdisp > context, which these
-// small, fast pairs do not reach (README "Tiles" measures maxdisp 192). (2) Blend weights that do
+// 0.0070 px, right view 0.021 -> 0.020); caught by the 110 / 170 px stripes case at maxdisp 192
+// (mean 0.037 -> 0.74 px, share > 1 px 1.0 -> 6.3 %; a constant 150 px plane did not catch it: the
+// aggregation fills the unmatched strip in from its neighbours). (2) Blend weights that do
 // not sum to 1 are caught by the host test of the weights, and would scale the disparity in every
 // ramp, far beyond the seam bars (0.013..0.036 px against disparities of 10..60 px). (3) Tiles
 // that do not start on multiples of 64 are caught by the host layout test.
@@ -296,6 +297,65 @@ TEST_CASE("tiles: 1x2 tiles (a tall pair) against the untiled run") {
 
 TEST_CASE("tiles: 2x2 tiles against the untiled run") {
   check_case(motorcycle(150, 60, 448, 384), {2, 2, 0.06, 9.0, 0.01, 0.036, 7e-4, 5e-3}, false);
+}
+
+// A pair whose disparity exceeds the context, at maxdisp 192 in 2x1 tiles: stripes 48 px wide at
+// 110 and 170 px (left(x) = right(x - d(x)), a smoothed random texture), so no disparity can be
+// inferred from a neighbouring stripe. A tile that is not the first must keep its whole search range
+// (the maxdisp lead) to the left of its kept region: without it, the first d - 96 px of the second
+// tile's kept output have no match inside its right view.
+TEST_CASE("tiles: 110 / 170 px stripes at maxdisp 192 in 2x1 tiles (the maxdisp lead) against the untiled run") {
+  constexpr int W = 704, H = 96, M = 200;  // M: texture columns left of the right view's first
+  auto dgt = [](int x) { return 110 + 60 * ((x / 48) % 2); };
+  std::vector<float> tex(size_t(W + M) * H);
+  uint32_t st = 12345;
+  for (auto& v : tex) v = float((st = st * 1664525u + 1013904223u) >> 24);
+  std::vector<float> sm(tex.size(), 0.0f);  // 3x3 box blur: texture at a few pixels' scale
+  for (int y = 1; y + 1 < H; ++y)
+    for (int x = 1; x + 1 < W + M; ++x) {
+      float a = 0;
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) a += tex[size_t(y + dy) * (W + M) + x + dx];
+      sm[size_t(y) * (W + M) + x] = a / 9.0f;
+    }
+  Pair pr{{W, H, std::vector<uint8_t>(size_t(W) * H * 3)}, {W, H, std::vector<uint8_t>(size_t(W) * H * 3)}};
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x)
+      for (int c = 0; c < 3; ++c) {
+        pr.right.data[(size_t(y) * W + x) * 3 + c] = uint8_t(sm[size_t(y) * (W + M) + x + M]);
+        pr.left.data[(size_t(y) * W + x) * 3 + c] = uint8_t(sm[size_t(y) * (W + M) + x + M - dgt(x)]);
+      }
+  Model whole(opts(0, 192));
+  const Outputs u = whole.run(pr.left, pr.right);
+  const uint64_t budget = budget_for(whole, W, H, 2, 1);
+  REQUIRE(budget > 0);
+  Model m(opts(budget, 192));
+  const TilePlan p = m.tile_plan(W, H);
+  REQUIRE(p.tiles_x == 2);
+  const Outputs t = m.run(pr.left, pr.right);
+  // Where the right view holds the match (x >= 170), away from the top and bottom rows and the
+  // stripes' edges: the untiled answer follows the stripes, and the tiles agree with it.
+  std::vector<uint8_t> in(size_t(W) * H, 0);
+  std::vector<float> err;
+  for (int y = 8; y < H - 8; ++y)
+    for (int x = 178; x < W - 8; ++x) {
+      if (x % 48 < 8 || x % 48 >= 40) continue;
+      in[size_t(y) * W + x] = 1;
+      err.push_back(std::fabs(u.disparity[size_t(y) * W + x] - float(dgt(x))));
+    }
+  std::nth_element(err.begin(), err.begin() + long(err.size() / 2), err.end());
+  const float median = err[err.size() / 2];
+  const Stats d = stats(t.disparity, u.disparity, &in);
+  MESSAGE("2x1 tiles of " << p.tile_width << "x" << p.tile_height << " at maxdisp 192: untiled median |error| "
+                          << median << " px, tiled vs untiled mean " << d.mean << " px, max " << d.max
+                          << ", share > 1 px " << d.over1);
+  // Measured (PoCL 3.1, AMD EPYC with AVX-512, 2026-12-25): untiled median |error| 0.70 px; tiled vs
+  // untiled mean 0.037 px, max 4.4, share > 1 px 1.03 % (the stripes' edges in the blend ramp). The
+  // planted defect (no lead: tiling::plan's x axis with lead 0) gave mean 0.74, max 40.2, 6.3 %.
+  CHECK(median <= 3.0f);  // the untiled run sees the stripes
+  CHECK(d.mean <= 0.075);
+  CHECK(d.max <= 9.0);
+  CHECK(d.over1 <= 0.021);
 }
 
 // The command line: --max-memory parses sizes and refuses bad ones as a usage error (exit 2, the
