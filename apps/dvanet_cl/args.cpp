@@ -34,12 +34,6 @@
 
 namespace dvanet::cl_app {
 
-using cli::median;
-using cli::one_line;
-using cli::parse_double;
-using cli::parse_int;
-using cli::UsageError;
-
 const char* const kUsage =
     R"(usage: dvanet_cl [options] PAIR                 one side-by-side image: left view in the left half
        dvanet_cl [options] LEFT RIGHT           two images of the same size

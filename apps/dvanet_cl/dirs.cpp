@@ -37,12 +37,6 @@
 
 namespace dvanet::cl_app {
 
-using cli::median;
-using cli::one_line;
-using cli::parse_double;
-using cli::parse_int;
-using cli::UsageError;
-
 bool is_image_name(const fs::path& p) {
   static const std::set<std::string> ext = {".png", ".jpg", ".jpeg", ".jpe", ".bmp", ".dib", ".tif", ".tiff", ".ppm",
                                             ".pgm", ".pbm", ".pnm", ".pxm", ".webp", ".jp2", ".sr",  ".ras", ".exr",

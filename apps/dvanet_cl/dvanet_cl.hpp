@@ -9,12 +9,19 @@
 #include <string>
 #include <vector>
 
+#include "cli_util.hpp"
 #include "dvanet/dvanet.hpp"
 #include "io/outputs.hpp"
 
 namespace dvanet::cl_app {
 
 namespace fs = std::filesystem;
+// The shared command-line helpers (apps/cli_util.hpp) every part of dvanet_cl uses.
+using cli::median;
+using cli::one_line;
+using cli::parse_double;
+using cli::parse_int;
+using cli::UsageError;
 
 extern const char* const kUsage;
 

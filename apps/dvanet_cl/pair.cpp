@@ -35,12 +35,6 @@
 
 namespace dvanet::cl_app {
 
-using cli::median;
-using cli::one_line;
-using cli::parse_double;
-using cli::parse_int;
-using cli::UsageError;
-
 Metric make_metric(const Args& a) {
   if (!a.rectify.empty()) return rectified_metric(a);  // rectify.cpp
   Metric m;
