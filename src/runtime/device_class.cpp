@@ -33,13 +33,17 @@ constexpr ClassDefaults kCpu = {
     8, 1, 8, 2, 8, 1, true,
     16, 2, 8, 32, 8, false};
 
-constexpr ClassDefaults kIntelCpu = {
-    "intel-cpu", true, true,
-    {{16, 16, 4, 5}, {4, 4, 8, 8}, {1, 1, 8, 8}}, {8, 1, 1}, false, 8, false, true, 8, 1,
-    {{8, 8, 8, 8}, {1, 4, 8, 8}},
-    128, 16, false, true,
-    8, 4, 8, 2, 8, 1, true,
-    16, 2, 8, 32, 8, false};
+// Intel's CPU runtime: the CPU record but where it was measured otherwise (it maps neighbouring
+// work-items onto SIMD lanes, as a GPU does): the head kernel, the channel-per-work-item Winograd
+// layout at F(2), 4 vectors per work-item in depthwise layers.
+constexpr ClassDefaults intel_cpu_record(ClassDefaults c) {
+  c.name = "intel-cpu";
+  c.conv3d_head = true;
+  c.wino_cpu_layout_f2 = false;
+  c.dw_xv = 4;
+  return c;
+}
+constexpr ClassDefaults kIntelCpu = intel_cpu_record(kCpu);
 
 // GPUs: 8 channels x 4 positions (the compilers keep it in registers: docs/gpu.md), the interleaved
 // mapping (a warp's lanes on neighbouring x: coalesced) with 32 work-items along x and every channel
