@@ -440,7 +440,14 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
     if (name == "direct conv3d") CHECK((wino == 0 && gemm3 == 0 && direct3 > 0));
     if (name == "CLBlast conv3d") CHECK((wino == 0 && gemm3 > 0));
     if (name == "CLBlast conv2d") CHECK(gemm2 > 0);
-    if (name == "Winograd F(4x4x4)") CHECK((wino > 0 && wino4 == wino));
+    if (name == "Winograd F(4x4x4)") {
+      // F(4) where its block fits the local memory, else F(2) (conv3d_winograd.cpp): every layer
+      // where the largest (64 -> 64 channels: 216 x 4 x 128 floats) fits, at least the 32 -> 32 ones
+      // otherwise (Intel's CPU runtime: 256 KiB, 14 of the 20 Winograd launches).
+      const bool all_fit = dvt::ctx().limits().local_mem >= 216 * 4 * 128 * 4 + 1024;
+      CHECK(wino4 > 0);
+      if (all_fit) CHECK(wino4 == wino);
+    }
     for (int c = 0; c < 2; ++c) {
       const std::string cname = cases[c], d = "e2e/" + cname + "/";
       const auto out = m.run(load_rgb(dvt::data_path(d + "left.png")), load_rgb(dvt::data_path(d + "right.png")));
