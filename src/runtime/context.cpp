@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 
@@ -38,8 +39,9 @@ std::atomic<size_t> planned_next{0};
 void* planned_new_handle() noexcept { return planned_pool + planned_next.fetch_add(1) % kPlannedHandles; }
 
 bool planned_handle(const void* h) noexcept {
-  const char* c = static_cast<const char*>(h);
-  return c >= planned_pool && c < planned_pool + kPlannedHandles;
+  // As integers: the order of pointers into different objects is unspecified.
+  const uintptr_t c = reinterpret_cast<uintptr_t>(h), base = reinterpret_cast<uintptr_t>(planned_pool);
+  return c >= base && c < base + kPlannedHandles;
 }
 
 Context::Context(int device_index, const Settings& settings, ContextOptions opts)
