@@ -138,11 +138,27 @@ int plan_cmd(const Args& a, const std::string& weights) {
     std::printf("\n");
     for (const auto& name : order) {
       std::printf("%s\n", name.c_str());
+      // Consecutive identical launches of a layer (the two views' feature extraction) as one line, "x N".
+      const PlannedLaunch* prev = nullptr;
+      int n = 0;
+      auto flush = [&] {
+        if (!prev) return;
+        std::printf("  %s/%s  global %s  local %s  %s%s\n", prev->program.c_str(), prev->kernel.c_str(),
+                    dims(prev->global).c_str(), dims(prev->local).c_str(), prev->options.c_str(),
+                    n > 1 ? ("  x " + std::to_string(n)).c_str() : "");
+      };
       for (const auto& l : p.launches) {
         if (l.layer != name) continue;
-        std::printf("  %s/%s  global %s  local %s  %s\n", l.program.c_str(), l.kernel.c_str(), dims(l.global).c_str(),
-                    dims(l.local).c_str(), l.options.c_str());
+        if (prev && l.program == prev->program && l.kernel == prev->kernel && l.options == prev->options &&
+            l.global == prev->global && l.local == prev->local) {
+          ++n;
+          continue;
+        }
+        flush();
+        prev = &l;
+        n = 1;
       }
+      flush();
     }
     if (!a.plan_json.empty()) std::printf("wrote %s\n", a.plan_json.c_str());
     if (!a.dump_programs.empty()) std::printf("wrote the programs and plan.json into %s\n", a.dump_programs.c_str());
