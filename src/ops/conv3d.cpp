@@ -147,10 +147,6 @@ static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::strin
   return std::max<size_t>(1, l);
 }
 
-static size_t kernel_wg(const rt::Context& ctx, cl_kernel k, const std::string& where) {
-  return ctx.kernel_work_group(k, where);
-}
-
 // The interleaved mapping's work-group and staging (cl/conv3d.cl, XINTERLEAVE): LW work-items along
 // x (a GPU warp: 32; a CPU runtime's SIMD width: 8), LC channel blocks (all of them where LW*LC fits
 // 256 work-items and the device, else the largest divisor of ncb that fits), and the input rows
@@ -233,7 +229,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
       opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=1 -DXB=" << xb << " -DXINTERLEAVE=1 -DHEAD=1 -DLW=" << lw
           << " -DLC=" << lc << half_opt(half);
       cl_kernel kern = ctx.kernel("conv3d", "conv3d_head", opt.str());
-      size_t cap = kernel_wg(ctx, kern, where);
+      size_t cap = ctx.kernel_work_group(kern, where);
       if (ctx.limits().max_work_group) cap = cap ? std::min(cap, ctx.limits().max_work_group) : ctx.limits().max_work_group;
       if (cap && size_t(lw) * lc > cap && (lc > 1 || lw > 1)) {
         if (lc > 1)
@@ -261,7 +257,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
       if (p.cic) opt << " -DCIC=" << p.cic;
       opt << half_opt(half);
       cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
-      const size_t kwg = kernel_wg(ctx, kern, where);
+      const size_t kwg = ctx.kernel_work_group(kern, where);
       if (kwg && size_t(p.lw) * p.lc > kwg) {
         // The compiled kernel cannot run that many work-items (registers): fewer channel blocks, then
         // a narrower group.
@@ -297,7 +293,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
     size_t lw = size_t(lw_set), lc = std::min<size_t>(size_t(lc_set), size_t(ncb));
     const auto& mwi = ctx.limits().max_work_item_sizes;
     if (mwi.size() > 1) lw = std::min(lw, mwi[0]), lc = std::min(lc, mwi[1]);
-    size_t cap = kernel_wg(ctx, kern, where);
+    size_t cap = ctx.kernel_work_group(kern, where);
     if (ctx.limits().max_work_group) cap = cap ? std::min(cap, ctx.limits().max_work_group) : ctx.limits().max_work_group;
     while (cap && lw * lc > cap && lc > 1) --lc;
     while (cap && lw * lc > cap && lw > 1) lw /= 2;
