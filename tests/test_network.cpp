@@ -10,6 +10,7 @@
 #include <fstream>
 #include <map>
 #include <set>
+#include <sstream>
 #include <tuple>
 #include <utility>
 
@@ -264,6 +265,20 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
     if (std::string(b.name) != "official") expected.push_back(b.name);
   std::sort(expected.begin(), expected.end());
   CHECK(names == expected);
+  // DVANET_TEST_E2E_CASES=a,b: only those cases (each must exist), for slow implementations (rusticl).
+  if (const char* only = std::getenv("DVANET_TEST_E2E_CASES"); only && *only) {
+    std::vector<fs::path> some;
+    std::vector<std::string> want;
+    std::stringstream list(only);
+    for (std::string n; std::getline(list, n, ',');) {
+      REQUIRE_MESSAGE(std::find(names.begin(), names.end(), n) != names.end(),
+                      "DVANET_TEST_E2E_CASES names '" << n << "', which is not a case of " << root);
+      some.push_back(root / n);
+      want.push_back(n);
+    }
+    dirs = some;
+    expected = want;
+  }
   for (const auto& d : dirs) {
     const std::string name = d.filename().string();
     CAPTURE(name);
@@ -284,13 +299,18 @@ TEST_CASE("end-to-end cases through the public API (padding, maxdisp 192, attent
     {
       // The plan of this pair (made as Model(o) makes its settings: DVANET_DEVICE_PROFILE and the
       // other overrides of the ctest variants apply) is what ran; under a device profile, the
-      // profile's own device (no OpenCL device, limits uncapped) plans the same launches here.
+      // profile's own device (no OpenCL device, limits uncapped) plans the same launches here,
+      // where the driver gave every kernel the device's maximum work-group (PoCL, Intel's runtime;
+      // not Mesa's rusticl, which narrows kernels with barriers: the profile alone cannot know that).
       dvanet::ModelOptions o;
       o.device = dvt::ctx().info().index;
       o.weights = ckpt;
       o.maxdisp = maxdisp;
       check_plan_equals_run(ran, dvanet::Model::plan(o, left.width, left.height), name + " plan");
-      if (const char* prof = std::getenv("DVANET_DEVICE_PROFILE"))
+      const bool narrowed = dvanet::ModelAccess::kernels_narrowed(*models[maxdisp]);
+      if (narrowed) MESSAGE(name << ": this driver narrowed some kernels' work-groups: no profile-alone comparison");
+      if (dvt::ctx().info().platform != "rusticl") CHECK_FALSE(narrowed);  // the comparison is not skipped elsewhere
+      if (const char* prof = std::getenv("DVANET_DEVICE_PROFILE"); prof && !narrowed)
         check_plan_equals_run(ran, dvanet::Model::plan(o, left.width, left.height, {}, {prof, ""}),
                               name + " plan of profile " + prof + " alone");
     }

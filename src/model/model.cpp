@@ -129,6 +129,7 @@ void ModelAccess::record_launches(Model& model, bool on) {
   model.impl_->ctx.record_launches(on);
 }
 std::vector<PlannedLaunch> ModelAccess::launches(const Model& model) { return planned(model.impl_->ctx); }
+bool ModelAccess::kernels_narrowed(const Model& model) { return model.impl_->ctx.kernels_narrowed(); }
 
 RunPlan ModelAccess::plan(const ModelOptions& options, rt::Settings s, int width, int height, const RunOptions& ro) {
   s.plan_only = true;

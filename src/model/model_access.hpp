@@ -21,6 +21,8 @@ struct ModelAccess {
   // records so far are dropped), and the records (the test that the plan equals what runs).
   static void record_launches(Model& model, bool on);
   static std::vector<PlannedLaunch> launches(const Model& model);
+  // rt::Context::kernels_narrowed of the model's context.
+  static bool kernels_narrowed(const Model& model);
   // Model::plan with explicit settings (plan_only is set here).
   static RunPlan plan(const ModelOptions& options, rt::Settings settings, int width, int height, const RunOptions& run);
 };

@@ -148,28 +148,40 @@ bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   if (!w.wino || w.k != 3 || w.stride != 1 || (w.wino_m != 2 && w.wino_m != 4)) return false;
   const int cob = w.wino_cob, m = w.wino_m;
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
-  const int lws = lws_for(ctx);
+  int lws = lws_for(ctx);
   if (lws < 1) return false;
   const uint64_t avail = local_avail(ctx);
   const size_t bytes = wino_local_bytes(m, w.cin, w.cout, cob);
   const bool whole = bytes <= avail && !(chunked && m == 2);
-  const Chunks ch = whole || m != 2 ? Chunks{} : wino_chunks(lws, cob, w.cin, w.cout, avail);
-  if (!whole && !ch.kc) return false;
   const size_t npos = size_t(m + 2) * (m + 2) * (m + 2);
   const size_t ncb = size_t((w.cout + cob - 1) / cob);
   const size_t es = sizeof(float);  // U is float32 in both precisions (cl/conv3d_winograd.cl)
   if (w.wino.bytes() != npos * ncb * cob * w.cin * es)
     throw InputError(where + ": Winograd weight buffer has " + std::to_string(w.wino.bytes()) + " bytes, expected " +
                      std::to_string(npos * ncb * cob * w.cin * es));
-  std::ostringstream opt;
-  opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws << half_opt(w.half);
   const bool cpu_layout = whole && wino_cpu_layout(ctx, m);
-  if (cpu_layout) opt << " -DCH_OUT=1 -DIN4=1";
-  if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
-  if (!whole && ctx.limits().sub_group) opt << " -DREQD_SG=" << ctx.limits().sub_group;
-  cl_kernel kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
-  const size_t kwg = ctx.kernel_work_group(kern, where);
-  if (kwg && kwg < size_t(lws)) return false;
+  // The kernels loop over their work with stride LWS, so any work-group size is correct. A driver
+  // may allow a compiled kernel fewer work-items than the device's maximum (Mesa's rusticl: 32 for
+  // the chunked kernel; GPU drivers by register use): the kernel is then built again for the
+  // largest power of two it allows, rather than the layer leaving Winograd.
+  Chunks ch;
+  cl_kernel kern = nullptr;
+  for (;;) {
+    ch = whole || m != 2 ? Chunks{} : wino_chunks(lws, cob, w.cin, w.cout, avail);
+    if (!whole && !ch.kc) return false;
+    std::ostringstream opt;
+    opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws << half_opt(w.half);
+    if (cpu_layout) opt << " -DCH_OUT=1 -DIN4=1";
+    if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
+    if (!whole && ctx.limits().sub_group) opt << " -DREQD_SG=" << ctx.limits().sub_group;
+    kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
+    const size_t kwg = ctx.kernel_work_group(kern, where);
+    if (!kwg || kwg >= size_t(lws)) break;
+    int narrower = 1;
+    while (size_t(narrower) * 2 <= kwg) narrower *= 2;
+    if (narrower < 16) return false;  // too narrow to be worth it: the direct path
+    lws = narrower;
+  }
   const size_t vbytes = npos * 4 * size_t(whole ? w.cin : ch.cc) * sizeof(float);
   const size_t mbytes = whole ? bytes - vbytes : npos * 4 * size_t(ch.kc) * sizeof(float);
   rt::set_args(kern, where.c_str(), in, w.wino, w.bias, residual ? residual->mem() : out.mem(), out,

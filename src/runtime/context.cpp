@@ -180,6 +180,7 @@ Context::~Context() {
   }
   for (auto& kv : kernels_)
     if (!planned_handle(kv.second)) clReleaseKernel(kv.second);
+  for (auto& kv : probe_kernels_) clReleaseKernel(kv.second);
   for (auto& kv : programs_) clReleaseProgram(kv.second);
   if (queue_) {
     clFinish(queue_);
@@ -276,21 +277,42 @@ bool Context::external_launch(const std::string& program, const std::string& rou
 
 namespace {
 // A size_t of clGetKernelWorkGroupInfo; `planned` for a planned kernel (nothing compiled).
-size_t kernel_size_info(cl_kernel k, cl_device_id dev, cl_kernel_work_group_info what, size_t planned,
-                        const std::string& where) {
-  if (planned_handle(k)) return planned;
+size_t kernel_size_info(cl_kernel k, cl_device_id dev, cl_kernel_work_group_info what, const std::string& where) {
   size_t v = 0;
   check(clGetKernelWorkGroupInfo(k, dev, what, sizeof v, &v, nullptr), "clGetKernelWorkGroupInfo", where);
   return v;
 }
 }  // namespace
 
+cl_kernel Context::probe_kernel(cl_kernel planned) {
+  const std::string& kkey = kernel_key_.at(planned);  // program \n options \n name
+  if (auto it = probe_kernels_.find(kkey); it != probe_kernels_.end()) return it->second;
+  const size_t a = kkey.find('\n'), b = kkey.rfind('\n');
+  const std::string program = kkey.substr(0, a), options = kkey.substr(a + 1, b - a - 1), name = kkey.substr(b + 1);
+  const std::string pkey = program + "\n" + options;
+  auto pit = programs_.find(pkey);
+  if (pit == programs_.end()) pit = programs_.emplace(pkey, build_program(program, options)).first;
+  cl_int st = CL_SUCCESS;
+  cl_kernel k = clCreateKernel(pit->second, name.c_str(), &st);
+  check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
+  probe_kernels_[kkey] = k;
+  return k;
+}
+
 size_t Context::kernel_work_group(cl_kernel k, const std::string& where) const {
-  return kernel_size_info(k, device_, CL_KERNEL_WORK_GROUP_SIZE, limits_.max_work_group, where);
+  if (planned_handle(k) && !device_) return limits_.max_work_group;
+  // Logically const: building a planned kernel's program only fills the context's caches.
+  const cl_kernel real = planned_handle(k) ? const_cast<Context*>(this)->probe_kernel(k) : k;
+  const size_t v = kernel_size_info(real, device_, CL_KERNEL_WORK_GROUP_SIZE, where);
+  if (v < limits_.max_work_group) kernels_narrowed_ = true;
+  return v;
 }
 
 size_t Context::kernel_preferred_multiple(cl_kernel k, const std::string& where) const {
-  return kernel_size_info(k, device_, CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE, limits_.preferred_multiple, where);
+  const cl_kernel_work_group_info q = CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE;
+  if (!planned_handle(k)) return kernel_size_info(k, device_, q, where);
+  if (!device_) return limits_.preferred_multiple;
+  return kernel_size_info(const_cast<Context*>(this)->probe_kernel(k), device_, q, where);
 }
 
 void Context::finish(const std::string& where) {

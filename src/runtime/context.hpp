@@ -205,9 +205,15 @@ class Context {
   bool external_launch(const std::string& program, const std::string& routine, const std::string& args,
                        const std::string& where);
   // CL_KERNEL_WORK_GROUP_SIZE / CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE of a kernel of this
-  // context; under plan_only, where nothing is compiled, the device's maximum work-group and its
-  // profile's preferred multiple (0 when unknown).
+  // context. Under plan_only on a real device the planned kernel's program is built (through the
+  // binary cache) and the driver asked, since a driver may allow a kernel less than the device's
+  // maximum work-group (Mesa's rusticl: 32 for the chunked Winograd kernel) and the launchers
+  // decide on it; with a profile alone, where nothing is compiled, the profile's maximum work-group
+  // and preferred multiple (0 when unknown).
   size_t kernel_work_group(cl_kernel k, const std::string& where) const;
+  // Whether the driver allowed some kernel asked about fewer work-items than the device's maximum
+  // work-group (then a plan from a profile alone, which cannot know that, may differ from the run).
+  bool kernels_narrowed() const { return kernels_narrowed_; }
   size_t kernel_preferred_multiple(cl_kernel k, const std::string& where) const;
 
   // Profiling: when enabled, launch() records the kernel time (ns) under the current tag.
@@ -284,6 +290,10 @@ class Context {
   std::map<std::string, double> kernel_ms_;
   std::map<std::string, KernelUse> uses_;        // key: as kernels_ (dump_programs only)
   std::map<cl_kernel, std::string> kernel_key_;  // kernel -> its key (program, options, name)
+  // plan_only on a real device: the built kernels that planned ones stand for (kernel_work_group)
+  std::map<std::string, cl_kernel> probe_kernels_;
+  mutable bool kernels_narrowed_ = false;
+  cl_kernel probe_kernel(cl_kernel planned);
 };
 
 // A __local kernel argument of `bytes` bytes (clSetKernelArg with a NULL value).

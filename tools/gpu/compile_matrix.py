@@ -20,14 +20,16 @@ NVIDIA occupancy is computed here at the work-group the plan launched (the large
 sizes) with the published per-SM limits (65,536 registers, 32 blocks; 2,048 threads and 228 KiB
 shared memory on sm_90, 1,536 threads and 100 KiB on sm_89; registers allocated per warp in units of
 256); AMD's is the compiler's own figure (waves per SIMD); Intel's the SIMD width the compiler chose
-(reported, not judged: SIMD8 on DG2 is IGC's answer to register pressure, and DG2's vector units are
-8 lanes wide).
+(SIMD8 on DG2 is IGC's answer to register pressure: half the work-items in flight per hardware
+thread, so half the latency hiding of SIMD16).
 
 Checks (exit status 1 on a failure, each printed):
   * every program compiles for every target;
   * no kernel spills or uses scratch memory on any target (a stack frame on NVIDIA: private
     arrays placed in local memory), except the kernels in KNOWN_SPILLS (the debt being worked on; each with its reason). A kernel listed
-    there that no longer spills is reported, so the list only shrinks.
+    there that no longer spills is reported, so the list only shrinks;
+  * no hot kernel (HOT: the 3D and 2D convolutions, deconvolution, attention, regression) compiles
+    at SIMD8 on Intel, except those in KNOWN_SIMD8 (with the reason; shrinks only, as above).
 
 Output: --json FILE (every row), --markdown FILE (the table docs/gpu.md embeds; --docs FILE
 replaces the text between its `<!-- compile-matrix:begin -->` and `<!-- compile-matrix:end -->`).
@@ -57,6 +59,15 @@ KNOWN_SPILLS = {
     ("conv3d_wino", "nvidia"): "whole-block Winograd: same register block",
     ("conv3d_wino", "amd"): "whole-block Winograd: same register block",
     ("conv3d_wino", "intel"): "whole-block Winograd: same register block",
+}
+# The kernels that carry the network's work: a SIMD8 compile of one of these on Intel fails the run.
+HOT = {"conv3d", "conv3d_head", "conv3d_wino", "conv3d_wino_chunked", "deconv3d", "attn_window",
+       "disparity_regression", "conv2d_dense", "conv2d_pointwise", "conv2d_depthwise"}
+# Known SIMD8 compiles of hot kernels on Intel: kernel -> reason. Shrinks only.
+KNOWN_SIMD8 = {
+    "conv3d": "interleaved direct kernel: COB x XB accumulators in an array; at SIMD16 IGC keeps it in private memory",
+    "deconv3d": "the same accumulator array (COB x XB)",
+    "conv2d_dense": "COUT_T x XV accumulators in an array, as above",
 }
 # Intel's old patch-token binaries (ocloc disasm PTM.txt): token numbers and field positions.
 TOK_ALLOCATE_LOCAL_SURFACE = 15      # payload word 1: SLM bytes
@@ -335,6 +346,19 @@ def main(argv):
                         failures.append(f"{kname} ({e['program']} [{e['options']}]) spills or keeps arrays in memory "
                                         f"(stack / scratch / private) on {t}: {k}")
             rows.append(row)
+    simd8_hit = set()
+    for r in rows:
+        k = r["targets"].get("intel-dg2", {})
+        if r["kernel"] in HOT and k.get("simd") == 8:
+            if r["kernel"] in KNOWN_SIMD8:
+                simd8_hit.add(r["kernel"])
+            else:
+                failures.append(f"{r['kernel']} ({r['program']} [{r['options']}]) compiles at SIMD8 on intel-dg2 "
+                                "(register pressure: a hot kernel must reach SIMD16)")
+    if "intel-dg2" in targets:
+        for kname, why in KNOWN_SIMD8.items():
+            if kname not in simd8_hit and any(r["kernel"] == kname and "intel-dg2" in r["targets"] for r in rows):
+                failures.append(f"{kname} no longer compiles at SIMD8 on intel-dg2: remove it from KNOWN_SIMD8 ({why})")
     present = {(r["kernel"], t.split("-")[0]) for r in rows for t, k in r["targets"].items() if "error" not in k}
     for key, why in KNOWN_SPILLS.items():
         if key in present and key not in known_hit and any(t.startswith(key[1]) for t in targets):
@@ -342,7 +366,7 @@ def main(argv):
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"targets": targets, "rows": rows, "known_spills": {f"{k[0]}@{k[1]}": v
-                       for k, v in KNOWN_SPILLS.items()}}, f, indent=1)
+                       for k, v in KNOWN_SPILLS.items()}, "known_simd8": KNOWN_SIMD8}, f, indent=1)
     md = markdown(rows, targets)
     if a.markdown:
         open(a.markdown, "w").write(md)
@@ -358,7 +382,7 @@ def main(argv):
         print("compile_matrix: FAIL:", f)
     n_k = len(rows)
     print(f"compile_matrix: {len(progs)} programs, {n_k} kernels, {len(targets)} targets; "
-          f"{len(known_hit)} known spill(s) still there; {len(failures)} failure(s)")
+          f"{len(known_hit)} known spill(s) still there; {len(simd8_hit)} known SIMD8 kernel(s); {len(failures)} failure(s)")
     return 1 if failures else 0
 
 
