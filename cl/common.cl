@@ -1,5 +1,5 @@
-// Shared by every kernel file that applies an activation (conv2d.cl, elementwise.cl, conv3d.cl,
-// deconv3d.cl, conv3d_winograd.cl): the one definition of the activations. Not a program of its
+// Shared by every kernel file that applies an activation (the conv2d_*.cl, im2col*.cl and conv3d*.cl
+// files, elementwise.cl, deconv3d.cl): the one definition of the activations. Not a program of its
 // own: the build (cmake/embed_cl.cmake) pastes it where a kernel file includes it by name.
 //
 // Activation codes (the host's ops::act_code, src/ops/op_util.hpp): 0 None, 1 ReLU, 2 LeakyReLU

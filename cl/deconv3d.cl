@@ -18,7 +18,7 @@
 // every weight vector by XB/2.
 //
 // A whole tile (XB a multiple of 4, all positions inside the row) is stored per channel in float4
-// chunks (store_tile_full); the row's last tile by conv3d_common.cl's store_tile.
+// chunks (store_tile_channels, full); the row's last tile by conv3d_common.cl's store_tile.
 //
 // Weights are laid out at upload as [cout/COB][tz*3 + ty][cin][tx][COB] (from PyTorch's
 // [cin][cout][3][3][3]): a work-item streams each of its pairs' weights contiguously over cin.
@@ -100,6 +100,19 @@ static inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __globa
   }
 }
 
+// deconv_pairs for np = 1, 2 or 4 pairs, each a copy with its constant NP (INSIDE a literal at each
+// call, so four copies in all).
+static inline __attribute__((always_inline)) void deconv_np(VEC* acc, __global const DV_T* in0, __global const DV_T* w0p,
+                                                     const int4 ioff, const int4 woff, int Cin, int cstride,
+                                                     int nvalid, int np, const bool INSIDE) {
+  if (np == 1)
+    deconv_pairs(acc, in0, w0p, ioff, woff, Cin, cstride, nvalid, 1, INSIDE);
+  else if (np == 2)
+    deconv_pairs(acc, in0, w0p, ioff, woff, Cin, cstride, nvalid, 2, INSIDE);
+  else
+    deconv_pairs(acc, in0, w0p, ioff, woff, Cin, cstride, nvalid, 4, INSIDE);
+}
+
 __kernel void deconv3d(__global const DV_T* restrict in, __global const DV_T* restrict w,
                        __global const float* restrict bias, __global const DV_T* res, __global DV_T* out,
                        int Cin, int D, int H, int W, int Cout, int act, int has_res) {
@@ -134,25 +147,14 @@ __kernel void deconv3d(__global const DV_T* restrict in, __global const DV_T* re
   __global const DV_T* in0 = in + m0;
   __global const DV_T* wb = w + cb * (9 * wpair);
   const int cstride = D * H * W;
-  if (nvalid > XH) {
-    if (np == 1)
-      deconv_pairs(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, 1, true);
-    else if (np == 2)
-      deconv_pairs(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, 2, true);
-    else
-      deconv_pairs(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, 4, true);
-  } else {
-    if (np == 1)
-      deconv_pairs(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, 1, false);
-    else if (np == 2)
-      deconv_pairs(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, 2, false);
-    else
-      deconv_pairs(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, 4, false);
-  }
+  if (nvalid > XH)
+    deconv_np(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, np, true);
+  else
+    deconv_np(acc, in0, wb, ioff, woff, Cin, cstride, nvalid, np, false);
 
 #if XB % 4 == 0
   if (x0 + XB <= Wo) {
-    store_tile_full(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, act, has_res);
+    store_tile_channels(acc, bias, res, out, cb, Cout, Do, Ho, Wo, oz, oy, x0, 1, true, act, has_res);
     return;
   }
 #endif

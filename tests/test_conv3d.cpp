@@ -196,7 +196,7 @@ struct Conv3dPathGuard : dvt::ScopedOps {
 
 }  // namespace
 
-// The GPU mapping of the direct kernel (cl/conv3d.cl, LINEAR=1: (row, x tile) indexed linearly,
+// The GPU mapping of the direct kernel (cl/conv3d_rows.cl, LINEAR=1: (row, x tile) indexed linearly,
 // branch-free x borders), forced on this device: the cases above (every k, stride, border width,
 // channel count) at the same tolerance, and bit-identical to the row mapping (the same arithmetic in
 // the same order; only the indexing and the border reads differ).
@@ -241,7 +241,7 @@ TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identi
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }
 
-// The interleaved mapping (cl/conv3d.cl XINTERLEAVE; issue 21 point 2), forced on this device with
+// The interleaved mapping (cl/conv3d_interleaved.cl; issue 21 point 2), forced on this device with
 // and without the local-memory staging and with several work-groups {LW, LC}: odd shapes, every k and
 // stride, border widths (a group's XT = LW*XB positions wider than the row, rows of 1 to 4, a partial
 // last group), partial channel blocks, residual; at the tolerance of the file and bit-identical to
@@ -332,7 +332,7 @@ TEST_CASE("conv3d direct kernel, row and linear mappings: explicit work-groups")
   ctx.set_tuning(saved);
 }
 
-// The dedicated Cout == 1 kernel (cl/conv3d.cl HEAD; issue 21 point 3): input channels split over
+// The dedicated Cout == 1 kernel (cl/conv3d_head.cl; issue 21 point 3): input channels split over
 // LC slices of the work-group and summed by a fixed-order tree in local memory. Odd channel counts
 // (slices of unequal length, Cin below LC), k 1 and 3, stride 1 and 2, borders, residual; at the
 // file's tolerance, and the same bits at every run (no atomics).

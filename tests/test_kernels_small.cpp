@@ -254,7 +254,7 @@ void run_conv3d(const Conv3dCase& c, unsigned seed) {
 }
 }  // namespace
 
-// The mappings of the direct kernel (cl/conv3d.cl LINEAR, XINTERLEAVE): the device's default (rows on
+// The mappings of the direct kernel (cl/conv3d_rows.cl LINEAR, cl/conv3d_interleaved.cl): the device's default (rows on
 // CPUs, interleaved on GPUs), then linear, and rows where it is not the default.
 TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles; row and linear mapping") {
   std::vector<int> maps = {0, 2};
@@ -269,7 +269,7 @@ TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles;
   }
 }
 
-// The interleaved mapping (cl/conv3d.cl XINTERLEAVE), staging in local memory off and on: under
+// The interleaved mapping (cl/conv3d_interleaved.cl), staging in local memory off and on: under
 // oclgrind this checks the staged segment's bounds and its barriers (GPU-shaped runs: the limits'
 // work-group sizes), a group wider than the row and a partial last group.
 TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 1 / 2, borders, residual") {
@@ -289,7 +289,7 @@ TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 
   }
 }
 
-// The Cout == 1 head kernel (cl/conv3d.cl HEAD) with 4 channel slices: its local-memory tree and
+// The Cout == 1 head kernel (cl/conv3d_head.cl) with 4 channel slices: its local-memory tree and
 // barriers under oclgrind.
 TEST_CASE("small: conv3d head kernel (Cout 1), 4 channel slices: k3 / k1, stride 1 / 2, borders, residual") {
   dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) {

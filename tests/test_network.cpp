@@ -433,7 +433,7 @@ TEST_CASE("opt-in paths through the whole network: direct conv3d, CLBlast conv3d
       const bool is3d = l.where.find("conv3d ") != std::string::npos;
       if (l.program == "conv3d_winograd") ++wino, wino4 += l.options.find("-DWM=4") != std::string::npos;
       if (l.program == "clblast") ++(is3d ? gemm3 : gemm2);
-      if (l.program == "conv3d" && l.kernel.rfind("conv3d", 0) == 0 && l.kernel != "conv3d_bias_act") ++direct3;
+      if (l.program == "conv3d_rows" || l.program == "conv3d_interleaved" || l.program == "conv3d_head") ++direct3;
     }
     MESSAGE(name << ": " << ran.size() << " launches; Winograd " << wino << " (F(4) " << wino4 << "), CLBlast GEMMs "
                  << gemm3 << " in 3D / " << gemm2 << " in 2D layers, direct conv3d " << direct3);

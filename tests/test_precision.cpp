@@ -164,7 +164,7 @@ TEST_CASE("fp16 conv3d direct on the device default mapping: k 1 and 3, stride 1
   direct_half_cases(0, 0, 0);
 }
 
-// The interleaved mapping (cl/conv3d.cl XINTERLEAVE) with staging off and the head kernel for the
+// The interleaved mapping (cl/conv3d_interleaved.cl) with staging off and the head kernel for the
 // 32 -> 1 case, and with staging on and the head kernel off: half loads there too.
 TEST_CASE("fp16 conv3d direct on the interleaved mapping: staging off + head kernel, staging on") {
   direct_half_cases(3, 1, 2);

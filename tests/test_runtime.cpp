@@ -195,7 +195,7 @@ TEST_CASE("the test suite's kernels are not part of the library; a library progr
   } catch (const dvanet::DeviceError& e) {
     CHECK(std::string(e.what()).find("no embedded OpenCL program named 'runtime_test'") != std::string::npos);
   }
-  CHECK_THROWS_AS(c.add_programs({{"conv3d", "__kernel void f() {}"}}), dvanet::DeviceError);
+  CHECK_THROWS_AS(c.add_programs({{"conv3d_rows", "__kernel void f() {}"}}), dvanet::DeviceError);
 }
 
 TEST_CASE("Settings::fault_at arms fault injection when the Context is constructed") {

@@ -1,4 +1,5 @@
-// 2D convolution: direct OpenCL kernels (cl/conv2d.cl) and an im2col + CLBlast SGEMM path.
+// 2D convolution: direct OpenCL kernels (cl/conv2d_dense.cl,
+// cl/conv2d_pointwise.cl, cl/conv2d_depthwise.cl) and an im2col + CLBlast SGEMM path (cl/im2col2d.cl).
 //
 // Path selection: OpSettings::conv2d_path (ModelOptions::conv2d_path, DVANET_CONV2D=auto|direct|clblast),
 // read at every call; Auto (default) takes the layer's entry of the per-layer table (conv_path()). Depthwise convolutions always use the direct kernel.
@@ -51,7 +52,7 @@ VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
   return t;
 }
 
-// The dense kernel's channel-vector variant (cl/conv2d.cl, -DCHV=1): OpSettings::conv2d_dense_map
+// The dense kernel's channel-vector variant (cl/conv2d_dense.cl, -DCHV=1): OpSettings::conv2d_dense_map
 // (DVANET_CONV2D_DENSE), by default on CPUs unless the settings or a tuning file set the dense
 // kernel's (VW, XV), which select the pixel-vector variant.
 // kChvPixels output pixels per work-item: 8 accumulators (AVX2 has 16 registers; 12 pixels spill the
@@ -136,7 +137,7 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
     else if (chunk >= size_t(Wo))
       chunk = chunk / size_t(Wo) * size_t(Wo);
     const rt::Buffer& col = ctx.scratch("conv2d.im2col", chunk * col_bytes_per_px);  // allocated once
-    cl_kernel k = ctx.kernel("conv2d", "im2col", opts);
+    cl_kernel k = ctx.kernel("im2col2d", "im2col", opts);
     for (size_t q0 = 0; q0 < size_t(P); q0 += chunk) {
       const int n = int(std::min(chunk, size_t(P) - q0));
       rt::set_args(k, where.c_str(), in, in_scale ? in_scale->buf : w.bias, col, w.cin, H, W, Wo, int(q0), n);
@@ -144,7 +145,7 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
       gemm(col.get(), 0, size_t(n), size_t(n), q0);
     }
   }
-  cl_kernel k = ctx.kernel("conv2d", "bias_act", opts);
+  cl_kernel k = ctx.kernel("im2col2d", "bias_act", opts);
   rt::set_args(k, where.c_str(), out, w.bias, residual ? residual->buf : w.bias, P, w.cout);
   ctx.launch(k, {size_t(P), size_t(w.cout)}, conv_local(ctx, {16, 4}, {64, 1}), where + " bias_act");
 }
@@ -238,12 +239,12 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   const rt::Buffer& res_buf = residual ? residual->buf : w.bias;
   const rt::Buffer& scale_buf = in_scale ? in_scale->buf : w.bias;
   if (dw) {
-    cl_kernel k = ctx.kernel("conv2d", "conv2d_depthwise", opts);
+    cl_kernel k = ctx.kernel("conv2d_depthwise", "conv2d_depthwise", opts);
     rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, Ho, Wo);
     ctx.launch(k, {size_t(ceil_div(Wo, tile)), size_t(Ho), size_t(w.cout)}, conv_local(ctx, {4, 4, 1}, {32, 2, 1}),
                where);
   } else if (pw) {
-    // Vector (CPU) tiles read a repacked copy of the input (see cl/conv2d.cl); scalar (GPU) tiles
+    // Vector (CPU) tiles read a repacked copy of the input (see cl/conv2d_pointwise.cl); scalar (GPU) tiles
     // read the tensor directly.
     const bool packed = vt.vw > 1;
     opts += packed ? " -DPACKED=1" : " -DPACKED=0";
@@ -253,11 +254,11 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
       const size_t ntiles = size_t(ceil_div(P, tile));
       // The context's scratch: allocated on the first call, reused by every 1x1 layer after it.
       pk = &ctx.scratch("conv2d.packed_input", ntiles * tile * w.cin * sizeof(float));
-      cl_kernel kp = ctx.kernel("conv2d", "pack_pixels", opts);
+      cl_kernel kp = ctx.kernel("conv2d_pointwise", "pack_pixels", opts);
       rt::set_args(kp, where.c_str(), in, scale_buf, *pk, w.cin, P);
       ctx.launch(kp, {ntiles * tile, size_t(w.cin)}, conv_local(ctx, {16, 4}, {64, 1}), where + " pack");
     }
-    cl_kernel k = ctx.kernel("conv2d", "conv2d_pointwise", opts);
+    cl_kernel k = ctx.kernel("conv2d_pointwise", "conv2d_pointwise", opts);
     if (packed)
       rt::set_args(k, where.c_str(), *pk, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
     else
@@ -270,7 +271,7 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
     const bool chv = dense_chv(ctx);
     const int px = chv ? kChvPixels : tile;
     if (chv) opts += " -DCHV=1 -DXB=" + std::to_string(kChvPixels);
-    cl_kernel k = ctx.kernel("conv2d", "conv2d_dense", opts);
+    cl_kernel k = ctx.kernel("conv2d_dense", "conv2d_dense", opts);
     rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, w.cout, Ho, Wo);
     ctx.launch(k, {size_t(ceil_div(Wo, px)), size_t(Ho), size_t(ceil_div(w.cout, kDenseCoutTile))},
                conv_local(ctx, {4, 4, 1}, {32, 2, 1}), where);

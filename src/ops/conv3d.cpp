@@ -1,4 +1,5 @@
-// conv3d: direct, register-tiled 3D convolution (cl/conv3d.cl).
+// conv3d: direct, register-tiled 3D convolution (cl/conv3d_rows.cl, cl/conv3d_interleaved.cl,
+// cl/conv3d_head.cl; their shared window loop in cl/conv3d_direct_common.cl).
 //
 // Each work-item computes `cob` consecutive output channels (one OpenCL vector) times `xb`
 // consecutive output x positions of one output row. The weights are packed at upload as
@@ -7,7 +8,7 @@
 // tuning file, or the settings (OpSettings::conv3d_cob/xb, DVANET_CONV3D_TILE=<cob>x<xb>); weights
 // keep the tile they were packed with, and a launch with another one is refused.
 //
-// Second path: im2col3d + CLBlast SGEMM, selected per call by OpSettings::conv3d_path (DVANET_CONV3D)
+// Second path: im2col3d (cl/im2col3d.cl) + CLBlast SGEMM, selected per call by OpSettings::conv3d_path (DVANET_CONV3D)
 // = CLBlast, or with Auto by the layer's entry of the per-layer table (runtime/tuning.hpp), which can
 // also choose the Winograd variant (F(2), F(4), chunked F(2)) or the direct tile of one layer.
 // Weights uploaded while that path is selected hold the packed layout followed by the plain PyTorch
@@ -147,7 +148,7 @@ static size_t linear_local(const rt::Context& ctx, cl_kernel k, const std::strin
   return std::max<size_t>(1, l);
 }
 
-// The interleaved mapping's work-group and staging (cl/conv3d.cl, XINTERLEAVE): LW work-items along
+// The interleaved mapping's work-group and staging (cl/conv3d_interleaved.cl): LW work-items along
 // x (a GPU warp: 32; a CPU runtime's SIMD width: 8), LC channel blocks (all of them where LW*LC fits
 // 256 work-items and the device, else the largest divisor of ncb that fits), and the input rows
 // staged in local memory where it is the device's own (CL_LOCAL) and CIC channels' rows fit.
@@ -185,7 +186,7 @@ static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int s
 }
 
 
-// Launches cl/conv3d.cl. The output plane may be larger than the input's (k == 1 only): positions
+// Launches the direct conv3d: conv3d_head, conv3d_interleaved or conv3d_rows. The output plane may be larger than the input's (k == 1 only): positions
 // outside the input read as zeros.
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
@@ -213,7 +214,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   // coalesced, Cin split over the work-group's second axis; Intel's CPU runtime, which maps
   // neighbouring work-items onto SIMD lanes), or where the settings force it.
   if (cout == 1 && t.cob == 1 && (head == 2 || (head == 0 && defaults(ctx).conv3d_head))) {
-    // conv3d_head (cl/conv3d.cl HEAD): LW along x, LC input-channel slices (a power of two),
+    // conv3d_head (cl/conv3d_head.cl): LW along x, LC input-channel slices (a power of two),
     // XB positions per work-item (the settings' tile, else 4).
     const auto& ops = ctx.settings().ops;
     int lw = lw_set ? lw_set : defaults(ctx).head_lw;
@@ -228,7 +229,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
       std::ostringstream opt;
       opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=1 -DXB=" << xb << " -DXINTERLEAVE=1 -DHEAD=1 -DLW=" << lw
           << " -DLC=" << lc << half_opt(half);
-      cl_kernel kern = ctx.kernel("conv3d", "conv3d_head", opt.str());
+      cl_kernel kern = ctx.kernel("conv3d_head", "conv3d_head", opt.str());
       size_t cap = ctx.kernel_work_group(kern, where);
       if (ctx.limits().max_work_group) cap = cap ? std::min(cap, ctx.limits().max_work_group) : ctx.limits().max_work_group;
       if (cap && size_t(lw) * lc > cap && (lc > 1 || lw > 1)) {
@@ -256,7 +257,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
           << " -DXINTERLEAVE=1 -DLW=" << p.lw << " -DLC=" << p.lc << " -DLSTAGE=" << (p.cic ? 1 : 0);
       if (p.cic) opt << " -DCIC=" << p.cic;
       opt << half_opt(half);
-      cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
+      cl_kernel kern = ctx.kernel("conv3d_interleaved", "conv3d", opt.str());
       const size_t kwg = ctx.kernel_work_group(kern, where);
       if (kwg && size_t(p.lw) * p.lc > kwg) {
         // The compiled kernel cannot run that many work-items (registers): fewer channel blocks, then
@@ -283,7 +284,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   std::ostringstream opt;
   opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb << " -DLINEAR=" << (linear ? 1 : 0)
       << half_opt(half);
-  cl_kernel kern = ctx.kernel("conv3d", "conv3d", opt.str());
+  cl_kernel kern = ctx.kernel("conv3d_rows", "conv3d", opt.str());
   rt::set_args(kern, where.c_str(), in, wbuf, bbuf, residual ? residual : out, out, cin, D, H, W, cout, Do, Ho, Wo,
                act_code(act), residual ? 1 : 0);
   const size_t nxt = size_t((Wo + t.xb - 1) / t.xb);
@@ -362,7 +363,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
     else if (chunk >= size_t(Wo))
       chunk = chunk / size_t(Wo) * size_t(Wo);
     const rt::Buffer& col = ctx.scratch("conv3d.im2col", chunk * col_bytes_per_px);
-    cl_kernel k = ctx.kernel("conv3d", "im2col3d", opts);
+    cl_kernel k = ctx.kernel("im2col3d", "im2col3d", opts);
     for (size_t q0 = 0; q0 < P; q0 += chunk) {
       const int n = int(std::min(chunk, P - q0));
       rt::set_args(k, where.c_str(), in, col, w.cin, D, H, W, Ho, Wo, int(q0), n);
@@ -370,7 +371,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
       gemm(col.get(), size_t(n), q0);
     }
   }
-  cl_kernel k = ctx.kernel("conv3d", "conv3d_bias_act", opts);
+  cl_kernel k = ctx.kernel("im2col3d", "conv3d_bias_act", opts);
   rt::set_args(k, where.c_str(), out, w.bias, residual ? residual->buf : w.bias, int(P), w.cout,
                act_code(act), residual ? 1 : 0);
   ctx.launch(k, {P, size_t(w.cout)}, local_size(ctx, {16, 4}), where + " bias_act");

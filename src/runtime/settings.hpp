@@ -26,7 +26,7 @@ using dvanet::Precision;
 struct OpSettings {
   Conv2dPath conv2d_path = Conv2dPath::Auto;  // Auto: the tuning's per-layer table, else direct
   int conv2d_vw = 0, conv2d_xv = 0;  // 0, 0: the device's default or tuned tile; else VW 1|4|8, XV 1..8
-  // Variant of the dense conv2d kernel (cl/conv2d.cl): 0 = the device's default (channels on CPUs
+  // Variant of the dense conv2d kernel (cl/conv2d_dense.cl): 0 = the device's default (channels on CPUs
   // unless a (VW, XV) is set above or tuned, pixels on GPUs), 1 = pixels (VW x XV pixels x 8 channels,
   // the weights broadcast), 2 = channels (-DCHV=1: 8 channels in a vector x 8 pixels, the inputs
   // broadcast). Both give the same numbers up to rounding.
@@ -36,7 +36,7 @@ struct OpSettings {
   int winograd_m = 2;                 // 2 or 4
   // Mapping of the direct conv3d kernel: 0 = the device's default (rows on CPUs, linear on GPUs),
   // 1 = rows (global {x tiles, channel blocks, rows}), 2 = linear ((row, x tile) in one dimension,
-  // branch-free borders, work-group from the kernel's preferred multiple); cl/conv3d.cl, LINEAR.
+  // branch-free borders, work-group from the kernel's preferred multiple); cl/conv3d_rows.cl, LINEAR.
   // 3 = interleaved (-DXINTERLEAVE=1: a work-group of LW x LC work-items owns LW*XB positions of one
   // row, work-item l the positions l + xx*LW, so neighbouring work-items touch neighbouring addresses).
   int conv3d_map = 0;
@@ -46,7 +46,7 @@ struct OpSettings {
   int conv3d_lw = 0, conv3d_lc = 0;
   int conv3d_stage = 0;
   // The Cout == 1 layers (the classifier heads): 0 = the device's default, 1 = the direct kernel's
-  // mapping as above, 2 = the dedicated reduction kernel (cl/conv3d.cl HEAD; DVANET_CONV3D_HEAD).
+  // mapping as above, 2 = the dedicated reduction kernel (cl/conv3d_head.cl; DVANET_CONV3D_HEAD).
   int conv3d_head = 0;
   // Work-item layout of the whole-block Winograd kernel: 0 = the device's default (cpu on CPUs, gpu on
   // GPUs), 1 = cpu (channel-lane transforms, cl/conv3d_winograd.cl CH_OUT / IN4), 2 = gpu (one channel
