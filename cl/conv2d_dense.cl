@@ -1,8 +1,7 @@
 // Dense KxK 2D convolution (src/ops/conv2d.cpp): out = act(conv(in * scale) + bias + residual),
 // options and layouts in conv2d_common.cl. Two variants of the one kernel, by -DCHV: the pixel-vector
 // one (default; VW x XV pixels x COUT_T channels, the GPU tile with VW 1) and the channel-vector one
-// (-DCHV=1 -DXB=<pixels>, CPUs). The variant's body is an always-inlined function (no restrict on its
-// pointers: see store_tile in conv3d_common.cl; the kernel's own apply).
+// (-DCHV=1 -DXB=<pixels>, CPUs).
 
 #include "common.cl"
 #include "conv2d_common.cl"
@@ -11,14 +10,6 @@
 #define CHV 0
 #endif
 #if CHV
-// Dense KxK convolution, channel-vector variant (CPUs, the default there). global = {ceil(Wo/XB), Ho,
-// ceil(Cout/8)}. Each work-item: the 8 output channels of one weight block (one float8: the block's 8
-// weights of a tap are contiguous) x XB consecutive pixels of one output row. Per input row and tap
-// kx it loads one weight vector and uses it for all XB pixels (XB FMAs of 8 lanes), broadcasting each
-// input value: a weight is loaded once per XB outputs (not once per output as with -DVW=8, whose 8
-// broadcast weights serve one input vector), and the row's (XB-1)*STRIDE + K input values are each
-// read by up to K taps from L1. Bias and activation are applied on the channel vectors; the store
-// transposes through a private array (outputs are NCHW). Needs COUT_T = 8.
 #if COUT_T != 8
 #error "CHV needs COUT_T 8"
 #endif
@@ -26,11 +17,28 @@
 #define XB 8
 #endif
 static inline float8 act8(float8 v) { ACT_SWITCH(float8, v, ACT) }
+#endif
 
-static inline __attribute__((always_inline)) void conv2d_dense_channels(__global const float* in, __global const float* wt,
-                                                                  __global const float* bias, __global const float* res,
-                                                                  __global const float* scale, __global float* out,
-                                                                  int Cin, int H, int W, int Cout, int Ho, int Wo) {
+// The pixel-vector variant. global = {ceil(Wo/TILE), Ho, ceil(Cout/COUT_T)}.
+// Each work-item: COUT_T output channels x TILE pixels of one output row. With VW = 1 (GPUs) the
+// (TILE-1)*STRIDE + K input values of a row that the tile's taps read are loaded once per input row
+// into registers and shared by the K taps along x (adjacent work-items read adjacent pixels); with
+// vectors (VW 4/8) each tap kx reloads its (unaligned, L1-resident) vectors instead, cheaper on CPUs
+// than shifting vectors across lanes.
+//
+// The channel-vector variant (-DCHV=1; CPUs, the default there). global = {ceil(Wo/XB), Ho,
+// ceil(Cout/8)}. Each work-item: the 8 output channels of one weight block (one float8: the block's 8
+// weights of a tap are contiguous) x XB consecutive pixels of one output row. Per input row and tap
+// kx it loads one weight vector and uses it for all XB pixels (XB FMAs of 8 lanes), broadcasting each
+// input value: a weight is loaded once per XB outputs (not once per output as with -DVW=8, whose 8
+// broadcast weights serve one input vector), and the row's (XB-1)*STRIDE + K input values are each
+// read by up to K taps from L1. Bias and activation are applied on the channel vectors; the store
+// transposes through a private array (outputs are NCHW). Needs COUT_T = 8.
+__kernel void conv2d_dense(__global const float* restrict in, __global const float* restrict wt,
+                           __global const float* restrict bias, __global const float* restrict res,
+                           __global const float* restrict scale, __global float* restrict out, int Cin, int H,
+                           int W, int Cout, int Ho, int Wo) {
+#if CHV
   const int gx = get_global_id(0), oy = get_global_id(1), cb = get_global_id(2);
   const int x0 = gx * XB;
   if (x0 >= Wo || oy >= Ho || cb * 8 >= Cout) return;
@@ -119,18 +127,7 @@ static inline __attribute__((always_inline)) void conv2d_dense_channels(__global
 #endif
       }
   }
-}
 #else
-// Dense KxK convolution. global = {ceil(Wo/TILE), Ho, ceil(Cout/COUT_T)}.
-// Each work-item: COUT_T output channels x TILE pixels of one output row. With VW = 1 (GPUs) the
-// (TILE-1)*STRIDE + K input values of a row that the tile's taps read are loaded once per input row
-// into registers and shared by the K taps along x (adjacent work-items read adjacent pixels); with
-// vectors (VW 4/8) each tap kx reloads its (unaligned, L1-resident) vectors instead, cheaper on CPUs
-// than shifting vectors across lanes.
-static inline __attribute__((always_inline)) void conv2d_dense_pixels(__global const float* in, __global const float* wt,
-                                                                  __global const float* bias, __global const float* res,
-                                                                  __global const float* scale, __global float* out,
-                                                                  int Cin, int H, int W, int Cout, int Ho, int Wo) {
   const int gx = get_global_id(0), oy = get_global_id(1), cb = get_global_id(2);
   const int x0 = gx * TILE;
   if (x0 >= Wo || oy >= Ho || cb * COUT_T >= Cout) return;
@@ -225,17 +222,5 @@ static inline __attribute__((always_inline)) void conv2d_dense_pixels(__global c
       epilogue(acc[o], bias[co], res + off, out + off, n);
     }
   }
-}
-#endif
-
-// global = {ceil(Wo/px), Ho, ceil(Cout/COUT_T)}, px = XB (CHV) or TILE.
-__kernel void conv2d_dense(__global const float* restrict in, __global const float* restrict wt,
-                           __global const float* restrict bias, __global const float* restrict res,
-                           __global const float* restrict scale, __global float* restrict out, int Cin, int H,
-                           int W, int Cout, int Ho, int Wo) {
-#if CHV
-  conv2d_dense_channels(in, wt, bias, res, scale, out, Cin, H, W, Cout, Ho, Wo);
-#else
-  conv2d_dense_pixels(in, wt, bias, res, scale, out, Cin, H, W, Cout, Ho, Wo);
 #endif
 }

@@ -35,6 +35,9 @@
 #define IL_LOCAL 5
 
 #ifdef LW
+#ifndef LC
+#define LC 1  // work-group extent along the second axis (channel blocks, or conv3d_head's slices)
+#endif
 #define XT (LW * XB)                  // output x positions of one work-group
 #define SEG ((XT - 1) * STRIDE + K)  // the input columns they read, per input row
 #define SEGE ((SEG + 1) / 2)           // stride 2, staged: the even columns of a row come first
@@ -73,7 +76,8 @@ static inline __attribute__((always_inline)) void accum_taps(VEC* acc, int mode,
   for (int kx = 0; kx < K; ++kx) {
     const VEC wv = mode <= ROW_MASKED ? WVLOAD(kx, wr) : WVLOAD_A(kx, wr);
 #pragma unroll
-    for (int xx = 0; xx < XB; ++xx) acc[xx] = fma((VEC)(tap_value(mode, v, in, rb, lrow, xm, xx, kx)), wv, acc[xx]);
+    for (int xx = 0; xx < XB; ++xx)
+      acc[xx] = fma((VEC)(tap_value(mode, v, in, rb, lrow, xm, xx, kx)), wv, acc[xx]);
   }
 }
 

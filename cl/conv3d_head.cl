@@ -12,9 +12,6 @@
 #ifndef LW
 #error "conv3d_head needs -DLW"
 #endif
-#ifndef LC
-#define LC 1
-#endif
 
 #include "common.cl"
 #include "conv3d_common.cl"

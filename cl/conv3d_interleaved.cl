@@ -19,9 +19,6 @@
 #ifndef LW
 #error "conv3d_interleaved needs -DLW"
 #endif
-#ifndef LC
-#define LC 1
-#endif
 #ifndef LSTAGE
 #define LSTAGE 0
 #endif

@@ -102,9 +102,9 @@ static inline __attribute__((always_inline)) void deconv_pairs(VEC* acc, __globa
 
 // deconv_pairs for np = 1, 2 or 4 pairs, each a copy with its constant NP (INSIDE a literal at each
 // call, so four copies in all).
-static inline __attribute__((always_inline)) void deconv_np(VEC* acc, __global const DV_T* in0, __global const DV_T* w0p,
-                                                     const int4 ioff, const int4 woff, int Cin, int cstride,
-                                                     int nvalid, int np, const bool INSIDE) {
+static inline __attribute__((always_inline)) void deconv_np(VEC* acc, __global const DV_T* in0,
+                                                     __global const DV_T* w0p, const int4 ioff, const int4 woff,
+                                                     int Cin, int cstride, int nvalid, int np, const bool INSIDE) {
   if (np == 1)
     deconv_pairs(acc, in0, w0p, ioff, woff, Cin, cstride, nvalid, 1, INSIDE);
   else if (np == 2)

@@ -4,6 +4,23 @@
 // -DDV_HALF=1: the low-resolution input (in, logits) is stored as half (common.cl); outputs stay float.
 #include "common.cl"
 
+// Source sample i0 of destination coordinate dst at scale s (PyTorch's, above), the next one *i1
+// (clamped to n - 1) and its weight *l1.
+static inline __attribute__((always_inline)) int src_sample(float s, int dst, int n, int* i1, float* l1) {
+  const float f = s * (float)dst;
+  const int i0 = (int)f;
+  *i1 = i0 + (i0 < n - 1 ? 1 : 0);
+  *l1 = f - (float)i0;
+  return i0;
+}
+
+// Bilinear value of plane p from its elements at offsets o00 (row y0, column x0), o01 (y0, x1),
+// o10 (y1, x0) and o11 (y1, x1) with the row weights ly0, ly1 and column weights lx0, lx1.
+static inline __attribute__((always_inline)) float bilerp(__global const DV_T* p, int o00, int o01, int o10, int o11,
+                                                       float ly0, float ly1, float lx0, float lx1) {
+  return ly0 * (lx0 * DV_LD(p, o00) + lx1 * DV_LD(p, o01)) + ly1 * (lx0 * DV_LD(p, o10) + lx1 * DV_LD(p, o11));
+}
+
 // {C,d,h,w} -> {C,D,H,W}. Global range {W, H, C*D}.
 __kernel void upsample_trilinear(__global const DV_T* restrict in, __global float* restrict out, int C, int d,
                                  int h, int w, int D, int H, int W, float sz, float sy, float sx) {
@@ -13,17 +30,16 @@ __kernel void upsample_trilinear(__global const DV_T* restrict in, __global floa
   if (x >= W || y >= H || cz >= C * D) return;
   const int c = cz / D;
   const int z = cz - c * D;
-  const float fz = sz * (float)z, fy = sy * (float)y, fx = sx * (float)x;
-  const int z0 = (int)fz, y0 = (int)fy, x0 = (int)fx;
-  const int z1 = z0 + (z0 < d - 1 ? 1 : 0), y1 = y0 + (y0 < h - 1 ? 1 : 0), x1 = x0 + (x0 < w - 1 ? 1 : 0);
-  const float lz1 = fz - (float)z0, ly1 = fy - (float)y0, lx1 = fx - (float)x0;
+  int z1, y1, x1;
+  float lz1, ly1, lx1;
+  const int z0 = src_sample(sz, z, d, &z1, &lz1), y0 = src_sample(sy, y, h, &y1, &ly1);
+  const int x0 = src_sample(sx, x, w, &x1, &lx1);
   const float lz0 = 1.0f - lz1, ly0 = 1.0f - ly1, lx0 = 1.0f - lx1;
   __global const DV_T* p0 = in + (c * d + z0) * h * w;
   __global const DV_T* p1 = in + (c * d + z1) * h * w;
-  const float a = ly0 * (lx0 * DV_LD(p0, y0 * w + x0) + lx1 * DV_LD(p0, y0 * w + x1)) +
-                  ly1 * (lx0 * DV_LD(p0, y1 * w + x0) + lx1 * DV_LD(p0, y1 * w + x1));
-  const float b = ly0 * (lx0 * DV_LD(p1, y0 * w + x0) + lx1 * DV_LD(p1, y0 * w + x1)) +
-                  ly1 * (lx0 * DV_LD(p1, y1 * w + x0) + lx1 * DV_LD(p1, y1 * w + x1));
+  const int o00 = y0 * w + x0, o01 = y0 * w + x1, o10 = y1 * w + x0, o11 = y1 * w + x1;
+  const float a = bilerp(p0, o00, o01, o10, o11, ly0, ly1, lx0, lx1);
+  const float b = bilerp(p1, o00, o01, o10, o11, ly0, ly1, lx0, lx1);
   out[(cz * H + y) * W + x] = lz0 * a + lz1 * b;
 }
 
@@ -69,33 +85,30 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
   const int xb = get_global_id(0) * XV;
   const int y = get_global_id(1);
   if (xb >= W || y >= H) return;
-  const float fy = sy * (float)y;
-  const int y0 = (int)fy;
-  const int y1 = y0 + (y0 < h - 1 ? 1 : 0);
-  const float ly1 = fy - (float)y0, ly0 = 1.0f - ly1;
+  int y1;
+  float ly1;
+  const int y0 = src_sample(sy, y, h, &y1, &ly1);
+  const float ly0 = 1.0f - ly1;
 #if STREAM
   // GPUs (XV 1): no per-pixel array of the DL plane values (indexed by the computed plane z0, GPU
   // compilers put it in a stack frame or scratch: tools/gpu/compile_matrix.py). Each pass walks the
   // disparities in order and keeps the two planes d falls between, recomputing a plane's bilinear
   // value from the logits when d moves past it (each plane once per pass; every work-item of a
   // launch is at the same d, so the refill branch does not diverge).
-  const float fx = sx * (float)xb;
-  const int x0 = (int)fx;
-  const int x1 = x0 + (x0 < w - 1 ? 1 : 0);
-  const float lx1 = fx - (float)x0, lx0 = 1.0f - lx1;
+  int x1;
+  float lx1;
+  const int x0 = src_sample(sx, xb, w, &x1, &lx1);
+  const float lx0 = 1.0f - lx1;
   const int hw = h * w, o00 = y0 * w + x0, o01 = y0 * w + x1, o10 = y1 * w + x0, o11 = y1 * w + x1;
-#define BVAL(k, i)                                                                                   \
-  (ly0 * (lx0 * DV_LD(logits + (k) * hw, o00) + lx1 * DV_LD(logits + (k) * hw, o01)) +               \
-   ly1 * (lx0 * DV_LD(logits + (k) * hw, o10) + lx1 * DV_LD(logits + (k) * hw, o11)))
+#define BVAL(k, i) bilerp(logits + (k) * hw, o00, o01, o10, o11, ly0, ly1, lx0, lx1)
 #define PASS_BEGIN \
   int zc = -2;     \
   float v0 = 0.0f, v1 = 0.0f;
 #define VAL(dd, out_v)                                   \
   {                                                      \
-    const float fz = sz * (float)(dd);                   \
-    const int z0 = (int)fz;                              \
-    const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);           \
-    const float lz1 = fz - (float)z0;                    \
+    int z1;                                              \
+    float lz1;                                           \
+    const int z0 = src_sample(sz, (dd), DL, &z1, &lz1);  \
     if (z0 != zc) {                                      \
       v0 = z0 == zc + 1 ? v1 : BVAL(z0, 0);              \
       v1 = BVAL(z1, 0);                                  \
@@ -108,24 +121,21 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
   float b[DL * XV];
   for (int i = 0; i < XV; ++i) {
     const int x = min(xb + i, W - 1);  // lanes past the row end repeat the last pixel (not written)
-    const float fx = sx * (float)x;
-    const int x0 = (int)fx;
-    const int x1 = x0 + (x0 < w - 1 ? 1 : 0);
-    const float lx1 = fx - (float)x0, lx0 = 1.0f - lx1;
-    for (int k = 0; k < DL; ++k) {
-      __global const DV_T* p = logits + k * h * w;
-      b[k * XV + i] = ly0 * (lx0 * DV_LD(p, y0 * w + x0) + lx1 * DV_LD(p, y0 * w + x1)) +
-                      ly1 * (lx0 * DV_LD(p, y1 * w + x0) + lx1 * DV_LD(p, y1 * w + x1));
-    }
+    int x1;
+    float lx1;
+    const int x0 = src_sample(sx, x, w, &x1, &lx1);
+    const float lx0 = 1.0f - lx1;
+    for (int k = 0; k < DL; ++k)
+      b[k * XV + i] =
+          bilerp(logits + k * h * w, y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1, ly0, ly1, lx0, lx1);
   }
 #define BVAL(k, i) b[(k) * XV + (i)]
 #define PASS_BEGIN
 #define VAL(dd, out_v)                                                  \
   {                                                                     \
-    const float fz = sz * (float)(dd);                                  \
-    const int z0 = (int)fz;                                             \
-    const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);                          \
-    const float lz1 = fz - (float)z0;                                   \
+    int z1;                                                             \
+    float lz1;                                                          \
+    const int z0 = src_sample(sz, (dd), DL, &z1, &lz1);                 \
     out_v = (1.0f - lz1) * RLOAD(z0, b) + lz1 * RLOAD(z1, b);           \
   }
 #endif
@@ -162,10 +172,9 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
       const int lo = max(0, (int)ceil(dh - 2.0f)), hi = min(maxdisp - 1, (int)floor(dh + 2.0f));
       float mass = 0.0f;
       for (int d = lo; d <= hi; ++d) {
-        const float fz = sz * (float)d;
-        const int z0 = (int)fz;
-        const int z1 = z0 + (z0 < DL - 1 ? 1 : 0);
-        const float lz1 = fz - (float)z0;
+        int z1;
+        float lz1;
+        const int z0 = src_sample(sz, d, DL, &z1, &lz1);
         const float v = (1.0f - lz1) * BVAL(z0, i) + lz1 * BVAL(z1, i);
         mass += exp(v - ms[i]);
       }
