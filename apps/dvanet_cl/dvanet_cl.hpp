@@ -11,6 +11,7 @@
 
 #include "cli_util.hpp"
 #include "dvanet/dvanet.hpp"
+#include "io/calib.hpp"
 #include "io/outputs.hpp"
 
 namespace dvanet::cl_app {
@@ -57,12 +58,11 @@ struct Args {
 Args parse_args(int argc, char** argv);
 
 // Metric outputs (depth, point cloud) from --calib / --focal / --baseline / --doffs.
-struct Metric {
+// The camera of metric depth: a calibration (focal, baseline, doffs, the principal point where
+// has_principal_point, the calibrated image size where width and height are set) and where it came
+// from; `on` where there is one.
+struct Metric : io::Calib {
   bool on = false;
-  double focal = 0, baseline = 0, doffs = 0;
-  bool has_pp = false;
-  double cx = 0, cy = 0;
-  int calib_w = 0, calib_h = 0;
   std::string calib_path;
 };
 

@@ -39,16 +39,8 @@ Metric make_metric(const Args& a) {
   if (!a.rectify.empty()) return rectified_metric(a);  // rectify.cpp
   Metric m;
   if (!a.calib.empty()) {
-    const io::Calib c = io::read_calib(a.calib);
+    static_cast<io::Calib&>(m) = io::read_calib(a.calib);
     m.on = true;
-    m.focal = c.focal;
-    m.baseline = c.baseline;
-    m.doffs = c.doffs;
-    m.has_pp = c.has_principal_point;
-    m.cx = c.cx;
-    m.cy = c.cy;
-    m.calib_w = c.width;
-    m.calib_h = c.height;
     m.calib_path = a.calib;
   }
   if (a.focal) m.focal = *a.focal;
@@ -176,13 +168,13 @@ double process_pair(Model& model, const Options& o, const Pair& p, const Loaded&
   }
   if (metric.on) {
     const Metric& m = metric;
-    if (!o.args.quiet && m.calib_w > 0 && m.calib_h > 0 && (m.calib_w != W || m.calib_h != H))
+    if (!o.args.quiet && m.width > 0 && m.height > 0 && (m.width != W || m.height != H))
       std::fprintf(stderr, "dvanet_cl: warning: %s is for %dx%d images but %s is %dx%d; the metric outputs assume it fits\n",
-                   m.calib_path.c_str(), m.calib_w, m.calib_h, p.stem.c_str(), W, H);
+                   m.calib_path.c_str(), m.width, m.height, p.stem.c_str(), W, H);
     const auto depth = io::metric_depth(out.disparity, m.focal, m.baseline, m.doffs);
     files.add(path("_depth.pfm"), io::encode_pfm(depth, W, H));
     if (o.args.ply) {
-      const double cx = m.has_pp ? m.cx : (W - 1) / 2.0, cy = m.has_pp ? m.cy : (H - 1) / 2.0;
+      const double cx = m.has_principal_point ? m.cx : (W - 1) / 2.0, cy = m.has_principal_point ? m.cy : (H - 1) / 2.0;
       files.add(path(".ply"), io::encode_ply(io::point_cloud(depth, im.left, m.focal, cx, cy)));
     }
   }

@@ -50,7 +50,7 @@ Metric rectified_metric(const Args& a) {
                           "comes from the calibration");
   Metric m;
   m.on = true;  // the camera itself is filled per pair (it depends on the image size)
-  m.has_pp = true;
+  m.has_principal_point = true;
   for (const auto& f : a.rectify) m.calib_path += (m.calib_path.empty() ? "" : " + ") + f;
   return m;
 }
@@ -65,10 +65,10 @@ Loaded rectify_pair(const PairRectifier& r, const Loaded& im, Metric* metric) {
   metric->focal = rect.focal();
   metric->baseline = rect.baseline();
   metric->doffs = 0;
-  metric->has_pp = true;
+  metric->has_principal_point = true;
   metric->cx = rect.cx();
   metric->cy = rect.cy();
-  metric->calib_w = metric->calib_h = 0;  // the size was checked against the calibration's
+  metric->width = metric->height = 0;  // the size was checked against the calibration's
   return out;
 }
 

@@ -14,13 +14,7 @@ namespace net::cost {
 namespace {
 constexpr double F = 4;  // bytes per float
 LayerCost make(const char* kind, double flops, double read, double written, double gemm = 0) {
-  LayerCost c;
-  c.kind = kind;
-  c.flops = flops;
-  c.gemm_flops = gemm;
-  c.bytes_read = read;
-  c.bytes_written = written;
-  return c;
+  return LayerCost{kind, flops, gemm, read, written};
 }
 double ceil_div(double a, double b) { return double((long long)((a + b - 1) / b)); }
 }  // namespace

@@ -171,12 +171,7 @@ ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const 
     throw InputError(where + ": " + std::to_string(bias.size()) + " biases, expected " + std::to_string(cout));
 
   ConvWeights cw;
-  cw.cin = cin;
-  cw.cout = cout;
-  cw.k = k;
-  cw.stride = stride;
-  cw.groups = groups;
-  cw.name = name;
+  set_geometry(cw, cin, cout, k, stride, groups, name);
   std::vector<float> dev, b;
   if (is_depthwise(cin, cout, groups)) {
     dev = w;  // [C][k][k]

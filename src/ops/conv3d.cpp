@@ -88,12 +88,7 @@ ConvWeights upload_weights(rt::Context& ctx, ConvWeights cw, const std::vector<f
   cw.half = weights_half(ctx);
   cw.weight = ctx.upload_values(dev, cw.half, name + ".weight");
   cw.bias = upload_floats(ctx, bias, name + ".bias");
-  cw.cin = cin;
-  cw.cout = cout;
-  cw.k = k;
-  cw.stride = stride;
-  cw.groups = 1;
-  cw.name = name;
+  set_geometry(cw, cin, cout, k, stride, 1, name);
   return cw;
 }
 

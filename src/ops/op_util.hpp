@@ -77,6 +77,16 @@ inline rt::Buffer upload_floats(rt::Context& ctx, const std::vector<float>& v, c
   return b;
 }
 
+// Sets the geometry and the name of a convolution's weights (conv2d_weights, the 3D upload).
+inline void set_geometry(ConvWeights& w, int cin, int cout, int k, int stride, int groups, const std::string& name) {
+  w.cin = cin;
+  w.cout = cout;
+  w.k = k;
+  w.stride = stride;
+  w.groups = groups;
+  w.name = name;
+}
+
 // The 3D convolution machinery of conv3d.cpp, also used by deconv3d.cpp and attention.cpp.
 namespace detail3d {
 struct Conv3dTile {
