@@ -17,6 +17,14 @@
 #define XB 8
 #endif
 static inline float8 act8(float8 v) { ACT_SWITCH(float8, v, ACT) }
+// The SE factor of input channel ci (1 without HAS_SCALE).
+static inline float channel_scale(__global const float* scale, int ci) {
+#if HAS_SCALE
+  return scale[ci];
+#else
+  return 1.0f;
+#endif
+}
 #endif
 
 // The pixel-vector variant. global = {ceil(Wo/TILE), Ho, ceil(Cout/COUT_T)}.
@@ -64,11 +72,7 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
   // 32->32 k7 62 -> 73, k5 49 -> 64 GFLOP/CPU-s; k9, 81 taps, slows down 2.5x unrolled, so not there).
   if (interior && ky0 == 0 && ky1 == K) {
     for (int ci = 0; ci < Cin; ++ci) {
-#if HAS_SCALE
-      const float s = scale[ci];
-#else
-      const float s = 1.0f;
-#endif
+      const float s = channel_scale(scale, ci);
       __global const float* r0 = in + (ci * H + iy0) * W + ix0;
       __global const float* wci = wblk + (size_t)ci * K * K * 8;
 #pragma unroll
@@ -77,11 +81,7 @@ __kernel void conv2d_dense(__global const float* restrict in, __global const flo
   } else
 #endif
   for (int ci = 0; ci < Cin; ++ci) {
-#if HAS_SCALE
-    const float s = scale[ci];
-#else
-    const float s = 1.0f;
-#endif
+    const float s = channel_scale(scale, ci);
     __global const float* wci = wblk + (size_t)ci * K * K * 8;
     for (int ky = ky0; ky < ky1; ++ky) {
       __global const float* row = in + (ci * H + iy0 + ky) * W;
