@@ -8,28 +8,6 @@
 #include "common.cl"
 #include "conv2d_common.cl"
 
-#if !PACKED
-// acc += the Cin input rows of this work-item's TILE pixels from p0 (tail: only the n below P, the
-// others read as 0) times their weights wblk, with the SE factor of each row. Always inlined with
-// `tail` a literal at each call: one copy of the loop each, as if written out.
-static inline __attribute__((always_inline)) void pointwise_rows(vec_t (*acc)[XV], __global const float* in,
-                                                              __global const float* scale, __global const float* wblk,
-                                                              int Cin, int P, int p0, int n, bool tail) {
-  for (int ci = 0; ci < Cin; ++ci) {
-    __global const float* src = in + (size_t)ci * P + p0;
-    vec_t v[XV];
-#pragma unroll
-    for (int j = 0; j < XV; ++j) {
-      v[j] = tail ? load_tail(src + j * VW, n - j * VW) : VLOAD(src + j * VW);
-#if HAS_SCALE
-      v[j] *= scale[ci];
-#endif
-    }
-    FMA_TILE(acc, wblk + ci * COUT_T, v)
-  }
-}
-#endif
-
 // 1x1 convolution, stride 1: a GEMM out[Cout][P] = W[Cout][Cin] x in[Cin][P] over the flattened
 // pixels P = H*W. global = {ceil(P/TILE), ceil(Cout/COUT_T)}.
 // -DPACKED=1 (CPUs): `in` is the input repacked by pack_pixels into [ceil(P/TILE)][Cin][TILE] (zero
@@ -62,10 +40,33 @@ __kernel void conv2d_pointwise(__global const float* restrict in, __global const
     FMA_TILE(acc, wblk + ci * COUT_T, v)
   }
 #else
-  if (n == TILE)
-    pointwise_rows(acc, in, scale, wblk, Cin, P, p0, n, false);
-  else
-    pointwise_rows(acc, in, scale, wblk, Cin, P, p0, n, true);
+  if (n == TILE) {
+    for (int ci = 0; ci < Cin; ++ci) {
+      __global const float* src = in + (size_t)ci * P + p0;
+      vec_t v[XV];
+#pragma unroll
+      for (int j = 0; j < XV; ++j) {
+        v[j] = VLOAD(src + j * VW);
+#if HAS_SCALE
+        v[j] *= scale[ci];
+#endif
+      }
+      FMA_TILE(acc, wblk + ci * COUT_T, v)
+    }
+  } else {
+    for (int ci = 0; ci < Cin; ++ci) {
+      __global const float* src = in + (size_t)ci * P + p0;
+      vec_t v[XV];
+#pragma unroll
+      for (int j = 0; j < XV; ++j) {
+        v[j] = load_tail(src + j * VW, n - j * VW);
+#if HAS_SCALE
+        v[j] *= scale[ci];
+#endif
+      }
+      FMA_TILE(acc, wblk + ci * COUT_T, v)
+    }
+  }
 #endif
 
 #pragma unroll

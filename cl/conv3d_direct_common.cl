@@ -101,7 +101,8 @@ static inline __attribute__((always_inline)) void load_row(float* v, int mode, _
 
 // The window of one output row segment: input channels ci0, ci0 + cstep, ... below Cin (row and
 // interleaved conv3d: all of them; conv3d_head: its slice), and each (kz, ky) whose input row
-// (iz0 + kz, iy0 + ky) lies inside the volume (the others are skipped: uniform across a work-group).
+// (iz0 + kz, iy0 + ky) lies inside the volume (the others are skipped: uniform across a work-group);
+// plane = H * W.
 // wb: this work-item's weight block ([cin][KKK][COB]). The row mapping reads from column col0 (ix0
 // for ROW_INSIDE, else 0; ix0: the segment's first input column); the interleaved one from column
 // col0 + ix0 of each row (col0: the group's first input column ixg, ix0: this work-item's offset xl),
@@ -111,9 +112,8 @@ static inline __attribute__((always_inline)) void load_row(float* v, int mode, _
 // (measurements: bench/RESULTS_ARCHIVE.md).
 static inline __attribute__((always_inline)) void accum_window(VEC* acc, int mode, __global const DV_T* in,
                                                             __global const DV_T* wb, int ci0, int cstep, int Cin,
-                                                            int D, int H, int W, int iz0, int iy0, int col0, int ix0,
-                                                            const int* xo, const bool* xm) {
-  const int plane = H * W;
+                                                            int D, int H, int W, int plane, int iz0, int iy0, int col0,
+                                                            int ix0, const int* xo, const bool* xm) {
   for (int ci = ci0; ci < Cin; ci += cstep) {
     __global const DV_T* inc = in + ci * (D * plane) + col0;
     __global const DV_T* wc = wb + ci * (KKK * COB);
@@ -179,12 +179,12 @@ static inline __attribute__((always_inline)) void il_masks(bool* xm, int ixg, in
 // the groups at a row's ends through xm. Either way the addresses stay linear in the local id, so a
 // SIMD-across-work-items compiler (Intel's CPU runtime) emits vector (masked) loads, not gathers.
 static inline __attribute__((always_inline)) void il_window(VEC* acc, __global const DV_T* in, __global const DV_T* wb,
-                                                         int ci0, int cstep, int Cin, int D, int H, int W, IlTile t,
-                                                         int xl, const bool* xm) {
+                                                         int ci0, int cstep, int Cin, int D, int H, int W, int plane,
+                                                         IlTile t, int xl, const bool* xm) {
   if (t.ixg >= 0 && t.ixg + SEG <= W) {
-    accum_window(acc, IL_INSIDE, in, wb, ci0, cstep, Cin, D, H, W, t.iz0, t.iy0, t.ixg, xl, 0, xm);
+    accum_window(acc, IL_INSIDE, in, wb, ci0, cstep, Cin, D, H, W, plane, t.iz0, t.iy0, t.ixg, xl, 0, xm);
   } else {
-    accum_window(acc, IL_MASKED, in, wb, ci0, cstep, Cin, D, H, W, t.iz0, t.iy0, t.ixg, xl, 0, xm);
+    accum_window(acc, IL_MASKED, in, wb, ci0, cstep, Cin, D, H, W, plane, t.iz0, t.iy0, t.ixg, xl, 0, xm);
   }
 }
 #endif

@@ -23,6 +23,7 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d_head(
     int has_res) {
   const IlTile t = il_tile(Ho, Wo);
   const int l = t.l;
+  const int plane = H * W;
   const int cz = get_local_id(1);
   const int xl = l * STRIDE;
   VEC acc[XB];  // float (COB 1)
@@ -30,7 +31,7 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d_head(
   for (int xx = 0; xx < XB; ++xx) acc[xx] = 0.0f;
   bool xm[XB * K];
   il_masks(xm, t.ixg, xl, W);
-  il_window(acc, in, w, cz, LC, Cin, D, H, W, t, xl, xm);
+  il_window(acc, in, w, cz, LC, Cin, D, H, W, plane, t, xl, xm);
 #if LC > 1
   __local float red[LC * XT];
 #pragma unroll

@@ -36,6 +36,7 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
     int act, int has_res) {
   const IlTile t = il_tile(Ho, Wo);
   const int l = t.l;
+  const int plane = H * W;
   const int cb = get_global_id(1);
   __global const DV_T* wb = w + cb * (Cin * KKK * COB);
 
@@ -44,7 +45,6 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
   for (int xx = 0; xx < XB; ++xx) acc[xx] = (VEC)(0.0f);
 
 #if LSTAGE
-  const int plane = H * W;
   __local float st[CIC * K * K * SEG];
   const int lid = get_local_id(1) * LW + l;
   for (int ci0 = 0; ci0 < Cin; ci0 += CIC) {
@@ -84,7 +84,7 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d(
   const int xl = l * STRIDE;
   bool xm[XB * K];
   il_masks(xm, t.ixg, xl, W);
-  il_window(acc, in, wb, 0, 1, Cin, D, H, W, t, xl, xm);
+  il_window(acc, in, wb, 0, 1, Cin, D, H, W, plane, t, xl, xm);
 #endif
 
   store_tile_channels(acc, bias, res, out, cb, Cout, Do, Ho, Wo, t.oz, t.oy, t.x0g + l, LW, false, act, has_res);

@@ -38,6 +38,7 @@ __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* rest
   const int ix0 = x0 * STRIDE - PAD;
   const int iy0 = oy * STRIDE - PAD;
   const int iz0 = oz * STRIDE - PAD;
+  const int plane = H * W;
   __global const DV_T* wb = w + cb * (Cin * KKK * COB);
 
 #if LINEAR
@@ -48,12 +49,12 @@ __kernel void conv3d(__global const DV_T* restrict in, __global const DV_T* rest
     xo[i] = clamp(ix0 + i, 0, W - 1);
     xm[i] = ix0 + i >= 0 && ix0 + i < W;
   }
-  accum_window(acc, ROW_MASKED, in, wb, 0, 1, Cin, D, H, W, iz0, iy0, 0, ix0, xo, xm);
+  accum_window(acc, ROW_MASKED, in, wb, 0, 1, Cin, D, H, W, plane, iz0, iy0, 0, ix0, xo, xm);
 #else
   if (ix0 >= 0 && ix0 + SPAN <= W) {
-    accum_window(acc, ROW_INSIDE, in, wb, 0, 1, Cin, D, H, W, iz0, iy0, ix0, ix0, 0, 0);
+    accum_window(acc, ROW_INSIDE, in, wb, 0, 1, Cin, D, H, W, plane, iz0, iy0, ix0, ix0, 0, 0);
   } else {
-    accum_window(acc, ROW_BORDER, in, wb, 0, 1, Cin, D, H, W, iz0, iy0, 0, ix0, 0, 0);
+    accum_window(acc, ROW_BORDER, in, wb, 0, 1, Cin, D, H, W, plane, iz0, iy0, 0, ix0, 0, 0);
   }
 #endif
 
