@@ -17,6 +17,7 @@
 #include <string>
 #include <unistd.h>
 
+#include "dvanet/dvanet.hpp"
 #include "ops/ops.hpp"
 #include "reference_ops.hpp"
 #include "runtime/device_profiles.hpp"
@@ -222,4 +223,35 @@ TEST_CASE("program dump: every program as its driver got it, and plan.json namin
   CHECK(what.find("program dump: cannot create the folder") != std::string::npos);
   c.reset();  // its destructor only warns
   fs::remove_all(dir);
+}
+
+// The intel-gpu device class (src/runtime/device_class.cpp): the Intel GPU profile plans the register
+// tiles that IGC compiles at SIMD16 for DG2 (tools/gpu/compile_matrix.py fails on a hot kernel at
+// SIMD8): the direct conv3d 8 channels x 2 positions, deconv3d 4 x 4, the dense conv2d 1 pixel per
+// work-item; NVIDIA's profile keeps the GPU record's 8 x 4, 8 x 4 and 4. Plans of the profiles alone
+// (no device), each kernel's options read from every launch of it.
+TEST_CASE("device profiles: the Intel GPU profile plans its SIMD16 register tiles, the NVIDIA one the GPU record's") {
+  dvanet::ModelOptions o;
+  o.weights = dvt::data_path("e2e/official/weights.ckpt");
+  o.maxdisp = 192;
+  for (const char* prof : {"intel-arc-a770", "nvidia-h100"}) {
+    INFO(prof);
+    const bool intel = std::string(prof) == "intel-arc-a770";
+    const dvanet::RunPlan p = dvanet::Model::plan(o, 256, 128, {}, {prof, ""});
+    CHECK(p.device_class == (intel ? "intel-gpu" : "gpu"));
+    std::map<std::string, std::set<std::string>> opts;  // kernel -> its distinct options
+    for (const auto& l : p.launches) opts[l.program + "/" + l.kernel].insert(l.options);
+    const std::map<std::string, std::string> want = {
+        {"conv3d_interleaved/conv3d", intel ? "-DCOB=8 -DXB=2 " : "-DCOB=8 -DXB=4 "},
+        {"deconv3d/deconv3d", intel ? "-DCOB=4 -DXB=4" : "-DCOB=8 -DXB=4"},
+        {"conv2d_dense/conv2d_dense", intel ? "-DXV=1 " : "-DXV=4 "}};
+    for (const auto& [kernel, part] : want) {
+      INFO(kernel << " must carry '" << part << "'");
+      REQUIRE(opts.count(kernel));
+      for (const auto& x : opts[kernel]) {
+        INFO(x);
+        CHECK(x.find(part) != std::string::npos);
+      }
+    }
+  }
 }

@@ -181,7 +181,7 @@ struct PlannedLaunch {
 struct RunPlan {
   DeviceInfo device;           // the device planned for (a profile's: index -1, platform "device profile NAME")
   std::string profile;         // the device profile planned with ("" = the device's own limits)
-  std::string device_class;    // the record of its defaults: "gpu", "cpu" or "intel-cpu" (README "Plan")
+  std::string device_class;    // the record of its defaults: "gpu", "intel-gpu", "cpu" or "intel-cpu" (README "Plan")
   int width = 0, height = 0;   // the pair's size
   int maxdisp = 0;             // the network's disparity range
   TilePlan tiles;              // under ModelOptions::max_device_memory

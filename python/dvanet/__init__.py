@@ -143,7 +143,7 @@ def plan(width: int, height: int, weights: Optional[Union[str, _os.PathLike]] = 
     profile: a name of list_device_profiles(): plan for that device (no OpenCL device needed);
     None = the device `device`. dump_programs: a folder that receives each distinct program as its
     driver would get it, and plan.json. The other arguments are those of Model and Model.run.
-    Returns a dict: device, platform, profile, device_class ("gpu", "cpu" or "intel-cpu": the record
+    Returns a dict: device, platform, profile, device_class ("gpu", "intel-gpu", "cpu" or "intel-cpu": the record
     of defaults it planned with), width, height, maxdisp, device_bytes (planned peak),
     tiles (tiles_x, tiles_y, tile_width, tile_height), launches (a list of dicts: layer, program,
     kernel, options, where, global, local; in launch order) and layer_cost (per layer: kind, flops,

@@ -59,10 +59,25 @@ constexpr ClassDefaults kGpu = {
     1, 4, 1, 4, 1, 4, false,
     64, 0, 1, 1, 1, true};
 
+// Intel GPUs (a GPU that takes a required sub-group size, DeviceLimits::sub_group 16; the
+// intel-arc-a770 profile): the GPU record with the register tiles that IGC compiles at SIMD16 for DG2
+// (ocloc, tools/gpu/compile_matrix.py; at the GPU record's tiles it falls back to SIMD8, half the
+// work-items per hardware thread): the direct conv3d 8 channels x 2 positions, deconv3d 4 x 4, the
+// dense conv2d one pixel per work-item.
+constexpr ClassDefaults intel_gpu_record(ClassDefaults c) {
+  c.name = "intel-gpu";
+  c.conv3d_tiles[0] = {8, 8, 2, 2};
+  c.deconv3d_tiles[0] = {8, 4, 4, 4};
+  c.deconv3d_tiles[1] = {1, 4, 4, 4};
+  c.dense_xv = 1;
+  return c;
+}
+constexpr ClassDefaults kIntelGpu = intel_gpu_record(kGpu);
+
 }  // namespace
 
 const ClassDefaults& class_defaults(const DeviceLimits& l) {
-  if (!l.is_cpu) return kGpu;
+  if (!l.is_cpu) return l.sub_group == 16 ? kIntelGpu : kGpu;
   return l.intel_cpu ? kIntelCpu : kCpu;
 }
 

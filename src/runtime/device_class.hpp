@@ -20,7 +20,7 @@ struct ClassTile {
 };
 
 struct ClassDefaults {
-  const char* name;  // "gpu", "cpu" (PoCL and other CPU runtimes), "intel-cpu" (Intel's OpenCL CPU runtime)
+  const char* name;  // "gpu", "intel-gpu", "cpu" (PoCL and other CPU runtimes), "intel-cpu" (Intel's OpenCL CPU runtime)
   // The built-in per-layer table of tuning.cpp this class uses (its CPU or its GPU table).
   bool cpu_layer_table;
   // Work-groups: a fixed small shape per launch (PoCL compiles one work-group function per local

@@ -64,11 +64,7 @@ KNOWN_SPILLS = {
 HOT = {"conv3d", "conv3d_head", "conv3d_wino", "conv3d_wino_chunked", "deconv3d", "attn_window",
        "disparity_regression", "conv2d_dense", "conv2d_pointwise", "conv2d_depthwise"}
 # Known SIMD8 compiles of hot kernels on Intel: kernel -> reason. Shrinks only.
-KNOWN_SIMD8 = {
-    "conv3d": "interleaved direct kernel: COB x XB accumulators in an array; at SIMD16 IGC keeps it in private memory",
-    "deconv3d": "the same accumulator array (COB x XB)",
-    "conv2d_dense": "COUT_T x XV accumulators in an array, as above",
-}
+KNOWN_SIMD8 = {}  # empty since the intel-gpu device class (src/runtime/device_class.cpp) took SIMD16 tiles
 # Intel's old patch-token binaries (ocloc disasm PTM.txt): token numbers and field positions.
 TOK_ALLOCATE_LOCAL_SURFACE = 15      # payload word 1: SLM bytes
 TOK_MEDIA_VFE_STATE = 18             # payload word 1: per-thread scratch bytes
