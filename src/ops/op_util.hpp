@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <initializer_list>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "ops/ops.hpp"
@@ -79,12 +80,7 @@ inline rt::Buffer upload_floats(rt::Context& ctx, const std::vector<float>& v, c
 
 // Sets the geometry and the name of a convolution's weights (conv2d_weights, the 3D upload).
 inline void set_geometry(ConvWeights& w, int cin, int cout, int k, int stride, int groups, const std::string& name) {
-  w.cin = cin;
-  w.cout = cout;
-  w.k = k;
-  w.stride = stride;
-  w.groups = groups;
-  w.name = name;
+  std::tie(w.cin, w.cout, w.k, w.stride, w.groups, w.name) = std::tie(cin, cout, k, stride, groups, name);
 }
 
 // The 3D convolution machinery of conv3d.cpp, also used by deconv3d.cpp and attention.cpp.
