@@ -222,3 +222,95 @@ TEST_CASE("folder soak: 45 pairs of three alternating sizes in one run, each out
   CHECK(differing == 0);
   CHECK(hidden_files(d / "out").empty());
 }
+
+// --skip-existing decides "done" by the outputs this run would write, which the options extend
+// (--confidence, calibration, --ply, --rectify): a pair that lacks any one of them must run again,
+// or a resumed run would leave it without that file. Each option's files are removed from one pair
+// in turn; the rerun must process exactly that pair and bring the file back.
+TEST_CASE("folder run --skip-existing with the options that add outputs: a pair missing any one of them runs again") {
+  constexpr int W = 64, H = 64;
+  dvt::TempDir d("dvanet_folder_skip_opts");
+  make_pairs(d, 2, W, H);
+  // A Middlebury calib.txt (focal 80 px, baseline 0.3 m) and an OpenCV stereo calibration of the
+  // same rig (identity rotation, the right camera 0.3 m to the right).
+  dvt::write_file(d / "calib.txt", "cam0=[80 0 32; 0 80 32; 0 0 1]\ncam1=[80 0 32; 0 80 32; 0 0 1]\ndoffs=0\nbaseline=0.3\n");
+  {
+    cv::FileStorage f(d / "stereo.yml", cv::FileStorage::WRITE);
+    REQUIRE(f.isOpened());
+    const cv::Mat K = (cv::Mat_<double>(3, 3) << 80, 0, 32, 0, 80, 32, 0, 0, 1), D = cv::Mat::zeros(1, 5, CV_64F);
+    f << "K1" << K << "D1" << D << "K2" << K << "D2" << D << "R" << cv::Mat::eye(3, 3, CV_64F)
+      << "T" << (cv::Mat_<double>(3, 1) << -0.3, 0, 0);
+  }
+  struct Config {
+    const char* dir;
+    std::vector<std::string> options;
+    std::vector<std::string> added;  // the files (suffixes) the options add to the four of kSuffixes
+  };
+  const Config configs[] = {
+      {"calib", {"--calib", d / "calib.txt", "--ply", "--confidence"}, {"_depth.pfm", ".ply", "_conf.pfm", "_conf.png"}},
+      {"rect", {"--rectify", d / "stereo.yml", "--ply", "--confidence"},
+       {"_depth.pfm", ".ply", "_conf.pfm", "_conf.png", "_rect_left.png", "_rect_right.png"}},
+  };
+  for (const auto& c : configs) {
+    CAPTURE(c.dir);
+    REQUIRE(run(cli(d, c.dir, c.options), d / (std::string(c.dir) + ".log")) == 0);
+    std::set<std::string> want;
+    for (const char* stem : {"p00", "p01"}) {
+      for (const char* s : kSuffixes) want.insert(stem + std::string(s));
+      for (const auto& s : c.added) want.insert(stem + s);
+    }
+    std::set<std::string> got;
+    for (const auto& e : fs::directory_iterator(d / c.dir)) got.insert(e.path().filename().string());
+    REQUIRE(got == want);  // the options' files are there, so their absence below is the test
+    // Nothing missing: both pairs skipped.
+    std::vector<std::string> opts = c.options;
+    opts.push_back("--skip-existing");
+    REQUIRE(run(cli(d, c.dir, opts), d / "again.log") == 0);
+    CHECK(dvt::slurp(d / "again.log").find("2 pairs: 0 processed, 2 skipped, 0 failed") != std::string::npos);
+    for (const auto& s : c.added) {
+      CAPTURE(s);
+      const fs::path gone = d / c.dir / ("p01" + s);
+      const std::string bytes = dvt::slurp(gone);
+      REQUIRE(!bytes.empty());
+      fs::remove(gone);
+      const std::string log = d / "resume.log";
+      fs::remove(log);
+      REQUIRE(run(cli(d, c.dir, opts), log) == 0);
+      const std::string out = dvt::slurp(log);
+      INFO("resume output: " << out);
+      CHECK(out.find("2 pairs: 1 processed, 1 skipped, 0 failed") != std::string::npos);
+      CHECK(out.find("p00.png: skipped") != std::string::npos);
+      CHECK(dvt::slurp(gone) == bytes);  // written again, the same (the network is deterministic)
+    }
+  }
+}
+
+// A folder run removes the temporaries (.NAME.tmp-PID-N) of its outputs that a killed run left, but
+// only those of a process that no longer exists: a run still writing into the same folder (here
+// played by a live `sleep`, and by this test process) keeps its files.
+TEST_CASE("folder run: a live process's temporaries are kept, only a dead process's are removed") {
+  dvt::TempDir d("dvanet_folder_live");
+  make_pairs(d, 1, 64, 64);
+  fs::create_directories(d / "run");
+  const pid_t live = dvt::spawn({"/bin/sleep", "600"}, d / "sleep.log");
+  const pid_t dead = dvt::spawn({"/bin/true"}, d / "true.log");
+  REQUIRE(dvt::wait_exit(dead) == 0);  // reaped: its PID names no process now
+  REQUIRE(::kill(dead, 0) != 0);
+  const std::string live_tmp = ".p00_disp.pfm.tmp-" + std::to_string(live) + "-0",
+                    self_tmp = ".p00_disp_color.png.tmp-" + std::to_string(::getpid()) + "-3",
+                    dead_tmp = ".p00_disp.png.tmp-" + std::to_string(dead) + "-1";
+  dvt::write_file(d / ("run/" + live_tmp), "being written by a live run");
+  dvt::write_file(d / ("run/" + self_tmp), "being written by this test");
+  dvt::write_file(d / ("run/" + dead_tmp), "left by a killed run");
+  const int rc = run(cli(d, "run"), d / "run.log");
+  ::kill(live, SIGKILL);
+  dvt::wait_exit(live);
+  const std::string out = dvt::slurp(d / "run.log");
+  INFO("output: " << out);
+  REQUIRE(rc == 0);
+  CHECK(out.find("removed 1 temporary file(s)") != std::string::npos);
+  CHECK(hidden_files(d / "run") == std::set<std::string>{live_tmp, self_tmp});
+  CHECK(dvt::slurp(d / ("run/" + live_tmp)) == "being written by a live run");
+  CHECK(dvt::slurp(d / ("run/" + self_tmp)) == "being written by this test");
+  CHECK(pair_done(d / "run", "p00"));
+}

@@ -2,25 +2,39 @@
 """Mutation check of the test suite: plant small semantic defects, one at a time, in a scratch copy
 of the repository and run the tests that should catch each; every mutant must be killed.
 
-usage: python3 tools/mutants/run_mutants.py [--scratch DIR] [--only ID[,ID...]] [--list] [--keep]
+usage: python3 tools/mutants/run_mutants.py [--scratch DIR] [--only ID[,ID...] | --quick] [--list] [--keep]
 
 * The scratch copy is DIR/src (default /tmp/dvanet-mutants): the tracked files of the working tree
   (`git ls-files`, so uncommitted edits are included), configured and built once in DIR/build
   (Release, as the README builds), with its own kernel cache DIR/cache. The real tree is never
   written to.
-* Each mutant is (id, file, old text, new text, ctest regex): `old` must occur exactly once in the
-  file (else the mutant is STALE: the code moved and the list needs updating, reported and counted
-  as a failure of the check). The file is patched, the tests' targets are rebuilt, `ctest -R regex`
-  runs; a failing test (or a failing build of the tests) KILLS the mutant, a green run means it
-  SURVIVED. The file is restored before the next one.
+* Each mutant is (id, file, old text, new text, tests, description): `old` must occur exactly once
+  in the file (else the mutant is STALE: the code moved and the list needs updating, reported and
+  counted as a failure of the check). The file is patched, the tests' targets are rebuilt and the
+  tests run; a failing test (or a failing build of the tests) KILLS the mutant, a green run means it
+  SURVIVED. The file is restored before the next one. `tests` is one of
+    - a ctest regex: `ctest -R regex`;
+    - DT(target, ncases, filter): the doctest binary `target` on its own, `--test-case=filter`,
+      through tests/run_doctest.sh (exactly `ncases` cases must run and pass, so a renamed case
+      cannot make the filter match nothing), with the unit tests' environment (DVANET_TUNING=off);
+      for a costly binary of which a few cases are the ones that notice;
+    - PY(pytest args): the Python package (python/src) built from the scratch copy and installed
+      into a venv, DIR/venv (made once: scikit-build-core, nanobind, numpy, pytest from PyPI; the
+      build folder DIR/build-py is kept, so a mutant rebuilds one file), then `pytest ARGS` from
+      the scratch copy's tests/python.
+* --quick: the QUICK subset (about 10 minutes of mutants on 2 cores: one or two per area, kernels,
+  host code, the apps' exit codes, data, the plan), which .ci/run runs on every change. With
+  --only or --quick the scratch build builds only the targets those mutants' tests need.
+* ccache is used for the scratch builds when it is installed (CCACHE_BASEDIR = the scratch folder).
 * Kinds besides source edits: data mutants (a float64 .npy fixture shifted, bytes of the bundled
   model flipped) and the oclgrind pass-through (oclgrind replaced by a script that runs the test
   binary on the normal driver, by reconfiguring DVANET_OCLGRIND for that one mutant).
 * Output: one line per mutant and a summary `N killed, M survived, S stale`; exit 0 only when every
   mutant was killed. A JSON report is written to DIR/report.json.
 
-A full run takes about 30-60 minutes on 2 cores (the initial build dominates; each mutant rebuilds
-one file and relinks its tests). Results of the last full run: docs/testing.md.
+A full run takes about 60-90 minutes on 2 cores (the initial build, the test_cli mutants and the
+Python package's first build dominate; each mutant rebuilds one file and relinks its tests). Results
+of the last full run: docs/testing.md.
 """
 import argparse
 import json
@@ -34,7 +48,27 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 NET = "^test_network$"
-# (id, file, old, new, ctest regex, what the defect is)
+
+
+def DT(target, ncases, filt):
+    """A doctest binary's cases (see the docstring)."""
+    return ("doctest", target, ncases, filt)
+
+
+def PY(args):
+    """pytest over the installed Python package (see the docstring)."""
+    return ("pytest", args)
+
+
+def describe_tests(t):
+    if isinstance(t, str):
+        return t
+    if t[0] == "doctest":
+        return f"{t[1]} --test-case='{t[3]}' ({t[2]} cases)"
+    return f"pytest {t[1]}"
+
+
+# (id, file, old, new, tests, what the defect is)
 MUTANTS = [
     ("pad_off_by_one", "src/model/model.cpp",
      "const int top = Hp - im.height;", "const int top = Hp - im.height - (Hp > im.height ? 1 : 0);",
@@ -99,6 +133,80 @@ MUTANTS = [
     ("invalid_not_marked", "src/model/stereo_post.cpp",
      "if (!valid[i]) disp[i] = std::numeric_limits<float>::infinity();", "(void)valid[i];",
      "^test_stereo$|^test_cli_stereo$", "invalid pixels keep their disparity"),
+    # the apps' exit codes (apps/dvanet_cl.cpp's header: 2 usage and input, 3 device and runtime)
+    ("exit_input_error_3", "apps/dvanet_cl.cpp",
+     "    std::fprintf(stderr, \"dvanet_cl: %s\\n\", one_line(e.what()).c_str());\n    return 2;\n  } catch (const BuildError& e) {",
+     "    std::fprintf(stderr, \"dvanet_cl: %s\\n\", one_line(e.what()).c_str());\n    return 3;\n  } catch (const BuildError& e) {",
+     DT("test_cli", 1, "dvanet_cl: input errors exit 2 naming the file"), "dvanet_cl: an input error exits 3 instead of 2"),
+    ("exit_device_error_2", "apps/dvanet_cl.cpp",
+     "  } catch (const DeviceError& e) {\n    std::fprintf(stderr, \"dvanet_cl: %s\\n\", one_line(e.what()).c_str());\n    return 3;",
+     "  } catch (const DeviceError& e) {\n    std::fprintf(stderr, \"dvanet_cl: %s\\n\", one_line(e.what()).c_str());\n    return 2;",
+     DT("test_cli", 1, "dvanet_cl: device and runtime errors exit 3*"), "dvanet_cl: a device error exits 2 instead of 3"),
+    ("folder_failure_exit_0", "apps/dvanet_cl/dirs.cpp",
+     "  return failed ? 3 : 0;", "  return 0;",
+     DT("test_folder_runs", 1, "folder run: a failing pair*"), "a folder run with a failed pair exits 0"),
+    # --skip-existing: the outputs a run would write (apps/dvanet_cl/pair.cpp output_names)
+    ("skip_list_no_confidence", "apps/dvanet_cl/pair.cpp",
+     "  for (auto& n : stereo_output_names(o.args, stem)) v.push_back(n);\n", "",
+     DT("test_folder_runs", 1, "folder run --skip-existing with the options that add outputs*"),
+     "--skip-existing's list without --confidence's files (a pair missing them is skipped)"),
+    ("skip_list_no_ply", "apps/dvanet_cl/pair.cpp",
+     "  if (o.metric.on && o.args.ply) v.push_back(stem + \".ply\");\n", "",
+     DT("test_folder_runs", 1, "folder run --skip-existing with the options that add outputs*"),
+     "--skip-existing's list without the --ply point cloud"),
+    ("skip_list_no_depth", "apps/dvanet_cl/pair.cpp",
+     "  if (o.metric.on) v.push_back(stem + \"_depth.pfm\");\n", "",
+     DT("test_folder_runs", 1, "folder run --skip-existing with the options that add outputs*"),
+     "--skip-existing's list without the calibration's metric depth"),
+    ("skip_list_no_rectified", "apps/dvanet_cl/pair.cpp",
+     "  if (o.rectify) v.insert(v.end(), {stem + \"_rect_left.png\", stem + \"_rect_right.png\"});\n", "",
+     DT("test_folder_runs", 1, "folder run --skip-existing with the options that add outputs*"),
+     "--skip-existing's list without --rectify's views"),
+    # folder runs: a live process's temporaries are kept (apps/dvanet_cl/dirs.cpp)
+    ("temporaries_liveness_dropped", "apps/dvanet_cl/dirs.cpp",
+     "pid == long(::getpid()) || (::kill(pid_t(pid), 0) == 0 || errno != ESRCH)) continue;",
+     "pid == long(::getpid())) continue;",
+     DT("test_folder_runs", 1, "folder run: a live process's temporaries are kept*"),
+     "a folder run removes the temporaries of a process that is still running"),
+    # rectification (src/io/rectify.cpp)
+    ("rectify_right_with_left_maps", "src/io/rectify.cpp",
+     "one(right, \"right\", m.map2x, m.map2y, right_out);", "one(right, \"right\", m.map1x, m.map1y, right_out);",
+     "^test_rectify$", "the right view remapped with the left camera's rectification maps"),
+    # WRDE (src/eval/metrics.cpp)
+    ("wrde_relative_to_estimate", "src/eval/metrics.cpp",
+     "s[k - 1] += std::fabs(ze - zg) / zg;", "s[k - 1] += std::fabs(ze - zg) / ze;",
+     "^test_metrics$", "WRDE's relative depth error divided by the estimate's depth, not the ground truth's"),
+    ("wrde_min_pixels_inclusive", "src/eval/metrics.cpp",
+     "if (cnt[b] > c.min_pixels) {", "if (cnt[b] >= c.min_pixels) {",
+     "^test_metrics$", "a WRDE bin counted with exactly min_pixels pixels (the rule is more than)"),
+    # the pickle allow-list (src/weights/pickle_reader.cpp)
+    ("pickle_allow_list_prefix", "src/weights/pickle_reader.cpp",
+     "} else if (full == \"torch._utils._rebuild_tensor_v2\") {",
+     "} else if (module.rfind(\"torch\", 0) == 0 && name.rfind(\"_\", 0) == 0) {",
+     "^test_weights$", "the allow-list matched by prefix: any torch*._* global taken for _rebuild_tensor_v2"),
+    # half (fp16) stores in the kernels (cl/common.cl)
+    ("half_store_rtz", "cl/common.cl",
+     "#define DV_ST(p, i, v) vstore_half_rte((v), (i), (p))", "#define DV_ST(p, i, v) vstore_half_rtz((v), (i), (p))",
+     "^test_precision$", "fp16 element stores round toward zero instead of to nearest even"),
+    ("half_store_unaligned_lane", "cl/common.cl",
+     "  vstore_half_rte(v.s3, 3, p);", "  vstore_half_rte(v.s2, 3, p);",
+     "^test_precision$", "the unaligned 4-wide half store writes lane 2 into element 3"),
+    # the program-binary cache's verification (src/runtime/program_cache.cpp)
+    ("cache_checksum_ignored", "src/runtime/program_cache.cpp",
+     "return sum == fnv1a(std::string(bin.begin(), bin.end()));", "return sum == sum;",
+     "^test_runtime$|^test_cache_concurrency$", "a cached binary whose checksum does not match is used"),
+    # the plan (Model::plan: a planned launch that differs from what runs)
+    ("plan_work_group", "src/runtime/context.cpp",
+     "return kernel_size_info(k, device_, CL_KERNEL_WORK_GROUP_SIZE, limits_.max_work_group, where);",
+     "return kernel_size_info(k, device_, CL_KERNEL_WORK_GROUP_SIZE, limits_.max_work_group / 2, where);",
+     DT("test_network", 1, "end-to-end cases*"), "the plan assumes half the work-group size a kernel gets"),
+    # Python argument conversion (python/src/model.cpp; the installed package under pytest)
+    ("py_uint16_truncated", "python/src/model.cpp",
+     "uint8_t((v + 128u) / 257u)", "uint8_t(v / 257u)",
+     PY("tests/python/test_model.py::test_gray_layouts"), "Python: 16-bit samples truncated instead of rounded"),
+    ("py_bgr_ignored", "python/src/model.cpp",
+     "const int ch = c < 3 ? 0 : (bgr ? 2 - k : k);", "const int ch = c < 3 ? 0 : k;",
+     PY("tests/python/test_model.py::test_input_conventions_give_identical_outputs"), "Python: bgr=True ignored"),
     # data and tool mutants
     ("fixture_shift_1.5e-3", "tests/data/e2e/official/disparity_fp64.npy", "@npy_add", 1.5e-3,
      NET, "the official float64 disparity shifted by +1.5e-3 px (what a wrong constant would do)"),
@@ -109,6 +217,11 @@ MUTANTS = [
     ("oclgrind_pass_through_canary", "(cmake)", "@oclgrind", None,
      "^oclgrind_canary$", "the same, caught by the canary alone"),
 ]
+
+# --quick (.ci/run): one or two per area, on cheap tests
+QUICK = ["regression_bias_1e-3", "half_store_unaligned_lane", "lr_check_wrong_side", "exit_input_error_3",
+         "skip_list_no_confidence", "temporaries_liveness_dropped", "rectify_right_with_left_maps",
+         "wrde_relative_to_estimate", "pickle_allow_list_prefix", "plan_work_group"]
 
 
 def sh(cmd, cwd, log, env=None, check=True):
@@ -169,52 +282,138 @@ def flip(path, at):
     return bytes(b)
 
 
-def test_targets(build, regex):
-    """Executables behind the ctest names that `regex` selects (ctest -N)."""
-    out = subprocess.run(["ctest", "-N", "-R", regex], cwd=build, stdout=subprocess.PIPE,
+def test_targets(build, tests):
+    """Executables behind a mutant's tests: those of the ctest names a regex selects (ctest -N), the
+    doctest target, or none for the Python package (built by pip)."""
+    if not isinstance(tests, str):
+        return [tests[1]] if tests[0] == "doctest" else []
+    out = subprocess.run(["ctest", "-N", "-R", tests], cwd=build, stdout=subprocess.PIPE,
                          text=True).stdout
     names = [l.split(":", 1)[1].strip() for l in out.splitlines() if "Test" in l and "#" in l]
     targets = set()
     for n in names:
-        targets.add("test_kernels_small" if n.startswith("oclgrind_") else n)
+        if n.startswith("oclgrind_"):
+            targets.add("test_kernels_small")
+        elif n.startswith("network_gpu_") or n == "asan_network_api":
+            targets.add("test_network")
+        elif n == "asan_self_test_fixture":
+            targets.add("test_self_test")
+        elif n.startswith("test_"):
+            targets.add(n)
     return sorted(targets)
+
+
+class Runner:
+    def __init__(self, scratch):
+        self.scratch = scratch
+        self.src = os.path.join(scratch, "src")
+        self.build = os.path.join(scratch, "build")
+        self.log = os.path.join(scratch, "log.txt")
+        self.env = dict(os.environ, DVANET_CL_CACHE_DIR=os.path.join(scratch, "cache"))
+        self.launcher = ""
+        if shutil.which("ccache"):
+            self.env.update(CCACHE_BASEDIR=scratch, CCACHE_NOHASHDIR="true")
+            self.launcher = "-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache"
+        self.venv = os.path.join(scratch, "venv")
+        self.py_ready = False
+
+    def sh(self, cmd, check=True, env=None):
+        return sh(cmd, self.src, self.log, env or self.env, check)
+
+    def configure(self, extra=""):
+        self.sh(f"cmake -S {self.src} -B {self.build} -DCMAKE_BUILD_TYPE=Release {self.launcher} {extra}")
+
+    def build_targets(self, targets, check=True):
+        t = f" --target {' '.join(targets)}" if targets else ""
+        return self.sh(f"cmake --build {self.build} -j2{t}", check=check)
+
+    def py_install(self, check=True):
+        """Builds the Python package from the scratch copy into the venv (made on first use)."""
+        if not self.py_ready:
+            if not os.path.exists(os.path.join(self.venv, "bin", "pytest")):
+                self.sh(f"python3 -m venv {self.venv}")
+                self.sh(f"{self.venv}/bin/pip install -q scikit-build-core nanobind numpy pytest")
+            self.py_ready = True
+        env = dict(self.env, CMAKE_ARGS=self.launcher)
+        return self.sh(f"{self.venv}/bin/pip install -q --no-deps --no-build-isolation --force-reinstall "
+                       f"-C build-dir={self.scratch}/build-py {self.src}", check=check, env=env)
+
+    def run_tests(self, tests):
+        """Exit status of the tests (0: all passed)."""
+        if isinstance(tests, str):
+            return self.sh(f"ctest --test-dir {self.build} -R '{tests}'", check=False)
+        if tests[0] == "doctest":
+            _, target, n, filt = tests
+            env = dict(self.env, DVANET_TUNING="off")
+            return self.sh(f"{self.src}/tests/run_doctest.sh {n} {self.build}/{target} ::: '--test-case={filt}'",
+                           check=False, env=env)
+        # pytest from an empty folder, so that the installed package, not the source tree, is imported
+        env = dict(self.env, DVANET_BUILD_DIR=self.build)
+        args = " ".join(os.path.join(self.src, a) if a.startswith("tests/") else a for a in tests[1].split())
+        return sh(f"{self.venv}/bin/pytest -q -p no:cacheprovider {args}", os.path.join(self.scratch, "pyrun"),
+                  self.log, env, check=False)
+
+    def build_for(self, tests):
+        """Rebuilds what `tests` run (0: built)."""
+        if not isinstance(tests, str) and tests[0] == "pytest":
+            return self.py_install(check=False)
+        return self.build_targets(test_targets(self.build, tests), check=False)
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scratch", default="/tmp/dvanet-mutants")
     ap.add_argument("--only", default="")
+    ap.add_argument("--quick", action="store_true", help=f"only the QUICK subset ({len(QUICK)} mutants)")
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder afterwards")
     args = ap.parse_args()
+    ids = [m[0] for m in MUTANTS]
+    dup = {i for i in ids if ids.count(i) > 1}
+    if dup or not set(QUICK) <= set(ids):
+        sys.exit(f"mutant list: duplicate ids {sorted(dup)}, unknown QUICK ids {sorted(set(QUICK) - set(ids))}")
     muts = MUTANTS
-    if args.only:
-        want = set(args.only.split(","))
+    if args.only or args.quick:
+        want = set(args.only.split(",")) if args.only else set(QUICK)
         muts = [m for m in MUTANTS if m[0] in want]
         missing = want - {m[0] for m in muts}
         if missing:
             sys.exit(f"unknown mutant(s): {sorted(missing)}")
     if args.list:
         for m in muts:
-            print(f"{m[0]:32s} {m[1]:45s} {m[5]}")
+            q = "q" if m[0] in QUICK else " "
+            print(f"{q} {m[0]:34s} {m[1]:45s} {m[5]}  [{describe_tests(m[4])}]")
         return 0
-    src, build = os.path.join(args.scratch, "src"), os.path.join(args.scratch, "build")
-    log = os.path.join(args.scratch, "log.txt")
-    os.makedirs(src, exist_ok=True)
-    copy_tree(src)
-    env = dict(os.environ, DVANET_CL_CACHE_DIR=os.path.join(args.scratch, "cache"))
+    r = Runner(args.scratch)
+    os.makedirs(r.src, exist_ok=True)
+    os.makedirs(os.path.join(args.scratch, "pyrun"), exist_ok=True)
+    copy_tree(r.src)
     t0 = time.time()
-    sh(f"cmake -S {src} -B {build} -DCMAKE_BUILD_TYPE=Release", src, log, env)
-    sh(f"cmake --build {build} -j2", src, log, env)
-    print(f"scratch build ready in {time.time() - t0:.0f} s ({build}); log {log}", flush=True)
+    r.configure()
+    subset = len(muts) < len(MUTANTS)
+    c_tests = [m[4] for m in muts if isinstance(m[4], str) or m[4][0] != "pytest"]
+    py_tests = sorted({m[4][1] for m in muts if not isinstance(m[4], str) and m[4][0] == "pytest"})
+    if subset:
+        targets = sorted({t for tests in c_tests for t in test_targets(r.build, tests)})
+        r.build_targets(targets)
+    else:
+        r.build_targets([])
+    print(f"scratch build ready in {time.time() - t0:.0f} s ({r.build}); log {r.log}", flush=True)
     # the unmutated tests must pass first, or the check means nothing
-    regexes = sorted({m[4] for m in muts})
-    base = sh(f"ctest --test-dir {build} -R '{'|'.join(regexes)}'", src, log, env, check=False)
+    regexes = sorted({t for t in c_tests if isinstance(t, str)})
+    base = r.run_tests("|".join(regexes)) if regexes else 0
+    for t in sorted({t for t in c_tests if not isinstance(t, str)}):
+        base = base or r.run_tests(t)
+    if py_tests:
+        r.py_install()
+        for t in py_tests:
+            base = base or r.run_tests(PY(t))
     if base != 0:
         print("the tests fail WITHOUT any mutant: fix them first (see the log)")
         return 2
+    print(f"unmutated tests pass ({time.time() - t0:.0f} s)", flush=True)
     results = []
-    for mid, rel, old, new, regex, what in muts:
+    for mid, rel, old, new, tests, what in muts:
         t1 = time.time()
         status = "?"
         if old == "@oclgrind":
@@ -224,13 +423,13 @@ def main():
                         "while [ $# -gt 0 ]; do case \"$1\" in --build-options) shift 2;; -*) shift;; *) break;; esac; done\n"
                         "exec \"$@\"\n")
             os.chmod(fake, 0o755)
-            sh(f"cmake -S {src} -B {build} -DDVANET_OCLGRIND={fake}", src, log, env)
-            rc = sh(f"ctest --test-dir {build} -R '{regex}'", src, log, env, check=False)
+            r.configure(f"-DDVANET_OCLGRIND={fake}")
+            rc = r.run_tests(tests)
             real = shutil.which("oclgrind") or "DVANET_OCLGRIND-NOTFOUND"
-            sh(f"cmake -S {src} -B {build} -DDVANET_OCLGRIND={real}", src, log, env)
+            r.configure(f"-DDVANET_OCLGRIND={real}")
             status = "killed" if rc != 0 else "SURVIVED"
         else:
-            path = os.path.join(src, rel)
+            path = os.path.join(r.src, rel)
             orig = open(path, "rb").read()
             if old == "@npy_add":
                 mutated = npy_add(path, new)
@@ -246,32 +445,34 @@ def main():
             if mutated is not None:
                 try:
                     open(path, "wb").write(mutated)
-                    targets = " ".join(test_targets(build, regex))
-                    brc = sh(f"cmake --build {build} -j2 --target {targets}", src, log, env, check=False)
-                    if brc != 0:
+                    if r.build_for(tests) != 0:
                         status = "killed (build)"
                     else:
-                        rc = sh(f"ctest --test-dir {build} -R '{regex}'", src, log, env, check=False)
+                        rc = r.run_tests(tests)
                         status = "killed" if rc != 0 else "SURVIVED"
                 finally:
                     open(path, "wb").write(orig)
                     os.utime(path)
         dt = time.time() - t1
-        print(f"{mid:32s} {status:15s} {dt:6.0f} s  {what}", flush=True)
+        print(f"{mid:34s} {status:15s} {dt:6.0f} s  {what}", flush=True)
         results.append({"id": mid, "file": rel, "status": status, "seconds": round(dt), "what": what,
-                        "tests": regex})
-    # rebuild the unmutated tree so the scratch build is left consistent
-    sh(f"cmake --build {build} -j2", src, log, env, check=False)
-    k = sum(r["status"].startswith("killed") for r in results)
-    s = sum(r["status"] == "SURVIVED" for r in results)
-    st = sum(r["status"] == "STALE" for r in results)
-    json.dump({"results": results, "killed": k, "survived": s, "stale": st,
+                        "tests": describe_tests(tests)})
+    # rebuild the unmutated tree so the scratch build is left consistent (the Python package is
+    # reinstalled by the next run's baseline)
+    if subset:
+        r.build_targets(sorted({t for tests in c_tests for t in test_targets(r.build, tests)}), check=False)
+    else:
+        r.build_targets([], check=False)
+    k = sum(x["status"].startswith("killed") for x in results)
+    sv = sum(x["status"] == "SURVIVED" for x in results)
+    st = sum(x["status"] == "STALE" for x in results)
+    json.dump({"results": results, "killed": k, "survived": sv, "stale": st,
                "seconds": round(time.time() - t0)}, open(os.path.join(args.scratch, "report.json"), "w"),
               indent=1)
-    print(f"mutants: {k} killed, {s} survived, {st} stale ({time.time() - t0:.0f} s)")
-    if not args.keep and s == 0 and st == 0:
+    print(f"mutants: {k} killed, {sv} survived, {st} stale ({time.time() - t0:.0f} s)")
+    if not args.keep and sv == 0 and st == 0:
         pass  # the scratch build is reused by the next run (incremental)
-    return 0 if (s == 0 and st == 0) else 1
+    return 0 if (sv == 0 and st == 0) else 1
 
 
 if __name__ == "__main__":
