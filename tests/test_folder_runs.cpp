@@ -269,7 +269,7 @@ TEST_CASE("folder run --skip-existing with the options that add outputs: a pair 
     CHECK(dvt::slurp(d / "again.log").find("2 pairs: 0 processed, 2 skipped, 0 failed") != std::string::npos);
     for (const auto& s : c.added) {
       CAPTURE(s);
-      const fs::path gone = d / c.dir / ("p01" + s);
+      const std::string gone = d / (std::string(c.dir) + "/p01" + s);
       const std::string bytes = dvt::slurp(gone);
       REQUIRE(!bytes.empty());
       fs::remove(gone);
