@@ -197,9 +197,9 @@ MUTANTS = [
      "^test_runtime$|^test_cache_concurrency$", "a cached binary whose checksum does not match is used"),
     # the plan (Model::plan: a planned launch that differs from what runs)
     ("plan_work_group", "src/runtime/context.cpp",
-     "return kernel_size_info(k, device_, CL_KERNEL_WORK_GROUP_SIZE, limits_.max_work_group, where);",
-     "return kernel_size_info(k, device_, CL_KERNEL_WORK_GROUP_SIZE, limits_.max_work_group / 2, where);",
-     DT("test_network", 1, "end-to-end cases*"), "the plan assumes half the work-group size a kernel gets"),
+     "  if (planned_handle(k)) return planned;\n", "  if (planned_handle(k)) return std::min<size_t>(planned, 128);\n",
+     DT("test_network", 1, "end-to-end cases*"),
+     "the plan assumes a kernel work-group of at most 128 (a run gets the device's: the SE layers' local size differs)"),
     # Python argument conversion (python/src/model.cpp; the installed package under pytest)
     ("py_uint16_truncated", "python/src/model.cpp",
      "uint8_t((v + 128u) / 257u)", "uint8_t(v / 257u)",
