@@ -25,6 +25,7 @@ usage: python3 tools/mutants/run_mutants.py [--scratch DIR] [--only ID[,ID...] |
 * --quick: the QUICK subset (about 10 minutes of mutants on 2 cores: one or two per area, kernels,
   host code, the apps' exit codes, data, the plan), which .ci/run runs on every change. With
   --only or --quick the scratch build builds only the targets those mutants' tests need.
+* --seed-cache DIR: the scratch program cache starts as a copy of DIR's entries (CI: stage 1's).
 * ccache is used for the scratch builds when it is installed (CCACHE_BASEDIR = the scratch folder).
 * Kinds besides source edits: data mutants (a float64 .npy fixture shifted, bytes of the bundled
   model flipped) and the oclgrind pass-through (oclgrind replaced by a script that runs the test
@@ -218,10 +219,13 @@ MUTANTS = [
      "^oclgrind_canary$", "the same, caught by the canary alone"),
 ]
 
-# --quick (.ci/run): one or two per area, on cheap tests
-QUICK = ["regression_bias_1e-3", "half_store_unaligned_lane", "lr_check_wrong_side", "exit_input_error_3",
-         "skip_list_no_confidence", "temporaries_liveness_dropped", "rectify_right_with_left_maps",
-         "wrde_relative_to_estimate", "pickle_allow_list_prefix", "plan_work_group"]
+# --quick (.ci/run stage 7): ten mutants that span the areas on cheap tests: a kernel (fp16 stores),
+# host code (the left-right check, rectification, WRDE, the pickle allow-list), the apps (an exit
+# code, --skip-existing's list, the temporaries' liveness check), the plan, and data (the bundled
+# model's bytes).
+QUICK = ["half_store_unaligned_lane", "lr_check_wrong_side", "rectify_right_with_left_maps", "wrde_relative_to_estimate",
+         "pickle_allow_list_prefix", "exit_input_error_3", "skip_list_no_confidence", "temporaries_liveness_dropped",
+         "plan_work_group", "bundled_bytes_flipped"]
 
 
 def sh(cmd, cwd, log, env=None, check=True):
@@ -367,6 +371,9 @@ def main():
     ap.add_argument("--quick", action="store_true", help=f"only the QUICK subset ({len(QUICK)} mutants)")
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder afterwards")
+    ap.add_argument("--seed-cache", default="",
+                    help="copy this program cache (e.g. stage 1's) into the scratch cache first: entries are "
+                         "keyed by source and options, so a mutated kernel is still compiled")
     args = ap.parse_args()
     ids = [m[0] for m in MUTANTS]
     dup = {i for i in ids if ids.count(i) > 1}
@@ -388,6 +395,12 @@ def main():
     os.makedirs(r.src, exist_ok=True)
     os.makedirs(os.path.join(args.scratch, "pyrun"), exist_ok=True)
     copy_tree(r.src)
+    if args.seed_cache and os.path.isdir(args.seed_cache):
+        cache = os.path.join(args.scratch, "cache")
+        os.makedirs(cache, exist_ok=True)
+        for n in os.listdir(args.seed_cache):
+            if n.endswith(".bin") and not os.path.exists(os.path.join(cache, n)):
+                shutil.copy2(os.path.join(args.seed_cache, n), cache)
     t0 = time.time()
     r.configure()
     subset = len(muts) < len(MUTANTS)
