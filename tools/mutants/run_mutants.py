@@ -40,6 +40,7 @@ of the last full run: docs/testing.md.
 import argparse
 import json
 import os
+import shlex
 import shutil
 import struct
 import subprocess
@@ -349,7 +350,8 @@ class Runner:
         if tests[0] == "doctest":
             _, target, n, filt = tests
             env = dict(self.env, DVANET_TUNING="off")
-            return self.sh(f"{self.src}/tests/run_doctest.sh {n} {self.build}/{target} ::: '--test-case={filt}'",
+            return self.sh(f"{self.src}/tests/run_doctest.sh {n} {self.build}/{target} ::: "
+                           f"{shlex.quote('--test-case=' + filt)}",
                            check=False, env=env)
         # pytest from an empty folder, so that the installed package, not the source tree, is imported
         env = dict(self.env, DVANET_BUILD_DIR=self.build)
