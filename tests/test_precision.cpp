@@ -8,6 +8,7 @@
 // vload_half8 at unaligned row offsets (softmax_d, Winograd's residual) is covered by the odd widths.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -47,6 +48,21 @@ void check_half(const std::vector<float>& got, const std::vector<double>& ref, d
     need = std::max(need, std::fabs(double(got[i]) - ref[i]) - kRtol * std::fabs(ref[i]));
   MESSAGE(what << ": atol needed " << need << " (bar " << atol << ")");
   DVT_CHECK_CLOSE(got, ref, atol, kRtol);
+}
+
+// Round to nearest: a half store of a float result is within half a unit in the last place (of
+// half, at |ref|) of the exact value, plus `slack` * |ref| for the float arithmetic before it. kRtol
+// (1e-3, about two half ulps) cannot tell that from a store that rounds toward zero (up to one
+// ulp, all on one side); this can. Returns the number of elements beyond the bound.
+size_t half_rounding_misses(const std::vector<float>& got, const std::vector<double>& ref, double slack) {
+  size_t miss = 0;
+  for (size_t i = 0; i < ref.size() && i < got.size(); ++i) {
+    const double a = std::fabs(ref[i]);
+    const int e = a > 0 ? std::max(std::ilogb(a), -14) : -14;  // below 2^-14: subnormal spacing 2^-24
+    const double half_ulp = std::ldexp(1.0, e - 11);
+    if (!(std::fabs(double(got[i]) - ref[i]) <= half_ulp + slack * a)) ++miss;
+  }
+  return miss;
 }
 
 struct Conv {
@@ -280,7 +296,11 @@ TEST_CASE("fp16 difference volume, softmax_d_multiply, regression and trilinear 
     auto out = ctx.tensor({G, D, h, w}, "vol", rt::DType::F16);
     ops::diff_volume(ctx, tl, tr, &ta, out);
     const auto ref = dvt::diff_volume_ref(fl, fr, &att, C, G, D, h, w);
-    check_half(ctx.to_host(out), ref, 1e-7, "diff_volume");  // only the output rounding: measured 0
+    const auto got = ctx.to_host(out);
+    check_half(got, ref, 1e-7, "diff_volume");  // only the output rounding: measured 0
+    // ... rounded to nearest: within half a half-ulp (the float sum and scaling before the store:
+    // about 1e-7 relative)
+    CHECK(half_rounding_misses(got, ref, 1e-6) == 0);
   }
   {
     const int Cv = 5, Dv = 7, H = 3, W = 13;  // W: a full vector of 8 lanes and a partial one

@@ -193,6 +193,11 @@ MUTANTS = [
     ("half_store_unaligned_lane", "cl/common.cl",
      "  vstore_half_rte(v.s3, 3, p);", "  vstore_half_rte(v.s2, 3, p);",
      "^test_precision$", "the unaligned 4-wide half store writes lane 2 into element 3"),
+    ("half_store_rtz_diff_volume", "cl/diff_volume.cl",
+     "    DV_ST(o, d * plane, v);\n  }\n}",
+     "#if DV_HALF\n    vstore_half_rtz(v, d * plane, o);\n#else\n    DV_ST(o, d * plane, v);\n#endif\n  }\n}",
+     DT("test_precision", 1, "fp16 difference volume*"),
+     "the fp16 difference volume stored rounding toward zero (within kRtol: caught by the half-ulp check)"),
     # the program-binary cache's verification (src/runtime/program_cache.cpp)
     ("cache_checksum_ignored", "src/runtime/program_cache.cpp",
      "return sum == fnv1a(std::string(bin.begin(), bin.end()));", "return sum == sum;",
@@ -224,7 +229,7 @@ MUTANTS = [
 # host code (the left-right check, rectification, WRDE, the pickle allow-list), the apps (an exit
 # code, --skip-existing's list, the temporaries' liveness check), the plan, and data (the bundled
 # model's bytes).
-QUICK = ["half_store_unaligned_lane", "lr_check_wrong_side", "rectify_right_with_left_maps", "wrde_relative_to_estimate",
+QUICK = ["half_store_rtz_diff_volume", "lr_check_wrong_side", "rectify_right_with_left_maps", "wrde_relative_to_estimate",
          "pickle_allow_list_prefix", "exit_input_error_3", "skip_list_no_confidence", "temporaries_liveness_dropped",
          "plan_work_group", "bundled_bytes_flipped"]
 
