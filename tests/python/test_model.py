@@ -103,8 +103,12 @@ def test_gray_layouts(bundled, small_pair):
     ref = bundled.run(gl, gr).disparity
     assert np.array_equal(bundled.run(gl[..., None], gr[..., None]).disparity, ref)
     assert np.array_equal(bundled.run(np.repeat(gl[..., None], 3, 2), np.repeat(gr[..., None], 3, 2)).disparity, ref)
-    # uint16 rounding: 257 k + 128 -> k, 257 k + 129 -> k + 1
+    # uint16 rounding, round(v / 257): 257 k + 128 -> k (from above), and 257 k - 128 -> k (from below,
+    # where a truncating conversion would give k - 1)
     assert np.array_equal(bundled.run(gl.astype(np.uint16) * 257 + 128, gr.astype(np.uint16) * 257 + 128).disparity, ref)
+    below = lambda g: np.where(g > 0, g.astype(np.int32) * 257 - 128, 0).astype(np.uint16)
+    assert (gl > 0).mean() > 0.5  # most pixels take the from-below path
+    assert np.array_equal(bundled.run(below(gl), below(gr)).disparity, ref)
 
 
 def test_equals_dvanet_cl(dvanet, bundled, small_pair):

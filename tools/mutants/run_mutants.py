@@ -415,7 +415,8 @@ def main():
     py_tests = sorted({m[4][1] for m in muts if not isinstance(m[4], str) and m[4][0] == "pytest"})
     if subset:
         targets = sorted({t for tests in c_tests for t in test_targets(r.build, tests)})
-        r.build_targets(targets)
+        if targets:  # (none: Python mutants only, built by pip)
+            r.build_targets(targets)
     else:
         r.build_targets([])
     print(f"scratch build ready in {time.time() - t0:.0f} s ({r.build}); log {r.log}", flush=True)
@@ -480,7 +481,9 @@ def main():
     # rebuild the unmutated tree so the scratch build is left consistent (the Python package is
     # reinstalled by the next run's baseline)
     if subset:
-        r.build_targets(sorted({t for tests in c_tests for t in test_targets(r.build, tests)}), check=False)
+        targets = sorted({t for tests in c_tests for t in test_targets(r.build, tests)})
+        if targets:
+            r.build_targets(targets, check=False)
     else:
         r.build_targets([], check=False)
     k = sum(x["status"].startswith("killed") for x in results)
