@@ -292,10 +292,10 @@ TEST_CASE("folder run: a live process's temporaries are kept, only a dead proces
   dvt::TempDir d("dvanet_folder_live");
   make_pairs(d, 1, 64, 64);
   fs::create_directories(d / "run");
-  const pid_t live = dvt::spawn({"/bin/sleep", "600"}, d / "sleep.log");
   const pid_t dead = dvt::spawn({"/bin/true"}, d / "true.log");
   REQUIRE(dvt::wait_exit(dead) == 0);  // reaped: its PID names no process now
   REQUIRE(::kill(dead, 0) != 0);
+  const pid_t live = dvt::spawn({"/bin/sleep", "600"}, d / "sleep.log");  // ended below, whatever the run does
   const std::string live_tmp = ".p00_disp.pfm.tmp-" + std::to_string(live) + "-0",
                     self_tmp = ".p00_disp_color.png.tmp-" + std::to_string(::getpid()) + "-3",
                     dead_tmp = ".p00_disp.png.tmp-" + std::to_string(dead) + "-1";
