@@ -204,7 +204,8 @@ MUTANTS = [
      "^test_runtime$|^test_cache_concurrency$", "a cached binary whose checksum does not match is used"),
     # the plan (Model::plan: a planned launch that differs from what runs)
     ("plan_work_group", "src/runtime/context.cpp",
-     "  if (planned_handle(k)) return planned;\n", "  if (planned_handle(k)) return std::min<size_t>(planned, 128);\n",
+     "  if (v < limits_.max_work_group) kernels_narrowed_ = true;\n  return v;\n}",
+     "  if (v < limits_.max_work_group) kernels_narrowed_ = true;\n  return planned_handle(k) ? std::min<size_t>(v, 128) : v;\n}",
      DT("test_network", 1, "end-to-end cases*"),
      "the plan assumes a kernel work-group of at most 128 (a run gets the device's: the SE layers' local size differs)"),
     # Python argument conversion (python/src/model.cpp; the installed package under pytest)
