@@ -30,8 +30,10 @@ usage: python3 tools/mutants/run_mutants.py [--scratch DIR] [--only ID[,ID...] |
 * Kinds besides source edits: data mutants (a float64 .npy fixture shifted, bytes of the bundled
   model flipped) and the oclgrind pass-through (oclgrind replaced by a script that runs the test
   binary on the normal driver, by reconfiguring DVANET_OCLGRIND for that one mutant).
-* Output: one line per mutant and a summary `N killed, M survived, S stale`; exit 0 only when every
-  mutant was killed. A JSON report is written to DIR/report.json.
+* Output: one line per mutant and a summary `N killed, M survived, S stale or timed out`; exit 0
+  only when every mutant was killed. A mutant whose tests failed only by ctest's timeout is TIMEOUT,
+  not killed (the tests did not show the defect; e.g. a cold PoCL recompiling every program on a
+  loaded machine): rerun it. A JSON report is written to DIR/report.json.
 
 A full run takes about 60-90 minutes on 2 cores (the initial build, the test_cli mutants and the
 Python package's first build dominate; each mutant rebuilds one file and relinks its tests). Results
@@ -40,6 +42,7 @@ of the last full run: docs/testing.md.
 import argparse
 import json
 import os
+import re
 import shlex
 import shutil
 import struct
@@ -69,6 +72,8 @@ def describe_tests(t):
         return f"{t[1]} --test-case='{t[3]}' ({t[2]} cases)"
     return f"pytest {t[1]}"
 
+
+TIMED_OUT = -1000  # run_tests: the tests failed only by ctest's timeout (not a kill: the defect was not seen)
 
 # (id, file, old, new, tests, what the defect is)
 MUTANTS = [
@@ -350,9 +355,18 @@ class Runner:
                        f"-C build-dir={self.scratch}/build-py {self.src}", check=check, env=env)
 
     def run_tests(self, tests):
-        """Exit status of the tests (0: all passed)."""
+        """Exit status of the tests (0: all passed; TIMED_OUT: ctest failed only by timeouts)."""
         if isinstance(tests, str):
-            return self.sh(f"ctest --test-dir {self.build} -R '{tests}'", check=False)
+            start = os.path.getsize(self.log) if os.path.exists(self.log) else 0
+            rc = self.sh(f"ctest --test-dir {self.build} -R '{tests}'", check=False)
+            if rc != 0:
+                with open(self.log, errors="replace") as f:
+                    f.seek(start)
+                    out = f.read()
+                failed = re.findall(r"^\s*\d+ - \S+ \((\w[^)]*)\)$", out.split("The following tests FAILED:")[-1], re.M)
+                if failed and all(x == "Timeout" for x in failed):
+                    return TIMED_OUT
+            return rc
         if tests[0] == "doctest":
             _, target, n, filt = tests
             env = dict(self.env, DVANET_TUNING="off")
@@ -471,7 +485,7 @@ def main():
                         status = "killed (build)"
                     else:
                         rc = r.run_tests(tests)
-                        status = "killed" if rc != 0 else "SURVIVED"
+                        status = "TIMEOUT" if rc == TIMED_OUT else "killed" if rc != 0 else "SURVIVED"
                 finally:
                     open(path, "wb").write(orig)
                     os.utime(path)
@@ -489,11 +503,11 @@ def main():
         r.build_targets([], check=False)
     k = sum(x["status"].startswith("killed") for x in results)
     sv = sum(x["status"] == "SURVIVED" for x in results)
-    st = sum(x["status"] == "STALE" for x in results)
+    st = sum(x["status"] in ("STALE", "TIMEOUT") for x in results)
     json.dump({"results": results, "killed": k, "survived": sv, "stale": st,
                "seconds": round(time.time() - t0)}, open(os.path.join(args.scratch, "report.json"), "w"),
               indent=1)
-    print(f"mutants: {k} killed, {sv} survived, {st} stale ({time.time() - t0:.0f} s)")
+    print(f"mutants: {k} killed, {sv} survived, {st} stale or timed out ({time.time() - t0:.0f} s)")
     if not args.keep and sv == 0 and st == 0:
         pass  # the scratch build is reused by the next run (incremental)
     return 0 if (sv == 0 and st == 0) else 1
