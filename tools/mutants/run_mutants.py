@@ -35,9 +35,10 @@ usage: python3 tools/mutants/run_mutants.py [--scratch DIR] [--only ID[,ID...] |
   not killed (the tests did not show the defect; e.g. a cold PoCL recompiling every program on a
   loaded machine): rerun it. A JSON report is written to DIR/report.json.
 
-A full run takes about 60-90 minutes on 2 cores (the initial build, the test_cli mutants and the
-Python package's first build dominate; each mutant rebuilds one file and relinks its tests). Results
-of the last full run: docs/testing.md.
+A full run takes about two hours on the shared 2-core machine (2026-12-25, loaded: 36 of the 42
+mutants in 86 minutes): the test_network and test_cli mutants, the kernel mutants of cl/common.cl
+(PoCL then recompiles every program) and the oclgrind baseline (every oclgrind test) dominate; each
+other mutant rebuilds one file and relinks its tests. Results of the last full run: docs/testing.md.
 """
 import argparse
 import json
