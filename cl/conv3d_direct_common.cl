@@ -145,20 +145,20 @@ static inline __attribute__((always_inline)) void accum_window(VEC* acc, int mod
 typedef struct {
   int l, oz, oy, x0g, ixg, iy0, iz0;
 } IlTile;
-static inline __attribute__((always_inline)) IlTile il_tile(int Ho, int Wo) {
-  IlTile t;
+// Filled through a pointer, not returned: a returned struct is an sret (noalias) argument, which
+// inlining turns into llvm.experimental.noalias.scope.decl, an intrinsic oclgrind cannot run.
+static inline __attribute__((always_inline)) void il_tile(IlTile* t, int Ho, int Wo) {
   const int nst = (Wo + XT - 1) / XT;
-  t.l = get_local_id(0);
+  t->l = get_local_id(0);
   const int grp = get_group_id(0);
   const int oyz = grp / nst;
   const int xs = grp - oyz * nst;
-  t.oz = oyz / Ho;
-  t.oy = oyz - t.oz * Ho;
-  t.x0g = xs * XT;
-  t.ixg = t.x0g * STRIDE - PAD;
-  t.iy0 = t.oy * STRIDE - PAD;
-  t.iz0 = t.oz * STRIDE - PAD;
-  return t;
+  t->oz = oyz / Ho;
+  t->oy = oyz - t->oz * Ho;
+  t->x0g = xs * XT;
+  t->ixg = t->x0g * STRIDE - PAD;
+  t->iy0 = t->oy * STRIDE - PAD;
+  t->iz0 = t->oz * STRIDE - PAD;
 }
 
 // The in-row masks of the XB x K columns this work-item reads (column ixg + xl + xx*LW*STRIDE + kx),

@@ -21,7 +21,8 @@ __kernel __attribute__((reqd_work_group_size(LW, LC, 1))) void conv3d_head(
     __global const DV_T* restrict in, __global const DV_T* restrict w, __global const float* restrict bias,
     __global const DV_T* res, __global DV_T* out, int Cin, int D, int H, int W, int Do, int Ho, int Wo, int act,
     int has_res) {
-  const IlTile t = il_tile(Ho, Wo);
+  IlTile t;
+  il_tile(&t, Ho, Wo);
   const int l = t.l;
   const int plane = H * W;
   const int cz = get_local_id(1);

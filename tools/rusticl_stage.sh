@@ -7,7 +7,9 @@
 #   * the kernel suite on small shapes (test_kernels_small) under the default plan (device class
 #     cpu) and under the nvidia-h100 and amd-mi250 profiles (every op's GPU form and work-groups);
 #   * the network on the smallest end-to-end fixture (mask_both_96x96, 96x96 at maxdisp 64), with its
-#     plan == run check, under the nvidia-h100 and amd-mi250 profiles.
+#     plan == run check, under the nvidia-h100 profile (under amd-mi250 too it passed, 565 s on the
+#     loaded 2-core AMD EPYC, against 543 s for nvidia-h100: left out for CI time; the kernels run
+#     under both).
 # Each run must pass exactly its number of test cases (tests/run_doctest.sh).
 #
 #   tools/rusticl_stage.sh BUILD_DIR
@@ -31,5 +33,4 @@ run kernels_small nvidia-h100 18 test_kernels_small
 run kernels_small amd-mi250 18 test_kernels_small
 export DVANET_TEST_E2E_CASES=mask_both_96x96
 run network_e2e nvidia-h100 1 test_network "--test-case=end-to-end cases*"
-run network_e2e amd-mi250 1 test_network "--test-case=end-to-end cases*"
-echo "rusticl_stage: 5 runs passed"
+echo "rusticl_stage: 4 runs passed"
