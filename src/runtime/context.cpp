@@ -276,7 +276,7 @@ bool Context::external_launch(const std::string& program, const std::string& rou
 }
 
 namespace {
-// A size_t of clGetKernelWorkGroupInfo; `planned` for a planned kernel (nothing compiled).
+// A size_t of clGetKernelWorkGroupInfo of a built kernel.
 size_t kernel_size_info(cl_kernel k, cl_device_id dev, cl_kernel_work_group_info what, const std::string& where) {
   size_t v = 0;
   check(clGetKernelWorkGroupInfo(k, dev, what, sizeof v, &v, nullptr), "clGetKernelWorkGroupInfo", where);
@@ -299,20 +299,22 @@ cl_kernel Context::probe_kernel(cl_kernel planned) {
   return k;
 }
 
-size_t Context::kernel_work_group(cl_kernel k, const std::string& where) const {
-  if (planned_handle(k) && !device_) return limits_.max_work_group;
-  // Logically const: building a planned kernel's program only fills the context's caches.
+// A planned kernel on a real device is asked through the built kernel it stands for (logically
+// const: building its program only fills the context's caches); with a profile alone, `planned`.
+size_t Context::kernel_query(cl_kernel k, cl_kernel_work_group_info what, size_t planned, const std::string& where) const {
+  if (planned_handle(k) && !device_) return planned;
   const cl_kernel real = planned_handle(k) ? const_cast<Context*>(this)->probe_kernel(k) : k;
-  const size_t v = kernel_size_info(real, device_, CL_KERNEL_WORK_GROUP_SIZE, where);
+  return kernel_size_info(real, device_, what, where);
+}
+
+size_t Context::kernel_work_group(cl_kernel k, const std::string& where) const {
+  const size_t v = kernel_query(k, CL_KERNEL_WORK_GROUP_SIZE, limits_.max_work_group, where);
   if (v < limits_.max_work_group) kernels_narrowed_ = true;
   return v;
 }
 
 size_t Context::kernel_preferred_multiple(cl_kernel k, const std::string& where) const {
-  const cl_kernel_work_group_info q = CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE;
-  if (!planned_handle(k)) return kernel_size_info(k, device_, q, where);
-  if (!device_) return limits_.preferred_multiple;
-  return kernel_size_info(const_cast<Context*>(this)->probe_kernel(k), device_, q, where);
+  return kernel_query(k, CL_KERNEL_PREFERRED_WORK_GROUP_SIZE_MULTIPLE, limits_.preferred_multiple, where);
 }
 
 void Context::finish(const std::string& where) {

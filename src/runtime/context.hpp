@@ -294,6 +294,7 @@ class Context {
   std::map<std::string, cl_kernel> probe_kernels_;
   mutable bool kernels_narrowed_ = false;
   cl_kernel probe_kernel(cl_kernel planned);
+  size_t kernel_query(cl_kernel k, cl_kernel_work_group_info what, size_t planned, const std::string& where) const;
 };
 
 // A __local kernel argument of `bytes` bytes (clSetKernelArg with a NULL value).
