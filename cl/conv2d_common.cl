@@ -13,7 +13,6 @@
 //   -DHAS_SCALE=1      the input is multiplied per input channel by scale[ci] (SE, fused)
 //   -DCHV=1 -DXB=<n>   dense only (CPUs): the channel-vector variant (conv2d_dense.cl)
 //   -DPACKED=0|1       pointwise only: the input repacked by pack_pixels (conv2d_pointwise.cl)
-// (src/ops/conv2d.cpp also passes -DPART=0|1|2|3, the name of the kernel kind; no file reads it.)
 //
 // Every kernel computes out = act(conv(in * scale) + bias + residual).
 // Work-items whose register tile lies entirely inside the image take a fast path without bounds

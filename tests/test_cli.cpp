@@ -751,7 +751,7 @@ TEST_CASE("dvanet_cl --plan: the layers a profiled run times, for this device an
   CHECK(j.find("\"profile\": \"nvidia-h100\"") != std::string::npos);
   CHECK(j.find("\"device_class\": \"gpu\"") != std::string::npos);
   CHECK(j.find("\"program\": \"conv3d_winograd\", \"kernel\": \"conv3d_wino_chunked\"") != std::string::npos);
-  CHECK(j.find("-DXINTERLEAVE=1") != std::string::npos);  // the GPU mapping of the direct conv3d
+  CHECK(j.find("\"conv3d_interleaved") != std::string::npos);  // the GPU mapping of the direct conv3d
   CHECK(fs::is_regular_file(dump / "plan.json"));
   int cl_files = 0;
   for (const auto& e : fs::directory_iterator(dump)) cl_files += e.path().extension() == ".cl";

@@ -178,11 +178,11 @@ TEST_CASE("conv2d dense, both kernel variants (channels, pixels) and the GPU til
   PathScope p(rt::Conv2dPath::Direct);
   unsigned seed = 3000;
   {
-    dvt::ScopedOps m([](rt::OpSettings& o) { o.conv2d_dense_map = 2; });
+    dvt::ScopedOps m([](rt::OpSettings& o) { o.conv2d_dense_map = rt::DenseMap::Channels; });
     INFO("dense map: channels");
     for (const auto& c : dense_cases()) run_case(c, seed += 10);
   }
-  dvt::ScopedOps m([](rt::OpSettings& o) { o.conv2d_dense_map = 1; });
+  dvt::ScopedOps m([](rt::OpSettings& o) { o.conv2d_dense_map = rt::DenseMap::Pixels; });
   for (const std::pair<int, int> v : {std::make_pair(8, 1), std::make_pair(1, 4), std::make_pair(1, 3)}) {
     VecScope vs(v.first, v.second);
     INFO("dense map: pixels");
@@ -237,7 +237,7 @@ TEST_CASE("conv2d rejects bad shapes and options") {
     bad.conv2d_path = static_cast<rt::Conv2dPath>(7);
     CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
     bad = before;
-    bad.conv2d_dense_map = 3;
+    bad.conv2d_dense_map = rt::DenseMap(3);
     CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
     bad = before;
     bad.conv2d_vw = 3;

@@ -204,8 +204,8 @@ TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identi
   auto& ctx = dvt::ctx();
   dvt::ScopedOps direct([](rt::OpSettings& o) {
     o.conv3d_path = rt::Conv3dPath::Direct;
-    o.conv3d_map = 2;
-    o.conv3d_head = 1;  // the 32 -> 1 case below on this mapping too
+    o.conv3d_map = rt::Conv3dMap::Linear;
+    o.conv3d_head = rt::Toggle::Off;  // the 32 -> 1 case below on this mapping too
   });
   unsigned seed = 3000;
   for (int s : {1, 2}) {
@@ -226,18 +226,18 @@ TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identi
   for (int s : {1, 2}) {
     auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
     const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
-    auto run = [&](int map) {
+    auto run = [&](rt::Conv3dMap map) {
       dvt::ScopedOps m([map](rt::OpSettings& o) { o.conv3d_map = map; });
       auto tout = ctx.tensor(shape, "out");
       ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);
       return ctx.to_host(tout);
     };
-    const auto rows = run(1);
+    const auto rows = run(rt::Conv3dMap::Rows);
     CHECK(ctx.last_launch().find(" linear") == std::string::npos);
-    CHECK(run(2) == rows);
+    CHECK(run(rt::Conv3dMap::Linear) == rows);
   }
   rt::OpSettings bad = ctx.settings().ops;
-  bad.conv3d_map = 4;
+  bad.conv3d_map = rt::Conv3dMap(4);
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }
 
@@ -250,14 +250,16 @@ TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identi
 TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-groups, bit-identical to rows") {
   auto& ctx = dvt::ctx();
   struct Plan {
-    int stage, lw, lc;
+    rt::Toggle stage;
+    int lw, lc;
   };
-  for (const Plan p : {Plan{1, 0, 0}, Plan{2, 0, 0}, Plan{2, 4, 2}, Plan{1, 3, 1}}) {
-    INFO("stage " << p.stage << " local " << p.lw << "x" << p.lc);
+  const rt::Toggle off = rt::Toggle::Off, on = rt::Toggle::On;
+  for (const Plan p : {Plan{off, 0, 0}, Plan{on, 0, 0}, Plan{on, 4, 2}, Plan{off, 3, 1}}) {
+    INFO("stage " << (p.stage == on ? "on" : "off") << " local " << p.lw << "x" << p.lc);
     dvt::ScopedOps direct([p](rt::OpSettings& o) {
       o.conv3d_path = rt::Conv3dPath::Direct;
-      o.conv3d_map = 3;
-      o.conv3d_head = 1;  // the Cout 1 case below on this mapping too
+      o.conv3d_map = rt::Conv3dMap::Interleaved;
+      o.conv3d_head = rt::Toggle::Off;  // the Cout 1 case below on this mapping too
       o.conv3d_stage = p.stage;
       o.conv3d_lw = p.lw;
       o.conv3d_lc = p.lc;
@@ -282,7 +284,7 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
   for (int s : {1, 2}) {
     auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
     const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
-    auto run = [&](int map, int stage) {
+    auto run = [&](rt::Conv3dMap map, rt::Toggle stage) {
       dvt::ScopedOps m([map, stage](rt::OpSettings& o) {
         o.conv3d_path = rt::Conv3dPath::Direct;
         o.conv3d_map = map;
@@ -292,16 +294,16 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
       ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);
       return ctx.to_host(tout);
     };
-    const auto rows = run(1, 0);
-    CHECK(run(3, 1) == rows);
-    CHECK(run(3, 2) == rows);
+    const auto rows = run(rt::Conv3dMap::Rows, rt::Toggle::Auto);
+    CHECK(run(rt::Conv3dMap::Interleaved, off) == rows);
+    CHECK(run(rt::Conv3dMap::Interleaved, on) == rows);
   }
   rt::OpSettings bad = ctx.settings().ops;
   bad.conv3d_lw = 0;
   bad.conv3d_lc = 3;
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
   bad.conv3d_lc = 0;
-  bad.conv3d_stage = 3;
+  bad.conv3d_stage = rt::Toggle(3);
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }
 
@@ -311,9 +313,9 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
 // and the per-layer table's local size reaches the launch.
 TEST_CASE("conv3d direct kernel, row and linear mappings: explicit work-groups") {
   auto& ctx = dvt::ctx();
-  for (int map : {1, 2})
+  for (rt::Conv3dMap map : {rt::Conv3dMap::Rows, rt::Conv3dMap::Linear})
     for (const auto& l : {std::pair<int, int>{4, 2}, std::pair<int, int>{32, 1}, std::pair<int, int>{3, 5}}) {
-      INFO("map " << map << " local " << l.first << "x" << l.second);
+      INFO("map " << int(map) << " local " << l.first << "x" << l.second);
       dvt::ScopedOps o([&](rt::OpSettings& s) {
         s.conv3d_path = rt::Conv3dPath::Direct;
         s.conv3d_map = map;
@@ -327,7 +329,7 @@ TEST_CASE("conv3d direct kernel, row and linear mappings: explicit work-groups")
   rt::Tuning t = saved;
   t.layers = {{rt::layer_key("conv3d", 5, 7, 3, 1), {rt::LayerPath::Direct, 4, 8, 2, 2}}};
   ctx.set_tuning(t);
-  dvt::ScopedOps o([](rt::OpSettings& s) { s.conv3d_map = 3; });
+  dvt::ScopedOps o([](rt::OpSettings& s) { s.conv3d_map = rt::Conv3dMap::Interleaved; });
   run_case({5, 7, 5, 7, 13, 3, 1, Act::ReLU, false}, 3802);
   ctx.set_tuning(saved);
 }
@@ -345,7 +347,7 @@ TEST_CASE("conv3d 32 -> 1 head kernel: channel slices 1, 2, 4, 8, odd shapes, de
     INFO("local " << p.lw << "x" << p.lc << " xb " << p.xb);
     dvt::ScopedOps head([p](rt::OpSettings& o) {
       o.conv3d_path = rt::Conv3dPath::Direct;
-      o.conv3d_head = 2;
+      o.conv3d_head = rt::Toggle::On;
       o.conv3d_lw = p.lw;
       o.conv3d_lc = p.lc;
       if (p.xb) {
@@ -364,7 +366,7 @@ TEST_CASE("conv3d 32 -> 1 head kernel: channel slices 1, 2, 4, 8, odd shapes, de
   }
   dvt::ScopedOps head([](rt::OpSettings& o) {
     o.conv3d_path = rt::Conv3dPath::Direct;
-    o.conv3d_head = 2;
+    o.conv3d_head = rt::Toggle::On;
     o.conv3d_lw = 8;
     o.conv3d_lc = 4;
   });
@@ -381,7 +383,7 @@ TEST_CASE("conv3d 32 -> 1 head kernel: channel slices 1, 2, 4, 8, odd shapes, de
   const auto first = run();
   CHECK(run() == first);
   rt::OpSettings bad = ctx.settings().ops;
-  bad.conv3d_head = 3;
+  bad.conv3d_head = rt::Toggle(3);
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }
 
@@ -560,7 +562,7 @@ TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial ch
     INFO("cin " << c.cin << " cout " << c.cout << " in " << c.D << "x" << c.H << "x" << c.W);
     // Compared with the whole-block kernel in its gpu layout (the chunked kernel's): the cpu layout
     // applies SiLU / sigmoid per element, not per row vector, which may differ in the last bit.
-    dvt::ScopedOps gpu_layout([](rt::OpSettings& o) { o.winograd_layout = 2; });
+    dvt::ScopedOps gpu_layout([](rt::OpSettings& o) { o.winograd_layout = rt::WinogradLayout::Gpu; });
     const auto whole = run();
     REQUIRE(ctx.last_launch().find("winograd F(2)") != std::string::npos);
     // Where the whole block (64 x 4 x (cin + cout padded) floats) fits the device's local memory less
@@ -667,15 +669,15 @@ TEST_CASE("conv3d Winograd cpu and gpu layouts: bit-identical, F(2) and F(4), od
       auto tin = ctx.from_host(in, {sh.cin, sh.D, sh.H, sh.W}, "in");
       int Do, Ho, Wo;
       const auto ref = conv3d_ref(in, sh.cin, sh.D, sh.H, sh.W, w, b, sh.cout, 3, 1, act, &res, Do, Ho, Wo);
-      auto run = [&](int layout) {
+      auto run = [&](rt::WinogradLayout layout) {
         dvt::ScopedOps lg([layout](rt::OpSettings& o) { o.winograd_layout = layout; });
         auto tout = ctx.from_host(res, {sh.cout, sh.D, sh.H, sh.W}, "out");
         ops::conv3d(ctx, tin, tout, cw, act, &tout);
         return ctx.to_host(tout);
       };
-      const auto cpu = run(1);
+      const auto cpu = run(rt::WinogradLayout::Cpu);
       const bool whole = ctx.last_launch().find(" cpu layout") != std::string::npos;
-      const auto gpu = run(2);
+      const auto gpu = run(rt::WinogradLayout::Gpu);
       CHECK(ctx.last_launch().find(" cpu layout") == std::string::npos);
       // The chunked kernel (small local memories) has one layout only.
       if (whole && act != Act::SiLU && act != Act::Sigmoid) CHECK(cpu == gpu);
@@ -684,6 +686,6 @@ TEST_CASE("conv3d Winograd cpu and gpu layouts: bit-identical, F(2) and F(4), od
       DVT_CHECK_CLOSE(cpu, ref, cw.wino_m == 4 ? 2e-5 + 1.5e-4 * std::sqrt(dvt_mean_sq(ref)) : 2e-5, 1e-4);
     }
   rt::OpSettings bad = ctx.settings().ops;
-  bad.winograd_layout = 3;
+  bad.winograd_layout = rt::WinogradLayout(3);
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
 }

@@ -116,6 +116,20 @@ bool fault_run(long n, std::string* call, std::string* where, std::string* what)
 using dvt::shell_quote;
 using dvt::slurp;
 
+// m.run(a, a) throws DeviceLimitError before any OpenCL call, its message holding every needle.
+void check_refused(Model& m, const ImageRGB8& a, std::initializer_list<std::string> needles) {
+  const long c0 = rt::checked_calls();
+  try {
+    m.run(a, a);
+    FAIL("no exception");
+  } catch (const DeviceLimitError& e) {
+    const std::string msg = e.what();
+    INFO(msg);
+    CHECK(rt::checked_calls() == c0);  // not one OpenCL call, so no kernel
+    for (const std::string& n : needles) CHECK_MESSAGE(has(msg, n), n);
+  }
+}
+
 }  // namespace
 
 // ================================================================ device memory
@@ -135,38 +149,15 @@ TEST_CASE("device memory: a plan above the device's global memory is refused bef
     // 16384 x 16384 at maxdisp 1024 needs over 600 GiB: every device has a side that exceeds it.
     INFO("device global memory " << global << " bytes");
     REQUIRE(side != 0);
-    {
-      const ImageRGB8 big = textured(side, side, 0);
-      const long c0 = rt::checked_calls();
-      try {
-        m.run(big, big);
-        FAIL("no exception");
-      } catch (const DeviceLimitError& e) {
-        const std::string msg = e.what();
-        INFO(msg);
-        CHECK(rt::checked_calls() == c0);  // not one OpenCL call, so no kernel
-        CHECK(has(msg, "a " + std::to_string(side) + "x" + std::to_string(side) + " pair at maxdisp 1024 needs "));
-        CHECK(has(msg, " MiB of device memory but "));
-        CHECK(has(msg, "use a smaller --maxdisp or a smaller image"));
-      }
-    }
+    check_refused(m, textured(side, side, 0),
+                  {"a " + std::to_string(side) + "x" + std::to_string(side) + " pair at maxdisp 1024 needs ",
+                   " MiB of device memory but ", "use a smaller --maxdisp or a smaller image"});
   }
   // A capped device: 96 MiB of global memory.
   Model m = ModelAccess::make(options(192), capped(uint64_t(96) << 20));
   CHECK(m.device().global_mem == uint64_t(96) << 20);
   REQUIRE(m.memory_needed(256, 256) > (uint64_t(96) << 20));
-  const ImageRGB8 a = textured(256, 256, 0);
-  const long c0 = rt::checked_calls();
-  try {
-    m.run(a, a);
-    FAIL("no exception");
-  } catch (const DeviceLimitError& e) {
-    const std::string msg = e.what();
-    INFO(msg);
-    CHECK(rt::checked_calls() == c0);
-    CHECK(has(msg, "a 256x256 pair at maxdisp 192 needs "));
-    CHECK(has(msg, "has 96 MiB"));
-  }
+  check_refused(m, textured(256, 256, 0), {"a 256x256 pair at maxdisp 192 needs ", "has 96 MiB"});
   // The refusal leaves the model usable for a size that fits.
   REQUIRE(m.memory_needed(kSize, kSize) < (uint64_t(80) << 20));
   {
@@ -179,19 +170,9 @@ TEST_CASE("device memory: a buffer above CL_DEVICE_MAX_MEM_ALLOC_SIZE is refused
   const rt::Settings cap = capped(uint64_t(16) << 30, uint64_t(4) << 20);
   Model m = ModelAccess::make(options(), cap);
   CHECK(m.device().max_alloc == uint64_t(4) << 20);
-  const ImageRGB8 a = textured(256, 256, 0);  // {32,256,256} feature maps: 8 MiB each
-  const long c0 = rt::checked_calls();
-  try {
-    m.run(a, a);
-    FAIL("no exception");
-  } catch (const DeviceLimitError& e) {
-    const std::string msg = e.what();
-    INFO(msg);
-    CHECK(rt::checked_calls() == c0);
-    CHECK(has(msg, "a 256x256 pair at maxdisp 64 needs a "));
-    CHECK(has(msg, "CL_DEVICE_MAX_MEM_ALLOC_SIZE is 4 MiB"));
-    CHECK(has(msg, "buffer ('"));
-  }
+  // {32,256,256} feature maps: 8 MiB each
+  check_refused(m, textured(256, 256, 0),
+                {"a 256x256 pair at maxdisp 64 needs a ", "CL_DEVICE_MAX_MEM_ALLOC_SIZE is 4 MiB", "buffer ('"});
   // Context::alloc itself names the buffer and both numbers.
   rt::Context ctx(test_device(), cap);
   try {

@@ -152,8 +152,9 @@ TEST_CASE("small: conv2d dense, depthwise, pointwise, strided; both vector varia
   // elsewhere the channel-vector CPU kernel, -DCHV=1, so that oclgrind checks it too).
   const bool cpu = C().limits().is_cpu;
   const std::pair<int, int> other = cpu ? std::make_pair(1, 4) : std::make_pair(8, 1);
-  const int other_dense = cpu ? 1 : 2;
-  for (const auto& [vec, dense] : {std::make_pair(std::make_pair(0, 0), 0), std::make_pair(other, 0),
+  using dvanet::rt::DenseMap;
+  const DenseMap other_dense = cpu ? DenseMap::Pixels : DenseMap::Channels;
+  for (const auto& [vec, dense] : {std::make_pair(std::make_pair(0, 0), DenseMap::Auto), std::make_pair(other, DenseMap::Auto),
                                    std::make_pair(std::make_pair(0, 0), other_dense)}) {
     dvt::ScopedOps e(C(), [&, vec = vec, dense = dense](dvanet::rt::OpSettings& o) {
       o.conv2d_vw = vec.first;
@@ -162,7 +163,7 @@ TEST_CASE("small: conv2d dense, depthwise, pointwise, strided; both vector varia
     });
     INFO("conv2d tile " << (vec.first ? std::to_string(vec.first) + "," + std::to_string(vec.second)
                                       : std::string("(device default)"))
-                        << " dense map " << dense);
+                        << " dense map " << int(dense));
     unsigned seed = 100;
     for (const auto& c : kConv2dCases) run_conv2d(c, seed += 10);
   }
@@ -257,9 +258,10 @@ void run_conv3d(const Conv3dCase& c, unsigned seed) {
 // The mappings of the direct kernel (cl/conv3d_rows.cl LINEAR, cl/conv3d_interleaved.cl): the device's default (rows on
 // CPUs, interleaved on GPUs), then linear, and rows where it is not the default.
 TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles; row and linear mapping") {
-  std::vector<int> maps = {0, 2};
-  if (!C().limits().is_cpu) maps.push_back(1);
-  for (int map : maps) {
+  using dvanet::rt::Conv3dMap;
+  std::vector<Conv3dMap> maps = {Conv3dMap::Auto, Conv3dMap::Linear};
+  if (!C().limits().is_cpu) maps.push_back(Conv3dMap::Rows);
+  for (Conv3dMap map : maps) {
     dvt::ScopedOps e(C(), [map](dvanet::rt::OpSettings& o) { o.conv3d_map = map; });
     unsigned seed = 300;
     for (const Conv3dCase c : {Conv3dCase{3, 5, 3, 4, 5, 3, 1, Act::ReLU, true}, Conv3dCase{4, 17, 4, 5, 6, 3, 2, Act::LeakyReLU, false},
@@ -273,11 +275,11 @@ TEST_CASE("small: conv3d k1 / k3, stride 1 / 2, residual, partial channel tiles;
 // oclgrind this checks the staged segment's bounds and its barriers (GPU-shaped runs: the limits'
 // work-group sizes), a group wider than the row and a partial last group.
 TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 1 / 2, borders, residual") {
-  for (int stage : {1, 2}) {
+  for (dvanet::rt::Toggle stage : {dvanet::rt::Toggle::Off, dvanet::rt::Toggle::On}) {
     dvt::ScopedOps e(C(), [stage](dvanet::rt::OpSettings& o) {
       o.conv3d_path = dvanet::rt::Conv3dPath::Direct;
-      o.conv3d_map = 3;
-      o.conv3d_head = 1;
+      o.conv3d_map = dvanet::rt::Conv3dMap::Interleaved;
+      o.conv3d_head = dvanet::rt::Toggle::Off;
       o.conv3d_stage = stage;
     });
     unsigned seed = 340;
@@ -294,7 +296,7 @@ TEST_CASE("small: conv3d interleaved mapping, staging off / on: k1 / k3, stride 
 TEST_CASE("small: conv3d head kernel (Cout 1), 4 channel slices: k3 / k1, stride 1 / 2, borders, residual") {
   dvt::ScopedOps e(C(), [](dvanet::rt::OpSettings& o) {
     o.conv3d_path = dvanet::rt::Conv3dPath::Direct;
-    o.conv3d_head = 2;
+    o.conv3d_head = dvanet::rt::Toggle::On;
     o.conv3d_lw = 8;
     o.conv3d_lc = 4;
   });

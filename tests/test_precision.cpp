@@ -155,8 +155,8 @@ const Conv kDirectCases[] = {
 };
 
 // kDirectCases on the direct path with the mapping {map, stage, head} (OpSettings::conv3d_*).
-void direct_half_cases(int map, int stage, int head) {
-  INFO("map " << map << " stage " << stage << " head " << head);
+void direct_half_cases(rt::Conv3dMap map, rt::Toggle stage, rt::Toggle head) {
+  INFO("map " << int(map) << " stage " << int(stage) << " head " << int(head));
   dvt::ScopedOps direct(hctx(), [=](rt::OpSettings& o) {
     o.conv3d_path = dvanet::Conv3dPath::Direct;
     o.conv3d_map = map;
@@ -177,14 +177,14 @@ void direct_half_cases(int map, int stage, int head) {
 // memory is dedicated, the head kernel for 32 -> 1). The GPU-shaped oclgrind run leaves this case
 // out (tests/CMakeLists.txt): on that GPU-type device these choices are the next case's two variants.
 TEST_CASE("fp16 conv3d direct on the device default mapping: k 1 and 3, stride 1 and 2, activations, residual, odd shapes") {
-  direct_half_cases(0, 0, 0);
+  direct_half_cases(rt::Conv3dMap::Auto, rt::Toggle::Auto, rt::Toggle::Auto);
 }
 
 // The interleaved mapping (cl/conv3d_interleaved.cl) with staging off and the head kernel for the
 // 32 -> 1 case, and with staging on and the head kernel off: half loads there too.
 TEST_CASE("fp16 conv3d direct on the interleaved mapping: staging off + head kernel, staging on") {
-  direct_half_cases(3, 1, 2);
-  direct_half_cases(3, 2, 1);
+  direct_half_cases(rt::Conv3dMap::Interleaved, rt::Toggle::Off, rt::Toggle::On);
+  direct_half_cases(rt::Conv3dMap::Interleaved, rt::Toggle::On, rt::Toggle::Off);
 }
 
 TEST_CASE("fp16 conv3d Winograd F(2), F(4) and F(2) chunked vs the reference") {

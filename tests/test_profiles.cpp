@@ -195,7 +195,7 @@ TEST_CASE("program dump: every program as its driver got it, and plan.json namin
   CHECK(plan.find("\"max_work_group\": ") != std::string::npos);
   CHECK(plan.find("\"layers\": [\"profile.conv3d\"]") != std::string::npos);
   CHECK(plan.find("\"name\": \"conv3d\"") != std::string::npos);
-  CHECK(plan.find("-DXINTERLEAVE=1") != std::string::npos);
+  CHECK(plan.find("conv3d_interleaved") != std::string::npos);
   CHECK(plan.find("\"local_sizes\": [\"") != std::string::npos);
   int cl_files = 0;
   for (const auto& f : files) {

@@ -60,18 +60,18 @@ TEST_CASE("buffers round-trip and live bytes are tracked") {
 
 // Settings::huge_pages: a buffer of 4 MiB or more is a CL_MEM_USE_HOST_PTR buffer inside 2 MiB-aligned
 // host memory (memory.cpp; its start skewed by a few odd multiples of the base alignment, never
-// more than 16 * 9 units) on every CPU device with 1, on Intel's CPU runtime with auto (-1); smaller
-// ones, GPUs and 0 get the runtime's own memory. Data round-trip either way, the handles are released.
+// more than 16 * 9 units) on every CPU device with On, on Intel's CPU runtime with Auto; smaller
+// ones, GPUs and Off get the runtime's own memory. Data round-trip either way, the handles are released.
 TEST_CASE("huge-page buffers: host-backed on CPU devices from 4 MiB, round-trip, released") {
   const long live0 = dvanet::rt::live_mem_objects();
-  for (const int mode : {1, 0, -1}) {
+  for (const dvanet::rt::Toggle mode : {dvanet::rt::Toggle::On, dvanet::rt::Toggle::Off, dvanet::rt::Toggle::Auto}) {
     auto s = dvt::settings();
     s.huge_pages = mode;
     dvanet::rt::Context c(dvt::test_device_index(), s);
     const bool cpu = c.limits().is_cpu, intel = c.info().platform.find("Intel") != std::string::npos;
-    const bool huge = mode > 0 || (mode < 0 && intel);
+    const bool huge = mode == dvanet::rt::Toggle::On || (mode == dvanet::rt::Toggle::Auto && intel);
     for (const size_t n : {size_t(1) << 20, (size_t(5) << 20) / 4 + 3}) {  // 4 MiB and 5 MiB + 12 bytes
-      CAPTURE(mode);
+      CAPTURE(int(mode));
       CAPTURE(n);
       auto v = dvt::randn(n, 7);
       auto t = c.from_host(v, {int(n)}, "huge-page test");
@@ -273,7 +273,7 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   CHECK(s.ops.winograd_m == 2);
   CHECK((s.ops.conv3d_cob == 0 && s.ops.conv3d_xb == 0 && s.ops.conv2d_vw == 0 && s.ops.conv2d_xv == 0));
   CHECK((s.mem_limit_global == 0 && s.mem_limit_alloc == 0 && !s.defer_release && s.fault_at == 0));
-  CHECK(s.huge_pages == -1);
+  CHECK(s.huge_pages == rt::Toggle::Auto);
   unsetenv("XDG_CACHE_HOME");
   CHECK(rt::settings_for(def).cache_dir == "/tmp/home/.cache/dvanet-cl");
   unsetenv("HOME");
@@ -349,39 +349,39 @@ TEST_CASE("settings_for: ModelOptions fields, the DVANET_* overrides, invalid va
   set("DVANET_CL_DEFER_RELEASE", "0");
   CHECK(!rt::settings_for(o).defer_release);
   set("DVANET_HUGE_PAGES", "0");
-  CHECK(rt::settings_for(o).huge_pages == 0);
+  CHECK(rt::settings_for(o).huge_pages == rt::Toggle::Off);
   set("DVANET_HUGE_PAGES", "1");
-  CHECK(rt::settings_for(o).huge_pages == 1);
+  CHECK(rt::settings_for(o).huge_pages == rt::Toggle::On);
   set("DVANET_HUGE_PAGES", "auto");
-  CHECK(rt::settings_for(o).huge_pages == -1);
+  CHECK(rt::settings_for(o).huge_pages == rt::Toggle::Auto);
   // The direct conv3d's mapping, work-group, staging and head kernel (issue 21).
   set("DVANET_CONV3D_MAP", "interleaved");
   set("DVANET_CONV3D_LOCAL", "32x4");
   set("DVANET_CONV3D_STAGE", "on");
   set("DVANET_CONV3D_HEAD", "off");
   s = rt::settings_for(o);
-  CHECK(s.ops.conv3d_map == 3);
+  CHECK(s.ops.conv3d_map == rt::Conv3dMap::Interleaved);
   CHECK((s.ops.conv3d_lw == 32 && s.ops.conv3d_lc == 4));
-  CHECK(s.ops.conv3d_stage == 2);
-  CHECK(s.ops.conv3d_head == 1);
+  CHECK(s.ops.conv3d_stage == rt::Toggle::On);
+  CHECK(s.ops.conv3d_head == rt::Toggle::Off);
   set("DVANET_CONV3D_STAGE", "off");
   set("DVANET_CONV3D_HEAD", "on");
   s = rt::settings_for(o);
-  CHECK((s.ops.conv3d_stage == 1 && s.ops.conv3d_head == 2));
+  CHECK((s.ops.conv3d_stage == rt::Toggle::Off && s.ops.conv3d_head == rt::Toggle::On));
   for (const char* n : {"DVANET_CONV3D_MAP", "DVANET_CONV3D_LOCAL", "DVANET_CONV3D_STAGE", "DVANET_CONV3D_HEAD"}) unsetenv(n);
   // The dense conv2d's variant (pixel lanes / channel vectors).
-  CHECK(rt::settings_for(o).ops.conv2d_dense_map == 0);  // the device's default
+  CHECK(rt::settings_for(o).ops.conv2d_dense_map == rt::DenseMap::Auto);  // the device's default
   set("DVANET_CONV2D_DENSE", "pixels");
-  CHECK(rt::settings_for(o).ops.conv2d_dense_map == 1);
+  CHECK(rt::settings_for(o).ops.conv2d_dense_map == rt::DenseMap::Pixels);
   set("DVANET_CONV2D_DENSE", "channels");
-  CHECK(rt::settings_for(o).ops.conv2d_dense_map == 2);
+  CHECK(rt::settings_for(o).ops.conv2d_dense_map == rt::DenseMap::Channels);
   unsetenv("DVANET_CONV2D_DENSE");
   // The Winograd weight layout and the local-memory cap (a test aid: a GPU's limit on any device).
-  CHECK(rt::settings_for(o).ops.winograd_layout == 0);  // the device's default
+  CHECK(rt::settings_for(o).ops.winograd_layout == rt::WinogradLayout::Auto);  // the device's default
   set("DVANET_WINOGRAD_LAYOUT", "cpu");
-  CHECK(rt::settings_for(o).ops.winograd_layout == 1);
+  CHECK(rt::settings_for(o).ops.winograd_layout == rt::WinogradLayout::Cpu);
   set("DVANET_WINOGRAD_LAYOUT", "gpu");
-  CHECK(rt::settings_for(o).ops.winograd_layout == 2);
+  CHECK(rt::settings_for(o).ops.winograd_layout == rt::WinogradLayout::Gpu);
   unsetenv("DVANET_WINOGRAD_LAYOUT");
   CHECK(rt::settings_for(o).ops.local_mem_limit == 0);  // the device's own
   set("DVANET_LOCAL_MEM_LIMIT", "32768");

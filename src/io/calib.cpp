@@ -10,17 +10,11 @@
 #include <vector>
 
 #include "dvanet/errors.hpp"
+#include "io/filestorage.hpp"  // trim
 
 namespace dvanet::io {
 
 namespace {
-
-std::string trim(const std::string& s) {
-  const size_t a = s.find_first_not_of(" \t\r\n");
-  if (a == std::string::npos) return "";
-  const size_t b = s.find_last_not_of(" \t\r\n");
-  return s.substr(a, b - a + 1);
-}
 
 struct Ctx {
   const std::string& name;

@@ -22,6 +22,17 @@
 
 namespace dvanet::io {
 
+// s without leading and trailing spaces, tabs, CR and LF (this reader and calib.cpp's key = value
+// one; inline: calib.cpp is compiled into the tools, this reader into the library, whose symbols are
+// hidden).
+inline std::string trim(const std::string& s) {
+  const size_t a = s.find_first_not_of(" \t\r\n");
+  if (a == std::string::npos) return "";
+  const size_t b = s.find_last_not_of(" \t\r\n");
+  return s.substr(a, b - a + 1);
+}
+
+
 struct FsNode {
   enum Kind { Scalar, Seq, Map } kind = Scalar;
   std::string text;                                     // Scalar

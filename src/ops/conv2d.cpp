@@ -59,8 +59,8 @@ VecTile vec_tile(const rt::Context& ctx, bool pointwise, bool depthwise) {
 // broadcast inputs the compiler keeps across taps: PoCL, AMD EPYC, 32->32 k7 36 vs 62 GFLOP/CPU-s).
 constexpr int kChvPixels = 8;
 bool dense_chv(const rt::Context& ctx) {
-  const int m = ctx.settings().ops.conv2d_dense_map;
-  if (m) return m == 2;
+  const rt::DenseMap m = ctx.settings().ops.conv2d_dense_map;
+  if (m != rt::DenseMap::Auto) return m == rt::DenseMap::Channels;
   return defaults(ctx).conv2d_dense_channels && !ctx.tuning().conv2d_dense_vw && !ctx.settings().ops.conv2d_vw;
 }
 
@@ -106,7 +106,7 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   const size_t a_off = gemm_offset(w);
 
   // One build holds both helper kernels of this layer configuration.
-  const std::string opts = "-DPART=2 -DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +
+  const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +
                            " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) + " -DACT=" + std::to_string(act_code(act)) +
                            " -DHAS_RESIDUAL=" + std::to_string(residual ? 1 : 0);
   auto gemm = [&](cl_mem b, size_t b_off, size_t ldb, size_t n, size_t c_off) {
@@ -227,9 +227,8 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
                      " -DVW=" + std::to_string(vt.vw) + " -DXV=" + std::to_string(vt.xv) +
                      " -DACT=" + std::to_string(act_code(act)) + " -DHAS_RESIDUAL=" + std::to_string(residual ? 1 : 0) +
                      " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) +
-                     (dw   ? std::string(" -DPART=3")
-                      : pw ? " -DPART=1 -DCOUT_T=" + std::to_string(kPointwiseCoutTile)
-                           : " -DPART=0 -DCOUT_T=" + std::to_string(kDenseCoutTile));
+                     (dw   ? std::string()
+                      : " -DCOUT_T=" + std::to_string(pw ? kPointwiseCoutTile : kDenseCoutTile));
   // Unused buffer arguments get a valid buffer the kernel never reads.
   const rt::Buffer& res_buf = residual ? residual->buf : w.bias;
   const rt::Buffer& scale_buf = in_scale ? in_scale->buf : w.bias;

@@ -165,7 +165,7 @@ static Conv3dIlPlan conv3d_il_plan(const rt::Context& ctx, int ncb, int k, int s
   p.lc = 1;
   for (int d = 1; d <= std::min(want, ncb); ++d)
     if (ncb % d == 0 && size_t(p.lw) * d <= cap && size_t(d) <= cap1) p.lc = d;
-  const bool stage = ops.conv3d_stage ? ops.conv3d_stage == 2 : ctx.limits().local_mem_dedicated;
+  const bool stage = rt::resolve(ops.conv3d_stage, ctx.limits().local_mem_dedicated);
   if (stage) {
     uint64_t lm = ctx.limits().local_mem;
     if (ops.local_mem_limit) lm = std::min<uint64_t>(lm, ops.local_mem_limit);
@@ -195,7 +195,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   if (wbuf.bytes() != expect && wbuf.bytes() != expect + plain)
     throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
                      std::to_string(expect) + " (weights uploaded with another conv3d tile?)");
-  const int map = ctx.settings().ops.conv3d_map;
+  const rt::Conv3dMap map = ctx.settings().ops.conv3d_map;
   const size_t rows = size_t(Do) * size_t(Ho);
   // The work-group {lw, lc}: the settings' (DVANET_CONV3D_LOCAL), else the layer's entry of the
   // per-layer table (tuning file version 3), else 0 = the launcher's choice per mapping.
@@ -204,11 +204,10 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
     const rt::LayerChoice* lc = layer_choice(ctx, true, key);
     if (lc && lc->path == rt::LayerPath::Direct && lc->lw) lw_set = lc->lw, lc_set = lc->lc;
   }
-  const int head = ctx.settings().ops.conv3d_head;
   // The Cout == 1 layers take conv3d_head where the device class says so (GPUs: lanes along x,
   // coalesced, Cin split over the work-group's second axis; Intel's CPU runtime, which maps
   // neighbouring work-items onto SIMD lanes), or where the settings force it.
-  if (cout == 1 && t.cob == 1 && (head == 2 || (head == 0 && defaults(ctx).conv3d_head))) {
+  if (cout == 1 && t.cob == 1 && rt::resolve(ctx.settings().ops.conv3d_head, defaults(ctx).conv3d_head)) {
     // conv3d_head (cl/conv3d_head.cl): LW along x, LC input-channel slices (a power of two),
     // XB positions per work-item (the settings' tile, else 4).
     const auto& ops = ctx.settings().ops;
@@ -222,7 +221,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
     lc = p2;
     for (;;) {
       std::ostringstream opt;
-      opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=1 -DXB=" << xb << " -DXINTERLEAVE=1 -DHEAD=1 -DLW=" << lw
+      opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=1 -DXB=" << xb << " -DLW=" << lw
           << " -DLC=" << lc << half_opt(half);
       cl_kernel kern = ctx.kernel("conv3d_head", "conv3d_head", opt.str());
       size_t cap = ctx.kernel_work_group(kern, where);
@@ -244,12 +243,12 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   }
   // The interleaved mapping where the device class takes it (GPUs: coalesced loads and stores) or the
   // settings force it; else the row mapping (CPUs, runtime/device_class.cpp).
-  if (map == 3 || (map == 0 && defaults(ctx).conv3d_interleaved)) {
+  if (map == rt::Conv3dMap::Interleaved || (map == rt::Conv3dMap::Auto && defaults(ctx).conv3d_interleaved)) {
     Conv3dIlPlan p = conv3d_il_plan(ctx, ncb, k, stride, t.xb, lw_set, lc_set);
     for (;;) {
       std::ostringstream opt;
       opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb
-          << " -DXINTERLEAVE=1 -DLW=" << p.lw << " -DLC=" << p.lc << " -DLSTAGE=" << (p.cic ? 1 : 0);
+          << " -DLW=" << p.lw << " -DLC=" << p.lc << " -DLSTAGE=" << (p.cic ? 1 : 0);
       if (p.cic) opt << " -DCIC=" << p.cic;
       opt << half_opt(half);
       cl_kernel kern = ctx.kernel("conv3d_interleaved", "conv3d", opt.str());
@@ -275,7 +274,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
       return;
     }
   }
-  const bool linear = map == 2;
+  const bool linear = map == rt::Conv3dMap::Linear;
   std::ostringstream opt;
   opt << "-DK=" << k << " -DSTRIDE=" << stride << " -DCOB=" << t.cob << " -DXB=" << t.xb << " -DLINEAR=" << (linear ? 1 : 0)
       << half_opt(half);
@@ -330,7 +329,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
     throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
                      std::to_string((a_off + size_t(w.cout) * rows) * sizeof(float)) +
                      " (the CLBlast path needs weights uploaded by conv3d_weights while it is selected)");
-  const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) + " -DIM2COL=1";
+  const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride);
 
   auto gemm = [&](cl_mem b, size_t n, size_t c_off) {
     const std::string mnk = "M=" + std::to_string(w.cout) + " N=" + std::to_string(n) + " K=" + std::to_string(rows);

@@ -80,8 +80,8 @@ Chunks wino_chunks(int lws, int cob, int cin, int cout, uint64_t avail) {
 // does, F(2) is 1.4x slower with it (371-412 vs 251-271 ms) and F(4) 1.2x faster (148-152 vs
 // 173-202 ms). GPUs keep the channel-per-work-item layout. OpSettings::winograd_layout overrides.
 static bool wino_cpu_layout(const rt::Context& ctx, int m) {
-  const int l = ctx.settings().ops.winograd_layout;
-  if (l != 0) return l == 1;
+  const rt::WinogradLayout l = ctx.settings().ops.winograd_layout;
+  if (l != rt::WinogradLayout::Auto) return l == rt::WinogradLayout::Cpu;
   return m == 4 ? defaults(ctx).wino_cpu_layout_f4 : defaults(ctx).wino_cpu_layout_f2;
 }
 

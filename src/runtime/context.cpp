@@ -288,13 +288,7 @@ cl_kernel Context::probe_kernel(cl_kernel planned) {
   const std::string& kkey = kernel_key_.at(planned);  // program \n options \n name
   if (auto it = probe_kernels_.find(kkey); it != probe_kernels_.end()) return it->second;
   const size_t a = kkey.find('\n'), b = kkey.rfind('\n');
-  const std::string program = kkey.substr(0, a), options = kkey.substr(a + 1, b - a - 1), name = kkey.substr(b + 1);
-  const std::string pkey = program + "\n" + options;
-  auto pit = programs_.find(pkey);
-  if (pit == programs_.end()) pit = programs_.emplace(pkey, build_program(program, options)).first;
-  cl_int st = CL_SUCCESS;
-  cl_kernel k = clCreateKernel(pit->second, name.c_str(), &st);
-  check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
+  cl_kernel k = create_kernel(kkey.substr(0, a), kkey.substr(b + 1), kkey.substr(a + 1, b - a - 1));
   probe_kernels_[kkey] = k;
   return k;
 }

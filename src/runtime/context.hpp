@@ -264,6 +264,9 @@ class Context {
   std::string last_since_sync_;
   long launches_since_sync_ = 0;
   cl_program build_program(const std::string& program, const std::string& options);
+  // The kernel `name` of the program (program, options), built (or loaded from the cache) on first use;
+  // the caller owns the handle (Context::kernel keeps it in kernels_, probe_kernel in probe_kernels_).
+  cl_kernel create_kernel(const std::string& program, const std::string& name, const std::string& options);
   void load_tuning();
 
   ContextOptions opts_;

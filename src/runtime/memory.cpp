@@ -143,7 +143,7 @@ Buffer Context::alloc(size_t bytes, const std::string& what) {
   }
   cl_int st = CL_SUCCESS;
   cl_mem m = nullptr;
-  const bool huge = settings_.huge_pages < 0 ? limits_.intel_cpu : settings_.huge_pages > 0 && limits_.is_cpu;
+  const bool huge = limits_.is_cpu && resolve(settings_.huge_pages, limits_.intel_cpu);
   if (huge && bytes >= kHugeMinBytes) {
     // The host memory is freed by the destructor callback; calls outside check() so that the
     // fault-injection count (Settings::fault_at) is the same with and without huge pages.

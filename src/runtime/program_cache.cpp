@@ -221,18 +221,19 @@ cl_kernel Context::kernel(const std::string& program, const std::string& name, c
     kernel_key_[k] = kkey;
     return k;
   }
-  cl_program p;
-  if (auto it = programs_.find(pkey); it != programs_.end()) {
-    p = it->second;
-  } else {
-    p = build_program(program, options);
-    programs_[pkey] = p;
-  }
-  cl_int st = CL_SUCCESS;
-  cl_kernel k = clCreateKernel(p, name.c_str(), &st);
-  check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
+  cl_kernel k = create_kernel(program, name, options);
   kernels_[kkey] = k;
   kernel_key_[k] = kkey;  // launch records and the program dump
+  return k;
+}
+
+cl_kernel Context::create_kernel(const std::string& program, const std::string& name, const std::string& options) {
+  const std::string pkey = program + "\n" + options;
+  auto it = programs_.find(pkey);
+  if (it == programs_.end()) it = programs_.emplace(pkey, build_program(program, options)).first;
+  cl_int st = CL_SUCCESS;
+  cl_kernel k = clCreateKernel(it->second, name.c_str(), &st);
+  check(st, "clCreateKernel", "kernel '" + name + "' of program '" + program + "' options '" + options + "'");
   return k;
 }
 

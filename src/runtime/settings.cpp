@@ -100,7 +100,8 @@ void parse_fault(const std::string& s, const char* var, Settings& out) {
 }
 
 // One of `options` (value, code), else InputError "VAR='v': expected a, b or c".
-int choice(const std::string& v, const char* var, std::initializer_list<std::pair<const char*, int>> options) {
+template <class Code>
+Code choice(const std::string& v, const char* var, std::initializer_list<std::pair<const char*, Code>> options) {
   std::string list;
   size_t i = 0;
   for (const auto& [name, code] : options) {
@@ -159,7 +160,7 @@ const std::vector<EnvSetting>& env_settings() {
      R"(`2`)",
      R"(Winograd tile F(m^3, 3^3) of the layers without a per-layer table entry (an entry's `winograd2` / `winograd4` wins); 4 is ~1.1x faster end to end on PoCL, rounds more (see How it works), falls back to 2 where it does not fit)",
      R"(`winograd_m`)",
-     [](const std::string& v, Settings& s, std::string&) { s.ops.winograd_m = choice(v, "DVANET_WINOGRAD_M", {{"2", 2}, {"4", 4}}); }},
+     [](const std::string& v, Settings& s, std::string&) { s.ops.winograd_m = choice<int>(v, "DVANET_WINOGRAD_M", {{"2", 2}, {"4", 4}}); }},
     {"DVANET_CONV2D",
      R"(`auto`, `direct`, `clblast`)",
      R"(`auto`)",
@@ -177,7 +178,7 @@ const std::vector<EnvSetting>& env_settings() {
      R"(`rows` on CPUs, `interleaved` on GPUs)",
      R"(mapping of the direct 3D convolution: one work-item row per output row; or (row, x tile) in one dimension with branch-free borders and a work-group from the kernel's preferred multiple; or interleaved: a work-group owns LW x XB positions of one row and work-item l the positions l, l + LW, ... (neighbouring work-items read and write neighbouring addresses; [docs/gpu.md](docs/gpu.md)))",
      R"(— (`rt::OpSettings::conv3d_map`))",
-     [](const std::string& v, Settings& s, std::string&) { s.ops.conv3d_map = choice(v, "DVANET_CONV3D_MAP", {{"rows", 1}, {"linear", 2}, {"interleaved", 3}}); }},
+     [](const std::string& v, Settings& s, std::string&) { s.ops.conv3d_map = choice<Conv3dMap>(v, "DVANET_CONV3D_MAP", {{"rows", Conv3dMap::Rows}, {"linear", Conv3dMap::Linear}, {"interleaved", Conv3dMap::Interleaved}}); }},
     {"DVANET_CONV3D_LOCAL",
      R"(`LWxLC`: LW 1..256, LC 1..64 (e.g. `32x4`))",
      R"(the tuning file's `layer` line, else the launcher's per mapping)",
@@ -189,19 +190,19 @@ const std::vector<EnvSetting>& env_settings() {
      R"(`on` where the device's local memory is its own (`CL_LOCAL`), else `off`)",
      R"(interleaved mapping only: the work-group stages the input rows it reads in local memory)",
      R"(— (`rt::OpSettings::conv3d_stage`))",
-     [](const std::string& v, Settings& s, std::string&) { s.ops.conv3d_stage = choice(v, "DVANET_CONV3D_STAGE", {{"off", 1}, {"on", 2}}); }},
+     [](const std::string& v, Settings& s, std::string&) { s.ops.conv3d_stage = choice<Toggle>(v, "DVANET_CONV3D_STAGE", {{"off", Toggle::Off}, {"on", Toggle::On}}); }},
     {"DVANET_CONV3D_HEAD",
      R"(`off`, `on`)",
      R"(`on` on GPUs and Intel's CPU runtime, `off` on PoCL)",
      R"(the 1-output-channel 3D layers (the 32 -> 1 classifier heads) on their own kernel: a reduction over the input channels split across the work-group, fixed-order, deterministic)",
      R"(— (`rt::OpSettings::conv3d_head`))",
-     [](const std::string& v, Settings& s, std::string&) { s.ops.conv3d_head = choice(v, "DVANET_CONV3D_HEAD", {{"off", 1}, {"on", 2}}); }},
+     [](const std::string& v, Settings& s, std::string&) { s.ops.conv3d_head = choice<Toggle>(v, "DVANET_CONV3D_HEAD", {{"off", Toggle::Off}, {"on", Toggle::On}}); }},
     {"DVANET_WINOGRAD_LAYOUT",
      R"(`cpu`, `gpu`)",
      R"(`cpu` on CPUs (on Intel's CPU runtime for F(4) only), `gpu` on GPUs)",
      R"(work-item layout of the Winograd 3D convolution: transforms with lanes across output channels and four input channels at a time (fewer, wider vector operations), or one channel per work-item (every work-item of a GPU work-group busy); same results)",
      R"(— (`rt::OpSettings::winograd_layout`))",
-     [](const std::string& v, Settings& s, std::string&) { s.ops.winograd_layout = choice(v, "DVANET_WINOGRAD_LAYOUT", {{"cpu", 1}, {"gpu", 2}}); }},
+     [](const std::string& v, Settings& s, std::string&) { s.ops.winograd_layout = choice<WinogradLayout>(v, "DVANET_WINOGRAD_LAYOUT", {{"cpu", WinogradLayout::Cpu}, {"gpu", WinogradLayout::Gpu}}); }},
     {"DVANET_CONV3D_TILE",
      R"(`COBxXB`: COB 1, 4, 8, 16; XB 1..32 (e.g. `16x4`))",
      R"(the tuning file's, else per device type (CPUs: 16x5 for 3x3x3 stride 1, 16x4 for the other convolutions, 8x8 for the transposed one; GPUs 8x4))",
@@ -219,7 +220,7 @@ const std::vector<EnvSetting>& env_settings() {
      R"(`channels` on CPUs (unless `DVANET_CONV2D_VEC` or a tuning file sets the dense tile), `pixels` on GPUs)",
      R"(variant of the dense 2D convolution: VW x XV pixels x 8 channels with the weights broadcast, or 8 channels in a vector x 8 pixels with the inputs broadcast)",
      R"(— (`rt::OpSettings::conv2d_dense_map`))",
-     [](const std::string& v, Settings& s, std::string&) { s.ops.conv2d_dense_map = choice(v, "DVANET_CONV2D_DENSE", {{"pixels", 1}, {"channels", 2}}); }},
+     [](const std::string& v, Settings& s, std::string&) { s.ops.conv2d_dense_map = choice<DenseMap>(v, "DVANET_CONV2D_DENSE", {{"pixels", DenseMap::Pixels}, {"channels", DenseMap::Channels}}); }},
     {"DVANET_LOCAL_MEM_LIMIT",
      R"(bytes, suffix `K`, `M`, `G` (e.g. `32K`))",
      R"(the device's)",
@@ -249,13 +250,13 @@ const std::vector<EnvSetting>& env_settings() {
      R"(`0`)",
      R"(`1` keeps freed device buffers until the model is destroyed (oclgrind's `--uninitialized` check needs it; `tests/CMakeLists.txt`))",
      R"(— (`rt::Settings::defer_release`))",
-     [](const std::string& v, Settings& s, std::string&) { s.defer_release = choice(v, "DVANET_CL_DEFER_RELEASE", {{"0", 0}, {"1", 1}}) == 1; }},
+     [](const std::string& v, Settings& s, std::string&) { s.defer_release = choice<int>(v, "DVANET_CL_DEFER_RELEASE", {{"0", 0}, {"1", 1}}) == 1; }},
     {"DVANET_HUGE_PAGES",
      R"(`auto`, `0`, `1`)",
      R"(`auto`)",
      R"(buffers of 4 MiB and more in 2 MiB-aligned host memory advised for transparent huge pages (`madvise`; the TLB then covers the volumes' channel planes): `auto` = on Intel's CPU runtime (the direct-path network 9-14 % faster there), `1` = on every CPU device (on PoCL no faster), `0` = the runtime's own memory; GPUs never)",
      R"(— (`rt::Settings::huge_pages`))",
-     [](const std::string& v, Settings& s, std::string&) { s.huge_pages = choice(v, "DVANET_HUGE_PAGES", {{"auto", -1}, {"0", 0}, {"1", 1}}); }},
+     [](const std::string& v, Settings& s, std::string&) { s.huge_pages = choice<Toggle>(v, "DVANET_HUGE_PAGES", {{"auto", Toggle::Auto}, {"0", Toggle::Off}, {"1", Toggle::On}}); }},
     {"DVANET_FAULT_INJECT",
      R"(`N[:STATUS]`: N >= 0 (0 = off), STATUS a `CL_*` error name or a negative number)",
      R"(off (`CL_OUT_OF_RESOURCES` when STATUS is left out))",
@@ -358,22 +359,19 @@ void validate(const OpSettings& o) {
     throw InputError("conv2d path " + std::to_string(p2) + " is not a Conv2dPath value");
   if (o.winograd_m != 2 && o.winograd_m != 4)
     throw InputError("winograd_m = " + std::to_string(o.winograd_m) + ": expected 2 or 4");
-  if (o.winograd_layout < 0 || o.winograd_layout > 2)
-    throw InputError("Winograd layout " + std::to_string(o.winograd_layout) +
-                     ": expected 0 (device default), 1 (cpu) or 2 (gpu)");
-  if (o.conv3d_map < 0 || o.conv3d_map > 3)
-    throw InputError("conv3d map " + std::to_string(o.conv3d_map) +
-                     ": expected 0 (device default), 1 (rows), 2 (linear) or 3 (interleaved)");
+  if (int(o.winograd_layout) < 0 || int(o.winograd_layout) > int(WinogradLayout::Gpu))
+    throw InputError("Winograd layout " + std::to_string(int(o.winograd_layout)) + " is not a WinogradLayout value");
+  if (int(o.conv3d_map) < 0 || int(o.conv3d_map) > int(Conv3dMap::Interleaved))
+    throw InputError("conv3d map " + std::to_string(int(o.conv3d_map)) + " is not a Conv3dMap value");
   if ((o.conv3d_lw || o.conv3d_lc) && (o.conv3d_lw < 1 || o.conv3d_lw > 256 || o.conv3d_lc < 1 || o.conv3d_lc > 64))
     throw InputError("conv3d local size " + std::to_string(o.conv3d_lw) + "x" + std::to_string(o.conv3d_lc) +
                      ": expected lw 1..256 and lc 1..64 (or 0x0 for the default)");
-  if (o.conv3d_head < 0 || o.conv3d_head > 2)
-    throw InputError("conv3d head " + std::to_string(o.conv3d_head) + ": expected 0 (device default), 1 (off) or 2 (on)");
-  if (o.conv3d_stage < 0 || o.conv3d_stage > 2)
-    throw InputError("conv3d stage " + std::to_string(o.conv3d_stage) + ": expected 0 (device default), 1 (off) or 2 (on)");
-  if (o.conv2d_dense_map < 0 || o.conv2d_dense_map > 2)
-    throw InputError("conv2d dense map " + std::to_string(o.conv2d_dense_map) +
-                     ": expected 0 (device default), 1 (pixels) or 2 (channels)");
+  if (int(o.conv3d_head) < 0 || int(o.conv3d_head) > int(Toggle::On))
+    throw InputError("conv3d head " + std::to_string(int(o.conv3d_head)) + " is not a Toggle value");
+  if (int(o.conv3d_stage) < 0 || int(o.conv3d_stage) > int(Toggle::On))
+    throw InputError("conv3d stage " + std::to_string(int(o.conv3d_stage)) + " is not a Toggle value");
+  if (int(o.conv2d_dense_map) < 0 || int(o.conv2d_dense_map) > int(DenseMap::Channels))
+    throw InputError("conv2d dense map " + std::to_string(int(o.conv2d_dense_map)) + " is not a DenseMap value");
   const bool tile3 = o.conv3d_cob || o.conv3d_xb;
   if (tile3 && (!(o.conv3d_cob == 1 || o.conv3d_cob == 4 || o.conv3d_cob == 8 || o.conv3d_cob == 16) ||
                 o.conv3d_xb < 1 || o.conv3d_xb > 32))

@@ -19,6 +19,28 @@ using dvanet::Conv2dPath;  // include/dvanet/dvanet.hpp
 using dvanet::Conv3dPath;
 using dvanet::Precision;
 
+// A choice the device class (device_class.hpp) makes unless a setting forces it one way.
+enum class Toggle { Auto, Off, On };
+// Auto -> the device's default, else the forced value.
+constexpr bool resolve(Toggle t, bool device_default) { return t == Toggle::Auto ? device_default : t == Toggle::On; }
+
+// Mapping of the direct conv3d kernel (cl/conv3d_rows.cl, cl/conv3d_interleaved.cl): Auto = the
+// device's default (rows on CPUs, interleaved on GPUs); Rows = global {x tiles, channel blocks, rows};
+// Linear = (row, x tile) in one dimension, branch-free borders, work-group from the kernel's preferred
+// multiple (conv3d_rows.cl with LINEAR=1); Interleaved = a work-group of LW x LC work-items owns LW*XB
+// positions of one row, work-item l the positions l + xx*LW, so neighbouring work-items touch
+// neighbouring addresses (cl/conv3d_interleaved.cl).
+enum class Conv3dMap { Auto, Rows, Linear, Interleaved };
+// Variant of the dense conv2d kernel (cl/conv2d_dense.cl): Auto = the device's default (channels on
+// CPUs unless a (VW, XV) is set or tuned, pixels on GPUs); Pixels = VW x XV pixels x 8 channels, the
+// weights broadcast; Channels = -DCHV=1: 8 channels in a vector x 8 pixels, the inputs broadcast.
+// Both give the same numbers up to rounding.
+enum class DenseMap { Auto, Pixels, Channels };
+// Work-item layout of the whole-block Winograd kernel: Auto = the device's default; Cpu = channel-lane
+// transforms (cl/conv3d_winograd.cl CH_OUT / IN4); Gpu = one channel per work-item in the transforms.
+// Both give the same numbers.
+enum class WinogradLayout { Auto, Cpu, Gpu };
+
 // What the op launchers read at every call (conv paths, register tiles) or at every weight upload
 // (tiles and Winograd m define the weight layouts; the CLBlast conv3d path its extra copy).
 // Context::set_op_settings() changes them for later calls; weights keep the layout they were
@@ -26,32 +48,21 @@ using dvanet::Precision;
 struct OpSettings {
   Conv2dPath conv2d_path = Conv2dPath::Auto;  // Auto: the tuning's per-layer table, else direct
   int conv2d_vw = 0, conv2d_xv = 0;  // 0, 0: the device's default or tuned tile; else VW 1|4|8, XV 1..8
-  // Variant of the dense conv2d kernel (cl/conv2d_dense.cl): 0 = the device's default (channels on CPUs
-  // unless a (VW, XV) is set above or tuned, pixels on GPUs), 1 = pixels (VW x XV pixels x 8 channels,
-  // the weights broadcast), 2 = channels (-DCHV=1: 8 channels in a vector x 8 pixels, the inputs
-  // broadcast). Both give the same numbers up to rounding.
-  int conv2d_dense_map = 0;
+  DenseMap conv2d_dense_map = DenseMap::Auto;
   Conv3dPath conv3d_path = Conv3dPath::Auto;
   int conv3d_cob = 0, conv3d_xb = 0;  // 0, 0: the device's default or tuned tile; else COB 1|4|8|16, XB 1..32
   int winograd_m = 2;                 // 2 or 4
-  // Mapping of the direct conv3d kernel: 0 = the device's default (rows on CPUs, linear on GPUs),
-  // 1 = rows (global {x tiles, channel blocks, rows}), 2 = linear ((row, x tile) in one dimension,
-  // branch-free borders, work-group from the kernel's preferred multiple); cl/conv3d_rows.cl, LINEAR.
-  // 3 = interleaved (-DXINTERLEAVE=1: a work-group of LW x LC work-items owns LW*XB positions of one
-  // row, work-item l the positions l + xx*LW, so neighbouring work-items touch neighbouring addresses).
-  int conv3d_map = 0;
+  Conv3dMap conv3d_map = Conv3dMap::Auto;
   // Interleaved mapping only: the work-group {LW, LC} (LW work-items along x, LC channel blocks;
   // 0, 0 = the launcher's choice; DVANET_CONV3D_LOCAL=<lw>x<lc>) and the local-memory staging of the
-  // input rows (0 = where the device's local memory is CL_LOCAL, 1 = off, 2 = on; DVANET_CONV3D_STAGE).
+  // input rows (Auto = where the device's local memory is CL_LOCAL; DVANET_CONV3D_STAGE).
   int conv3d_lw = 0, conv3d_lc = 0;
-  int conv3d_stage = 0;
-  // The Cout == 1 layers (the classifier heads): 0 = the device's default, 1 = the direct kernel's
-  // mapping as above, 2 = the dedicated reduction kernel (cl/conv3d_head.cl; DVANET_CONV3D_HEAD).
-  int conv3d_head = 0;
-  // Work-item layout of the whole-block Winograd kernel: 0 = the device's default (cpu on CPUs, gpu on
-  // GPUs), 1 = cpu (channel-lane transforms, cl/conv3d_winograd.cl CH_OUT / IN4), 2 = gpu (one channel
-  // per work-item in the transforms). Both give the same numbers.
-  int winograd_layout = 0;
+  Toggle conv3d_stage = Toggle::Auto;
+  // The Cout == 1 layers (the classifier heads): On = the dedicated reduction kernel
+  // (cl/conv3d_head.cl), Off = the direct kernel's mapping as above, Auto = the device class's choice
+  // (DVANET_CONV3D_HEAD).
+  Toggle conv3d_head = Toggle::Auto;
+  WinogradLayout winograd_layout = WinogradLayout::Auto;
   // Test aid: the local memory (bytes) the launchers plan with is at most this (0 = the device's
   // CL_DEVICE_LOCAL_MEM_SIZE), so that a CPU device chooses its kernels as a GPU with that much would.
   uint64_t local_mem_limit = 0;
@@ -68,10 +79,10 @@ struct Settings {
   // loses track of a buffer slot that is freed and reused for a larger buffer).
   bool defer_release = false;
   // Buffers of 4 MiB and more in 2 MiB-aligned host memory advised for transparent huge pages
-  // (memory.cpp, huge_host_alloc): -1 = auto (Intel's CPU runtime, where it was measured faster; on
-  // PoCL the network ran no faster), 1 = on every CPU device, 0 = off. GPUs never.
+  // (memory.cpp, huge_host_alloc): Auto = on Intel's CPU runtime (where it was measured faster; on
+  // PoCL the network ran no faster), On = on every CPU device, Off = never. GPUs never.
   // DVANET_HUGE_PAGES=auto|0|1.
-  int huge_pages = -1;
+  Toggle huge_pages = Toggle::Auto;
   // Plan as this device would (device_profiles.hpp; DVANET_DEVICE_PROFILE=NAME; "" = the device's own).
   std::string device_profile;
   // Write the programs this Context builds, as the driver got them, and their uses to this folder at
