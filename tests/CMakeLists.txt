@@ -23,6 +23,12 @@ if(TARGET test_convert AND TARGET dvanet_convert)
   add_dependencies(test_convert dvanet_convert)
 endif()
 
+# test_eval_datasets runs the built dvanet_eval (DVANET_BINARY_DIR/dvanet_eval): building the test
+# builds the tool, so that a change to apps/dvanet_eval.cpp (or a mutant of it) is what the test runs.
+if(TARGET test_eval_datasets AND TARGET dvanet_eval)
+  add_dependencies(test_eval_datasets dvanet_eval)
+endif()
+
 # test_device_check runs the built device_check (the GPU check bundle's program, bench/device_check.cpp).
 if(TARGET test_device_check AND TARGET device_check)
   target_compile_definitions(test_device_check PRIVATE DVANET_DEVICE_CHECK_EXE="$<TARGET_FILE:device_check>")

@@ -71,12 +71,13 @@ struct Cmd {
   std::string out, err;
 };
 
-Cmd run_eval(const std::string& args) {
+// dvanet_eval ARGS (one shell word list), with an optional environment prefix ("NAME=VALUE ...").
+Cmd run_eval(const std::string& args, const std::string& env = "") {
   const std::string exe = std::string(DVANET_BINARY_DIR) + "/dvanet_eval";
   if (!fs::exists(exe)) FAIL("build the dvanet_eval target first: " << exe << " is missing");
   static int n = 0;
   const fs::path base = fs::temp_directory_path() / ("dvanet_eval_cmd_" + std::to_string(::getpid()) + "_" + std::to_string(n++));
-  const std::string cmd = exe + " " + args + " >" + base.string() + ".out 2>" + base.string() + ".err";
+  const std::string cmd = (env.empty() ? "" : env + " ") + exe + " " + args + " >" + base.string() + ".out 2>" + base.string() + ".err";
   Cmd c;
   const int st = std::system(cmd.c_str());
   c.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
@@ -98,6 +99,22 @@ double json_number(const std::string& js, const std::string& key) {
   const std::string v = js.substr(p + k.size(), 32);
   if (v.rfind("null", 0) == 0) return NAN;
   return std::strtod(v.c_str(), nullptr);
+}
+
+// The first "curve" of a JSON text (the top-level method's): (z, rel_err) of each kept bin.
+std::vector<std::pair<double, double>> json_curve(const std::string& js) {
+  std::vector<std::pair<double, double>> c;
+  const size_t a = js.find("\"curve\": ["), b = js.find(']', a);
+  if (a == std::string::npos || b == std::string::npos) {
+    FAIL("no curve in the JSON");
+    return c;
+  }
+  const std::string s = js.substr(a, b - a);
+  for (size_t p = s.find("{\"z\": "); p != std::string::npos; p = s.find("{\"z\": ", p + 1)) {
+    const std::string e = s.substr(p);
+    c.push_back({json_number(e, "z"), json_number(e, "rel_err")});
+  }
+  return c;
 }
 
 size_t count(const std::string& s, const std::string& sub) {
@@ -586,6 +603,7 @@ TEST_CASE("dvanet_eval: one pair, figures and WRDE computed by hand, mask, the m
   CHECK(json_number(js, "valid_pixels") == 400);
   CHECK(js.find("\"curve\": [{\"z\": 5, \"rel_err\": 25") != std::string::npos);
   CHECK(c.out.find("25.000") != std::string::npos);
+  CHECK(c.out.find("WRDE: depth 0..30 m in 10 m bins") != std::string::npos);  // the default unit: m
 
   // the paper's min-images (10) leaves no bin with one pair: a clear note, WRDE null
   c = run_eval("--est " + t / "est.png" + " --gt " + t / "gt.pfm" + cam + " --json " + t / "b.json");
@@ -609,6 +627,99 @@ TEST_CASE("dvanet_eval: one pair, figures and WRDE computed by hand, mask, the m
   c = run_eval("--est " + t / "small.png" + " --gt " + t / "gt.pfm");
   CHECK(c.rc == 2);
   CHECK(c.err.find("the estimate is 10x10") != std::string::npos);
+}
+
+TEST_CASE("dvanet_eval: one pair with --calib (camera and depth range), --max-disp-gt, --min-pixels, --unit") {
+  TempDir t;
+  // 20 x 20: gt 15 px in columns 0..5, 40 px in columns 6..19; the estimate 2 px less everywhere.
+  std::vector<float> gt(400), est(400);
+  for (int y = 0; y < 20; ++y)
+    for (int x = 0; x < 20; ++x) {
+      gt[size_t(y) * 20 + x] = x < 6 ? 15.0f : 40.0f;
+      est[size_t(y) * 20 + x] = gt[size_t(y) * 20 + x] - 2.0f;
+    }
+  dvanet::io::write_pfm(t / "gt.pfm", gt, 20, 20);
+  dvanet::io::write_pfm(t / "est.pfm", est, 20, 20);
+  // calib.txt: f 1000 px, baseline 100 mm, doffs 4 px, vmin 6, vmax 46. Depth range (as for
+  // --dataset middlebury): 1e5 / (46 + 4) = 2000 .. 1e5 / (6 + 4) = 10000 mm, bins of 200 mm (the
+  // smallest step giving at most 60 bins: 100 mm gives 80). WRDE bins by the ground truth's depth,
+  // inside the 5 % border (columns and rows 1..18):
+  //   15 px: z 1e5 / 19 = 5263.2 mm, bin (5200, 5400], 5 x 18 = 90 pixels, error 19 / 17 - 1 = 11.765 %
+  //   40 px: z 1e5 / 44 = 2272.7 mm, bin (2200, 2400], 13 x 18 = 234 pixels, error 44 / 42 - 1 = 4.762 %
+  // (with doffs dropped: 15.4 % and 5.3 %, in bins (6600, 6800] and (2400, 2600]).
+  write_text(t / "calib.txt",
+             "cam0=[1000 0 10; 0 1000 10; 0 0 1]\ncam1=[1000 0 14; 0 1000 10; 0 0 1]\ndoffs=4\nbaseline=100\nwidth=20\n"
+             "height=20\nndisp=64\nisint=0\nvmin=6\nvmax=46\n");
+  const std::string pair = "--est " + t / "est.pfm" + " --gt " + t / "gt.pfm" + " --calib " + t / "calib.txt" + " --min-images 1";
+  Cmd c = run_eval(pair + " --json " + t / "a.json");
+  INFO(c.out << c.err);
+  REQUIRE(c.rc == 0);
+  std::string js = slurp(t / "a.json");
+  CHECK(json_number(js, "valid_pixels") == 400);  // the default --max-disp-gt (192) keeps both
+  CHECK(json_number(js, "epe") == doctest::Approx(2.0));
+  CHECK(json_number(js, "zmin") == 2000);
+  CHECK(json_number(js, "zmax") == 10000);
+  CHECK(json_number(js, "res") == 200);
+  CHECK(js.find("\"unit\": \"mm\"") != std::string::npos);  // --calib: mm
+  CHECK(json_number(js, "min_pixels") == 10);
+  auto curve = json_curve(js);
+  REQUIRE(curve.size() == 2);
+  CHECK(curve[0].first == 2300);
+  CHECK(curve[0].second == doctest::Approx(100.0 * (44.0 / 42.0 - 1)).epsilon(1e-9));
+  CHECK(curve[1].first == 5300);
+  CHECK(curve[1].second == doctest::Approx(100.0 * (19.0 / 17.0 - 1)).epsilon(1e-9));
+  CHECK(c.out.find("WRDE: depth 2000..10000 mm in 200 mm bins") != std::string::npos);
+  CHECK(c.out.find("f 1000 px, b 100 mm, doffs 4 px") != std::string::npos);
+
+  // --min-pixels: an image counts in a bin with MORE than N pixels there (the 15 px bin has 90)
+  c = run_eval(pair + " --min-pixels 89 --json " + t / "b.json");
+  REQUIRE(c.rc == 0);
+  CHECK(json_curve(slurp(t / "b.json")).size() == 2);
+  c = run_eval(pair + " --min-pixels 90 --json " + t / "b.json");
+  REQUIRE(c.rc == 0);
+  js = slurp(t / "b.json");
+  CHECK(json_number(js, "min_pixels") == 90);
+  curve = json_curve(js);
+  REQUIRE(curve.size() == 1);
+  CHECK(curve[0].first == 2300);
+
+  // --max-disp-gt: valid ground truth is 0.1 < gt < D, so 40 drops the 40 px columns (6 x 20 pixels
+  // stay, all 2 px off); <= 0: no bound. WRDE does not use it (both bins stay).
+  c = run_eval(pair + " --max-disp-gt 40 --json " + t / "c.json");
+  REQUIRE(c.rc == 0);
+  js = slurp(t / "c.json");
+  CHECK(json_number(js, "valid_pixels") == 120);
+  CHECK(json_number(js, "max_disp_gt") == 40);
+  CHECK(json_curve(js).size() == 2);
+  CHECK(c.out.find("0.1 < gt < 40") != std::string::npos);
+  c = run_eval(pair + " --max-disp-gt 40.5 --json " + t / "c.json");
+  REQUIRE(c.rc == 0);
+  CHECK(json_number(slurp(t / "c.json"), "valid_pixels") == 400);
+  // the default in one-pair mode: --maxdisp when given (gt < 32: 120 pixels), else 192
+  c = run_eval(pair + " --maxdisp 32 --json " + t / "c.json");
+  REQUIRE(c.rc == 0);
+  CHECK(json_number(slurp(t / "c.json"), "valid_pixels") == 120);
+  c = run_eval(pair + " --maxdisp 32 --max-disp-gt 0 --json " + t / "c.json");
+  REQUIRE(c.rc == 0);
+  js = slurp(t / "c.json");
+  CHECK(json_number(js, "valid_pixels") == 400);
+  CHECK(js.find("\"max_disp_gt\": null") != std::string::npos);
+
+  // --unit: the label of the depth figures (the numbers stay in the calibration's unit)
+  c = run_eval(pair + " --unit furlong --json " + t / "d.json");
+  REQUIRE(c.rc == 0);
+  js = slurp(t / "d.json");
+  CHECK(js.find("\"unit\": \"furlong\"") != std::string::npos);
+  CHECK(json_number(js, "zmax") == 10000);
+  CHECK(c.out.find("WRDE: depth 2000..10000 furlong in 200 furlong bins") != std::string::npos);
+
+  // --calib and --focal/--baseline do not combine in dvanet_eval (it has no rule for which wins)
+  c = run_eval(pair + " --focal 500 --baseline 1");
+  CHECK(c.rc == 2);
+  CHECK(c.err.find("give either --calib or --focal/--baseline") != std::string::npos);
+  c = run_eval(pair + " --min-pixels -1");
+  CHECK(c.rc == 2);
+  CHECK(c.err.find("--min-pixels must be >= 0") != std::string::npos);
 }
 
 TEST_CASE("dvanet_eval: Middlebury with precomputed estimates (--est-dir), two methods, JSON and plot") {
@@ -699,21 +810,97 @@ TEST_CASE("dvanet_eval: StereoSGBM on Motorcycle") {
   CHECK(c.out.find("no depth bin was seen in >= 10 images") != std::string::npos);
 }
 
-TEST_CASE("dvanet_eval: the model on a small crop, next to StereoSGBM") {
+TEST_CASE("dvanet_eval: --sgbm-ndisp and --sgbm-block reach StereoSGBM; --final-pass reads frames_finalpass") {
+  TempDir t;
+  // A Scene Flow folder with one pair, a textured plane at disparity 40 (128 x 48), and only the
+  // final pass's images: every run below needs --final-pass. Ground truth 0 (invalid) where the
+  // match leaves the right view (x < 40).
+  const int W = 128, H = 48;
+  const auto sc = dvt::layered_scene(W, H, 40, 40, 0, 0, 0, 0, 3);
+  std::vector<float> gt(sc.disp);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < 40; ++x) gt[size_t(y) * W + x] = 0;
+  const fs::path seq = t.path / "sf";
+  dvanet::io::write_pfm(mk(seq / "disparity/TEST/A/0000/left/0006.pfm"), gt, W, H);
+  dvt::write_bytes(mk(seq / "frames_finalpass/TEST/A/0000/left/0006.png"), dvanet::io::encode_rgb_png(sc.left));
+  dvt::write_bytes(mk(seq / "frames_finalpass/TEST/A/0000/right/0006.png"), dvanet::io::encode_rgb_png(sc.right));
+  const std::string sgbm = "--dataset sceneflow " + seq.string() + " --method sgbm --final-pass --quiet";
+  // the default numDisparities (--maxdisp, 192, capped at the largest multiple of 16 below the
+  // width: 112) finds the plane
+  Cmd c = run_eval(sgbm + " --json " + t / "a.json");
+  INFO(c.out << c.err);
+  REQUIRE(c.rc == 0);
+  std::string js = slurp(t / "a.json");
+  CHECK(json_number(js, "pairs") == 1);
+  CHECK(json_number(js, "valid_pixels") == (W - 40) * H);
+  const double epe_default = json_number(js, "epe");
+  MESSAGE("StereoSGBM on the plane at 40 px: EPE " << epe_default << ", bad-4 " << json_number(js, "bad4"));
+  CHECK(epe_default < 1.0);
+  CHECK(c.out.find("numDisparities 112, blockSize 5") != std::string::npos);
+  // --sgbm-ndisp 20 (rounded up to 32): no disparity above 31 can come out, so every valid pixel
+  // is at least 9 px off
+  c = run_eval(sgbm + " --sgbm-ndisp 20 --json " + t / "b.json");
+  REQUIRE(c.rc == 0);
+  js = slurp(t / "b.json");
+  CHECK(json_number(js, "bad4") == 1.0);
+  CHECK(json_number(js, "epe") >= 9.0);
+  CHECK(c.out.find("numDisparities 32, blockSize 5") != std::string::npos);
+  // --sgbm-ndisp 48 finds it again; --sgbm-block 7 is named in the note
+  c = run_eval(sgbm + " --sgbm-ndisp 48 --sgbm-block 7 --json " + t / "c.json");
+  REQUIRE(c.rc == 0);
+  CHECK(json_number(slurp(t / "c.json"), "epe") < 1.0);
+  CHECK(c.out.find("numDisparities 48, blockSize 7") != std::string::npos);
+  // the block reaches StereoSGBM: on a 40-pixel crop a 25-pixel block leaves no multiple of 16 of
+  // disparities below the width (40 - 25 < 16), a 9-pixel block does
+  c = run_eval(sgbm + " --crop 40x48+88+0 --sgbm-block 25");
+  CHECK(c.rc == 2);
+  CHECK(c.err.find("StereoSGBM needs images wider than 41 pixels, this one is 40") != std::string::npos);
+  c = run_eval(sgbm + " --crop 40x48+88+0 --sgbm-block 9");
+  CHECK(c.rc == 0);
+  c = run_eval(sgbm + " --sgbm-block 4");
+  CHECK(c.rc == 2);
+  CHECK(c.err.find("--sgbm-block must be odd") != std::string::npos);
+  // without --final-pass: the clean pass, which this folder does not have
+  c = run_eval("--dataset sceneflow " + seq.string() + " --method sgbm --quiet");
+  CHECK(c.rc == 2);
+  CHECK(c.err.find("holds disparity/ and frames_cleanpass/") != std::string::npos);
+}
+
+TEST_CASE("dvanet_eval: the model on a small crop, next to StereoSGBM (the default methods), --device, exit 3") {
   // random weights (the official fixture's): the numbers are meaningless, the path is what is tested
   TempDir t;
   const std::string w = dvt::data_path("e2e/official/weights.ckpt");
-  const Cmd c = run_eval("--dataset middlebury " + kMoto + " --method model,sgbm --weights " + w +
-                         " --maxdisp 64 --crop 64x64+340+220 --min-images 1 --quiet --json " + t / "m.json");
+  const std::string dev = std::to_string(dvt::test_device_index());
+  const std::string args = "--dataset middlebury " + kMoto + " --weights " + w + " --maxdisp 64 --crop 64x64+340+220 --min-images 1";
+  // neither --method nor --est-dir: model and sgbm, in that order
+  Cmd c = run_eval(args + " --device " + dev + " --json " + t / "m.json");
   INFO(c.out << c.err);
   REQUIRE(c.rc == 0);
+  CHECK(c.err.find("(maxdisp 64, device " + dev + ")") != std::string::npos);
   const std::string js = slurp(t / "m.json");
   CHECK(js.find("\"method\": \"model\"") < js.find("\"methods\""));  // the model's figures at the top
   CHECK(std::isfinite(json_number(js, "epe")));
   CHECK(json_number(js, "pairs") == 1);
   CHECK(json_number(js, "valid_pixels") > 0);
+  CHECK(count(js, "\"method\": ") == 3);  // top level + model and sgbm under "methods"
   CHECK(count(js, "\"method\": \"sgbm\"") == 1);
+  CHECK(js.find("\"method\": \"model\"", js.find("\"methods\"")) < js.find("\"method\": \"sgbm\""));
+  CHECK(js.find("skipped\": \"") == std::string::npos);
   CHECK(c.out.find("model ") != std::string::npos);
+  // --device: an index past the last device is refused (exit 2), which a run on device 0 would not
+  // be; "sgbm,model" is two methods (sgbm alone would not load the model)
+  c = run_eval(args + " --method sgbm,model --device 99");
+  CHECK(c.rc == 2);
+  CHECK(c.err.find("device index 99 is out of range") != std::string::npos);
+  // OpenCL and device errors exit 3: no OpenCL platform at all
+  fs::create_directories(t / "no_icd");
+  c = run_eval(args + " --method model", "OCL_ICD_VENDORS=" + dvt::shell_quote(t / "no_icd"));
+  CHECK(c.rc == 3);
+  CHECK(c.err.find("no OpenCL platform found") != std::string::npos);
+  CHECK(std::count(c.err.begin(), c.err.end(), '\n') == 1);
+  // (sgbm alone needs no OpenCL)
+  c = run_eval(args + " --method sgbm --quiet", "OCL_ICD_VENDORS=" + dvt::shell_quote(t / "no_icd"));
+  CHECK(c.rc == 0);
 
   // The same figures in process: the crop of the pair through a Model with the same weights and
   // maxdisp, the metrics over the original evaluation's valid pixels (0.1 < gt < maxdisp).
@@ -749,17 +936,33 @@ TEST_CASE("dvanet_eval: a KITTI folder with PNG estimates; calib files where pre
   for (auto& v : d)
     if (v) v = uint16_t(v + 512);
   write_u16(t / "est/000000_10.png", d, W, H);
+  // the second pair's estimate: gt + 4 px
+  for (auto& v : d)
+    if (v) v = uint16_t(v + 512);
   write_u16(t / "est/000001_10.png", d, W, H);
-  const Cmd c = run_eval("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --json " + t / "k.json");
+  Cmd c = run_eval("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --json " + t / "k.json");
   INFO(c.out << c.err);
   REQUIRE(c.rc == 0);
-  const std::string js = slurp(t / "k.json");
+  std::string js = slurp(t / "k.json");
   CHECK(json_number(js, "pairs") == 2);
-  CHECK(json_number(js, "epe") == doctest::Approx(2.0));
+  CHECK(json_number(js, "epe") == doctest::Approx(3.0));  // the mean of the pairs' 2 and 4 px
   CHECK(json_number(js, "bad1") == 1.0);
-  CHECK(json_number(js, "bad2") == 0.0);
+  CHECK(json_number(js, "bad2") == doctest::Approx(0.5));  // > 2 px: the second pair only
   CHECK(c.out.find("1 of 2 pairs") != std::string::npos);
   CHECK(c.out.find("7..50 m in 0.15 m bins") != std::string::npos);
+  // --limit 1: the first pair in key order only
+  c = run_eval("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --limit 1 --json " + t / "l.json");
+  REQUIRE(c.rc == 0);
+  js = slurp(t / "l.json");
+  CHECK(json_number(js, "pairs") == 1);
+  CHECK(json_number(js, "epe") == doctest::Approx(2.0));
+  CHECK(c.out.find("kitti2015 at " + t.path.string() + ": 1 pair") != std::string::npos);
+  c = run_eval("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --limit 5 --json " + t / "l.json");
+  REQUIRE(c.rc == 0);
+  CHECK(json_number(slurp(t / "l.json"), "pairs") == 2);
+  c = run_eval("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --limit -1");
+  CHECK(c.rc == 2);
+  CHECK(c.err.find("--limit must be >= 0") != std::string::npos);
 }
 
 TEST_CASE("dvanet_eval: RSRD and Scene Flow folders with precomputed estimates") {

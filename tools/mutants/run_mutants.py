@@ -66,6 +66,10 @@ def PY(args):
     return ("pytest", args)
 
 
+# dvanet_eval's cases of test_eval_datasets (the tool run as a process on tiny files; ~10 s)
+EVAL = DT("test_eval_datasets", 9, "dvanet_eval*")
+
+
 def describe_tests(t):
     if isinstance(t, str):
         return t
@@ -221,6 +225,47 @@ MUTANTS = [
     ("py_bgr_ignored", "python/src/model.cpp",
      "const int ch = c < 3 ? 0 : (bgr ? 2 - k : k);", "const int ch = c < 3 ? 0 : k;",
      PY("tests/python/test_model.py::test_input_conventions_give_identical_outputs"), "Python: bgr=True ignored"),
+    # dvanet_eval's options and exit codes (apps/dvanet_eval.cpp; tests/test_eval_datasets.cpp's
+    # "dvanet_eval: ..." cases, about 10 s)
+    ("eval_calib_doffs_dropped", "apps/dvanet_eval.cpp",
+     "    cam = c.camera;\n", "    cam = {c.camera.focal, c.camera.baseline, 0.0};\n",
+     EVAL, "dvanet_eval --calib: the calibration's doffs dropped (depth f*b/d)"),
+    ("eval_calib_range_dropped", "apps/dvanet_eval.cpp",
+     "    range = ev::middlebury_depth_range({c});\n", "",
+     EVAL, "dvanet_eval --calib: no default depth range from calib.txt (WRDE not computed)"),
+    ("eval_max_disp_gt_ignored", "apps/dvanet_eval.cpp",
+     "run.max_disp_gt = std::isfinite(o.max_disp_gt) ? o.max_disp_gt : (o.maxdisp > 0 ? o.maxdisp : 192);",
+     "run.max_disp_gt = (o.maxdisp > 0 ? o.maxdisp : 192);",
+     EVAL, "dvanet_eval (one pair): --max-disp-gt ignored"),
+    ("eval_min_pixels_ignored", "apps/dvanet_eval.cpp",
+     "    ev::enable_wrde(&run, cam, range, o.min_images, o.min_pixels);",
+     "    ev::enable_wrde(&run, cam, range, o.min_images, 10);",
+     EVAL, "dvanet_eval (one pair): --min-pixels ignored"),
+    ("eval_unit_ignored", "apps/dvanet_eval.cpp",
+     '    if (o.unit.empty()) run.unit = "mm";', '    run.unit = "mm";',
+     EVAL, "dvanet_eval --calib: --unit ignored (always mm)"),
+    ("eval_limit_plus_one", "apps/dvanet_eval.cpp",
+     "pairs.resize(size_t(o.limit));", "pairs.resize(size_t(o.limit) + 1);",
+     EVAL, "dvanet_eval --limit N evaluates N + 1 pairs"),
+    ("eval_final_pass_ignored", "apps/dvanet_eval.cpp",
+     "  dopt.final_pass = o.final_pass;", "  dopt.final_pass = false;",
+     EVAL, "dvanet_eval --final-pass ignored (the clean pass read)"),
+    ("eval_sgbm_ndisp_ignored", "apps/dvanet_eval.cpp",
+     "  int sgbm_ndisp = o.sgbm_ndisp;", "  int sgbm_ndisp = 0;",
+     EVAL, "dvanet_eval --sgbm-ndisp ignored (the default numDisparities)"),
+    ("eval_sgbm_block_ignored", "apps/dvanet_eval.cpp",
+     "ev::run_sgbm(s.left, s.right, sgbm_ndisp, o.sgbm_block,", "ev::run_sgbm(s.left, s.right, sgbm_ndisp, 5,",
+     EVAL, "dvanet_eval --sgbm-block not passed to StereoSGBM (5 always)"),
+    ("eval_device_ignored", "apps/dvanet_eval.cpp",
+     "dvanet::ModelOptions{o.device, weights,", "dvanet::ModelOptions{0, weights,",
+     EVAL, "dvanet_eval --device ignored (device 0)"),
+    ("eval_exit_device_error_2", "apps/dvanet_eval.cpp",
+     "  } catch (const dvanet::DeviceError& e) {\n    std::fprintf(stderr, \"dvanet_eval: %s\\n\", dvanet::cli::one_line(e.what()).c_str());\n    return 3;",
+     "  } catch (const dvanet::DeviceError& e) {\n    std::fprintf(stderr, \"dvanet_eval: %s\\n\", dvanet::cli::one_line(e.what()).c_str());\n    return 2;",
+     EVAL, "dvanet_eval: an OpenCL/device error exits 2 instead of 3"),
+    ("eval_default_methods_no_sgbm", "apps/dvanet_eval.cpp",
+     "    o.methods.push_back({MethodSpec::Sgbm, \"\", \"sgbm\"});\n  }\n  for", "  }\n  for",
+     EVAL, "dvanet_eval: the default methods (no --method, no --est-dir) are the model alone, not model,sgbm"),
     # data and tool mutants
     ("fixture_shift_1.5e-3", "tests/data/e2e/official/disparity_fp64.npy", "@npy_add", 1.5e-3,
      NET, "the official float64 disparity shifted by +1.5e-3 px (what a wrong constant would do)"),
