@@ -306,6 +306,23 @@ TEST_CASE("dvanet_cl LEFT RIGHT with --calib, --no-color, --profile") {
   CHECK(r.out.find("layers by kernel time") != std::string::npos);
   CHECK(r.out.find("feature_extraction") != std::string::npos);
 
+  // --focal / --baseline / --doffs override the file's values one by one (README: "the options
+  // above override it"); the principal point stays the file's
+  const fs::path o3 = f.out("lr_override");
+  std::vector<std::string> c = f.base(o3.string());
+  c.insert(c.end(), {f.left_png, f.right_png, "--calib", calib, "--focal", "100", "--doffs", "0.5", "--ply", "--no-color", "-q"});
+  const Result ro = f.run(c);
+  INFO("stderr (--focal --doffs over --calib): " << ro.err);
+  REQUIRE(ro.rc == 0);
+  check_metric(o3 / "left_depth.pfm", o3 / "left.ply", 100, 0.3, 0.5, 30.5, 28.0);
+  const fs::path o4 = f.out("lr_override_b");
+  c = f.base(o4.string());
+  c.insert(c.end(), {f.left_png, f.right_png, "--calib", calib, "--baseline", "0.6", "--no-color", "-q"});
+  const Result rb = f.run(c);
+  INFO("stderr (--baseline over --calib): " << rb.err);
+  REQUIRE(rb.rc == 0);
+  check_metric(o4 / "left_depth.pfm", "", 80, 0.6, 2.0, 30.5, 28.0);
+
   // -q: nothing on stdout
   const fs::path o2 = f.out("lr_quiet");
   std::vector<std::string> b = f.base(o2.string());

@@ -10,8 +10,12 @@
 #include <filesystem>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
+#include <chrono>
+#include <csignal>
+#include <thread>
 
 #include "dvanet/rectify.hpp"
 #include "io/outputs.hpp"
@@ -86,21 +90,52 @@ void write_videos(const std::string& sbs, const std::string& left, const std::st
   }
 }
 
-std::string frame_pfm(const std::string& stem, int k) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%s_%06d_disp.pfm", stem.c_str(), k);
+// STEM_NNNNNN_WHAT.pfm, the name of a --frames file
+std::string frame_pfm_name(const std::string& stem, int k, const char* what) {
+  char b[80];
+  std::snprintf(b, sizeof b, "%s_%06d_%s.pfm", stem.c_str(), k, what);
   return b;
 }
+
+// A raw MJPEG stream (JPEG frames back to back, FFmpeg's "mjpeg" format): a video whose container
+// states no frame count (VideoCapture reports none) and whose frames may have any size, odd widths
+// included (OpenCV's writers round the width down to even).
+void write_mjpeg(const std::string& path, const std::vector<cv::Mat>& frames) {
+  std::vector<uint8_t> all, one;
+  for (const auto& f : frames) {
+    REQUIRE(cv::imencode(".jpg", f, one, {cv::IMWRITE_JPEG_QUALITY, 95}));
+    all.insert(all.end(), one.begin(), one.end());
+  }
+  dvt::write_bytes(path, all);
+}
+
+// Depth PFMs of --frames against f*b/(d + doffs) of the same frame's disparity PFM, 1e-5 relative.
+void check_frame_depth(const std::string& out, const std::string& stem, int k, double fb, double doffs) {
+  const auto d = io::read_pfm(out + "/" + frame_pfm_name(stem, k, "disp")).data;
+  const auto z = io::read_pfm(out + "/" + frame_pfm_name(stem, k, "depth")).data;
+  REQUIRE(z.size() == d.size());
+  size_t bad = 0;
+  for (size_t i = 0; i < d.size(); ++i) {
+    const double want = d[i] + doffs > 0 ? fb / (d[i] + doffs) : INFINITY;
+    if (!(std::isinf(want) ? std::isinf(z[i]) : std::fabs(z[i] - want) <= 1e-5 * want)) ++bad;
+  }
+  CAPTURE(k);
+  CHECK(bad == 0);
+}
+
+std::string frame_pfm(const std::string& stem, int k) { return frame_pfm_name(stem, k, "disp"); }
 
 // Frames and size of a video as VideoCapture decodes it.
 struct VideoInfo {
   int frames = 0, w = 0, h = 0;
+  double fps = 0;  // as the container states it
   std::vector<cv::Mat> images;
 };
 VideoInfo read_video(const std::string& path) {
   VideoInfo v;
   cv::VideoCapture cap(path, cv::CAP_FFMPEG);
   REQUIRE_MESSAGE(cap.isOpened(), path);
+  v.fps = cap.get(cv::CAP_PROP_FPS);
   cv::Mat m;
   while (cap.read(m) && !m.empty()) {
     ++v.frames;
@@ -195,6 +230,7 @@ TEST_CASE("dvanet_cl --video: the colour video, --frames PFMs equal to the CLI's
   // of frame k's disparity (turbo over [0, maxdisp]; mp4v is lossy: closest to its own frame).
   const VideoInfo v = read_video(out + "/sbs_disp_color.mp4");
   CHECK(v.frames == kFrames);
+  CHECK(v.fps == doctest::Approx(10.0));  // the input's rate (write_videos: 10 frames/s)
   CHECK(v.w == kW);
   CHECK(v.h == kH);
   for (int k = 0; k < std::min(v.frames, kFrames); ++k) {
@@ -221,7 +257,9 @@ TEST_CASE("dvanet_cl --video: the colour video, --frames PFMs equal to the CLI's
   CHECK(r2.out.find("3 frames (--every 2, 128x96") != std::string::npos);
   CHECK(dvt::files_in(out2) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000002_disp.pfm", "sbs_000004_disp.pfm", "sbs_disp_color.mp4"});
   for (int k : {0, 2, 4}) CHECK(dvt::slurp(out2 + "/" + frame_pfm("sbs", k)) == dvt::slurp(out + "/" + frame_pfm("sbs", k)));
-  CHECK(read_video(out2 + "/sbs_disp_color.mp4").frames == 3);
+  const VideoInfo v2 = read_video(out2 + "/sbs_disp_color.mp4");
+  CHECK(v2.frames == 3);
+  CHECK(v2.fps == doctest::Approx(5.0));  // the input's 10 frames/s / N
 }
 
 TEST_CASE("dvanet_cl --video-left/--video-right: two videos, --no-color writes the PFMs only") {
@@ -266,17 +304,8 @@ TEST_CASE("dvanet_cl --video --rectify --frames: per-frame depth from the rectif
   CHECK(dvt::files_in(out) == std::vector<std::string>{"sbs_000000_depth.pfm", "sbs_000000_disp.pfm", "sbs_000003_depth.pfm", "sbs_000003_disp.pfm"});
   for (int k : {0, 3}) {
     const auto d = io::read_pfm(out + "/" + frame_pfm("sbs", k)).data;
-    char name[40];
-    std::snprintf(name, sizeof name, "sbs_%06d_depth.pfm", k);
-    const auto z = io::read_pfm(out + "/" + name).data;
-    REQUIRE(z.size() == d.size());
-    size_t bad = 0;
-    for (size_t i = 0; i < d.size(); ++i) {
-      const double want = d[i] > 0 ? rect.focal() * rect.baseline() / d[i] : INFINITY;
-      if (!(std::isinf(want) ? std::isinf(z[i]) : std::fabs(z[i] - want) <= 1e-5 * want)) ++bad;
-    }
+    check_frame_depth(out, "sbs", k, rect.focal() * rect.baseline(), 0.0);
     CAPTURE(k);
-    CHECK(bad == 0);
     // (the frames are a shifted pattern, not a rendered scene: the small turn the calibration
     // claims moves the rectified disparity by about 0.5 px, inside this bar)
     CHECK(std::fabs(median_interior(d) - disparity_of(k)) < 1.2);
@@ -304,6 +333,83 @@ TEST_CASE("dvanet_cl --video: a run failing half-way leaves no video under its f
   CHECK(dvt::files_in(out) == std::vector<std::string>{"sbs_000000_disp.pfm", "sbs_000001_disp.pfm"});
 }
 
+TEST_CASE("dvanet_cl --video: a run killed with SIGKILL leaves no video under its final name") {
+  auto& f = fx();
+  const std::string out = f.dir / "out_killed";
+  std::vector<std::string> argv = {DVANET_CLI_PATH};
+  for (const auto& a : f.base(out)) argv.push_back(a);
+  for (const char* a : {"--video", "", "--frames"}) argv.push_back(a);
+  argv[argv.size() - 2] = f.sbs;
+  const std::string log = f.dir / "killed.log";
+  const pid_t pid = dvt::spawn(argv, log);
+  // killed as soon as the first frame's PFM is there (the video is open by then: it is opened
+  // before the first frame's files are written)
+  const std::string first = out + "/" + frame_pfm("sbs", 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  bool seen = false;
+  while (!seen && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(300)) {
+    seen = fs::exists(first);
+    if (!seen) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  ::kill(pid, SIGKILL);
+  CHECK(dvt::wait_exit(pid) == 128 + SIGKILL);
+  INFO("log: " << dvt::slurp(log));
+  REQUIRE_MESSAGE(seen, "the run wrote no frame in 300 s");
+  const auto files = dvt::files_in(out);
+  REQUIRE_MESSAGE(!fs::exists(out + "/" + frame_pfm("sbs", kFrames - 1)), "the run finished before the kill");
+  CHECK(std::find(files.begin(), files.end(), "sbs_disp_color.mp4") == files.end());
+  CHECK(std::find(files.begin(), files.end(), "sbs_disp_color.avi") == files.end());
+  for (const auto& n : files)  // the PFMs written, each complete
+    if (n.size() > 4 && n.substr(n.size() - 4) == ".pfm") CHECK(io::read_pfm(out + "/" + n).data.size() == size_t(kW) * kH);
+}
+
+TEST_CASE("dvanet_cl --video-left/--video-right: a right video ending early (no frame count) stops the run with a warning, keeping what it wrote") {
+  auto& f = fx();
+  // the right views of frames 0..3 as a raw MJPEG stream, which states no frame count
+  std::vector<cv::Mat> right;
+  for (int k = 0; k < 4; ++k) right.push_back(bgr_of(view(kW, kH, disparity_of(k), unsigned(k))));
+  const std::string r4 = f.dir / "right4.mjpeg";
+  write_mjpeg(r4, right);
+  const std::string out = f.dir / "out_early";
+  // --every 2: frames 0 and 2 run; frame 4 is not in the right video
+  const auto r = f.run(out, {"--video-left", f.left, "--video-right", r4, "--frames", "--every", "2"});
+  INFO("stdout: " << r.out);
+  INFO("stderr: " << r.err);
+  CHECK(r.rc == 0);
+  CHECK(r.err.find("warning: " + r4 + " ended at frame 4, before " + f.left + "; stopped there") != std::string::npos);
+  CHECK(dvt::files_in(out) == std::vector<std::string>{"left_000000_disp.pfm", "left_000002_disp.pfm", "left_disp_color.mp4"});
+  CHECK(read_video(out + "/left_disp_color.mp4").frames == 2);
+  for (int k : {0, 2}) {
+    CAPTURE(k);
+    CHECK(std::fabs(median_interior(io::read_pfm(out + "/" + frame_pfm("left", k)).data) - disparity_of(k)) < 1.2);
+  }
+}
+
+TEST_CASE("dvanet_cl --video: where MP4 cannot be written, MJPG .avi; per-frame depth from --focal/--baseline/--doffs") {
+  auto& f = fx();
+  const std::string out = f.dir / "out_avi";
+  fs::create_directories(out);
+  // The MP4 writer's temporary, .STEM_disp_color.tmp-PID.mp4, is taken by a directory before the
+  // run starts: a shell makes it for its own PID ($$) and execs dvanet_cl, which keeps that PID.
+  std::vector<std::string> args = {"-c", "mkdir \"$0/.sbs_disp_color.tmp-$$.mp4\" && exec \"$@\"", out, DVANET_CLI_PATH};
+  for (const auto& a : f.base(out)) args.push_back(a);
+  for (const std::string& a : std::vector<std::string>{"--video", f.sbs, "--frames", "--every", "3", "--focal", "100", "--baseline", "0.1", "--doffs", "0.5"})
+    args.push_back(a);
+  const auto r = dvt::run_process("/bin/sh", args, f.dir.path.string());
+  INFO("stdout: " << r.out);
+  INFO("stderr: " << r.err);
+  REQUIRE(r.rc == 0);
+  CHECK(r.out.find("sbs_disp_color.avi (MJPG .avi: this OpenCV cannot write MP4)") != std::string::npos);
+  CHECK(dvt::files_in(out) == std::vector<std::string>{"sbs_000000_depth.pfm", "sbs_000000_disp.pfm", "sbs_000003_depth.pfm",
+                                                      "sbs_000003_disp.pfm", "sbs_disp_color.avi"});
+  const VideoInfo v = read_video(out + "/sbs_disp_color.avi");
+  CHECK(v.frames == 2);
+  CHECK(v.w == kW);
+  CHECK(v.fps == doctest::Approx(10.0 / 3).epsilon(1e-3));  // the input 10 / N; the AVI states 3.333 (measured)
+  // depth Z = f b / (d + doffs) of each processed frame
+  for (int k : {0, 3}) check_frame_depth(out, "sbs", k, 100 * 0.1, 0.5);
+}
+
 TEST_CASE("dvanet_cl --help names the video and rectification options") {
   const auto r = dvt::run_process(DVANET_CLI_PATH, {"--help"}, fx().dir.path.string());
   CHECK(r.rc == 0);
@@ -323,6 +429,7 @@ TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine e
   write_videos("", (d / "l4.avi").string(), (d / "r_narrow.avi").string(), 4, kW, kH, 96);
   write_videos("", "", (d / "r4.avi").string(), 4);
   write_videos((d / "tiny.avi").string(), "", "", 2, 24, 24);
+  write_mjpeg((d / "odd.mjpeg").string(), {bgr_of(dvt::textured(65, 48, 0)), bgr_of(dvt::textured(65, 48, 1))});
   const std::string png = d / "im.png";
   dvt::write_bytes(png, io::encode_rgb_png(dvt::textured(64, 64, 0)));
   struct Case {
@@ -336,6 +443,7 @@ TEST_CASE("dvanet_cl --video: malformed videos and options that do not combine e
       {{"--video-left", f.left, "--video-right", (d / "r_narrow.avi").string()}, "is 128x96 but " + (d / "r_narrow.avi").string() + " is 96x96"},
       {{"--video-left", f.left, "--video-right", (d / "r4.avi").string()}, "left.avi has 6 frames but " + (d / "r4.avi").string() + " has 4"},
       {{"--video", (d / "tiny.avi").string()}, "tiny.avi: each view is 24x24, below the minimum of 32x32"},
+      {{"--video", (d / "odd.mjpeg").string()}, "odd.mjpeg: side-by-side video has odd width 65"},
       {{"--video", f.sbs, png}, "--video takes no input images"},
       {{"--video", f.sbs, "--left-dir", d.string(), "--right-dir", d.string()}, "--video cannot be combined with --left-dir"},
       {{"--video-left", f.left}, "--video-left and --video-right go together"},
