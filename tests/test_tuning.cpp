@@ -247,7 +247,7 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
   const rt::Settings tuned = with_tuning(dir, "");
   std::string path;
   {
-    rt::Context probe(0, tuned);
+    rt::Context probe(dvt::test_device_index(), tuned);
     path = probe.tuning_path();
     CHECK(path.rfind(dir + "/tune-", 0) == 0);
     CHECK(probe.tuning().source == "defaults");
@@ -255,7 +255,7 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
   // A valid file with non-default tiles: loaded, used for packing and launches, results exact.
   write_file(path, "dvanet-cl tuning 1\n# test\nconv3d_tile 8 6\nwinograd_lws 64\nconv2d_dense 4 2\n");
   {
-    rt::Context ctx(0, tuned);
+    rt::Context ctx(dvt::test_device_index(), tuned);
     CHECK(ctx.tuning().source == path);
     CHECK(ctx.tuning().conv3d_cob == 8);
     const auto tile = ops::detail3d::conv3d_tile(ctx, 32, false);
@@ -267,7 +267,7 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
   }
   // tuning_file "off" (DVANET_TUNING=off): the file is not read.
   {
-    rt::Context ctx(0, with_tuning(dir, "off"));
+    rt::Context ctx(dvt::test_device_index(), with_tuning(dir, "off"));
     CHECK(ctx.tuning().source == "defaults");
     CHECK(ctx.tuning().conv3d_cob == 0);
   }
@@ -275,7 +275,7 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
   {
     const std::string other = dir + "/other.txt";
     write_file(other, "dvanet-cl tuning 1\nconv3d_tile 4 2\n");
-    rt::Context ctx(0, with_tuning(dir, other));
+    rt::Context ctx(dvt::test_device_index(), with_tuning(dir, other));
     CHECK(ctx.tuning().source == other);
     CHECK(ops::detail3d::conv3d_tile(ctx, 32, false).cob == 4);
     check_conv3d_stride2(ctx);
@@ -284,14 +284,14 @@ TEST_CASE("a Context loads its device's tuning file; the ops use the tuned tiles
   write_file(path, "dvanet-cl tuning 1\nconv3d_tile 16 \xff\xfe\n");
   {
     std::unique_ptr<rt::Context> ctx;
-    CHECK_NOTHROW(ctx = std::make_unique<rt::Context>(0, tuned));
+    CHECK_NOTHROW(ctx = std::make_unique<rt::Context>(dvt::test_device_index(), tuned));
     CHECK(ctx->tuning().source == "defaults");
     CHECK(ctx->tuning().conv3d_cob == 0);
     check_conv3d_stride2(*ctx);
   }
   // Bad CLBlast parameters surface as a ClError naming OverrideParameters when set directly.
   {
-    rt::Context ctx(0, tuned);
+    rt::Context ctx(dvt::test_device_index(), tuned);
     rt::Tuning t;
     t.clblast_xgemm = {{"NOT_A_PARAMETER", 1}};
     t.source = "test";
@@ -321,11 +321,19 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   // The environment's program cache (the suite's): the tuner's network programs are the ones the
   // other tests build (CI time; a cached binary is verified against its key, so it cannot change
   // what is measured or written).
-  const std::string cmd = std::string(DVANET_TUNE_EXE) + " --quick --runs 1 --out " + out + " > " + dir + "/log.txt 2>&1";
+  // On the test device (DVANET_TEST_DEVICE), which the tool names with its index.
+  const int dev = dvt::test_device_index();
+  const std::string cmd = std::string(DVANET_TUNE_EXE) + " --device " + std::to_string(dev) + " --quick --runs 1 --out " + out +
+                          " > " + dir + "/log.txt 2>&1";
   const int rc = std::system(cmd.c_str());
   const std::string log = dvt::slurp(dir + "/log.txt");
   INFO("dvanet_tune output:\n" << log);
   REQUIRE(rc == 0);
+  {
+    const rt::Context probe(dev, with_tuning("", "off"));
+    CHECK(log.find("device " + std::to_string(dev) + ": " + probe.info().name + " (" + probe.info().platform + ")") !=
+          std::string::npos);
+  }
   CHECK(log.find("conv3d_tile") != std::string::npos);
   CHECK(log.find("wrote " + out) != std::string::npos);
   const std::string text = dvt::slurp(out);
@@ -344,7 +352,7 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   CHECK(t.layers.count("deconv3d 128 64 3 2") == 1);
   CHECK(t.layers.count("conv2d 32 32 7 1") == 1);
   CHECK_FALSE(std::ifstream(out + ".tmp").good());
-  rt::Context ctx(0, with_tuning("", out));
+  rt::Context ctx(dvt::test_device_index(), with_tuning("", out));
   CHECK(ctx.tuning().conv3d_cob == t.conv3d_cob);
   check_conv3d_stride2(ctx);
   // Usage errors: exit 2, nothing written.
