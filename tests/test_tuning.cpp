@@ -12,6 +12,14 @@
 #include <string>
 #include <vector>
 
+#include <clblast.h>
+#include <sys/wait.h>
+
+#include <filesystem>
+#include <unordered_map>
+
+#include "io/outputs.hpp"
+#include "model/self_test.hpp"
 #include "ops/op_util.hpp"
 #include "runtime/context.hpp"
 #include "runtime/tuning.hpp"
@@ -47,6 +55,18 @@ void check_conv3d_stride2(rt::Context& ctx) {
   auto tout = ctx.tensor({cout, Do, Ho, Wo}, "out");
   ops::conv3d(ctx, tin, tout, cw, ops::Act::None);
   DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-4);
+}
+
+// dvanet_tune ARGS on the test device: its exit code and its output (stdout and stderr).
+struct Tune {
+  int rc = -1;
+  std::string log;
+};
+Tune run_tune(const std::string& args, const std::string& dir) {
+  const std::string cmd = std::string(DVANET_TUNE_EXE) + " --device " + std::to_string(dvt::test_device_index()) + " " + args +
+                          " > " + dir + "/log.txt 2>&1";
+  const int st = std::system(cmd.c_str());
+  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, dvt::slurp(dir + "/log.txt")};
 }
 
 }  // namespace
@@ -323,12 +343,10 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   // what is measured or written).
   // On the test device (DVANET_TEST_DEVICE), which the tool names with its index.
   const int dev = dvt::test_device_index();
-  const std::string cmd = std::string(DVANET_TUNE_EXE) + " --device " + std::to_string(dev) + " --quick --runs 1 --out " + out +
-                          " > " + dir + "/log.txt 2>&1";
-  const int rc = std::system(cmd.c_str());
-  const std::string log = dvt::slurp(dir + "/log.txt");
+  const Tune r = run_tune("--quick --runs 1 --out " + out, dir);
+  const std::string& log = r.log;
   INFO("dvanet_tune output:\n" << log);
-  REQUIRE(rc == 0);
+  REQUIRE(r.rc == 0);
   {
     const rt::Context probe(dev, with_tuning("", "off"));
     CHECK(log.find("device " + std::to_string(dev) + ": " + probe.info().name + " (" + probe.info().platform + ")") !=
@@ -365,6 +383,97 @@ TEST_CASE("dvanet_tune --quick writes a tuning file that the next Context loads"
   }
   CHECK_FALSE(std::ifstream(dir + "/never.txt").good());
   std::remove(out.c_str());
+}
+
+TEST_CASE("dvanet_tune --dry-run, --no-layers, --clblast-json, --weights, and the table dropped when the self-test fails") {
+  namespace fs = std::filesystem;
+  const dvt::TempDir tmp("dvanet_tune_opts");
+  const std::string dir = tmp.path.string(), out = dir + "/tune.txt";
+  // --dry-run --no-layers: the file's text on stdout, nothing written, no per-layer part
+  Tune r = run_tune("--quick --runs 1 --no-layers --dry-run --out " + out, dir);
+  INFO("dvanet_tune output:\n" << r.log);
+  REQUIRE(r.rc == 0);
+  CHECK_FALSE(fs::exists(out));
+  CHECK(dvt::files_in(dir) == std::vector<std::string>{"log.txt"});  // no temporary either
+  const size_t head = r.log.find("dvanet-cl tuning ");
+  REQUIRE(head != std::string::npos);
+  rt::Tuning t = rt::parse_tuning(r.log.substr(head), "dry run");
+  CHECK(t.conv3d_cob != 0);
+  CHECK(t.layers.empty());
+  CHECK(r.log.find("per-layer") == std::string::npos);
+  CHECK(r.log.find("wrote ") == std::string::npos);
+
+  // --clblast-json: the tuner's best entry (here CLBlast's own parameters for this device), timed
+  // against CLBlast's defaults: kept (written as the file's clblast_xgemm line) or dropped (no line),
+  // and the tool says which
+  {
+    std::unordered_map<std::string, size_t> p;
+    {
+      rt::Context ctx(dvt::test_device_index(), with_tuning("", "off"));
+      REQUIRE(clblast::RetrieveParameters(ctx.device(), "Xgemm", clblast::Precision::kSingle, p) == clblast::StatusCode::kSuccess);
+    }
+    p.erase("PRECISION");
+    std::string js = R"({"kernel_family": "xgemm", "results": [{"kernel": "Xgemm", "time": 1.5, "parameters": {)";
+    bool first = true;
+    for (const auto& kv : p) {
+      js += (first ? "\"" : ", \"") + kv.first + "\": " + std::to_string(kv.second);
+      first = false;
+    }
+    dvt::write_file(dir + "/xgemm.json", js + "}}]}");
+    r = run_tune("--quick --runs 1 --no-layers --clblast-json " + dir + "/xgemm.json --out " + out, dir);
+    INFO("dvanet_tune --clblast-json output:\n" << r.log);
+    REQUIRE(r.rc == 0);
+    CHECK(r.log.find("clblast_xgemm (" + dir + "/xgemm.json): SGEMM 256^3") != std::string::npos);
+    const bool kept = r.log.find("-> kept") != std::string::npos;
+    CHECK(kept != (r.log.find("-> dropped (slower than the defaults)") != std::string::npos));
+    t = rt::parse_tuning(dvt::slurp(out), out);
+    if (kept) {
+      CHECK(std::unordered_map<std::string, size_t>(t.clblast_xgemm.begin(), t.clblast_xgemm.end()) == p);
+    } else {
+      CHECK(t.clblast_xgemm.empty());
+    }
+    fs::remove(out);
+    r = run_tune("--quick --no-layers --clblast-json " + dir + "/missing.json --out " + out, dir);
+    CHECK(r.rc == 2);
+    CHECK(r.log.find("cannot read CLBlast tuner output " + dir + "/missing.json") != std::string::npos);
+    CHECK_FALSE(fs::exists(out));
+  }
+
+  // --weights: the table is checked on NAME.selftest.bin of that model. A copy of the bundled
+  // model with its fixture passes; the same fixture with every expected disparity 1 px off fails
+  // (mean 1 px, far above the self-test's default-path limits), so the table is not written (the
+  // knobs are); a model without a fixture is an input error with nothing written.
+  const std::string models = std::string(DVANET_TEST_DATA_DIR) + "/../../models/";
+  fs::copy_file(models + "dvanet_synth.safetensors", dir + "/good.safetensors");
+  fs::copy_file(models + "dvanet_synth.selftest.bin", dir + "/good.selftest.bin");
+  fs::copy_file(models + "dvanet_synth.safetensors", dir + "/off.safetensors");
+  fs::copy_file(models + "dvanet_synth.safetensors", dir + "/bare.safetensors");
+  {
+    const auto bytes = dvanet::io::read_file_bytes(models + "dvanet_synth.selftest.bin");
+    dvanet::selftest::Fixture fx = dvanet::selftest::parse_fixture(bytes, "bundled fixture");
+    for (double& d : fx.disparity) d += 1.0;
+    dvt::write_bytes(dir + "/off.selftest.bin", dvanet::selftest::encode_fixture(fx));
+  }
+  r = run_tune("--quick --runs 1 --weights " + dir + "/good.safetensors --out " + out, dir);
+  INFO("dvanet_tune --weights good output:\n" << r.log);
+  REQUIRE(r.rc == 0);
+  CHECK(r.log.find("-> passed") != std::string::npos);
+  CHECK(rt::parse_tuning(dvt::slurp(out), out).layers.size() == 5);
+  fs::remove(out);
+  r = run_tune("--quick --runs 1 --weights " + dir + "/off.safetensors --out " + out, dir);
+  INFO("dvanet_tune --weights off output:\n" << r.log);
+  REQUIRE(r.rc == 0);
+  CHECK(r.log.find("-> FAILED") != std::string::npos);
+  CHECK(r.log.find("-> passed") == std::string::npos);
+  CHECK(r.log.find("per-layer table: not written (the device keeps the built-in table of its type)") != std::string::npos);
+  t = rt::parse_tuning(dvt::slurp(out), out);
+  CHECK(t.layers.empty());
+  CHECK(t.conv3d_cob != 0);
+  fs::remove(out);
+  r = run_tune("--quick --runs 1 --weights " + dir + "/bare.safetensors --out " + out, dir);
+  CHECK(r.rc == 2);
+  CHECK(r.log.find("self-test fixture " + dir + "/bare.selftest.bin: cannot be read") != std::string::npos);
+  CHECK_FALSE(fs::exists(out));
 }
 
 // The per-layer table decides the kernels of exactly the layer it names, under the Auto settings,

@@ -68,6 +68,8 @@ def PY(args):
 
 # dvanet_eval's cases of test_eval_datasets (the tool run as a process on tiny files; ~10 s)
 EVAL = DT("test_eval_datasets", 9, "dvanet_eval*")
+# dvanet_tune's options (the tool run as a process on --quick shapes; ~15 s)
+TUNE = DT("test_tuning", 1, "dvanet_tune --dry-run*")
 
 
 def describe_tests(t):
@@ -292,6 +294,24 @@ MUTANTS = [
     ("video_odd_width_accepted", "apps/dvanet_cl/video.cpp",
      "if (f.cols % 2) throw", "if (false) throw",
      DT("test_video", 1, "*malformed videos*"), "video: an odd side-by-side width not refused"),
+    # dvanet_tune (apps/dvanet_tune.cpp; tests/test_tuning.cpp "dvanet_tune --dry-run, ...", ~15 s)
+    ("tune_dry_run_writes", "apps/dvanet_tune.cpp",
+     "    if (dry) {\n      std::fputs(text.c_str(), stdout);\n      return 0;\n    }",
+     "    if (dry) std::fputs(text.c_str(), stdout);",
+     TUNE, "dvanet_tune --dry-run writes the tuning file"),
+    ("tune_no_layers_ignored", "apps/dvanet_tune.cpp",
+     "        layers = false;", "        layers = true;",
+     TUNE, "dvanet_tune --no-layers still tunes and writes the per-layer table"),
+    ("tune_failed_table_written", "apps/dvanet_tune.cpp",
+     "      if (ok) {\n        best.layers = cand.layers;", "      if (true) {\n        best.layers = cand.layers;",
+     TUNE, "dvanet_tune writes a per-layer table that failed the self-test fixture"),
+    ("tune_clblast_json_ignored", "apps/dvanet_tune.cpp",
+     "    if (!imported.empty()) best.clblast_xgemm = imported;\n", "",
+     TUNE, "dvanet_tune --clblast-json read but its parameters never used"),
+    ("tune_weights_ignored", "apps/dvanet_tune.cpp",
+     "const std::string weights = weights_opt.empty() ? dvanet::cli::find_bundled_model() : weights_opt;",
+     "const std::string weights = dvanet::cli::find_bundled_model();",
+     TUNE, "dvanet_tune --weights ignored (the table checked on the bundled model)"),
     # data and tool mutants
     ("fixture_shift_1.5e-3", "tests/data/e2e/official/disparity_fp64.npy", "@npy_add", 1.5e-3,
      NET, "the official float64 disparity shifted by +1.5e-3 px (what a wrong constant would do)"),
