@@ -1,6 +1,7 @@
 """Model.run: parity with the committed end-to-end fixtures within the C++ suite's own bars, the
 input conventions (dtype, channels, BGR, strides), and equality with dvanet_cl's outputs."""
 import os
+import shutil
 import tempfile
 
 import numpy as np
@@ -65,6 +66,7 @@ def test_result_fields(bundled, small_pair):
     assert set(r.stage_ms) == {"feature extraction", "volume", "aggregation", "regression"}
     assert r.total_ms > 0 and r.started < r.finished
     assert r.channel_attention is None and r.probability is None
+    assert r.layer_ms == {}  # per-layer times only with Model(profiling=True) (test_plan.py)
     assert bundled.maxdisp == 128 and bundled.metadata["maxdisp"] == "128"
 
 
@@ -92,10 +94,59 @@ def test_input_conventions_give_identical_outputs(bundled, small_pair):
     assert same(l[..., ::-1], r[..., ::-1], bgr=True)                           # cv2.imread order (a view)
     alpha = np.random.default_rng(1).integers(0, 256, l.shape[:2] + (1,), dtype=np.uint8)
     assert same(np.concatenate([l, alpha], 2), np.concatenate([r, alpha], 2))  # RGBA: alpha ignored
+    assert same(np.concatenate([l[..., ::-1], alpha], 2), np.concatenate([r[..., ::-1], alpha], 2), bgr=True)  # BGRA
     assert same(l.astype(np.uint16) * 257, r.astype(np.uint16) * 257)          # round(v / 257)
     assert same(np.asfortranarray(l), np.asfortranarray(r))
     # not the same input: BGR read as RGB changes the result (the flag is not ignored)
     assert not np.array_equal(bundled.run(l[..., ::-1], r[..., ::-1]).disparity, ref)
+
+
+def _default_cache_dir():
+    """Where a Model keeps its programs without cache_dir= (README, "Settings")."""
+    v = os.environ.get("DVANET_CL_CACHE_DIR")
+    if v is not None:
+        return v if v not in ("", "0", "off") else None
+    return os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "dvanet-cl")
+
+
+def test_cache_dir_and_tuning_file(dvanet, bundled, small_pair, tmp_path, monkeypatch, capfd):
+    """cache_dir=: the programs are read from and written to that folder; tuning_file=: that file
+    is loaded ("off": none). Their environment variables would override them: unset here."""
+    l, r = small_pair
+    bundled.run(l, r)  # the default cache holds this run's programs
+    src = _default_cache_dir()
+    monkeypatch.delenv("DVANET_CL_CACHE_DIR", raising=False)
+    monkeypatch.delenv("DVANET_TUNING", raising=False)
+    # A cache folder holding the default cache's programs but the upsample2d ones (hard links where
+    # possible: no copy): a Model on it compiles that program and stores it there, under the same
+    # key (source and options) as in the default cache, and finds the others there (a few seconds,
+    # not a cold build of every program).
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    have = set(os.listdir(src)) if src and os.path.isdir(src) else set()
+    for n in have:
+        if n.endswith(".bin") and not n.startswith("upsample2d-"):
+            try:
+                os.link(os.path.join(src, n), cache / n)
+            except OSError:
+                shutil.copy2(os.path.join(src, n), cache / n)
+    ref = bundled.run(l, r).disparity
+    out = dvanet.Model(device=DEVICE, cache_dir=str(cache)).run(l, r).disparity
+    assert np.array_equal(out, ref)
+    new = {n for n in os.listdir(cache) if n.startswith("upsample2d-")}
+    assert new, "no upsample2d program was stored in cache_dir"
+    if have:
+        assert new <= have, f"{new} not among the default cache's upsample2d programs"
+    # tuning_file=: a damaged file there is read (a warning naming it, the defaults used); "off":
+    # not read
+    bad = tmp_path / "tune-bad.txt"
+    bad.write_bytes(b"dvanet-cl tuning 1\nconv3d_tile 16 \xff\xfe\n")
+    capfd.readouterr()
+    assert np.array_equal(dvanet.Model(device=DEVICE, cache_dir=str(cache), tuning_file=str(bad)).run(l, r).disparity, ref)
+    err = capfd.readouterr().err
+    assert "warning: ignoring the tuning file (defaults used)" in err and str(bad) in err, err
+    dvanet.Model(device=DEVICE, cache_dir=str(cache), tuning_file="off")
+    assert "tuning file" not in capfd.readouterr().err
 
 
 def test_gray_layouts(bundled, small_pair):

@@ -16,8 +16,13 @@ def test_plan_layers_are_the_timed_layers(dvanet):
     rng = np.random.default_rng(3)
     l = rng.integers(0, 256, (64, 96, 3), dtype=np.uint8)
     r = np.roll(l, -5, axis=1)
-    timed = set(dvanet.Model(device=DEVICE, maxdisp=64, profiling=True).run(l, r).layer_ms)
+    m = dvanet.Model(device=DEVICE, maxdisp=64, profiling=True)
+    layer_ms = m.run(l, r).layer_ms
+    timed = set(layer_ms)
+    assert all(v >= 0 for v in layer_ms.values()) and sum(layer_ms.values()) > 0
     p = dvanet.plan(96, 64, device=DEVICE, maxdisp=64)
+    # the device memory of the run (peak_device_bytes) is the plan's, weights and scratch included
+    assert m.peak_device_bytes == p["device_bytes"]
     assert (p["width"], p["height"], p["maxdisp"], p["profile"]) == (96, 64, 64, "")
     d = dvanet.list_devices()[DEVICE]
     assert p["device_class"] == ("gpu" if d.type != "CPU" else "intel-cpu" if "Intel" in d.platform else "cpu")

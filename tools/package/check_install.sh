@@ -8,7 +8,8 @@
 #      original prefix; the public headers include no OpenCL, CLBlast, OpenCV or Eigen header and
 #      each compiles alone with only the prefix's include/;
 #   3. the exported symbols are the public API only (check_exports.sh; shared builds);
-#   4. examples/consumer is built against the moved prefix with CMAKE_PREFIX_PATH (find_package)
+#   4. find_package(dvanet X.Y) accepts the same major version at or below the installed one only;
+#      examples/consumer is built against the moved prefix with CMAKE_PREFIX_PATH (find_package)
 #      and again with pkg-config, and both are run on the committed end-to-end fixture
 #      tests/data/e2e/official (the original checkpoint, maxdisp 64); the disparity is compared with
 #      the fixture's float64 answer within tests/test_network.cpp's bars for that case
@@ -81,6 +82,20 @@ PY
 cmake -S "$src/examples/consumer" -B "$tmp/consumer" -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$P" >"$tmp/c.log" 2>&1 \
   && cmake --build "$tmp/consumer" >>"$tmp/c.log" 2>&1 || { cat "$tmp/c.log" >&2; fail "examples/consumer does not build with CMAKE_PREFIX_PATH=$P"; }
 grep -q "dvanet_DIR:PATH=$P/lib/cmake/dvanet" "$tmp/consumer/CMakeCache.txt" || fail "find_package(dvanet) did not take $P"
+# The compatibility rule (README): find_package(dvanet X.Y) takes this prefix for the same major
+# version at or below the installed version only (SameMajorVersion), checked on a project with no
+# language (about a second each).
+minor=$(sed -n 's/^CMAKE_PROJECT_VERSION_MINOR:STATIC=//p' "$build/CMakeCache.txt")
+mkdir -p "$tmp/fp"
+printf '%s\n' 'cmake_minimum_required(VERSION 3.16)' 'project(fp NONE)' 'find_package(dvanet ${WANT} QUIET)' \
+  'file(WRITE "${CMAKE_BINARY_DIR}/found.txt" "${dvanet_FOUND}")' >"$tmp/fp/CMakeLists.txt"
+for want in "$major.0=1" "$major.$minor=1" "$major.$((minor + 1))=0" "$((major + 1)).0=0" "$((major - 1)).0=0"; do
+  rm -rf "$tmp/fp/b"
+  cmake -S "$tmp/fp" -B "$tmp/fp/b" -DWANT="${want%=*}" -DCMAKE_PREFIX_PATH="$P" >"$tmp/fp.log" 2>&1 \
+    || { cat "$tmp/fp.log" >&2; fail "find_package(dvanet ${want%=*}): the test project does not configure"; }
+  case "$(cat "$tmp/fp/b/found.txt")" in 1|TRUE|ON) got=1 ;; *) got=0 ;; esac
+  [ "$got" = "${want#*=}" ] || fail "find_package(dvanet ${want%=*}) against $version: found $got, the rule says ${want#*=}"
+done
 PKG_CONFIG_PATH="$P/lib/pkgconfig" pkg-config --exact-version="$version" dvanet || fail "pkg-config: dvanet $version not found in $P"
 # shellcheck disable=SC2046
 ${CXX:-c++} -std=c++17 -O2 -o "$tmp/consumer_pc" "$src/examples/consumer/main.cpp" \
