@@ -88,6 +88,14 @@ Cmd run_eval(const std::string& args, const std::string& env = "") {
   return c;
 }
 
+// dvanet_eval ARGS is refused: exit 2, `needle` in its message.
+void check_exit2(const std::string& args, const std::string& needle) {
+  const Cmd c = run_eval(args);
+  INFO("dvanet_eval " << args << "\nstderr: " << c.err);
+  CHECK(c.rc == 2);
+  CHECK(c.err.find(needle) != std::string::npos);
+}
+
 // The first `"key": value` of a JSON text (the top-level figures come first); NaN for null.
 double json_number(const std::string& js, const std::string& key) {
   const std::string k = "\"" + key + "\": ";
@@ -562,21 +570,11 @@ TEST_CASE("dvanet_eval: help and argument errors") {
   Cmd c = run_eval("--help");
   CHECK(c.rc == 0);
   CHECK(c.out.find("usage: dvanet_eval") != std::string::npos);
-  c = run_eval("");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("nothing to evaluate") != std::string::npos);
-  c = run_eval("--dataset eth3d /tmp");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("unknown dataset") != std::string::npos);
-  c = run_eval("--est a.pfm --gt b.pfm --zmin 1");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("--zmin, --zmax and --res go together") != std::string::npos);
-  c = run_eval("--dataset middlebury " + kMoto + " --method sgbm --est-dir /nonexistent/dir");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("/nonexistent/dir") != std::string::npos);
-  c = run_eval("--dataset middlebury " + kMoto + " --method model --weights /nonexistent.ckpt");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("nonexistent.ckpt") != std::string::npos);
+  check_exit2("", "nothing to evaluate");
+  check_exit2("--dataset eth3d /tmp", "unknown dataset");
+  check_exit2("--est a.pfm --gt b.pfm --zmin 1", "--zmin, --zmax and --res go together");
+  check_exit2("--dataset middlebury " + kMoto + " --method sgbm --est-dir /nonexistent/dir", "/nonexistent/dir");
+  check_exit2("--dataset middlebury " + kMoto + " --method model --weights /nonexistent.ckpt", "nonexistent.ckpt");
 }
 
 TEST_CASE("dvanet_eval: one pair, figures and WRDE computed by hand, mask, the min-images note") {
@@ -624,9 +622,7 @@ TEST_CASE("dvanet_eval: one pair, figures and WRDE computed by hand, mask, the m
 
   // sizes must match
   write_u16(t / "small.png", std::vector<uint16_t>(100, 2048), 10, 10);
-  c = run_eval("--est " + t / "small.png" + " --gt " + t / "gt.pfm");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("the estimate is 10x10") != std::string::npos);
+  check_exit2("--est " + t / "small.png" + " --gt " + t / "gt.pfm", "the estimate is 10x10");
 }
 
 TEST_CASE("dvanet_eval: one pair with --calib (camera and depth range), --max-disp-gt, --min-pixels, --unit") {
@@ -714,12 +710,8 @@ TEST_CASE("dvanet_eval: one pair with --calib (camera and depth range), --max-di
   CHECK(c.out.find("WRDE: depth 2000..10000 furlong in 200 furlong bins") != std::string::npos);
 
   // --calib and --focal/--baseline do not combine in dvanet_eval (it has no rule for which wins)
-  c = run_eval(pair + " --focal 500 --baseline 1");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("give either --calib or --focal/--baseline") != std::string::npos);
-  c = run_eval(pair + " --min-pixels -1");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("--min-pixels must be >= 0") != std::string::npos);
+  check_exit2(pair + " --focal 500 --baseline 1", "give either --calib or --focal/--baseline");
+  check_exit2(pair + " --min-pixels -1", "--min-pixels must be >= 0");
 }
 
 TEST_CASE("dvanet_eval: Middlebury with precomputed estimates (--est-dir), two methods, JSON and plot") {
@@ -785,9 +777,7 @@ TEST_CASE("dvanet_eval: Middlebury with precomputed estimates (--est-dir), two m
 
   // a folder without the scene's estimate
   fs::create_directories(t / "empty");
-  c = run_eval("--dataset middlebury " + kMoto + " --est-dir " + t / "empty");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("no estimate for pair Motorcycle") != std::string::npos);
+  check_exit2("--dataset middlebury " + kMoto + " --est-dir " + t / "empty", "no estimate for pair Motorcycle");
 }
 
 TEST_CASE("dvanet_eval: StereoSGBM on Motorcycle") {
@@ -852,18 +842,12 @@ TEST_CASE("dvanet_eval: --sgbm-ndisp and --sgbm-block reach StereoSGBM; --final-
   CHECK(c.out.find("numDisparities 48, blockSize 7") != std::string::npos);
   // the block reaches StereoSGBM: on a 40-pixel crop a 25-pixel block leaves no multiple of 16 of
   // disparities below the width (40 - 25 < 16), a 9-pixel block does
-  c = run_eval(sgbm + " --crop 40x48+88+0 --sgbm-block 25");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("StereoSGBM needs images wider than 41 pixels, this one is 40") != std::string::npos);
+  check_exit2(sgbm + " --crop 40x48+88+0 --sgbm-block 25", "StereoSGBM needs images wider than 41 pixels, this one is 40");
   c = run_eval(sgbm + " --crop 40x48+88+0 --sgbm-block 9");
   CHECK(c.rc == 0);
-  c = run_eval(sgbm + " --sgbm-block 4");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("--sgbm-block must be odd") != std::string::npos);
+  check_exit2(sgbm + " --sgbm-block 4", "--sgbm-block must be odd");
   // without --final-pass: the clean pass, which this folder does not have
-  c = run_eval("--dataset sceneflow " + seq.string() + " --method sgbm --quiet");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("holds disparity/ and frames_cleanpass/") != std::string::npos);
+  check_exit2("--dataset sceneflow " + seq.string() + " --method sgbm --quiet", "holds disparity/ and frames_cleanpass/");
 }
 
 TEST_CASE("dvanet_eval: the model on a small crop, next to StereoSGBM (the default methods), --device, exit 3") {
@@ -889,9 +873,7 @@ TEST_CASE("dvanet_eval: the model on a small crop, next to StereoSGBM (the defau
   CHECK(c.out.find("model ") != std::string::npos);
   // --device: an index past the last device is refused (exit 2), which a run on device 0 would not
   // be; "sgbm,model" is two methods (sgbm alone would not load the model)
-  c = run_eval(args + " --method sgbm,model --device 99");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("device index 99 is out of range") != std::string::npos);
+  check_exit2(args + " --method sgbm,model --device 99", "device index 99 is out of range");
   // OpenCL and device errors exit 3: no OpenCL platform at all
   fs::create_directories(t / "no_icd");
   c = run_eval(args + " --method model", "OCL_ICD_VENDORS=" + dvt::shell_quote(t / "no_icd"));
@@ -960,9 +942,7 @@ TEST_CASE("dvanet_eval: a KITTI folder with PNG estimates; calib files where pre
   c = run_eval("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --limit 5 --json " + t / "l.json");
   REQUIRE(c.rc == 0);
   CHECK(json_number(slurp(t / "l.json"), "pairs") == 2);
-  c = run_eval("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --limit -1");
-  CHECK(c.rc == 2);
-  CHECK(c.err.find("--limit must be >= 0") != std::string::npos);
+  check_exit2("--dataset kitti2015 " + t.path.string() + " --est-dir " + t / "est" + " --limit -1", "--limit must be >= 0");
 }
 
 TEST_CASE("dvanet_eval: RSRD and Scene Flow folders with precomputed estimates") {
