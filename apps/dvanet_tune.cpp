@@ -13,7 +13,7 @@
 // limits, the winograd4 entries become winograd2 and it is checked again; when it still fails the
 // table is not written (the built-in table of the device type stays in use). Without a bundled model
 // (and no --weights) the winograd4 entries become winograd2 unchecked; a --weights model without its
-// fixture is an input error (exit 2, nothing written).
+// fixture is an input error (exit 2, nothing written, refused before any timing).
 //
 // Knobs and their layer shapes (full resolution at 128x256 / maxdisp 192 unless --quick):
 //   conv3d_tile      direct conv3d (hourglass stride-2 32->64) + deconv3d (64->32), COB x XB
@@ -49,6 +49,7 @@
 
 #include "cli_util.hpp"
 #include "dvanet_tune/layers.hpp"
+#include "model/self_test.hpp"
 #include "ops/op_util.hpp"
 #include "runtime/context.hpp"
 #include "runtime/tuning.hpp"
@@ -171,6 +172,13 @@ int main(int argc, char** argv) {
       if (!f) throw dvanet::InputError("cannot read CLBlast tuner output " + clblast_json);
       std::string text((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
       imported = dvanet::rt::clblast_tuner_best(text, clblast_json);
+    }
+    // --weights and its self-test fixture, checked before the slow part (the fixture is read again
+    // where the per-layer table is checked)
+    if (!weights_opt.empty()) {
+      (void)dvanet::cli::resolve_weights(weights_opt);  // InputError: missing, or a directory
+      const std::string fp = dvanet::selftest::fixture_path_for(weights_opt);
+      if (layers && !std::ifstream(fp, std::ios::binary)) throw dvanet::InputError("self-test fixture " + fp + ": cannot be read");
     }
     Context ctx(device, settings);
     const auto& lim = ctx.limits();

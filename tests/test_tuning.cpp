@@ -470,9 +470,15 @@ TEST_CASE("dvanet_tune --dry-run, --no-layers, --clblast-json, --weights, and th
   CHECK(t.layers.empty());
   CHECK(t.conv3d_cob != 0);
   fs::remove(out);
+  // (both refused before any timing: nothing measured, no device line)
   r = run_tune("--quick --runs 1 --weights " + dir + "/bare.safetensors --out " + out, dir);
   CHECK(r.rc == 2);
   CHECK(r.log.find("self-test fixture " + dir + "/bare.selftest.bin: cannot be read") != std::string::npos);
+  CHECK(r.log.find("device ") == std::string::npos);
+  r = run_tune("--quick --runs 1 --weights " + dir + "/missing.safetensors --out " + out, dir);
+  CHECK(r.rc == 2);
+  CHECK(r.log.find("--weights " + dir + "/missing.safetensors: no such file") != std::string::npos);
+  CHECK(r.log.find("device ") == std::string::npos);
   CHECK_FALSE(fs::exists(out));
 }
 
