@@ -84,10 +84,10 @@ cmake -S "$src/examples/consumer" -B "$tmp/consumer" -DCMAKE_BUILD_TYPE=Release 
 grep -q "dvanet_DIR:PATH=$P/lib/cmake/dvanet" "$tmp/consumer/CMakeCache.txt" || fail "find_package(dvanet) did not take $P"
 # The compatibility rule (README): find_package(dvanet X.Y) takes this prefix for the same major
 # version at or below the installed version only (SameMajorVersion), checked on a project with no
-# language (about a second each).
+# language (about a second each; C++ for a static build, whose config finds OpenCL, which needs one).
 minor=$(sed -n 's/^CMAKE_PROJECT_VERSION_MINOR:STATIC=//p' "$build/CMakeCache.txt")
 mkdir -p "$tmp/fp"
-printf '%s\n' 'cmake_minimum_required(VERSION 3.16)' 'project(fp NONE)' 'find_package(dvanet ${WANT} QUIET)' \
+printf '%s\n' 'cmake_minimum_required(VERSION 3.16)' "project(fp $([ "$shared" = 1 ] && echo NONE || echo CXX))" 'find_package(dvanet ${WANT} QUIET)' \
   'file(WRITE "${CMAKE_BINARY_DIR}/found.txt" "${dvanet_FOUND}")' >"$tmp/fp/CMakeLists.txt"
 for want in "$major.0=1" "$major.$minor=1" "$major.$((minor + 1))=0" "$((major + 1)).0=0" "$((major - 1)).0=0"; do
   rm -rf "$tmp/fp/b"
