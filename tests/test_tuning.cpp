@@ -425,6 +425,7 @@ TEST_CASE("dvanet_tune --dry-run, --no-layers, --clblast-json, --weights, and th
     REQUIRE(r.rc == 0);
     CHECK(r.log.find("clblast_xgemm (" + dir + "/xgemm.json): SGEMM 256^3") != std::string::npos);
     const bool kept = r.log.find("-> kept") != std::string::npos;
+    MESSAGE("--clblast-json with CLBlast's own parameters: " << std::string(kept ? "kept" : "dropped") << " (timing decides)");
     CHECK(kept != (r.log.find("-> dropped (slower than the defaults)") != std::string::npos));
     t = rt::parse_tuning(dvt::slurp(out), out);
     if (kept) {
