@@ -36,7 +36,7 @@ usage: python3 tools/mutants/run_mutants.py [--scratch DIR] [--only ID[,ID...] |
   loaded machine): rerun it. A JSON report is written to DIR/report.json.
 
 A full run takes about two and a half hours on the shared 2-core machine (2026-12-25, loaded: 36 of
-the first 42 mutants in 86 minutes; the 32 added in issue 35's second pass, dvanet_eval, dvanet_tune,
+the first 42 mutants in 86 minutes; the 30 added in issue 35's second pass, dvanet_eval, dvanet_tune,
 video and Python options, 13-59 s each, about 12 minutes): the test_network and test_cli mutants, the kernel mutants of cl/common.cl
 (PoCL then recompiles every program) and the oclgrind baseline (every oclgrind test) dominate; each
 other mutant rebuilds one file and relinks its tests. Results of the last full run: docs/testing.md.
