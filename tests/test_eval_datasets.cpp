@@ -825,6 +825,9 @@ TEST_CASE("dvanet_eval: --sgbm-ndisp and --sgbm-block reach StereoSGBM; --final-
   CHECK(json_number(js, "valid_pixels") == (W - 40) * H);
   const double epe_default = json_number(js, "epe");
   MESSAGE("StereoSGBM on the plane at 40 px: EPE " << epe_default << ", bad-4 " << json_number(js, "bad4"));
+  // a margin on behaviour, not a tolerance: found (measured 2026-12-25: EPE 0.0081 px; 0.0078 with
+  // --sgbm-ndisp 48 --sgbm-block 7) or not
+  // (below: every pixel >= 9 px off)
   CHECK(epe_default < 1.0);
   CHECK(c.out.find("numDisparities 112, blockSize 5") != std::string::npos);
   // --sgbm-ndisp 20 (rounded up to 32): no disparity above 31 can come out, so every valid pixel
@@ -838,7 +841,9 @@ TEST_CASE("dvanet_eval: --sgbm-ndisp and --sgbm-block reach StereoSGBM; --final-
   // --sgbm-ndisp 48 finds it again; --sgbm-block 7 is named in the note
   c = run_eval(sgbm + " --sgbm-ndisp 48 --sgbm-block 7 --json " + t / "c.json");
   REQUIRE(c.rc == 0);
-  CHECK(json_number(slurp(t / "c.json"), "epe") < 1.0);
+  const double epe48 = json_number(slurp(t / "c.json"), "epe");
+  MESSAGE("--sgbm-ndisp 48 --sgbm-block 7: EPE " << epe48);
+  CHECK(epe48 < 1.0);
   CHECK(c.out.find("numDisparities 48, blockSize 7") != std::string::npos);
   // the block reaches StereoSGBM: on a 40-pixel crop a 25-pixel block leaves no multiple of 16 of
   // disparities below the width (40 - 25 < 16), a 9-pixel block does
