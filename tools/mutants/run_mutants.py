@@ -35,8 +35,9 @@ usage: python3 tools/mutants/run_mutants.py [--scratch DIR] [--only ID[,ID...] |
   not killed (the tests did not show the defect; e.g. a cold PoCL recompiling every program on a
   loaded machine): rerun it. A JSON report is written to DIR/report.json.
 
-A full run takes about two hours on the shared 2-core machine (2026-12-25, loaded: 36 of the 42
-mutants in 86 minutes): the test_network and test_cli mutants, the kernel mutants of cl/common.cl
+A full run takes about two and a half hours on the shared 2-core machine (2026-12-25, loaded: 36 of
+the first 42 mutants in 86 minutes; the 30 added in issue 35's second pass, dvanet_eval, dvanet_tune,
+video and Python options, 13-59 s each, about 12 minutes): the test_network and test_cli mutants, the kernel mutants of cl/common.cl
 (PoCL then recompiles every program) and the oclgrind baseline (every oclgrind test) dominate; each
 other mutant rebuilds one file and relinks its tests. Results of the last full run: docs/testing.md.
 """
@@ -64,6 +65,17 @@ def DT(target, ncases, filt):
 def PY(args):
     """pytest over the installed Python package (see the docstring)."""
     return ("pytest", args)
+
+
+# dvanet_eval's cases of test_eval_datasets (the tool run as a process on tiny files; ~10 s)
+EVAL = DT("test_eval_datasets", 9, "dvanet_eval*")
+# dvanet_tune's options (the tool run as a process on --quick shapes; ~15 s)
+TUNE = DT("test_tuning", 1, "dvanet_tune --dry-run*")
+
+
+def same_file(rel, tests, rows):
+    """Mutants of one file with the same tests, from rows of (id, old, new, what)."""
+    return [(mid, rel, old, new, tests, what) for mid, old, new, what in rows]
 
 
 def describe_tests(t):
@@ -221,6 +233,122 @@ MUTANTS = [
     ("py_bgr_ignored", "python/src/model.cpp",
      "const int ch = c < 3 ? 0 : (bgr ? 2 - k : k);", "const int ch = c < 3 ? 0 : k;",
      PY("tests/python/test_model.py::test_input_conventions_give_identical_outputs"), "Python: bgr=True ignored"),
+    # dvanet_eval's options and exit codes (apps/dvanet_eval.cpp; tests/test_eval_datasets.cpp's
+    # "dvanet_eval: ..." cases, about 10 s)
+    *same_file("apps/dvanet_eval.cpp", EVAL, [
+        ("eval_calib_doffs_dropped",
+         "    cam = c.camera;\n",
+         "    cam = {c.camera.focal, c.camera.baseline, 0.0};\n",
+         "dvanet_eval --calib: the calibration's doffs dropped (depth f*b/d)"),
+        ("eval_calib_range_dropped",
+         "    range = ev::middlebury_depth_range({c});\n",
+         "",
+         "dvanet_eval --calib: no default depth range from calib.txt (WRDE not computed)"),
+        ("eval_max_disp_gt_ignored",
+         "run.max_disp_gt = std::isfinite(o.max_disp_gt) ? o.max_disp_gt : (o.maxdisp > 0 ? o.maxdisp : 192);",
+         "run.max_disp_gt = (o.maxdisp > 0 ? o.maxdisp : 192);",
+         "dvanet_eval (one pair): --max-disp-gt ignored"),
+        ("eval_min_pixels_ignored",
+         "    ev::enable_wrde(&run, cam, range, o.min_images, o.min_pixels);",
+         "    ev::enable_wrde(&run, cam, range, o.min_images, 10);",
+         "dvanet_eval (one pair): --min-pixels ignored"),
+        ("eval_unit_ignored",
+         "    if (o.unit.empty()) run.unit = \"mm\";",
+         "    run.unit = \"mm\";",
+         "dvanet_eval --calib: --unit ignored (always mm)"),
+        ("eval_limit_plus_one",
+         "pairs.resize(size_t(o.limit));",
+         "pairs.resize(size_t(o.limit) + 1);",
+         "dvanet_eval --limit N evaluates N + 1 pairs"),
+        ("eval_final_pass_ignored",
+         "  dopt.final_pass = o.final_pass;",
+         "  dopt.final_pass = false;",
+         "dvanet_eval --final-pass ignored (the clean pass read)"),
+        ("eval_sgbm_ndisp_ignored",
+         "  int sgbm_ndisp = o.sgbm_ndisp;",
+         "  int sgbm_ndisp = 0;",
+         "dvanet_eval --sgbm-ndisp ignored (the default numDisparities)"),
+        ("eval_sgbm_block_ignored",
+         "ev::run_sgbm(s.left, s.right, sgbm_ndisp, o.sgbm_block,",
+         "ev::run_sgbm(s.left, s.right, sgbm_ndisp, 5,",
+         "dvanet_eval --sgbm-block not passed to StereoSGBM (5 always)"),
+        ("eval_device_ignored",
+         "dvanet::ModelOptions{o.device, weights,",
+         "dvanet::ModelOptions{0, weights,",
+         "dvanet_eval --device ignored (device 0)"),
+        ("eval_exit_device_error_2",
+         "  } catch (const dvanet::DeviceError& e) {\n    std::fprintf(stderr, \"dvanet_eval: %s\\n\", dvanet::cli::one_line(e.what()).c_str());\n    return 3;",
+         "  } catch (const dvanet::DeviceError& e) {\n    std::fprintf(stderr, \"dvanet_eval: %s\\n\", dvanet::cli::one_line(e.what()).c_str());\n    return 2;",
+         "dvanet_eval: an OpenCL/device error exits 2 instead of 3"),
+        ("eval_default_methods_no_sgbm",
+         "    o.methods.push_back({MethodSpec::Sgbm, \"\", \"sgbm\"});\n  }\n  for",
+         "  }\n  for",
+         "dvanet_eval: the default methods (no --method, no --est-dir) are the model alone, not model,sgbm"),
+    ]),
+    # dvanet_cl: --focal/--baseline over --calib (apps/dvanet_cl/pair.cpp make_metric)
+    ("calib_override_focal_ignored", "apps/dvanet_cl/pair.cpp",
+     "  if (a.focal) m.focal = *a.focal;\n", "  if (a.focal && a.calib.empty()) m.focal = *a.focal;\n",
+     DT("test_cli", 1, "dvanet_cl LEFT RIGHT with --calib*"), "--focal does not override --calib's focal length"),
+    ("calib_override_baseline_ignored", "apps/dvanet_cl/pair.cpp",
+     "  if (a.baseline) m.baseline = *a.baseline;\n", "  if (a.baseline && a.calib.empty()) m.baseline = *a.baseline;\n",
+     DT("test_cli", 1, "dvanet_cl LEFT RIGHT with --calib*"), "--baseline does not override --calib's baseline"),
+    # video (apps/dvanet_cl/video.cpp; tests/test_video.cpp)
+    ("video_depth_doffs_dropped", "apps/dvanet_cl/video.cpp",
+     "metric.focal, metric.baseline, metric.doffs)", "metric.focal, metric.baseline, 0.0)",
+     DT("test_video", 1, "*MP4 cannot be written*"), "video --frames: per-frame depth without --doffs"),
+    ("video_avi_fallback_dropped", "apps/dvanet_cl/video.cpp",
+     '{".avi", cv::VideoWriter::fourcc(', '{".mp4", cv::VideoWriter::fourcc(',
+     DT("test_video", 1, "*MP4 cannot be written*"), "video: no .avi fallback where MP4 cannot be written (exit 3)"),
+    ("video_fps_not_divided", "apps/dvanet_cl/video.cpp",
+     "fps_in / a.every", "fps_in",
+     DT("test_video", 1, "*MP4 cannot be written*"), "video --every N: the output plays at the input's rate, not / N"),
+    ("video_written_in_place", "apps/dvanet_cl/video.cpp",
+     'tmp_ = dir / ("." + stem + "_disp_color" + tag + t.ext);', 'tmp_ = dir / (stem + "_disp_color" + t.ext);',
+     DT("test_video", 1, "*killed with SIGKILL*"), "video: written under its final name (a killed run leaves a half video)"),
+    ("video_early_end_discarded", "apps/dvanet_cl/video.cpp",
+     "  if (video) video->commit();", "  if (video && src.early_end().empty()) video->commit();",
+     DT("test_video", 1, "*ending early*"), "video: a right video ending early discards the colour video written so far"),
+    ("video_odd_width_accepted", "apps/dvanet_cl/video.cpp",
+     "if (f.cols % 2) throw", "if (false) throw",
+     DT("test_video", 1, "*malformed videos*"), "video: an odd side-by-side width not refused"),
+    # dvanet_tune (apps/dvanet_tune.cpp; tests/test_tuning.cpp "dvanet_tune --dry-run, ...", ~15 s)
+    *same_file("apps/dvanet_tune.cpp", TUNE, [
+        ("tune_dry_run_writes",
+         "    if (dry) {\n      std::fputs(text.c_str(), stdout);\n      return 0;\n    }",
+         "    if (dry) std::fputs(text.c_str(), stdout);",
+         "dvanet_tune --dry-run writes the tuning file"),
+        ("tune_no_layers_ignored",
+         "        layers = false;",
+         "        layers = true;",
+         "dvanet_tune --no-layers still tunes and writes the per-layer table"),
+        ("tune_failed_table_written",
+         "      if (ok) {\n        best.layers = cand.layers;",
+         "      if (true) {\n        best.layers = cand.layers;",
+         "dvanet_tune writes a per-layer table that failed the self-test fixture"),
+        ("tune_clblast_json_ignored",
+         "    if (!imported.empty()) best.clblast_xgemm = imported;\n",
+         "",
+         "dvanet_tune --clblast-json read but its parameters never used"),
+        ("tune_weights_ignored",
+         "const std::string weights = weights_opt.empty() ? dvanet::cli::find_bundled_model() : weights_opt;",
+         "const std::string weights = dvanet::cli::find_bundled_model();",
+         "dvanet_tune --weights ignored (the table checked on the bundled model)"),
+    ]),
+    ("py_bgra_bgr_ignored", "python/src/model.cpp",
+     "(bgr ? 2 - k : k)", "(bgr && c == 3 ? 2 - k : k)",
+     PY("tests/python/test_model.py::test_input_conventions_give_identical_outputs"), "Python: bgr=True ignored for 4-channel (BGRA) arrays"),
+    ("py_cache_dir_ignored", "python/src/model.cpp",
+     "             o.cache_dir = cache_dir;\n", "",
+     PY("tests/python/test_model.py::test_cache_dir_and_tuning_file"), "Python: Model(cache_dir=) ignored (the default cache used)"),
+    ("py_tuning_file_ignored", "python/src/model.cpp",
+     "             o.tuning_file = tuning_file;\n", "",
+     PY("tests/python/test_model.py::test_cache_dir_and_tuning_file"), "Python: Model(tuning_file=) ignored"),
+    ("py_profiling_ignored", "python/src/model.cpp",
+     "             o.profiling = profiling;\n", "",
+     PY("tests/python/test_plan.py::test_plan_layers_are_the_timed_layers"), "Python: Model(profiling=True) ignored (no layer_ms)"),
+    ("py_peak_device_bytes_halved", "python/src/model.cpp",
+     "return s.model->peak_device_bytes(); }", "return s.model->peak_device_bytes() / 2; }",
+     PY("tests/python/test_plan.py::test_plan_layers_are_the_timed_layers"), "Python: Model.peak_device_bytes wrong (half the library's)"),
     # data and tool mutants
     ("fixture_shift_1.5e-3", "tests/data/e2e/official/disparity_fp64.npy", "@npy_add", 1.5e-3,
      NET, "the official float64 disparity shifted by +1.5e-3 px (what a wrong constant would do)"),
