@@ -6,7 +6,10 @@
 //                [--precision fp32|fp16]
 // The input is the bundled example pair resized to each size. With --profile the per-layer table is a
 // roofline (include/dvanet/roofline.hpp): FLOPs, bytes, time, GFLOP/s and % of the SGEMM ceiling
-// (--ceiling, or the "gflops" of tools/bench/sgemm_ceiling.py's JSON line), per layer and per class.
+// (--ceiling, or the "gflops" of tools/bench/sgemm_ceiling.py's JSON line), per layer and per class;
+// and GB/s against the memory-bandwidth ceiling measured in the same run (bench/bandwidth.hpp: STREAM
+// copy / triad through the same device, a plain C++ triad; the best of them), with the ceiling that
+// bounds each layer at its FLOPs per byte and its share of that roof.
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -21,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "bandwidth.hpp"
 #include "cli_util.hpp"
 #include "dvanet/dvanet.hpp"
 #include "dvanet/roofline.hpp"
@@ -53,7 +57,9 @@ const char* const kUsage =
     "  --size HxW:maxdisp   a size to time (repeatable; default 256x512:192)\n"
     "  --runs N             timed runs after one warm-up (median; default 5)\n"
     "  --profile            per-layer kernel times: the roofline table (FLOPs nominal and Winograd GEMM, bytes\n"
-    "                       read / written, ms, GFLOP/s, % of the SGEMM ceiling) per layer and per layer class\n"
+    "                       read / written, ms, GFLOP/s, % of the SGEMM ceiling; GB/s, % of the bandwidth\n"
+    "                       ceiling measured first (STREAM copy / triad on the device, C++ triad on the host),\n"
+    "                       the bounding ceiling, % of that roof) per layer and per layer class\n"
     "  --ceiling GFLOPS     the SGEMM ceiling for the % column\n"
     "  --sgemm-json F       ... or the \"gflops\" of tools/bench/sgemm_ceiling.py's output F\n"
     "  --precision P        fp32 (default) or fp16: storage of the cost volumes and 3D weights\n"
@@ -117,7 +123,16 @@ int main(int argc, char** argv) {
     const cv::Mat lsrc = pair(cv::Rect(0, 0, pair.cols / 2, pair.rows)), rsrc = pair(cv::Rect(pair.cols / 2, 0, pair.cols / 2, pair.rows));
 
     std::ostringstream js;
-    js << "{\"device\": \"" << dvanet::list_devices().at(device).name << "\", \"sizes\": [";
+    js << "{\"device\": \"" << dvanet::list_devices().at(device).name << "\"";
+    bench::Bandwidth bw;
+    if (profile) {
+      bw = bench::measure_bandwidth(device, int(std::max(1u, std::thread::hardware_concurrency())));
+      std::printf("bandwidth: device copy %.1f GB/s, device triad %.1f GB/s, host C++ triad %.1f GB/s -> ceiling %.1f GB/s; SGEMM ceiling %.1f GFLOP/s\n",
+                  bw.device_copy_gbs, bw.device_triad_gbs, bw.host_triad_gbs, bw.ceiling(), ceiling);
+      js << ", \"bandwidth\": {\"device_copy_gbs\": " << bw.device_copy_gbs << ", \"device_triad_gbs\": "
+         << bw.device_triad_gbs << ", \"host_triad_gbs\": " << bw.host_triad_gbs << ", \"ceiling_gbs\": " << bw.ceiling() << "}";
+    }
+    js << ", \"sizes\": [";
     std::map<int, std::unique_ptr<dvanet::Model>> models;
     for (size_t si = 0; si < sizes.size(); ++si) {
       int H = 0, W = 0, maxdisp = 0;
@@ -155,7 +170,7 @@ int main(int argc, char** argv) {
       std::map<std::string, double> layer_med;
       for (auto& kv : layer) layer_med[kv.first] = median(kv.second);
       const auto roof = dvanet::roofline(layer_med, costs, ceiling);
-      if (profile) std::fputs(dvanet::roofline_text(roof).c_str(), stdout);
+      if (profile) std::fputs(dvanet::roofline_text(roof, bw.ceiling()).c_str(), stdout);
       js << (si ? ", " : "") << "{\"height\": " << H << ", \"width\": " << W << ", \"maxdisp\": " << maxdisp
          << ", \"median_ms\": " << med << ", \"runs_ms\": [";
       for (size_t k = 0; k < times.size(); ++k) js << (k ? ", " : "") << times[k];
@@ -170,7 +185,7 @@ int main(int argc, char** argv) {
       c = false;
       for (auto& kv : macs) { js << (c ? ", " : "") << "\"" << kv.first << "\": " << kv.second; c = true; }
       js << "}";
-      if (profile) js << ", \"roofline\": " << dvanet::roofline_json(roof);
+      if (profile) js << ", \"roofline\": " << dvanet::roofline_json(roof, bw.ceiling());
       js << "}";
     }
     js << "]}\n";

@@ -127,6 +127,62 @@ TEST_CASE("roofline table: rates, % of the ceiling, classes and totals") {
   CHECK(js.find("\"ceiling_gflops\": 250") == 1);
 }
 
+// The bandwidth ceiling (issue 32): GB/s, % of the bandwidth, which ceiling bounds a row, % of its roof.
+TEST_CASE("roofline bound: GB/s, % of the bandwidth, memory- or compute-bound, % of the attainable rate") {
+  dvanet::RooflineRow m;  // 1e9 FLOPs over 0.5e9 bytes in 10 ms: 50 GB/s, 100 GFLOP/s, 2 FLOPs per byte
+  m.ms = 10;
+  m.flops = 1e9;
+  m.bytes_read = 0.4e9;
+  m.bytes_written = 0.1e9;
+  // Bandwidth 100 GB/s: the bytes allow 200 GFLOP/s < 250 -> memory-bound, 100 / 200 = 50 % of its roof.
+  auto b = dvanet::roofline_bound(m, 250, 100);
+  check_rel(b.gbs, 50);
+  check_rel(b.pct_bandwidth, 50);
+  CHECK(b.memory_bound);
+  check_rel(b.pct_roof, 50);
+  // Bandwidth 200 GB/s: 400 GFLOP/s allowed > 250 -> compute-bound, 100 / 250 = 40 %.
+  b = dvanet::roofline_bound(m, 250, 200);
+  check_rel(b.pct_bandwidth, 25);
+  CHECK_FALSE(b.memory_bound);
+  check_rel(b.pct_roof, 40);
+  // A Winograd row is judged on its GEMM FLOPs: 0.25e9 / 0.5e9 bytes x 100 GB/s = 50 GFLOP/s allowed,
+  // 25 GFLOP/s run -> memory-bound at 50 %.
+  dvanet::RooflineRow w = m;
+  w.gemm_flops = 0.25e9;
+  b = dvanet::roofline_bound(w, 250, 100);
+  CHECK(b.memory_bound);
+  check_rel(b.pct_roof, 50);
+  // No SGEMM ceiling: the share of the bandwidth, but no bound.
+  b = dvanet::roofline_bound(m, 0, 100);
+  check_rel(b.pct_bandwidth, 50);
+  CHECK((!b.memory_bound && b.pct_roof == 0.0));
+  // No bandwidth: only the GB/s; no bytes (a layer without a cost entry): nothing bound.
+  b = dvanet::roofline_bound(m, 250, 0);
+  check_rel(b.gbs, 50);
+  CHECK((b.pct_bandwidth == 0.0 && !b.memory_bound && b.pct_roof == 0.0));
+  dvanet::RooflineRow none;
+  none.ms = 3;
+  b = dvanet::roofline_bound(none, 250, 100);
+  CHECK((b.gbs == 0.0 && !b.memory_bound && b.pct_roof == 0.0));
+  // In the table's text and JSON.
+  std::map<std::string, dvanet::LayerCost> costs;
+  costs["v"].kind = "volume";
+  costs["v"].flops = 1e9;
+  costs["v"].bytes_read = 0.4e9;
+  costs["v"].bytes_written = 0.1e9;
+  const auto t = dvanet::roofline({{"v", 10.0}}, costs, 250);
+  const std::string txt = dvanet::roofline_text(t, 100), js = dvanet::roofline_json(t, 100);
+  INFO(txt);
+  CHECK(txt.find("bandwidth ceiling 100.0 GB/s") != std::string::npos);
+  CHECK(txt.find("   50.00   50.0   mem   50.0\n") != std::string::npos);
+  CHECK(dvanet::roofline_text(t).find("GB/s") == std::string::npos);
+  CHECK(dvanet::roofline_text(t, 0) == dvanet::roofline_text(t));
+  INFO(js);
+  CHECK(js.find("\"bandwidth_gbs\": 100, ") != std::string::npos);
+  CHECK(js.find("\"gbs\": 50, \"pct_bandwidth\": 50, \"memory_bound\": true, \"pct_roof\": 50}") != std::string::npos);
+  CHECK(dvanet::roofline_json(t).find("gbs") == std::string::npos);
+}
+
 TEST_CASE("roofline of a profiled run: every timed layer has a cost, convolutions agree with layer_macs") {
   dvanet::ModelOptions o;
   o.device = dvt::ctx().info().index;

@@ -46,4 +46,25 @@ DVANET_API std::string roofline_text(const RooflineTable& t);
 // The table as a JSON object {"ceiling_gflops": .., "layers": [..], "groups": [..], "total": {..}}.
 DVANET_API std::string roofline_json(const RooflineTable& t);
 
+// A row judged against both ceilings, the SGEMM rate (GFLOP/s) and a measured memory bandwidth (GB/s,
+// e.g. dvanet_bench's STREAM triad through the same device): the bytes it moves per second, their
+// share of the bandwidth, and the ceiling that bounds it at its arithmetic intensity (the executed
+// FLOPs, i.e. the GEMM's for Winograd, per byte read and written): memory-bound where intensity x
+// bandwidth < the SGEMM ceiling; pct_roof = the executed rate / min(ceiling, intensity x bandwidth).
+// A zero bandwidth gives only gbs; a zero SGEMM ceiling leaves the bound unknown (memory_bound false,
+// pct_roof 0).
+struct RooflineBound {
+  double gbs = 0;            // (bytes_read + bytes_written) / time, GB/s (1e9 bytes)
+  double pct_bandwidth = 0;  // gbs / bandwidth, %
+  bool memory_bound = false;
+  double pct_roof = 0;       // the executed rate's share of the attainable one, %
+};
+DVANET_API RooflineBound roofline_bound(const RooflineRow& r, double ceiling_gflops, double bandwidth_gbs);
+
+// As above, with the columns GB/s, %bw, bound (mem / flop; "-" unknown) and %roof of roofline_bound (the JSON rows
+// gain "gbs", "pct_bandwidth", "memory_bound", "pct_roof"; the object "bandwidth_gbs").
+// bandwidth_gbs <= 0: the same as the one-argument forms.
+DVANET_API std::string roofline_text(const RooflineTable& t, double bandwidth_gbs);
+DVANET_API std::string roofline_json(const RooflineTable& t, double bandwidth_gbs);
+
 }  // namespace dvanet

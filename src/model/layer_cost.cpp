@@ -118,12 +118,18 @@ std::string esc(const std::string& s) {
   return o;
 }
 
-void row_json(std::ostringstream& o, const RooflineRow& r) {
+void row_json(std::ostringstream& o, const RooflineRow& r, double ceiling, double bandwidth) {
   o << "{\"name\": \"" << esc(r.name) << "\", \"kind\": \"" << esc(r.kind) << "\", \"layers\": " << r.layers
     << ", \"ms\": " << r.ms << ", \"flops\": " << r.flops << ", \"gemm_flops\": " << r.gemm_flops
     << ", \"bytes_read\": " << r.bytes_read << ", \"bytes_written\": " << r.bytes_written << ", \"gflops\": " << r.gflops
     << ", \"gemm_gflops\": " << r.gemm_gflops << ", \"pct_ceiling\": " << r.pct_ceiling
-    << ", \"flops_per_byte\": " << r.intensity << "}";
+    << ", \"flops_per_byte\": " << r.intensity;
+  if (bandwidth > 0) {
+    const RooflineBound b = roofline_bound(r, ceiling, bandwidth);
+    o << ", \"gbs\": " << b.gbs << ", \"pct_bandwidth\": " << b.pct_bandwidth
+      << ", \"memory_bound\": " << (b.memory_bound ? "true" : "false") << ", \"pct_roof\": " << b.pct_roof;
+  }
+  o << "}";
 }
 
 }  // namespace
@@ -174,21 +180,57 @@ RooflineTable roofline(const std::map<std::string, double>& layer_ms, const std:
   return t;
 }
 
-std::string roofline_text(const RooflineTable& t) {
+RooflineBound roofline_bound(const RooflineRow& r, double ceiling_gflops, double bandwidth_gbs) {
+  RooflineBound b;
+  const double s = r.ms * 1e-3, bytes = r.bytes_read + r.bytes_written;
+  const double work = r.gemm_flops > 0 ? r.gemm_flops : r.flops;  // what the kernels execute
+  b.gbs = s > 0 ? bytes / s * 1e-9 : 0;
+  if (bandwidth_gbs <= 0) return b;
+  b.pct_bandwidth = 100 * b.gbs / bandwidth_gbs;
+  if (ceiling_gflops <= 0) return b;  // which ceiling bounds the row is unknown without the SGEMM one
+  const double memory_roof = bytes > 0 ? work / bytes * bandwidth_gbs : 0;  // GFLOP/s the bytes allow
+  b.memory_bound = bytes > 0 && memory_roof < ceiling_gflops;
+  const double attainable = b.memory_bound ? memory_roof : ceiling_gflops;
+  const double rate = s > 0 ? work / s * 1e-9 : 0;
+  b.pct_roof = attainable > 0 ? 100 * rate / attainable : 0;
+  return b;
+}
+
+std::string roofline_text(const RooflineTable& t) { return roofline_text(t, 0); }
+
+std::string roofline_text(const RooflineTable& t, double bandwidth_gbs) {
   std::ostringstream o;
-  char buf[512];
+  char buf[640];
+  const bool bw = bandwidth_gbs > 0;
   auto line = [&](const RooflineRow& r, const std::string& name) {
-    std::snprintf(buf, sizeof buf, "  %-44s %-22s %9.2f %10.3f %10.3f %9.1f %9.1f %8.1f %8.1f %7.1f\n", name.c_str(),
+    std::snprintf(buf, sizeof buf, "  %-44s %-22s %9.2f %10.3f %10.3f %9.1f %9.1f %8.1f %8.1f %7.1f", name.c_str(),
                   r.kind.c_str(), r.ms, r.flops * 1e-9, r.gemm_flops * 1e-9, r.bytes_read / 1048576.0,
                   r.bytes_written / 1048576.0, r.gflops, r.gemm_gflops, r.pct_ceiling);
     o << buf;
+    if (bw) {
+      const RooflineBound b = roofline_bound(r, t.ceiling_gflops, bandwidth_gbs);
+      const char* bound = t.ceiling_gflops <= 0 || r.bytes_read + r.bytes_written <= 0 ? "-" : b.memory_bound ? "mem" : "flop";
+      std::snprintf(buf, sizeof buf, " %8.2f %6.1f %5s %6.1f", b.gbs, b.pct_bandwidth, bound, b.pct_roof);
+      o << buf;
+    }
+    o << "\n";
   };
-  std::snprintf(buf, sizeof buf, "  %-44s %-22s %9s %10s %10s %9s %9s %8s %8s %7s\n", "layer", "class", "ms", "GFLOP",
+  std::snprintf(buf, sizeof buf, "  %-44s %-22s %9s %10s %10s %9s %9s %8s %8s %7s", "layer", "class", "ms", "GFLOP",
                 "GEMM GFLOP", "MiB read", "MiB wrtn", "GFLOP/s", "GEMM/s", "%ceil");
-  const std::string head = buf;
-  std::snprintf(buf, sizeof buf, "roofline (SGEMM ceiling %.1f GFLOP/s; %%ceil = GEMM rate for Winograd, nominal for the rest)\n",
-                t.ceiling_gflops);
-  o << buf << head;
+  std::string head = buf;
+  if (bw) {
+    std::snprintf(buf, sizeof buf, " %8s %6s %5s %6s", "GB/s", "%bw", "bound", "%roof");
+    head += buf;
+  }
+  head += "\n";
+  std::snprintf(buf, sizeof buf, "roofline (SGEMM ceiling %.1f GFLOP/s; %%ceil = GEMM rate for Winograd, nominal for the rest", t.ceiling_gflops);
+  o << buf;
+  if (bw) {
+    std::snprintf(buf, sizeof buf, "; bandwidth ceiling %.1f GB/s: bound = the ceiling that limits the layer at its "
+                  "FLOPs per byte, %%roof = its share of that roof", bandwidth_gbs);
+    o << buf;
+  }
+  o << ")\n" << head;
   for (const auto& r : t.layers) line(r, r.name);
   o << "roofline per class\n" << head;
   for (const auto& g : t.groups) line(g, g.name + " (" + std::to_string(g.layers) + ")");
@@ -196,21 +238,26 @@ std::string roofline_text(const RooflineTable& t) {
   return o.str();
 }
 
-std::string roofline_json(const RooflineTable& t) {
+std::string roofline_json(const RooflineTable& t) { return roofline_json(t, 0); }
+
+std::string roofline_json(const RooflineTable& t, double bandwidth_gbs) {
+  const double bw = bandwidth_gbs > 0 ? bandwidth_gbs : 0, c = t.ceiling_gflops;
   std::ostringstream o;
   o.precision(9);
-  o << "{\"ceiling_gflops\": " << t.ceiling_gflops << ", \"layers\": [";
+  o << "{\"ceiling_gflops\": " << c;
+  if (bw > 0) o << ", \"bandwidth_gbs\": " << bw;
+  o << ", \"layers\": [";
   for (size_t i = 0; i < t.layers.size(); ++i) {
     if (i) o << ", ";
-    row_json(o, t.layers[i]);
+    row_json(o, t.layers[i], c, bw);
   }
   o << "], \"groups\": [";
   for (size_t i = 0; i < t.groups.size(); ++i) {
     if (i) o << ", ";
-    row_json(o, t.groups[i]);
+    row_json(o, t.groups[i], c, bw);
   }
   o << "], \"total\": ";
-  row_json(o, t.total);
+  row_json(o, t.total, c, bw);
   o << "}";
   return o.str();
 }
