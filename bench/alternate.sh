@@ -47,7 +47,7 @@ if [[ " $VARIANTS " == *":intel"* ]]; then
   intel_dev=$(intel_device_index "$BUILD/dvanet_cl")
   [ -n "$intel_dev" ] || { echo "alternate.sh: Intel's OpenCL platform is not visible" >&2; exit 2; }
 fi
-echo "alternate.sh: $(date -u '+%Y-%m-%d %H:%M UTC'), $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, size $SIZE, peer $PEER, $ROUNDS rounds x $RUNS runs, load $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "alternate.sh: $(date -u '+%Y-%m-%d %H:%M UTC'), $(python3 tools/bench/cpu_kind.py), $(nproc) cores, size $SIZE, peer $PEER, $ROUNDS rounds x $RUNS runs, load $(cut -d' ' -f1-3 /proc/loadavg)"
 declare -A ratios=()
 for r in $(seq "$ROUNDS"); do
   line="round $r:"

@@ -46,6 +46,7 @@ rm -f "$OUT"/peers.jsonl "$OUT"/exports.jsonl "$OUT"/profile.json "$OUT"/sgemm.j
       "$OUT"/clblast.txt "$OUT"/tune.txt "$OUT"/start.json "$OUT"/dvanet_default.json "$OUT"/dvanet_direct.json \
       "$OUT"/dvanet_f4.json "$OUT"/dvanet_intel.json "$OUT"/dvanet_intel_direct.json
 log() { echo "== $*"; }
+log "$(date -u '+%Y-%m-%d %H:%M UTC'), $(/usr/bin/python3 tools/bench/cpu_kind.py), $(nproc) cores, load $LOAD_START"
 export OMP_NUM_THREADS=$THREADS
 SYSPY=/usr/bin/python3  # Debian's: numpy + cv2 for the inputs and the summary
 FIRST=${SIZES%% *}

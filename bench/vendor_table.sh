@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-/tmp}
 W=tests/data/e2e/official/weights.ckpt
 [ -n "${INTEL_ENV:-}" ] && source "$INTEL_ENV"
-date -u; lscpu | grep "Model name"; uptime
+date -u; python3 tools/bench/cpu_kind.py; uptime
 for dev in 0 1; do
   s=$SECONDS; ./build/dvanet_tune --device $dev --runs 3 --out $OUT/tune_$dev.txt > $OUT/tune_$dev.log 2>&1; echo "tune dev $dev rc=$? $((SECONDS - s)) s"
 done

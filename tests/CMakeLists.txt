@@ -195,7 +195,7 @@ endif()
 
 # The Python tests under tools/ (label `python`): they fail when numpy is missing (python3-numpy is a
 # declared test dependency); check_official needs PyTorch and is reported as skipped without it.
-foreach(pt synth metrics reference)
+foreach(pt synth metrics cpu reference)
   add_test(NAME python_${pt} COMMAND ${CMAKE_SOURCE_DIR}/tools/run_python_tests.sh ${pt})
   set_tests_properties(python_${pt} PROPERTIES LABELS python TIMEOUT 600 SKIP_RETURN_CODE 77)
 endforeach()

@@ -56,13 +56,10 @@ def load(out, name):
 
 
 def cpu_name():
-    try:
-        for l in subprocess.run(["lscpu"], stdout=subprocess.PIPE, text=True).stdout.splitlines():
-            if l.startswith("Model name:"):
-                return l.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
+    """The CPU kind (tools/bench/cpu_kind.py): model name, family / model, the flags that matter."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import cpu_kind
+    return cpu_kind.describe(cpu_kind.this_machine())
 
 
 def size_key(d):
