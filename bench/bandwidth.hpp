@@ -97,6 +97,8 @@ inline Bandwidth measure_bandwidth(int device, int host_threads) {
   ctx.fill_zero(a, "stream a");
   ctx.fill_zero(b, "stream b");
   ctx.fill_zero(c, "stream c");
+  // float4 per work-item: on PoCL 3x the rate of one float per work-item; Intel's CPU runtime reaches
+  // a few GB/s either way (its kernels there are judged by the host triad, the higher ceiling).
   const int n4 = int(kFloats / 4);
   cl_kernel copy = ctx.kernel("bench_stream", "stream_copy");
   cl_kernel triad = ctx.kernel("bench_stream", "stream_triad");

@@ -3,10 +3,13 @@
 // Tolerance: each value is a mean of CPG float32 differences of N(0,1) inputs (times att): the
 // float32 rounding error is a few ulp of O(1) values, so atol 1e-6, rtol 1e-6; a wrong shift
 // direction, group or the x<d rule gives errors of order 1.
+#include <cstring>
 #include <string>
 
 #include "io/npy.hpp"
 #include "ops/ops.hpp"
+#include "runtime/context.hpp"
+#include "runtime/device_class.hpp"
 #include "reference_ops.hpp"
 #include "test_util.hpp"
 
@@ -39,6 +42,46 @@ TEST_CASE("diff_volume on odd shapes") {
 TEST_CASE("diff_volume at the network's grouping (C=128, G=32)") {
   run(128, 32, 16, 8, 16, true, 5);
   run(128, 32, 12, 9, 13, false, 6);
+}
+
+// The class's vector width (device_class.hpp volume_vx: 8 x positions per work-item on CPUs, 1 on
+// GPUs): the same operations per position in the same order, so the same bits, on rows cut by the
+// vector width, with x < d inside a vector, D > w, with and without att, float and half storage.
+TEST_CASE("diff_volume: the CPU vector variant and the GPU one give the same bits") {
+  auto s = dvt::settings();
+  s.device_profile = "nvidia-h100";
+  dvanet::rt::Context gpu(dvt::test_device_index(), s);
+  auto& cpu = dvt::ctx();
+  REQUIRE(std::string(dvanet::rt::class_defaults(gpu.limits()).name) == "gpu");
+  INFO("this device's class: " << dvanet::rt::class_defaults(cpu.limits()).name);
+  struct Case {
+    int C, G, D, h, w;
+    bool att;
+  };
+  unsigned seed = 40;
+  for (const Case c : {Case{12, 3, 5, 7, 11, false}, Case{12, 3, 21, 3, 29, true}, Case{8, 2, 40, 2, 37, true},
+                       Case{128, 32, 24, 4, 64, true}, Case{10, 2, 13, 3, 9, false}})
+    for (const auto dt : {dvanet::rt::DType::F32, dvanet::rt::DType::F16}) {
+      INFO("C " << c.C << " G " << c.G << " D " << c.D << " " << c.h << "x" << c.w << " att " << c.att
+                << " half " << (dt == dvanet::rt::DType::F16));
+      const auto fl = dvt::randn(size_t(c.C) * c.h * c.w, ++seed), fr = dvt::randn(size_t(c.C) * c.h * c.w, ++seed);
+      const auto att = dvt::randn(size_t(c.G) * c.h * c.w, ++seed);
+      auto on = [&](dvanet::rt::Context& ctx) {
+        auto tl = ctx.from_host(fl, {c.C, c.h, c.w}, "fl"), tr = ctx.from_host(fr, {c.C, c.h, c.w}, "fr");
+        auto ta = ctx.from_host(att, {c.G, c.h, c.w}, "att");
+        auto tout = ctx.tensor({c.G, c.D, c.h, c.w}, "vol", dt);
+        ops::diff_volume(ctx, tl, tr, c.att ? &ta : nullptr, tout);
+        return ctx.to_host(tout);
+      };
+      const auto a = on(cpu), b = on(gpu);
+      REQUIRE(a.size() == b.size());
+      size_t first = a.size();
+      for (size_t i = 0; i < a.size() && first == a.size(); ++i)
+        if (std::memcmp(&a[i], &b[i], sizeof(float)) != 0) first = i;
+      INFO("first difference at " << first << ": " << (first < a.size() ? a[first] : 0.0f) << " vs "
+                                  << (first < a.size() ? b[first] : 0.0f));
+      CHECK(first == a.size());
+    }
 }
 
 TEST_CASE("diff_volume hand-derived values") {

@@ -22,9 +22,12 @@ void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, c
     throw InputError(where + ": att must be " + rt::shape_str({G, h, w}));
   if (out.numel() > size_t(0x7fffffff) || fl.numel() > size_t(0x7fffffff)) throw InputError(where + ": tensor too large");
   check_precision(where, false, {&fl, &fr, att});  // the features are float32; out may be either
-  cl_kernel k = ctx.kernel("diff_volume", "diff_volume", std::string("-DHAS_ATT=") + (att ? "1" : "0") + half_opt(out.half()));
+  // VX x positions per work-item as one vector where the device class takes it (CPUs), else one.
+  const int vx = defaults(ctx).volume_vx;
+  cl_kernel k = ctx.kernel("diff_volume", "diff_volume",
+                           std::string("-DHAS_ATT=") + (att ? "1" : "0") + " -DVX=" + std::to_string(vx) + half_opt(out.half()));
   rt::set_args(k, where.c_str(), fl, fr, att ? att->buf : fl.buf, out, G, C / G, D, h, w);
-  ctx.launch(k, {size_t(w), size_t(h), size_t(G)}, local_size(ctx, {16, 4, 1}), where);
+  ctx.launch(k, {(size_t(w) + vx - 1) / vx, size_t(h), size_t(G)}, local_size(ctx, {16, 4, 1}), where);
 }
 
 }  // namespace dvanet::ops

@@ -21,26 +21,31 @@ namespace {
 // - SE: 16 work-items per channel on contiguous float8 chunks (3-4x faster than 64 strided ones).
 // - softmax_d / regression: 8 pixels as vector lanes (the softmax statistics once per pixel).
 // - attention: no local memory (PoCL's barriers cost more than the reloads).
+// - difference volume: 8 x positions per work-item as one vector on PoCL (about 10x faster than one
+//   position per work-item; 16 no faster); Intel's runtime, which vectorizes across work-items, keeps
+//   one position (3x faster there than the explicit vector).
 // Fields in the order of device_class.hpp: name, layer table, fixed local; conv3d tiles, rows
 // work-group, interleaved (lw, all blocks), head (lw, lc); deconv3d tiles; Winograd lws, cob, CPU
 // layout F(2) F(4); conv2d VW/XV depthwise, pointwise, dense, channel variant; SE lanes, summation;
-// softmax_d xv, cg; regression xv; attention local memory.
+// softmax_d xv, cg; regression xv; attention local memory; volume vx.
 constexpr ClassDefaults kCpu = {
     "cpu", true, true,
     {{16, 16, 4, 5}, {4, 4, 8, 8}, {1, 1, 8, 8}}, {8, 1, 1}, false, 8, false, false, 8, 1,
     {{8, 8, 8, 8}, {1, 4, 8, 8}},
     128, 16, true, true,
     8, 1, 8, 2, 8, 1, true,
-    16, 2, 8, 32, 8, false};
+    16, 2, 8, 32, 8, false, 8};
 
 // Intel's CPU runtime: the CPU record but where it was measured otherwise (it maps neighbouring
 // work-items onto SIMD lanes, as a GPU does): the head kernel, the channel-per-work-item Winograd
-// layout at F(2), 4 vectors per work-item in depthwise layers.
+// layout at F(2), 4 vectors per work-item in depthwise layers, one position per work-item in the
+// difference volume.
 constexpr ClassDefaults intel_cpu_record(ClassDefaults c) {
   c.name = "intel-cpu";
   c.conv3d_head = true;
   c.wino_cpu_layout_f2 = false;
   c.dw_xv = 4;
+  c.volume_vx = 1;
   return c;
 }
 constexpr ClassDefaults kIntelCpu = intel_cpu_record(kCpu);
@@ -57,7 +62,7 @@ constexpr ClassDefaults kGpu = {
     {{0, 0, 0, 0}, {0, 0, 0, 0}},
     64, 8, false, false,
     1, 4, 1, 4, 1, 4, false,
-    64, 0, 1, 1, 1, true};
+    64, 0, 1, 1, 1, true, 1};
 
 // Intel GPUs (a GPU that takes a required sub-group size, DeviceLimits::sub_group 16; the
 // intel-arc-a770 profile): the GPU record with the register tiles that IGC compiles at SIMD16 for DG2

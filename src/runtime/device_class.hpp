@@ -62,6 +62,8 @@ struct ClassDefaults {
   int regression_xv;
   // attention: the window in local memory (with barriers) or not.
   bool attention_local;
+  // difference volume: x positions per work-item as one vector (1: one position per work-item).
+  int volume_vx;
 };
 
 // The record of the device these limits describe (its own, or a device profile's).
