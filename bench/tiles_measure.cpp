@@ -9,6 +9,9 @@
 //       for each tile context (px): the largest budget (4 MiB steps) whose plan has at least the
 //       given tiles per axis, and the difference of that tiled run to the untiled one
 //   --scale X  upscale both views by X (bilinear) first: a larger test pair from a small real one
+//   --crop X,Y,W,H  cut both views to that rectangle first (before --scale)
+//   --passes N  passes of the SE means' pre-pass (tiling::Params::mean_passes; 0: each tile its own)
+//   --tile-means  the pre-pass on the tiles' own layout (Params::means_layout off), not on its own
 // Uses the bundled model unless --weights; default maxdisp: the model's own.
 #include <algorithm>
 #include <chrono>
@@ -55,6 +58,16 @@ Diff diff(const std::vector<float>& a, const std::vector<float>& b) {
 
 double mib(uint64_t b) { return double(b) / double(1 << 20); }
 
+ImageRGB8 cut(const ImageRGB8& im, const std::vector<int>& c) {
+  if (c.empty()) return im;
+  if (c.size() != 4 || c[0] < 0 || c[1] < 0 || c[2] < 32 || c[3] < 32 || c[0] + c[2] > im.width || c[1] + c[3] > im.height)
+    throw cli::UsageError("--crop X,Y,W,H: a rectangle of at least 32x32 inside the image");
+  ImageRGB8 out{c[2], c[3], std::vector<uint8_t>(size_t(c[2]) * c[3] * 3)};
+  for (int y = 0; y < c[3]; ++y)
+    std::copy_n(&im.data[(size_t(c[1] + y) * im.width + c[0]) * 3], size_t(c[2]) * 3, &out.data[size_t(y) * c[2] * 3]);
+  return out;
+}
+
 ImageRGB8 upscale(const ImageRGB8& im, double f) {
   if (f == 1.0) return im;
   const int w = int(std::lround(im.width * f)), h = int(std::lround(im.height * f));
@@ -77,12 +90,12 @@ Timed timed_run(Model& m, const ImageRGB8& l, const ImageRGB8& r) {
   return t;
 }
 
-std::vector<int> int_list(const std::string& s) {
+std::vector<int> int_list(const std::string& s, const char* opt = "--sweep") {
   std::vector<int> v;
   size_t i = 0;
   while (i <= s.size()) {
     const size_t j = std::min(s.find(',', i), s.size());
-    v.push_back(cli::parse_int("--sweep", s.substr(i, j - i)));
+    v.push_back(cli::parse_int(opt, s.substr(i, j - i)));
     i = j + 1;
   }
   return v;
@@ -94,10 +107,10 @@ int main(int argc, char** argv) {
   try {
     std::vector<std::string> inputs;
     ModelOptions o;
-    std::string budget_s, sweep_s, tiles_s = "2x2";
-    bool untiled = true;
+    std::string budget_s, sweep_s, tiles_s = "2x2", crop_s;
+    bool untiled = true, own_layout = true;
     double scale = 1.0;
-    int blend = -1;
+    int blend = -1, passes = -1;
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
       auto val = [&]() -> std::string {
@@ -112,20 +125,26 @@ int main(int argc, char** argv) {
       else if (a == "--tiles") tiles_s = val();
       else if (a == "--blend") blend = cli::parse_int(a, val());
       else if (a == "--scale") scale = cli::parse_double(a, val());
+      else if (a == "--crop") crop_s = val();
+      else if (a == "--passes") passes = cli::parse_int(a, val());
       else if (a == "--no-untiled") untiled = false;
+      else if (a == "--tile-means") own_layout = false;
       else if (!a.empty() && a[0] == '-') throw cli::UsageError("unknown option " + a);
       else inputs.push_back(a);
     }
     if (inputs.size() != 2 || (budget_s.empty() == sweep_s.empty()))
       throw cli::UsageError("usage: tiles_measure LEFT RIGHT (--budget SIZE | --sweep C1,C2,...) [options]");
     if (o.weights.empty()) o.weights = cli::resolve_weights("");
-    const ImageRGB8 l = upscale(io::load_image_rgb8(inputs[0]), scale), r = upscale(io::load_image_rgb8(inputs[1]), scale);
+    const std::vector<int> crop = crop_s.empty() ? std::vector<int>{} : int_list(crop_s, "--crop");
+    const ImageRGB8 l = upscale(cut(io::load_image_rgb8(inputs[0]), crop), scale);
+    const ImageRGB8 r = upscale(cut(io::load_image_rgb8(inputs[1]), crop), scale);
     std::printf("pair %s: %dx%d%s\n", inputs[0].c_str(), l.width, l.height,
                 scale != 1.0 ? (" (upscaled " + std::to_string(scale) + "x)").c_str() : "");
 
     if (!budget_s.empty()) {
       o.max_device_memory = rt::parse_memory_size(budget_s, "--budget");
       Model tiled(o);
+      if (passes >= 0 || !own_layout) ModelAccess::set_mean_passes(tiled, passes >= 0 ? passes : 2, own_layout);
       if (blend >= 0) {
         int c = 0, b = 0;
         ModelAccess::tile_params(tiled, &c, &b);
@@ -157,6 +176,7 @@ int main(int argc, char** argv) {
     int want_x = 2, want_y = 2;
     if (std::sscanf(tiles_s.c_str(), "%dx%d", &want_x, &want_y) != 2) throw cli::UsageError("--tiles " + tiles_s + ": XxY");
     Model whole(o);
+    if (passes >= 0 || !own_layout) ModelAccess::set_mean_passes(whole, passes >= 0 ? passes : 2, own_layout);
     timed_run(whole, l, r);  // warm-up
     const Timed u = timed_run(whole, l, r);
     std::printf("maxdisp %d, untiled %.1f s, %.0f MiB planned\n", whole.maxdisp(), u.s, mib(whole.memory_needed(l.width, l.height)));

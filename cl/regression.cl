@@ -5,12 +5,17 @@
 #include "common.cl"
 
 // Source sample i0 of destination coordinate dst at scale s (PyTorch's, above), the next one *i1
-// (clamped to n - 1) and its weight *l1.
-static inline __attribute__((always_inline)) int src_sample(float s, int dst, int n, int* i1, float* l1) {
+// (clamped to n - 1) and its weight *l1. For a run that is a window of a larger frame (a tile of
+// tiled inference), dst and s are the frame's (dst counted from the frame's origin, s from the
+// frame's sizes) and o is the window's first source sample: the weights are the frame's own, bit for
+// bit, and the samples are clamped to the window's [0, n - 1] (only a window's margin, which tiled
+// inference discards, reaches past it). A whole-frame run passes o = 0.
+static inline __attribute__((always_inline)) int src_sample(float s, int dst, int o, int n, int* i1, float* l1) {
   const float f = s * (float)dst;
-  const int i0 = (int)f;
+  const int g = (int)f;
+  *l1 = f - (float)g;
+  const int i0 = clamp(g - o, 0, n - 1);
   *i1 = i0 + (i0 < n - 1 ? 1 : 0);
-  *l1 = f - (float)i0;
   return i0;
 }
 
@@ -32,8 +37,8 @@ __kernel void upsample_trilinear(__global const DV_T* restrict in, __global floa
   const int z = cz - c * D;
   int z1, y1, x1;
   float lz1, ly1, lx1;
-  const int z0 = src_sample(sz, z, d, &z1, &lz1), y0 = src_sample(sy, y, h, &y1, &ly1);
-  const int x0 = src_sample(sx, x, w, &x1, &lx1);
+  const int z0 = src_sample(sz, z, 0, d, &z1, &lz1), y0 = src_sample(sy, y, 0, h, &y1, &ly1);
+  const int x0 = src_sample(sx, x, 0, w, &x1, &lx1);
   const float lz0 = 1.0f - lz1, ly0 = 1.0f - ly1, lx0 = 1.0f - lx1;
   __global const DV_T* p0 = in + (c * d + z0) * h * w;
   __global const DV_T* p1 = in + (c * d + z1) * h * w;
@@ -48,6 +53,8 @@ __kernel void upsample_trilinear(__global const DV_T* restrict in, __global floa
 // write_prob; conf {H,W} when write_conf: the probability mass of the integer planes d with
 // |d - disp| <= 2 (at most 5 planes, recomputed from the interpolated logits of the pixel's lane). Each work-item computes XV consecutive pixels of a row as the lanes of one vector
 // (the disparity interpolation is the same for all of them, so the exponentials vectorize).
+// The output is the window [oy, oy + H) x [ox, ox + W) of a frame whose scales are sy, sx and whose
+// source samples start at (so_y, so_x) (src_sample; 0s and the run's own scales for a whole frame).
 // Global range {ceil(W/XV), H}. Options: -DDL=<low-res planes> -DXV=1|4|8, -DSTREAM=1 (GPUs, XV 1:
 // the planes recomputed per pass instead of kept in a per-pixel array; below).
 #ifndef STREAM
@@ -81,13 +88,13 @@ __kernel void upsample_trilinear(__global const DV_T* restrict in, __global floa
 __kernel void disparity_regression(__global const DV_T* restrict logits, __global float* restrict disp,
                                    __global float* restrict prob, int h, int w, int maxdisp, int H, int W,
                                    float sz, float sy, float sx, int write_prob, __global float* restrict conf,
-                                   int write_conf) {
+                                   int write_conf, int oy, int ox, int so_y, int so_x) {
   const int xb = get_global_id(0) * XV;
   const int y = get_global_id(1);
   if (xb >= W || y >= H) return;
   int y1;
   float ly1;
-  const int y0 = src_sample(sy, y, h, &y1, &ly1);
+  const int y0 = src_sample(sy, y + oy, so_y, h, &y1, &ly1);
   const float ly0 = 1.0f - ly1;
 #if STREAM
   // GPUs (XV 1): no per-pixel array of the DL plane values (indexed by the computed plane z0, GPU
@@ -97,7 +104,7 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
   // launch is at the same d, so the refill branch does not diverge).
   int x1;
   float lx1;
-  const int x0 = src_sample(sx, xb, w, &x1, &lx1);
+  const int x0 = src_sample(sx, xb + ox, so_x, w, &x1, &lx1);
   const float lx0 = 1.0f - lx1;
   const int hw = h * w, o00 = y0 * w + x0, o01 = y0 * w + x1, o10 = y1 * w + x0, o11 = y1 * w + x1;
 #define BVAL(k, i) bilerp(logits + (k) * hw, o00, o01, o10, o11, ly0, ly1, lx0, lx1)
@@ -108,7 +115,7 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
   {                                                      \
     int z1;                                              \
     float lz1;                                           \
-    const int z0 = src_sample(sz, (dd), DL, &z1, &lz1);  \
+    const int z0 = src_sample(sz, (dd), 0, DL, &z1, &lz1);  \
     if (z0 != zc) {                                      \
       v0 = z0 == zc + 1 ? v1 : BVAL(z0, 0);              \
       v1 = BVAL(z1, 0);                                  \
@@ -123,7 +130,7 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
     const int x = min(xb + i, W - 1);  // lanes past the row end repeat the last pixel (not written)
     int x1;
     float lx1;
-    const int x0 = src_sample(sx, x, w, &x1, &lx1);
+    const int x0 = src_sample(sx, x + ox, so_x, w, &x1, &lx1);
     const float lx0 = 1.0f - lx1;
     for (int k = 0; k < DL; ++k)
       b[k * XV + i] =
@@ -135,7 +142,7 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
   {                                                                     \
     int z1;                                                             \
     float lz1;                                                          \
-    const int z0 = src_sample(sz, (dd), DL, &z1, &lz1);                 \
+    const int z0 = src_sample(sz, (dd), 0, DL, &z1, &lz1);                 \
     out_v = (1.0f - lz1) * RLOAD(z0, b) + lz1 * RLOAD(z1, b);           \
   }
 #endif
@@ -174,7 +181,7 @@ __kernel void disparity_regression(__global const DV_T* restrict logits, __globa
       for (int d = lo; d <= hi; ++d) {
         int z1;
         float lz1;
-        const int z0 = src_sample(sz, d, DL, &z1, &lz1);
+        const int z0 = src_sample(sz, d, 0, DL, &z1, &lz1);
         const float v = (1.0f - lz1) * BVAL(z0, i) + lz1 * BVAL(z1, i);
         mass += exp(v - ms[i]);
       }

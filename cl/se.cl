@@ -48,16 +48,40 @@ __kernel void se_mean(__global const float* restrict in, __global float* restric
   if (lid == 0 && c < C) means[c] = red[0] / (float)HW;
 }
 
-// One work-group (global = local = {L}): reads the means from `scale`, overwrites it with the factors.
+// A tile's share of the whole frame's means (tiled inference): one work-group of LS work-items per
+// channel as se_mean; share[off + c] = sum of in(c, .) over rows [y0, y1), columns [x0, x1) of the
+// W-wide plane, divided by `count`. Work-item l sums rows y0 + l, y0 + l + LS, ...; fixed order.
+__kernel void se_window_share(__global const float* restrict in, __global float* restrict share, int off, int C,
+                              int H, int W, int y0, int y1, int x0, int x1, float count) {
+  __local float red[LS];
+  const int lid = get_local_id(0), c = get_global_id(1);
+  float s = 0.0f;
+  if (c < C)
+    for (int y = y0 + lid; y < y1; y += LS) {
+      __global const float* p = in + ((size_t)c * H + y) * W;
+      for (int x = x0; x < x1; ++x) s += p[x];
+    }
+  red[lid] = s;
+  barrier(CLK_LOCAL_MEM_FENCE);
+  for (int w = LS / 2; w > 0; w >>= 1) {
+    if (lid < w) red[lid] += red[lid + w];
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  if (lid == 0 && c < C) share[off + c] = red[0] / count;
+}
+
+// One work-group (global = local = {L}): reads the means from means[moff ..) (`scale` itself with moff
+// 0 after se_mean; the whole frame's in a tile of tiled inference) and writes the factors to `scale`.
 // fc1: w1 [SQ][C], b1 [SQ]; fc2: w2 [C][SQ], b2 [C].
-__kernel void se_fc(__global float* scale, __global const float* restrict w1, __global const float* restrict b1,
-                    __global const float* restrict w2, __global const float* restrict b2, int C) {
+__kernel void se_fc(__global float* scale, __global const float* means, int moff, __global const float* restrict w1,
+                    __global const float* restrict b1, __global const float* restrict w2,
+                    __global const float* restrict b2, int C) {
   __local float hid[SQ];
   const int lid = get_local_id(0), L = get_local_size(0);
   for (int j = lid; j < SQ; j += L) {
     float s = b1[j];
     __global const float* wr = w1 + (size_t)j * C;
-    for (int c = 0; c < C; ++c) s = fma(wr[c], scale[c], s);
+    for (int c = 0; c < C; ++c) s = fma(wr[c], means[moff + c], s);
     hid[j] = s / (1.0f + exp(-s));  // SiLU
   }
   barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);

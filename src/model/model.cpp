@@ -109,7 +109,13 @@ void ModelAccess::set_tile_params(Model& model, int context, int blend) {
   if (context < 0 || context % 4 != 0 || blend < 0)
     throw InputError("tile context " + std::to_string(context) + " / blend " + std::to_string(blend) +
                      ": the context must be a non-negative multiple of 4, the blend non-negative");
-  model.impl_->tile_params = {context, blend};
+  model.impl_->tile_params.context = context;
+  model.impl_->tile_params.blend = blend;
+}
+void ModelAccess::set_mean_passes(Model& model, int passes, bool own_layout) {
+  if (passes < 0) throw InputError("mean passes " + std::to_string(passes) + ": at least 0");
+  model.impl_->tile_params.mean_passes = passes;
+  model.impl_->tile_params.means_layout = own_layout;
 }
 void ModelAccess::set_max_device_memory(Model& model, uint64_t bytes) { model.impl_->max_device_memory = bytes; }
 void ModelAccess::tile_params(const Model& model, int* context, int* blend) {
@@ -184,16 +190,19 @@ uint64_t Model::peak_device_bytes() const { return impl_->ctx.peak_bytes(); }
 
 namespace {
 // Planned device bytes of one run at padded size Hp x Wp, weights included.
-uint64_t planned_bytes(const Model::Impl& m, int Hp, int Wp, bool want_prob) {
+// features_only: of the feature extraction alone (the SE means' pre-pass).
+uint64_t planned_bytes(const Model::Impl& m, int Hp, int Wp, bool want_prob, bool features_only = false) {
   return m.weights_bytes +
-         net::plan_bytes(net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half()), m.ctx.limits().base_align) +
-         net::scratch_bytes(Hp, Wp, m.maxdisp, m.half());
+         net::plan_bytes(net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half(), features_only),
+                         m.ctx.limits().base_align) +
+         (features_only ? 0 : net::scratch_bytes(Hp, Wp, m.maxdisp, m.half()));
 }
 
 // The largest planned buffer of a run at padded size Hp x Wp, and its name.
-std::pair<uint64_t, std::string> largest_buffer(const Model::Impl& m, int Hp, int Wp, bool want_prob) {
+std::pair<uint64_t, std::string> largest_buffer(const Model::Impl& m, int Hp, int Wp, bool want_prob,
+                                                bool features_only = false) {
   std::pair<uint64_t, std::string> big{0, ""};
-  for (const auto& s : net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half()))
+  for (const auto& s : net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half(), features_only))
     if (s.bytes() > big.first) big = {s.bytes(), s.name};
   return big;
 }
@@ -248,6 +257,27 @@ tiling::Layout layout_for(const Model::Impl& m, int W, int H, int Hp, int Wp, bo
     info->tile_bytes = l.tile_bytes;
     info->untiled_bytes = whole;
   }
+  return l;
+}
+
+// The layout of the SE means' pre-pass (tiling.cpp, "Exact tiles") of a pair that runs as `tiles`:
+// the feature extraction alone needs a fraction of a whole run and no maxdisp lead, so its tiles are
+// larger, the whole frame when it fits the budget; `tiles` itself with Params::means_layout off.
+tiling::Layout means_layout(const Model::Impl& m, int Hp, int Wp, const tiling::Layout& tiles) {
+  if (!m.tile_params.means_layout) return tiles;
+  const uint64_t budget = budget_of(m), max_alloc = m.ctx.limits().max_alloc;
+  const tiling::NeedFn need = [&](int h, int w) {
+    return largest_buffer(m, h, w, false, true).first > max_alloc ? std::numeric_limits<uint64_t>::max()
+                                                                   : planned_bytes(m, h, w, false, true);
+  };
+  tiling::Layout l;
+  if (need(Hp, Wp) <= budget) {
+    tiling::make_axis(Wp, Wp, 0, m.tile_params, &l.x);
+    tiling::make_axis(Hp, Hp, 0, m.tile_params, &l.y);
+  } else if (!tiling::plan(Hp, Wp, 0, budget, need, m.tile_params, &l, nullptr)) {
+    return tiles;  // not reached: the features of `tiles` fit, since its whole runs do
+  }
+  l.context = m.tile_params.context;
   return l;
 }
 }  // namespace
@@ -331,14 +361,18 @@ Outputs Model::run(const ImageRGB8& left, const ImageRGB8& right, const RunOptio
 
 namespace {
 // The network on normalized padded inputs {3,Hp,Wp} (the whole pair, or one tile): the memory checks,
-// upload, forward, download, uncropped. Times, MACs and costs add up in `out` over tiles.
+// upload, forward, download, uncropped. Times, MACs and costs add up in `out` over tiles. `tile`: how
+// a tile's run differs (network.hpp); `means`: the whole frame's SE means (se_given) it takes; with
+// tile->features_only only maps.se_share comes back (the tile's share of the means).
 tiling::Maps forward_padded(Model::Impl& m, const std::vector<float>& l, const std::vector<float>& r, int Hp, int Wp,
-                            int W, int H, bool want_prob, bool want_att, bool want_conf, Outputs& out) {
+                            int W, int H, bool want_prob, bool want_att, bool want_conf, Outputs& out,
+                            const net::TileRun* tile = nullptr, const std::vector<float>* means = nullptr) {
   rt::Context& ctx = m.ctx;
 
   // Device memory is checked before anything is allocated or any kernel runs.
-  const auto p = net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half());
-  const uint64_t need = net::plan_bytes(p, ctx.limits().base_align) + net::scratch_bytes(Hp, Wp, m.maxdisp, m.half());
+  const bool feat_only = tile && tile->features_only;
+  const auto p = net::plan(Hp, Wp, m.maxdisp, want_prob, false, m.half(), feat_only);
+  const uint64_t need = planned_bytes(m, Hp, Wp, want_prob, feat_only) - m.weights_bytes;
   const uint64_t weights_bytes = m.weights_bytes;
   const std::string what = Hp == pad32(H) && Wp == pad32(W)
                                ? "a " + std::to_string(W) + "x" + std::to_string(H) + " pair"
@@ -361,21 +395,26 @@ tiling::Maps forward_padded(Model::Impl& m, const std::vector<float>& l, const s
   if (m.max_device_memory != 0) {
     // Under a budget a new size frees the old buffers and the ops' scratch first, so the peak is the
     // plan of the new size alone.
-    const std::string key = std::to_string(Hp) + "x" + std::to_string(Wp) + (want_prob ? "p" : "");
+    const std::string key = std::to_string(Hp) + "x" + std::to_string(Wp) + (want_prob ? "p" : "") + (feat_only ? "f" : "");
     if (key != m.prepared) {
       m.ws.clear();
       ctx.release_scratch();
       m.prepared = key;
     }
   }
-  m.ws.prepare(Hp, Wp, m.maxdisp, want_prob, false);
+  m.ws.prepare(Hp, Wp, m.maxdisp, want_prob, false, feat_only);
 
   ctx.upload(m.ws.acts().left.buf, l.data(), l.size() * 4, "left image");
   ctx.upload(m.ws.acts().right.buf, r.data(), r.size() * 4, "right image");
+  if (means) ctx.upload(m.ws.acts().se_given.buf, means->data(), means->size() * 4, "the frame's SE means");
   ctx.clear_profile();
   net::ForwardOutputs fo = net::forward(ctx, m.weights, m.ws, m.maxdisp, want_prob, &out.stage_ms, nullptr,
-                                        &out.layer_macs, want_conf, ctx.profiling() ? &out.layer_cost : nullptr);
+                                        &out.layer_macs, want_conf, ctx.profiling() ? &out.layer_cost : nullptr, tile);
   tiling::Maps maps;
+  if (tile && tile->features_only) {
+    maps.se_share = ctx.to_host(m.ws.acts().se_share, "SE means' share");
+    return maps;
+  }
   maps.disp = ctx.to_host(*fo.disparity, "disparity");
   maps.depth = ctx.to_host(*fo.depth_norm, "depth_norm");
   if (want_conf) maps.conf = ctx.to_host(*fo.confidence, "confidence");
@@ -385,6 +424,36 @@ tiling::Maps forward_padded(Model::Impl& m, const std::vector<float>& l, const s
   if (ctx.profiling())
     for (const auto& [k, v] : ctx.kernel_ms()) out.layer_ms[k] += v;
   return maps;
+}
+
+// The whole padded frame's squeeze-excitation means (net::kSEChannels, in the blocks' order) from the
+// tiles of `layout` (tiling.cpp, "Exact tiles"): passes of the feature extraction over every tile,
+// each adding up the tiles' shares (their windows partition the frame); the first pass with each
+// tile's own means, every later one with the previous pass's. Empty with mean_passes 0.
+std::vector<float> frame_means(Model::Impl& m, const tiling::Layout& layout, const std::vector<float>& l,
+                               const std::vector<float>& r, int W, int H, Outputs& out) {
+  const int Hp = layout.y.length, Wp = layout.x.length;
+  std::vector<float> means;
+  // One pass over the whole frame computes its means exactly.
+  const int passes = layout.tiles() == 1 ? std::min(1, m.tile_params.mean_passes) : m.tile_params.mean_passes;
+  for (int pass = 0; pass < passes; ++pass) {
+    std::vector<double> sum(size_t(net::kSEChannels), 0.0);
+    tiling::visit_tiles(layout, l, r,
+                        [&](const std::vector<float>& tl, const std::vector<float>& tr, int th, int tw, int y0, int x0,
+                            int wy0, int wy1, int wx0, int wx1) {
+                          net::TileRun t;
+                          t.frame = {Hp, Wp, y0, x0};
+                          t.given_means = !means.empty();
+                          t.share = t.features_only = true;
+                          t.y0 = wy0, t.y1 = wy1, t.x0 = wx0, t.x1 = wx1;
+                          const auto share = forward_padded(m, tl, tr, th, tw, W, H, false, false, false, out, &t,
+                                                            means.empty() ? nullptr : &means)
+                                                 .se_share;
+                          for (size_t k = 0; k < sum.size(); ++k) sum[k] += share[k];
+                        });
+    means.assign(sum.begin(), sum.end());
+  }
+  return means;
 }
 
 Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& right, bool want_prob, bool want_att,
@@ -400,9 +469,17 @@ Outputs run_network(Model::Impl& m, const ImageRGB8& left, const ImageRGB8& righ
   if (layout.tiles() == 1) {
     maps = forward_padded(m, l, r, Hp, Wp, W, H, want_prob, want_att, want_conf, out);
   } else {
+    // Exact tiles (tiling.cpp): the whole frame's SE means first, then every tile with them, its
+    // regressions sampling at the frame's positions.
+    const std::vector<float> means = frame_means(m, means_layout(m, Hp, Wp, layout), l, r, W, H, out);
     maps = tiling::run_tiles(layout, l, r, want_conf, want_prob ? m.maxdisp : 0, want_att,
-                             [&](const std::vector<float>& tl, const std::vector<float>& tr, int th, int tw) {
-                               return forward_padded(m, tl, tr, th, tw, W, H, want_prob, want_att, want_conf, out);
+                             [&](const std::vector<float>& tl, const std::vector<float>& tr, int th, int tw, int y0,
+                                 int x0) {
+                               net::TileRun t;
+                               t.frame = {Hp, Wp, y0, x0};
+                               t.given_means = !means.empty();
+                               return forward_padded(m, tl, tr, th, tw, W, H, want_prob, want_att, want_conf, out, &t,
+                                                     means.empty() ? nullptr : &means);
                              });
   }
   out.disparity = crop(maps.disp, 1, Hp, Wp, H, W);

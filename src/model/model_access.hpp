@@ -15,6 +15,10 @@ struct ModelAccess {
   // measurement (bench/tiles_measure.cpp) and the tests that show a narrower overlap is worse.
   static void set_tile_params(Model& model, int context, int blend);
   static void tile_params(const Model& model, int* context, int* blend);
+  // tiling::Params::mean_passes (0: every tile its own SE means, as before exact tiles) and
+  // means_layout (false: the pre-pass on the tiles' own layout), for bench/tiles_measure --passes
+  // and the tests of the iterated means.
+  static void set_mean_passes(Model& model, int passes, bool own_layout = true);
   // ModelOptions::max_device_memory of a built model (the sweep tries many budgets on one model).
   static void set_max_device_memory(Model& model, uint64_t bytes);
   // Launch records of the model's runs from now on while `on` (rt::Context::record_launches; the

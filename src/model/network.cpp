@@ -2,6 +2,7 @@
 // H, W are the padded input size, h = H/4, w = W/4, D = maxdisp/4.
 #include "model/network.hpp"
 
+#include <algorithm>
 #include <chrono>
 
 #include "model/layer_cost.hpp"
@@ -172,6 +173,8 @@ struct Fwd {
   const TraceFn& trace;
   std::map<std::string, double>* macs;  // multiply-accumulates per layer, when wanted
   std::map<std::string, LayerCost>* costs = nullptr;  // FLOPs / bytes per layer (roofline), when wanted
+  const TileRun* tile = nullptr;  // a tile of tiled inference, or null
+  int se_offset = 0;              // the next SE block's first channel in se_given / se_share
 
   void count(const std::string& layer, double m) {
     if (macs) (*macs)[layer] += m;
@@ -220,7 +223,15 @@ struct Fwd {
     }
     conv(*x, dw, m.dw, Act::SiLU);  // {C*e, H/s, W/s}
     tally(m.se.name, cost::squeeze_excite(m.se.c, m.se.sq, dw.dim(1), dw.dim(2)));
-    ops::squeeze_excite(ctx, dw, se, m.se);  // {C*e}
+    ops::SEFrame sf;
+    if (tile) {
+      // The window at dw's resolution, the whole frame's pixels at it.
+      const int f = a.left.dim(1) / dw.dim(1);
+      sf = {tile->given_means ? &a.se_given : nullptr, tile->share ? &a.se_share : nullptr, se_offset, tile->y0 / f, tile->y1 / f, tile->x0 / f, tile->x1 / f,
+            double(tile->frame.height / f) * double(tile->frame.width / f)};
+    }
+    ops::squeeze_excite(ctx, dw, se, m.se, tile ? &sf : nullptr);  // {C*e}
+    se_offset += m.se.c;
     conv(dw, out, m.proj, Act::None, m.residual ? &in : nullptr, &se);
   }
 
@@ -284,7 +295,7 @@ NetWeights load_network(rt::Context& ctx, const WeightMap& weights, const std::s
   return l.network();
 }
 
-Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool half) {
+Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool half, bool features_only) {
   const int h = H / 4, w = W / 4, D = maxdisp / 4;
   const Phase P = Phase::Persistent, F = Phase::Features, V = Phase::Volumes;
 #define SLOT(field, shape, phase) Slot{#field, shape, phase, &Activations::field, rt::DType::F32, 0}
@@ -309,6 +320,7 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool hal
       SLOT(hg_a, SHAPE(128, D / 4, h / 4, w / 4), V),
       SLOT(att, SHAPE(1, D, h, w), V), SLOT(logits, SHAPE(1, D, h, w), V),
       SLOT(disp, SHAPE(H, W), P), SLOT(depth, SHAPE(H, W), P), SLOT(conf, SHAPE(H, W), P),
+      SLOT(se_given, SHAPE(kSEChannels), P), SLOT(se_share, SHAPE(kSEChannels), P),
   };
   {
     // The 1x1 convolutions' packed input on CPUs (src/ops/conv2d.cpp): at most the largest 1x1 input,
@@ -320,6 +332,13 @@ Plan plan(int H, int W, int maxdisp, bool want_probability, bool trace, bool hal
   if (trace) p.push_back(SLOT(trace_volume_diff, SHAPE(32, D, h, w), P));
 #undef SHAPE
 #undef SLOT
+  if (features_only) {
+    // The feature extraction alone (TileRun::features_only): its scratch gets buffers of its own.
+    const std::vector<std::string> out3d = {"chatt", "disp", "depth", "conf", "prob", "trace_volume_diff"};
+    p.erase(std::remove_if(p.begin(), p.end(), [&](const Slot& s) {
+              return s.phase == V || std::find(out3d.begin(), out3d.end(), s.name) != out3d.end();
+            }), p.end());
+  }
   // Overlays of the feature scratch (Slot::overlay): in the order of Fwd::features / depth_branch,
   // at most one slot of each group is live at a time.
   for (Slot& s : p) {
@@ -397,12 +416,13 @@ uint64_t plan_bytes(const Plan& p, uint64_t align) {
   return b;
 }
 
-void Workspace::prepare(int height, int width, int maxdisp, bool want_probability, bool trace) {
+void Workspace::prepare(int height, int width, int maxdisp, bool want_probability, bool trace, bool features_only) {
   const std::string key = std::to_string(height) + "x" + std::to_string(width) + "/" + std::to_string(maxdisp) +
-                          (want_probability ? "p" : "") + (trace ? "t" : "");
+                          (want_probability ? "p" : "") + (trace ? "t" : "") + (features_only ? "f" : "");
   if (key == key_) return;
   clear();
-  Plan p = plan(height, width, maxdisp, want_probability, trace, ctx_.settings().precision == Precision::FP16);
+  Plan p = plan(height, width, maxdisp, want_probability, trace, ctx_.settings().precision == Precision::FP16,
+                features_only);
   const auto place = pack(p, ctx_.limits().base_align);
   // The buffers of their own first, then the regions inside them.
   for (size_t i = 0; i < p.size(); ++i)
@@ -454,12 +474,12 @@ rt::Tensor& hourglass_forward(rt::Context& ctx, const NetWeights& w, Workspace& 
 
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace, std::map<std::string, double>* layer_macs,
-                       bool want_confidence, std::map<std::string, LayerCost>* layer_cost) {
+                       bool want_confidence, std::map<std::string, LayerCost>* layer_cost, const TileRun* tile) {
   Activations& a = ws.acts();
   if (want_probability && !a.prob.buf) throw DeviceError("internal: workspace slot 'prob' is not planned");
   if (trace && !a.trace_volume_diff.buf) throw DeviceError("internal: workspace slot 'trace_volume_diff' is not planned");
-  Fwd f{ctx, a, trace, layer_macs, layer_cost};
-  const int h = a.feat_l.dim(1), wq = a.feat_l.dim(2), D = maxdisp / 4, H = a.disp.dim(0), W = a.disp.dim(1);
+  Fwd f{ctx, a, trace, layer_macs, layer_cost, tile};
+  const int h = a.feat_l.dim(1), wq = a.feat_l.dim(2), D = maxdisp / 4, H = a.left.dim(1), W = a.left.dim(2);
   auto t0 = std::chrono::steady_clock::now();
   auto stage_done = [&](const char* name) {
     if (!times) return;
@@ -475,11 +495,18 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   f.tr("fe_depth_l3", a.fatt);
   f.features(a.right, a.feat_r, w, false);
   f.tr("features_right", a.feat_r);
+  if (f.se_offset != kSEChannels)
+    throw DeviceError("internal: the SE blocks hold " + std::to_string(f.se_offset) + " channels, not kSEChannels");
+  ForwardOutputs out;
+  if (tile && tile->features_only) {
+    stage_done("feature extraction");
+    return out;
+  }
   f.tally("channel_attention", cost::elementwise(double(a.fatt.numel()), 3));  // exp, add, divide
   ops::activation(ctx, a.fatt, a.chatt, Act::Sigmoid, "channel_attention");  // A {32,h,w}
   f.tr("channel_attention", a.chatt);
   f.tally("depth_regression", cost::depth_regression(a.fatt.dim(0), h, wq, H, W));
-  ops::depth_regression(ctx, a.fatt, a.depth);  // Z {H,W}
+  ops::depth_regression(ctx, a.fatt, a.depth, tile ? tile->frame : ops::Frame{});  // Z {H,W}
   stage_done("feature extraction");
 
   // 2. Group-wise difference volume times the channel attention: V {32,D,h,w}.
@@ -527,11 +554,11 @@ ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int
   stage_done("aggregation");
 
   // 7. Trilinear upsampling to {maxdisp,H,W}, softmax over disparity, soft-argmin: disp {H,W}.
-  ForwardOutputs out;
   out.probability = want_probability ? &a.prob : nullptr;
   out.confidence = want_confidence ? &a.conf : nullptr;
   f.tally("regression", cost::disparity_regression(D, h, wq, maxdisp, H, W));
-  ops::disparity_regression(ctx, a.logits, maxdisp, a.disp, out.probability, "regression", out.confidence);
+  ops::disparity_regression(ctx, a.logits, maxdisp, a.disp, out.probability, "regression", out.confidence,
+                            tile ? tile->frame : ops::Frame{});
   stage_done("regression");
   out.disparity = &a.disp;
   out.depth_norm = &a.depth;

@@ -58,6 +58,10 @@ struct Activations {
   rt::Tensor conf;          // {H,W} confidence of the disparity (written only when requested)
   rt::Tensor prob;          // {maxdisp,H,W} disparity probabilities (planned only when requested)
   rt::Tensor trace_volume_diff;  // {32,D,h,w} the volume before the attention (planned only when tracing)
+  // {kSEChannels} the means of every squeeze-excitation block of a run, in the order the blocks run
+  // (left view's features, depth branch, right view's features), for tiled inference (TileRun):
+  // se_given the whole frame's (Model uploads them), se_share a tile's share of them
+  rt::Tensor se_given, se_share;
 
   // [F] feature extractor, full resolution (first_conv ping-pong)
   rt::Tensor full_a, full_b;  // {32,H,W}
@@ -114,7 +118,9 @@ struct Slot {
   uint64_t bytes() const;
 };
 using Plan = std::vector<Slot>;
-Plan plan(int height, int width, int maxdisp, bool want_probability, bool trace, bool half = false);
+// features_only: the slots of a TileRun::features_only run alone (no volumes, no 3D outputs).
+Plan plan(int height, int width, int maxdisp, bool want_probability, bool trace, bool half = false,
+          bool features_only = false);
 
 // Where each slot goes: its own buffer (parent == -1) or a region of the buffer of slot `parent`.
 struct Placement {
@@ -135,7 +141,7 @@ class Workspace {
   Workspace(const Workspace&) = delete;
   Workspace& operator=(const Workspace&) = delete;
   // (Re)allocates every slot when the size or options differ from the current ones.
-  void prepare(int height, int width, int maxdisp, bool want_probability, bool trace);
+  void prepare(int height, int width, int maxdisp, bool want_probability, bool trace, bool features_only = false);
   Activations& acts() { return acts_; }
   // A planned tensor by its field name ("left", "disp"); throws DeviceError when it is not planned.
   rt::Tensor& at(const std::string& slot);
@@ -156,6 +162,20 @@ struct ForwardOutputs {
   rt::Tensor* confidence = nullptr;         // {H,W}, only when requested
 };
 
+// The channels of all squeeze-excitation blocks of one run (Activations::se_given): the features
+// of each view 32 + 32 + 192 + 384 + 3 x 768, the depth branch 3 x 384 + 2 x 192.
+constexpr int kSEChannels = 2 * 2944 + 1536;
+
+// How a run that is one tile of tiled inference differs from a whole-frame run (src/model/tiling.cpp,
+// "Exact tiles"); the default is a whole-frame run.
+struct TileRun {
+  ops::Frame frame;           // the tile's place in the whole padded frame (the regressions sample there)
+  bool given_means = false;   // the SE blocks take the whole frame's means from se_given
+  bool share = false;         // the SE blocks write the tile's share of the means to se_share ...
+  int y0 = 0, y1 = 0, x0 = 0, x1 = 0;  // ... over this window of the tile (padded pixels, multiples of 16)
+  bool features_only = false;  // stop after the feature extraction (the means' pre-pass)
+};
+
 // Per-stage wall times in ms, filled by forward().
 using StageTimes = std::map<std::string, double>;
 
@@ -164,7 +184,7 @@ using StageTimes = std::map<std::string, double>;
 ForwardOutputs forward(rt::Context& ctx, const NetWeights& w, Workspace& ws, int maxdisp, bool want_probability,
                        StageTimes* times, const TraceFn& trace = nullptr,
                        std::map<std::string, double>* layer_macs = nullptr, bool want_confidence = false,
-                       std::map<std::string, LayerCost>* layer_cost = nullptr);
+                       std::map<std::string, LayerCost>* layer_cost = nullptr, const TileRun* tile = nullptr);
 
 // One hourglass of the network alone, for its fixture test: `which` is "volume_agg.4",
 // "dres_att_dis.2" or "dres1"; x is {32, maxdisp/4, H/4, W/4} of a workspace prepared for H x W at

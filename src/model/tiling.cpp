@@ -151,7 +151,7 @@ Maps run_tiles(const Layout& l, const std::vector<float>& left, const std::vecto
     for (int i = 0; i < l.x.count(); ++i) {
       const int x0 = l.x.starts[size_t(i)];
       const auto wx = axis_weights(l.x, i, l.context, 1), wxq = axis_weights(l.x, i, l.context, 4);
-      const Maps t = run(crop(left, 3, H, W, y0, x0, th, tw), crop(right, 3, H, W, y0, x0, th, tw), th, tw);
+      const Maps t = run(crop(left, 3, H, W, y0, x0, th, tw), crop(right, 3, H, W, y0, x0, th, tw), th, tw, y0, x0);
       accumulate(out.disp, t.disp, 1, H, W, y0, x0, th, tw, wy, wx);
       accumulate(out.depth, t.depth, 1, H, W, y0, x0, th, tw, wy, wx);
       if (want_conf) accumulate(out.conf, t.conf, 1, H, W, y0, x0, th, tw, wy, wx);
@@ -160,6 +160,29 @@ Maps run_tiles(const Layout& l, const std::vector<float>& left, const std::vecto
     }
   }
   return out;
+}
+
+void share_window(const Axis& a, int i, int context, int* lo, int* hi) {
+  // The cut between tiles k - 1 and k: the middle of their blend ramp, rounded down to 16.
+  auto cut = [&](int k) {
+    if (k == 0) return 0;
+    if (k == a.count()) return a.length;
+    return (a.kept_lo(k, context) + a.kept_hi(k - 1, context)) / 2 / 16 * 16;
+  };
+  *lo = cut(i) - a.starts[size_t(i)];
+  *hi = cut(i + 1) - a.starts[size_t(i)];
+}
+
+void visit_tiles(const Layout& l, const std::vector<float>& left, const std::vector<float>& right, const ShareFn& fn) {
+  const int H = l.y.length, W = l.x.length, th = l.y.tile, tw = l.x.tile;
+  for (int j = 0; j < l.y.count(); ++j)
+    for (int i = 0; i < l.x.count(); ++i) {
+      const int y0 = l.y.starts[size_t(j)], x0 = l.x.starts[size_t(i)];
+      int wy0 = 0, wy1 = 0, wx0 = 0, wx1 = 0;
+      share_window(l.y, j, l.context, &wy0, &wy1);
+      share_window(l.x, i, l.context, &wx0, &wx1);
+      fn(crop(left, 3, H, W, y0, x0, th, tw), crop(right, 3, H, W, y0, x0, th, tw), th, tw, y0, x0, wy0, wy1, wx0, wx1);
+    }
 }
 
 std::string describe(const Layout& l) {

@@ -24,6 +24,12 @@ struct Params {
   int context = 96;
   // Least width of the linear ramp in which two neighbours' outputs are blended.
   int blend = 32;
+  // Passes of the feature extractor over all tiles that compute the whole frame's squeeze-excitation
+  // means before the tiles run (tiling.cpp, "Exact tiles"); 0: each tile takes its own means.
+  int mean_passes = 2;
+  // The pre-pass on a layout of its own (the whole frame when its feature extraction fits the
+  // budget: one exact pass); false: on the tiles' layout (the tests of the iterated means).
+  bool means_layout = true;
 };
 
 // One axis of a layout: tiles of `tile` pixels starting at `starts` (multiples of kAlign, the last
@@ -71,14 +77,28 @@ std::vector<float> axis_weights(const Axis& a, int i, int context, int factor);
 // {32,h/4,w/4} (when requested).
 struct Maps {
   std::vector<float> disp, depth, conf, prob, chatt;
+  std::vector<float> se_share;  // the means' pre-pass: the tile's share of the frame's SE means
 };
-// Runs the network on normalized inputs {3,h,w} (the crop of one tile).
-using TileFn = std::function<Maps(const std::vector<float>& left, const std::vector<float>& right, int h, int w)>;
+// Runs the network on normalized inputs {3,h,w}: the crop of the tile at (y0, x0) of the padded frame.
+using TileFn = std::function<Maps(const std::vector<float>& left, const std::vector<float>& right, int h, int w,
+                                  int y0, int x0)>;
 
 // Runs every tile of `layout` on its crop of the normalized padded views {3,Hp,Wp} and blends the
 // outputs into the whole padded frame. `planes` = maxdisp when the probability is wanted, else 0.
 Maps run_tiles(const Layout& layout, const std::vector<float>& left, const std::vector<float>& right, bool want_conf,
                int planes, bool want_att, const TileFn& run);
+
+// The part [*lo, *hi) of tile i of an axis, in the tile's own pixels, that counts towards the whole
+// frame's squeeze-excitation means (tiling.cpp, "Exact tiles"): the tiles' parts partition the axis,
+// cut in the middle of each blend ramp, at multiples of 16.
+void share_window(const Axis& a, int i, int context, int* lo, int* hi);
+
+// Calls `fn` for every tile of `layout` with its crops of the normalized padded views, its origin and
+// its share window (share_window along each axis): the means' pre-pass.
+using ShareFn = std::function<void(const std::vector<float>& left, const std::vector<float>& right, int h, int w,
+                                   int y0, int x0, int wy0, int wy1, int wx0, int wx1)>;
+void visit_tiles(const Layout& layout, const std::vector<float>& left, const std::vector<float>& right,
+                 const ShareFn& fn);
 
 // "2x1 tiles of 448x512 (context 96 px), 301 MiB each" for log lines.
 std::string describe(const Layout& l);

@@ -84,6 +84,27 @@ inline void set_geometry(ConvWeights& w, int cin, int cout, int k, int stride, i
 }
 
 // The 3D convolution machinery of conv3d.cpp, also used by deconv3d.cpp and attention.cpp.
+// PyTorch's align_corners=True scale of an upsampling from n_in to n_out samples, computed in float.
+inline float ac_scale(int n_in, int n_out) { return n_out > 1 ? float(n_in - 1) / float(n_out - 1) : 0.0f; }
+
+// One axis of an align-corners upsampling from n_in to n_out samples inside a Frame (ops.hpp): the
+// frame's scale, the run's output origin in the frame and its first source sample.
+struct FrameAxis {
+  float scale = 0;
+  int origin = 0, first = 0;
+};
+// frame_len / origin: the frame's length and the run's origin along the axis (frame_len 0: the run's
+// own frame). Throws InputError (naming `where`) unless the run lies inside the frame on whole
+// source samples.
+inline FrameAxis frame_axis(int n_in, int n_out, int frame_len, int origin, const std::string& where) {
+  if (frame_len == 0) return {ac_scale(n_in, n_out), 0, 0};
+  const int64_t f_in = int64_t(frame_len) * n_in, o_in = int64_t(origin) * n_in;
+  if (origin < 0 || origin + n_out > frame_len || f_in % n_out != 0 || o_in % n_out != 0)
+    throw InputError(where + ": a run of " + std::to_string(n_out) + " samples at " + std::to_string(origin) +
+                     " does not lie on whole source samples of a frame of " + std::to_string(frame_len));
+  return {ac_scale(int(f_in / n_out), frame_len), origin, int(o_in / n_out)};
+}
+
 namespace detail3d {
 struct Conv3dTile {
   int cob = 8;  // output channels per work-item (vector width)

@@ -60,8 +60,30 @@ struct SEWeights {
 };
 SEWeights se_weights(rt::Context& ctx, const std::vector<float>& w1, const std::vector<float>& b1,
                      const std::vector<float>& w2, const std::vector<float>& b2, int c, int sq, const std::string& name);
-// scale{C} = sigmoid(fc2(SiLU(fc1(mean_hw(in)))))
-void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, const SEWeights& w);
+// Squeeze-excitation inside a tile of tiled inference (src/model/tiling.cpp, "Exact tiles"): the
+// means of the whole frame instead of the tile's own, and the tile's share of them. `given` (when not
+// null): the means are given[offset, offset + C) (the whole frame's), not computed from `in`. `share`
+// (when not null): share[offset + c] = sum of in(c, .) over rows [y0, y1) and columns [x0, x1) of
+// the plane, divided by `count` (the whole frame's pixels at in's resolution), so that the shares of
+// tiles whose windows partition the frame add up to its means. Both buffers hold floats.
+struct SEFrame {
+  const rt::Tensor* given = nullptr;
+  rt::Tensor* share = nullptr;
+  int offset = 0, y0 = 0, y1 = 0, x0 = 0, x1 = 0;
+  double count = 1;
+};
+// scale{C} = sigmoid(fc2(SiLU(fc1(mean_hw(in))))); `frame` as above (null: a whole-frame run).
+void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, const SEWeights& w,
+                    const SEFrame* frame = nullptr);
+
+// Where a run's output lies in a larger frame (a tile of tiled inference): the frame's size and the
+// run's origin in it, in output pixels, each a multiple of output / input size of the upsampling.
+// The regressions' align-corners upsampling then samples where the frame's own does (its scale,
+// its positions), so a tile reproduces the frame's values away from its margin. The default (height
+// 0): the run is its own frame.
+struct Frame {
+  int height = 0, width = 0, y0 = 0, x0 = 0;
+};
 
 // out = act(in), elementwise (same shape).
 void activation(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, Act act, const std::string& name);
@@ -71,7 +93,7 @@ void activation(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, Act act
 void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name);
 // Normalized depth: Z(y,x) = sum_c softmax_c(up(F))(c,y,x) * c/(C-1), up = bilinear align_corners
 // {C,h,w} -> {H,W}; out shape {H,W}.
-void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out);
+void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out, const Frame& frame = {});
 
 // Group-wise difference volume: V(g,d,y,x) = mean_{c in g}(FL(c,y,x) - FR(c,y,x-d)) for x >= d, 0
 // otherwise; then V *= att(g,y,x) when att is given ({G,h,w}). FL, FR {C,h,w}; out {G,D,h,w}.
@@ -122,6 +144,6 @@ void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out,
 // when given, gets the confidence sum of P(d) over the integer d with |d - disp| <= 2, in [0,1].
 void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp,
                           rt::Tensor* prob = nullptr, const std::string& name = "regression",
-                          rt::Tensor* conf = nullptr);
+                          rt::Tensor* conf = nullptr, const Frame& frame = {});
 
 }  // namespace dvanet::ops

@@ -10,9 +10,6 @@ void check_int_range(const rt::Tensor& t, const std::string& where);  // conv3d.
 }
 
 namespace {
-// PyTorch's align_corners=True scale, computed in float.
-float ac_scale(int in, int out) { return out > 1 ? float(in - 1) / float(out - 1) : 0.0f; }
-
 std::vector<size_t> local3d(const rt::Context& ctx) {
   return class_local(ctx, {16, 1, 1}, {32, 4, 1});  // fixed: PoCL generates code per local size
 }
@@ -35,7 +32,7 @@ void upsample_trilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out,
 }
 
 void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdisp, rt::Tensor& disp, rt::Tensor* prob,
-                          const std::string& name, rt::Tensor* conf) {
+                          const std::string& name, rt::Tensor* conf, const Frame& frame) {
   ctx.set_tag(name);
   const std::string where = name + " (disparity_regression " + logits.shape_str() + " -> " + disp.shape_str() +
                             ", maxdisp " + std::to_string(maxdisp) + ")";
@@ -59,10 +56,12 @@ void disparity_regression(rt::Context& ctx, const rt::Tensor& logits, int maxdis
   const int xv = defaults(ctx).regression_xv;
   // GPUs: one pixel per work-item, the planes streamed per pass (no per-pixel array: cl/regression.cl).
   opt << "-DDL=" << DL << " -DXV=" << xv << (xv == 1 ? " -DSTREAM=1" : "") << half_opt(logits.half());
+  const FrameAxis fy = frame_axis(h, H, frame.height, frame.y0, where + " rows");
+  const FrameAxis fx = frame_axis(w, W, frame.height ? frame.width : 0, frame.x0, where + " columns");
   cl_kernel k = ctx.kernel("regression", "disparity_regression", opt.str());
   rt::set_args(k, where.c_str(), logits, disp, prob ? prob->mem() : disp.mem(), h, w, maxdisp, H, W,
-               ac_scale(DL, maxdisp), ac_scale(h, H), ac_scale(w, W), prob ? 1 : 0, conf ? conf->mem() : disp.mem(),
-               conf ? 1 : 0);
+               ac_scale(DL, maxdisp), fy.scale, fx.scale, prob ? 1 : 0, conf ? conf->mem() : disp.mem(), conf ? 1 : 0,
+               fy.origin, fx.origin, fy.first, fx.first);
   const size_t nx = size_t((W + xv - 1) / xv);
   const std::vector<size_t> local = class_local(ctx, {4, 1}, {32, 4});
   ctx.launch(k, {nx, size_t(H)}, local, where);

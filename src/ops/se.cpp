@@ -31,7 +31,8 @@ SEWeights se_weights(rt::Context& ctx, const std::vector<float>& w1, const std::
   return s;
 }
 
-void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, const SEWeights& w) {
+void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, const SEWeights& w,
+                    const SEFrame* frame) {
   ctx.set_tag(w.name);
   const std::string where = "SE '" + w.name + "' (in " + in.shape_str() + ", scale " + scale.shape_str() + ")";
   if (in.shape.size() != 3 || in.dim(0) != w.c)
@@ -48,16 +49,36 @@ void squeeze_excite(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& scale, c
   size_t ls = 1;
   while (ls * 2 <= cap) ls *= 2;
   const std::string mopts = "-DLS=" + std::to_string(ls) + " -DCONTIG=" + std::to_string(defaults(ctx).se_contig);
-  cl_kernel km = ctx.kernel("se", "se_mean", mopts);
-  rt::set_args(km, where.c_str(), in, scale, w.c, HW);
-  ctx.launch(km, {ls, size_t(w.c)}, {ls, 1}, where + " mean");
+  const int H = in.dim(1), W = in.dim(2);
+  if (frame) {
+    const SEFrame& f = *frame;
+    for (const rt::Tensor* t : {f.given, static_cast<const rt::Tensor*>(f.share)})
+      if (t && (t->half() || t->numel() < size_t(f.offset) + size_t(w.c) || f.offset < 0))
+        throw InputError(where + ": the frame's means must hold float " + std::to_string(w.c) + " values from " +
+                         std::to_string(f.offset) + ", not " + t->shape_str());
+    if (f.share && (f.y0 < 0 || f.y0 > f.y1 || f.y1 > H || f.x0 < 0 || f.x0 > f.x1 || f.x1 > W || !(f.count > 0)))
+      throw InputError(where + ": share window rows [" + std::to_string(f.y0) + ", " + std::to_string(f.y1) +
+                       "), columns [" + std::to_string(f.x0) + ", " + std::to_string(f.x1) + ") outside the plane");
+    if (f.share) {
+      cl_kernel ks = ctx.kernel("se", "se_window_share", mopts);
+      rt::set_args(ks, where.c_str(), in, *f.share, f.offset, w.c, H, W, f.y0, f.y1, f.x0, f.x1, float(f.count));
+      ctx.launch(ks, {ls, size_t(w.c)}, {ls, 1}, where + " share");
+    }
+  }
+  const bool given = frame && frame->given;
+  if (!given) {
+    cl_kernel km = ctx.kernel("se", "se_mean", mopts);
+    rt::set_args(km, where.c_str(), in, scale, w.c, HW);
+    ctx.launch(km, {ls, size_t(w.c)}, {ls, 1}, where + " mean");
+  }
 
   cl_kernel kf = ctx.kernel("se", "se_fc", "-DSQ=" + std::to_string(w.sq));
   const size_t kwg = ctx.kernel_work_group(kf, where);
   size_t L = std::min<size_t>({256, lim.max_work_group, kwg ? kwg : 1});
   if (!lim.max_work_item_sizes.empty()) L = std::min(L, lim.max_work_item_sizes[0]);
   L = std::max<size_t>(1, L);
-  rt::set_args(kf, where.c_str(), scale, w.w1, w.b1, w.w2, w.b2, w.c);
+  rt::set_args(kf, where.c_str(), scale, given ? frame->given->mem() : scale.mem(), given ? frame->offset : 0, w.w1,
+               w.b1, w.w2, w.b2, w.c);
   ctx.launch(kf, {L}, {L}, where + " fc");
 }
 

@@ -5,10 +5,6 @@
 #include "ops/op_util.hpp"
 
 namespace dvanet::ops {
-namespace {
-float ac_scale(int n_in, int n_out) { return n_out > 1 ? float(n_in - 1) / float(n_out - 1) : 0.0f; }
-}  // namespace
-
 void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const std::string& name) {
   ctx.set_tag(name);
   const std::string where = "upsample_bilinear '" + name + "' (in " + in.shape_str() + ", out " + out.shape_str() + ")";
@@ -21,7 +17,7 @@ void upsample_bilinear(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, 
   ctx.launch(k, {size_t(W), size_t(H), size_t(C)}, local_size(ctx, {16, 4, 1}), where);
 }
 
-void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out) {
+void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out, const Frame& frame) {
   ctx.set_tag("depth_regression");
   const std::string where = "depth_regression (F_att " + fatt.shape_str() + ", out " + out.shape_str() + ")";
   if (fatt.shape.size() != 3) throw InputError(where + ": F_att must be {C,h,w}");
@@ -37,8 +33,11 @@ void depth_regression(rt::Context& ctx, const rt::Tensor& fatt, rt::Tensor& out)
   }
   const int C = fatt.dim(0), h = fatt.dim(1), w = fatt.dim(2);
   if (C <= 0 || h <= 0 || w <= 0 || H <= 0 || W <= 0) throw InputError(where + ": empty tensor");
+  const FrameAxis fy = frame_axis(h, H, frame.height, frame.y0, where + " rows");
+  const FrameAxis fx = frame_axis(w, W, frame.height ? frame.width : 0, frame.x0, where + " columns");
   cl_kernel k = ctx.kernel("upsample2d", "depth_regression");
-  rt::set_args(k, where.c_str(), fatt, out, C, h, w, H, W, ac_scale(h, H), ac_scale(w, W));
+  rt::set_args(k, where.c_str(), fatt, out, C, h, w, H, W, fy.scale, fx.scale, fy.origin, fx.origin, fy.first,
+               fx.first);
   ctx.launch(k, {size_t(W), size_t(H)}, local_size(ctx, {16, 4}), where);
 }
 
