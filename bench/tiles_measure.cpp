@@ -155,6 +155,8 @@ int main(int argc, char** argv) {
                   "%.0f MiB whole\n",
                   tiled.maxdisp(), mib(p.budget), p.tiles_x, p.tiles_y, p.tile_width, p.tile_height, p.context,
                   mib(p.tile_bytes), mib(p.untiled_bytes));
+      std::printf("SE means' pre-pass: %dx%d tiles, %d passes, %.0f MiB planned\n", p.means_tiles_x, p.means_tiles_y,
+                  p.means_passes, mib(p.means_bytes));
       timed_run(tiled, l, r);  // warm-up (kernel builds)
       const Timed t = timed_run(tiled, l, r);
       std::printf("tiled:   %.1f s, peak device memory %.0f MiB (library accounting)\n", t.s, mib(tiled.peak_device_bytes()));

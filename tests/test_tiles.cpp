@@ -113,10 +113,27 @@ std::vector<uint8_t> seam_band(const Model& m, const TilePlan& p, int w, int h) 
   return band;
 }
 
+// Elementwise |got - want| <= atol + rtol * |want| (a NaN on either side is a mismatch), the first
+// mismatch printed with its index.
+void check_close(const char* what, const std::vector<float>& got, const std::vector<float>& want, double atol,
+                 double rtol) {
+  const auto r = dvt::allclose(got, want, atol, rtol);
+  INFO(what << ": " << r.bad << " of " << got.size() << " beyond " << atol << " + " << rtol << " * |untiled|; max |diff| "
+            << r.max_abs << "; " << r.first);
+  CHECK(r.ok);
+}
+
+// The right view's disparity of the 2x1 lr-check case (the flipped pair's own tiling and pre-pass),
+// PoCL: mean 5.0e-6, max 9.5e-5.
+constexpr double RIGHT_MEAN_BAR = 1e-5, RIGHT_MAX_BAR = 2e-4;
+
 // Tiled vs untiled on one pair: disparity, depth branch, confidence; the seam band on its own.
+// `passes` >= 0: the SE means' pre-pass on the tiles' own layout with that many passes (the path of
+// pairs whose feature extraction does not fit the budget whole), else the default.
 struct Case {
   int tx, ty;
-  double mean_bar, max_bar, over1_bar, seam_bar, depth_bar, conf_bar;
+  double mean_bar, max_bar, seam_bar, depth_bar, conf_bar;
+  int passes = -1;
 };
 void check_case(const Pair& pr, const Case& c, bool lr_check) {
   const int w = pr.left.width, h = pr.left.height;
@@ -128,10 +145,16 @@ void check_case(const Pair& pr, const Case& c, bool lr_check) {
   const uint64_t budget = budget_for(whole, w, h, c.tx, c.ty);
   REQUIRE_MESSAGE(budget > 0, "no budget gives " << c.tx << "x" << c.ty << " tiles");
   Model m(opts(budget));
+  if (c.passes >= 0) ModelAccess::set_mean_passes(m, c.passes, false);
   const TilePlan p = m.tile_plan(w, h, ro);
   REQUIRE(p.tiles_x == c.tx);
   REQUIRE(p.tiles_y == c.ty);
   CHECK(p.tile_bytes <= budget);
+  // The SE means' pre-pass: the feature extraction of these small pairs fits whole (one exact pass).
+  CHECK(p.means_tiles_x == (c.passes >= 0 ? c.tx : 1));
+  CHECK(p.means_tiles_y == (c.passes >= 0 ? c.ty : 1));
+  CHECK(p.means_passes == (c.passes >= 0 ? c.passes : 1));
+  CHECK(p.means_bytes <= budget);
   const Outputs t = m.run(pr.left, pr.right, ro);
   // The library's own accounting: the peak of the tiled run stays within the budget.
   INFO("budget " << budget << ", tile plan " << p.tile_bytes << ", peak " << m.peak_device_bytes());
@@ -147,16 +170,13 @@ void check_case(const Pair& pr, const Case& c, bool lr_check) {
   MESSAGE(c.tx << "x" << c.ty << " tiles of " << p.tile_width << "x" << p.tile_height << ": disparity mean " << d.mean
                 << " px, max " << d.max << ", share > 1 px " << d.over1);
   CHECK(d.mean <= c.mean_bar);
-  CHECK(d.max <= c.max_bar);
-  CHECK(d.over1 <= c.over1_bar);
-  // Elementwise: |tiled - untiled| <= 1 px except a share of pixels (the first mismatch printed).
+  // Elementwise, every pixel (the first mismatch printed): the bar is absolute (the differences do
+  // not grow with the disparity), the relative term only float rounding.
   {
     std::vector<float> a, b;
     for (size_t i = 0; i < both.size(); ++i)
       if (both[i]) a.push_back(t.disparity[i]), b.push_back(u.disparity[i]);
-    const auto r = dvt::allclose(a, b, 1.0, 0.0, c.over1_bar);
-    INFO(r.bad << " of " << a.size() << " beyond 1 px; " << r.first);
-    CHECK(r.ok);
+    check_close("disparity", a, b, c.max_bar, 1e-6);
   }
   // The seams: the ramps themselves are no worse than the bar (no visible seam).
   const auto band = seam_band(m, p, w, h);
@@ -168,7 +188,7 @@ void check_case(const Pair& pr, const Case& c, bool lr_check) {
   // The other outputs, blended the same way.
   const Stats z = stats(t.depth_norm, u.depth_norm), cf = stats(t.confidence, u.confidence);
   MESSAGE("  depth_norm mean " << z.mean << " max " << z.max << "; confidence mean " << cf.mean << " max " << cf.max);
-  CHECK(z.max <= c.depth_bar);
+  check_close("depth_norm", t.depth_norm, u.depth_norm, c.depth_bar, 0.0);
   CHECK(cf.mean <= c.conf_bar);
   if (lr_check) {
     // Validity is not blended: it is recomputed from the blended disparities of both views, so it
@@ -177,10 +197,11 @@ void check_case(const Pair& pr, const Case& c, bool lr_check) {
     for (size_t i = 0; i < both.size(); ++i) differ += u.valid[i] != t.valid[i];
     const double share = double(differ) / double(both.size());
     MESSAGE("  lr-check masks differ at " << share * 100 << " % of pixels");
-    CHECK(share <= 0.006);  // measured 0.27 %
+    CHECK(share <= 1e-4);  // measured 0 (with each tile's own SE means: 0.27 %)
     const Stats dr = stats(t.disparity_right, u.disparity_right);
-    MESSAGE("  right view's disparity mean " << dr.mean << " px");
-    CHECK(dr.mean <= 0.045);  // measured 0.021 (the flipped pair's own tiling)
+    MESSAGE("  right view's disparity mean " << dr.mean << " px, max " << dr.max);
+    CHECK(dr.mean <= RIGHT_MEAN_BAR);  // the flipped pair's own tiling and pre-pass
+    check_close("right view's disparity", t.disparity_right, u.disparity_right, RIGHT_MAX_BAR, 1e-6);
   }
 }
 
@@ -278,25 +299,35 @@ TEST_CASE("tiles: a budget below the smallest tile is refused naming the budget 
   CHECK_THROWS_AS(m.tile_plan(448, 384), DeviceLimitError);
 }
 
-// Measured on PoCL (AMD EPYC, 2 cores; the bundled model, context 96, blend 32), each bar
-// about twice it: {tiles x, y, mean px, max px, share > 1 px, seam-band mean px, depth_norm max,
-// confidence mean}.
-//   2x1, 448x128 (tiles 384x128), lr-check: mean 0.0080, max 0.128, > 1 px 0, seam 0.0065,
-//        depth_norm max 2.7e-4, confidence mean 1.1e-3, lr-check masks differ at 0.27 % of pixels
-//   1x2, 160x384 (tiles 160x320): mean 0.041, max 3.58, > 1 px 1.02 %, seam 0.0070, depth 2.3e-4, conf 2.7e-3
-//   2x2, 448x384 (tiles 384x320): mean 0.029, max 4.47, > 1 px 0.51 %, seam 0.0177, depth 3.3e-4, conf 2.4e-3
-// (The error is mostly away from the seams: the squeeze-excitation means and the align-corners
-// upsampling differ per tile size, see src/model/tiling.cpp.)
+// Measured with exact tiles (the whole pair's SE means, the regressions at the frame's positions)
+// on PoCL 3.1 and Intel's CPU runtime (AMD EPYC, 2 cores; the bundled model, context 96, blend 32);
+// each bar about twice the larger: {tiles x, y, disparity mean px, disparity |diff| everywhere px,
+// seam-band mean px, depth_norm |diff| everywhere, confidence mean, passes}.
+//   2x1, 448x128 (tiles 384x128), lr-check: PoCL mean 4.6e-6, max 8.4e-5, seam 1.3e-5, depth_norm
+//        max 3.2e-8, confidence mean 2.4e-7; lr-check masks identical; right view mean 5.0e-6
+//   1x2, 160x384 (tiles 160x320): PoCL mean 8.2e-6, max 3.5e-4, seam 3.6e-5, depth 3.5e-8, conf 5.6e-7
+//   2x2, 448x384 (tiles 384x320): PoCL mean 1.7e-4, max 0.377, seam 5.9e-4, depth 3.4e-8, conf 1.1e-5
+// No pixel differs by 1 px. Before (each tile its own SE means and upsampling): 2x1 mean 0.0080, max
+// 0.128; 1x2 mean 0.041, max 3.58, 1.02 % > 1 px; 2x2 mean 0.029, max 4.47, 0.51 % > 1 px; depth_norm
+// max 2.3e-4..3.3e-4. What remains is the 3D aggregation's reach across a cut beyond the context.
 TEST_CASE("tiles: 2x1 tiles (a wide pair), with the left-right check, against the untiled run") {
-  check_case(motorcycle(150, 200, 448, 128), {2, 1, 0.016, 0.3, 0.001, 0.013, 6e-4, 2.5e-3}, true);
+  check_case(motorcycle(150, 200, 448, 128), {2, 1, 1e-5, 2e-4, 3e-5, 1e-7, 5e-7}, true);
 }
 
 TEST_CASE("tiles: 1x2 tiles (a tall pair) against the untiled run") {
-  check_case(motorcycle(300, 60, 160, 384), {1, 2, 0.08, 7.0, 0.02, 0.015, 5e-4, 5.5e-3}, false);
+  check_case(motorcycle(300, 60, 160, 384), {1, 2, 2e-5, 8e-4, 8e-5, 1e-7, 1.2e-6}, false);
 }
 
 TEST_CASE("tiles: 2x2 tiles against the untiled run") {
-  check_case(motorcycle(150, 60, 448, 384), {2, 2, 0.06, 9.0, 0.01, 0.036, 7e-4, 5e-3}, false);
+  check_case(motorcycle(150, 60, 448, 384), {2, 2, 4e-4, 0.8, 1.2e-3, 1e-7, 2.5e-5}, false);
+}
+
+// The pre-pass on the tiles' own 2x2 layout (as for a pair whose feature extraction does not fit the
+// budget whole): the first pass with each tile's own means, the second with the first's.
+// Not converged in the deep depth branch after two passes, hence the looser depth_norm bar.
+//   PoCL: mean 3.8e-4, max 0.384, seam 7.5e-4, depth_norm max 1.2e-5, confidence mean 2.7e-5
+TEST_CASE("tiles: 2x2 tiles, the SE means iterated over the tiles (2 passes), against the untiled run") {
+  check_case(motorcycle(150, 60, 448, 384), {2, 2, 8e-4, 0.8, 1.5e-3, 2.5e-5, 5.5e-5, 2}, false);
 }
 
 // A pair whose disparity exceeds the context, at maxdisp 192 in 2x1 tiles: stripes 48 px wide at
@@ -350,12 +381,13 @@ TEST_CASE("tiles: 110 / 170 px stripes at maxdisp 192 in 2x1 tiles (the maxdisp 
                           << median << " px, tiled vs untiled mean " << d.mean << " px, max " << d.max
                           << ", share > 1 px " << d.over1);
   // Measured (PoCL 3.1, AMD EPYC with AVX-512, 2026-12-25): untiled median |error| 0.70 px; tiled vs
-  // untiled mean 0.037 px, max 4.4, share > 1 px 1.03 % (the stripes' edges in the blend ramp). The
-  // planted defect (no lead: tiling::plan's x axis with lead 0) gave mean 0.74, max 40.2, 6.3 %.
+  // untiled mean 8.5e-4 px, max 0.263, none > 1 px (exact tiles; before: mean 0.037, max 4.4, 1.03 %
+  // > 1 px). The planted defect (no lead: tiling::plan's x axis with lead 0) gave mean 0.74, max
+  // 40.2, 6.3 % (with each tile's own SE means).
   CHECK(median <= 3.0f);  // the untiled run sees the stripes
-  CHECK(d.mean <= 0.075);
-  CHECK(d.max <= 9.0);
-  CHECK(d.over1 <= 0.021);
+  CHECK(d.mean <= 2e-3);
+  CHECK(d.max <= 0.6);
+  CHECK(d.over1 == 0.0);
 }
 
 // The command line: --max-memory parses sizes and refuses bad ones as a usage error (exit 2, the

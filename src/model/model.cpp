@@ -212,6 +212,31 @@ uint64_t budget_of(const Model::Impl& m) {
   return m.max_device_memory == 0 ? 0 : std::min(m.max_device_memory, m.ctx.limits().global_mem);
 }
 
+// The layout of the SE means' pre-pass (tiling.cpp, "Exact tiles") of a pair that runs as `tiles`:
+// the feature extraction alone needs a fraction of a whole run and no maxdisp lead, so its tiles are
+// larger, the whole frame when it fits the budget; `tiles` itself with Params::means_layout off.
+tiling::Layout means_layout(const Model::Impl& m, int Hp, int Wp, const tiling::Layout& tiles) {
+  if (!m.tile_params.means_layout) return tiles;
+  const uint64_t budget = budget_of(m), max_alloc = m.ctx.limits().max_alloc;
+  const tiling::NeedFn need = [&](int h, int w) {
+    return largest_buffer(m, h, w, false, true).first > max_alloc ? std::numeric_limits<uint64_t>::max()
+                                                                   : planned_bytes(m, h, w, false, true);
+  };
+  tiling::Layout l;
+  if (need(Hp, Wp) <= budget) {
+    tiling::make_axis(Wp, Wp, 0, m.tile_params, &l.x);
+    tiling::make_axis(Hp, Hp, 0, m.tile_params, &l.y);
+  } else if (!tiling::plan(Hp, Wp, 0, budget, need, m.tile_params, &l, nullptr)) {
+    return tiles;  // not reached: the features of `tiles` fit, since its whole runs do
+  }
+  l.context = m.tile_params.context;
+  return l;
+}
+
+// Passes of the pre-pass on layout `ml`: one over the whole frame computes its means exactly.
+int mean_passes(const Model::Impl& m, const tiling::Layout& ml) {
+  return ml.tiles() == 1 ? std::min(1, m.tile_params.mean_passes) : m.tile_params.mean_passes;
+}
 // How a padded Hp x Wp pair runs (one tile when it fits or when there is no budget); `info` gets the
 // public description. Throws DeviceLimitError when even the smallest tile exceeds the budget.
 tiling::Layout layout_for(const Model::Impl& m, int W, int H, int Hp, int Wp, bool want_prob, TilePlan* info) {
@@ -256,30 +281,17 @@ tiling::Layout layout_for(const Model::Impl& m, int W, int H, int Hp, int Wp, bo
     info->budget = budget;
     info->tile_bytes = l.tile_bytes;
     info->untiled_bytes = whole;
+    if (l.tiles() > 1) {
+      const tiling::Layout ml = means_layout(m, Hp, Wp, l);
+      info->means_tiles_x = ml.x.count();
+      info->means_tiles_y = ml.y.count();
+      info->means_passes = mean_passes(m, ml);
+      info->means_bytes = planned_bytes(m, ml.y.tile, ml.x.tile, false, true);
+    }
   }
   return l;
 }
 
-// The layout of the SE means' pre-pass (tiling.cpp, "Exact tiles") of a pair that runs as `tiles`:
-// the feature extraction alone needs a fraction of a whole run and no maxdisp lead, so its tiles are
-// larger, the whole frame when it fits the budget; `tiles` itself with Params::means_layout off.
-tiling::Layout means_layout(const Model::Impl& m, int Hp, int Wp, const tiling::Layout& tiles) {
-  if (!m.tile_params.means_layout) return tiles;
-  const uint64_t budget = budget_of(m), max_alloc = m.ctx.limits().max_alloc;
-  const tiling::NeedFn need = [&](int h, int w) {
-    return largest_buffer(m, h, w, false, true).first > max_alloc ? std::numeric_limits<uint64_t>::max()
-                                                                   : planned_bytes(m, h, w, false, true);
-  };
-  tiling::Layout l;
-  if (need(Hp, Wp) <= budget) {
-    tiling::make_axis(Wp, Wp, 0, m.tile_params, &l.x);
-    tiling::make_axis(Hp, Hp, 0, m.tile_params, &l.y);
-  } else if (!tiling::plan(Hp, Wp, 0, budget, need, m.tile_params, &l, nullptr)) {
-    return tiles;  // not reached: the features of `tiles` fit, since its whole runs do
-  }
-  l.context = m.tile_params.context;
-  return l;
-}
 }  // namespace
 
 uint64_t Model::memory_needed(int width, int height) const {
@@ -434,9 +446,7 @@ std::vector<float> frame_means(Model::Impl& m, const tiling::Layout& layout, con
                                const std::vector<float>& r, int W, int H, Outputs& out) {
   const int Hp = layout.y.length, Wp = layout.x.length;
   std::vector<float> means;
-  // One pass over the whole frame computes its means exactly.
-  const int passes = layout.tiles() == 1 ? std::min(1, m.tile_params.mean_passes) : m.tile_params.mean_passes;
-  for (int pass = 0; pass < passes; ++pass) {
+  for (int pass = 0; pass < mean_passes(m, layout); ++pass) {
     std::vector<double> sum(size_t(net::kSEChannels), 0.0);
     tiling::visit_tiles(layout, l, r,
                         [&](const std::vector<float>& tl, const std::vector<float>& tr, int th, int tw, int y0, int x0,
