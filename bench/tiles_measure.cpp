@@ -11,6 +11,7 @@
 //   --scale X  upscale both views by X (bilinear) first: a larger test pair from a small real one
 //   --crop X,Y,W,H  cut both views to that rectangle first (before --scale)
 //   --passes N  passes of the SE means' pre-pass (tiling::Params::mean_passes; 0: each tile its own)
+//   --no-warmup  time the first tiled run (kernel builds included) instead of a second one
 //   --tile-means  the pre-pass on the tiles' own layout (Params::means_layout off), not on its own
 // Uses the bundled model unless --weights; default maxdisp: the model's own.
 #include <algorithm>
@@ -60,7 +61,8 @@ double mib(uint64_t b) { return double(b) / double(1 << 20); }
 
 ImageRGB8 cut(const ImageRGB8& im, const std::vector<int>& c) {
   if (c.empty()) return im;
-  if (c.size() != 4 || c[0] < 0 || c[1] < 0 || c[2] < 32 || c[3] < 32 || c[0] + c[2] > im.width || c[1] + c[3] > im.height)
+  if (c.size() != 4 || c[0] < 0 || c[1] < 0 || c[2] < 32 || c[3] < 32 || c[0] + c[2] > im.width ||
+      c[1] + c[3] > im.height)
     throw cli::UsageError("--crop X,Y,W,H: a rectangle of at least 32x32 inside the image");
   ImageRGB8 out{c[2], c[3], std::vector<uint8_t>(size_t(c[2]) * c[3] * 3)};
   for (int y = 0; y < c[3]; ++y)
@@ -108,7 +110,7 @@ int main(int argc, char** argv) {
     std::vector<std::string> inputs;
     ModelOptions o;
     std::string budget_s, sweep_s, tiles_s = "2x2", crop_s;
-    bool untiled = true, own_layout = true;
+    bool untiled = true, own_layout = true, warmup = true;
     double scale = 1.0;
     int blend = -1, passes = -1;
     for (int i = 1; i < argc; ++i) {
@@ -129,6 +131,7 @@ int main(int argc, char** argv) {
       else if (a == "--passes") passes = cli::parse_int(a, val());
       else if (a == "--no-untiled") untiled = false;
       else if (a == "--tile-means") own_layout = false;
+      else if (a == "--no-warmup") warmup = false;
       else if (!a.empty() && a[0] == '-') throw cli::UsageError("unknown option " + a);
       else inputs.push_back(a);
     }
@@ -157,7 +160,8 @@ int main(int argc, char** argv) {
                   mib(p.tile_bytes), mib(p.untiled_bytes));
       std::printf("SE means' pre-pass: %dx%d tiles, %d passes, %.0f MiB planned\n", p.means_tiles_x, p.means_tiles_y,
                   p.means_passes, mib(p.means_bytes));
-      timed_run(tiled, l, r);  // warm-up (kernel builds)
+      std::fflush(stdout);
+      if (warmup) timed_run(tiled, l, r);  // warm-up (kernel builds)
       const Timed t = timed_run(tiled, l, r);
       std::printf("tiled:   %.1f s, peak device memory %.0f MiB (library accounting)\n", t.s, mib(tiled.peak_device_bytes()));
       if (untiled) {

@@ -118,8 +118,8 @@ std::vector<uint8_t> seam_band(const Model& m, const TilePlan& p, int w, int h) 
 void check_close(const char* what, const std::vector<float>& got, const std::vector<float>& want, double atol,
                  double rtol) {
   const auto r = dvt::allclose(got, want, atol, rtol);
-  INFO(what << ": " << r.bad << " of " << got.size() << " beyond " << atol << " + " << rtol << " * |untiled|; max |diff| "
-            << r.max_abs << "; " << r.first);
+  INFO(what << ": " << r.bad << " of " << got.size() << " beyond " << atol << " + " << rtol
+            << " * |untiled|; max |diff| " << r.max_abs << "; " << r.first);
   CHECK(r.ok);
 }
 

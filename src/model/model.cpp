@@ -407,7 +407,8 @@ tiling::Maps forward_padded(Model::Impl& m, const std::vector<float>& l, const s
   if (m.max_device_memory != 0) {
     // Under a budget a new size frees the old buffers and the ops' scratch first, so the peak is the
     // plan of the new size alone.
-    const std::string key = std::to_string(Hp) + "x" + std::to_string(Wp) + (want_prob ? "p" : "") + (feat_only ? "f" : "");
+    const std::string key =
+        std::to_string(Hp) + "x" + std::to_string(Wp) + (want_prob ? "p" : "") + (feat_only ? "f" : "");
     if (key != m.prepared) {
       m.ws.clear();
       ctx.release_scratch();

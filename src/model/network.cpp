@@ -227,7 +227,13 @@ struct Fwd {
     if (tile) {
       // The window at dw's resolution, the whole frame's pixels at it.
       const int f = a.left.dim(1) / dw.dim(1);
-      sf = {tile->given_means ? &a.se_given : nullptr, tile->share ? &a.se_share : nullptr, se_offset, tile->y0 / f, tile->y1 / f, tile->x0 / f, tile->x1 / f,
+      sf = {tile->given_means ? &a.se_given : nullptr,
+            tile->share ? &a.se_share : nullptr,
+            se_offset,
+            tile->y0 / f,
+            tile->y1 / f,
+            tile->x0 / f,
+            tile->x1 / f,
             double(tile->frame.height / f) * double(tile->frame.width / f)};
     }
     ops::squeeze_excite(ctx, dw, se, m.se, tile ? &sf : nullptr);  // {C*e}

@@ -12,16 +12,30 @@
 // with linear weights (a partition of unity), so no seam is left, only the small tile-to-tile
 // difference spread over the ramp.
 //
-// What cannot be made exact by any overlap: the squeeze-excitation blocks of the feature extractor
-// scale channels by the mean over the whole (tile) image, and the align-corners upsampling of the
-// disparity and depth regressions maps pixel centres by (n/4 - 1)/(n - 1), which depends on the
-// run's size. Both leave a small difference far from any cut; the context only bounds the rest.
+// Exact tiles. Two parts of the network see more than a neighbourhood: the squeeze-excitation (SE)
+// blocks of the feature extraction scale channels by a mean over the whole image, and the
+// regressions' align-corners upsampling maps pixel x to (n/4 - 1)/(n - 1) * x, which depends on the
+// run's size n. A tile takes both from the whole frame: (1) before the tiles run, a pre-pass of the
+// feature extraction alone computes the whole frame's SE means (every block's, in the order they
+// run: left view, depth branch, right view), and every tile's SE blocks take them instead of their
+// own (net::TileRun::given_means, ops::SEFrame). The feature extraction needs far less memory than a
+// whole run (no cost volumes), so the pre-pass usually runs on the whole frame: one pass, exact. When
+// even that exceeds the budget it runs on tiles of its own layout (no maxdisp lead), each tile adding
+// its share, the sums over a window; the windows partition the frame (share_window: cut in the
+// middle of each blend ramp, inside both kept regions). A block's share is exact when the blocks
+// before it had the frame's means, so the first pass (each tile with its own means) is exact for
+// the first block only, and each further pass, with the previous pass's means, for one block more:
+// Params::mean_passes (2) passes. (2) The regressions get the frame's size and the tile's origin
+// (ops::Frame): they sample at the positions and with the weights of the whole frame's upsampling,
+// bit for bit. What is left is the reach of the 3D aggregation across a cut beyond the context.
+// Measured (PoCL, the bundled model): the 2x1 tiles of 448x128 in tests/test_tiles.cpp differ from
+// the untiled run by 4.6e-6 px mean (was 0.0080 with each tile's own means and upsampling).
 //
 // The overlap. Params::context (96) comes from a sweep with bench/tiles_measure (--sweep): the
 // bundled model, a 512x256 Motorcycle crop, maxdisp 64, 2 tiles along x, tiled minus untiled
-// disparity over all pixels, mean / share > 1 px: context 0: 0.072 px / 0.98 %; 64: 0.039 / 0.58 %;
-// 96: 0.024 / 0.34 %; 128: 0.023 / 0.31 %. Beyond 96 the mean stays at the floor the two effects
-// above set, while each extra pixel of context widens every tile; README "Tiles" has the table.
+// disparity over all pixels, mean / share > 1 px, with each tile's own SE means and upsampling:
+// context 0: 0.072 px / 0.98 %; 64: 0.039 / 0.58 %; 96: 0.024 / 0.34 %; 128: 0.023 / 0.31 %;
+// README "Tiles" has the sweep with exact tiles.
 #include "model/tiling.hpp"
 
 #include <algorithm>
