@@ -11,6 +11,7 @@
 //   --scale X  upscale both views by X (bilinear) first: a larger test pair from a small real one
 //   --crop X,Y,W,H  cut both views to that rectangle first (before --scale)
 //   --passes N  passes of the SE means' pre-pass (tiling::Params::mean_passes; 0: each tile its own)
+//   --context C  the tiles' context (px) of a --budget run instead of the default
 //   --no-warmup  time the first tiled run (kernel builds included) instead of a second one
 //   --tile-means  the pre-pass on the tiles' own layout (Params::means_layout off), not on its own
 // Uses the bundled model unless --weights; default maxdisp: the model's own.
@@ -112,7 +113,7 @@ int main(int argc, char** argv) {
     std::string budget_s, sweep_s, tiles_s = "2x2", crop_s;
     bool untiled = true, own_layout = true, warmup = true;
     double scale = 1.0;
-    int blend = -1, passes = -1;
+    int blend = -1, passes = -1, context = -1;
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
       auto val = [&]() -> std::string {
@@ -132,6 +133,7 @@ int main(int argc, char** argv) {
       else if (a == "--no-untiled") untiled = false;
       else if (a == "--tile-means") own_layout = false;
       else if (a == "--no-warmup") warmup = false;
+      else if (a == "--context") context = cli::parse_int(a, val());
       else if (!a.empty() && a[0] == '-') throw cli::UsageError("unknown option " + a);
       else inputs.push_back(a);
     }
@@ -148,10 +150,10 @@ int main(int argc, char** argv) {
       o.max_device_memory = rt::parse_memory_size(budget_s, "--budget");
       Model tiled(o);
       if (passes >= 0 || !own_layout) ModelAccess::set_mean_passes(tiled, passes >= 0 ? passes : 2, own_layout);
-      if (blend >= 0) {
+      if (blend >= 0 || context >= 0) {
         int c = 0, b = 0;
         ModelAccess::tile_params(tiled, &c, &b);
-        ModelAccess::set_tile_params(tiled, c, blend);
+        ModelAccess::set_tile_params(tiled, context >= 0 ? context : c, blend >= 0 ? blend : b);
       }
       const TilePlan p = tiled.tile_plan(l.width, l.height);
       std::printf("maxdisp %d, budget %.0f MiB: %dx%d tiles of %dx%d (context %d px), planned %.0f MiB a tile, "
