@@ -1,10 +1,15 @@
 // Tiled inference under ModelOptions::max_device_memory (src/model/tiling.cpp, README "Tiles"): the
 // planner and the blend weights on the host, then the bundled model on pairs that fit whole, run with
 // budgets that force 2x1, 1x2 and 2x2 tiles, against the untiled run of the same model (the known
-// answer). Bars are about twice the difference measured with the bundled model on PoCL
-// (measured values beside them); a budget below the smallest tile is refused.
+// answer). Bars are about twice the difference measured with the bundled model on PoCL and Intel's
+// CPU runtime (measured values beside them); a budget below the smallest tile is refused.
 //
-// Can the bars fail? Planted defects, each tried once and reverted: (1) tiles without the maxdisp
+// Can the bars fail? Planted defects, each tried once and reverted. With exact tiles (2026-12-25,
+// PoCL): (a) the tiles' SE blocks on their own means instead of the whole pair's (model.cpp,
+// run_network: TileRun::given_means false): 2x1 disparity mean 4.6e-6 -> 0.0085 px, depth_norm max
+// 3.2e-8 -> 2.4e-4, lr-check masks 0 -> 0.24 % differ; 1x2 mean 8.2e-6 -> 0.023 px, max 3.5e-4 ->
+// 2.5 px: every case fails. (b) the tiles' regressions in their own frame (TileRun::frame left
+// empty): 2x1 mean 0.0044 px, 1x2 mean 0.025 px: fails. Before exact tiles: (1) tiles without the maxdisp
 // lead on the left (their right-view window missing its search range): not caught at maxdisp 64,
 // where the context (96 px) alone already covers the search range (left disparity mean 0.0080 ->
 // 0.0070 px, right view 0.021 -> 0.020); caught by the 110 / 170 px stripes case at maxdisp 192
