@@ -166,6 +166,7 @@ int main(int argc, char** argv) {
       if (warmup) timed_run(tiled, l, r);  // warm-up (kernel builds)
       const Timed t = timed_run(tiled, l, r);
       std::printf("tiled:   %.1f s, peak device memory %.0f MiB (library accounting)\n", t.s, mib(tiled.peak_device_bytes()));
+      for (const auto& [stage, ms] : t.out.stage_ms) std::printf("  %s: %.1f s\n", stage.c_str(), ms / 1000.0);
       if (untiled) {
         o.max_device_memory = 0;
         Model whole(o);
