@@ -9,6 +9,7 @@
 //       for each tile context (px): the largest budget (4 MiB steps) whose plan has at least the
 //       given tiles per axis, and the difference of that tiled run to the untiled one
 //   --scale X  upscale both views by X (bilinear) first: a larger test pair from a small real one
+//   --resize WxH  resize both views to exactly that size (bilinear) instead of --scale
 //   --crop X,Y,W,H  cut both views to that rectangle first (before --scale)
 //   --passes N  passes of the SE means' pre-pass (tiling::Params::mean_passes; 0: each tile its own)
 //   --context C  the tiles' context (px) of a --budget run instead of the default
@@ -71,9 +72,9 @@ ImageRGB8 cut(const ImageRGB8& im, const std::vector<int>& c) {
   return out;
 }
 
-ImageRGB8 upscale(const ImageRGB8& im, double f) {
-  if (f == 1.0) return im;
-  const int w = int(std::lround(im.width * f)), h = int(std::lround(im.height * f));
+ImageRGB8 upscale(const ImageRGB8& im, double f, int w = 0, int h = 0) {
+  if (f == 1.0 && w == 0) return im;
+  if (w == 0) w = int(std::lround(im.width * f)), h = int(std::lround(im.height * f));
   cv::Mat src(im.height, im.width, CV_8UC3, const_cast<uint8_t*>(im.data.data()));
   ImageRGB8 out{w, h, std::vector<uint8_t>(size_t(w) * h * 3)};
   cv::Mat dst(h, w, CV_8UC3, out.data.data());
@@ -110,7 +111,7 @@ int main(int argc, char** argv) {
   try {
     std::vector<std::string> inputs;
     ModelOptions o;
-    std::string budget_s, sweep_s, tiles_s = "2x2", crop_s;
+    std::string budget_s, sweep_s, tiles_s = "2x2", crop_s, resize_s;
     bool untiled = true, own_layout = true, warmup = true;
     double scale = 1.0;
     int blend = -1, passes = -1, context = -1;
@@ -129,6 +130,7 @@ int main(int argc, char** argv) {
       else if (a == "--blend") blend = cli::parse_int(a, val());
       else if (a == "--scale") scale = cli::parse_double(a, val());
       else if (a == "--crop") crop_s = val();
+      else if (a == "--resize") resize_s = val();
       else if (a == "--passes") passes = cli::parse_int(a, val());
       else if (a == "--no-untiled") untiled = false;
       else if (a == "--tile-means") own_layout = false;
@@ -141,8 +143,11 @@ int main(int argc, char** argv) {
       throw cli::UsageError("usage: tiles_measure LEFT RIGHT (--budget SIZE | --sweep C1,C2,...) [options]");
     if (o.weights.empty()) o.weights = cli::resolve_weights("");
     const std::vector<int> crop = crop_s.empty() ? std::vector<int>{} : int_list(crop_s, "--crop");
-    const ImageRGB8 l = upscale(cut(io::load_image_rgb8(inputs[0]), crop), scale);
-    const ImageRGB8 r = upscale(cut(io::load_image_rgb8(inputs[1]), crop), scale);
+    int rw = 0, rh = 0;
+    if (!resize_s.empty() && (std::sscanf(resize_s.c_str(), "%dx%d", &rw, &rh) != 2 || rw < 32 || rh < 32))
+      throw cli::UsageError("--resize " + resize_s + ": WxH, at least 32x32");
+    const ImageRGB8 l = upscale(cut(io::load_image_rgb8(inputs[0]), crop), scale, rw, rh);
+    const ImageRGB8 r = upscale(cut(io::load_image_rgb8(inputs[1]), crop), scale, rw, rh);
     std::printf("pair %s: %dx%d%s\n", inputs[0].c_str(), l.width, l.height,
                 scale != 1.0 ? (" (upscaled " + std::to_string(scale) + "x)").c_str() : "");
 
