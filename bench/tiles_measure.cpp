@@ -165,8 +165,9 @@ int main(int argc, char** argv) {
                   "%.0f MiB whole\n",
                   tiled.maxdisp(), mib(p.budget), p.tiles_x, p.tiles_y, p.tile_width, p.tile_height, p.context,
                   mib(p.tile_bytes), mib(p.untiled_bytes));
-      std::printf("SE means' pre-pass: %dx%d tiles, %d passes, %.0f MiB planned\n", p.means_tiles_x, p.means_tiles_y,
-                  p.means_passes, mib(p.means_bytes));
+      const ModelAccess::MeansPlan mp = ModelAccess::means_plan(tiled, l.width, l.height);
+      std::printf("SE means' pre-pass: %dx%d tiles, %d passes, %.0f MiB planned\n", mp.tiles_x, mp.tiles_y, mp.passes,
+                  mib(mp.bytes));
       std::fflush(stdout);
       if (warmup) timed_run(tiled, l, r);  // warm-up (kernel builds)
       const Timed t = timed_run(tiled, l, r);

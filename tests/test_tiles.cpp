@@ -156,10 +156,11 @@ void check_case(const Pair& pr, const Case& c, bool lr_check) {
   REQUIRE(p.tiles_y == c.ty);
   CHECK(p.tile_bytes <= budget);
   // The SE means' pre-pass: the feature extraction of these small pairs fits whole (one exact pass).
-  CHECK(p.means_tiles_x == (c.passes >= 0 ? c.tx : 1));
-  CHECK(p.means_tiles_y == (c.passes >= 0 ? c.ty : 1));
-  CHECK(p.means_passes == (c.passes >= 0 ? c.passes : 1));
-  CHECK(p.means_bytes <= budget);
+  const ModelAccess::MeansPlan mp = ModelAccess::means_plan(m, w, h, ro);
+  CHECK(mp.tiles_x == (c.passes >= 0 ? c.tx : 1));
+  CHECK(mp.tiles_y == (c.passes >= 0 ? c.ty : 1));
+  CHECK(mp.passes == (c.passes >= 0 ? c.passes : 1));
+  CHECK(mp.bytes <= budget);
   const Outputs t = m.run(pr.left, pr.right, ro);
   // The library's own accounting: the peak of the tiled run stays within the budget.
   INFO("budget " << budget << ", tile plan " << p.tile_bytes << ", peak " << m.peak_device_bytes());

@@ -134,9 +134,7 @@ int plan_cmd(const Args& a, const std::string& weights) {
     std::printf("%zu layers, %zu launches, %zu programs, %s of device memory planned", order.size(), p.launches.size(),
                 programs.size(), mib(p.device_bytes).c_str());
     if (p.tiles.tiled())
-      std::printf(", in %dx%d tiles of %dx%d (SE means from %dx%d tiles, %d passes)", p.tiles.tiles_x, p.tiles.tiles_y,
-                  p.tiles.tile_width, p.tiles.tile_height, p.tiles.means_tiles_x, p.tiles.means_tiles_y,
-                  p.tiles.means_passes);
+      std::printf(", in %dx%d tiles of %dx%d", p.tiles.tiles_x, p.tiles.tiles_y, p.tiles.tile_width, p.tiles.tile_height);
     std::printf("\n");
     for (const auto& name : order) {
       std::printf("%s\n", name.c_str());

@@ -36,12 +36,8 @@ std::string tile_plan_line(const Model& model, int width, int height, const RunO
     return s + "runs whole (" + mib(t.untiled_bytes) + " planned)";
   return s + std::to_string(t.tiles_x) + "x" + std::to_string(t.tiles_y) + " tiles of " + std::to_string(t.tile_width) +
          "x" + std::to_string(t.tile_height) + " (context " + std::to_string(t.context) + " px), " + mib(t.tile_bytes) +
-         " planned each, instead of " + mib(t.untiled_bytes) + " whole; SE means from " +
-         (t.means_tiles_x * t.means_tiles_y == 1
-              ? "the whole pair"
-              : std::to_string(t.means_tiles_x) + "x" + std::to_string(t.means_tiles_y) + " tiles, " +
-                    std::to_string(t.means_passes) + " passes") +
-         " (" + mib(t.means_bytes) + ")" + (ro.lr_check > 0 ? " (twice: the left-right check's right view too)" : "");
+         " planned each, instead of " + mib(t.untiled_bytes) + " whole" +
+         (ro.lr_check > 0 ? " (twice: the left-right check's right view too)" : "");
 }
 
 }  // namespace dvanet::cl_app

@@ -163,11 +163,6 @@ struct TilePlan {
   uint64_t budget = 0;                  // the budget in effect: min(max_device_memory, device memory); 0 = none
   uint64_t tile_bytes = 0;              // planned device memory of one tile's run, weights included
   uint64_t untiled_bytes = 0;           // planned device memory of the pair run whole (memory_needed)
-  // The pre-pass that gives every tile the whole pair's squeeze-excitation means (README "Tiles"):
-  // the feature extraction alone over means_tiles_x x means_tiles_y tiles (1 x 1: the whole pair,
-  // exact in one pass), means_passes times, means_bytes planned (weights included). 0s untiled.
-  int means_tiles_x = 0, means_tiles_y = 0, means_passes = 0;
-  uint64_t means_bytes = 0;
   bool tiled() const { return tiles_x * tiles_y > 1; }
 };
 

@@ -246,8 +246,7 @@ class Model:
 
     def tile_plan(self, width: int, height: int, probability: bool = False) -> Dict[str, Any]:
         """How run() runs a pair of this size under max_memory: tiles_x, tiles_y, tile_width,
-        tile_height, net_width, net_height, context, budget, tile_bytes, untiled_bytes, tiled, and the
-        squeeze-excitation means' pre-pass: means_tiles_x, means_tiles_y, means_passes, means_bytes.
+        tile_height, net_width, net_height, context, budget, tile_bytes, untiled_bytes, tiled.
         Raises DeviceLimitError when even the smallest tile does not fit the budget."""
         return self._m.tile_plan(int(width), int(height), bool(probability))
 

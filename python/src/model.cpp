@@ -355,10 +355,6 @@ void bind_model(nb::module_& m) {
              d["budget"] = t.budget;
              d["tile_bytes"] = t.tile_bytes;
              d["untiled_bytes"] = t.untiled_bytes;
-             d["means_tiles_x"] = t.means_tiles_x;
-             d["means_tiles_y"] = t.means_tiles_y;
-             d["means_passes"] = t.means_passes;
-             d["means_bytes"] = t.means_bytes;
              d["tiled"] = t.tiled();
              return d;
            },

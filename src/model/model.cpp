@@ -281,13 +281,6 @@ tiling::Layout layout_for(const Model::Impl& m, int W, int H, int Hp, int Wp, bo
     info->budget = budget;
     info->tile_bytes = l.tile_bytes;
     info->untiled_bytes = whole;
-    if (l.tiles() > 1) {
-      const tiling::Layout ml = means_layout(m, Hp, Wp, l);
-      info->means_tiles_x = ml.x.count();
-      info->means_tiles_y = ml.y.count();
-      info->means_passes = mean_passes(m, ml);
-      info->means_bytes = planned_bytes(m, ml.y.tile, ml.x.tile, false, true);
-    }
   }
   return l;
 }
@@ -307,6 +300,22 @@ TilePlan Model::tile_plan(int width, int height, const RunOptions& ro) const {
   TilePlan t;
   layout_for(*impl_, Ws, Hs, pad32(Hs), pad32(Ws), ro.probability, &t);
   return t;
+}
+
+ModelAccess::MeansPlan ModelAccess::means_plan(const Model& model, int width, int height, const RunOptions& run) {
+  const Model::Impl& m = *model.impl_;
+  model.tile_plan(width, height, run);  // the checks and the refusal of tile_plan
+  const int Ws = post::scaled_size(width, m.scale), Hs = post::scaled_size(height, m.scale);
+  const int Hp = pad32(Hs), Wp = pad32(Ws);
+  const tiling::Layout l = layout_for(m, Ws, Hs, Hp, Wp, run.probability, nullptr);
+  MeansPlan p;
+  if (l.tiles() == 1) return p;
+  const tiling::Layout ml = means_layout(m, Hp, Wp, l);
+  p.tiles_x = ml.x.count();
+  p.tiles_y = ml.y.count();
+  p.passes = mean_passes(m, ml);
+  p.bytes = planned_bytes(m, ml.y.tile, ml.x.tile, false, true);
+  return p;
 }
 
 namespace {

@@ -19,6 +19,15 @@ struct ModelAccess {
   // means_layout (false: the pre-pass on the tiles' own layout), for bench/tiles_measure --passes
   // and the tests of the iterated means.
   static void set_mean_passes(Model& model, int passes, bool own_layout = true);
+  // The SE means' pre-pass of a tiled pair (src/model/tiling.cpp, "Exact tiles"): its tiles along x
+  // and y (1 x 1: the whole pair, one exact pass), its passes and planned bytes (weights included);
+  // zeros when the pair runs whole. Internal: a field in the public TilePlan would change its layout
+  // (and RunPlan's), an ABI break (docs/architecture.md, "Compatibility rule").
+  struct MeansPlan {
+    int tiles_x = 0, tiles_y = 0, passes = 0;
+    uint64_t bytes = 0;
+  };
+  static MeansPlan means_plan(const Model& model, int width, int height, const RunOptions& run = {});
   // ModelOptions::max_device_memory of a built model (the sweep tries many budgets on one model).
   static void set_max_device_memory(Model& model, uint64_t bytes);
   // Launch records of the model's runs from now on while `on` (rt::Context::record_launches; the
