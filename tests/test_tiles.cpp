@@ -238,6 +238,22 @@ TEST_CASE("tiles: axis layouts and blend weights (host)") {
           CHECK(a.kept_hi(i, p.context) <= a.starts[size_t(i)] + T - (i + 1 < a.count() ? p.context : 0));
           if (i) CHECK(a.kept_hi(i - 1, p.context) - a.kept_lo(i, p.context) >= p.blend);
         }
+        // The SE means' share windows partition the axis at multiples of 16, each inside its tile's
+        // kept region (where the tile's features are the whole frame's).
+        int next = 0;
+        for (int i = 0; i < a.count(); ++i) {
+          int lo = 0, hi = 0;
+          tiling::share_window(a, i, p.context, &lo, &hi);
+          const int s0 = a.starts[size_t(i)];
+          INFO("share window of tile " << i << ": [" << lo + s0 << ", " << hi + s0 << ")");
+          CHECK(lo + s0 == next);
+          CHECK((lo + s0) % 16 == 0);
+          CHECK(lo + s0 >= a.kept_lo(i, p.context));
+          CHECK(hi + s0 <= a.kept_hi(i, p.context));
+          CHECK(hi > lo);
+          next = hi + s0;
+        }
+        CHECK(next == L);
         // The weights of all tiles sum to 1 at every sample, full and quarter resolution, and each
         // is 0 outside its tile's kept region.
         for (int f : {1, 4}) {
