@@ -329,9 +329,9 @@ TEST_CASE("tiles: a budget below the smallest tile is refused naming the budget 
 //        max 3.2e-8, confidence mean 2.4e-7; lr-check masks identical; right view mean 5.0e-6
 //   1x2, 160x384 (tiles 160x320): PoCL mean 8.2e-6, max 3.5e-4, seam 3.6e-5, depth 3.5e-8, conf 5.6e-7
 //   2x2, 448x384 (tiles 384x320): PoCL mean 1.7e-4, max 0.377, seam 5.9e-4, depth 3.4e-8, conf 1.1e-5
-// No pixel differs by 1 px. Before (each tile its own SE means and upsampling): 2x1 mean 0.0080, max
-// 0.128; 1x2 mean 0.041, max 3.58, 1.02 % > 1 px; 2x2 mean 0.029, max 4.47, 0.51 % > 1 px; depth_norm
-// max 2.3e-4..3.3e-4. What remains is the 3D aggregation's reach across a cut beyond the context.
+// Intel's runtime: the same to 2 digits (2x1 mean 4.56e-6, 2x2 max 0.377). No pixel differs by 1 px.
+// Before (each tile its own SE means and upsampling): 2x1 mean 0.0080, max 0.128; 1x2 mean 0.041,
+// max 3.58, 1.02 % > 1 px; 2x2 mean 0.029, max 4.47, 0.51 % > 1 px; depth_norm max 2.3e-4..3.3e-4. What remains is the 3D aggregation's reach across a cut beyond the context.
 TEST_CASE("tiles: 2x1 tiles (a wide pair), with the left-right check, against the untiled run") {
   check_case(motorcycle(150, 200, 448, 128), {2, 1, 1e-5, 2e-4, 3e-5, 1e-7, 5e-7}, true);
 }
