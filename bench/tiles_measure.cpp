@@ -154,7 +154,7 @@ int main(int argc, char** argv) {
     if (!budget_s.empty()) {
       o.max_device_memory = rt::parse_memory_size(budget_s, "--budget");
       Model tiled(o);
-      if (passes >= 0 || !own_layout) ModelAccess::set_mean_passes(tiled, passes >= 0 ? passes : 2, own_layout);
+      if (passes >= 0 || !own_layout) ModelAccess::set_mean_passes(tiled, passes >= 0 ? passes : 3, own_layout);
       if (blend >= 0 || context >= 0) {
         int c = 0, b = 0;
         ModelAccess::tile_params(tiled, &c, &b);
@@ -191,7 +191,7 @@ int main(int argc, char** argv) {
     int want_x = 2, want_y = 2;
     if (std::sscanf(tiles_s.c_str(), "%dx%d", &want_x, &want_y) != 2) throw cli::UsageError("--tiles " + tiles_s + ": XxY");
     Model whole(o);
-    if (passes >= 0 || !own_layout) ModelAccess::set_mean_passes(whole, passes >= 0 ? passes : 2, own_layout);
+    if (passes >= 0 || !own_layout) ModelAccess::set_mean_passes(whole, passes >= 0 ? passes : 3, own_layout);
     timed_run(whole, l, r);  // warm-up
     const Timed u = timed_run(whole, l, r);
     std::printf("maxdisp %d, untiled %.1f s, %.0f MiB planned\n", whole.maxdisp(), u.s, mib(whole.memory_needed(l.width, l.height)));

@@ -25,8 +25,9 @@
 // middle of each blend ramp, inside both kept regions). A block's share is exact when the blocks
 // before it had the frame's means, so the first pass (each tile with its own means) is exact for
 // the first block only, and each further pass, with the previous pass's means, for one block more:
-// Params::mean_passes (2) passes (the 1.4-megapixel pair of README "Tiles", SE means from 2x1 tiles:
-// 1 pass 0.0090 px mean difference to the untiled run, 2 passes 0.0017 px). (2) The regressions get the frame's size and the tile's origin
+// Params::mean_passes (3) passes (the 1.4-megapixel pair of README "Tiles", SE means from 2x1 tiles:
+// 1 pass 0.0090 px mean difference to the untiled run, 2 passes 0.0017 px, 3 passes 0.0004 px, each
+// pass about 5 % of the tiled run's time). (2) The regressions get the frame's size and the tile's origin
 // (ops::Frame): they sample at the positions and with the weights of the whole frame's upsampling,
 // bit for bit. What is left is the reach of the 3D aggregation across a cut beyond the context.
 // Measured (PoCL, the bundled model): the 2x1 tiles of 448x128 in tests/test_tiles.cpp differ from

@@ -26,7 +26,7 @@ struct Params {
   int blend = 32;
   // Passes of the feature extractor over all tiles that compute the whole frame's squeeze-excitation
   // means before the tiles run (tiling.cpp, "Exact tiles"); 0: each tile takes its own means.
-  int mean_passes = 2;
+  int mean_passes = 3;
   // The pre-pass on a layout of its own (the whole frame when its feature extraction fits the
   // budget: one exact pass); false: on the tiles' layout (the tests of the iterated means).
   bool means_layout = true;
