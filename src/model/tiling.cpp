@@ -12,16 +12,32 @@
 // with linear weights (a partition of unity), so no seam is left, only the small tile-to-tile
 // difference spread over the ramp.
 //
-// What cannot be made exact by any overlap: the squeeze-excitation blocks of the feature extractor
-// scale channels by the mean over the whole (tile) image, and the align-corners upsampling of the
-// disparity and depth regressions maps pixel centres by (n/4 - 1)/(n - 1), which depends on the
-// run's size. Both leave a small difference far from any cut; the context only bounds the rest.
+// Exact tiles. Two parts of the network see more than a neighbourhood: the squeeze-excitation (SE)
+// blocks of the feature extraction scale channels by a mean over the whole image, and the
+// regressions' align-corners upsampling maps pixel x to (n/4 - 1)/(n - 1) * x, which depends on the
+// run's size n. A tile takes both from the whole frame: (1) before the tiles run, a pre-pass of the
+// feature extraction alone computes the whole frame's SE means (every block's, in the order they
+// run: left view, depth branch, right view), and every tile's SE blocks take them instead of their
+// own (net::TileRun::given_means, ops::SEFrame). The feature extraction needs far less memory than a
+// whole run (no cost volumes), so the pre-pass usually runs on the whole frame: one pass, exact. When
+// even that exceeds the budget it runs on tiles of its own layout (no maxdisp lead), each tile adding
+// its share, the sums over a window; the windows partition the frame (share_window: cut in the
+// middle of each blend ramp, inside both kept regions). A block's share is exact when the blocks
+// before it had the frame's means, so the first pass (each tile with its own means) is exact for
+// the first block only, and each further pass, with the previous pass's means, for one block more:
+// Params::mean_passes (3) passes (the 1.4-megapixel pair of README "Tiles", SE means from 2x1 tiles:
+// 1 pass 0.0090 px mean difference to the untiled run, 2 passes 0.0017 px, 3 passes 0.0004 px, each
+// pass about 5 % of the tiled run's time). (2) The regressions get the frame's size and the tile's origin
+// (ops::Frame): they sample at the positions and with the weights of the whole frame's upsampling,
+// bit for bit. What is left is the reach of the 3D aggregation across a cut beyond the context.
+// Measured (PoCL, the bundled model): the 2x1 tiles of 448x128 in tests/test_tiles.cpp differ from
+// the untiled run by 4.6e-6 px mean (was 0.0080 with each tile's own means and upsampling).
 //
 // The overlap. Params::context (96) comes from a sweep with bench/tiles_measure (--sweep): the
 // bundled model, a 512x256 Motorcycle crop, maxdisp 64, 2 tiles along x, tiled minus untiled
-// disparity over all pixels, mean / share > 1 px: context 0: 0.072 px / 0.98 %; 64: 0.039 / 0.58 %;
-// 96: 0.024 / 0.34 %; 128: 0.023 / 0.31 %. Beyond 96 the mean stays at the floor the two effects
-// above set, while each extra pixel of context widens every tile; README "Tiles" has the table.
+// disparity over all pixels, mean / share > 1 px, with each tile's own SE means and upsampling:
+// context 0: 0.072 px / 0.98 %; 64: 0.039 / 0.58 %; 96: 0.024 / 0.34 %; 128: 0.023 / 0.31 %;
+// README "Tiles" has the sweep with exact tiles.
 #include "model/tiling.hpp"
 
 #include <algorithm>
@@ -151,7 +167,7 @@ Maps run_tiles(const Layout& l, const std::vector<float>& left, const std::vecto
     for (int i = 0; i < l.x.count(); ++i) {
       const int x0 = l.x.starts[size_t(i)];
       const auto wx = axis_weights(l.x, i, l.context, 1), wxq = axis_weights(l.x, i, l.context, 4);
-      const Maps t = run(crop(left, 3, H, W, y0, x0, th, tw), crop(right, 3, H, W, y0, x0, th, tw), th, tw);
+      const Maps t = run(crop(left, 3, H, W, y0, x0, th, tw), crop(right, 3, H, W, y0, x0, th, tw), th, tw, y0, x0);
       accumulate(out.disp, t.disp, 1, H, W, y0, x0, th, tw, wy, wx);
       accumulate(out.depth, t.depth, 1, H, W, y0, x0, th, tw, wy, wx);
       if (want_conf) accumulate(out.conf, t.conf, 1, H, W, y0, x0, th, tw, wy, wx);
@@ -160,6 +176,29 @@ Maps run_tiles(const Layout& l, const std::vector<float>& left, const std::vecto
     }
   }
   return out;
+}
+
+void share_window(const Axis& a, int i, int context, int* lo, int* hi) {
+  // The cut between tiles k - 1 and k: the middle of their blend ramp, rounded down to 16.
+  auto cut = [&](int k) {
+    if (k == 0) return 0;
+    if (k == a.count()) return a.length;
+    return (a.kept_lo(k, context) + a.kept_hi(k - 1, context)) / 2 / 16 * 16;
+  };
+  *lo = cut(i) - a.starts[size_t(i)];
+  *hi = cut(i + 1) - a.starts[size_t(i)];
+}
+
+void visit_tiles(const Layout& l, const std::vector<float>& left, const std::vector<float>& right, const ShareFn& fn) {
+  const int H = l.y.length, W = l.x.length, th = l.y.tile, tw = l.x.tile;
+  for (int j = 0; j < l.y.count(); ++j)
+    for (int i = 0; i < l.x.count(); ++i) {
+      const int y0 = l.y.starts[size_t(j)], x0 = l.x.starts[size_t(i)];
+      int wy0 = 0, wy1 = 0, wx0 = 0, wx1 = 0;
+      share_window(l.y, j, l.context, &wy0, &wy1);
+      share_window(l.x, i, l.context, &wx0, &wx1);
+      fn(crop(left, 3, H, W, y0, x0, th, tw), crop(right, 3, H, W, y0, x0, th, tw), th, tw, y0, x0, wy0, wy1, wx0, wx1);
+    }
 }
 
 std::string describe(const Layout& l) {
