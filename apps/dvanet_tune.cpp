@@ -213,7 +213,7 @@ int main(int argc, char** argv) {
           ops::conv3d(ctx, tin, tmid, cw, ops::Act::ReLU);
           ops::deconv3d(ctx, tmid, tup, dw, ops::Act::ReLU);
         });
-        const auto eff = ops::detail3d::conv3d_tile(ctx, 64, false);
+        const ops::DirectPlan& eff = cw.plan.direct;  // the tile the layer was packed for and ran
         std::printf("  %-8s %2dx%-2d %9.2f ms\n", cob ? "" : "default", eff.cob, eff.xb, ms);
         if (!cob) def_ms = ms;
         if (ms < best_ms) {

@@ -224,10 +224,11 @@ TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identi
   const auto w = dvt::randn(size_t(cout) * cin * 27, 3201, 0.2f);
   auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
   for (int s : {1, 2}) {
-    auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
     const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
     auto run = [&](rt::Conv3dMap map) {
       dvt::ScopedOps m([map](rt::OpSettings& o) { o.conv3d_map = map; });
+      // Uploaded under the mapping: the weights carry the plan resolved then (ops/conv3d_plan.hpp).
+      const auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
       auto tout = ctx.tensor(shape, "out");
       ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);
       return ctx.to_host(tout);
@@ -282,7 +283,6 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
   const auto w = dvt::randn(size_t(cout) * cin * 27, 3501, 0.2f);
   auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
   for (int s : {1, 2}) {
-    auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
     const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
     auto run = [&](rt::Conv3dMap map, rt::Toggle stage) {
       dvt::ScopedOps m([map, stage](rt::OpSettings& o) {
@@ -290,6 +290,7 @@ TEST_CASE("conv3d direct kernel, interleaved mapping: staging off and on, work-g
         o.conv3d_map = map;
         o.conv3d_stage = stage;
       });
+      const auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");  // planned under these settings
       auto tout = ctx.tensor(shape, "out");
       ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);
       return ctx.to_host(tout);
@@ -419,34 +420,52 @@ TEST_CASE("conv3d CLBlast path: PyTorch fixture, in-place residual, weights with
   const auto in = dvt::randn(size_t(cin) * D * H * W, 1400);
   const auto w = dvt::randn(size_t(cout) * cin * 27, 1401, 0.2f);
   const auto res = dvt::randn(size_t(cout) * D * H * W, 1402);
-  auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "inplace");
   auto tin = ctx.from_host(in, {cin, D, H, W}, "in");
   {
-    // residual == out: the GEMM would overwrite the residual, so this call keeps the direct kernel.
+    // residual == out: the GEMM would overwrite the residual, so this call of a CLBlast-route layer
+    // keeps the direct kernel.
     Conv3dPathGuard path(rt::Conv3dPath::CLBlast);
+    auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "inplace");
+    REQUIRE(cw.plan.route == ops::Conv3dRoute::CLBlast);
     auto tout = ctx.from_host(res, {cout, D, H, W}, "out");
     ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
+    CHECK(ctx.last_launch().find("bias_act") == std::string::npos);
     int Do, Ho, Wo;
     const auto ref = conv3d_ref(in, cin, D, H, W, w, {}, cout, 3, 1, Act::ReLU, &res, Do, Ho, Wo);
     DVT_CHECK_CLOSE(ctx.to_host(tout), ref, 2e-5, 1e-4);
   }
   {
-    // Weights uploaded under another path hold only the packed layout (no unused PyTorch copy): the
-    // CLBlast path refuses them, naming the layer, instead of reading past the buffer.
+    // The plan is resolved at upload and travels with the weights: weights uploaded under the
+    // direct path hold only the packed layout (no unused PyTorch copy) and run the direct kernel
+    // under a later CLBlast setting, bit for bit as before it; weights whose plan asks for the GEMM
+    // without holding its copy are refused, naming the layer, instead of reading past the buffer.
     auto packed = [&] {
       Conv3dPathGuard direct(rt::Conv3dPath::Direct);
       return ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "packed only");
     }();
+    CHECK(packed.plan.route == ops::Conv3dRoute::Direct);
+    CHECK_FALSE(packed.plan.gemm_copy);
+    auto t_direct = ctx.tensor({cout, D, H, W}, "out");
+    ops::conv3d(ctx, tin, t_direct, packed, Act::None);
+    const auto direct_out = ctx.to_host(t_direct);
     Conv3dPathGuard path(rt::Conv3dPath::CLBlast);
     auto tout = ctx.tensor({cout, D, H, W}, "out");
+    ops::conv3d(ctx, tin, tout, packed, Act::None);
+    CHECK(ctx.last_launch().find("bias_act") == std::string::npos);
+    CHECK(ctx.to_host(tout) == direct_out);
+    const size_t packed_bytes = packed.weight.bytes();
+    ops::ConvWeights forged = std::move(packed);
+    forged.plan.route = ops::Conv3dRoute::CLBlast;
+    forged.plan.gemm_copy = true;
     try {
-      ops::conv3d(ctx, tin, tout, packed, Act::None);
+      ops::conv3d(ctx, tin, tout, forged, Act::None);
       FAIL("no exception");
     } catch (const dvanet::InputError& e) {
       CHECK(std::string(e.what()).find("packed only") != std::string::npos);
     }
     const auto with_copy = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "with copy");
-    CHECK(with_copy.weight.bytes() == packed.weight.bytes() + size_t(cout) * cin * 27 * sizeof(float));
+    CHECK(with_copy.plan.route == ops::Conv3dRoute::CLBlast);
+    CHECK(with_copy.weight.bytes() == packed_bytes + size_t(cout) * cin * 27 * sizeof(float));
   }
   {
     // Not a path (the environment's spelling, DVANET_CONV3D=gemm, is refused by rt::settings_for,
@@ -505,9 +524,13 @@ TEST_CASE("conv3d Winograd path: in-place residual, PyTorch fixtures, determinis
   ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
   CHECK(ctx.to_host(tout) == first);
   // The default really is the Winograd kernel: its roundings differ from the direct kernel's.
+  CHECK(cw.plan.route == ops::Conv3dRoute::Winograd);
   Conv3dPathGuard path(rt::Conv3dPath::Direct);
+  const auto cw_direct = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, 1, "inplace");  // planned direct
+  CHECK(cw_direct.plan.route == ops::Conv3dRoute::Direct);
+  CHECK_FALSE(cw_direct.wino);  // no Winograd weights on the direct route
   ctx.upload(tout.buf, res.data(), res.size() * sizeof(float), "out");
-  ops::conv3d(ctx, tin, tout, cw, Act::ReLU, &tout);
+  ops::conv3d(ctx, tin, tout, cw_direct, Act::ReLU, &tout);
   const auto direct = ctx.to_host(tout);
   DVT_CHECK_CLOSE(direct, ref, 2e-5, 1e-4);
   CHECK(direct != first);
@@ -550,13 +573,15 @@ TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial ch
     int Do, Ho, Wo;
     const auto ref = conv3d_ref(in, c.cin, c.D, c.H, c.W, w, b, c.cout, 3, 1, c.act, c.residual ? &res : nullptr, Do, Ho, Wo);
     auto cw = ops::conv3d_weights(ctx, w, b, c.cout, c.cin, 3, 1, "test.smalllocal");
-    REQUIRE(cw.wino_m == 2);
+    REQUIRE(cw.plan.wino.m == 2);
     auto tin = ctx.from_host(in, {c.cin, c.D, c.H, c.W}, "in");
     rt::Tensor tres;
     if (c.residual) tres = ctx.from_host(res, shape, "res");
+    // Each run uploads the weights again, so that they are planned under the limit set then.
     auto run = [&] {
+      const auto cwr = ops::conv3d_weights(ctx, w, b, c.cout, c.cin, 3, 1, "test.smalllocal");
       auto tout = ctx.tensor(shape, "out");
-      ops::conv3d(ctx, tin, tout, cw, c.act, c.residual ? &tres : nullptr);
+      ops::conv3d(ctx, tin, tout, cwr, c.act, c.residual ? &tres : nullptr);
       return ctx.to_host(tout);
     };
     INFO("cin " << c.cin << " cout " << c.cout << " in " << c.D << "x" << c.H << "x" << c.W);
@@ -568,7 +593,7 @@ TEST_CASE("conv3d Winograd F(2) chunked (local memory 32 KB / 48 KB): partial ch
     // Where the whole block (64 x 4 x (cin + cout padded) floats) fits the device's local memory less
     // 1 KB (PoCL: always; Intel's 256 KB: not at 128 -> 128, where even the uncapped run is chunked),
     // the whole-block kernel runs, and the chunks must equal it (below).
-    const int cob = cw.wino_cob, coutp = (c.cout + cob - 1) / cob * cob;
+    const int cob = cw.plan.wino.cob, coutp = (c.cout + cob - 1) / cob * cob;
     const uint64_t lm = ctx.limits().local_mem;
     const bool whole_fits = uint64_t(64) * 4 * uint64_t(c.cin + coutp) * 4 + 1024 <= lm;
     const bool whole_ran = ctx.last_launch().find("chunked") == std::string::npos;
@@ -619,7 +644,7 @@ TEST_CASE("conv3d Winograd F(4) (winograd_m = 4): odd shapes, activations, resid
   run_case({16, 20, 3, 7, 13, 3, 1, Act::SiLU, true}, 3403, k);
   auto& ctx = dvt::ctx();
   auto cw = ops::conv3d_weights(ctx, dvt::randn(size_t(32) * 32 * 27, 3500), {}, 32, 32, 3, 1, "m4");
-  if (ctx.limits().local_mem >= 230000) CHECK(cw.wino_m == 4);
+  if (ctx.limits().local_mem >= 230000) CHECK(cw.plan.wino.m == 4);
   rt::OpSettings bad = ctx.settings().ops;
   bad.winograd_m = 3;
   CHECK_THROWS_AS(ctx.set_op_settings(bad), dvanet::InputError);
@@ -671,8 +696,9 @@ TEST_CASE("conv3d Winograd cpu and gpu layouts: bit-identical, F(2) and F(4), od
       const auto ref = conv3d_ref(in, sh.cin, sh.D, sh.H, sh.W, w, b, sh.cout, 3, 1, act, &res, Do, Ho, Wo);
       auto run = [&](rt::WinogradLayout layout) {
         dvt::ScopedOps lg([layout](rt::OpSettings& o) { o.winograd_layout = layout; });
+        const auto cwl = ops::conv3d_weights(ctx, w, b, sh.cout, sh.cin, 3, 1, "layout");  // planned with `layout`
         auto tout = ctx.from_host(res, {sh.cout, sh.D, sh.H, sh.W}, "out");
-        ops::conv3d(ctx, tin, tout, cw, act, &tout);
+        ops::conv3d(ctx, tin, tout, cwl, act, &tout);
         return ctx.to_host(tout);
       };
       const auto cpu = run(rt::WinogradLayout::Cpu);
@@ -682,8 +708,8 @@ TEST_CASE("conv3d Winograd cpu and gpu layouts: bit-identical, F(2) and F(4), od
       // The chunked kernel (small local memories) has one layout only.
       if (whole && act != Act::SiLU && act != Act::Sigmoid) CHECK(cpu == gpu);
       if (whole) CHECK(ctx.last_launch().find("winograd F(") != std::string::npos);
-      DVT_CHECK_CLOSE(gpu, ref, cw.wino_m == 4 ? 2e-5 + 1.5e-4 * std::sqrt(dvt_mean_sq(ref)) : 2e-5, 1e-4);
-      DVT_CHECK_CLOSE(cpu, ref, cw.wino_m == 4 ? 2e-5 + 1.5e-4 * std::sqrt(dvt_mean_sq(ref)) : 2e-5, 1e-4);
+      DVT_CHECK_CLOSE(gpu, ref, cw.plan.wino.m == 4 ? 2e-5 + 1.5e-4 * std::sqrt(dvt_mean_sq(ref)) : 2e-5, 1e-4);
+      DVT_CHECK_CLOSE(cpu, ref, cw.plan.wino.m == 4 ? 2e-5 + 1.5e-4 * std::sqrt(dvt_mean_sq(ref)) : 2e-5, 1e-4);
     }
   rt::OpSettings bad = ctx.settings().ops;
   bad.winograd_layout = rt::WinogradLayout(3);

@@ -345,7 +345,9 @@ TEST_CASE("fp16: a layer refuses tensors of the other precision, and the CLBlast
   CHECK_THROWS_AS(ops::deconv3d(ctx, f16, big, dw, Act::None), dvanet::InputError);
   {
     dvt::ScopedOps clb(ctx, [](rt::OpSettings& o) { o.conv3d_path = dvanet::Conv3dPath::CLBlast; });
-    const std::string c = dvt::error_of([&] { ops::conv3d(ctx, f16, out16, cw, Act::None); });
+    const auto cwc = ops::conv3d_weights(ctx, w, b, 4, 4, 3, 1, "test.fp16.clblast");  // planned on that route
+    REQUIRE(cwc.plan.route == ops::Conv3dRoute::CLBlast);
+    const std::string c = dvt::error_of([&] { ops::conv3d(ctx, f16, out16, cwc, Act::None); });
     CHECK(c.find("clblast") != std::string::npos);
     CHECK(c.find("fp16") != std::string::npos);
   }

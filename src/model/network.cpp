@@ -196,7 +196,7 @@ struct Fwd {
     // The cost of the path the op took (Winograd tile m, or 0), not a second guess of it.
     const int m = ops::conv3d(ctx, in, out, w, act, res);
     tally(w.name, cost::conv3d(w.cin, w.cout, w.k, in.dim(1), in.dim(2), in.dim(3), out.dim(1), out.dim(2), out.dim(3),
-                               res, m, w.wino_cob));
+                               res, m, w.plan.wino.cob));
   }
   // ConvTranspose3d k3 s2: {cin,D,H,W} -> {cout,2D,2H,2W}; res may be `out` (accumulated in place).
   void deconv(const Tensor& in, Tensor& out, const ops::ConvWeights& w, Act act, const Tensor* res) {

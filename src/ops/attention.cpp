@@ -31,12 +31,13 @@ AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& q
   w.c = c;
   w.heads = heads;
   w.name = name;
-  const auto tq = detail3d::conv3d_tile(ctx, 3 * c, false);
-  const auto tf = detail3d::conv3d_tile(ctx, c, false);
+  w.qkv_plan = detail3d::plan_direct3d(ctx, 3 * c, 1, 1, "");
+  w.final_plan = detail3d::plan_direct3d(ctx, c, 1, 1, "");
   w.half = weights_half(ctx);
-  w.qkv_w = ctx.upload_values(detail3d::conv3d_pack(qkv_w, 3 * c, c, 1, tq.cob, false), w.half, name + ".qkv_3d.weight");
+  w.qkv_w = ctx.upload_values(detail3d::conv3d_pack(qkv_w, 3 * c, c, 1, w.qkv_plan.cob, false), w.half,
+                              name + ".qkv_3d.weight");
   w.qkv_b = upload_floats(ctx, qkv_b, name + ".qkv_3d.bias");
-  w.final_w = ctx.upload_values(detail3d::conv3d_pack(final_w, c, c, 1, tf.cob, false), w.half, name + ".final1x1.weight");
+  w.final_w = ctx.upload_values(detail3d::conv3d_pack(final_w, c, c, 1, w.final_plan.cob, false), w.half, name + ".final1x1.weight");
   w.final_b = upload_floats(ctx, final_b, name + ".final1x1.bias");
   return w;
 }
@@ -69,7 +70,7 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   }
   const rt::Buffer& qkv = ctx.scratch("attention.qkv", size_t(3) * C * D * Hp * Wp * es);
   detail3d::conv3d_run(ctx, in.mem(), C, D, H, W, qkv.get(), 3 * C, D, Hp, Wp, w.qkv_w, w.qkv_b, 1, 1, Act::None,
-                     nullptr, where + " qkv_3d", "", w.half);
+                     nullptr, where + " qkv_3d", w.qkv_plan, w.half);
 
   const rt::Buffer& att = ctx.scratch("attention.heads", size_t(C) * D * H * W * es);
   // The window in local memory where the device class takes it (GPUs; CPUs: no barrier, cl/attention.cl).
@@ -81,7 +82,7 @@ void attention_block(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, co
   ctx.launch(k, {nwin * 64, size_t(w.heads)}, {64, 1}, where + " windows");
 
   detail3d::conv3d_run(ctx, att.get(), C, D, H, W, out.mem(), C, D, H, W, w.final_w, w.final_b, 1, 1, Act::None,
-                     nullptr, where + " final1x1", "", w.half);
+                     nullptr, where + " final1x1", w.final_plan, w.half);
 }
 
 }  // namespace dvanet::ops

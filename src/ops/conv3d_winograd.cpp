@@ -85,17 +85,29 @@ static bool wino_cpu_layout(const rt::Context& ctx, int m) {
   return m == 4 ? defaults(ctx).wino_cpu_layout_f4 : defaults(ctx).wino_cpu_layout_f2;
 }
 
-int wino_cob(const rt::Context& ctx, int cout) {
+WinoPlan wino_plan(const rt::Context& ctx, int cin, int cout, int want, bool chunked) {
+  WinoPlan p;
   const int wide = defaults(ctx).wino_cob_wide;
-  return cout >= wide ? wide : 4;
-}
-
-int wino_m(const rt::Context& ctx, int cin, int cout, int cob, int want) {
+  p.cob = cout >= wide ? wide : 4;
+  p.lws = lws_for(ctx);
+  if (p.lws < 1) return {};
   const uint64_t avail = local_avail(ctx);
-  if (wino_local_bytes(want, cin, cout, cob) <= avail) return want;
-  if (want == 4 && wino_local_bytes(2, cin, cout, cob) <= avail) return 2;  // F(4) too big: F(2)
-  if (wino_chunks(lws_for(ctx), cob, cin, cout, avail).kc) return 2;      // F(2), chunked
-  return 0;
+  if (wino_local_bytes(want, cin, cout, p.cob) <= avail)
+    p.m = want;
+  else if (wino_local_bytes(2, cin, cout, p.cob) <= avail)
+    p.m = 2;  // F(4) too big: F(2)
+  else if (wino_chunks(p.lws, p.cob, cin, cout, avail).kc)
+    p.m = 2;  // F(2), chunked
+  else
+    return {};
+  p.chunked = wino_local_bytes(p.m, cin, cout, p.cob) > avail || (chunked && p.m == 2);
+  if (p.chunked) {
+    const Chunks ch = wino_chunks(p.lws, p.cob, cin, cout, avail);
+    p.cc = ch.cc;
+    p.kc = ch.kc;
+  }
+  p.cpu_layout = !p.chunked && wino_cpu_layout(ctx, p.m);
+  return p;
 }
 
 std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin, int cob, int m) {
@@ -144,53 +156,52 @@ std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin
 }
 
 bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
-                     const rt::Tensor* residual, const std::string& where, bool chunked) {
-  if (!w.wino || w.k != 3 || w.stride != 1 || (w.wino_m != 2 && w.wino_m != 4)) return false;
-  const int cob = w.wino_cob, m = w.wino_m;
+                     const rt::Tensor* residual, const std::string& where) {
+  const WinoPlan& p = w.plan.wino;
+  if (!w.wino || w.k != 3 || w.stride != 1 || (p.m != 2 && p.m != 4)) return false;
+  const int cob = p.cob, m = p.m;
   const int D = in.dim(1), H = in.dim(2), W = in.dim(3);
-  int lws = lws_for(ctx);
-  if (lws < 1) return false;
-  const uint64_t avail = local_avail(ctx);
-  const size_t bytes = wino_local_bytes(m, w.cin, w.cout, cob);
-  const bool whole = bytes <= avail && !(chunked && m == 2);
   const size_t npos = size_t(m + 2) * (m + 2) * (m + 2);
   const size_t ncb = size_t((w.cout + cob - 1) / cob);
   const size_t es = sizeof(float);  // U is float32 in both precisions (cl/conv3d_winograd.cl)
   if (w.wino.bytes() != npos * ncb * cob * w.cin * es)
     throw InputError(where + ": Winograd weight buffer has " + std::to_string(w.wino.bytes()) + " bytes, expected " +
                      std::to_string(npos * ncb * cob * w.cin * es));
-  const bool cpu_layout = whole && wino_cpu_layout(ctx, m);
   // The kernels loop over their work with stride LWS, so any work-group size is correct. A driver
   // may allow a compiled kernel fewer work-items than the device's maximum (Mesa's rusticl: 32 for
   // the chunked kernel; GPU drivers by register use): the kernel is then built again for the
-  // largest power of two it allows, rather than the layer leaving Winograd.
-  Chunks ch;
+  // largest power of two it allows (the chunks fitted to it), rather than the layer leaving Winograd.
+  int lws = p.lws;
+  Chunks ch{p.cc, p.kc};
   cl_kernel kern = nullptr;
   for (;;) {
-    ch = whole || m != 2 ? Chunks{} : wino_chunks(lws, cob, w.cin, w.cout, avail);
-    if (!whole && !ch.kc) return false;
     std::ostringstream opt;
     opt << "-DWM=" << m << " -DCOB=" << cob << " -DLWS=" << lws << half_opt(w.half);
-    if (cpu_layout) opt << " -DCH_OUT=1 -DIN4=1";
-    if (!whole) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
-    if (!whole && ctx.limits().sub_group) opt << " -DREQD_SG=" << ctx.limits().sub_group;
-    kern = ctx.kernel("conv3d_winograd", whole ? "conv3d_wino" : "conv3d_wino_chunked", opt.str());
+    if (p.cpu_layout) opt << " -DCH_OUT=1 -DIN4=1";
+    if (p.chunked) opt << " -DCC=" << ch.cc << " -DKC=" << ch.kc;
+    if (p.chunked && ctx.limits().sub_group) opt << " -DREQD_SG=" << ctx.limits().sub_group;
+    kern = ctx.kernel("conv3d_winograd", p.chunked ? "conv3d_wino_chunked" : "conv3d_wino", opt.str());
     const size_t kwg = ctx.kernel_work_group(kern, where);
     if (!kwg || kwg >= size_t(lws)) break;
     int narrower = 1;
     while (size_t(narrower) * 2 <= kwg) narrower *= 2;
     if (narrower < 16) return false;  // too narrow to be worth it: the direct path
     lws = narrower;
+    if (p.chunked) {
+      ch = wino_chunks(lws, cob, w.cin, w.cout, local_avail(ctx));
+      if (!ch.kc) return false;
+    }
   }
-  const size_t vbytes = npos * 4 * size_t(whole ? w.cin : ch.cc) * sizeof(float);
-  const size_t mbytes = whole ? bytes - vbytes : npos * 4 * size_t(ch.kc) * sizeof(float);
+  const size_t vbytes = npos * 4 * size_t(p.chunked ? ch.cc : w.cin) * sizeof(float);
+  const size_t mbytes = p.chunked ? npos * 4 * size_t(ch.kc) * sizeof(float)
+                                  : wino_local_bytes(m, w.cin, w.cout, cob) - vbytes;
   rt::set_args(kern, where.c_str(), in, w.wino, w.bias, residual ? residual->mem() : out.mem(), out,
                rt::LocalMem{vbytes}, rt::LocalMem{mbytes}, w.cin, D, H, W, w.cout, act_code(act),
                residual ? 1 : 0);
   const size_t ntx = size_t((W + m - 1) / m), nty = size_t((H + m - 1) / m), ntz = size_t((D + m - 1) / m);
   const size_t groups_x = (ntx + 3) / 4;
   ctx.launch(kern, {groups_x * size_t(lws), nty, ntz}, {size_t(lws), 1, 1},
-             where + " winograd F(" + std::to_string(m) + ")" + (whole ? cpu_layout ? " cpu layout" : "" : " chunked"));
+             where + " winograd F(" + std::to_string(m) + ")" + (p.chunked ? " chunked" : p.cpu_layout ? " cpu layout" : ""));
   return true;
 }
 

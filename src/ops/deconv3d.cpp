@@ -1,7 +1,7 @@
 // deconv3d: ConvTranspose3d k3 s2 p1 output_padding 1 as a deterministic gather over the output's
 // parity classes (cl/deconv3d.cl), tiled like conv3d (see conv3d.cpp) with an even number of x
-// positions per work-item; the per-layer table's `layer deconv3d` entry sets the tile of one layer
-// (its only path is this kernel). Work-groups: conv3d_local (CPUs: 8 x-tiles of a row; GPUs: up to 32
+// positions per work-item (the layer's plan: detail3d::plan_deconv3d; the per-layer table's `layer
+// deconv3d` entry sets the tile of one layer, its only path is this kernel). Work-groups: conv3d_local (CPUs: 8 x-tiles of a row; GPUs: up to 32
 // x-tiles of a row x rows, fitted to the device), so a GPU work-group's x axis lies in one output row
 // and all its work-items take the same parity-class copy of the loop.
 #include <sstream>
@@ -24,20 +24,6 @@ std::vector<float> deconv3d_pack(const std::vector<float>& w, int cout, int cin,
   return p;
 }
 
-// The tile of a deconv3d layer: the settings' override (OpSettings::conv3d_cob/xb) or the layer's entry
-// of the per-layer table as for conv3d (detail3d::conv3d_tile), else this kernel's own default: on
-// CPUs 8 channels x 8 positions (PoCL and Intel, AMD EPYC, 2026-12-22: 64->32 and 128->64 at
-// 256x512/192, 47-61 GFLOP per CPU-second vs 41-57 for conv3d's 16 x 4; bench/RESULTS.md), on GPUs
-// conv3d's (8 x 4, or narrower below 8 channels). The conv3d tile of a tuning file is not used here:
-// it was measured on the conv3d kernel.
-detail3d::Conv3dTile deconv3d_tile(const rt::Context& ctx, int cin, int cout) {
-  const std::string key = rt::layer_key("deconv3d", cin, cout, 3, 2);
-  const rt::LayerChoice* lc = detail3d::layer_choice(ctx, true, key);
-  const bool chosen = ctx.settings().ops.conv3d_cob || (lc && lc->path == rt::LayerPath::Direct && lc->cob);
-  const auto& own = defaults(ctx).deconv3d_tiles;
-  if (chosen || !own[0].cob) return detail3d::conv3d_tile(ctx, cout, true, key);
-  return cout >= own[0].min_cout ? detail3d::Conv3dTile{own[0].cob, own[0].xb} : detail3d::Conv3dTile{own[1].cob, own[1].xb};
-}
 }  // namespace
 
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
@@ -46,10 +32,12 @@ ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, cons
   if (w.size() != size_t(cin) * cout * 27)
     throw InputError(name + ": deconv3d weight has " + std::to_string(w.size()) + " values, expected " +
                      std::to_string(cin) + "x" + std::to_string(cout) + "x3x3x3");
-  const auto t = deconv3d_tile(ctx, cin, cout);
-  const auto packed = deconv3d_pack(w, cout, cin, t.cob);
+  ConvWeights cw;
+  cw.plan.key = rt::layer_key("deconv3d", cin, cout, 3, 2);
+  cw.plan.direct = detail3d::plan_deconv3d(ctx, cin, cout);
+  const auto packed = deconv3d_pack(w, cout, cin, cw.plan.direct.cob);
   const auto b = detail3d::bias_or_zeros(bias, cout, name);
-  return detail3d::upload_weights(ctx, ConvWeights{}, packed, b, cin, cout, 3, 2, name);
+  return detail3d::upload_weights(ctx, std::move(cw), packed, b, cin, cout, 3, 2, name);
 }
 
 void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
@@ -62,12 +50,12 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   detail3d::check_int_range(out, where);
   check_precision(where, w.half, {&in, &out, residual});
 
-  const auto t = deconv3d_tile(ctx, w.cin, w.cout);
+  const DirectPlan& t = w.plan.direct;
   const int ncb = (w.cout + t.cob - 1) / t.cob;
   const size_t expect = size_t(ncb) * t.cob * w.cin * 27 * (w.half ? 2 : sizeof(float));
   if (w.weight.bytes() != expect)
     throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
-                     std::to_string(expect) + " (not uploaded by deconv3d_weights?)");
+                     std::to_string(expect) + " (not packed for this plan by deconv3d_weights?)");
   std::ostringstream opt;
   opt << "-DCOB=" << t.cob << " -DXB=" << t.xb << half_opt(w.half);
   cl_kernel k = ctx.kernel("deconv3d", "deconv3d", opt.str());

@@ -133,23 +133,28 @@ void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor*
                   const std::vector<int>& oshape, const char* op, const std::string& where);
 void check_int_range(const rt::Tensor& t, const std::string& where);
 std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
-// half: in, out, residual and wbuf are half storage (ConvWeights::half).
+
+// The plans of ops/conv3d_plan.hpp (conv3d_plan.cpp): a conv3d layer's, the direct kernel of a
+// layer with `cout` output channels (`key` as for conv3d_tile; the attention's 1x1x1 convolutions
+// have none), and deconv3d's.
+Conv3dPlan plan_conv3d(const rt::Context& ctx, int cin, int cout, int k, int stride);
+DirectPlan plan_direct3d(const rt::Context& ctx, int cout, int k, int stride, const std::string& key);
+DirectPlan plan_deconv3d(const rt::Context& ctx, int cin, int cout);
+// The direct kernel's build options of plan `p` (-DK -DSTRIDE -DCOB -DXB and the mapping's own).
+std::string direct_options(const DirectPlan& p, int k, int stride, bool half);
+// Launches the direct kernel of plan `p` (half: in, out, residual and wbuf are half storage).
 void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_mem out, int cout, int Do, int Ho,
                 int Wo, const rt::Buffer& wbuf, const rt::Buffer& bbuf, int k, int stride, Act act, cl_mem residual,
-                const std::string& where, const std::string& key = "", bool half = false);
-// Winograd F(2x2x2,3x3x3) for 3x3x3 stride 1 (conv3d_winograd.cpp): the channel block of the packed
-// weights on this device, the weight transform, and the launch (false: not runnable on this device,
-// use the direct kernel).
-int wino_cob(const rt::Context& ctx, int cout);
-// The Winograd tile m: `want` (2 or 4) when its work-group block fits the
-// device's local memory, else 2 when that fits; 0: none (direct kernel).
-// want: the m asked for (the per-layer table's, else ctx.settings().ops.winograd_m).
-int wino_m(const rt::Context& ctx, int cin, int cout, int cob, int want);
+                const std::string& where, const DirectPlan& p, bool half);
+// Winograd F(m^3, 3^3) for 3x3x3 stride 1 (conv3d_winograd.cpp). wino_plan: the tile `want` (2 or
+// 4) when its work-group block fits the device's local memory, else F(2) whole or, where that does
+// not fit either or `chunked` asks for it, F(2) chunked; m 0 when nothing fits (the direct kernel).
+WinoPlan wino_plan(const rt::Context& ctx, int cin, int cout, int want, bool chunked);
 std::vector<float> wino_transform(const std::vector<float>& w, int cout, int cin, int cob, int m);
-// chunked: run the chunked F(2) kernel even where the whole block fits (the per-layer table's
-// winograd2-chunked).
+// Runs w.plan.wino; false when the compiled kernel allows fewer than 16 work-items (then the
+// direct kernel runs the layer).
 bool conv3d_wino_run(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
-                     const rt::Tensor* residual, const std::string& where, bool chunked = false);
+                     const rt::Tensor* residual, const std::string& where);
 }  // namespace detail3d
 
 }  // namespace dvanet::ops

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "ops/conv3d_plan.hpp"
 #include "runtime/context.hpp"
 
 namespace dvanet::ops {
@@ -26,11 +27,11 @@ struct ConvWeights {
   rt::Buffer bias;  // cout floats (zeros when the layer has none)
   int cin = 0, cout = 0, k = 1, stride = 1, groups = 1;
   std::string name;  // layer name, for errors and profiling
-  // conv3d k3 s1 only: Winograd-domain weights U = G g G^T of F(m^3, 3^3), m = wino_m (2 or 4),
-  // [(m+2)^3][cout/wino_cob][cin][wino_cob] (src/ops/conv3d_winograd.cpp); empty when the layer has
-  // no Winograd path on this device.
+  // conv3d k3 s1 on the Winograd route only: U = G g G^T of F(m^3, 3^3), m = plan.wino.m (2 or 4),
+  // [(m+2)^3][cout/plan.wino.cob][cin][plan.wino.cob] (src/ops/conv3d_winograd.cpp); else empty.
   rt::Buffer wino;
-  int wino_cob = 0, wino_m = 0;
+  // 3D layers: the plan the weights were packed for and the launchers execute (ops/conv3d_plan.hpp).
+  Conv3dPlan plan;
   // 3D layers: weight and wino stored as half (uploaded while Settings::precision was FP16; the bias
   // stays float); such a layer takes half tensors only, and a float32 layer float32 ones.
   bool half = false;
@@ -101,16 +102,20 @@ void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, c
                  rt::Tensor& out);
 
 // ---- 3D ----
+// Uploads a conv3d layer packed for its plan (ops/conv3d_plan.hpp), resolved here from the context's
+// settings, tuning and device class: the route (ctx.settings().ops.conv3d_path; Auto: the per-layer
+// table's entry, else Winograd F(m^3, 3^3) for k3 stride 1 with at least 16 output channels where the
+// device's local memory holds a tile block, else the register-tiled direct kernel; Direct, Winograd
+// (k3 s1 layers; others direct) or CLBlast (im2col3d + CLBlast SGEMM) force one), the direct tile and
+// mapping, the Winograd tile and chunks.
 ConvWeights conv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cout,
                            int cin, int k, int stride, const std::string& name);
-// out = act(conv3d(in) + bias [+ residual]); k 1 (pad 0) or 3 (pad 1), stride 1 or 2.
-// Path, ctx.settings().ops.conv3d_path, Auto (default): Winograd F(m^3, 3^3) for k3 stride 1 where
-// the layer has Winograd weights and the device's local memory holds a tile block, else the
-// register-tiled direct kernel; Direct, Winograd (k3 s1 layers; others direct) or CLBlast (im2col3d +
-// CLBlast SGEMM; needs weights uploaded while it is selected) force a path. Returns the Winograd
-// tile m the layer ran with, 0 for the direct and CLBlast paths (the cost report reads it).
+// out = act(conv3d(in) + bias [+ residual]); k 1 (pad 0) or 3 (pad 1), stride 1 or 2; runs w.plan.
+// Returns the Winograd tile m the layer ran with, 0 for the direct and CLBlast routes (the cost
+// report reads it).
 int conv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr);
+// deconv3d's plan: its one kernel (rows mapping), the tile of plan_deconv3d (conv3d_plan.cpp).
 ConvWeights deconv3d_weights(rt::Context& ctx, const std::vector<float>& w, const std::vector<float>& bias, int cin,
                              int cout, const std::string& name);
 // ConvTranspose3d k3 s2 p1 output_padding 1: {cin,D,H,W} -> {cout,2D,2H,2W};
@@ -124,6 +129,7 @@ struct AttentionWeights {
   int c = 128, heads = 16;
   std::string name;
   bool half = false;  // qkv_w, final_w stored as half (as ConvWeights::half)
+  DirectPlan qkv_plan, final_plan;  // the two 1x1x1 convolutions' direct kernels (ops/conv3d_plan.hpp)
 };
 AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& qkv_w, const std::vector<float>& qkv_b,
                                    const std::vector<float>& final_w, const std::vector<float>& final_b, int c,
