@@ -204,6 +204,47 @@ TEST_CASE("conv2d im2col + CLBlast path") {
   for (const auto& c : cs) run_case(c, seed += 10);
 }
 
+// The plan travels with the weights (ops/layer_plan.hpp): resolved at upload, the GEMM copy only on
+// the CLBlast path, a later setting does not reach weights uploaded before it, and weights whose plan
+// asks for the GEMM without holding its copy are refused, naming the layer.
+TEST_CASE("conv2d plan: resolved at upload, the GEMM copy only on the CLBlast path") {
+  auto& ctx = dvt::ctx();
+  const int cin = 6, cout = 10, H = 7, W = 11, k = 3;
+  const auto x = dvt::randn(size_t(cin) * H * W, 4300);
+  const auto w = dvt::randn(size_t(cout) * cin * k * k, 4301, 0.2f);
+  const auto b = dvt::randn(size_t(cout), 4302, 0.3f);
+  auto tin = ctx.from_host(x, {cin, H, W}, "in");
+  auto direct = [&] {
+    PathScope d(rt::Conv2dPath::Direct);
+    return ops::conv2d_weights(ctx, w, b, cout, cin, k, 1, 1, "plan.direct");
+  }();
+  CHECK(direct.plan2d.kernel == ops::Conv2dKernel::Dense);
+  CHECK_FALSE(direct.plan2d.gemm_copy);
+  const int ct = direct.plan2d.cout_tile;
+  const size_t packed = size_t((cout + ct - 1) / ct) * ct * cin * k * k * sizeof(float);
+  CHECK(direct.weight.bytes() == packed);
+  auto t1 = ctx.tensor({cout, H, W}, "o1");
+  ops::conv2d(ctx, tin, t1, direct, Act::SiLU);
+  const auto first = ctx.to_host(t1);
+  PathScope c(rt::Conv2dPath::CLBlast);
+  auto t2 = ctx.tensor({cout, H, W}, "o2");
+  ops::conv2d(ctx, tin, t2, direct, Act::SiLU);  // planned direct: runs direct
+  CHECK(ctx.last_launch().find("bias_act") == std::string::npos);
+  CHECK(ctx.to_host(t2) == first);
+  const auto gemm = ops::conv2d_weights(ctx, w, b, cout, cin, k, 1, 1, "plan.clblast");
+  CHECK(gemm.plan2d.kernel == ops::Conv2dKernel::CLBlast);
+  CHECK(gemm.weight.bytes() == packed + w.size() * sizeof(float));
+  ops::conv2d(ctx, tin, t2, gemm, Act::SiLU);
+  CHECK(ctx.last_launch().find("bias_act") != std::string::npos);
+  DVT_CHECK_CLOSE(ctx.to_host(t2), first, 1e-5, 1e-4);
+  ops::ConvWeights forged = std::move(direct);
+  forged.plan2d.kernel = ops::Conv2dKernel::CLBlast;
+  forged.plan2d.gemm_copy = true;
+  const std::string e = dvt::error_of([&] { ops::conv2d(ctx, tin, t2, forged, Act::SiLU); });
+  CHECK(e.find("plan.direct") != std::string::npos);
+  CHECK(e.find("bytes") != std::string::npos);
+}
+
 TEST_CASE("conv2d CLBlast path chunks im2col into buffers of at most 64 MB") {
   // 16->32 k9: 16*81 = 1296 rows x 4 B = 5184 B per output pixel -> 12945 pixels fit in 64 MiB, rounded
   // down to 80 whole rows of 160; the 96x160 output needs 2 chunks (80 rows, then 16).

@@ -227,7 +227,7 @@ TEST_CASE("conv3d direct kernel, linear mapping: odd shapes, borders, bit-identi
     const std::vector<int> shape = {cout, ops::conv_out(D, 3, s), ops::conv_out(H, 3, s), ops::conv_out(W, 3, s)};
     auto run = [&](rt::Conv3dMap map) {
       dvt::ScopedOps m([map](rt::OpSettings& o) { o.conv3d_map = map; });
-      // Uploaded under the mapping: the weights carry the plan resolved then (ops/conv3d_plan.hpp).
+      // Uploaded under the mapping: the weights carry the plan resolved then (ops/layer_plan.hpp).
       const auto cw = ops::conv3d_weights(ctx, w, {}, cout, cin, 3, s, "map");
       auto tout = ctx.tensor(shape, "out");
       ops::conv3d(ctx, tin, tout, cw, Act::ReLU, nullptr);

@@ -1,8 +1,9 @@
 // 2D convolution: direct OpenCL kernels (cl/conv2d_dense.cl,
 // cl/conv2d_pointwise.cl, cl/conv2d_depthwise.cl) and an im2col + CLBlast SGEMM path (cl/im2col2d.cl).
 //
-// Path selection: OpSettings::conv2d_path (ModelOptions::conv2d_path, DVANET_CONV2D=auto|direct|clblast),
-// read at every call; Auto (default) takes the layer's entry of the per-layer table (conv_path()). Depthwise convolutions always use the direct kernel.
+// Path selection, at upload (the layer's plan, ops/layer_plan.hpp: plan_conv2d below): OpSettings::conv2d_path
+// (ModelOptions::conv2d_path, DVANET_CONV2D=auto|direct|clblast); Auto (default) takes the layer's entry of
+// the per-layer table (conv_path()). Depthwise convolutions always use the direct kernel.
 // Temporaries: the CLBlast path allocates an im2col buffer of at most 64 MB per call; the pointwise
 // kernel on CPUs allocates a repacked copy of its input (input size, rounded up to the tile).
 // Register tiles: OpSettings::conv2d_vw/xv (DVANET_CONV2D_VEC="VW,XV") override the pixels-per-vector
@@ -77,18 +78,34 @@ std::vector<size_t> conv_local(const rt::Context& ctx, std::vector<size_t> cpu, 
 // CLBlast has not been measured against the VW=1 direct kernels.
 // Auto (the default setting): the layer's entry in the device's per-layer table (tuning file of
 // dvanet_tune, else the built-in table of the device type, runtime/tuning.cpp), direct without one.
-Conv2dPath conv_path(const rt::Context& ctx, const ConvWeights& w) {
+Conv2dPath conv_path(const rt::Context& ctx, int cin, int cout, int k, int stride) {
   const Conv2dPath p = ctx.settings().ops.conv2d_path;
   if (p != Conv2dPath::Auto) return p;
   const rt::LayerChoice* c =
-      rt::find_layer(ctx.tuning(), defaults(ctx).cpu_layer_table, rt::layer_key("conv2d", w.cin, w.cout, w.k, w.stride));
+      rt::find_layer(ctx.tuning(), defaults(ctx).cpu_layer_table, rt::layer_key("conv2d", cin, cout, k, stride));
   return c && c->path == rt::LayerPath::CLBlast ? Conv2dPath::CLBlast : Conv2dPath::Direct;
+}
+
+// The plan of a conv2d layer (ops/layer_plan.hpp), resolved once at upload.
+Conv2dPlan plan_conv2d(const rt::Context& ctx, int cin, int cout, int k, int stride, int groups) {
+  Conv2dPlan p;
+  const bool dw = is_depthwise(cin, cout, groups), pw = is_pointwise(k, stride, groups);
+  p.kernel = dw ? Conv2dKernel::Depthwise : pw ? Conv2dKernel::Pointwise : Conv2dKernel::Dense;
+  if (!dw && conv_path(ctx, cin, cout, k, stride) == Conv2dPath::CLBlast) {
+    p.kernel = Conv2dKernel::CLBlast;
+    p.gemm_copy = true;
+  }
+  p.cout_tile = cout_tile(k, stride, groups);
+  const VecTile vt = vec_tile(ctx, pw, dw);
+  p.vw = vt.vw;
+  p.xv = vt.xv;
+  p.chv = p.kernel == Conv2dKernel::Dense && dense_chv(ctx);
+  return p;
 }
 
 // Offset (in floats) of the [cout][cin/groups*k*k] GEMM copy of the weights inside the weight buffer.
 size_t gemm_offset(const ConvWeights& w) {
-  if (is_depthwise(w.cin, w.cout, w.groups)) return 0;
-  const int ct = cout_tile(w.k, w.stride, w.groups);
+  const int ct = w.plan2d.cout_tile;
   return size_t(ceil_div(w.cout, ct)) * ct * w.cin * w.k * w.k;
 }
 
@@ -104,6 +121,10 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   const int P = Ho * Wo;
   const int rows = w.cin * w.k * w.k;  // GEMM K
   const size_t a_off = gemm_offset(w);
+  if (w.weight.bytes() != (a_off + size_t(w.cout) * rows) * sizeof(float))
+    throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
+                     std::to_string((a_off + size_t(w.cout) * rows) * sizeof(float)) +
+                     " (weights packed for another plan?)");
 
   // One build holds both helper kernels of this layer configuration.
   const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +
@@ -172,20 +193,22 @@ ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const 
 
   ConvWeights cw;
   set_geometry(cw, cin, cout, k, stride, groups, name);
+  cw.plan2d = plan_conv2d(ctx, cin, cout, k, stride, groups);
   std::vector<float> dev, b;
-  if (is_depthwise(cin, cout, groups)) {
+  if (cw.plan2d.kernel == Conv2dKernel::Depthwise) {
     dev = w;  // [C][k][k]
     b.assign(size_t(cout), 0.0f);
   } else {
-    const int ct = cout_tile(k, stride, groups);
+    const int ct = cw.plan2d.cout_tile;
     const int nblk = ceil_div(cout, ct);
-    // [nblk][cin][k][k][ct] followed by the PyTorch [cout][cin*k*k] copy for the CLBlast path.
-    dev.assign(size_t(nblk) * ct * cin * kk + w.size(), 0.0f);
+    // [nblk][cin][k][k][ct], followed on the CLBlast path by the PyTorch [cout][cin*k*k] copy.
+    const size_t packed = size_t(nblk) * ct * cin * kk;
+    dev.assign(packed + (cw.plan2d.gemm_copy ? w.size() : 0), 0.0f);
     for (int co = 0; co < cout; ++co)
       for (int ci = 0; ci < cin; ++ci)
         for (size_t t = 0; t < kk; ++t)
           dev[((size_t(co / ct) * cin + ci) * kk + t) * ct + co % ct] = w[(size_t(co) * cin + ci) * kk + t];
-    std::copy(w.begin(), w.end(), dev.begin() + size_t(nblk) * ct * cin * kk);
+    if (cw.plan2d.gemm_copy) std::copy(w.begin(), w.end(), dev.begin() + packed);
     b.assign(size_t(nblk) * ct, 0.0f);
   }
   if (!bias.empty()) std::copy(bias.begin(), bias.end(), b.begin());
@@ -215,20 +238,18 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   if (in.numel() > size_t(0x7fffffff) || out.numel() > size_t(0x7fffffff))
     throw InputError(where + ": tensor too large for 32-bit indexing");
 
-  const bool dw = is_depthwise(w.cin, w.cout, w.groups);
-  const bool pw = is_pointwise(w.k, w.stride, w.groups);
-  if (!dw && conv_path(ctx, w) == Conv2dPath::CLBlast) {
+  const Conv2dPlan& p = w.plan2d;
+  if (p.kernel == Conv2dKernel::CLBlast) {
     conv2d_clblast(ctx, in, out, w, act, residual, in_scale, where);
     return;
   }
-  const VecTile vt = vec_tile(ctx, pw, dw);
-  const int tile = vt.vw * vt.xv;
+  const bool dw = p.kernel == Conv2dKernel::Depthwise, pw = p.kernel == Conv2dKernel::Pointwise;
+  const int tile = p.vw * p.xv;
   std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +
-                     " -DVW=" + std::to_string(vt.vw) + " -DXV=" + std::to_string(vt.xv) +
+                     " -DVW=" + std::to_string(p.vw) + " -DXV=" + std::to_string(p.xv) +
                      " -DACT=" + std::to_string(act_code(act)) + " -DHAS_RESIDUAL=" + std::to_string(residual ? 1 : 0) +
                      " -DHAS_SCALE=" + std::to_string(in_scale ? 1 : 0) +
-                     (dw   ? std::string()
-                      : " -DCOUT_T=" + std::to_string(pw ? kPointwiseCoutTile : kDenseCoutTile));
+                     (dw ? std::string() : " -DCOUT_T=" + std::to_string(p.cout_tile));
   // Unused buffer arguments get a valid buffer the kernel never reads.
   const rt::Buffer& res_buf = residual ? residual->buf : w.bias;
   const rt::Buffer& scale_buf = in_scale ? in_scale->buf : w.bias;
@@ -240,7 +261,7 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
   } else if (pw) {
     // Vector (CPU) tiles read a repacked copy of the input (see cl/conv2d_pointwise.cl); scalar (GPU) tiles
     // read the tensor directly.
-    const bool packed = vt.vw > 1;
+    const bool packed = p.vw > 1;
     opts += packed ? " -DPACKED=1" : " -DPACKED=0";
     const int P = H * W;
     const rt::Buffer* pk = nullptr;
@@ -257,17 +278,17 @@ void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvW
       rt::set_args(k, where.c_str(), *pk, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
     else
       rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, P, w.cout);
-    ctx.launch(k, {size_t(ceil_div(P, tile)), size_t(ceil_div(w.cout, kPointwiseCoutTile))},
+    ctx.launch(k, {size_t(ceil_div(P, tile)), size_t(ceil_div(w.cout, p.cout_tile))},
                conv_local(ctx, {4, 4}, {64, 1}), where);
   } else {
     // CPUs: the channel-vector variant (its own tile; VW/XV unused). GPUs (VW 1): 4 adjacent pixels
     // per work-item, 32 work-items along the row x 2 rows.
-    const bool chv = dense_chv(ctx);
+    const bool chv = p.chv;
     const int px = chv ? kChvPixels : tile;
     if (chv) opts += " -DCHV=1 -DXB=" + std::to_string(kChvPixels);
     cl_kernel k = ctx.kernel("conv2d_dense", "conv2d_dense", opts);
     rt::set_args(k, where.c_str(), in, w.weight, w.bias, res_buf, scale_buf, out, w.cin, H, W, w.cout, Ho, Wo);
-    ctx.launch(k, {size_t(ceil_div(Wo, px)), size_t(Ho), size_t(ceil_div(w.cout, kDenseCoutTile))},
+    ctx.launch(k, {size_t(ceil_div(Wo, px)), size_t(Ho), size_t(ceil_div(w.cout, p.cout_tile))},
                conv_local(ctx, {4, 4, 1}, {32, 2, 1}), where);
   }
 }

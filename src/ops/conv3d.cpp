@@ -4,7 +4,7 @@
 // Each work-item computes `cob` consecutive output channels (one OpenCL vector) times `xb`
 // consecutive output x positions of one output row. The weights are packed at upload as
 // [cout/cob][cin][k][k][k][cob] so the kernel reads one contiguous vector per tap. Route, tile,
-// mapping and work-group are the layer's plan (ops/conv3d_plan.hpp, resolved at upload by
+// mapping and work-group are the layer's plan (ops/layer_plan.hpp, resolved at upload by
 // conv3d_plan.cpp from the settings, the tuning file, the per-layer table and the device class;
 // measured on PoCL / AVX2: cob 16 x xb 4 runs at about 85% of the FMA peak); a launch with weights
 // packed for another tile is refused.

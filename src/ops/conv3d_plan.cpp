@@ -1,4 +1,4 @@
-// The plans of the 3D convolutions (ops/conv3d_plan.hpp): every decision of conv3d, deconv3d and the
+// The plans of the 3D convolutions (ops/layer_plan.hpp): every decision of conv3d, deconv3d and the
 // attention's 1x1x1 convolutions, taken once at weight upload. Precedence, for each decision: the
 // settings (OpSettings: a global path, tile, work-group, mapping, staging, head), then the layer's
 // entry of the per-layer table (the tuning file's, else the device type's built-in one; consulted

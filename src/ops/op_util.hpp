@@ -134,7 +134,7 @@ void check_output(const rt::Tensor& in, const rt::Tensor& out, const rt::Tensor*
 void check_int_range(const rt::Tensor& t, const std::string& where);
 std::vector<size_t> conv3d_local(const rt::Context& ctx, size_t nxt, size_t rows);
 
-// The plans of ops/conv3d_plan.hpp (conv3d_plan.cpp): a conv3d layer's, the direct kernel of a
+// The plans of ops/layer_plan.hpp (conv3d_plan.cpp): a conv3d layer's, the direct kernel of a
 // layer with `cout` output channels (`key` as for conv3d_tile; the attention's 1x1x1 convolutions
 // have none), and deconv3d's.
 Conv3dPlan plan_conv3d(const rt::Context& ctx, int cin, int cout, int k, int stride);

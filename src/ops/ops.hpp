@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "ops/conv3d_plan.hpp"
+#include "ops/layer_plan.hpp"
 #include "runtime/context.hpp"
 
 namespace dvanet::ops {
@@ -30,8 +30,10 @@ struct ConvWeights {
   // conv3d k3 s1 on the Winograd route only: U = G g G^T of F(m^3, 3^3), m = plan.wino.m (2 or 4),
   // [(m+2)^3][cout/plan.wino.cob][cin][plan.wino.cob] (src/ops/conv3d_winograd.cpp); else empty.
   rt::Buffer wino;
-  // 3D layers: the plan the weights were packed for and the launchers execute (ops/conv3d_plan.hpp).
+  // The plan the weights were packed for and the launchers execute (ops/layer_plan.hpp): plan for
+  // the 3D layers, plan2d for conv2d.
   Conv3dPlan plan;
+  Conv2dPlan plan2d;
   // 3D layers: weight and wino stored as half (uploaded while Settings::precision was FP16; the bias
   // stays float); such a layer takes half tensors only, and a float32 layer float32 ones.
   bool half = false;
@@ -49,8 +51,9 @@ ConvWeights conv2d_weights(rt::Context& ctx, const std::vector<float>& w, const 
 // out = act(conv(in * in_scale) + bias + residual): the residual is added BEFORE the activation (the 3D
 // hourglass needs act(conv + bias + residual); MBConv's project conv uses Act::None, where both orders
 // agree). in_scale: {cin} per-input-channel factors (SE), residual: same shape as out; both optional.
-// Dense, depthwise (groups == cin == cout) and 1x1; odd k, stride 1 or 2. Path: ctx.settings().ops
-// .conv2d_path, Direct (default) or CLBlast (im2col + CLBlast SGEMM; depthwise stays direct).
+// Dense, depthwise (groups == cin == cout) and 1x1; odd k, stride 1 or 2. Runs w.plan2d, resolved at
+// upload: path ctx.settings().ops.conv2d_path (Auto: the per-layer table's entry, else direct) or
+// CLBlast (im2col + CLBlast SGEMM; depthwise stays direct), the register tile and dense variant.
 void conv2d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const ConvWeights& w, Act act,
             const rt::Tensor* residual = nullptr, const rt::Tensor* in_scale = nullptr);
 
@@ -102,7 +105,7 @@ void diff_volume(rt::Context& ctx, const rt::Tensor& fl, const rt::Tensor& fr, c
                  rt::Tensor& out);
 
 // ---- 3D ----
-// Uploads a conv3d layer packed for its plan (ops/conv3d_plan.hpp), resolved here from the context's
+// Uploads a conv3d layer packed for its plan (ops/layer_plan.hpp), resolved here from the context's
 // settings, tuning and device class: the route (ctx.settings().ops.conv3d_path; Auto: the per-layer
 // table's entry, else Winograd F(m^3, 3^3) for k3 stride 1 with at least 16 output channels where the
 // device's local memory holds a tile block, else the register-tiled direct kernel; Direct, Winograd
@@ -129,7 +132,7 @@ struct AttentionWeights {
   int c = 128, heads = 16;
   std::string name;
   bool half = false;  // qkv_w, final_w stored as half (as ConvWeights::half)
-  DirectPlan qkv_plan, final_plan;  // the two 1x1x1 convolutions' direct kernels (ops/conv3d_plan.hpp)
+  DirectPlan qkv_plan, final_plan;  // the two 1x1x1 convolutions' direct kernels (ops/layer_plan.hpp)
 };
 AttentionWeights attention_weights(rt::Context& ctx, const std::vector<float>& qkv_w, const std::vector<float>& qkv_b,
                                    const std::vector<float>& final_w, const std::vector<float>& final_b, int c,

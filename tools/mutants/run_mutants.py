@@ -398,7 +398,11 @@ def copy_tree(dst):
             continue
         os.makedirs(os.path.dirname(d), exist_ok=True)
         if not os.path.exists(d) or open(s, "rb").read() != open(d, "rb").read():
-            shutil.copy2(s, d)
+            # A fresh mtime (not the source's, as copy2 would keep): an edit made while an earlier
+            # scratch build was compiling is older than that build's objects, and make would keep
+            # them, stale (a mismatched struct layout crashed test_network that way).
+            shutil.copyfile(s, d)
+            shutil.copymode(s, d)
     shared = os.path.join(os.path.dirname(REPO), "shared")
     link = os.path.join(os.path.dirname(dst), "shared")
     if os.path.isdir(shared) and not os.path.exists(link):

@@ -1,9 +1,10 @@
-// The plan of one 3D convolution layer: which kernel runs it, with which tile, work-group, local
+// The plan of one convolution layer: which kernel runs it, with which tile, work-group, local
 // memory and weight layout. Resolved once, when the layer's weights are uploaded (conv3d_weights,
-// deconv3d_weights, attention_weights), by the functions of src/ops/conv3d_plan.cpp from the
+// deconv3d_weights, attention_weights by the functions of src/ops/conv3d_plan.cpp; conv2d_weights by
+// plan_conv2d in src/ops/conv2d.cpp), from the
 // context's settings, its tuning file (global knobs and per-layer table), the built-in per-layer
 // table and the device-class defaults (runtime/device_class.hpp), in that order of precedence;
-// stored with the weights (ConvWeights::plan) and executed by the launchers, which decide nothing
+// stored with the weights (ConvWeights::plan, ::plan2d) and executed by the launchers, which decide nothing
 // of their own. Weight packing depends only on the plan. What only the compiled kernel or the
 // input's shape can tell stays at the launch: a work-group narrowed to what the compiled kernel
 // allows (kernel_work_group, e.g. by its registers), the rows mapping's work-group per output
@@ -51,6 +52,18 @@ struct Conv3dPlan {
   WinoPlan wino;          // the Winograd route's (m 0 on the other routes)
   bool gemm_copy = false; // the weights hold the plain [cout][cin*k^3] copy after the packed layout
   std::string key;        // the layer's key in the per-layer table (rt::layer_key)
+};
+
+// A 2D convolution (cl/conv2d_dense.cl, cl/conv2d_pointwise.cl, cl/conv2d_depthwise.cl, or im2col +
+// CLBlast SGEMM: cl/im2col2d.cl).
+enum class Conv2dKernel { Dense, Pointwise, Depthwise, CLBlast };
+
+struct Conv2dPlan {
+  Conv2dKernel kernel = Conv2dKernel::Dense;
+  int vw = 1, xv = 1;  // direct kernels: pixels per vector (VW), vectors per work-item (XV)
+  bool chv = false;    // Dense: the channel-vector variant (-DCHV=1, its own pixel tile)
+  int cout_tile = 8;   // Dense / Pointwise (and CLBlast's packed part): output channels per block
+  bool gemm_copy = false;  // the weights hold the plain [cout][cin*k*k] copy after the packed layout
 };
 
 }  // namespace dvanet::ops
