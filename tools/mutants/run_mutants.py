@@ -226,6 +226,17 @@ MUTANTS = [
      "  if (v < limits_.max_work_group) kernels_narrowed_ = true;\n  return planned_handle(k) ? std::min<size_t>(v, 128) : v;\n}",
      DT("test_network", 1, "end-to-end cases*"),
      "the plan assumes a kernel work-group of at most 128 (a run gets the device's: the SE layers' local size differs)"),
+    # The layer plans (src/ops/layer_plan.hpp): resolved at upload, executed as stored
+    ("plan_resolved_at_launch", "src/ops/conv3d.cpp",
+     "  const Conv3dPlan& p = w.plan;\n",
+     "  const Conv3dPlan p = detail3d::plan_conv3d(ctx, w.cin, w.cout, w.k, w.stride);\n",
+     DT("test_conv3d", 1, "conv3d CLBlast path: PyTorch fixture*"),
+     "conv3d plans again at every launch from the context's settings instead of running the plan its weights were packed for"),
+    ("plan2d_resolved_at_launch", "src/ops/conv2d.cpp",
+     "  const Conv2dPlan& p = w.plan2d;\n",
+     "  const Conv2dPlan p = plan_conv2d(ctx, w.cin, w.cout, w.k, w.stride, w.groups);\n",
+     DT("test_conv2d", 1, "conv2d plan*"),
+     "conv2d plans again at every launch instead of running the plan its weights were packed for"),
     # Python argument conversion (python/src/model.cpp; the installed package under pytest)
     ("py_uint16_truncated", "python/src/model.cpp",
      "uint8_t((v + 128u) / 257u)", "uint8_t(v / 257u)",
