@@ -169,6 +169,6 @@ TEST_CASE("fp16 memory plan: at 384x1248, maxdisp 192 at most 55 % of fp32's") {
   const double b32 = double(m32.memory_needed(1248, 384)), b16 = double(m16.memory_needed(1248, 384));
   MESSAGE("planned device memory fp32 " << b32 / (1 << 20) << " MiB, fp16 " << b16 / (1 << 20) << " MiB ("
                                         << 100 * b16 / b32 << " %)");
-  CHECK(b16 <= 0.55 * b32);  // measured 841.4 / 460.6 MiB: 54.7 %
+  CHECK(b16 <= 0.55 * b32);  // measured 837.9 / 457.0 MiB: 54.5 % (841.4 / 460.6 before the weights held only their route's layout)
   CHECK(b16 >= 0.40 * b32);  // the 2D features stay float32: not a plan that forgot half of it
 }
