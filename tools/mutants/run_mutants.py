@@ -452,7 +452,9 @@ def test_targets(build, tests):
     names = [l.split(":", 1)[1].strip() for l in out.splitlines() if "Test" in l and "#" in l]
     targets = set()
     for n in names:
-        if n.startswith("oclgrind_"):
+        if n == "oclgrind_fp16_gpu":
+            targets.add("test_precision")  # the fp16 kernels under oclgrind (tests/CMakeLists.txt)
+        elif n.startswith("oclgrind_"):
             targets.add("test_kernels_small")
         elif n.startswith("network_gpu_") or n == "asan_network_api":
             targets.add("test_network")
