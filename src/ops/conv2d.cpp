@@ -121,10 +121,7 @@ void conv2d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   const int P = Ho * Wo;
   const int rows = w.cin * w.k * w.k;  // GEMM K
   const size_t a_off = gemm_offset(w);
-  if (w.weight.bytes() != (a_off + size_t(w.cout) * rows) * sizeof(float))
-    throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
-                     std::to_string((a_off + size_t(w.cout) * rows) * sizeof(float)) +
-                     " (weights packed for another plan?)");
+  check_weight_bytes(where, w.weight, (a_off + size_t(w.cout) * rows) * sizeof(float));
 
   // One build holds both helper kernels of this layer configuration.
   const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride) +

@@ -17,7 +17,6 @@
 #include <clblast.h>
 
 #include <algorithm>
-#include <sstream>
 #include <string>
 
 #include "ops/op_util.hpp"
@@ -117,9 +116,7 @@ void conv3d_run(rt::Context& ctx, cl_mem in, int cin, int D, int H, int W, cl_me
   const size_t expect = size_t(ncb) * p.cob * cin * k * k * k * es;
   // conv3d_weights appends the plain [cout][cin*k^3] copy on the CLBlast route.
   const size_t plain = size_t(cout) * cin * k * k * k * es;
-  if (wbuf.bytes() != expect && wbuf.bytes() != expect + plain)
-    throw InputError(where + ": weight buffer has " + std::to_string(wbuf.bytes()) + " bytes, expected " +
-                     std::to_string(expect) + " (weights packed for another plan?)");
+  check_weight_bytes(where, wbuf, expect, expect + plain);
   const size_t rows = size_t(Do) * size_t(Ho);
   if (p.map == DirectMap::Head) {
     for (;;) {
@@ -211,10 +208,7 @@ void conv3d_clblast(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, con
   const size_t P = size_t(Do) * Ho * Wo;
   const size_t rows = size_t(w.cin) * w.k * w.k * w.k;  // GEMM K
   const size_t a_off = gemm_offset(w);
-  if (w.weight.bytes() != (a_off + size_t(w.cout) * rows) * sizeof(float))
-    throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
-                     std::to_string((a_off + size_t(w.cout) * rows) * sizeof(float)) +
-                     " (weights packed for another plan?)");
+  check_weight_bytes(where, w.weight, (a_off + size_t(w.cout) * rows) * sizeof(float));
   const std::string opts = "-DK=" + std::to_string(w.k) + " -DSTRIDE=" + std::to_string(w.stride);
 
   auto gemm = [&](cl_mem b, size_t n, size_t c_off) {

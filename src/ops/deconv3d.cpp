@@ -53,9 +53,7 @@ void deconv3d(rt::Context& ctx, const rt::Tensor& in, rt::Tensor& out, const Con
   const DirectPlan& t = w.plan.direct;
   const int ncb = (w.cout + t.cob - 1) / t.cob;
   const size_t expect = size_t(ncb) * t.cob * w.cin * 27 * (w.half ? 2 : sizeof(float));
-  if (w.weight.bytes() != expect)
-    throw InputError(where + ": weight buffer has " + std::to_string(w.weight.bytes()) + " bytes, expected " +
-                     std::to_string(expect) + " (not packed for this plan by deconv3d_weights?)");
+  check_weight_bytes(where, w.weight, expect);
   std::ostringstream opt;
   opt << "-DCOB=" << t.cob << " -DXB=" << t.xb << half_opt(w.half);
   cl_kernel k = ctx.kernel("deconv3d", "deconv3d", opt.str());

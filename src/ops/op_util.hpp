@@ -78,6 +78,14 @@ inline rt::Buffer upload_floats(rt::Context& ctx, const std::vector<float>& v, c
   return b;
 }
 
+// InputError naming `where` unless the weight buffer holds `expect` bytes (or `also`, when not 0):
+// weights packed for another plan than the one being run (conv2d, conv3d, deconv3d launchers).
+inline void check_weight_bytes(const std::string& where, const rt::Buffer& b, size_t expect, size_t also = 0) {
+  if (b.bytes() != expect && (also == 0 || b.bytes() != also))
+    throw InputError(where + ": weight buffer has " + std::to_string(b.bytes()) + " bytes, expected " +
+                     std::to_string(expect) + " (weights packed for another plan?)");
+}
+
 // Sets the geometry and the name of a convolution's weights (conv2d_weights, the 3D upload).
 inline void set_geometry(ConvWeights& w, int cin, int cout, int k, int stride, int groups, const std::string& name) {
   std::tie(w.cin, w.cout, w.k, w.stride, w.groups, w.name) = std::tie(cin, cout, k, stride, groups, name);
